@@ -1,0 +1,1 @@
+//! Vehicle side: the attitude loop that runs at 1 kHz on the companion computer.

@@ -1,0 +1,1 @@
+//! sim-link: the simulated vehicle and the link between the daemons.

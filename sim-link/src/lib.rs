@@ -1,1 +1,6 @@
 //! sim-link: the simulated vehicle and the link between the daemons.
+//!
+//! The lockstep pieces (plant, disturbances, sensors, link channel, runner, metrics,
+//! report) are plain sans-IO structs on simulated time; the CLI in [`cli`] wires them up.
+
+pub mod cli;

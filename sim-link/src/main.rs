@@ -1,1 +1,41 @@
-fn main() {}
+//! `sim-link` command line: one subcommand per module in `cli/`.
+//!
+//! Each subcommand owns its clap `Args` struct and a `run(args) -> anyhow::Result<()>`;
+//! this file only parses and dispatches, so adding a subcommand is one enum variant
+//! and one match arm.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use sim_link::cli;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "sim-link",
+    version,
+    about = "Simulated quadrotor: plant, sensors, link, runners"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Fly a scenario in the lockstep simulator (simulated time, deterministic).
+    Fly(cli::fly::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Fly(args) => cli::fly::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("sim-link: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,3 @@
+//! Subcommands of the `sim-link` binary, one module each.
+
+pub mod fly;

@@ -4,3 +4,6 @@
 //! report) are plain sans-IO structs on simulated time; the CLI in [`cli`] wires them up.
 
 pub mod cli;
+pub mod link_emulator;
+pub mod plant;
+pub mod pty;

@@ -1,0 +1,551 @@
+//! The rigid-body plant, paper eq. (1) (equivalently (2)), with a floor at z = 0.
+//!
+//! Frames: NED world (z down), body XYZ (x forward, z down). Attitude is carried as a
+//! unit quaternion `q` (body → world) and body rates Ω, so the 10 kHz step needs no
+//! trigonometry and has no gimbal singularity; the Euler angles of the paper
+//! (ZYX: R = Rz(ψ)·Ry(θ)·Rx(φ)) and their rates η̇ = W⁻¹Ω are extracted on demand
+//! for sensors and metrics.
+//!
+//! Equations integrated (RK4, inputs held over one step):
+//!   m ξ̈ = m g e3 + R f − δξ,   f = [0, 0, −u]ᵀ
+//!   J Ω̇ = JΩ × Ω + τ − δη
+//!   q̇  = ½ q ⊗ (0, Ω)
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+/// Mass properties and gravity of the rigid body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidBodyParams {
+    /// Vehicle mass m [kg].
+    pub mass: f64,
+    /// Gravitational acceleration g [m/s²] (along +z, NED down).
+    pub gravity: f64,
+    /// Principal moments of inertia diag(Jxx, Jyy, Jzz) [kg·m²].
+    pub inertia: Vector3<f64>,
+}
+
+impl RigidBodyParams {
+    /// The paper's vehicle (section 4.2): m = 0.616 kg, g = 9.81 m/s²,
+    /// J = diag(3.605, 3.721, 7.031)·10⁻³ kg·m².
+    pub fn paper() -> Self {
+        Self {
+            mass: 0.616,
+            gravity: 9.81,
+            inertia: Vector3::new(3.605e-3, 3.721e-3, 7.031e-3),
+        }
+    }
+}
+
+/// Total thrust and body torque actually produced by the rotors.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BodyWrench {
+    /// Total thrust u [N], acting along body −z.
+    pub thrust: f64,
+    /// Body torque τ = (τφ, τθ, τψ) [N·m].
+    pub torque: Vector3<f64>,
+}
+
+/// External perturbation as it enters eq. (1): subtracted from the forces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DisturbanceWrench {
+    /// δξ, world (NED) frame [N].
+    pub force: Vector3<f64>,
+    /// δη, body frame [N·m].
+    pub torque: Vector3<f64>,
+}
+
+/// Kinematic state of the rigid body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidState {
+    /// Position ξ in NED [m].
+    pub pos: Vector3<f64>,
+    /// Velocity ξ̇ in NED [m/s].
+    pub vel: Vector3<f64>,
+    /// Attitude, body → world, kept at unit norm.
+    pub q: Quaternion<f64>,
+    /// Body angular rate Ω = (p, q, r) [rad/s].
+    pub omega: Vector3<f64>,
+}
+
+/// Euler angles and their rates in the paper's convention.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EulerState {
+    /// Roll φ [rad].
+    pub phi: f64,
+    /// Pitch θ [rad].
+    pub theta: f64,
+    /// Yaw ψ [rad], in (−π, π].
+    pub psi: f64,
+    /// φ̇ [rad/s].
+    pub phi_rate: f64,
+    /// θ̇ [rad/s].
+    pub theta_rate: f64,
+    /// ψ̇ [rad/s].
+    pub psi_rate: f64,
+}
+
+impl RigidState {
+    /// At rest at `pos` with yaw `psi` [rad], level.
+    pub fn at_rest(pos: Vector3<f64>, psi: f64) -> Self {
+        let half = 0.5 * psi;
+        Self {
+            pos,
+            vel: Vector3::zeros(),
+            q: Quaternion::new(half.cos(), 0.0, 0.0, half.sin()),
+            omega: Vector3::zeros(),
+        }
+    }
+
+    /// The attitude as a unit quaternion.
+    pub fn attitude(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::new_normalize(self.q)
+    }
+
+    /// Euler angles (ZYX) from the quaternion and rates η̇ = W⁻¹ Ω.
+    pub fn euler(&self) -> EulerState {
+        let (w, x, y, z) = (self.q.w, self.q.i, self.q.j, self.q.k);
+        let phi = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+        let theta = (2.0 * (w * y - x * z)).clamp(-1.0, 1.0).asin();
+        let psi = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        let rates = euler_rates(phi, theta, &self.omega);
+        EulerState {
+            phi,
+            theta,
+            psi,
+            phi_rate: rates.x,
+            theta_rate: rates.y,
+            psi_rate: rates.z,
+        }
+    }
+
+    /// Cosine of the tilt angle (angle between body z and world z): R₃₃.
+    pub fn cos_tilt(&self) -> f64 {
+        let (x, y) = (self.q.i, self.q.j);
+        1.0 - 2.0 * (x * x + y * y)
+    }
+}
+
+/// η̇ = W⁻¹(φ, θ) Ω, the paper's W inverted in closed form.
+///
+/// Singular at |θ| = π/2 (Assumption 1); the plant itself never uses it.
+pub fn euler_rates(phi: f64, theta: f64, omega: &Vector3<f64>) -> Vector3<f64> {
+    let (sp, cp) = phi.sin_cos();
+    let (st, ct) = theta.sin_cos();
+    let (p, q, r) = (omega.x, omega.y, omega.z);
+    let qr = sp * q + cp * r;
+    Vector3::new(p + st / ct * qr, cp * q - sp * r, qr / ct)
+}
+
+/// W(φ, θ) applied to a vector: Ω = W η̇.
+pub fn w_times(phi: f64, theta: f64, eta_dot: &Vector3<f64>) -> Vector3<f64> {
+    let (sp, cp) = phi.sin_cos();
+    let (st, ct) = theta.sin_cos();
+    let (a, b, c) = (eta_dot.x, eta_dot.y, eta_dot.z);
+    Vector3::new(a - st * c, cp * b + ct * sp * c, -sp * b + ct * cp * c)
+}
+
+/// Time derivative of [`RigidState`], same layout.
+#[derive(Debug, Clone, Copy)]
+struct Deriv {
+    pos: Vector3<f64>,
+    vel: Vector3<f64>,
+    q: Quaternion<f64>,
+    omega: Vector3<f64>,
+}
+
+/// Inputs frozen over one integration step, pre-divided by m and J.
+#[derive(Debug, Clone, Copy)]
+struct StepInputs {
+    /// u/m [m/s²].
+    thrust_per_mass: f64,
+    /// g e3 − δξ/m [m/s²].
+    accel_external: Vector3<f64>,
+    /// J⁻¹(τ − δη) [rad/s²].
+    ang_accel_input: Vector3<f64>,
+}
+
+/// The rigid body (1) plus the floor.
+#[derive(Debug, Clone)]
+pub struct RigidBody {
+    params: RigidBodyParams,
+    inv_inertia: Vector3<f64>,
+    state: RigidState,
+    on_floor: bool,
+    floor_enabled: bool,
+}
+
+impl RigidBody {
+    /// A body at `state`, resting on the floor if it is at or below z = 0 and still.
+    pub fn new(params: RigidBodyParams, state: RigidState) -> Self {
+        let on_floor = state.pos.z >= 0.0 && state.vel.z >= 0.0;
+        Self {
+            params,
+            inv_inertia: params.inertia.map(|j| 1.0 / j),
+            state,
+            on_floor,
+            floor_enabled: true,
+        }
+    }
+
+    /// Removes the floor (for free-flight tests such as a tumble or a free fall).
+    pub fn without_floor(mut self) -> Self {
+        self.floor_enabled = false;
+        self.on_floor = false;
+        self
+    }
+
+    /// Current state.
+    pub fn state(&self) -> &RigidState {
+        &self.state
+    }
+
+    /// Mass properties.
+    pub fn params(&self) -> &RigidBodyParams {
+        &self.params
+    }
+
+    /// True while the vehicle rests on the floor.
+    pub fn on_floor(&self) -> bool {
+        self.on_floor
+    }
+
+    /// Advances by `dt` [s] with the rotor wrench and the perturbation held constant.
+    pub fn step(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64) {
+        let m = self.params.mass;
+        let inputs = StepInputs {
+            thrust_per_mass: input.thrust / m,
+            accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force / m,
+            ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
+        };
+        if self.on_floor {
+            // Resting on the legs: the floor takes any net downward force and friction
+            // any sideways force or torque, so nothing moves until thrust lifts it.
+            let az = self.deriv(&self.state, &inputs).vel.z;
+            if az >= 0.0 {
+                return;
+            }
+            self.on_floor = false;
+        }
+        self.rk4(&inputs, dt);
+        if self.floor_enabled && self.state.pos.z >= 0.0 {
+            self.touch_down();
+        }
+    }
+
+    /// Contact with the floor: stop dead, settle level on the legs, keep the heading.
+    fn touch_down(&mut self) {
+        let psi = self.state.euler().psi;
+        let pos = Vector3::new(self.state.pos.x, self.state.pos.y, 0.0);
+        self.state = RigidState::at_rest(pos, psi);
+        self.on_floor = true;
+    }
+
+    fn deriv(&self, s: &RigidState, u: &StepInputs) -> Deriv {
+        let (w, x, y, z) = (s.q.w, s.q.i, s.q.j, s.q.k);
+        // Third column of R(q): the body z axis in world coordinates.
+        let body_z = Vector3::new(
+            2.0 * (x * z + w * y),
+            2.0 * (y * z - w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        );
+        let acc = u.accel_external - body_z * u.thrust_per_mass;
+        let j = &self.params.inertia;
+        let j_omega = s.omega.component_mul(j);
+        let omega_dot =
+            j_omega.cross(&s.omega).component_mul(&self.inv_inertia) + u.ang_accel_input;
+        let (p, qq, r) = (s.omega.x, s.omega.y, s.omega.z);
+        // ½ q ⊗ (0, Ω)
+        let q_dot = Quaternion::new(
+            -0.5 * (x * p + y * qq + z * r),
+            0.5 * (w * p + y * r - z * qq),
+            0.5 * (w * qq + z * p - x * r),
+            0.5 * (w * r + x * qq - y * p),
+        );
+        Deriv {
+            pos: s.vel,
+            vel: acc,
+            q: q_dot,
+            omega: omega_dot,
+        }
+    }
+
+    fn rk4(&mut self, u: &StepInputs, dt: f64) {
+        let s0 = self.state;
+        let advance = |d: &Deriv, h: f64| RigidState {
+            pos: s0.pos + d.pos * h,
+            vel: s0.vel + d.vel * h,
+            q: s0.q + d.q * h,
+            omega: s0.omega + d.omega * h,
+        };
+        let k1 = self.deriv(&s0, u);
+        let k2 = self.deriv(&advance(&k1, 0.5 * dt), u);
+        let k3 = self.deriv(&advance(&k2, 0.5 * dt), u);
+        let k4 = self.deriv(&advance(&k3, dt), u);
+        let h6 = dt / 6.0;
+        let mut q = s0.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * h6;
+        q /= q.norm();
+        self.state = RigidState {
+            pos: s0.pos + (k1.pos + (k2.pos + k3.pos) * 2.0 + k4.pos) * h6,
+            vel: s0.vel + (k1.vel + (k2.vel + k3.vel) * 2.0 + k4.vel) * h6,
+            q,
+            omega: s0.omega + (k1.omega + (k2.omega + k3.omega) * 2.0 + k4.omega) * h6,
+        };
+    }
+}
+
+/// First-order lag per rotor, T(k+1) = T_cmd + (T(k) − T_cmd)·e^(−dt/τm), exact for a
+/// command held over the step.
+#[derive(Debug, Clone, Copy)]
+pub struct MotorLag {
+    /// e^(−dt/τm), 0 when τm = 0 (no lag).
+    decay: f64,
+    thrust: [f64; 4],
+}
+
+impl MotorLag {
+    /// A lag with time constant `tau_s` [s] stepped every `dt` [s]; `tau_s` = 0 passes
+    /// commands through unchanged.
+    pub fn new(tau_s: f64, dt: f64) -> Self {
+        let decay = if tau_s > 0.0 {
+            (-dt / tau_s).exp()
+        } else {
+            0.0
+        };
+        Self {
+            decay,
+            thrust: [0.0; 4],
+        }
+    }
+
+    /// Advances one step towards `command` [N] and returns the new rotor thrusts [N].
+    pub fn step(&mut self, command: &[f64; 4]) -> [f64; 4] {
+        for (t, c) in self.thrust.iter_mut().zip(command) {
+            *t = c + (*t - c) * self.decay;
+        }
+        self.thrust
+    }
+
+    /// Current rotor thrusts [N].
+    pub fn thrust(&self) -> [f64; 4] {
+        self.thrust
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 1e-4;
+
+    fn no_gravity() -> RigidBodyParams {
+        RigidBodyParams {
+            gravity: 0.0,
+            ..RigidBodyParams::paper()
+        }
+    }
+
+    fn energy_and_momentum(body: &RigidBody) -> (f64, Vector3<f64>) {
+        let s = body.state();
+        let j = body.params().inertia;
+        let j_omega = s.omega.component_mul(&j);
+        (0.5 * s.omega.dot(&j_omega), s.attitude() * j_omega)
+    }
+
+    #[test]
+    fn torque_free_tumble_conserves_energy_and_world_momentum() {
+        let mut s = RigidState::at_rest(Vector3::zeros(), 0.3);
+        // Spin near the unstable intermediate axis so the body really tumbles.
+        s.omega = Vector3::new(0.4, 6.0, 0.9);
+        let mut body = RigidBody::new(no_gravity(), s).without_floor();
+        let (e0, h0) = energy_and_momentum(&body);
+        let start_att = body.state().attitude();
+        for _ in 0..200_000 {
+            body.step(&BodyWrench::default(), &DisturbanceWrench::default(), DT);
+        }
+        let (e1, h1) = energy_and_momentum(&body);
+        assert!(((e1 - e0) / e0).abs() < 1e-9, "energy drift {e0} -> {e1}");
+        assert!(
+            (h1 - h0).norm() / h0.norm() < 1e-9,
+            "momentum drift {h0} -> {h1}"
+        );
+        // It did tumble: the attitude moved far from the start.
+        assert!(start_att.angle_to(&body.state().attitude()) > 0.5);
+        assert!(body.state().pos.norm() < 1e-12);
+    }
+
+    #[test]
+    fn free_fall_matches_half_g_t_squared() {
+        let params = RigidBodyParams::paper();
+        let mut body = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(0.0, 0.0, -100.0), 0.0),
+        );
+        let steps = 20_000; // 2 s
+        for _ in 0..steps {
+            body.step(&BodyWrench::default(), &DisturbanceWrench::default(), DT);
+        }
+        let t = steps as f64 * DT;
+        let expected = -100.0 + 0.5 * params.gravity * t * t;
+        assert!(
+            (body.state().pos.z - expected).abs() < 1e-9,
+            "{}",
+            body.state().pos.z
+        );
+        assert!((body.state().vel.z - params.gravity * t).abs() < 1e-9);
+    }
+
+    #[test]
+    fn hover_thrust_holds_altitude() {
+        let params = RigidBodyParams::paper();
+        let mut body = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(0.0, 0.0, -1.0), 1.0),
+        );
+        let hover = BodyWrench {
+            thrust: params.mass * params.gravity,
+            torque: Vector3::zeros(),
+        };
+        for _ in 0..100_000 {
+            body.step(&hover, &DisturbanceWrench::default(), DT);
+        }
+        assert!((body.state().pos - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9);
+        assert!((body.state().euler().psi - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn constant_delta_z_with_hover_thrust_accelerates_up_at_delta() {
+        // Eq. (4): z̈ = ũ − δz; at hover ũ = 0, so δz = 0.5 m/s² gives z̈ = −0.5 m/s².
+        let params = RigidBodyParams::paper();
+        let mut body = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(0.0, 0.0, -1.0), 0.0),
+        );
+        let hover = BodyWrench {
+            thrust: params.mass * params.gravity,
+            torque: Vector3::zeros(),
+        };
+        let dist = DisturbanceWrench {
+            force: Vector3::new(0.0, 0.0, params.mass * 0.5),
+            torque: Vector3::zeros(),
+        };
+        for _ in 0..10_000 {
+            body.step(&hover, &dist, DT);
+        }
+        assert!(
+            (body.state().vel.z - (-0.5)).abs() < 1e-9,
+            "{}",
+            body.state().vel.z
+        );
+        assert!((body.state().pos.z - (-1.0 - 0.25)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rests_on_floor_until_thrust_exceeds_weight_then_lifts() {
+        let params = RigidBodyParams::paper();
+        let mut body = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(1.0, 2.0, 0.0), 0.5),
+        );
+        assert!(body.on_floor());
+        let weak = BodyWrench {
+            thrust: 0.9 * params.mass * params.gravity,
+            // A torque and a sideways push must not make it slide or tip on the floor.
+            torque: Vector3::new(0.01, 0.0, 0.01),
+        };
+        let push = DisturbanceWrench {
+            force: Vector3::new(0.3, 0.0, 0.0),
+            torque: Vector3::zeros(),
+        };
+        for _ in 0..1000 {
+            body.step(&weak, &push, DT);
+        }
+        assert!(body.on_floor());
+        assert_eq!(body.state().pos, Vector3::new(1.0, 2.0, 0.0));
+        let strong = BodyWrench {
+            thrust: 1.2 * params.mass * params.gravity,
+            torque: Vector3::zeros(),
+        };
+        for _ in 0..1000 {
+            body.step(&strong, &DisturbanceWrench::default(), DT);
+        }
+        assert!(!body.on_floor());
+        assert!(body.state().pos.z < -1e-3);
+    }
+
+    #[test]
+    fn falling_onto_floor_stops_without_penetration() {
+        let params = RigidBodyParams::paper();
+        let mut s = RigidState::at_rest(Vector3::new(0.0, 0.0, -0.2), 0.0);
+        s.omega = Vector3::new(0.5, -0.3, 0.2);
+        let mut body = RigidBody::new(params, s);
+        for _ in 0..10_000 {
+            body.step(&BodyWrench::default(), &DisturbanceWrench::default(), DT);
+            assert!(body.state().pos.z <= 0.0);
+        }
+        assert!(body.on_floor());
+        assert_eq!(body.state().vel, Vector3::zeros());
+        assert_eq!(body.state().omega, Vector3::zeros());
+        assert!(body.state().cos_tilt() > 1.0 - 1e-12);
+    }
+
+    #[test]
+    fn euler_extraction_matches_paper_rotation_matrix() {
+        let (phi, theta, psi) = (0.3, -0.4, 2.0);
+        let q = UnitQuaternion::from_euler_angles(phi, theta, psi);
+        let s = RigidState {
+            pos: Vector3::zeros(),
+            vel: Vector3::zeros(),
+            q: *q.quaternion(),
+            omega: Vector3::zeros(),
+        };
+        let e = s.euler();
+        assert!(
+            (e.phi - phi).abs() < 1e-12
+                && (e.theta - theta).abs() < 1e-12
+                && (e.psi - psi).abs() < 1e-12
+        );
+        // Paper's R, element (3,2) = SφCθ and (1,1) = CθCψ.
+        let r = q.to_rotation_matrix();
+        assert!((r[(2, 1)] - phi.sin() * theta.cos()).abs() < 1e-12);
+        assert!((r[(0, 0)] - theta.cos() * psi.cos()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn euler_rates_invert_w() {
+        let (phi, theta) = (0.4, -0.7);
+        let eta_dot = Vector3::new(0.3, -1.2, 2.5);
+        let omega = w_times(phi, theta, &eta_dot);
+        assert!((euler_rates(phi, theta, &omega) - eta_dot).norm() < 1e-12);
+    }
+
+    #[test]
+    fn euler_rates_match_finite_difference_of_integrated_attitude() {
+        let mut s = RigidState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.2);
+        s.omega = Vector3::new(0.7, -0.4, 1.1);
+        let mut body = RigidBody::new(no_gravity(), s).without_floor();
+        let before = body.state().euler();
+        body.step(&BodyWrench::default(), &DisturbanceWrench::default(), DT);
+        let mid = body.state().euler();
+        body.step(&BodyWrench::default(), &DisturbanceWrench::default(), DT);
+        let after = body.state().euler();
+        let fd = |a: f64, b: f64| (b - a) / (2.0 * DT);
+        assert!((fd(before.phi, after.phi) - mid.phi_rate).abs() < 1e-6);
+        assert!((fd(before.theta, after.theta) - mid.theta_rate).abs() < 1e-6);
+        assert!((fd(before.psi, after.psi) - mid.psi_rate).abs() < 1e-6);
+    }
+
+    #[test]
+    fn motor_lag_is_exact_first_order_and_zero_lag_passes_through() {
+        let mut lag = MotorLag::new(0.02, DT);
+        let cmd = [1.0, 2.0, 3.0, 4.0];
+        for _ in 0..200 {
+            lag.step(&cmd); // 20 ms = one time constant
+        }
+        let expect = 1.0 - (-1.0f64).exp();
+        for (t, c) in lag.thrust().iter().zip(cmd) {
+            assert!((t / c - expect).abs() < 1e-12);
+        }
+        let mut none = MotorLag::new(0.0, DT);
+        assert_eq!(none.step(&cmd), cmd);
+    }
+}

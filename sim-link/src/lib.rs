@@ -7,3 +7,6 @@ pub mod cli;
 pub mod link_emulator;
 pub mod plant;
 pub mod pty;
+pub mod disturbance;
+pub mod profile;
+pub mod sensors;

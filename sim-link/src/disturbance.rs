@@ -1,0 +1,104 @@
+//! Perturbations (17) turned into the force and torque that enter the plant (1).
+//!
+//! The paper states the perturbations in the units of model (4): accelerations
+//! δ = (δx, δy, δz) [m/s²] and angular accelerations (δφ, δθ, δψ) [rad/s²], related to
+//! the physical ones by δξ = m·(δx, δy, δz) and δη = J·W(φ, θ)·(δφ, δθ, δψ). Both are
+//! subtracted in (1), so a positive δz pushes the vehicle up (NED z is down), exactly as
+//! z̈ = ũ − δz in (4).
+//!
+//! The lockstep runner evaluates this once per 1 kHz control tick and holds it over the
+//! ten 10 kHz plant steps of that millisecond: the perturbations of (17) vary on a
+//! time scale of seconds, and W changes little in 1 ms, so the hold costs nothing in
+//! accuracy and keeps sines and W out of the hot loop.
+
+use nalgebra::Vector3;
+
+use crate::plant::{DisturbanceWrench, RigidBodyParams, w_times};
+
+/// One sample of the perturbation in model-(4) units.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Delta {
+    /// δx [m/s²].
+    pub x: f64,
+    /// δy [m/s²].
+    pub y: f64,
+    /// δz [m/s²].
+    pub z: f64,
+    /// δφ [rad/s²].
+    pub phi: f64,
+    /// δθ [rad/s²].
+    pub theta: f64,
+    /// δψ [rad/s²].
+    pub psi: f64,
+}
+
+impl Delta {
+    /// True when every channel is exactly zero (no perturbation at all).
+    pub fn is_zero(&self) -> bool {
+        [self.x, self.y, self.z, self.phi, self.theta, self.psi]
+            .iter()
+            .all(|v| *v == 0.0)
+    }
+}
+
+/// δξ = m·δ_lin (world frame) and δη = J·W(φ, θ)·δ_ang (body frame) at attitude (φ, θ) [rad].
+pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> DisturbanceWrench {
+    let lin = Vector3::new(delta.x, delta.y, delta.z);
+    let ang = Vector3::new(delta.phi, delta.theta, delta.psi);
+    DisturbanceWrench {
+        force: lin * params.mass,
+        torque: w_times(phi, theta, &ang).component_mul(&params.inertia),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{BodyWrench, RigidBody, RigidState, euler_rates};
+
+    #[test]
+    fn level_wrench_is_mass_and_inertia_scaled() {
+        let p = RigidBodyParams::paper();
+        let d = Delta {
+            x: 0.25,
+            y: 0.2,
+            z: 0.5,
+            phi: 0.0,
+            theta: 0.0,
+            psi: 3.0,
+        };
+        let w = wrench(&d, 0.0, 0.0, &p);
+        assert!((w.force - Vector3::new(0.25, 0.2, 0.5) * p.mass).norm() < 1e-15);
+        assert!((w.torque - Vector3::new(0.0, 0.0, 3.0 * p.inertia.z)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn tilted_yaw_perturbation_decelerates_psi_by_delta_psi() {
+        // With no rates and no rotor torque, (4) gives ψ̈ = −δψ at any attitude; check the
+        // plant reproduces it through δη = J W δ_ang at a tilted attitude.
+        let p = RigidBodyParams {
+            gravity: 0.0,
+            ..RigidBodyParams::paper()
+        };
+        let (phi, theta) = (0.3, -0.2);
+        let q = nalgebra::UnitQuaternion::from_euler_angles(phi, theta, 0.0);
+        let s = RigidState {
+            pos: Vector3::new(0.0, 0.0, -1.0),
+            vel: Vector3::zeros(),
+            q: *q.quaternion(),
+            omega: Vector3::zeros(),
+        };
+        let mut body = RigidBody::new(p, s).without_floor();
+        let d = Delta {
+            psi: 3.0,
+            ..Delta::default()
+        };
+        let dt = 1e-5;
+        let w = wrench(&d, phi, theta, &p);
+        body.step(&BodyWrench::default(), &w, dt);
+        let e = body.state().euler();
+        let rates = euler_rates(e.phi, e.theta, &body.state().omega);
+        assert!((rates.z / dt - (-3.0)).abs() < 1e-3, "{}", rates.z / dt);
+        assert!((rates.x / dt).abs() < 1e-3 && (rates.y / dt).abs() < 1e-3);
+    }
+}

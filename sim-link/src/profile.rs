@@ -1,0 +1,240 @@
+//! Named realism profiles, so that everyone measures the same thing.
+//!
+//! The numbers are repeated in `docs/simulator.md`; change both together.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// Motion-capture (pose) sensor model.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MocapProfile {
+    /// When true the ground law gets the exact plant position, velocity, ψ and ψ̇ every
+    /// ground tick, bypassing the mocap model and the pose filter (the paper's
+    /// simulation reads the states from the physics directly).
+    pub exact: bool,
+    /// Sample rate [Hz].
+    pub rate_hz: f64,
+    /// Standard deviation of the position noise, per axis [m].
+    pub pos_noise_m: f64,
+    /// Standard deviation of the yaw noise [rad].
+    pub psi_noise_rad: f64,
+    /// Capture-to-delivery latency [s].
+    pub latency_s: f64,
+}
+
+/// IMU model: Euler attitude and Euler rates as the onboard side reads them.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ImuProfile {
+    /// Standard deviation of φ and θ noise [rad].
+    pub attitude_noise_rad: f64,
+    /// Standard deviation of φ̇ and θ̇ noise [rad/s].
+    pub rate_noise_rad_s: f64,
+}
+
+/// Gilbert–Elliott two-state loss model, evaluated per frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LossProfile {
+    /// P(good → bad) per frame.
+    pub p_good_to_bad: f64,
+    /// P(bad → good) per frame.
+    pub p_bad_to_good: f64,
+    /// Loss probability while good.
+    pub loss_good: f64,
+    /// Loss probability while bad.
+    pub loss_bad: f64,
+}
+
+impl LossProfile {
+    /// No loss at all.
+    pub const NONE: Self = Self {
+        p_good_to_bad: 0.0,
+        p_bad_to_good: 1.0,
+        loss_good: 0.0,
+        loss_bad: 0.0,
+    };
+
+    /// Independent losses with probability `p`.
+    pub const fn bernoulli(p: f64) -> Self {
+        Self {
+            p_good_to_bad: 0.0,
+            p_bad_to_good: 1.0,
+            loss_good: p,
+            loss_bad: p,
+        }
+    }
+
+    /// Long-run fraction of frames lost.
+    pub fn mean_loss(&self) -> f64 {
+        let denom = self.p_good_to_bad + self.p_bad_to_good;
+        if denom == 0.0 {
+            return self.loss_good;
+        }
+        let pi_bad = self.p_good_to_bad / denom;
+        (1.0 - pi_bad) * self.loss_good + pi_bad * self.loss_bad
+    }
+}
+
+/// Ground → vehicle setpoint link.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LinkProfile {
+    /// Propagation and radio latency from encode to decode [s], on top of the time the
+    /// frame takes on the wire at `baud`.
+    pub latency_s: f64,
+    /// Serial rate of the radio link [bit/s], 8N1 (10 bits per byte); `None` means
+    /// infinitely fast.
+    pub baud: Option<u32>,
+    /// Frame loss model.
+    pub loss: LossProfile,
+    /// Probability that any one bit of a delivered frame is flipped.
+    pub bit_error_rate: f64,
+}
+
+/// A complete realism profile.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Profile {
+    /// Name as given on the command line.
+    pub name: &'static str,
+    /// Pose sensor.
+    pub mocap: MocapProfile,
+    /// Attitude sensor; `None` means exact attitude and rates.
+    pub imu: Option<ImuProfile>,
+    /// Motor time constant τm [s]; 0 means thrust follows the duty instantly.
+    pub motor_lag_s: f64,
+    /// Setpoint link.
+    pub link: LinkProfile,
+}
+
+impl Profile {
+    /// Exact state, no delay, no noise, no motor lag, no frame loss.
+    pub const IDEAL: Self = Self {
+        name: "ideal",
+        mocap: MocapProfile {
+            exact: true,
+            rate_hz: 100.0,
+            pos_noise_m: 0.0,
+            psi_noise_rad: 0.0,
+            latency_s: 0.0,
+        },
+        imu: None,
+        motor_lag_s: 0.0,
+        link: LinkProfile {
+            latency_s: 0.0,
+            baud: None,
+            loss: LossProfile::NONE,
+            bit_error_rate: 0.0,
+        },
+    };
+
+    /// An OptiTrack-class lab: 100 Hz mocap with 0.5 mm / 0.1° noise and 10 ms latency,
+    /// 0.2° / 0.01 rad/s IMU noise, 20 ms motor lag, 57 600 baud + 5 ms link latency, 1 %
+    /// frame loss.
+    pub const LAB: Self = Self {
+        name: "lab",
+        mocap: MocapProfile {
+            exact: false,
+            rate_hz: 100.0,
+            pos_noise_m: 0.5e-3,
+            psi_noise_rad: 0.1 * std::f64::consts::PI / 180.0,
+            latency_s: 0.010,
+        },
+        imu: Some(ImuProfile {
+            attitude_noise_rad: 0.2 * std::f64::consts::PI / 180.0,
+            rate_noise_rad_s: 0.01,
+        }),
+        motor_lag_s: 0.020,
+        link: LinkProfile {
+            latency_s: 0.005,
+            baud: Some(57_600),
+            loss: LossProfile::bernoulli(0.01),
+            bit_error_rate: 0.0,
+        },
+    };
+
+    /// A bad day: 1 mm / 0.3° mocap noise and 20 ms latency, 0.5° / 0.03 rad/s IMU
+    /// noise, 30 ms motor lag, 9600 baud + 5 ms link latency, 10 % bursty loss
+    /// (Gilbert–Elliott: mean burst 4 frames), bit error rate 1e-4.
+    pub const HARSH: Self = Self {
+        name: "harsh",
+        mocap: MocapProfile {
+            exact: false,
+            rate_hz: 100.0,
+            pos_noise_m: 1.0e-3,
+            psi_noise_rad: 0.3 * std::f64::consts::PI / 180.0,
+            latency_s: 0.020,
+        },
+        imu: Some(ImuProfile {
+            attitude_noise_rad: 0.5 * std::f64::consts::PI / 180.0,
+            rate_noise_rad_s: 0.03,
+        }),
+        motor_lag_s: 0.030,
+        link: LinkProfile {
+            latency_s: 0.005,
+            baud: Some(9_600),
+            // π_bad = 0.0278/(0.0278+0.25) = 0.1; loss only while bad ⇒ 10 % mean loss,
+            // bursts of mean length 1/0.25 = 4 frames.
+            loss: LossProfile {
+                p_good_to_bad: 0.25 / 9.0,
+                p_bad_to_good: 0.25,
+                loss_good: 0.0,
+                loss_bad: 1.0,
+            },
+            bit_error_rate: 1e-4,
+        },
+    };
+
+    /// All named profiles.
+    pub const ALL: [Self; 3] = [Self::IDEAL, Self::LAB, Self::HARSH];
+}
+
+/// A profile name that is not one of [`Profile::ALL`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnknownProfile(pub String);
+
+impl fmt::Display for UnknownProfile {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = Profile::ALL.iter().map(|p| p.name).collect();
+        write!(
+            f,
+            "unknown profile {:?} (expected one of: {})",
+            self.0,
+            names.join(", ")
+        )
+    }
+}
+
+impl std::error::Error for UnknownProfile {}
+
+impl FromStr for Profile {
+    type Err = UnknownProfile;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Profile::ALL
+            .into_iter()
+            .find(|p| p.name == s)
+            .ok_or_else(|| UnknownProfile(s.to_owned()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_parse_and_unknown_is_an_error_naming_the_choices() {
+        for p in Profile::ALL {
+            assert_eq!(p.name.parse::<Profile>(), Ok(p));
+        }
+        let err = "windy".parse::<Profile>().unwrap_err().to_string();
+        assert!(
+            err.contains("windy") && err.contains("ideal, lab, harsh"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn loss_rates_are_as_documented() {
+        assert_eq!(Profile::IDEAL.link.loss.mean_loss(), 0.0);
+        assert!((Profile::LAB.link.loss.mean_loss() - 0.01).abs() < 1e-12);
+        assert!((Profile::HARSH.link.loss.mean_loss() - 0.10).abs() < 1e-12);
+    }
+}

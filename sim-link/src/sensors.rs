@@ -1,0 +1,219 @@
+//! Sensor models: motion capture (pose at its own rate, noise, latency) and the IMU
+//! (Euler attitude and Euler rates with noise). Deterministic for a given seed.
+//!
+//! Each sensor owns its own PCG stream, so adding noise to one sensor never changes the
+//! noise drawn by another.
+
+use std::collections::VecDeque;
+use std::f64::consts::PI;
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+
+use crate::plant::{EulerState, RigidState};
+use crate::profile::{ImuProfile, MocapProfile};
+
+/// Builds the PCG stream for one random source; `stream` separates sources sharing a seed.
+pub fn rng_for(seed: u64, stream: u64) -> Pcg64Mcg {
+    // Spread (seed, stream) over the 128-bit state so neighbouring seeds are unrelated.
+    let mix = (u128::from(seed) << 64 | u128::from(stream))
+        .wrapping_mul(0x2360_ED05_1FC6_5DA4_4385_DF64_9FCC_F645);
+    Pcg64Mcg::new(mix | 1)
+}
+
+fn gauss(rng: &mut Pcg64Mcg, sigma: f64) -> f64 {
+    if sigma == 0.0 {
+        return 0.0;
+    }
+    let n: f64 = StandardNormal.sample(rng);
+    sigma * n
+}
+
+/// Wraps an angle to (−π, π] [rad].
+pub fn wrap_pi(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w == -PI { PI } else { w }
+}
+
+/// One mocap pose, stamped with the moment it was captured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MocapSample {
+    /// Measured position, NED [m].
+    pub pos: Vector3<f64>,
+    /// Measured yaw [rad].
+    pub psi: f64,
+    /// Capture time on the simulation clock.
+    pub captured_at: Duration,
+}
+
+/// Motion capture: samples the true pose at `rate_hz`, adds noise and delivers each
+/// sample `latency_s` after its capture, in order.
+#[derive(Debug)]
+pub struct Mocap {
+    profile: MocapProfile,
+    period: Duration,
+    latency: Duration,
+    next_capture: Duration,
+    in_flight: VecDeque<MocapSample>,
+    rng: Pcg64Mcg,
+}
+
+impl Mocap {
+    /// A mocap with the given profile; the first capture happens at t = 0.
+    pub fn new(profile: MocapProfile, seed: u64) -> Self {
+        let period = Duration::from_secs_f64(1.0 / profile.rate_hz);
+        let latency = Duration::from_secs_f64(profile.latency_s);
+        // Enough room for every sample that can be in flight, so `push_back` never
+        // reallocates inside the loop.
+        let capacity = (profile.latency_s * profile.rate_hz).ceil() as usize + 2;
+        Self {
+            profile,
+            period,
+            latency,
+            next_capture: Duration::ZERO,
+            in_flight: VecDeque::with_capacity(capacity),
+            rng: rng_for(seed, 1),
+        }
+    }
+
+    /// Captures if a capture is due at `now` (true state `state`), then returns the
+    /// newest sample whose latency has elapsed, if any arrived since the last call.
+    pub fn update(&mut self, now: Duration, state: &RigidState) -> Option<MocapSample> {
+        if now >= self.next_capture {
+            let noise = Vector3::new(
+                gauss(&mut self.rng, self.profile.pos_noise_m),
+                gauss(&mut self.rng, self.profile.pos_noise_m),
+                gauss(&mut self.rng, self.profile.pos_noise_m),
+            );
+            let psi = wrap_pi(state.euler().psi + gauss(&mut self.rng, self.profile.psi_noise_rad));
+            self.in_flight.push_back(MocapSample {
+                pos: state.pos + noise,
+                psi,
+                captured_at: now,
+            });
+            self.next_capture += self.period;
+        }
+        let mut delivered = None;
+        while let Some(front) = self.in_flight.front() {
+            if front.captured_at + self.latency > now {
+                break;
+            }
+            delivered = self.in_flight.pop_front();
+        }
+        delivered
+    }
+}
+
+/// What the onboard side reads from its IMU.
+pub type ImuSample = EulerState;
+
+/// IMU: the true Euler attitude and rates plus white noise (`None` profile: exact).
+#[derive(Debug)]
+pub struct Imu {
+    profile: Option<ImuProfile>,
+    rng: Pcg64Mcg,
+}
+
+impl Imu {
+    /// An IMU with the given noise profile.
+    pub fn new(profile: Option<ImuProfile>, seed: u64) -> Self {
+        Self {
+            profile,
+            rng: rng_for(seed, 2),
+        }
+    }
+
+    /// Reads the sensor at the true state.
+    pub fn read(&mut self, state: &RigidState) -> ImuSample {
+        let mut e = state.euler();
+        if let Some(p) = self.profile {
+            let r = &mut self.rng;
+            e.phi += gauss(r, p.attitude_noise_rad);
+            e.theta += gauss(r, p.attitude_noise_rad);
+            e.psi = wrap_pi(e.psi + gauss(r, p.attitude_noise_rad));
+            e.phi_rate += gauss(r, p.rate_noise_rad_s);
+            e.theta_rate += gauss(r, p.rate_noise_rad_s);
+            e.psi_rate += gauss(r, p.rate_noise_rad_s);
+        }
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::Profile;
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    #[test]
+    fn mocap_delivers_at_its_rate_after_its_latency() {
+        let mut mocap = Mocap::new(Profile::LAB.mocap, 7);
+        let mut s = RigidState::at_rest(Vector3::new(1.0, 2.0, -3.0), 0.0);
+        let mut got = Vec::new();
+        for k in 0..100u64 {
+            s.pos.x = k as f64; // position encodes the time of capture
+            if let Some(m) = mocap.update(ms(k), &s) {
+                got.push((k, m));
+            }
+        }
+        // 100 Hz capture, 10 ms latency: first delivery at 10 ms, then every 10 ms.
+        let times: Vec<u64> = got.iter().map(|(k, _)| *k).collect();
+        assert_eq!(times, (1..10).map(|i| i * 10).collect::<Vec<_>>());
+        for (k, m) in &got {
+            assert_eq!(m.captured_at, ms(k - 10));
+            assert!((m.pos.x - (*k - 10) as f64).abs() < 5e-3);
+        }
+    }
+
+    #[test]
+    fn mocap_noise_has_the_profile_sigma_and_is_deterministic() {
+        let profile = Profile::LAB.mocap;
+        let s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        let run = |seed| {
+            let mut mocap = Mocap::new(profile, seed);
+            (0..200_000u64)
+                .filter_map(|k| mocap.update(ms(k), &s))
+                .map(|m| m.pos.y)
+                .collect::<Vec<_>>()
+        };
+        let a = run(3);
+        assert_eq!(a, run(3));
+        assert_ne!(a, run(4));
+        let sigma = (a.iter().map(|v| v * v).sum::<f64>() / a.len() as f64).sqrt();
+        assert!(
+            (sigma / profile.pos_noise_m - 1.0).abs() < 0.05,
+            "sigma {sigma}"
+        );
+    }
+
+    #[test]
+    fn ideal_imu_is_exact_and_lab_imu_is_noisy() {
+        let mut s = RigidState::at_rest(Vector3::zeros(), 0.4);
+        s.omega = Vector3::new(0.1, 0.2, 0.3);
+        let exact = s.euler();
+        assert_eq!(Imu::new(None, 1).read(&s), exact);
+        let mut imu = Imu::new(Profile::LAB.imu, 1);
+        let n = 20_000;
+        let rms = (0..n)
+            .map(|_| (imu.read(&s).phi_rate - exact.phi_rate).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        let sigma = Profile::LAB
+            .imu
+            .map(|p| p.rate_noise_rad_s)
+            .unwrap_or_default();
+        assert!((rms.sqrt() / sigma - 1.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn wrap_pi_range() {
+        assert!((wrap_pi(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_pi(-0.5) + 0.5).abs() < 1e-15);
+        assert!((wrap_pi(2.0 * PI + 0.25) - 0.25).abs() < 1e-12);
+    }
+}

@@ -1,3 +1,48 @@
 //! Wire protocol between the ground station and the vehicle.
+//!
+//! The paper's 12-byte setpoint travels ground → vehicle at 50 Hz inside a 16-byte frame; heartbeats,
+//! acknowledged commands, telemetry and parameter get/set share the same framing. `docs/protocol.md` is the
+//! normative specification; this crate is its reference implementation.
+//!
+//! Layout, following smoltcp's wire style:
+//! - [`wire`]: one file per message with its byte layout (`mod field`), `parse`/`emit`, known-good bytes.
+//! - [`encode`] / [`decode_frame`]: whole frames (header, payload, CRC).
+//! - [`Decoder`]: a sans-IO stream decoder, bytes in (any chunking), frames out, [`LinkStats`] kept.
+//! - [`LinkMonitor`]: setpoint freshness with time passed in.
+//! - [`Sender`]: owns the transmit sequence counter.
+//!
+//! # Panic contract
+//! Functions of the public API ([`encode`], [`decode_frame`], [`Decoder`], [`LinkMonitor`], [`Sender`])
+//! never panic on any input: short buffers and bad bytes are reported as errors. The low-level
+//! `parse`/`emit` functions of the [`wire`] modules take fixed-size arrays (`&[u8; WIRE_LEN]`), so the
+//! length check is done by the type system; they do not panic either.
+//!
+//! The core is `no_std` and allocation-free; the `std` feature (default) adds `std::error::Error` impls
+//! and the `linkdump` tool.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(unsafe_code)]
+
+pub mod checksum;
+mod decoder;
+mod error;
+mod frame;
+mod monitor;
+mod sender;
+mod stats;
+pub mod wire;
+
+pub use decoder::Decoder;
+pub use error::{DecodeError, EncodeError};
+pub use frame::{
+    FRAME_OVERHEAD, Frame, HEADER_LEN, MAGIC, MAX_FRAME_LEN, Message, MessageType, decode_frame,
+    encode, frame_len,
+};
+pub use monitor::LinkMonitor;
+pub use sender::Sender;
+pub use stats::LinkStats;
+pub use wire::command::{Command, CommandAck, CommandKind};
+pub use wire::heartbeat::{Heartbeat, Role};
+pub use wire::param::{ParamGet, ParamSet, ParamValue};
+pub use wire::setpoint::Setpoint;
+pub use wire::state::{ArmState, FailsafeState};
+pub use wire::telemetry::{LinkCounters, Telemetry};

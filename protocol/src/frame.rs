@@ -1,0 +1,229 @@
+//! Whole frames: header, payload, CRC.
+//!
+//! ```text
+//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=7)
+//! byte 1      : sequence number        (one wrapping counter per sender, all types)
+//! bytes 2..2+n: payload                (n fixed by the type)
+//! last 2 bytes: CRC-16/M17 of bytes 0..2+n, most significant byte first
+//! ```
+//!
+//! Why sync + implied length rather than COBS: COBS costs a delimiter and at least one overhead byte,
+//! which would push the setpoint frame to 17–18 bytes; with the length implied by the type, a setpoint
+//! frame is 16 bytes (2 header + 12 payload + 2 CRC), 800 B/s at 50 Hz against 960 B/s for 9600-baud
+//! 8N1. Resynchronisation does not need a delimiter: the decoder tries every byte offset and only a
+//! CRC match (HD 5 over the setpoint frame) ends the search.
+
+use crate::checksum::crc16;
+use crate::wire::command::{Command, CommandAck};
+use crate::wire::heartbeat::Heartbeat;
+use crate::wire::param::{ParamGet, ParamSet, ParamValue};
+use crate::wire::setpoint::Setpoint;
+use crate::wire::telemetry::Telemetry;
+use crate::{DecodeError, EncodeError};
+
+/// High nibble of every frame's first byte.
+pub const MAGIC: u8 = 0xA;
+/// Header bytes before the payload (type byte, sequence byte).
+pub const HEADER_LEN: usize = 2;
+/// Header plus CRC [bytes].
+pub const FRAME_OVERHEAD: usize = HEADER_LEN + 2;
+/// Largest frame on the wire (telemetry) [bytes].
+pub const MAX_FRAME_LEN: usize = FRAME_OVERHEAD + Telemetry::WIRE_LEN;
+
+mod field {
+    pub const TYPE: usize = 0;
+    pub const SEQ: usize = 1;
+    pub const PAYLOAD: usize = 2;
+}
+
+/// Message type, the low nibble of byte 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MessageType {
+    /// 0: [`Setpoint`], 12-byte payload.
+    Setpoint,
+    /// 1: [`Heartbeat`], 6 bytes.
+    Heartbeat,
+    /// 2: [`Command`], 1 byte.
+    Command,
+    /// 3: [`CommandAck`], 2 bytes.
+    CommandAck,
+    /// 4: [`Telemetry`], 33 bytes.
+    Telemetry,
+    /// 5: [`ParamGet`], 2 bytes.
+    ParamGet,
+    /// 6: [`ParamSet`], 6 bytes.
+    ParamSet,
+    /// 7: [`ParamValue`], 7 bytes.
+    ParamValue,
+}
+
+impl MessageType {
+    /// Every type, in code order.
+    pub const ALL: [MessageType; 8] = [
+        MessageType::Setpoint,
+        MessageType::Heartbeat,
+        MessageType::Command,
+        MessageType::CommandAck,
+        MessageType::Telemetry,
+        MessageType::ParamGet,
+        MessageType::ParamSet,
+        MessageType::ParamValue,
+    ];
+
+    /// Type code (0..=7).
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The type whose frames start with `byte`, if `byte` is a valid header byte.
+    pub fn from_header(byte: u8) -> Option<Self> {
+        if byte >> 4 != MAGIC {
+            return None;
+        }
+        MessageType::ALL.get(usize::from(byte & 0x0F)).copied()
+    }
+
+    /// Payload length [bytes].
+    pub fn payload_len(self) -> usize {
+        match self {
+            MessageType::Setpoint => Setpoint::WIRE_LEN,
+            MessageType::Heartbeat => Heartbeat::WIRE_LEN,
+            MessageType::Command => Command::WIRE_LEN,
+            MessageType::CommandAck => CommandAck::WIRE_LEN,
+            MessageType::Telemetry => Telemetry::WIRE_LEN,
+            MessageType::ParamGet => ParamGet::WIRE_LEN,
+            MessageType::ParamSet => ParamSet::WIRE_LEN,
+            MessageType::ParamValue => ParamValue::WIRE_LEN,
+        }
+    }
+
+    /// Frame length on the wire [bytes].
+    pub fn frame_len(self) -> usize {
+        self.payload_len() + FRAME_OVERHEAD
+    }
+}
+
+/// Frame length implied by a header byte, or `None` if it is not a header byte.
+pub fn frame_len(header: u8) -> Option<usize> {
+    MessageType::from_header(header).map(MessageType::frame_len)
+}
+
+/// Any message of the protocol.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Message {
+    Setpoint(Setpoint),
+    Heartbeat(Heartbeat),
+    Command(Command),
+    CommandAck(CommandAck),
+    Telemetry(Telemetry),
+    ParamGet(ParamGet),
+    ParamSet(ParamSet),
+    ParamValue(ParamValue),
+}
+
+impl Message {
+    /// This message's type.
+    pub fn message_type(&self) -> MessageType {
+        match self {
+            Message::Setpoint(_) => MessageType::Setpoint,
+            Message::Heartbeat(_) => MessageType::Heartbeat,
+            Message::Command(_) => MessageType::Command,
+            Message::CommandAck(_) => MessageType::CommandAck,
+            Message::Telemetry(_) => MessageType::Telemetry,
+            Message::ParamGet(_) => MessageType::ParamGet,
+            Message::ParamSet(_) => MessageType::ParamSet,
+            Message::ParamValue(_) => MessageType::ParamValue,
+        }
+    }
+}
+
+/// A decoded frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    /// Sender's sequence number.
+    pub seq: u8,
+    /// Content.
+    pub message: Message,
+}
+
+/// Fixed-size sub-array of `buf` at `at..at + N`; callers have checked the length.
+fn sub<const N: usize>(buf: &[u8], at: usize) -> &[u8; N] {
+    buf[at..at + N]
+        .try_into()
+        .expect("length checked by caller")
+}
+
+fn sub_mut<const N: usize>(buf: &mut [u8], at: usize) -> &mut [u8; N] {
+    (&mut buf[at..at + N])
+        .try_into()
+        .expect("length checked by caller")
+}
+
+/// Encodes `message` with sequence number `seq` into `out`, returning the frame length.
+///
+/// `NonFinite` if a field is NaN or infinite, `BufferTooSmall` if `out` is shorter than the frame;
+/// in both cases nothing meaningful has been written and nothing should be sent.
+pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, EncodeError> {
+    let ty = message.message_type();
+    let n = ty.payload_len();
+    let len = ty.frame_len();
+    let out = out.get_mut(..len).ok_or(EncodeError::BufferTooSmall)?;
+    let p = field::PAYLOAD;
+    match message {
+        Message::Setpoint(m) => m.emit(sub_mut(out, p))?,
+        Message::Heartbeat(m) => m.emit(sub_mut(out, p)),
+        Message::Command(m) => m.emit(sub_mut(out, p)),
+        Message::CommandAck(m) => m.emit(sub_mut(out, p)),
+        Message::Telemetry(m) => m.emit(sub_mut(out, p))?,
+        Message::ParamGet(m) => m.emit(sub_mut(out, p)),
+        Message::ParamSet(m) => m.emit(sub_mut(out, p))?,
+        Message::ParamValue(m) => m.emit(sub_mut(out, p))?,
+    }
+    out[field::TYPE] = MAGIC << 4 | ty.code();
+    out[field::SEQ] = seq;
+    let crc = crc16(&out[..HEADER_LEN + n]);
+    out[HEADER_LEN + n..len].copy_from_slice(&crc.to_be_bytes());
+    Ok(len)
+}
+
+/// Parses the payload of a frame of type `ty` (`payload.len() == ty.payload_len()`).
+fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError> {
+    Ok(match ty {
+        MessageType::Setpoint => Message::Setpoint(Setpoint::parse(sub(payload, 0))?),
+        MessageType::Heartbeat => Message::Heartbeat(Heartbeat::parse(sub(payload, 0))?),
+        MessageType::Command => Message::Command(Command::parse(sub(payload, 0))?),
+        MessageType::CommandAck => Message::CommandAck(CommandAck::parse(sub(payload, 0))?),
+        MessageType::Telemetry => Message::Telemetry(Telemetry::parse(sub(payload, 0))?),
+        MessageType::ParamGet => Message::ParamGet(ParamGet::parse(sub(payload, 0))?),
+        MessageType::ParamSet => Message::ParamSet(ParamSet::parse(sub(payload, 0))?),
+        MessageType::ParamValue => Message::ParamValue(ParamValue::parse(sub(payload, 0))?),
+    })
+}
+
+/// Decodes one frame starting at `bytes[0]`, returning it and its length on the wire. Bytes after
+/// the frame are ignored. For a byte stream with garbage in it, use [`crate::Decoder`].
+pub fn decode_frame(bytes: &[u8]) -> Result<(Frame, usize), DecodeError> {
+    let &header = bytes.first().ok_or(DecodeError::Truncated)?;
+    if header >> 4 != MAGIC {
+        return Err(DecodeError::BadMagic);
+    }
+    let ty = MessageType::from_header(header).ok_or(DecodeError::UnknownType)?;
+    let len = ty.frame_len();
+    let frame = bytes.get(..len).ok_or(DecodeError::Truncated)?;
+    let body = len - 2;
+    let crc = u16::from_be_bytes([frame[body], frame[body + 1]]);
+    if crc16(&frame[..body]) != crc {
+        return Err(DecodeError::BadCrc);
+    }
+    let message = parse_payload(ty, &frame[field::PAYLOAD..body])?;
+    Ok((
+        Frame {
+            seq: frame[field::SEQ],
+            message,
+        },
+        len,
+    ))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,34 @@
+//! Link statistics kept by the [`crate::Decoder`].
+
+use crate::wire::telemetry::LinkCounters;
+
+/// What the decoder has seen since it was created. All counts saturate at `u64::MAX` (never in practice).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct LinkStats {
+    /// Valid frames decoded.
+    pub frames: u64,
+    /// Frames missing according to the sequence numbers: a forward jump of `d` (1 ≤ d ≤ 128) counts
+    /// `d - 1`; a repeat or a backwards jump (sender restart) counts nothing.
+    pub lost: u64,
+    /// Candidate frames (valid header byte, full length received) whose CRC did not match.
+    pub crc_errors: u64,
+    /// Times a valid frame was decoded after one or more bytes had been discarded.
+    pub resyncs: u64,
+    /// Bytes that were not part of any valid frame.
+    pub bytes_discarded: u64,
+    /// Candidate frames whose CRC matched but whose payload held a value no encoder emits; counted
+    /// separately because, past the CRC, this means a collision or a non-conforming sender.
+    pub malformed: u64,
+}
+
+impl LinkStats {
+    /// The 16-bit wrapping counters sent in telemetry.
+    pub fn counters(&self) -> LinkCounters {
+        LinkCounters {
+            received: self.frames as u16,
+            lost: self.lost as u16,
+            crc_errors: self.crc_errors as u16,
+            resyncs: self.resyncs as u16,
+        }
+    }
+}

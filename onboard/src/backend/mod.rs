@@ -37,3 +37,6 @@ pub trait Motors {
     /// Stops every motor now (duty 0, outputs disabled where the hardware allows).
     fn stop(&mut self);
 }
+
+pub mod linux;
+pub mod sim;

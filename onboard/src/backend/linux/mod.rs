@@ -1,0 +1,10 @@
+//! The `linux` backend: IMU from IIO sysfs channels, motors through sysfs PWM. The sysfs root is
+//! configurable so tests run against a fake tree in a temporary directory.
+
+pub mod complementary;
+pub mod iio;
+pub mod pwm;
+pub mod sysfs_file;
+
+pub use iio::{AxisMap, IioConfig, IioImu};
+pub use pwm::{PwmConfig, SysfsPwmMotors};

@@ -1,0 +1,120 @@
+//! The fixed-rate loop: absolute deadlines `t0 + k·period`, lateness and compute time recorded
+//! per tick, missed deadlines skipped (and counted) rather than run back to back.
+//!
+//! Why skip: after a stall of several periods, running the missed ticks in a burst would feed the
+//! controller a string of `dt ≈ 0` steps with the same IMU sample; one tick at the next future
+//! deadline with the true elapsed `dt` is what the control law expects.
+
+use core::sync::atomic::{AtomicBool, Ordering};
+use core::time::Duration;
+
+use super::clock::{monotonic_now, sleep_until};
+use super::histogram::Histogram;
+
+/// Timing of a run of the loop. Histograms are 1 µs bins up to 20 ms.
+#[derive(Debug, Clone)]
+pub struct LoopStats {
+    /// Wake-up time minus deadline.
+    pub lateness: Histogram,
+    /// Time spent in the loop body per tick.
+    pub compute: Histogram,
+    /// Ticks whose body ran.
+    pub ticks: u64,
+    /// Deadlines skipped because the loop was already past them.
+    pub missed: u64,
+}
+
+impl Default for LoopStats {
+    fn default() -> Self {
+        Self {
+            lateness: Histogram::new(20_000),
+            compute: Histogram::new(20_000),
+            ticks: 0,
+            missed: 0,
+        }
+    }
+}
+
+/// What the body of one tick is told.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// Deadline index since the loop started (skipped deadlines are counted too, so
+    /// `index % (rate / hz) == 0` stays aligned with wall time).
+    pub index: u64,
+    /// The deadline this tick was scheduled for.
+    pub deadline: Duration,
+    /// When the thread actually woke (≥ `deadline`).
+    pub now: Duration,
+}
+
+/// Runs `body` every `period` until `stop` is set or `body` returns `false`. Blocks the calling
+/// thread (which should be the dedicated loop thread). Allocation-free after `stats` exists.
+pub fn run_periodic(
+    period: Duration,
+    stop: &AtomicBool,
+    stats: &mut LoopStats,
+    mut body: impl FnMut(Tick) -> bool,
+) {
+    let period_ns = period.as_nanos().max(1);
+    let start = monotonic_now() + period;
+    let mut index: u64 = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let deadline = start + period * index as u32;
+        sleep_until(deadline);
+        let now = monotonic_now();
+        stats.lateness.record(now.saturating_sub(deadline));
+        let keep_going = body(Tick {
+            index,
+            deadline,
+            now,
+        });
+        let done = monotonic_now();
+        stats.compute.record(done.saturating_sub(now));
+        stats.ticks += 1;
+        if !keep_going {
+            break;
+        }
+        // Next deadline strictly after `done`; everything in between is a miss.
+        let behind = done.saturating_sub(start).as_nanos() / period_ns;
+        let next = (behind as u64 + 1).max(index + 1);
+        stats.missed += next - index - 1;
+        index = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_at_rate_and_counts_skipped_deadlines() {
+        let stop = AtomicBool::new(false);
+        let mut stats = LoopStats::default();
+        let mut indices = Vec::with_capacity(64);
+        let t0 = monotonic_now();
+        run_periodic(Duration::from_millis(1), &stop, &mut stats, |tick| {
+            assert!(tick.now >= tick.deadline);
+            indices.push(tick.index);
+            if tick.index == 5 {
+                // A stall of 3.5 periods: deadlines 6, 7 and 8 are gone.
+                std::thread::sleep(Duration::from_micros(3_500));
+            }
+            tick.index < 20
+        });
+        let elapsed = monotonic_now() - t0;
+        assert!(stats.missed >= 3, "missed {}", stats.missed);
+        assert!(!indices.contains(&7));
+        assert!(*indices.last().expect("ran") >= 20);
+        assert!(elapsed >= Duration::from_millis(20));
+        assert_eq!(stats.ticks as usize, indices.len());
+        assert_eq!(stats.lateness.count(), stats.ticks);
+    }
+
+    #[test]
+    fn stop_flag_ends_loop() {
+        let stop = AtomicBool::new(true);
+        let mut stats = LoopStats::default();
+        run_periodic(Duration::from_millis(1), &stop, &mut stats, |_| true);
+        assert_eq!(stats.ticks, 0);
+    }
+}

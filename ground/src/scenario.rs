@@ -1,0 +1,322 @@
+//! A mission: a reference trajectory, a duration, and (for simulation) the perturbations (17).
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::signal::Signal;
+use crate::trajectory::Reference;
+
+/// Names accepted by [`Scenario::builtin`].
+pub const BUILTIN_NAMES: [&str; 3] = ["paper-15", "paper-18", "hover"];
+
+/// Perturbations in the units of model (4): δx, δy, δz [m/s²] and δψ, δθ, δφ [rad/s²].
+///
+/// They are subtracted in (4) (`z̈ = ũ − δz`), so a positive δz pushes the vehicle up (−z).
+/// Every channel is zero unless the scenario sets it.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Perturbation {
+    /// δx [m/s²].
+    #[serde(default)]
+    pub x: Signal,
+    /// δy [m/s²].
+    #[serde(default)]
+    pub y: Signal,
+    /// δz [m/s²].
+    #[serde(default)]
+    pub z: Signal,
+    /// δψ [rad/s²].
+    #[serde(default)]
+    pub psi: Signal,
+    /// δθ [rad/s²].
+    #[serde(default)]
+    pub theta: Signal,
+    /// δφ [rad/s²].
+    #[serde(default)]
+    pub phi: Signal,
+}
+
+/// Index of each channel in the array returned by [`Perturbation::at`].
+pub mod channel {
+    /// δx [m/s²].
+    pub const X: usize = 0;
+    /// δy [m/s²].
+    pub const Y: usize = 1;
+    /// δz [m/s²].
+    pub const Z: usize = 2;
+    /// δψ [rad/s²].
+    pub const PSI: usize = 3;
+    /// δθ [rad/s²].
+    pub const THETA: usize = 4;
+    /// δφ [rad/s²].
+    pub const PHI: usize = 5;
+}
+
+impl Perturbation {
+    /// Values at `t` [s], ordered `[δx, δy, δz, δψ, δθ, δφ]` (see [`channel`]).
+    pub fn at(&self, t: f64) -> [f64; 6] {
+        [
+            self.x.value(t),
+            self.y.value(t),
+            self.z.value(t),
+            self.psi.value(t),
+            self.theta.value(t),
+            self.phi.value(t),
+        ]
+    }
+
+    /// The perturbations (17): `(a + a/10 · sin(t/(kπ))) · Sf(t, 12, 92, 1.77, 1.77)` with
+    /// (a, k) = (0.5, 2) for z, (3, 3) for ψ, (0.25, 2.5) for x, (0.2, 1.5) for y; δθ = δφ = 0.
+    pub fn paper17() -> Self {
+        let ch = |a: f64, k: f64| {
+            Signal::product(vec![
+                Signal::sum(vec![
+                    Signal::constant(a),
+                    Signal::sin_per_pi(a / 10.0, 1.0 / k),
+                ]),
+                Signal::gate(12.0, 92.0, 1.77, 1.77),
+            ])
+        };
+        Perturbation {
+            x: ch(0.25, 2.5),
+            y: ch(0.2, 1.5),
+            z: ch(0.5, 2.0),
+            psi: ch(3.0, 3.0),
+            theta: Signal::zero(),
+            phi: Signal::zero(),
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        for (name, s) in [
+            ("x", &self.x),
+            ("y", &self.y),
+            ("z", &self.z),
+            ("psi", &self.psi),
+            ("theta", &self.theta),
+            ("phi", &self.phi),
+        ] {
+            s.validate()
+                .map_err(|e| format!("perturbation.{name}: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// A complete mission description.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Human-readable name (used in reports).
+    pub name: String,
+    /// Mission length [s].
+    pub duration_s: f64,
+    /// Desired trajectory h(t).
+    pub reference: Reference,
+    /// Simulated perturbations (zero when absent).
+    #[serde(default)]
+    pub perturbation: Perturbation,
+}
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not a built-in name and not a file.
+    #[error(
+        "unknown scenario '{name}': not a built-in ({}) and no such file",
+        BUILTIN_NAMES.join(", ")
+    )]
+    Unknown {
+        /// What the user passed.
+        name: String,
+    },
+    /// The file exists but could not be read.
+    #[error("cannot read scenario file '{path}': {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Syntax or schema error in the TOML text (the message gives line and column).
+    #[error("invalid scenario TOML{}: {message}", origin.as_deref().map(|p| format!(" in '{p}'")).unwrap_or_default())]
+    Toml {
+        /// File the text came from, if any.
+        origin: Option<String>,
+        /// The parser's message, with the position.
+        message: String,
+    },
+    /// Well-formed but meaningless (non-finite parameter, non-positive duration...).
+    #[error("invalid scenario{}: {message}", origin.as_deref().map(|p| format!(" '{p}'")).unwrap_or_default())]
+    Invalid {
+        /// File the text came from, if any.
+        origin: Option<String>,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl Scenario {
+    /// One of [`BUILTIN_NAMES`]: "paper-15" (trajectory (15), no perturbation, 100 s),
+    /// "paper-18" (trajectory (18) under perturbations (17), 100 s), "hover" (0.5 m for 30 s).
+    pub fn builtin(name: &str) -> Option<Scenario> {
+        let (reference, perturbation, duration_s) = match name {
+            "paper-15" => (Reference::paper15(), Perturbation::default(), 100.0),
+            "paper-18" => (Reference::paper18(), Perturbation::paper17(), 100.0),
+            "hover" => (Reference::hover(0.5), Perturbation::default(), 30.0),
+            _ => return None,
+        };
+        Some(Scenario {
+            name: name.to_string(),
+            duration_s,
+            reference,
+            perturbation,
+        })
+    }
+
+    /// Parses a scenario from TOML text (see `ground/scenarios/*.toml`).
+    pub fn from_toml_str(text: &str) -> Result<Scenario, ScenarioError> {
+        Self::parse(text, None)
+    }
+
+    fn parse(text: &str, origin: Option<&str>) -> Result<Scenario, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Toml {
+            origin: origin.map(str::to_string),
+            message: e.to_string(),
+        })?;
+        s.validate().map_err(|message| ScenarioError::Invalid {
+            origin: origin.map(str::to_string),
+            message,
+        })?;
+        Ok(s)
+    }
+
+    /// A built-in name, else a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        if let Some(s) = Self::builtin(name_or_path) {
+            return Ok(s);
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            return Err(ScenarioError::Unknown {
+                name: name_or_path.to_string(),
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: name_or_path.to_string(),
+            source,
+        })?;
+        Self::parse(&text, Some(name_or_path))
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(format!(
+                "duration_s = {} must be a positive number of seconds",
+                self.duration_s
+            ));
+        }
+        self.reference.validate()?;
+        self.perturbation.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario_file(name: &str) -> String {
+        format!("{}/scenarios/{name}", env!("CARGO_MANIFEST_DIR"))
+    }
+
+    /// Compares two scenarios numerically (values and all derivatives) on a dense time grid.
+    fn assert_same_numbers(a: &Scenario, b: &Scenario) {
+        assert_eq!(a.duration_s, b.duration_s);
+        let n = 2000;
+        for i in 0..=n {
+            let t = a.duration_s * i as f64 / n as f64;
+            let (ra, rb) = (a.reference.sample(t), b.reference.sample(t));
+            for (da, db) in [(ra.x, rb.x), (ra.y, rb.y), (ra.z, rb.z), (ra.psi, rb.psi)] {
+                for k in 0..5 {
+                    assert!(
+                        (da[k] - db[k]).abs() <= 1e-12 * (1.0 + da[k].abs()),
+                        "t={t} k={k}"
+                    );
+                }
+            }
+            let (pa, pb) = (a.perturbation.at(t), b.perturbation.at(t));
+            for c in 0..6 {
+                assert!((pa[c] - pb[c]).abs() <= 1e-12, "t={t} channel {c}");
+            }
+        }
+    }
+
+    #[test]
+    fn toml_files_equal_builtins() {
+        for name in ["paper-15", "paper-18"] {
+            let file = Scenario::load(&scenario_file(&format!("{name}.toml")))
+                .expect("shipped file loads");
+            let builtin = Scenario::builtin(name).expect("builtin exists");
+            assert_eq!(file.name, name);
+            assert_same_numbers(&file, &builtin);
+        }
+    }
+
+    #[test]
+    fn shipped_example_loads() {
+        let s = Scenario::load(&scenario_file("figure-eight-wind.toml")).expect("example loads");
+        assert!(s.duration_s > 0.0);
+        // The example has a steady wind in x once the gate is open.
+        assert!(s.perturbation.at(40.0)[channel::X] > 0.0);
+    }
+
+    #[test]
+    fn paper17_values() {
+        let p = Perturbation::paper17();
+        let t = 50.0;
+        let gate = ((t - 12.0) * 1.77f64).tanh().mul_add(1.0, 1.0)
+            * (1.0 - ((t - 92.0) * 1.77f64).tanh())
+            / 4.0;
+        let pi = core::f64::consts::PI;
+        let v = p.at(t);
+        assert!((v[channel::Z] - (0.5 + 0.05 * (t / (2.0 * pi)).sin()) * gate).abs() < 1e-12);
+        assert!((v[channel::PSI] - (3.0 + 0.3 * (t / (3.0 * pi)).sin()) * gate).abs() < 1e-12);
+        assert!((v[channel::X] - (0.25 + 0.025 * (t / (2.5 * pi)).sin()) * gate).abs() < 1e-12);
+        assert!((v[channel::Y] - (0.2 + 0.02 * (t / (1.5 * pi)).sin()) * gate).abs() < 1e-12);
+        assert_eq!(v[channel::THETA], 0.0);
+        assert!(p.at(0.0)[channel::Z].abs() < 1e-8);
+    }
+
+    #[test]
+    fn unknown_name_lists_builtins() {
+        let e = Scenario::load("paper-16").expect_err("not a builtin");
+        let msg = e.to_string();
+        for n in BUILTIN_NAMES {
+            assert!(msg.contains(n), "{msg}");
+        }
+    }
+
+    #[test]
+    fn bad_toml_says_where() {
+        let e = Scenario::from_toml_str(
+            "name = \"x\"\nduration_s = 10.0\nreference = { x = { type = \"sin\", amp = } }\n",
+        )
+        .expect_err("syntax error");
+        let msg = e.to_string();
+        assert!(msg.contains("line 3"), "{msg}");
+        let e = Scenario::from_toml_str("name = \"x\"\nduration_s = -1.0\n[reference]\n")
+            .expect_err("negative duration");
+        assert!(e.to_string().contains("duration_s"), "{e}");
+        let e = Scenario::from_toml_str("name = \"x\"\nduration_s = 1.0\n[reference]\nq = 3\n")
+            .expect_err("unknown field");
+        assert!(e.to_string().contains('q'), "{e}");
+    }
+
+    #[test]
+    fn hover_builtin() {
+        let s = Scenario::builtin("hover").expect("exists");
+        assert_eq!(s.perturbation.at(10.0), [0.0; 6]);
+        assert!((s.reference.sample(15.0).z[0] + 0.5).abs() < 1e-6);
+    }
+}

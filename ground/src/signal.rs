@@ -1,0 +1,390 @@
+//! Scalar time signals with exact derivatives up to the 4th order.
+//!
+//! The paper's trajectories (15), (18) and perturbations (17) are built from three blocks: constants,
+//! sinusoids and the smooth gate `Sf` (16), combined by sums and products. The control law (9) needs
+//! the reference and up to four of its derivatives (h(t) is class C⁴), so every block carries its
+//! derivatives in closed form and products use the Leibniz rule. No finite differences anywhere.
+//!
+//! Evaluation does not allocate: the `Vec`s inside `Sum`/`Product` are built once when the signal is
+//! constructed or deserialised.
+
+use serde::Deserialize;
+
+/// Value and time derivatives 0..=4 of a signal at one instant: `[f, f', f'', f''', f'''']`.
+pub type Deriv = [f64; 5];
+
+/// Binomial coefficients C(n, k) for n ≤ 4, used by the Leibniz rule.
+const BINOM: [[f64; 5]; 5] = [
+    [1.0, 0.0, 0.0, 0.0, 0.0],
+    [1.0, 1.0, 0.0, 0.0, 0.0],
+    [1.0, 2.0, 1.0, 0.0, 0.0],
+    [1.0, 3.0, 3.0, 1.0, 0.0],
+    [1.0, 4.0, 6.0, 4.0, 1.0],
+];
+
+/// Derivatives of a product, `(f g)^(n) = Σ_k C(n,k) f^(k) g^(n-k)`.
+pub fn deriv_mul(f: &Deriv, g: &Deriv) -> Deriv {
+    let mut out = [0.0; 5];
+    for (n, o) in out.iter_mut().enumerate() {
+        for k in 0..=n {
+            *o += BINOM[n][k] * f[k] * g[n - k];
+        }
+    }
+    out
+}
+
+/// Derivatives of a sum.
+pub fn deriv_add(f: &Deriv, g: &Deriv) -> Deriv {
+    let mut out = *f;
+    for (o, gi) in out.iter_mut().zip(g) {
+        *o += gi;
+    }
+    out
+}
+
+/// `tanh(p (t - t0))` and its first four time derivatives.
+///
+/// With `T = tanh(s)`, `dT/ds = 1 - T²`, and repeated differentiation gives
+/// `T'' = -2T(1-T²)`, `T''' = (1-T²)(6T²-2)`, `T'''' = (1-T²)(16T - 24T³)`;
+/// the chain rule multiplies the k-th derivative by `p^k`.
+pub fn tanh_deriv(t: f64, t0: f64, p: f64) -> Deriv {
+    let th = (p * (t - t0)).tanh();
+    let s = 1.0 - th * th;
+    let d1 = s;
+    let d2 = -2.0 * th * s;
+    let d3 = s * (6.0 * th * th - 2.0);
+    let d4 = s * (16.0 * th - 24.0 * th * th * th);
+    [th, p * d1, p * p * d2, p.powi(3) * d3, p.powi(4) * d4]
+}
+
+/// A composable scalar signal of time `t` [s since mission start].
+///
+/// In TOML each node is a table with a `type` key, e.g.
+/// `{ type = "sin", amp = 0.5, omega_per_pi = 10.0 }` for `0.5 sin(10 t / π)`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Signal {
+    /// A constant `value` (unit of the quantity it describes).
+    Const {
+        /// The constant value.
+        value: f64,
+    },
+    /// `amp · sin(ω t + phase)` with `ω = omega + omega_per_pi / π`.
+    ///
+    /// `omega_per_pi` exists because the paper writes frequencies as `5t/π` or `t/(2π)`: writing
+    /// `omega_per_pi = 5` (or `0.5`) keeps the file readable and bit-identical to the built-ins.
+    Sin {
+        /// Amplitude (unit of the quantity it describes).
+        amp: f64,
+        /// Angular frequency part in [rad/s].
+        #[serde(default)]
+        omega: f64,
+        /// Angular frequency part in [rad/s] multiplied by π: contributes `omega_per_pi / π`.
+        #[serde(default)]
+        omega_per_pi: f64,
+        /// Phase [rad].
+        #[serde(default)]
+        phase: f64,
+    },
+    /// The smooth gate (16): `Sf(t,t1,t2,p1,p2) = (tanh((t-t1)p1)+1)(1-tanh((t-t2)p2))/4`.
+    Gate {
+        /// Switch-on time [s].
+        t1: f64,
+        /// Switch-off time [s].
+        t2: f64,
+        /// Switch-on rate [1/s].
+        p1: f64,
+        /// Switch-off rate [1/s].
+        p2: f64,
+    },
+    /// A smooth step from 0 to 1: `(1 + tanh((t - t0) p)) / 2` (a gate that never closes).
+    Rise {
+        /// Time of the half-way point [s].
+        t0: f64,
+        /// Rate [1/s].
+        p: f64,
+    },
+    /// Sum of the terms (an empty sum is 0).
+    Sum {
+        /// The terms.
+        terms: Vec<Signal>,
+    },
+    /// Product of the factors (an empty product is 1).
+    Product {
+        /// The factors.
+        factors: Vec<Signal>,
+    },
+}
+
+impl Default for Signal {
+    fn default() -> Self {
+        Signal::zero()
+    }
+}
+
+impl Signal {
+    /// The zero signal.
+    pub fn zero() -> Self {
+        Signal::Const { value: 0.0 }
+    }
+
+    /// A constant.
+    pub fn constant(value: f64) -> Self {
+        Signal::Const { value }
+    }
+
+    /// `amp · sin(t · omega_per_pi / π)`: the paper's `sin(k t / π)` with `k = omega_per_pi`.
+    pub fn sin_per_pi(amp: f64, omega_per_pi: f64) -> Self {
+        Signal::Sin {
+            amp,
+            omega: 0.0,
+            omega_per_pi,
+            phase: 0.0,
+        }
+    }
+
+    /// The paper's gate `Sf(t, t1, t2, p1, p2)` (16).
+    pub fn gate(t1: f64, t2: f64, p1: f64, p2: f64) -> Self {
+        Signal::Gate { t1, t2, p1, p2 }
+    }
+
+    /// Sum of two or more signals.
+    pub fn sum(terms: Vec<Signal>) -> Self {
+        Signal::Sum { terms }
+    }
+
+    /// Product of two or more signals.
+    pub fn product(factors: Vec<Signal>) -> Self {
+        Signal::Product { factors }
+    }
+
+    /// Value and derivatives 0..=4 at time `t` [s].
+    pub fn eval(&self, t: f64) -> Deriv {
+        match self {
+            Signal::Const { value } => [*value, 0.0, 0.0, 0.0, 0.0],
+            Signal::Sin {
+                amp,
+                omega,
+                omega_per_pi,
+                phase,
+            } => {
+                let w = omega + omega_per_pi / core::f64::consts::PI;
+                let (s, c) = (w * t + phase).sin_cos();
+                [
+                    amp * s,
+                    amp * w * c,
+                    -amp * w * w * s,
+                    -amp * w.powi(3) * c,
+                    amp * w.powi(4) * s,
+                ]
+            }
+            Signal::Gate { t1, t2, p1, p2 } => {
+                let mut on = tanh_deriv(t, *t1, *p1);
+                on[0] += 1.0;
+                let mut off = tanh_deriv(t, *t2, *p2);
+                for v in off.iter_mut() {
+                    *v = -*v;
+                }
+                off[0] += 1.0;
+                let mut g = deriv_mul(&on, &off);
+                for v in g.iter_mut() {
+                    *v *= 0.25;
+                }
+                g
+            }
+            Signal::Rise { t0, p } => {
+                let mut r = tanh_deriv(t, *t0, *p);
+                r[0] += 1.0;
+                for v in r.iter_mut() {
+                    *v *= 0.5;
+                }
+                r
+            }
+            Signal::Sum { terms } => terms
+                .iter()
+                .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
+            Signal::Product { factors } => {
+                factors.iter().fold([1.0, 0.0, 0.0, 0.0, 0.0], |acc, s| {
+                    deriv_mul(&acc, &s.eval(t))
+                })
+            }
+        }
+    }
+
+    /// Value only at time `t` [s].
+    pub fn value(&self, t: f64) -> f64 {
+        self.eval(t)[0]
+    }
+
+    /// Checks that every parameter is finite; returns a description of the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v} is not a finite number"))
+            }
+        };
+        match self {
+            Signal::Const { value } => finite("const.value", *value),
+            Signal::Sin {
+                amp,
+                omega,
+                omega_per_pi,
+                phase,
+            } => {
+                finite("sin.amp", *amp)?;
+                finite("sin.omega", *omega)?;
+                finite("sin.omega_per_pi", *omega_per_pi)?;
+                finite("sin.phase", *phase)
+            }
+            Signal::Gate { t1, t2, p1, p2 } => {
+                finite("gate.t1", *t1)?;
+                finite("gate.t2", *t2)?;
+                finite("gate.p1", *p1)?;
+                finite("gate.p2", *p2)
+            }
+            Signal::Rise { t0, p } => {
+                finite("rise.t0", *t0)?;
+                finite("rise.p", *p)
+            }
+            Signal::Sum { terms: list } | Signal::Product { factors: list } => {
+                list.iter().try_for_each(Signal::validate)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Central finite difference of derivative `k` of `s`, compared with derivative `k+1`.
+    fn check_fd(s: &Signal, t: f64, tol: f64) {
+        let h = 1e-4;
+        let a = s.eval(t + h);
+        let b = s.eval(t - h);
+        let m = s.eval(t);
+        for k in 0..4 {
+            let fd = (a[k] - b[k]) / (2.0 * h);
+            let scale = 1.0 + m[k + 1].abs();
+            assert!(
+                (fd - m[k + 1]).abs() < tol * scale,
+                "{s:?} at t={t}: derivative {} analytic {} vs finite difference {fd}",
+                k + 1,
+                m[k + 1]
+            );
+        }
+    }
+
+    #[test]
+    fn sin_derivatives_match_finite_differences() {
+        let s = Signal::Sin {
+            amp: 0.7,
+            omega: 1.3,
+            omega_per_pi: 5.0,
+            phase: 0.4,
+        };
+        for &t in &[0.0, 1.1, 17.3, 55.0] {
+            check_fd(&s, t, 1e-6);
+        }
+    }
+
+    #[test]
+    fn tanh_closed_form_matches_finite_differences() {
+        // Check tanh_deriv directly on the steep part where the polynomials in T matter.
+        for &t in &[19.0, 20.0, 20.7, 23.0] {
+            let d = tanh_deriv(t, 20.0, 0.9);
+            let h = 1e-4;
+            let a = tanh_deriv(t + h, 20.0, 0.9);
+            let b = tanh_deriv(t - h, 20.0, 0.9);
+            for k in 0..4 {
+                let fd = (a[k] - b[k]) / (2.0 * h);
+                assert!(
+                    (fd - d[k + 1]).abs() < 1e-6,
+                    "k={k} t={t}: {fd} vs {}",
+                    d[k + 1]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn gate_matches_definition_and_finite_differences() {
+        let g = Signal::gate(5.0, 95.0, 0.95, 0.95);
+        for &t in &[0.0f64, 4.0, 5.0, 6.3, 50.0, 94.0, 95.5, 100.0] {
+            let direct =
+                ((0.95 * (t - 5.0)).tanh() + 1.0) * (1.0 - (0.95 * (t - 95.0)).tanh()) / 4.0;
+            assert!((g.value(t) - direct).abs() < 1e-15);
+            check_fd(&g, t, 1e-6);
+        }
+        // Open in the middle, closed at the ends.
+        assert!((g.value(50.0) - 1.0).abs() < 1e-12);
+        assert!(g.value(0.0) < 0.01);
+        assert!(g.value(100.0) < 0.01);
+    }
+
+    #[test]
+    fn products_and_sums_follow_leibniz() {
+        // x_bt S_f from trajectory (15): a product of a sum and a gate.
+        let s = Signal::product(vec![
+            Signal::sum(vec![Signal::constant(-0.5), Signal::sin_per_pi(-0.5, 5.0)]),
+            Signal::gate(20.0, 88.0, 0.3, 0.3),
+        ]);
+        for &t in &[18.0, 20.0, 21.7, 60.0, 88.2] {
+            check_fd(&s, t, 1e-5);
+        }
+        // Product of two sines against the trig identity sin a sin b = (cos(a-b) - cos(a+b))/2.
+        let p = Signal::product(vec![
+            Signal::sin_per_pi(1.0, 3.0),
+            Signal::sin_per_pi(1.0, 2.0),
+        ]);
+        let t = 1.234;
+        let pi = core::f64::consts::PI;
+        let w1 = 3.0 / pi;
+        let w2 = 2.0 / pi;
+        // 4th derivative: ((w1-w2)^4 cos((w1-w2)t) - (w1+w2)^4 cos((w1+w2)t))/2
+        let want = ((w1 - w2).powi(4) * ((w1 - w2) * t).cos()
+            - (w1 + w2).powi(4) * ((w1 + w2) * t).cos())
+            / 2.0;
+        assert!((p.eval(t)[4] - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rise_goes_from_zero_to_one() {
+        let r = Signal::Rise { t0: 3.0, p: 2.0 };
+        assert!(r.value(-10.0) < 1e-9);
+        assert!((r.value(3.0) - 0.5).abs() < 1e-15);
+        assert!((r.value(20.0) - 1.0).abs() < 1e-9);
+        check_fd(&r, 3.2, 1e-6);
+    }
+
+    #[test]
+    fn deserialises_from_toml() {
+        #[derive(Deserialize)]
+        struct W {
+            s: Signal,
+        }
+        let w: W = toml::from_str(
+            r#"s = { type = "product", factors = [
+                { type = "sin", amp = 0.5, omega_per_pi = 10.0 },
+                { type = "gate", t1 = 21.25, t2 = 87.5, p1 = 0.6, p2 = 0.6 },
+            ] }"#,
+        )
+        .expect("valid signal TOML");
+        let want = Signal::product(vec![
+            Signal::sin_per_pi(0.5, 10.0),
+            Signal::gate(21.25, 87.5, 0.6, 0.6),
+        ]);
+        assert_eq!(w.s, want);
+        let bad: Result<W, _> = toml::from_str(r#"s = { type = "cosine", amp = 1.0 }"#);
+        assert!(bad.is_err());
+    }
+
+    #[test]
+    fn validate_rejects_non_finite() {
+        let s = Signal::sum(vec![Signal::constant(1.0), Signal::constant(f64::NAN)]);
+        assert!(s.validate().is_err());
+        assert!(Signal::gate(1.0, 2.0, 0.5, 0.5).validate().is_ok());
+    }
+}

@@ -4,9 +4,11 @@
 //! report) are plain sans-IO structs on simulated time; the CLI in [`cli`] wires them up.
 
 pub mod cli;
-pub mod link_emulator;
-pub mod plant;
-pub mod pty;
 pub mod disturbance;
+pub mod link_channel;
+pub mod link_emulator;
+pub mod metrics;
+pub mod plant;
 pub mod profile;
+pub mod pty;
 pub mod sensors;

@@ -6,10 +6,11 @@
 //! vehicle → ground), feeds each with what it reads from one pseudo-terminal master and writes what
 //! [`LinkEmulator::poll_deliver`] hands back into the other master.
 //!
-//! Loss is decided per *write chunk* (what one `read()` of the PTY master returned): the daemons write one
-//! frame per `write()`, so a chunk is in practice one frame, and dropping whole chunks models a radio that
-//! loses packets rather than isolated bytes. Bit errors flip single bits of single bytes, which the
-//! protocol's CRC must catch. An outage drops every byte whose transmission would start inside it.
+//! Loss is decided per *write chunk* (what one `read()` of the PTY master returned) with a Gilbert–Elliott
+//! model, like the lockstep link channel decides it per frame: the daemons write one frame per `write()`,
+//! so a chunk is in practice one frame, and dropping whole chunks models a radio that loses packets rather
+//! than isolated bytes. Bit errors flip bits independently at the configured rate, which the protocol's
+//! CRC must catch. An outage drops every byte whose transmission would start inside it.
 
 use core::time::Duration;
 use std::collections::VecDeque;
@@ -27,14 +28,10 @@ pub struct LinkConfig {
     pub baud: u32,
     /// One-way latency added after a byte's last bit left the sender [s].
     pub latency: Duration,
-    /// Probability that a whole write chunk (≈ one frame) is lost [0..1].
-    pub chunk_loss: f64,
-    /// Probability that a chunk loss starts a burst: the next `burst_len - 1` chunks are lost too [0..1].
-    pub burst_prob: f64,
-    /// Length of a loss burst, counting the chunk that started it [chunks].
-    pub burst_len: u32,
-    /// Probability that a given byte gets one random bit flipped [0..1].
-    pub byte_error: f64,
+    /// Chunk loss model (a chunk is one write, in practice one frame).
+    pub loss: GilbertElliott,
+    /// Probability that any one bit is flipped [0..1].
+    pub bit_error_rate: f64,
     /// Bytes the radio can buffer before it drops new ones (an XBee holds about 200) [bytes].
     pub buffer_bytes: usize,
 }
@@ -45,10 +42,8 @@ impl LinkConfig {
         Self {
             baud: 0,
             latency: Duration::ZERO,
-            chunk_loss: 0.0,
-            burst_prob: 0.0,
-            burst_len: 1,
-            byte_error: 0.0,
+            loss: GilbertElliott::NONE,
+            bit_error_rate: 0.0,
             buffer_bytes: usize::MAX,
         }
     }
@@ -65,6 +60,39 @@ impl LinkConfig {
     }
 }
 
+/// Gilbert–Elliott two-state loss, stepped once per chunk: bursts of loss while "bad".
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GilbertElliott {
+    /// P(good → bad) per chunk [0..1].
+    pub p_good_to_bad: f64,
+    /// P(bad → good) per chunk [0..1].
+    pub p_bad_to_good: f64,
+    /// Loss probability while good [0..1].
+    pub loss_good: f64,
+    /// Loss probability while bad [0..1].
+    pub loss_bad: f64,
+}
+
+impl GilbertElliott {
+    /// Nothing lost.
+    pub const NONE: Self = Self {
+        p_good_to_bad: 0.0,
+        p_bad_to_good: 1.0,
+        loss_good: 0.0,
+        loss_bad: 0.0,
+    };
+
+    /// Independent losses with probability `p` [0..1].
+    pub const fn bernoulli(p: f64) -> Self {
+        Self {
+            p_good_to_bad: 0.0,
+            p_bad_to_good: 1.0,
+            loss_good: p,
+            loss_bad: p,
+        }
+    }
+}
+
 /// What the emulator did, for the report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct LinkEmulatorStats {
@@ -74,7 +102,7 @@ pub struct LinkEmulatorStats {
     pub bytes_out: u64,
     /// Write chunks handed in.
     pub chunks_in: u64,
-    /// Chunks dropped by random loss (including bursts).
+    /// Chunks dropped by the loss model.
     pub chunks_lost: u64,
     /// Bytes dropped because an outage was active when they would have been sent.
     pub bytes_outage: u64,
@@ -95,7 +123,7 @@ pub struct LinkEmulator {
     wire_free_at: Duration,
     /// Outage windows `[start, end)`, kept sorted by start.
     outages: Vec<(Duration, Duration)>,
-    burst_left: u32,
+    bad: bool,
     stats: LinkEmulatorStats,
 }
 
@@ -108,7 +136,7 @@ impl LinkEmulator {
             in_flight: VecDeque::new(),
             wire_free_at: Duration::ZERO,
             outages: Vec::new(),
-            burst_left: 0,
+            bad: false,
             stats: LinkEmulatorStats::default(),
         }
     }
@@ -165,9 +193,16 @@ impl LinkEmulator {
                 continue;
             }
             let mut byte = b;
-            if self.cfg.byte_error > 0.0 && self.rng.random_bool(self.cfg.byte_error.min(1.0)) {
-                byte ^= 1 << self.rng.random_range(0..8u8);
-                self.stats.bytes_corrupted += 1;
+            if self.cfg.bit_error_rate > 0.0 {
+                let ber = self.cfg.bit_error_rate.min(1.0);
+                for bit in 0..8 {
+                    if self.rng.random_bool(ber) {
+                        byte ^= 1 << bit;
+                    }
+                }
+                if byte != b {
+                    self.stats.bytes_corrupted += 1;
+                }
             }
             let done = start + byte_time;
             self.in_flight.push_back((done + self.cfg.latency, byte));
@@ -197,20 +232,17 @@ impl LinkEmulator {
     }
 
     fn chunk_is_lost(&mut self) -> bool {
-        if self.burst_left > 0 {
-            self.burst_left -= 1;
-            return true;
+        let m = self.cfg.loss;
+        let flip = if self.bad {
+            m.p_bad_to_good
+        } else {
+            m.p_good_to_bad
+        };
+        if flip > 0.0 && self.rng.random_bool(flip.clamp(0.0, 1.0)) {
+            self.bad = !self.bad;
         }
-        if self.cfg.chunk_loss > 0.0 && self.rng.random_bool(self.cfg.chunk_loss.min(1.0)) {
-            if self.cfg.burst_len > 1
-                && self.cfg.burst_prob > 0.0
-                && self.rng.random_bool(self.cfg.burst_prob.min(1.0))
-            {
-                self.burst_left = self.cfg.burst_len - 1;
-            }
-            return true;
-        }
-        false
+        let p = if self.bad { m.loss_bad } else { m.loss_good };
+        p > 0.0 && self.rng.random_bool(p.clamp(0.0, 1.0))
     }
 }
 
@@ -306,7 +338,7 @@ mod tests {
     #[test]
     fn loss_rate_matches_configuration() {
         let cfg = LinkConfig {
-            chunk_loss: 0.1,
+            loss: GilbertElliott::bernoulli(0.1),
             ..LinkConfig::ideal()
         };
         let mut e = LinkEmulator::new(cfg, 7);
@@ -319,47 +351,50 @@ mod tests {
     }
 
     #[test]
-    fn bursts_lose_consecutive_chunks() {
+    fn gilbert_elliott_loses_in_bursts() {
+        // Loss only while bad, mean burst 1/0.25 = 4 chunks, 10 % mean loss (the harsh profile's model).
         let cfg = LinkConfig {
-            chunk_loss: 0.05,
-            burst_prob: 1.0,
-            burst_len: 4,
+            loss: GilbertElliott {
+                p_good_to_bad: 0.25 / 9.0,
+                p_bad_to_good: 0.25,
+                loss_good: 0.0,
+                loss_bad: 1.0,
+            },
             ..LinkConfig::ideal()
         };
         let mut e = LinkEmulator::new(cfg, 3);
-        let mut delivered = Vec::new();
-        for i in 0..2000u32 {
+        let mut runs = Vec::new();
+        let mut run = 0u32;
+        for i in 0..20_000u32 {
             e.push(&i.to_le_bytes(), ms(u64::from(i)));
             let mut out = Vec::new();
-            e.poll_deliver(ms(u64::from(i)), &mut out);
-            delivered.push(!out.is_empty());
-        }
-        // Every gap in delivery is a whole number of bursts long (4, 8, ...).
-        let mut run = 0;
-        for d in delivered.iter().chain(std::iter::once(&true)) {
-            if *d {
-                if run > 0 {
-                    assert_eq!(run % 4, 0, "a loss run of {run} chunks");
-                }
-                run = 0;
-            } else {
+            if e.poll_deliver(ms(u64::from(i)), &mut out) == 0 {
                 run += 1;
+            } else if run > 0 {
+                runs.push(run);
+                run = 0;
             }
         }
-        assert!(e.stats().chunks_lost > 0);
+        let lost = e.stats().chunks_lost as f64 / 20_000.0;
+        assert!((0.08..0.12).contains(&lost), "mean loss {lost}");
+        let mean_run = runs.iter().sum::<u32>() as f64 / runs.len() as f64;
+        assert!((3.3..4.7).contains(&mean_run), "mean burst {mean_run}");
     }
 
     #[test]
-    fn bit_errors_flip_exactly_one_bit() {
+    fn bit_errors_follow_the_bit_error_rate() {
         let cfg = LinkConfig {
-            byte_error: 1.0,
+            bit_error_rate: 0.01,
             ..LinkConfig::ideal()
         };
         let mut e = LinkEmulator::new(cfg, 5);
-        e.push(&[0u8; 64], Duration::ZERO);
+        e.push(&[0u8; 10_000], Duration::ZERO);
         let out = drain_all(&mut e);
-        assert!(out.iter().all(|b| b.count_ones() == 1));
-        assert_eq!(e.stats().bytes_corrupted, 64);
+        let flipped: u32 = out.iter().map(|b| b.count_ones()).sum();
+        // 80 000 bits at 1 %: 800 expected.
+        assert!((650..950).contains(&flipped), "{flipped} bits flipped");
+        let corrupted = out.iter().filter(|&&b| b != 0).count() as u64;
+        assert_eq!(e.stats().bytes_corrupted, corrupted);
     }
 
     #[test]

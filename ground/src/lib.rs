@@ -3,5 +3,7 @@
 
 pub mod pose;
 pub mod scenario;
+pub mod serial_link;
 pub mod signal;
+pub mod telemetry_log;
 pub mod trajectory;

@@ -1,12 +1,17 @@
-//! The frame check sequence: CRC-16/M17 (poly 0x5935, init 0xFFFF, no reflection, no final xor).
+//! Frame check sequences.
 //!
-//! Why this polynomial: Koopman's tables give 0xAC9A (0x5935 in normal form) Hamming distance 5 for data
-//! words up to 241 bits, so any 4 bit errors in a setpoint frame (112 data bits) are detected, where
-//! CRC-16/CCITT (0x1021) only guarantees HD 4. Init 0xFFFF makes leading zero bytes count; the
-//! parameter set is catalogued as CRC-16/M17 (check value of "123456789" = 0x772B), so other
-//! implementations can pick it from any CRC catalogue. `tests` re-derives the Hamming distance.
+//! CRC-16/M17 (poly 0x5935, init 0xFFFF, no reflection, no final xor) for every frame whose header and
+//! payload fit in 30 bytes, i.e. all but telemetry. Why: Koopman's tables give 0xAC9A (0x5935 in normal
+//! form) Hamming distance 5 for data words up to 241 bits, so any 4 bit errors in a setpoint frame (112
+//! data bits) are detected, where CRC-16/CCITT (0x1021) only guarantees HD 4. Init 0xFFFF makes leading
+//! zero bytes count. The parameter set is catalogued as CRC-16/M17 (check value of "123456789" =
+//! 0x772B), so other implementations can pick it from any CRC catalogue.
+//!
+//! Past 241 data bits this polynomial drops to HD 2 (its period is 257 bits: two flips 257 bits apart
+//! cancel; `tests` shows it), so the one longer frame, telemetry (35 data bytes = 280 bits), carries
+//! CRC-32C (Castagnoli, as in iSCSI/ext4) instead, which keeps HD >= 5 at that length.
 
-use crc::{CRC_16_M17, Crc};
+use crc::{CRC_16_M17, CRC_32_ISCSI, Crc};
 
 /// The CRC engine (256-entry table built at compile time).
 const CRC: Crc<u16> = Crc::<u16>::new(&CRC_16_M17);
@@ -23,12 +28,30 @@ pub fn crc16(bytes: &[u8]) -> u16 {
     CRC.checksum(bytes)
 }
 
+/// The CRC-32C engine (reflected, init and final xor 0xFFFFFFFF).
+const CRC32C: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
+
+/// CRC-32C polynomial in normal form (0x82F63B78 reflected).
+pub const POLY32: u32 = 0x1EDC_6F41;
+/// CRC-32C of the ASCII bytes "123456789".
+pub const CHECK32: u32 = 0xE306_9283;
+
+/// CRC-32C of `bytes`.
+pub fn crc32c(bytes: &[u8]) -> u32 {
+    CRC32C.checksum(bytes)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    use std::collections::HashSet;
+    use std::vec;
+    use std::vec::Vec;
+
     #[test]
     fn check_value() {
+        assert_eq!(crc32c(b"123456789"), CHECK32);
         assert_eq!(crc16(b"123456789"), CHECK);
         assert_eq!(CRC_16_M17.poly, POLY);
         assert_eq!(CRC_16_M17.init, INIT);
@@ -60,32 +83,32 @@ mod tests {
         }
     }
 
-    /// Syndrome of a single flipped bit at position `bit` of a codeword with `data_bits` data bits
-    /// followed by the 16 CRC bits. The CRC is affine, so a pattern of errors goes undetected exactly
-    /// when the XOR of its bits' syndromes is zero.
-    fn syndromes(data_bytes: usize) -> std::vec::Vec<u16> {
-        let lin = |bytes: &[u8]| crc16(bytes) ^ crc16(&std::vec![0u8; bytes.len()]);
-        let mut out = std::vec::Vec::new();
+    /// Syndromes of single flipped bits in a codeword of `data_bytes` data bytes followed by a
+    /// `crc_bits` check value, for the CRC `crc`. The CRC is affine, so a pattern of errors goes
+    /// undetected exactly when the XOR of its bits' syndromes is zero. (For a reflected CRC the check
+    /// bits are numbered differently, which does not change the set of undetected patterns.)
+    fn syndromes(data_bytes: usize, crc_bits: u32, crc: impl Fn(&[u8]) -> u32) -> Vec<u32> {
+        let zero = crc(&vec![0u8; data_bytes]);
+        let mut out = Vec::new();
         for bit in 0..data_bytes * 8 {
-            let mut e = std::vec![0u8; data_bytes];
+            let mut e = vec![0u8; data_bytes];
             e[bit / 8] = 0x80 >> (bit % 8);
-            out.push(lin(&e));
+            out.push(crc(&e) ^ zero);
         }
-        for bit in 0..16 {
-            out.push(1u16 << bit);
+        for bit in 0..crc_bits {
+            out.push(1u32 << bit);
         }
         out
     }
 
     /// Smallest number of bit errors (up to 4) that can go undetected, or 5 if none up to 4 can.
-    fn hamming_distance(data_bytes: usize) -> u32 {
-        let s = syndromes(data_bytes);
+    fn hamming_distance(s: &[u32]) -> u32 {
         let n = s.len();
         if s.contains(&0) {
             return 1;
         }
-        let mut seen = std::collections::HashSet::new();
-        for &x in &s {
+        let mut seen = HashSet::new();
+        for &x in s {
             if !seen.insert(x) {
                 return 2;
             }
@@ -97,28 +120,43 @@ mod tests {
                 }
             }
         }
-        // Weight 4: two disjoint pairs with the same XOR (overlapping pairs would mean weight 2).
-        let mut pairs = std::collections::HashMap::new();
+        // Weight 4: two pairs with the same XOR; they are disjoint, since pairs sharing an index
+        // would mean two equal syndromes (weight 2, already excluded).
+        let mut pairs = HashSet::new();
         for i in 0..n {
             for j in i + 1..n {
-                if let Some(&(a, b)) = pairs.get(&(s[i] ^ s[j])) {
-                    if a != i && a != j && b != i && b != j {
-                        return 4;
-                    }
-                } else {
-                    pairs.insert(s[i] ^ s[j], (i, j));
+                if !pairs.insert(s[i] ^ s[j]) {
+                    return 4;
                 }
             }
         }
         5
     }
 
+    fn hd16(data_bytes: usize) -> u32 {
+        hamming_distance(&syndromes(data_bytes, 16, |b| u32::from(crc16(b))))
+    }
+
     #[test]
-    fn setpoint_frame_has_hamming_distance_5() {
+    fn crc16_hamming_distance_is_5_up_to_30_bytes_then_2() {
         // Header (2) + setpoint payload (12) = 112 data bits.
-        assert_eq!(hamming_distance(14), 5);
-        // Koopman: HD 5 holds up to 241 data bits = 30 whole bytes, and fails beyond.
-        assert_eq!(hamming_distance(30), 5);
-        assert_eq!(hamming_distance(31), 4);
+        assert_eq!(hd16(14), 5);
+        // Koopman: HD 5 holds up to 241 data bits, i.e. 30 whole bytes...
+        assert_eq!(hd16(30), 5);
+        // ...and one byte more it collapses to 2 (period 257).
+        assert_eq!(hd16(31), 2);
+    }
+
+    #[test]
+    fn every_frame_type_has_hamming_distance_5() {
+        for ty in crate::MessageType::ALL {
+            let data = ty.frame_len() - ty.fcs_len();
+            let hd = match ty.fcs_len() {
+                2 => hd16(data),
+                4 => hamming_distance(&syndromes(data, 32, crc32c)),
+                n => panic!("unexpected FCS length {n}"),
+            };
+            assert_eq!(hd, 5, "{ty:?} ({data} data bytes)");
+        }
     }
 }

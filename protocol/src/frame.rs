@@ -5,6 +5,7 @@
 //! byte 1      : sequence number        (one wrapping counter per sender, all types)
 //! bytes 2..2+n: payload                (n fixed by the type)
 //! last 2 bytes: CRC-16/M17 of bytes 0..2+n, most significant byte first
+//!               (telemetry only: last 4 bytes, CRC-32C of bytes 0..2+n, least significant byte first)
 //! ```
 //!
 //! Why sync + implied length rather than COBS: COBS costs a delimiter and at least one overhead byte,
@@ -13,7 +14,7 @@
 //! 8N1. Resynchronisation does not need a delimiter: the decoder tries every byte offset and only a
 //! CRC match (HD 5 over the setpoint frame) ends the search.
 
-use crate::checksum::crc16;
+use crate::checksum::{crc16, crc32c};
 use crate::wire::command::{Command, CommandAck};
 use crate::wire::heartbeat::Heartbeat;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
@@ -25,10 +26,11 @@ use crate::{DecodeError, EncodeError};
 pub const MAGIC: u8 = 0xA;
 /// Header bytes before the payload (type byte, sequence byte).
 pub const HEADER_LEN: usize = 2;
-/// Header plus CRC [bytes].
-pub const FRAME_OVERHEAD: usize = HEADER_LEN + 2;
-/// Largest frame on the wire (telemetry) [bytes].
-pub const MAX_FRAME_LEN: usize = FRAME_OVERHEAD + Telemetry::WIRE_LEN;
+/// Largest header + payload protected by the 16-bit CRC [bytes]: 30 bytes = 240 bits, within the
+/// 241-bit reach of CRC-16/M17's Hamming distance 5. Longer frames carry CRC-32C.
+pub const MAX_CRC16_DATA_LEN: usize = 30;
+/// Largest frame on the wire (telemetry: 2 + 33 + 4) [bytes].
+pub const MAX_FRAME_LEN: usize = HEADER_LEN + Telemetry::WIRE_LEN + 4;
 
 mod field {
     pub const TYPE: usize = 0;
@@ -97,9 +99,19 @@ impl MessageType {
         }
     }
 
+    /// Check-value length [bytes]: 2 (CRC-16/M17) while header + payload fit in
+    /// [`MAX_CRC16_DATA_LEN`], else 4 (CRC-32C).
+    pub fn fcs_len(self) -> usize {
+        if HEADER_LEN + self.payload_len() <= MAX_CRC16_DATA_LEN {
+            2
+        } else {
+            4
+        }
+    }
+
     /// Frame length on the wire [bytes].
     pub fn frame_len(self) -> usize {
-        self.payload_len() + FRAME_OVERHEAD
+        HEADER_LEN + self.payload_len() + self.fcs_len()
     }
 }
 
@@ -181,8 +193,14 @@ pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, Encod
     }
     out[field::TYPE] = MAGIC << 4 | ty.code();
     out[field::SEQ] = seq;
-    let crc = crc16(&out[..HEADER_LEN + n]);
-    out[HEADER_LEN + n..len].copy_from_slice(&crc.to_be_bytes());
+    let body = HEADER_LEN + n;
+    if ty.fcs_len() == 2 {
+        let crc = crc16(&out[..body]);
+        out[body..len].copy_from_slice(&crc.to_be_bytes());
+    } else {
+        let crc = crc32c(&out[..body]);
+        out[body..len].copy_from_slice(&crc.to_le_bytes());
+    }
     Ok(len)
 }
 
@@ -210,9 +228,13 @@ pub fn decode_frame(bytes: &[u8]) -> Result<(Frame, usize), DecodeError> {
     let ty = MessageType::from_header(header).ok_or(DecodeError::UnknownType)?;
     let len = ty.frame_len();
     let frame = bytes.get(..len).ok_or(DecodeError::Truncated)?;
-    let body = len - 2;
-    let crc = u16::from_be_bytes([frame[body], frame[body + 1]]);
-    if crc16(&frame[..body]) != crc {
+    let body = len - ty.fcs_len();
+    let crc_ok = if ty.fcs_len() == 2 {
+        crc16(&frame[..body]).to_be_bytes() == frame[body..]
+    } else {
+        crc32c(&frame[..body]).to_le_bytes() == frame[body..]
+    };
+    if !crc_ok {
         return Err(DecodeError::BadCrc);
     }
     let message = parse_payload(ty, &frame[field::PAYLOAD..body])?;

@@ -34,8 +34,8 @@ pub mod wire;
 pub use decoder::Decoder;
 pub use error::{DecodeError, EncodeError};
 pub use frame::{
-    FRAME_OVERHEAD, Frame, HEADER_LEN, MAGIC, MAX_FRAME_LEN, Message, MessageType, decode_frame,
-    encode, frame_len,
+    Frame, HEADER_LEN, MAGIC, MAX_CRC16_DATA_LEN, MAX_FRAME_LEN, Message, MessageType,
+    decode_frame, encode, frame_len,
 };
 pub use monitor::LinkMonitor;
 pub use sender::Sender;

@@ -8,6 +8,7 @@ pub mod disturbance;
 pub mod link_channel;
 pub mod link_emulator;
 pub mod metrics;
+pub mod natnet_tx;
 pub mod plant;
 pub mod profile;
 pub mod pty;

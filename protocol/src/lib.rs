@@ -27,6 +27,7 @@ mod decoder;
 mod error;
 mod frame;
 mod monitor;
+pub mod samples;
 mod sender;
 mod stats;
 pub mod wire;

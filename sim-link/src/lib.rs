@@ -12,4 +12,5 @@ pub mod natnet_tx;
 pub mod plant;
 pub mod profile;
 pub mod pty;
+pub mod report;
 pub mod sensors;

@@ -1,3 +1,6 @@
 //! Vehicle side: the attitude loop that runs at 1 kHz on the companion computer.
 pub mod backend;
 pub mod rt;
+pub mod failsafe_config;
+pub mod supervisor;
+pub mod vertical_speed;

@@ -22,6 +22,8 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(unsafe_code)]
 
+#[cfg(feature = "std")]
+pub mod ber;
 pub mod checksum;
 mod decoder;
 mod error;

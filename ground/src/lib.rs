@@ -1,6 +1,8 @@
 //! Ground station: trajectory planner, pose filter and the ground side of the control law.
 #![deny(unsafe_code)]
 
+pub mod gains;
+pub mod law;
 pub mod pose;
 pub mod scenario;
 pub mod serial_link;

@@ -28,6 +28,9 @@ pub mod checksum;
 mod decoder;
 mod error;
 mod frame;
+#[cfg(feature = "std")]
+#[doc(hidden)]
+pub mod fuzz_check;
 mod monitor;
 pub mod samples;
 mod sender;

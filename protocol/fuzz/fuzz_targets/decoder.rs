@@ -1,0 +1,8 @@
+//! Fuzz the stream decoder: arbitrary bytes in, properties of `protocol::fuzz_check::check_decoder`.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    protocol::fuzz_check::check_decoder(data);
+});

@@ -281,6 +281,7 @@ mod tests {
             ref_pos: Vector3::zeros(),
             ref_psi: 0.0,
             frames_sent: 9,
+            beta12: [0.0; 4],
         };
         src.report_status(&st);
         sim.set_read_timeout(Some(Duration::from_secs(1)))

@@ -10,7 +10,7 @@
 //!   mission time and to score tracking error against the reference the ground really used.
 //!
 //! ```text
-//! PoseDatagram, 48 bytes                      StatusDatagram, 56 bytes
+//! PoseDatagram, 48 bytes                      StatusDatagram, 72 bytes
 //!  0..4   magic "QPOS"                          0..4   magic "QSTA"
 //!  4      version = 1                           4      version = 1
 //!  5..8   reserved, 0                           5      phase (MissionPhase::code)
@@ -19,6 +19,7 @@
 //! 16..40  x, y, z f64 [m] (NED)                16..40  reference x, y, z f64 [m] (NED)
 //! 40..48  ψ f64 [rad]                          40..48  reference ψ f64 [rad]
 //!                                              48..56  frames sent so far u64
+//!                                              56..72  β1z, β1ψ, β2x, β2y f32
 //! ```
 
 use core::time::Duration;
@@ -32,7 +33,7 @@ const VERSION: u8 = 1;
 /// Length of an encoded [`PoseDatagram`] [bytes].
 pub const POSE_LEN: usize = 48;
 /// Length of an encoded [`StatusDatagram`] [bytes].
-pub const STATUS_LEN: usize = 56;
+pub const STATUS_LEN: usize = 72;
 
 /// Why a datagram was rejected.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -116,6 +117,8 @@ pub struct StatusDatagram {
     pub ref_psi: f64,
     /// Setpoint frames sent so far [frames].
     pub frames_sent: u64,
+    /// The ground law's extended states [β1z, β1ψ, β2x, β2y] [m/s², rad/s², m/s², m/s²].
+    pub beta12: [f32; 4],
 }
 
 impl StatusDatagram {
@@ -129,6 +132,9 @@ impl StatusDatagram {
         put_f64s(&mut b[16..40], self.ref_pos.as_slice());
         b[40..48].copy_from_slice(&self.ref_psi.to_le_bytes());
         b[48..56].copy_from_slice(&self.frames_sent.to_le_bytes());
+        for (i, v) in self.beta12.iter().enumerate() {
+            b[56 + 4 * i..60 + 4 * i].copy_from_slice(&v.to_le_bytes());
+        }
         b
     }
 
@@ -142,7 +148,13 @@ impl StatusDatagram {
         }
         let mut frames = [0u8; 8];
         frames.copy_from_slice(&b[48..56]);
+        let mut beta12 = [0f32; 4];
+        for (i, v) in beta12.iter_mut().enumerate() {
+            let at = 56 + 4 * i;
+            *v = f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
+        }
         Ok(Self {
+            beta12,
             phase: b[5],
             mission_t: f64_at(b, 8),
             ref_pos,
@@ -208,11 +220,13 @@ mod tests {
             ref_pos: Vector3::new(0.0, 0.0, -1.0),
             ref_psi: 0.0,
             frames_sent: 7,
+            beta12: [0.5, -0.25, 0.0, 1.0],
         };
         let back = StatusDatagram::decode(&s.encode()).expect("decodes");
         assert!(back.mission_t.is_nan());
         assert_eq!(back.frames_sent, 7);
         assert_eq!(back.ref_pos, s.ref_pos);
+        assert_eq!(back.beta12, s.beta12);
     }
 
     #[test]

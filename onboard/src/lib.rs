@@ -4,3 +4,5 @@ pub mod rt;
 pub mod failsafe_config;
 pub mod supervisor;
 pub mod vertical_speed;
+pub mod config;
+pub mod serial_io;

@@ -1,0 +1,340 @@
+//! The onboard daemon's configuration: a TOML file (`--config`), every key optional with a
+//! default, then command-line flags on top. docs/deploy.md has the reference.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::failsafe_config::FailsafeConfig;
+
+/// Which IMU / motor implementation to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// UDP to sim-link (`[sim]`).
+    Sim,
+    /// Linux IIO + sysfs PWM (`[linux]`).
+    Linux,
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub serial: SerialConfig,
+    pub imu: BackendSelect,
+    pub motors: BackendSelect,
+    pub sim: SimConfig,
+    pub linux: LinuxConfig,
+    pub telemetry: TelemetryConfig,
+    #[serde(rename = "loop")]
+    pub rt_loop: LoopConfig,
+    pub failsafe: FailsafeConfig,
+    pub vehicle: VehicleConfig,
+}
+
+/// `[serial]`: the radio.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SerialConfig {
+    /// Device path (`/dev/ttyUSB0`, `/dev/serial0`, a PTY from sim-link).
+    pub device: PathBuf,
+    /// Baud rate [bit/s], 8N1. XBee default 9600; 57600 recommended (docs/deploy.md).
+    pub baud: u32,
+    /// First reopen delay after the port vanished [s]; doubles up to `reopen_max_s`.
+    pub reopen_initial_s: f64,
+    /// Longest reopen delay [s].
+    pub reopen_max_s: f64,
+}
+
+impl Default for SerialConfig {
+    fn default() -> Self {
+        Self {
+            device: PathBuf::from("/dev/ttyUSB0"),
+            baud: 57_600,
+            reopen_initial_s: 0.1,
+            reopen_max_s: 2.0,
+        }
+    }
+}
+
+/// `[imu]` / `[motors]`: backend choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackendSelect {
+    pub backend: BackendKind,
+}
+
+impl Default for BackendSelect {
+    fn default() -> Self {
+        Self {
+            backend: BackendKind::Sim,
+        }
+    }
+}
+
+/// `[sim]`: where sim-link listens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// sim-link's UDP address for motor packets (it answers with IMU packets).
+    pub addr: SocketAddr,
+    /// Local address to bind (port 0 = any free port).
+    pub bind: SocketAddr,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 14_600)),
+            bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+        }
+    }
+}
+
+/// `[linux]`: IIO and PWM.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinuxConfig {
+    /// sysfs mount point.
+    pub sysfs_root: PathBuf,
+    /// IIO gyro device (`iio:device0`); absent = first with `in_anglvel_x_raw`.
+    pub gyro_device: Option<String>,
+    /// IIO accelerometer device; absent = first with `in_accel_x_raw`.
+    pub accel_device: Option<String>,
+    /// Body forward/right/down as chip axes, e.g. `["x", "-y", "-z"]` for a chip printed FLU.
+    pub imu_axes: [String; 3],
+    /// Complementary filter crossover [s].
+    pub filter_tau_s: f64,
+    /// `pwmchipN`.
+    pub pwm_chip: u32,
+    /// PWM channel of motors 1..4.
+    pub pwm_channels: [u32; 4],
+    /// PWM period [ns].
+    pub pwm_period_ns: u64,
+    /// Pulse for duty 0 [ns].
+    pub pwm_pulse_min_ns: u64,
+    /// Pulse for duty 1 [ns].
+    pub pwm_pulse_max_ns: u64,
+}
+
+impl Default for LinuxConfig {
+    fn default() -> Self {
+        Self {
+            sysfs_root: PathBuf::from("/sys"),
+            gyro_device: None,
+            accel_device: None,
+            imu_axes: ["x".into(), "-y".into(), "-z".into()],
+            filter_tau_s: 0.5,
+            pwm_chip: 0,
+            pwm_channels: [0, 1, 2, 3],
+            // 400 Hz ESC framing with the standard 1000–2000 µs throttle pulse.
+            pwm_period_ns: 2_500_000,
+            pwm_pulse_min_ns: 1_000_000,
+            pwm_pulse_max_ns: 2_000_000,
+        }
+    }
+}
+
+/// `[telemetry]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TelemetryConfig {
+    /// Telemetry frames per second [Hz], a divisor of the loop rate. Default 10 Hz: a 39-byte
+    /// frame at 10 Hz uses 41 % of a 9600-baud link; at 57600 baud 50 Hz is fine.
+    pub rate_hz: u32,
+    /// Heartbeats per second [Hz], a divisor of the loop rate.
+    pub heartbeat_hz: u32,
+}
+
+impl Default for TelemetryConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 10,
+            heartbeat_hz: 2,
+        }
+    }
+}
+
+/// `[loop]`: the real-time loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Control rate [Hz]; the paper's 1 kHz.
+    pub rate_hz: u32,
+    /// SCHED_FIFO priority 1..=99; 0 = do not ask for real-time scheduling.
+    pub fifo_priority: i32,
+    /// mlockall the process.
+    pub lock_memory: bool,
+    /// Pin the loop thread to this CPU.
+    pub cpu: Option<usize>,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000,
+            fifo_priority: 50,
+            lock_memory: true,
+            cpu: None,
+        }
+    }
+}
+
+/// `[vehicle]`: physical parameters and air-side gains.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// Vehicle-parameter TOML (onboard::vehicle::VehicleParams); absent = the paper's vehicle.
+    pub params_file: Option<PathBuf>,
+}
+
+/// A config problem, with the file and key named.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("malformed config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("invalid config: {0}")]
+    Invalid(String),
+}
+
+impl Config {
+    /// Reads and parses `path`; does not validate (flags may still change values).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|message| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message,
+        })
+    }
+
+    /// Parses TOML text.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Cross-field checks; run after flags are applied.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        if self.serial.baud == 0 {
+            return bad("serial.baud must be > 0".into());
+        }
+        if !(self.serial.reopen_initial_s > 0.0
+            && self.serial.reopen_max_s >= self.serial.reopen_initial_s)
+        {
+            return bad("serial: need 0 < reopen_initial_s <= reopen_max_s".into());
+        }
+        let rate = self.rt_loop.rate_hz;
+        if !(100..=4000).contains(&rate) {
+            return bad(format!("loop.rate_hz = {rate}: expected 100..=4000"));
+        }
+        for (name, hz) in [
+            ("telemetry.rate_hz", self.telemetry.rate_hz),
+            ("telemetry.heartbeat_hz", self.telemetry.heartbeat_hz),
+        ] {
+            if hz == 0 || hz > rate || rate % hz != 0 {
+                return bad(format!("{name} = {hz}: must divide loop.rate_hz = {rate}"));
+            }
+        }
+        if !(0..=99).contains(&self.rt_loop.fifo_priority) {
+            return bad(format!(
+                "loop.fifo_priority = {}: expected 0 (off) or 1..=99",
+                self.rt_loop.fifo_priority
+            ));
+        }
+        if !(self.linux.filter_tau_s.is_finite() && self.linux.filter_tau_s > 0.0) {
+            return bad("linux.filter_tau_s must be > 0".into());
+        }
+        self.failsafe.validate().map_err(ConfigError::Invalid)?;
+        Ok(())
+    }
+
+    /// Serial bytes per second the telemetry stream needs against what the baud rate gives
+    /// (8N1 = 10 bits per byte), for a start-up warning.
+    pub fn telemetry_link_load(&self) -> f64 {
+        let frame = protocol::MessageType::Telemetry.frame_len() as f64;
+        frame * f64::from(self.telemetry.rate_hz) / (f64::from(self.serial.baud) / 10.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_all_defaults_and_valid() {
+        let c = Config::parse("").expect("parses");
+        assert_eq!(c, Config::default());
+        c.validate().expect("defaults valid");
+    }
+
+    #[test]
+    fn full_example_parses() {
+        let text = r#"
+            [serial]
+            device = "/dev/ttyS1"
+            baud = 9600
+            [imu]
+            backend = "linux"
+            [motors]
+            backend = "sim"
+            [sim]
+            addr = "127.0.0.1:15000"
+            [linux]
+            imu_axes = ["y", "x", "-z"]
+            pwm_channels = [3, 2, 1, 0]
+            [telemetry]
+            rate_hz = 5
+            [loop]
+            fifo_priority = 0
+            cpu = 1
+            [failsafe]
+            level_after_s = 0.8
+        "#;
+        let c = Config::parse(text).expect("parses");
+        assert_eq!(c.serial.baud, 9600);
+        assert_eq!(c.imu.backend, BackendKind::Linux);
+        assert_eq!(c.linux.pwm_channels, [3, 2, 1, 0]);
+        assert_eq!(c.rt_loop.cpu, Some(1));
+        assert_eq!(c.failsafe.level_after_s, 0.8);
+        assert_eq!(c.failsafe.stale_after_s, 0.1);
+        c.validate().expect("valid");
+        // 39 B (2 header + 33 payload + 4 CRC-32C) × 5 Hz over 960 B/s.
+        assert!((c.telemetry_link_load() - 195.0 / 960.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn malformed_and_invalid_configs_say_what_is_wrong() {
+        let e = Config::parse("[serial]\nbaud = \"fast\"").expect_err("type error");
+        assert!(e.contains("baud"), "{e}");
+        let e = Config::parse("[serail]\n").expect_err("unknown table");
+        assert!(e.contains("serail"), "{e}");
+        let mut c = Config::default();
+        c.telemetry.rate_hz = 7;
+        assert!(
+            c.validate()
+                .expect_err("7 does not divide 1000")
+                .to_string()
+                .contains("telemetry.rate_hz")
+        );
+        let mut c = Config::default();
+        c.failsafe.descent_speed = -1.0;
+        assert!(
+            c.validate()
+                .expect_err("negative")
+                .to_string()
+                .contains("descent_speed")
+        );
+        let e = Config::load(Path::new("/nonexistent/onboard.toml")).expect_err("missing file");
+        assert!(e.to_string().contains("/nonexistent/onboard.toml"));
+    }
+}

@@ -1,0 +1,252 @@
+//! The 1 kHz attitude pipeline: air law (9) → linearization (14) → mixer → PWM.
+//!
+//! The same code runs in the lockstep simulator and in the onboard daemon. Like PX4's rate
+//! controller, it clamps `dt` and checks every value is finite before anything reaches a motor;
+//! the failsafe (what to do when the link is stale) lives outside, in the supervisor.
+
+use nalgebra::Vector3;
+
+use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
+use crate::linearization::Linearization;
+use crate::mixer::Mixer;
+use crate::pwm::PwmMap;
+use crate::setpoint_hold::HeldSetpoint;
+use crate::vehicle::VehicleParams;
+
+/// Nominal loop period [s] (used when `dt` is not a number).
+pub const NOMINAL_DT_S: f64 = 1e-3;
+/// Smallest accepted `dt` [s].
+pub const MIN_DT_S: f64 = 2e-4;
+/// Largest accepted `dt` [s] (a late tick must not make one huge β3 step).
+pub const MAX_DT_S: f64 = 2e-2;
+
+/// Everything one tick produces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotorOutput {
+    /// PWM duty of rotors 1..4, each in [0, 1].
+    pub duty: [f64; 4],
+    /// Rotor thrusts after mixing and saturation [N].
+    pub rotor_n: [f64; 4],
+    /// Total thrust u requested by (14) [N].
+    pub thrust_n: f64,
+    /// Body torque τ requested by (14) [N·m], order [x (roll), y (pitch), z (yaw)].
+    pub torque_nm: Vector3<f64>,
+    /// The mixer could not meet (u, τ) and reduced collective or yaw (or roll/pitch).
+    pub mixer_saturated: bool,
+    /// A rotor thrust was outside the PWM map's range.
+    pub pwm_saturated: bool,
+    /// An input or intermediate value was not finite and a safe value was used instead.
+    pub nonfinite: bool,
+    /// The air law's outputs and internals.
+    pub air: AirOutput,
+}
+
+/// Air law + linearization + mixer + PWM map for one vehicle. Allocation-free.
+#[derive(Debug, Clone)]
+pub struct AttitudeController {
+    air: AirLaw,
+    lin: Linearization,
+    mixer: Mixer,
+    pwm: PwmMap,
+    hover_thrust_n: f64,
+}
+
+fn finite_att(a: &AttitudeState) -> bool {
+    [a.phi, a.theta, a.psi, a.phi_rate, a.theta_rate, a.psi_rate]
+        .iter()
+        .all(|v| v.is_finite())
+}
+
+impl AttitudeController {
+    /// Pipeline for `params` with air-side `gains`.
+    pub fn new(params: &VehicleParams, gains: AirGains) -> Self {
+        AttitudeController {
+            air: AirLaw::new(gains),
+            lin: Linearization::new(params),
+            mixer: Mixer::new(params),
+            pwm: params.pwm,
+            hover_thrust_n: params.mass_kg * params.gravity,
+        }
+    }
+
+    /// The air law (for β3, gains, freezing the integrator).
+    pub fn air_law(&self) -> &AirLaw {
+        &self.air
+    }
+
+    /// Mutable access to the air law.
+    pub fn air_law_mut(&mut self) -> &mut AirLaw {
+        &mut self.air
+    }
+
+    /// The mixer in use.
+    pub fn mixer(&self) -> &Mixer {
+        &self.mixer
+    }
+
+    /// One tick. `dt` [s] is clamped to [`MIN_DT_S`, `MAX_DT_S`] ([`NOMINAL_DT_S`] if not finite).
+    pub fn tick(&mut self, sp: &HeldSetpoint, att: &AttitudeState, dt: f64) -> MotorOutput {
+        let dt = if dt.is_finite() {
+            dt.clamp(MIN_DT_S, MAX_DT_S)
+        } else {
+            NOMINAL_DT_S
+        };
+        let a = &sp.attitude;
+        let sp_ok = [
+            a.theta_d,
+            a.phi_d,
+            a.theta_rate_d,
+            a.phi_rate_d,
+            a.theta_acc_d,
+            a.phi_acc_d,
+            sp.u_tilde,
+            sp.tau_psi_tilde,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        let inputs_ok = sp_ok && finite_att(att);
+
+        let (air, mut thrust, mut torque) = if inputs_ok {
+            let air = self.air.update(a, att, dt);
+            let tau_tilde = Vector3::new(air.tau_phi_tilde, air.tau_theta_tilde, sp.tau_psi_tilde);
+            let (u, tau) = self
+                .lin
+                .simplified(sp.u_tilde, tau_tilde, att.theta, att.phi);
+            (air, u, tau)
+        } else {
+            (
+                AirOutput {
+                    beta3: self.air.beta3(),
+                    ..AirOutput::default()
+                },
+                f64::NAN,
+                Vector3::new(f64::NAN, f64::NAN, f64::NAN),
+            )
+        };
+        let mut nonfinite = !inputs_ok;
+        if !thrust.is_finite() {
+            // Safe value: the level linearization of the (finite) ũ, else hover thrust.
+            thrust = if sp.u_tilde.is_finite() {
+                self.lin.thrust(sp.u_tilde, 0.0, 0.0)
+            } else {
+                self.hover_thrust_n
+            };
+            nonfinite = true;
+        }
+        if !torque.iter().all(|t| t.is_finite()) {
+            torque = Vector3::zeros();
+            nonfinite = true;
+        }
+        let mix = self.mixer.mix(thrust, torque);
+        let mut duty = [0.0; 4];
+        let mut pwm_saturated = false;
+        for (d, f) in duty.iter_mut().zip(mix.rotor_n) {
+            let (v, s) = self.pwm.thrust_to_duty(f);
+            *d = v;
+            pwm_saturated |= s;
+        }
+        MotorOutput {
+            duty,
+            rotor_n: mix.rotor_n,
+            thrust_n: thrust,
+            torque_nm: torque,
+            mixer_saturated: mix.saturated,
+            pwm_saturated,
+            nonfinite,
+            air,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::law::AttitudeSetpoint;
+    use core::time::Duration;
+
+    fn held(theta_d: f64, u_tilde: f64) -> HeldSetpoint {
+        HeldSetpoint {
+            attitude: AttitudeSetpoint {
+                theta_d,
+                ..Default::default()
+            },
+            u_tilde,
+            tau_psi_tilde: 0.0,
+            age: Duration::ZERO,
+        }
+    }
+
+    #[test]
+    fn level_hover_is_half_duty_everywhere() {
+        let p = VehicleParams::paper();
+        let mut c = AttitudeController::new(&p, AirGains::paper());
+        let out = c.tick(&held(0.0, 0.0), &AttitudeState::default(), 1e-3);
+        for d in out.duty {
+            assert!((d - 0.5).abs() < 1e-12, "{out:?}");
+        }
+        assert!(!out.mixer_saturated && !out.pwm_saturated && !out.nonfinite);
+        assert!((out.thrust_n - p.mass_kg * p.gravity).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pitch_up_request_speeds_front_rotor() {
+        let p = VehicleParams::paper();
+        let mut c = AttitudeController::new(&p, AirGains::paper());
+        let out = c.tick(&held(0.1, 0.0), &AttitudeState::default(), 1e-3);
+        // Plus frame: rotor 1 front, 3 back; nose-up torque (τy > 0) needs the front rotor.
+        assert!(out.torque_nm.y > 0.0);
+        assert!(out.duty[0] > out.duty[2]);
+        // τ = J τ̃ exactly.
+        assert!((out.torque_nm.y - p.inertia_kgm2[1] * out.air.tau_theta_tilde).abs() < 1e-15);
+    }
+
+    #[test]
+    fn non_finite_inputs_give_safe_finite_duties() {
+        let p = VehicleParams::paper();
+        let mut c = AttitudeController::new(&p, AirGains::paper());
+        let bad = AttitudeState {
+            phi: f64::NAN,
+            ..Default::default()
+        };
+        let out = c.tick(&held(0.1, 0.0), &bad, 1e-3);
+        assert!(out.nonfinite);
+        assert!(
+            out.duty
+                .iter()
+                .all(|d| d.is_finite() && (0.0..=1.0).contains(d))
+        );
+        // Level hover thrust for ũ = 0 and no torque.
+        assert!((out.thrust_n - p.mass_kg * p.gravity).abs() < 1e-12);
+        assert_eq!(out.torque_nm, Vector3::zeros());
+        assert_eq!(c.air_law().beta3(), [0.0; 2]);
+        let out = c.tick(
+            &held(0.0, f64::INFINITY),
+            &AttitudeState::default(),
+            f64::NAN,
+        );
+        assert!(out.nonfinite && out.duty.iter().all(|d| d.is_finite()));
+    }
+
+    #[test]
+    fn dt_is_clamped() {
+        let p = VehicleParams::paper();
+        let mut a = AttitudeController::new(&p, AirGains::paper());
+        let mut b = AttitudeController::new(&p, AirGains::paper());
+        a.tick(&held(0.1, 0.0), &AttitudeState::default(), 10.0);
+        b.tick(&held(0.1, 0.0), &AttitudeState::default(), MAX_DT_S);
+        assert_eq!(a.air_law().beta3(), b.air_law().beta3());
+    }
+
+    #[test]
+    fn zero_thrust_before_first_frame() {
+        let p = VehicleParams::paper();
+        let mut c = AttitudeController::new(&p, AirGains::paper());
+        let hold = crate::setpoint_hold::SetpointHold::default();
+        let out = c.tick(
+            &hold.at(Duration::from_secs(1)),
+            &AttitudeState::default(),
+            1e-3,
+        );
+        assert_eq!(out.duty, [0.0; 4]);
+    }
+}

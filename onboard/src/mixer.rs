@@ -1,0 +1,198 @@
+//! Mixer: total thrust and body torque ↔ the four rotor thrusts.
+//!
+//! Body frame NED: x forward, y right, z down. Rotor i at (pxᵢ, pyᵢ) pushes with fᵢ ≥ 0 along −z, so
+//! it contributes `τx = −pyᵢ fᵢ`, `τy = +pxᵢ fᵢ` and, through its drag, `τz = ±k fᵢ` by spin
+//! ([`crate::vehicle::RotorSpin`]). With `B` the 4×4 allocation matrix of columns
+//! `[1, −pyᵢ, pxᵢ, sᵢ k]`, `[u, τx, τy, τz] = B f`. Rotor numbering: [`crate::vehicle::FrameGeometry`].
+//!
+//! Saturation (a rotor below 0 or above its maximum): roll/pitch authority is kept first, then
+//! collective thrust, then yaw, as in PX4's multirotor mixer: roll/pitch is scaled down only if its
+//! spread alone exceeds the rotor range, the collective is moved as little as possible to make the
+//! roll/pitch part fit, and the yaw part is scaled down to whatever room is left.
+
+use nalgebra::{Matrix4, Vector3, Vector4};
+
+use crate::vehicle::VehicleParams;
+
+/// Result of [`Mixer::mix`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MixOutput {
+    /// Thrust of rotors 1..4 [N], each in [0, max].
+    pub rotor_n: [f64; 4],
+    /// The request could not be met exactly (something was reduced).
+    pub saturated: bool,
+}
+
+/// Allocation between (u, τ) and rotor thrusts for one airframe.
+#[derive(Debug, Clone)]
+pub struct Mixer {
+    alloc: Matrix4<f64>,
+    inv: Matrix4<f64>,
+    max_rotor_n: f64,
+}
+
+impl Mixer {
+    /// Builds the allocation for `params` (geometry, arm length, yaw coefficient, spins, PWM max).
+    pub fn new(params: &VehicleParams) -> Self {
+        let pos = params.rotor_positions();
+        let k = params.yaw_moment_coeff_m;
+        let mut alloc = Matrix4::zeros();
+        for i in 0..4 {
+            let (px, py) = pos[i];
+            alloc[(0, i)] = 1.0;
+            alloc[(1, i)] = -py;
+            alloc[(2, i)] = px;
+            alloc[(3, i)] = params.spin[i].yaw_sign() * k;
+        }
+        // Both geometries with positive arm and k, and alternating spins (checked by
+        // VehicleParams::validate), give an invertible B.
+        let inv = alloc.try_inverse().unwrap_or_else(Matrix4::zeros);
+        Mixer {
+            alloc,
+            inv,
+            max_rotor_n: params.pwm.max_thrust_n,
+        }
+    }
+
+    /// Maximum thrust of one rotor [N].
+    pub fn max_rotor_n(&self) -> f64 {
+        self.max_rotor_n
+    }
+
+    /// Rotor thrusts for total thrust `thrust_n` [N] and body torque `torque_nm` [N·m].
+    pub fn mix(&self, thrust_n: f64, torque_nm: Vector3<f64>) -> MixOutput {
+        let fmax = self.max_rotor_n;
+        if !(thrust_n.is_finite() && torque_nm.iter().all(|t| t.is_finite())) {
+            return MixOutput {
+                rotor_n: [0.0; 4],
+                saturated: true,
+            };
+        }
+        let rp = self.inv * Vector4::new(0.0, torque_nm.x, torque_nm.y, 0.0);
+        let yaw = self.inv * Vector4::new(0.0, 0.0, 0.0, torque_nm.z);
+        let coll = self.inv * Vector4::new(thrust_n, 0.0, 0.0, 0.0);
+        let full = rp + yaw + coll;
+        if full.iter().all(|f| (0.0..=fmax).contains(f)) {
+            return MixOutput {
+                rotor_n: [full[0], full[1], full[2], full[3]],
+                saturated: false,
+            };
+        }
+        // 1. Roll/pitch alone too wide for the rotor range: scale it (unavoidable loss).
+        let mut rp = rp;
+        let spread = rp.max() - rp.min();
+        if spread > fmax {
+            rp *= fmax / spread;
+        }
+        // 2. Collective: the uniform per-rotor thrust closest to the request that fits roll/pitch.
+        //    (For these symmetric frames B⁻¹[u,0,0,0] = u/4 on every rotor.)
+        let c_req = coll.mean();
+        let c = c_req.clamp(-rp.min(), fmax - rp.max());
+        let base = rp.add_scalar(c);
+        // 3. Yaw: the largest fraction of it that still fits.
+        let mut s: f64 = 1.0;
+        for i in 0..4 {
+            if yaw[i] > 0.0 {
+                s = s.min((fmax - base[i]) / yaw[i]);
+            } else if yaw[i] < 0.0 {
+                s = s.min(base[i] / -yaw[i]);
+            }
+        }
+        let s = s.clamp(0.0, 1.0);
+        let f = base + yaw * s;
+        MixOutput {
+            rotor_n: [
+                f[0].clamp(0.0, fmax),
+                f[1].clamp(0.0, fmax),
+                f[2].clamp(0.0, fmax),
+                f[3].clamp(0.0, fmax),
+            ],
+            saturated: true,
+        }
+    }
+
+    /// Total thrust [N] and body torque [N·m] produced by rotor thrusts `rotor_n` [N].
+    pub fn unmix(&self, rotor_n: [f64; 4]) -> (f64, Vector3<f64>) {
+        let w = self.alloc * Vector4::from(rotor_n);
+        (w[0], Vector3::new(w[1], w[2], w[3]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vehicle::FrameGeometry;
+
+    fn params(geometry: FrameGeometry) -> VehicleParams {
+        VehicleParams {
+            geometry,
+            ..VehicleParams::paper()
+        }
+    }
+
+    #[test]
+    fn mix_then_unmix_is_identity_when_unsaturated() {
+        for geometry in [FrameGeometry::Plus, FrameGeometry::X] {
+            let m = Mixer::new(&params(geometry));
+            for &(u, tx, ty, tz) in &[
+                (6.04, 0.0, 0.0, 0.0),
+                (6.0, 0.05, -0.03, 0.01),
+                (8.0, -0.1, 0.12, -0.02),
+            ] {
+                let tau = Vector3::new(tx, ty, tz);
+                let out = m.mix(u, tau);
+                assert!(!out.saturated, "{geometry:?} {out:?}");
+                let (u2, tau2) = m.unmix(out.rotor_n);
+                assert!((u2 - u).abs() < 1e-12);
+                assert!(
+                    (tau2 - tau).norm() < 1e-12,
+                    "{geometry:?}: {tau2:?} vs {tau:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn torque_signs_follow_ned_geometry() {
+        let m = Mixer::new(&params(FrameGeometry::Plus));
+        // Positive roll torque (right wing down) needs more thrust on the left rotor (4).
+        let f = m.mix(6.0, Vector3::new(0.05, 0.0, 0.0)).rotor_n;
+        assert!(f[3] > f[1]);
+        // Positive pitch torque (nose up) needs more thrust on the front rotor (1).
+        let f = m.mix(6.0, Vector3::new(0.0, 0.05, 0.0)).rotor_n;
+        assert!(f[0] > f[2]);
+        // Positive yaw torque needs more thrust on the CCW rotors (2, 4).
+        let f = m.mix(6.0, Vector3::new(0.0, 0.0, 0.01)).rotor_n;
+        assert!(f[1] > f[0] && f[3] > f[2]);
+    }
+
+    #[test]
+    fn saturation_is_reported_and_roll_pitch_kept() {
+        let p = params(FrameGeometry::Plus);
+        let m = Mixer::new(&p);
+        let fmax = p.pwm.max_thrust_n;
+        // Full collective plus roll: the collective gives way, the roll torque is kept exactly.
+        let tau = Vector3::new(0.3, 0.0, 0.0);
+        let out = m.mix(4.0 * fmax, tau);
+        assert!(out.saturated);
+        assert!(out.rotor_n.iter().all(|f| (0.0..=fmax).contains(f)));
+        let (u, t) = m.unmix(out.rotor_n);
+        assert!((t.x - 0.3).abs() < 1e-9, "roll kept: {t:?}");
+        assert!(u < 4.0 * fmax);
+        // Roll plus a large yaw near hover: yaw is reduced first, roll is kept, collective kept.
+        let out = m.mix(6.0, Vector3::new(0.4, 0.0, 0.2));
+        assert!(out.saturated);
+        let (u, t) = m.unmix(out.rotor_n);
+        assert!(
+            (t.x - 0.4).abs() < 1e-9 && (u - 6.0).abs() < 1e-9,
+            "{u} {t:?}"
+        );
+        assert!(t.z < 0.2 && t.z >= 0.0);
+        // Negative thrust request: nothing below zero.
+        let out = m.mix(-1.0, Vector3::zeros());
+        assert!(out.saturated && out.rotor_n == [0.0; 4]);
+        // Non-finite input: all rotors off, reported.
+        let out = m.mix(f64::NAN, Vector3::zeros());
+        assert!(out.saturated && out.rotor_n == [0.0; 4]);
+    }
+}

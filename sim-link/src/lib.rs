@@ -7,6 +7,7 @@ pub mod cli;
 pub mod disturbance;
 pub mod link_channel;
 pub mod link_emulator;
+pub mod lockstep;
 pub mod metrics;
 pub mod natnet_tx;
 pub mod plant;

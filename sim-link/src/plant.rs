@@ -12,6 +12,9 @@
 //!   q̇  = ½ q ⊗ (0, Ω)
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use onboard::mixer::Mixer;
+use onboard::pwm::PwmMap;
+use onboard::vehicle::VehicleParams;
 
 /// Mass properties and gravity of the rigid body.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,6 +36,53 @@ impl RigidBodyParams {
             gravity: 9.81,
             inertia: Vector3::new(3.605e-3, 3.721e-3, 7.031e-3),
         }
+    }
+
+    /// The mass properties of an onboard vehicle description.
+    pub fn from_vehicle(v: &VehicleParams) -> Self {
+        Self {
+            mass: v.mass_kg,
+            gravity: v.gravity,
+            inertia: Vector3::from(v.inertia_kgm2),
+        }
+    }
+}
+
+/// Rotor thrust model and geometry: how the plant turns duties into a body wrench.
+pub trait Airframe {
+    /// Steady-state thrust [N] of one rotor at `duty` (clipped into 0..1: the ESC saturates).
+    fn duty_to_thrust(&self, duty: f64) -> f64;
+    /// Total thrust u [N] and body torque τ [N·m] from the four rotor thrusts [N].
+    fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench;
+}
+
+/// The airframe described by the onboard crate's [`VehicleParams`]: the very same
+/// [`PwmMap`] and [`Mixer`] the vehicle software inverts, so an ideal flight closes the
+/// loop exactly.
+#[derive(Debug, Clone)]
+pub struct VehicleAirframe {
+    pwm: PwmMap,
+    mixer: Mixer,
+}
+
+impl VehicleAirframe {
+    /// Built from the vehicle description.
+    pub fn new(v: &VehicleParams) -> Self {
+        Self {
+            pwm: v.pwm,
+            mixer: Mixer::new(v),
+        }
+    }
+}
+
+impl Airframe for VehicleAirframe {
+    fn duty_to_thrust(&self, duty: f64) -> f64 {
+        self.pwm.duty_to_thrust(duty)
+    }
+
+    fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench {
+        let (thrust, torque) = self.mixer.unmix(*rotor_thrust);
+        BodyWrench { thrust, torque }
     }
 }
 
@@ -532,6 +582,32 @@ mod tests {
         assert!((fd(before.phi, after.phi) - mid.phi_rate).abs() < 1e-6);
         assert!((fd(before.theta, after.theta) - mid.theta_rate).abs() < 1e-6);
         assert!((fd(before.psi, after.psi) - mid.psi_rate).abs() < 1e-6);
+    }
+
+    #[test]
+    fn paper_params_match_the_onboard_vehicle() {
+        assert_eq!(
+            RigidBodyParams::from_vehicle(&VehicleParams::paper()),
+            RigidBodyParams::paper()
+        );
+    }
+
+    #[test]
+    fn airframe_round_trips_the_onboard_mixer_and_pwm_map() {
+        let v = VehicleParams::paper();
+        let frame = VehicleAirframe::new(&v);
+        let mixer = Mixer::new(&v);
+        let torque = Vector3::new(0.01, -0.02, 0.005);
+        let mixed = mixer.mix(6.5, torque);
+        let duties = mixed.rotor_n.map(|f| v.pwm.thrust_to_duty(f).0);
+        let w = frame.unmix(&duties.map(|d| frame.duty_to_thrust(d)));
+        assert!(
+            (w.thrust - 6.5).abs() < 1e-9 && (w.torque - torque).norm() < 1e-9,
+            "{w:?}"
+        );
+        // Hover of the paper vehicle sits at 50 % duty.
+        assert!((4.0 * frame.duty_to_thrust(0.5) - v.mass_kg * v.gravity).abs() < 1e-9);
+        assert_eq!(frame.duty_to_thrust(1.7), frame.duty_to_thrust(1.0));
     }
 
     #[test]

@@ -1,8 +1,14 @@
 //! `sim-link fly`: run one scenario in the lockstep simulator and report its metrics.
 
-use std::path::PathBuf;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
 
-use anyhow::bail;
+use anyhow::Context;
+use ground::scenario::Scenario;
+
+use crate::lockstep::{self, FlightConfig};
+use crate::metrics::{BETA_NAMES, Metrics};
+use crate::profile::Profile;
 
 /// Arguments of `sim-link fly`.
 #[derive(clap::Args, Debug, Clone)]
@@ -16,7 +22,7 @@ pub struct Args {
     /// Seed for every random source (sensor noise, frame loss, bit errors).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Directory for samples.csv and the PNG figures (created if missing).
+    /// Directory for samples.csv, metrics.json and the PNG figures (created if missing).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print exactly one JSON object with the metrics on stdout, nothing else.
@@ -24,11 +30,108 @@ pub struct Args {
     pub json: bool,
 }
 
+/// Fails early, before a long flight, if `dir` cannot hold the report.
+fn check_writable(dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    let probe = dir.join(".sim-link-write-test");
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output directory {} is not writable", dir.display()))?;
+    std::fs::remove_file(&probe).ok();
+    Ok(())
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    bail!(
-        "fly: the lockstep runner is not wired up yet (scenario {:?}, profile {:?})",
-        args.scenario,
-        args.profile
-    )
+    let profile: Profile = args.profile.parse()?;
+    let scenario = Scenario::load(&args.scenario)?;
+    if let Some(dir) = &args.out {
+        check_writable(dir)?;
+    }
+    let cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some());
+    let result = lockstep::fly_paper(&cfg)?;
+    let mut written = Vec::new();
+    if let Some(dir) = &args.out {
+        written = crate::report::write_all(dir, &result.samples, &result.metrics)?;
+    }
+    let mut stdout = std::io::stdout().lock();
+    if args.json {
+        let json = serde_json::to_string(&result.metrics).context("cannot serialise metrics")?;
+        writeln!(stdout, "{json}").context("cannot write to stdout")?;
+    } else {
+        write!(stdout, "{}", summary(&result.metrics)).context("cannot write to stdout")?;
+        for path in written {
+            writeln!(stdout, "wrote {}", path.display()).context("cannot write to stdout")?;
+        }
+    }
+    Ok(())
+}
+
+/// The human-readable report.
+pub fn summary(m: &Metrics) -> String {
+    let mm = |v: f64| v * 1e3;
+    let mut s = String::new();
+    s += &format!(
+        "scenario {}  profile {}  seed {}\n",
+        m.scenario, m.profile, m.seed
+    );
+    s += &format!(
+        "flew {:.1} s simulated in {:.3} s wall ({:.0}x real time)\n",
+        m.sim_s,
+        m.wall_s,
+        m.sim_s / m.wall_s.max(1e-9)
+    );
+    match m.crash {
+        Some(c) => s += &format!("CRASHED at t = {:.2} s: {}\n", c.t, c.reason),
+        None => s += "no crash\n",
+    }
+    s += &format!(
+        "MAE  x {:.2}  y {:.2}  z {:.2}  xi {:.2} mm   psi {:.2} mrad\n",
+        mm(m.mae_m.x),
+        mm(m.mae_m.y),
+        mm(m.mae_m.z),
+        mm(m.mae_xi_m),
+        mm(m.mae_psi_rad)
+    );
+    s += &format!(
+        "AME  x {:.2}  y {:.2}  z {:.2}  xi {:.2} mm   psi {:.2} mrad\n",
+        mm(m.ame_m.x),
+        mm(m.ame_m.y),
+        mm(m.ame_m.z),
+        mm(m.ame_xi_m),
+        mm(m.ame_psi_rad)
+    );
+    s += &format!(
+        "PWM airborne  min {:.1} %  mean {:.1} %  max {:.1} %\n",
+        m.pwm_pct.min, m.pwm_pct.mean, m.pwm_pct.max
+    );
+    s += &format!(
+        "max |theta_d| {:.3} rad   max |phi_d| {:.3} rad\n",
+        m.max_abs_theta_d_rad, m.max_abs_phi_d_rad
+    );
+    for (i, (err, scale)) in m
+        .beta_error
+        .as_array()
+        .iter()
+        .zip(m.delta_mean_abs.as_array())
+        .enumerate()
+    {
+        if let (Some(e), Some(d)) = (err, scale) {
+            s += &format!(
+                "beta_{:<5} mean |beta - delta| {:.4}   (mean |delta| {:.4})\n",
+                BETA_NAMES[i], e, d
+            );
+        }
+    }
+    let l = &m.link;
+    s += &format!(
+        "link  sent {}  received {}  lost {}  (dropped by channel {}, crc errors {}, bits flipped {})\n",
+        l.frames_sent,
+        l.frames_received,
+        l.frames_lost,
+        l.frames_dropped,
+        l.crc_errors,
+        l.bits_flipped
+    );
+    s
 }

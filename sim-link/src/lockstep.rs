@@ -30,6 +30,7 @@ use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState, V
 use crate::profile::Profile;
 use crate::sensors::{Imu, ImuSample, Mocap, MocapSample};
 use ground::gains::GroundGains;
+use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use onboard::controller::AttitudeController;
 use onboard::law::{AirGains, AttitudeState};
 use onboard::setpoint_hold::{DEFAULT_MAX_EXTRAPOLATION, SetpointHold};
@@ -81,7 +82,7 @@ enum PoseSource<'a> {
 
 /// The gate (16) factor of a perturbation channel at `t`: the product of its `gate`
 /// and `rise` factors (1 if it has none).
-fn gate_of(signal: &Signal, t: f64) -> f64 {
+pub fn gate_of(signal: &Signal, t: f64) -> f64 {
     match signal {
         Signal::Gate { .. } | Signal::Rise { .. } => signal.value(t),
         Signal::Product { factors } => factors.iter().map(|f| gate_of(f, t)).product(),
@@ -90,16 +91,18 @@ fn gate_of(signal: &Signal, t: f64) -> f64 {
     }
 }
 
-fn is_zero(signal: &Signal, duration_s: f64) -> bool {
+/// True when the signal is exactly zero at 1001 points spread over `duration_s`.
+pub fn is_zero(signal: &Signal, duration_s: f64) -> bool {
     (0..=1000).all(|i| signal.value(duration_s * i as f64 / 1000.0) == 0.0)
 }
 
 /// Channels of a perturbation in β order (z, ψ, x, y, θ, φ).
-fn beta_order(p: &Perturbation) -> [&Signal; 6] {
+pub fn beta_order(p: &Perturbation) -> [&Signal; 6] {
     [&p.z, &p.psi, &p.x, &p.y, &p.theta, &p.phi]
 }
 
-fn delta_at(p: &Perturbation, t: f64) -> Delta {
+/// The perturbation (17) at mission time `t` [s], in model-(4) units.
+pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
     let d = p.at(t);
     Delta {
         x: d[channel::X],
@@ -352,15 +355,29 @@ impl VehicleNode for PaperVehicle {
     }
 }
 
-/// Placeholder until `ground::pose_filter` lands: refuses to run measured-pose profiles.
-#[derive(Debug, Default)]
-pub struct NoPoseFilter;
-
-impl PoseEstimator for NoPoseFilter {
-    fn handle(&mut self, _sample: &MocapSample, _now: Duration) {}
-    fn estimate(&mut self, _now: Duration) -> PoseEstimate {
-        PoseEstimate::default()
+impl PoseEstimator for PoseFilter {
+    fn handle(&mut self, sample: &MocapSample, now: Duration) {
+        let meas = PoseMeasurement {
+            pos: sample.pos,
+            psi: sample.psi,
+            captured_at: sample.captured_at,
+        };
+        self.update(&meas, now);
     }
+
+    fn estimate(&mut self, now: Duration) -> PoseEstimate {
+        self.predict(now)
+    }
+}
+
+/// The ground pose filter tuned to the profile's mocap noise.
+pub fn pose_filter_for(profile: &Profile) -> PoseFilter {
+    let defaults = PoseFilterParams::default();
+    PoseFilter::new(PoseFilterParams {
+        pos_noise_std_m: profile.mocap.pos_noise_m.max(1e-4),
+        psi_noise_std_rad: profile.mocap.psi_noise_rad.max(1e-4),
+        ..defaults
+    })
 }
 
 impl FlightConfig {
@@ -377,18 +394,12 @@ impl FlightConfig {
 }
 
 /// Flies `cfg` with the paper's vehicle software, airframe and ground law.
-pub fn fly_paper(cfg: &FlightConfig) -> anyhow::Result<FlightResult> {
+pub fn fly_paper(cfg: &FlightConfig) -> FlightResult {
     let mut vehicle = VehicleParams::paper();
     vehicle.motor_time_constant_s = cfg.profile.motor_lag_s;
     let airframe = VehicleAirframe::new(&vehicle);
     let mut node = PaperVehicle::new(&vehicle);
     let mut law = GroundLaw::new(GroundGains::paper());
-    if !cfg.profile.mocap.exact {
-        anyhow::bail!(
-            "profile {} needs the ground pose filter, which is not wired up yet",
-            cfg.profile.name
-        );
-    }
-    let mut filter = NoPoseFilter;
-    Ok(fly(cfg, &airframe, &mut node, &mut law, &mut filter))
+    let mut filter = pose_filter_for(&cfg.profile);
+    fly(cfg, &airframe, &mut node, &mut law, &mut filter)
 }

@@ -49,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         check_writable(dir)?;
     }
     let cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some());
-    let result = lockstep::fly_paper(&cfg)?;
+    let result = lockstep::fly_paper(&cfg);
     let mut written = Vec::new();
     if let Some(dir) = &args.out {
         written = crate::report::write_all(dir, &result.samples, &result.metrics)?;

@@ -4,6 +4,7 @@
 pub mod gains;
 pub mod law;
 pub mod pose;
+pub mod pose_filter;
 pub mod scenario;
 pub mod serial_link;
 pub mod signal;

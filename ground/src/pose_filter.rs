@@ -1,0 +1,397 @@
+//! Kalman filter for motion-capture poses: velocity from noisy, delayed positions, predicted to now.
+//!
+//! Each of x, y, z and ψ is an independent constant-acceleration model (state [p, ṗ, p̈]) driven by
+//! white jerk of power spectral density `q` (the discrete Q is the exact integral over the step).
+//! Measurements carry their capture time; the filter keeps its state at the time of the last
+//! measurement it used and, for the law, predicts from there to `now` without touching the state,
+//! which compensates the mocap latency. Measurements not newer than the last one used (duplicates,
+//! out-of-order packets) are ignored. ψ residuals are wrapped into (−π, π] and the output ψ is
+//! wrapped; the internal ψ state is continuous so the velocity does not jump at ±π.
+//! A gap longer than `reset_after_s` (tracking lost) restarts the filter from the next measurement.
+
+use core::time::Duration;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+
+use crate::law::{PoseEstimate, wrap_pi};
+
+/// Tuning of [`PoseFilter`].
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PoseFilterParams {
+    /// Standard deviation of the position measurement noise [m].
+    pub pos_noise_std_m: f64,
+    /// Standard deviation of the ψ measurement noise [rad].
+    pub psi_noise_std_rad: f64,
+    /// White-jerk power spectral density for x, y, z [m²/s⁵].
+    pub pos_jerk_psd: f64,
+    /// White-jerk power spectral density for ψ [rad²/s⁵].
+    pub psi_jerk_psd: f64,
+    /// Restart after this long without a usable measurement [s].
+    pub reset_after_s: f64,
+}
+
+impl Default for PoseFilterParams {
+    /// Tuned for the `lab` profile: 0.5 mm / 100 Hz mocap and the paper's trajectories
+    /// (jerk up to ≈ 16 m/s³ in y of (15)).
+    fn default() -> Self {
+        PoseFilterParams {
+            pos_noise_std_m: 0.5e-3,
+            psi_noise_std_rad: 2e-3,
+            pos_jerk_psd: 10.0,
+            psi_jerk_psd: 20.0,
+            reset_after_s: 0.5,
+        }
+    }
+}
+
+/// One motion-capture sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseMeasurement {
+    /// Position x, y, z [m], NED.
+    pub pos: Vector3<f64>,
+    /// Yaw ψ [rad].
+    pub psi: f64,
+    /// When the cameras captured it (now − latency), same epoch as `now`.
+    pub captured_at: Duration,
+}
+
+/// One axis: state [p, v, a] and covariance.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    x: Vector3<f64>,
+    p: Matrix3<f64>,
+}
+
+fn transition(dt: f64) -> Matrix3<f64> {
+    Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0)
+}
+
+fn process_noise(q: f64, dt: f64) -> Matrix3<f64> {
+    let (d2, d3) = (dt * dt, dt * dt * dt);
+    let (d4, d5) = (d3 * dt, d3 * d2);
+    Matrix3::new(
+        d5 / 20.0,
+        d4 / 8.0,
+        d3 / 6.0,
+        d4 / 8.0,
+        d3 / 3.0,
+        d2 / 2.0,
+        d3 / 6.0,
+        d2 / 2.0,
+        dt,
+    ) * q
+}
+
+impl Axis {
+    fn new(p0: f64, r: f64) -> Self {
+        Axis {
+            x: Vector3::new(p0, 0.0, 0.0),
+            // Position as good as one measurement; velocity and acceleration unknown (±1 m/s, ±10 m/s²).
+            p: Matrix3::from_diagonal(&Vector3::new(r, 1.0, 100.0)),
+        }
+    }
+
+    fn predict(&mut self, dt: f64, q: f64) {
+        let f = transition(dt);
+        self.x = f * self.x;
+        self.p = f * self.p * f.transpose() + process_noise(q, dt);
+    }
+
+    /// Scalar update with measurement residual `y` and variance `r` (H = [1 0 0]).
+    fn update(&mut self, y: f64, r: f64) {
+        let s = self.p[(0, 0)] + r;
+        let k = self.p.column(0) / s;
+        self.x += k * y;
+        let p0 = self.p.row(0).into_owned();
+        self.p -= k * p0;
+        // Keep P symmetric against rounding.
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    fn extrapolate(&self, dt: f64) -> (f64, f64) {
+        (
+            self.x[0] + self.x[1] * dt + 0.5 * self.x[2] * dt * dt,
+            self.x[1] + self.x[2] * dt,
+        )
+    }
+}
+
+/// Per-axis constant-acceleration Kalman filter with latency compensation (sans-IO).
+#[derive(Debug, Clone)]
+pub struct PoseFilter {
+    params: PoseFilterParams,
+    axes: Option<([Axis; 4], Duration)>,
+}
+
+impl PoseFilter {
+    /// A filter that has seen nothing yet.
+    pub fn new(params: PoseFilterParams) -> Self {
+        PoseFilter { params, axes: None }
+    }
+
+    /// The tuning.
+    pub fn params(&self) -> &PoseFilterParams {
+        &self.params
+    }
+
+    /// Whether a measurement has been used since creation or the last reset.
+    pub fn is_initialised(&self) -> bool {
+        self.axes.is_some()
+    }
+
+    /// Forgets everything.
+    pub fn reset(&mut self) {
+        self.axes = None;
+    }
+
+    /// Time of the last measurement used.
+    pub fn last_capture(&self) -> Option<Duration> {
+        self.axes.map(|(_, t)| t)
+    }
+
+    /// Uses `meas` (unless it is stale or not finite) and returns the estimate predicted to `now`.
+    pub fn update(&mut self, meas: &PoseMeasurement, now: Duration) -> PoseEstimate {
+        let finite = meas.pos.iter().all(|v| v.is_finite()) && meas.psi.is_finite();
+        if finite {
+            self.ingest(meas);
+        }
+        self.predict(now)
+    }
+
+    fn ingest(&mut self, meas: &PoseMeasurement) {
+        let prm = self.params;
+        let r_pos = prm.pos_noise_std_m * prm.pos_noise_std_m;
+        let r_psi = prm.psi_noise_std_rad * prm.psi_noise_std_rad;
+        if let Some((_, t_last)) = self.axes
+            && meas
+                .captured_at
+                .checked_sub(t_last)
+                .is_some_and(|gap| gap.as_secs_f64() > prm.reset_after_s)
+        {
+            self.axes = None;
+        }
+        match &mut self.axes {
+            None => {
+                self.axes = Some((
+                    [
+                        Axis::new(meas.pos.x, r_pos),
+                        Axis::new(meas.pos.y, r_pos),
+                        Axis::new(meas.pos.z, r_pos),
+                        Axis::new(meas.psi, r_psi),
+                    ],
+                    meas.captured_at,
+                ));
+            }
+            Some((axes, t_last)) => {
+                if meas.captured_at <= *t_last {
+                    return; // duplicate or out of order
+                }
+                let dt = (meas.captured_at - *t_last).as_secs_f64();
+                for (i, ax) in axes.iter_mut().enumerate() {
+                    let q = if i == 3 {
+                        prm.psi_jerk_psd
+                    } else {
+                        prm.pos_jerk_psd
+                    };
+                    ax.predict(dt, q);
+                }
+                for i in 0..3 {
+                    let y = meas.pos[i] - axes[i].x[0];
+                    axes[i].update(y, r_pos);
+                }
+                let y = wrap_pi(meas.psi - axes[3].x[0]);
+                axes[3].update(y, r_psi);
+                *t_last = meas.captured_at;
+            }
+        }
+    }
+
+    /// The estimate extrapolated from the last measurement to `now` (state unchanged).
+    /// Before the first measurement: all zero.
+    pub fn predict(&self, now: Duration) -> PoseEstimate {
+        let Some((axes, t_last)) = &self.axes else {
+            return PoseEstimate::default();
+        };
+        // A `now` before the last capture (clock skew) is treated as "no extrapolation".
+        let dt = now.saturating_sub(*t_last).as_secs_f64();
+        let (x, vx) = axes[0].extrapolate(dt);
+        let (y, vy) = axes[1].extrapolate(dt);
+        let (z, vz) = axes[2].extrapolate(dt);
+        let (psi, psi_rate) = axes[3].extrapolate(dt);
+        PoseEstimate {
+            pos: Vector3::new(x, y, z),
+            vel: Vector3::new(vx, vy, vz),
+            psi: wrap_pi(psi),
+            psi_rate,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_like::Lcg;
+
+    /// A tiny deterministic Gaussian source (Box–Muller on a 64-bit LCG) so the test needs no crate.
+    mod rand_like {
+        pub struct Lcg(pub u64);
+        impl Lcg {
+            fn uniform(&mut self) -> f64 {
+                self.0 = self
+                    .0
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            }
+            pub fn gauss(&mut self) -> f64 {
+                let (u1, u2) = (self.uniform(), self.uniform());
+                (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+            }
+        }
+    }
+
+    fn ms(v: u64) -> Duration {
+        Duration::from_millis(v)
+    }
+
+    #[test]
+    fn velocity_beats_finite_difference_on_noisy_delayed_sinusoid() {
+        // 0.5 sin(k t/π) at the paper's x (k = 5) and y (k = 10) frequencies of (15).
+        for k in [5.0, 10.0] {
+            velocity_rms(k / core::f64::consts::PI);
+        }
+    }
+
+    /// 100 Hz, 0.5 mm noise, 10 ms latency; asserts and returns nothing.
+    fn velocity_rms(w: f64) {
+        let (amp, noise, latency) = (0.5, 0.5e-3, 0.010);
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        let mut rng = Lcg(7);
+        let (mut se_kf, mut se_fd, mut n) = (0.0, 0.0, 0);
+        let mut prev: Option<f64> = None;
+        for k in 0..3000 {
+            let now = 0.01 * k as f64 + latency;
+            let t_cap = now - latency;
+            let meas = PoseMeasurement {
+                pos: Vector3::new(amp * (w * t_cap).sin() + noise * rng.gauss(), 0.0, 0.0),
+                psi: 0.0,
+                captured_at: Duration::from_secs_f64(t_cap),
+            };
+            let est = f.update(&meas, Duration::from_secs_f64(now));
+            let true_v = amp * w * (w * now).cos();
+            if let Some(p) = prev
+                && k > 200
+            {
+                let fd = (meas.pos.x - p) / 0.01;
+                se_fd += (fd - true_v).powi(2);
+                se_kf += (est.vel.x - true_v).powi(2);
+                n += 1;
+            }
+            prev = Some(meas.pos.x);
+        }
+        let (rms_kf, rms_fd) = ((se_kf / n as f64).sqrt(), (se_fd / n as f64).sqrt());
+        eprintln!(
+            "ω = {w:.3} rad/s: velocity RMS error Kalman {rms_kf:.4} m/s, finite difference {rms_fd:.4} m/s"
+        );
+        assert!(rms_kf < 0.35 * rms_fd, "Kalman {rms_kf} vs FD {rms_fd}");
+        assert!(rms_kf < 0.03, "Kalman {rms_kf} m/s");
+    }
+
+    #[test]
+    fn predicts_to_now_through_latency() {
+        // Constant velocity 1 m/s in y, noise-free, 20 ms latency: the estimate is at the true
+        // present position, not the delayed one.
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        let mut est = PoseEstimate::default();
+        for k in 0..200u64 {
+            let t_cap = ms(10 * k);
+            let meas = PoseMeasurement {
+                pos: Vector3::new(0.0, t_cap.as_secs_f64(), -1.0),
+                psi: 0.3,
+                captured_at: t_cap,
+            };
+            est = f.update(&meas, t_cap + ms(20));
+        }
+        let now = ms(10 * 199 + 20).as_secs_f64();
+        assert!((est.pos.y - now).abs() < 1e-4, "{} vs {now}", est.pos.y);
+        assert!((est.vel.y - 1.0).abs() < 1e-3);
+        assert!((est.pos.z + 1.0).abs() < 1e-6 && (est.psi - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn stale_and_duplicate_measurements_are_ignored() {
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        let m = |x: f64, t: u64| PoseMeasurement {
+            pos: Vector3::new(x, 0.0, 0.0),
+            psi: 0.0,
+            captured_at: ms(t),
+        };
+        f.update(&m(0.0, 100), ms(100));
+        f.update(&m(0.001, 110), ms(110));
+        let before = f.predict(ms(120));
+        // Duplicate stamp with a wild value, and an older sample: no effect.
+        f.update(&m(5.0, 110), ms(120));
+        f.update(&m(-5.0, 50), ms(120));
+        assert_eq!(f.predict(ms(120)), before);
+        assert_eq!(f.last_capture(), Some(ms(110)));
+        // Non-finite measurement: ignored.
+        f.update(
+            &PoseMeasurement {
+                pos: Vector3::new(f64::NAN, 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(130),
+            },
+            ms(130),
+        );
+        assert_eq!(f.last_capture(), Some(ms(110)));
+    }
+
+    #[test]
+    fn yaw_wraps_without_a_velocity_jump() {
+        // ψ turning at +1 rad/s through +π.
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        let mut est = PoseEstimate::default();
+        for k in 0..300u64 {
+            let t = 0.01 * k as f64;
+            let meas = PoseMeasurement {
+                pos: Vector3::zeros(),
+                psi: wrap_pi(2.0 + t),
+                captured_at: ms(10 * k),
+            };
+            est = f.update(&meas, ms(10 * k));
+            if k > 50 {
+                assert!(
+                    (est.psi_rate - 1.0).abs() < 0.01,
+                    "k={k} rate {}",
+                    est.psi_rate
+                );
+            }
+        }
+        assert!((est.psi - wrap_pi(2.0 + 2.99)).abs() < 1e-3);
+        assert!(est.psi <= core::f64::consts::PI && est.psi > -core::f64::consts::PI);
+    }
+
+    #[test]
+    fn restarts_after_a_long_gap() {
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        for k in 0..50u64 {
+            let meas = PoseMeasurement {
+                pos: Vector3::new(0.01 * k as f64, 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(10 * k),
+            };
+            f.update(&meas, ms(10 * k));
+        }
+        // Tracking lost for 2 s; the vehicle reappears elsewhere: no stale velocity carried over.
+        let meas = PoseMeasurement {
+            pos: Vector3::new(3.0, 0.0, 0.0),
+            psi: 0.0,
+            captured_at: ms(2490),
+        };
+        let est = f.update(&meas, ms(2490));
+        assert_eq!(est.pos.x, 3.0);
+        assert_eq!(est.vel.x, 0.0);
+    }
+}

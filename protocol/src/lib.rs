@@ -10,9 +10,11 @@
 //! - [`Decoder`]: a sans-IO stream decoder, bytes in (any chunking), frames out, [`LinkStats`] kept.
 //! - [`LinkMonitor`]: setpoint freshness with time passed in.
 //! - [`Sender`]: owns the transmit sequence counter.
+//! - [`FrameView`]: a typed view over one frame's bytes (smoltcp's `Packet<T>`).
 //!
 //! # Panic contract
-//! Functions of the public API ([`encode`], [`decode_frame`], [`Decoder`], [`LinkMonitor`], [`Sender`])
+//! Functions of the public API ([`encode`], [`decode_frame`], [`Decoder`], [`LinkMonitor`], [`Sender`],
+//! [`FrameView`])
 //! never panic on any input: short buffers and bad bytes are reported as errors. The low-level
 //! `parse`/`emit` functions of the [`wire`] modules take fixed-size arrays (`&[u8; WIRE_LEN]`), so the
 //! length check is done by the type system; they do not panic either.
@@ -35,6 +37,7 @@ mod monitor;
 pub mod samples;
 mod sender;
 mod stats;
+mod view;
 pub mod wire;
 
 pub use decoder::Decoder;
@@ -46,6 +49,7 @@ pub use frame::{
 pub use monitor::LinkMonitor;
 pub use sender::Sender;
 pub use stats::LinkStats;
+pub use view::FrameView;
 pub use wire::command::{Command, CommandAck, CommandKind};
 pub use wire::heartbeat::{Heartbeat, Role};
 pub use wire::param::{ParamGet, ParamSet, ParamValue};

@@ -241,7 +241,7 @@ impl Config {
             ("telemetry.rate_hz", self.telemetry.rate_hz),
             ("telemetry.heartbeat_hz", self.telemetry.heartbeat_hz),
         ] {
-            if hz == 0 || hz > rate || rate % hz != 0 {
+            if hz == 0 || hz > rate || !rate.is_multiple_of(hz) {
                 return bad(format!("{name} = {hz}: must divide loop.rate_hz = {rate}"));
             }
         }

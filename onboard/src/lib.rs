@@ -13,3 +13,7 @@ pub mod mixer;
 pub mod pwm;
 pub mod setpoint_hold;
 pub mod vehicle;
+pub mod params;
+pub mod ring;
+pub mod signals;
+pub mod vehicle_node;

@@ -205,15 +205,15 @@ impl Supervisor {
     }
 
     fn arm_checks(&self, inputs: &SupervisorInputs) -> Result<(), Refusal> {
-        if !inputs
+        if inputs
             .link_age
-            .is_some_and(|a| a < FailsafeConfig::dur(self.cfg.stale_after_s))
+            .is_none_or(|a| a >= FailsafeConfig::dur(self.cfg.stale_after_s))
         {
             return Err(Refusal::StaleSetpoints);
         }
-        if !inputs
+        if inputs
             .imu_age
-            .is_some_and(|a| a < FailsafeConfig::dur(self.cfg.imu_timeout_s))
+            .is_none_or(|a| a >= FailsafeConfig::dur(self.cfg.imu_timeout_s))
         {
             return Err(Refusal::StaleImu);
         }

@@ -88,7 +88,7 @@ impl Rig {
     }
     fn step(&mut self) -> SupervisorOutput {
         // Setpoints at 50 Hz while the link is up.
-        if self.link_up && self.now.as_millis() % 20 == 0 {
+        if self.link_up && self.now.as_millis().is_multiple_of(20) {
             self.last_setpoint = Some(self.now);
         }
         let out = self.sup.update(self.now, &self.inputs());
@@ -254,7 +254,7 @@ fn link_loss_holds_then_levels_and_descends_then_recovers() {
 
     // Frames return: Nominal and Follow on the very next tick after a setpoint.
     rig.link_up = true;
-    while rig.now.as_millis() % 20 != 0 {
+    while !rig.now.as_millis().is_multiple_of(20) {
         rig.step();
     }
     let out = rig.step();

@@ -105,8 +105,8 @@ impl Channel3 {
 
     fn read(&self) -> Result<[f64; 3], SysfsError> {
         let mut out = [0.0; 3];
-        for i in 0..3 {
-            out[i] = (self.raw[i].read_i64()? as f64 + self.offset[i]) * self.scale[i];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = (self.raw[i].read_i64()? as f64 + self.offset[i]) * self.scale[i];
         }
         Ok(out)
     }

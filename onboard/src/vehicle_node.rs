@@ -1,0 +1,446 @@
+//! The whole vehicle pipeline, sans-IO (Crazyflie `stabilizer.c` style, quinn-proto style API):
+//!
+//! - [`VehicleNode::handle_bytes`]: serial bytes → protocol decoder → setpoints into the hold and
+//!   link monitor, commands into the supervisor (acks queued), parameter get/set (replies queued);
+//! - [`VehicleNode::tick`]: one 1 kHz step, fixed order: IMU sample → supervisor → setpoint (held,
+//!   or the failsafe's) → `AttitudeController` → duties, zero when disarmed or killed, the air
+//!   law's β3 frozen while the motors are off;
+//! - [`VehicleNode::poll_transmit`]: next outgoing frame (acks, parameter replies, heartbeat,
+//!   telemetry at the configured rate), encoded with `protocol`.
+//!
+//! Time is always passed in. Nothing here allocates after construction, so the daemon's RT
+//! thread, the lockstep simulator and the tests run exactly this code.
+
+use core::time::Duration;
+
+use protocol::{
+    ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame, Heartbeat,
+    LinkMonitor, Message, ParamValue, Role, Sender, Telemetry,
+};
+
+use crate::backend::ImuSample;
+use crate::controller::AttitudeController;
+use crate::failsafe_config::FailsafeConfig;
+use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
+use crate::params::{self, Tunables};
+use crate::ring::Ring;
+use crate::setpoint_hold::{HeldSetpoint, SetpointHold};
+use crate::supervisor::{
+    AutoDisarm, Control, Refusal, Supervisor, SupervisorInputs, SupervisorOutput,
+};
+use crate::vehicle::VehicleParams;
+
+/// Static settings of a node.
+#[derive(Debug, Clone)]
+pub struct NodeConfig {
+    /// Physical vehicle.
+    pub vehicle: VehicleParams,
+    /// Initial air-side gains.
+    pub gains: AirGains,
+    /// Initial supervisor settings.
+    pub failsafe: FailsafeConfig,
+    /// Tick rate [Hz] (1000).
+    pub loop_hz: u32,
+    /// Telemetry rate [Hz]; must divide `loop_hz`.
+    pub telemetry_hz: u32,
+    /// Heartbeat rate [Hz]; must divide `loop_hz`.
+    pub heartbeat_hz: u32,
+}
+
+impl NodeConfig {
+    /// Paper vehicle and gains, default failsafe, 1 kHz, telemetry 10 Hz, heartbeat 2 Hz.
+    pub fn paper() -> Self {
+        Self {
+            vehicle: VehicleParams::paper(),
+            gains: AirGains::paper(),
+            failsafe: FailsafeConfig::default(),
+            loop_hz: 1000,
+            telemetry_hz: 10,
+            heartbeat_hz: 2,
+        }
+    }
+}
+
+/// Something the daemon should log (the RT thread cannot: formatting allocates).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NodeEvent {
+    /// A command was handled.
+    Command {
+        kind: CommandKind,
+        refused: Option<Refusal>,
+    },
+    /// A parameter was set (`ok` false: refused).
+    ParamSet { id: u16, value: f32, ok: bool },
+    /// Arming state changed.
+    Arm { from: ArmState, to: ArmState },
+    /// Link stage changed.
+    Failsafe {
+        from: FailsafeState,
+        to: FailsafeState,
+    },
+    /// The supervisor disarmed by itself.
+    AutoDisarm(AutoDisarm),
+}
+
+/// What one tick commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuation {
+    /// Duties of motors 1..4, fraction 0..=1; all zero unless `armed`.
+    pub duty: [f64; 4],
+    /// Motors may turn.
+    pub armed: bool,
+}
+
+/// Counters for logs and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct NodeCounters {
+    /// Setpoints accepted.
+    pub setpoints: u64,
+    /// Setpoints refused (non-finite).
+    pub setpoints_rejected: u64,
+    /// Commands handled.
+    pub commands: u64,
+    /// Parameter requests handled.
+    pub param_requests: u64,
+    /// Frames of a type the vehicle does not expect (telemetry, acks …).
+    pub unexpected: u64,
+    /// Outgoing frames that could not be encoded (non-finite) or queued (outbox full).
+    pub tx_dropped: u64,
+    /// Ticks whose controller output was not finite (safe values used).
+    pub nonfinite_ticks: u64,
+    /// Telemetry frames queued.
+    pub telemetry_sent: u64,
+}
+
+/// The vehicle pipeline.
+#[derive(Debug, Clone)]
+pub struct VehicleNode {
+    decoder: Decoder,
+    monitor: LinkMonitor,
+    hold: SetpointHold,
+    supervisor: Supervisor,
+    controller: AttitudeController,
+    tunables: Tunables,
+    sender: Sender,
+    outbox: Ring<Message, 16>,
+    events: Ring<NodeEvent, 32>,
+    last_imu: Option<ImuSample>,
+    last_tick: Option<Duration>,
+    epoch: Option<Duration>,
+    ticks: u64,
+    telemetry_every: u64,
+    heartbeat_every: u64,
+    last: Actuation,
+    last_out: Option<SupervisorOutput>,
+    counters: NodeCounters,
+}
+
+impl VehicleNode {
+    /// New, disarmed node. `cfg` rates must divide `loop_hz` (validated by the config loader;
+    /// a zero rate is treated as 1 Hz rather than dividing by zero).
+    pub fn new(cfg: &NodeConfig) -> Self {
+        let every = |hz: u32| u64::from((cfg.loop_hz / hz.max(1)).max(1));
+        Self {
+            decoder: Decoder::new(),
+            monitor: LinkMonitor::new(FailsafeConfig::dur(cfg.failsafe.stale_after_s)),
+            hold: SetpointHold::new(
+                crate::setpoint_hold::DEFAULT_MAX_EXTRAPOLATION,
+                cfg.vehicle.gravity,
+            ),
+            supervisor: Supervisor::new(cfg.failsafe),
+            controller: AttitudeController::new(&cfg.vehicle, cfg.gains),
+            tunables: Tunables {
+                gains: cfg.gains,
+                failsafe: cfg.failsafe,
+            },
+            sender: Sender::new(),
+            outbox: Ring::default(),
+            events: Ring::default(),
+            last_imu: None,
+            last_tick: None,
+            epoch: None,
+            ticks: 0,
+            telemetry_every: every(cfg.telemetry_hz),
+            heartbeat_every: every(cfg.heartbeat_hz),
+            last: Actuation {
+                duty: [0.0; 4],
+                armed: false,
+            },
+            last_out: None,
+            counters: NodeCounters::default(),
+        }
+    }
+
+    /// Serial bytes received at `now`, in any chunking.
+    pub fn handle_bytes(&mut self, bytes: &[u8], now: Duration) {
+        for &b in bytes {
+            if let Some(frame) = self.decoder.push(b) {
+                self.handle_frame(frame, now);
+                while let Some(frame) = self.decoder.poll() {
+                    self.handle_frame(frame, now);
+                }
+            }
+        }
+    }
+
+    fn handle_frame(&mut self, frame: Frame, now: Duration) {
+        match frame.message {
+            Message::Setpoint(sp) => {
+                if self.hold.on_setpoint(&sp, now) {
+                    self.monitor.on_setpoint(now);
+                    self.counters.setpoints += 1;
+                } else {
+                    self.counters.setpoints_rejected += 1;
+                }
+            }
+            Message::Command(Command { kind }) => self.handle_command(kind, now),
+            Message::ParamGet(get) => {
+                self.counters.param_requests += 1;
+                let value = params::get(&self.tunables, get.id);
+                self.queue(Message::ParamValue(ParamValue {
+                    id: get.id,
+                    value: value.unwrap_or(0.0) as f32,
+                    ok: value.is_some(),
+                }));
+            }
+            Message::ParamSet(set) => {
+                self.counters.param_requests += 1;
+                let ok = params::set(&mut self.tunables, set.id, f64::from(set.value)).is_ok();
+                if ok {
+                    self.controller.air_law_mut().set_gains(self.tunables.gains);
+                    self.supervisor.set_config(self.tunables.failsafe);
+                }
+                let value = params::get(&self.tunables, set.id).unwrap_or(0.0) as f32;
+                self.events.push(NodeEvent::ParamSet {
+                    id: set.id,
+                    value: set.value,
+                    ok,
+                });
+                self.queue(Message::ParamValue(ParamValue {
+                    id: set.id,
+                    value,
+                    ok,
+                }));
+            }
+            // The ground's heartbeat carries nothing the vehicle acts on; liveness is the setpoints.
+            Message::Heartbeat(_) => {}
+            Message::CommandAck(_) | Message::Telemetry(_) | Message::ParamValue(_) => {
+                self.counters.unexpected += 1
+            }
+        }
+    }
+
+    fn handle_command(&mut self, kind: CommandKind, now: Duration) {
+        self.counters.commands += 1;
+        let before = self.supervisor.arm_state();
+        let inputs = self.supervisor_inputs(now);
+        let result = self.supervisor.command(kind, now, &inputs);
+        let after = self.supervisor.arm_state();
+        if before != ArmState::Armed && after == ArmState::Armed {
+            // Fresh start: no β3 carried over from a previous flight.
+            self.controller.air_law_mut().reset();
+        }
+        self.note_arm(before, after);
+        self.events.push(NodeEvent::Command {
+            kind,
+            refused: result.err(),
+        });
+        self.queue(Message::CommandAck(CommandAck {
+            kind,
+            accepted: result.is_ok(),
+        }));
+    }
+
+    /// Forces a disarm (SIGINT/SIGTERM path); the next tick outputs zero duty.
+    pub fn force_disarm(&mut self, now: Duration) {
+        self.handle_command(CommandKind::Disarm, now);
+    }
+
+    fn supervisor_inputs(&self, now: Duration) -> SupervisorInputs {
+        let imu = self.last_imu.unwrap_or_default();
+        SupervisorInputs {
+            link_age: self.monitor.age(now),
+            imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
+            euler: imu.euler,
+            accel: imu.accel,
+            setpoint_u_tilde: self.hold.has_setpoint().then(|| self.hold.at(now).u_tilde),
+        }
+    }
+
+    /// One control step at `now` with the IMU sample that arrived since the last tick (`None`
+    /// if none did: the previous one is reused until `imu_timeout`).
+    pub fn tick(&mut self, imu: Option<&ImuSample>, now: Duration) -> Actuation {
+        self.epoch.get_or_insert(now);
+        if let Some(s) = imu {
+            self.last_imu = Some(*s);
+        }
+        let dt = self.last_tick.map_or(crate::controller::NOMINAL_DT_S, |t| {
+            now.saturating_sub(t).as_secs_f64()
+        });
+        self.last_tick = Some(now);
+
+        let inputs = self.supervisor_inputs(now);
+        let before = self
+            .last_out
+            .map_or((ArmState::Disarmed, FailsafeState::LevelDescend), |o| {
+                (o.arm, o.failsafe)
+            });
+        let before_arm = self.supervisor.arm_state();
+        let out = self.supervisor.update(now, &inputs);
+        self.note_arm(before_arm, out.arm);
+        if before.1 != out.failsafe && self.last_out.is_some() {
+            self.events.push(NodeEvent::Failsafe {
+                from: before.1,
+                to: out.failsafe,
+            });
+        }
+        if let Some(reason) = out.auto_disarm {
+            self.events.push(NodeEvent::AutoDisarm(reason));
+        }
+        self.last_out = Some(out);
+
+        let held = match out.control {
+            Control::Off => None,
+            Control::Follow => Some(self.hold.at(now)),
+            Control::FollowDescend { u_tilde } => Some(HeldSetpoint {
+                u_tilde,
+                ..self.hold.at(now)
+            }),
+            Control::Level { u_tilde } => Some(HeldSetpoint {
+                attitude: AttitudeSetpoint::default(),
+                u_tilde,
+                tau_psi_tilde: 0.0,
+                age: self.hold.at(now).age,
+            }),
+        };
+        self.last = match (held, self.last_imu) {
+            (Some(held), Some(imu)) => {
+                self.controller.air_law_mut().set_integrating(true);
+                let att = AttitudeState {
+                    phi: imu.euler[0],
+                    theta: imu.euler[1],
+                    psi: imu.euler[2],
+                    phi_rate: imu.euler_rates[0],
+                    theta_rate: imu.euler_rates[1],
+                    psi_rate: imu.euler_rates[2],
+                };
+                let m = self.controller.tick(&held, &att, dt);
+                if m.nonfinite {
+                    self.counters.nonfinite_ticks += 1;
+                }
+                // Last line of defence before a motor: finite and within 0..=1.
+                let duty = m.duty.map(|d| {
+                    if d.is_finite() {
+                        d.clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    }
+                });
+                Actuation { duty, armed: true }
+            }
+            _ => {
+                self.controller.air_law_mut().set_integrating(false);
+                Actuation {
+                    duty: [0.0; 4],
+                    armed: false,
+                }
+            }
+        };
+
+        if self.ticks.is_multiple_of(self.heartbeat_every) {
+            let uptime = now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() as u32;
+            self.queue(Message::Heartbeat(Heartbeat {
+                role: Role::Vehicle,
+                uptime_ms: uptime,
+                arm: out.arm,
+                failsafe: out.failsafe,
+            }));
+        }
+        if self.ticks.is_multiple_of(self.telemetry_every) {
+            let t = self.telemetry();
+            self.queue(Message::Telemetry(t));
+            self.counters.telemetry_sent += 1;
+        }
+        self.ticks += 1;
+        self.last
+    }
+
+    fn note_arm(&mut self, from: ArmState, to: ArmState) {
+        if from != to {
+            self.events.push(NodeEvent::Arm { from, to });
+        }
+    }
+
+    /// Telemetry as of the last tick; non-finite values are sent as 0 rather than not at all.
+    pub fn telemetry(&self) -> Telemetry {
+        let imu = self.last_imu.unwrap_or_default();
+        let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
+        let beta3 = self.controller.air_law().beta3();
+        Telemetry {
+            attitude_rad: imu.euler.map(f),
+            rates_rad_s: imu.euler_rates.map(f),
+            beta3: beta3.map(f),
+            pwm_duty: self.last.duty.map(f),
+            arm: self.supervisor.arm_state(),
+            failsafe: self.supervisor.failsafe_state(),
+            link: self.decoder.stats().counters(),
+        }
+    }
+
+    fn queue(&mut self, m: Message) {
+        if !self.outbox.push(m) {
+            self.counters.tx_dropped += 1;
+        }
+    }
+
+    /// Next frame to send, encoded into `buf` (at least `protocol::MAX_FRAME_LEN` bytes).
+    pub fn poll_transmit(&mut self, _now: Duration, buf: &mut [u8]) -> Option<usize> {
+        while let Some(m) = self.outbox.pop() {
+            match self.sender.encode_next(&m, buf) {
+                Ok(n) => return Some(n),
+                Err(_) => self.counters.tx_dropped += 1,
+            }
+        }
+        None
+    }
+
+    /// Oldest event not yet taken.
+    pub fn poll_event(&mut self) -> Option<NodeEvent> {
+        self.events.pop()
+    }
+
+    /// Arming state.
+    pub fn arm_state(&self) -> ArmState {
+        self.supervisor.arm_state()
+    }
+
+    /// Link stage.
+    pub fn failsafe_state(&self) -> FailsafeState {
+        self.supervisor.failsafe_state()
+    }
+
+    /// Last supervisor decision.
+    pub fn last_output(&self) -> Option<SupervisorOutput> {
+        self.last_out
+    }
+
+    /// The supervisor (vertical speed, trim) for logs and tests.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// Current tunables (gains, failsafe).
+    pub fn tunables(&self) -> &Tunables {
+        &self.tunables
+    }
+
+    /// Decoder statistics.
+    pub fn link_stats(&self) -> &protocol::LinkStats {
+        self.decoder.stats()
+    }
+
+    /// Node counters.
+    pub fn counters(&self) -> NodeCounters {
+        self.counters
+    }
+}

@@ -197,9 +197,9 @@ impl PoseFilter {
                     };
                     ax.predict(dt, q);
                 }
-                for i in 0..3 {
-                    let y = meas.pos[i] - axes[i].x[0];
-                    axes[i].update(y, r_pos);
+                for (ax, m) in axes.iter_mut().zip(meas.pos.iter()) {
+                    let y = m - ax.x[0];
+                    ax.update(y, r_pos);
                 }
                 let y = wrap_pi(meas.psi - axes[3].x[0]);
                 axes[3].update(y, r_psi);

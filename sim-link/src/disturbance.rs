@@ -11,6 +11,8 @@
 //! time scale of seconds, and W changes little in 1 ms, so the hold costs nothing in
 //! accuracy and keeps sines and W out of the hot loop.
 
+use ground::scenario::Perturbation;
+use ground::signal::Signal;
 use nalgebra::Vector3;
 
 use crate::plant::{DisturbanceWrench, RigidBodyParams, w_times};
@@ -41,6 +43,41 @@ impl Delta {
     }
 }
 
+/// Value of a scenario signal at `t` [s] without its derivatives.
+///
+/// `Signal::value` evaluates derivatives 0..=4 through the product rule and keeps only
+/// the first; the perturbation is needed 1000 times per simulated second and only as a
+/// value, so this walks the same tree and computes the value alone (same formulas).
+pub fn signal_value(signal: &Signal, t: f64) -> f64 {
+    match signal {
+        Signal::Const { value } => *value,
+        Signal::Sin {
+            amp,
+            omega,
+            omega_per_pi,
+            phase,
+        } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
+        Signal::Gate { t1, t2, p1, p2 } => {
+            0.25 * (((t - t1) * p1).tanh() + 1.0) * (1.0 - ((t - t2) * p2).tanh())
+        }
+        Signal::Rise { t0, p } => 0.5 * (1.0 + ((t - t0) * p).tanh()),
+        Signal::Sum { terms } => terms.iter().map(|s| signal_value(s, t)).sum(),
+        Signal::Product { factors } => factors.iter().map(|s| signal_value(s, t)).product(),
+    }
+}
+
+/// The perturbation of a scenario at `t` [s], model-(4) units.
+pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
+    Delta {
+        x: signal_value(&p.x, t),
+        y: signal_value(&p.y, t),
+        z: signal_value(&p.z, t),
+        phi: signal_value(&p.phi, t),
+        theta: signal_value(&p.theta, t),
+        psi: signal_value(&p.psi, t),
+    }
+}
+
 /// δξ = m·δ_lin (world frame) and δη = J·W(φ, θ)·δ_ang (body frame) at attitude (φ, θ) [rad].
 pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> DisturbanceWrench {
     let lin = Vector3::new(delta.x, delta.y, delta.z);
@@ -55,6 +92,30 @@ pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> 
 mod tests {
     use super::*;
     use crate::plant::{BodyWrench, RigidBody, RigidState, euler_rates};
+
+    #[test]
+    fn value_only_evaluation_matches_the_scenario_signals() {
+        let p = Perturbation::paper17();
+        let mut seen_on = false;
+        for i in 0..=10_000 {
+            let t = i as f64 * 0.01;
+            let a = p.at(t);
+            let d = delta_at(&p, t);
+            let b = [d.x, d.y, d.z, d.psi, d.theta, d.phi];
+            for c in 0..6 {
+                assert!(
+                    (a[c] - b[c]).abs() <= 1e-12 * (1.0 + a[c].abs()),
+                    "t={t} channel {c}"
+                );
+            }
+            seen_on |= d.psi > 2.5;
+        }
+        assert!(seen_on);
+        let rise = Signal::Rise { t0: 2.0, p: 3.0 };
+        for t in [0.0, 1.9, 2.0, 2.5, 9.0] {
+            assert!((signal_value(&rise, t) - rise.value(t)).abs() < 1e-15);
+        }
+    }
 
     #[test]
     fn level_wrench_is_mass_and_inertia_scaled() {

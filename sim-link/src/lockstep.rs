@@ -18,12 +18,13 @@
 use std::time::{Duration, Instant};
 
 use ground::law::{GroundLaw, GroundOutput, PoseEstimate};
-use ground::scenario::{Perturbation, Scenario, channel};
+use ground::scenario::{Perturbation, Scenario};
 use ground::signal::Signal;
 use nalgebra::Vector3;
 use protocol::Setpoint;
 
-use crate::disturbance::{Delta, wrench};
+pub use crate::disturbance::delta_at;
+use crate::disturbance::{signal_value, wrench};
 use crate::link_channel::LinkChannel;
 use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample};
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState, VehicleAirframe};
@@ -84,7 +85,7 @@ enum PoseSource<'a> {
 /// and `rise` factors (1 if it has none).
 pub fn gate_of(signal: &Signal, t: f64) -> f64 {
     match signal {
-        Signal::Gate { .. } | Signal::Rise { .. } => signal.value(t),
+        Signal::Gate { .. } | Signal::Rise { .. } => signal_value(signal, t),
         Signal::Product { factors } => factors.iter().map(|f| gate_of(f, t)).product(),
         Signal::Sum { terms } => terms.iter().map(|f| gate_of(f, t)).fold(0.0, f64::max),
         _ => 1.0,
@@ -99,19 +100,6 @@ pub fn is_zero(signal: &Signal, duration_s: f64) -> bool {
 /// Channels of a perturbation in β order (z, ψ, x, y, θ, φ).
 pub fn beta_order(p: &Perturbation) -> [&Signal; 6] {
     [&p.z, &p.psi, &p.x, &p.y, &p.theta, &p.phi]
-}
-
-/// The perturbation (17) at mission time `t` [s], in model-(4) units.
-pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
-    let d = p.at(t);
-    Delta {
-        x: d[channel::X],
-        y: d[channel::Y],
-        z: d[channel::Z],
-        phi: d[channel::PHI],
-        theta: d[channel::THETA],
-        psi: d[channel::PSI],
-    }
 }
 
 /// Settings of one lockstep flight.
@@ -185,19 +173,18 @@ pub fn fly(
         let now = Duration::from_micros(k * 1000);
         let t = k as f64 * dt_ctrl;
         let state = *body.state();
+        let euler = state.euler();
+        let delta = delta_at(&scenario.perturbation, t);
 
         // 1. Ground station at 100 Hz, frames at 50 Hz.
         if k % GROUND_DIVIDER == 0 {
             let est = match &mut pose {
-                PoseSource::Exact => {
-                    let e = state.euler();
-                    PoseEstimate {
-                        pos: state.pos,
-                        vel: state.vel,
-                        psi: e.psi,
-                        psi_rate: e.psi_rate,
-                    }
-                }
+                PoseSource::Exact => PoseEstimate {
+                    pos: state.pos,
+                    vel: state.vel,
+                    psi: euler.psi,
+                    psi_rate: euler.psi_rate,
+                },
                 PoseSource::Measured(mocap, filter) => {
                     if let Some(m) = mocap.update(now, &state) {
                         filter.handle(&m, now);
@@ -223,15 +210,14 @@ pub fn fly(
         }
 
         // 3. Onboard control at 1 kHz.
-        let reading = imu.read(&state);
+        let reading = imu.read_euler(&euler);
         let out = node.tick(&reading, now, dt_ctrl);
         let pwm_pct = out.duty.map(|d| 100.0 * d);
         acc.observe_pwm(&pwm_pct, ground_ref.z[0] <= -AIRBORNE_Z_M);
 
         // Record at 100 Hz, state at time t.
         if k % SAMPLE_DIVIDER == 0 {
-            let e = state.euler();
-            let delta = delta_at(&scenario.perturbation, t);
+            let e = euler;
             let b1 = ground_out.beta1;
             let b2 = ground_out.beta2;
             let s = Sample {
@@ -279,13 +265,7 @@ pub fn fly(
         }
 
         // 4. Perturbation, held for this millisecond.
-        let e = state.euler();
-        let dist = wrench(
-            &delta_at(&scenario.perturbation, t),
-            e.phi,
-            e.theta,
-            &cfg.body,
-        );
+        let dist = wrench(&delta, euler.phi, euler.theta, &cfg.body);
 
         // 5. Plant at 10 kHz.
         let command = out.duty.map(|d| airframe.duty_to_thrust(d.clamp(0.0, 1.0)));

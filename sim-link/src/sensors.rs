@@ -127,7 +127,13 @@ impl Imu {
 
     /// Reads the sensor at the true state.
     pub fn read(&mut self, state: &RigidState) -> ImuSample {
-        let mut e = state.euler();
+        self.read_euler(&state.euler())
+    }
+
+    /// Reads the sensor given the true Euler state (saves a second extraction when the
+    /// caller already has it).
+    pub fn read_euler(&mut self, truth: &EulerState) -> ImuSample {
+        let mut e = *truth;
         if let Some(p) = self.profile {
             let r = &mut self.rng;
             e.phi += gauss(r, p.attitude_noise_rad);

@@ -13,5 +13,6 @@ pub mod natnet_tx;
 pub mod plant;
 pub mod profile;
 pub mod pty;
+pub mod realtime;
 pub mod report;
 pub mod sensors;

@@ -110,6 +110,8 @@ pub struct LinkEmulatorStats {
     pub bytes_overflow: u64,
     /// Bytes that had a bit flipped.
     pub bytes_corrupted: u64,
+    /// Bits flipped in all.
+    pub bits_flipped: u64,
 }
 
 /// One direction of the emulated radio.
@@ -202,6 +204,7 @@ impl LinkEmulator {
                 }
                 if byte != b {
                     self.stats.bytes_corrupted += 1;
+                    self.stats.bits_flipped += u64::from((byte ^ b).count_ones());
                 }
             }
             let done = start + byte_time;
@@ -395,6 +398,7 @@ mod tests {
         assert!((650..950).contains(&flipped), "{flipped} bits flipped");
         let corrupted = out.iter().filter(|&&b| b != 0).count() as u64;
         assert_eq!(e.stats().bytes_corrupted, corrupted);
+        assert_eq!(e.stats().bits_flipped, u64::from(flipped));
     }
 
     #[test]

@@ -24,12 +24,18 @@ struct Cli {
 enum Command {
     /// Fly a scenario in the lockstep simulator (simulated time, deterministic).
     Fly(cli::fly::Args),
+    /// Fly the real daemons over pseudo-terminals: starts sim-link, onboard and ground, writes the report.
+    Demo(cli::demo::Args),
+    /// Run the simulated vehicle in real time for daemons started by hand.
+    Serve(cli::serve::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Fly(args) => cli::fly::run(args),
+        Command::Demo(args) => cli::demo::run(args),
+        Command::Serve(args) => cli::serve::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,3 +1,5 @@
 //! Subcommands of the `sim-link` binary, one module each.
 
+pub mod demo;
 pub mod fly;
+pub mod serve;

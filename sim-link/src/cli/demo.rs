@@ -1,0 +1,409 @@
+//! `sim-link demo`: the whole system on one machine. Starts the real-time session, the `onboard` and
+//! `ground` daemons (the binaries next to this one) over its pseudo-terminals, lets the ground arm, fly the
+//! scenario, land and disarm, prints one progress line per second, stops everything cleanly and writes the
+//! report (as `fly` does, plus `link.json`, the daemons' logs, the telemetry CSV and `demo.json`).
+//!
+//! Ctrl-C lands: the demo forwards SIGINT to the ground daemon (which lands and disarms), then stops the
+//! onboard daemon and writes the report of what was flown. A second Ctrl-C kills the motors.
+
+use std::fs::File;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use serde::Serialize;
+
+use super::serve::{PoseMode, RtArgs, free_udp_port};
+use crate::realtime::session::link_config;
+use crate::realtime::{Session, signals};
+
+/// Arguments of `sim-link demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    #[command(flatten)]
+    pub rt: RtArgs,
+    /// Fly only the first S seconds of the scenario, then land (default: the whole scenario, 100 s
+    /// for paper-18).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Output directory.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Directory holding the `ground` and `onboard` binaries (default: next to this executable).
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Peak resident memory seen per process [kB].
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Rss {
+    /// ground daemon.
+    pub ground_kb: u64,
+    /// onboard daemon.
+    pub onboard_kb: u64,
+    /// sim-link itself (plant, link, report buffers).
+    pub sim_link_kb: u64,
+}
+
+#[derive(Serialize)]
+struct DemoJson<'a> {
+    scenario: &'a str,
+    profile: &'a str,
+    duration_s: Option<f64>,
+    ground_exit: Option<i32>,
+    onboard_exit: Option<i32>,
+    interrupted: bool,
+    peak_rss: Rss,
+    median_rss: Rss,
+    rss_samples: usize,
+    ground_cmd: String,
+    onboard_cmd: String,
+}
+
+fn find_binary(dir: &Path, name: &str) -> Result<PathBuf> {
+    let p = dir.join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        bail!(
+            "cannot find the `{name}` binary in {} — build all three first: \
+             cargo build --release -p ground -p onboard -p sim-link",
+            dir.display()
+        )
+    }
+}
+
+/// VmRSS of a process [kB], from /proc.
+pub fn vm_rss_kb(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn send(child: &Child, sig: Signal) {
+    let _ = kill(Pid::from_raw(child.id() as i32), sig);
+}
+
+fn wait_timeout(child: &mut Child, limit: Duration) -> Result<Option<ExitStatus>> {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait()? {
+            return Ok(Some(s));
+        }
+        if Instant::now() >= until {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn phase_name(code: u8) -> &'static str {
+    match code {
+        0 => "wait-pose",
+        1 => "arming",
+        2 => "flying",
+        3 => "landing",
+        4 => "disarming",
+        5 => "done",
+        6 => "aborted",
+        _ => "?",
+    }
+}
+
+fn median(v: &mut [u64]) -> u64 {
+    if v.is_empty() {
+        return 0;
+    }
+    v.sort_unstable();
+    v[v.len() / 2]
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()
+            .context("locating this executable")?
+            .parent()
+            .map(Path::to_path_buf)
+            .context("this executable has no directory")?,
+    };
+    let ground_bin = find_binary(&bin_dir, "ground")?;
+    let onboard_bin = find_binary(&bin_dir, "onboard")?;
+    let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
+    let cfg = args
+        .rt
+        .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
+    let baud = link_config(&cfg.profile, cfg.baud, cfg.no_random_faults).baud;
+    let profile_name = cfg.profile.name;
+    let scenario_name = cfg.scenario.name.clone();
+    let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating output directory {}", args.out.display()))?;
+    let signals = signals::counter()?;
+    let session = Session::start(cfg)?;
+
+    let log = |name: &str| -> Result<File> {
+        let p = args.out.join(name);
+        File::create(&p).with_context(|| format!("creating {}", p.display()))
+    };
+    let mut onboard_cmd = Command::new(&onboard_bin);
+    onboard_cmd
+        .arg("--serial")
+        .arg(session.vehicle_tty())
+        .args([
+            "--baud",
+            &baud.to_string(),
+            "--imu",
+            "sim",
+            "--motors",
+            "sim",
+        ])
+        .args(["--sim-addr", &session.motor_addr().to_string()]);
+    let mut ground_cmd = Command::new(&ground_bin);
+    ground_cmd
+        .arg("--serial")
+        .arg(session.ground_tty())
+        .args(["--baud", &baud.to_string(), "--scenario", &args.rt.scenario])
+        .args(["--pose-bind", &ground_pose.to_string()])
+        .arg("--telemetry-csv")
+        .arg(args.out.join("telemetry.csv"))
+        .arg("--summary-json")
+        .arg(args.out.join("ground-summary.json"));
+    match args.rt.pose {
+        PoseMode::Sim => {
+            ground_cmd.args(["--pose", "sim"]);
+        }
+        PoseMode::Natnet => {
+            ground_cmd
+                .args(["--pose", "natnet", "--status-to"])
+                .arg(session.status_addr().to_string());
+        }
+    }
+    if let Some(d) = args.duration {
+        ground_cmd.args(["--duration", &d.to_string()]);
+    }
+    let describe = |c: &Command| {
+        std::iter::once(c.get_program())
+            .chain(c.get_args())
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let (onboard_line, ground_line) = (describe(&onboard_cmd), describe(&ground_cmd));
+    for c in [&mut onboard_cmd, &mut ground_cmd] {
+        // Own process groups: a Ctrl-C at the terminal reaches only the demo, which stops the daemons
+        // in the safe order (ground lands and disarms first).
+        std::os::unix::process::CommandExt::process_group(c, 0);
+        c.stdin(Stdio::null());
+    }
+    let onboard_log = log("onboard.log")?;
+    let mut onboard = onboard_cmd
+        .stdout(onboard_log.try_clone().context("onboard.log")?)
+        .stderr(onboard_log)
+        .spawn()
+        .with_context(|| format!("starting {}", onboard_bin.display()))?;
+    // The ground starts once onboard is listening, so its first setpoints are not lost to a closed port.
+    std::thread::sleep(Duration::from_millis(300));
+    let ground_log = log("ground.log")?;
+    let mut ground = match ground_cmd
+        .stdout(ground_log.try_clone().context("ground.log")?)
+        .stderr(ground_log)
+        .spawn()
+    {
+        Ok(g) => g,
+        Err(e) => {
+            send(&onboard, Signal::SIGINT);
+            let _ = wait_timeout(&mut onboard, Duration::from_secs(5));
+            return Err(e).with_context(|| format!("starting {}", ground_bin.display()));
+        }
+    };
+    if !args.quiet {
+        println!(
+            "sim-link demo: {scenario_name} with the {profile_name} profile, {mission_s:.0} s of mission, \
+             logs and report in {}",
+            args.out.display()
+        );
+    }
+
+    let started = Instant::now();
+    // Generous: take-off wait, the mission, landing and disarm.
+    let hard_limit = Duration::from_secs_f64(mission_s + 60.0);
+    let mut next_line = Duration::from_secs(1);
+    let mut interrupted = false;
+    let mut signals_seen = 0;
+    let mut forced_at: Option<Instant> = None;
+    let mut rss: Vec<(u64, u64, u64)> = Vec::new();
+    let ground_exit = loop {
+        std::thread::sleep(Duration::from_millis(50));
+        if let Some(s) = ground.try_wait()? {
+            break Some(s);
+        }
+        if let Some(s) = onboard.try_wait()? {
+            eprintln!(
+                "sim-link demo: the onboard daemon exited early ({s}); see {}",
+                args.out.join("onboard.log").display()
+            );
+            send(&ground, Signal::SIGINT);
+            break wait_timeout(&mut ground, Duration::from_secs(15))?;
+        }
+        if session.thread_failed() {
+            eprintln!("sim-link demo: the simulator stopped; shutting the daemons down");
+            send(&ground, Signal::SIGINT);
+            break wait_timeout(&mut ground, Duration::from_secs(15))?;
+        }
+        let sigs = signals.load(Ordering::SeqCst);
+        if sigs > signals_seen {
+            signals_seen = sigs;
+            interrupted = true;
+            // First: land and disarm. Second: kill.
+            send(&ground, Signal::SIGINT);
+            eprintln!(
+                "sim-link demo: {}",
+                if sigs == 1 {
+                    "interrupted: landing and disarming (Ctrl-C again to kill the motors)"
+                } else {
+                    "killing the motors"
+                }
+            );
+        }
+        if started.elapsed() > hard_limit && forced_at.is_none() {
+            eprintln!("sim-link demo: the mission overran {hard_limit:?}; landing");
+            send(&ground, Signal::SIGINT);
+            forced_at = Some(Instant::now());
+        }
+        if let Some(at) = forced_at
+            && at.elapsed() > Duration::from_secs(30)
+        {
+            let _ = ground.kill();
+            break ground.try_wait()?;
+        }
+        let el = session.elapsed();
+        if el >= next_line {
+            next_line += Duration::from_secs(1);
+            if let (Some(g), Some(o)) = (vm_rss_kb(ground.id()), vm_rss_kb(onboard.id())) {
+                rss.push((g, o, vm_rss_kb(std::process::id()).unwrap_or(0)));
+            }
+            if !args.quiet {
+                let p = session.shared().progress();
+                println!(
+                    "t={:>6.1}s {:<9} err={:>6.1} mm h={:>5.2} m pwm=[{:>4.1} {:>4.1} {:>4.1} {:>4.1}]% \
+                     frames tx={} rx={} lost={} crc={}{}",
+                    if p.mission_t.is_finite() {
+                        p.mission_t
+                    } else {
+                        0.0
+                    },
+                    phase_name(p.phase),
+                    p.pos_err_m * 1e3,
+                    p.height_m,
+                    p.pwm_pct[0],
+                    p.pwm_pct[1],
+                    p.pwm_pct[2],
+                    p.pwm_pct[3],
+                    p.setpoints_tx,
+                    p.setpoints_rx,
+                    p.chunks_lost,
+                    p.crc_errors,
+                    if p.outage { " OUTAGE" } else { "" }
+                );
+            }
+        }
+    };
+
+    // The ground is done (it disarmed the vehicle); now the onboard daemon.
+    send(&onboard, Signal::SIGINT);
+    let onboard_exit = match wait_timeout(&mut onboard, Duration::from_secs(10))? {
+        Some(s) => Some(s),
+        None => {
+            eprintln!("sim-link demo: the onboard daemon did not stop on SIGINT; killing it");
+            let _ = onboard.kill();
+            None
+        }
+    };
+    let report = session.finish()?;
+    let written = report.write(&args.out)?;
+    let peak = Rss {
+        ground_kb: rss.iter().map(|r| r.0).max().unwrap_or(0),
+        onboard_kb: rss.iter().map(|r| r.1).max().unwrap_or(0),
+        sim_link_kb: rss.iter().map(|r| r.2).max().unwrap_or(0),
+    };
+    let med = Rss {
+        ground_kb: median(&mut rss.iter().map(|r| r.0).collect::<Vec<_>>()),
+        onboard_kb: median(&mut rss.iter().map(|r| r.1).collect::<Vec<_>>()),
+        sim_link_kb: median(&mut rss.iter().map(|r| r.2).collect::<Vec<_>>()),
+    };
+    let demo = DemoJson {
+        scenario: &scenario_name,
+        profile: profile_name,
+        duration_s: args.duration,
+        ground_exit: ground_exit.and_then(|s| s.code()),
+        onboard_exit: onboard_exit.and_then(|s| s.code()),
+        interrupted,
+        peak_rss: peak,
+        median_rss: med,
+        rss_samples: rss.len(),
+        ground_cmd: ground_line,
+        onboard_cmd: onboard_line,
+    };
+    let demo_path = args.out.join("demo.json");
+    std::fs::write(&demo_path, serde_json::to_string_pretty(&demo)? + "\n")
+        .with_context(|| format!("writing {}", demo_path.display()))?;
+
+    let m = &report.plant.metrics;
+    let l = &report.link;
+    println!(
+        "sim-link demo: flew {:.1} s; MAE x/y/z {:.1}/{:.1}/{:.1} mm (ξ {:.1} mm), AME ξ {:.1} mm, \
+         PWM {:.1}..{:.1} %",
+        m.sim_s,
+        m.mae_m.x * 1e3,
+        m.mae_m.y * 1e3,
+        m.mae_m.z * 1e3,
+        m.mae_xi_m * 1e3,
+        m.ame_xi_m * 1e3,
+        m.pwm_pct.min,
+        m.pwm_pct.max
+    );
+    println!(
+        "sim-link demo: setpoints {:.2} Hz (p50 interval {:.2} ms), uplink lost {} of {} chunks, \
+         CRC errors up/down {}/{}; peak RSS ground {} kB, onboard {} kB",
+        l.setpoint_rate_hz,
+        l.setpoint_interval_p50_ms,
+        l.uplink.emulator.chunks_lost,
+        l.uplink.emulator.chunks_in,
+        l.uplink.received.crc_errors,
+        l.downlink.received.crc_errors,
+        peak.ground_kb,
+        peak.onboard_kb
+    );
+    println!(
+        "sim-link demo: wrote {} files to {} (+ demo.json, telemetry.csv, ground.log, onboard.log)",
+        written.len(),
+        args.out.display()
+    );
+    let g_ok = ground_exit.is_some_and(|s| s.success());
+    let o_ok = onboard_exit.is_some_and(|s| s.success());
+    if !g_ok || !o_ok || m.crashed {
+        bail!(
+            "demo did not finish cleanly: ground {:?}, onboard {:?}, crashed {} (see the logs in {})",
+            ground_exit,
+            onboard_exit,
+            m.crashed,
+            args.out.display()
+        );
+    }
+    Ok(())
+}

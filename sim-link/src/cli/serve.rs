@@ -1,0 +1,238 @@
+//! `sim-link serve`: the simulated vehicle in real time, for daemons started by hand (or by a test).
+//!
+//! Creates the two pseudo-terminals and the sockets, prints the command lines to start `ground` and
+//! `onboard` with, and runs until SIGINT/SIGTERM (or, with `--exit-when-done`, until the ground reports
+//! its mission finished). Then it writes the same report as `fly` plus `link.json` into `--out`.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use ground::pose::natnet::{AxisMap, NatNetVersion};
+use ground::scenario::Scenario;
+use onboard::vehicle::VehicleParams;
+
+use crate::profile::Profile;
+use crate::realtime::link_loop::Outage;
+use crate::realtime::plant_loop::PoseOut;
+use crate::realtime::{Session, SessionConfig, signals};
+
+/// How sim-link hands pose to the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PoseMode {
+    /// sim-link's own pose datagrams.
+    Sim,
+    /// OptiTrack NatNet frames (unicast), as Motive would send them.
+    Natnet,
+}
+
+/// Options shared by `serve` and `demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RtArgs {
+    /// Scenario: paper-15, paper-18, hover, or a scenario TOML path (its perturbation is applied).
+    #[arg(long, default_value = "paper-18")]
+    pub scenario: String,
+    /// Realism profile: ideal, lab or harsh.
+    #[arg(long, default_value = "lab")]
+    pub profile: String,
+    /// Seed of every random source.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Link outage START:DURATION in seconds of mission time (repeatable), e.g. --outage 8:3.
+    #[arg(long, value_name = "START:DURATION")]
+    pub outage: Vec<Outage>,
+    /// Radio baud rate [bit/s] (default: the profile's).
+    #[arg(long)]
+    pub baud: Option<u32>,
+    /// Turn the profile's random frame loss and bit errors off (outages still apply).
+    #[arg(long)]
+    pub no_random_faults: bool,
+    /// Pose path to the ground: sim datagrams or NatNet frames.
+    #[arg(long, value_enum, default_value = "sim")]
+    pub pose: PoseMode,
+    /// NatNet layout to emit: "4.1" or "3".
+    #[arg(long, default_value = "4.1")]
+    pub natnet_version: String,
+    /// Rigid-body streaming id in NatNet frames.
+    #[arg(long, default_value_t = 1)]
+    pub rigid_body_id: i32,
+    /// Vehicle parameters TOML (the onboard crate's format; default: the paper's vehicle).
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
+}
+
+impl RtArgs {
+    /// Loads and checks everything, so bad input fails before anything starts.
+    pub fn resolve(&self) -> Result<(Scenario, Profile, VehicleParams, NatNetVersion)> {
+        let scenario = Scenario::load(&self.scenario)
+            .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", self.scenario))?;
+        let profile = Profile::ALL
+            .iter()
+            .find(|p| p.name == self.profile)
+            .copied()
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "unknown profile {:?} (expected one of: ideal, lab, harsh)",
+                    self.profile
+                )
+            })?;
+        let vehicle = match &self.vehicle {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading vehicle file {}", p.display()))?;
+                VehicleParams::from_toml_str(&text)
+                    .map_err(|e| anyhow::anyhow!("vehicle file {}: {e}", p.display()))?
+            }
+            None => VehicleParams::paper(),
+        };
+        let version = match self.natnet_version.as_str() {
+            "4.1" | "4" => NatNetVersion::V41,
+            "3" | "3.0" => NatNetVersion::V3,
+            v => bail!("unknown NatNet version {v:?} (expected 4.1 or 3)"),
+        };
+        if self.baud == Some(0) {
+            bail!("--baud must be positive");
+        }
+        Ok((scenario, profile, vehicle, version))
+    }
+
+    /// A session configuration sending pose to `ground_pose`.
+    pub fn session(
+        &self,
+        ground_pose: SocketAddr,
+        motor_bind: SocketAddr,
+    ) -> Result<SessionConfig> {
+        let (scenario, profile, vehicle, version) = self.resolve()?;
+        let pose_out = match self.pose {
+            PoseMode::Sim => PoseOut::Sim {
+                ground: ground_pose,
+            },
+            PoseMode::Natnet => PoseOut::NatNet {
+                to: ground_pose,
+                version,
+                body_id: self.rigid_body_id,
+                map: AxisMap::default(),
+            },
+        };
+        Ok(SessionConfig {
+            scenario,
+            profile,
+            seed: self.seed,
+            vehicle,
+            pose_out,
+            motor_bind,
+            status_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+            outages: self.outage.clone(),
+            baud: self.baud,
+            no_random_faults: self.no_random_faults,
+            record: true,
+        })
+    }
+}
+
+/// A free UDP port on 127.0.0.1 (bound and released; fine for a local test rig).
+pub fn free_udp_port() -> Result<u16> {
+    let s = UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port")?;
+    Ok(s.local_addr()?.port())
+}
+
+/// Arguments of `sim-link serve`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    #[command(flatten)]
+    pub rt: RtArgs,
+    /// Where the ground daemon listens for pose (its --pose-bind).
+    #[arg(long, default_value = "127.0.0.1:14600")]
+    pub ground_pose: SocketAddr,
+    /// Where the onboard daemon sends motor packets (its --sim-addr); port 0 picks a free one.
+    #[arg(long, default_value = "127.0.0.1:14700")]
+    pub motor_bind: SocketAddr,
+    /// Write the PTY paths and addresses as JSON here once ready.
+    #[arg(long, value_name = "PATH")]
+    pub info_json: Option<PathBuf>,
+    /// Directory for the report (samples.csv, metrics.json, figures, link.json).
+    #[arg(long, default_value = "out/serve")]
+    pub out: PathBuf,
+    /// Stop by itself 1 s after the ground reports its mission finished.
+    #[arg(long)]
+    pub exit_when_done: bool,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    let cfg = args.rt.session(args.ground_pose, args.motor_bind)?;
+    let baud =
+        crate::realtime::session::link_config(&cfg.profile, cfg.baud, cfg.no_random_faults).baud;
+    let signals = signals::counter()?;
+    let session = Session::start(cfg)?;
+    let pose_flag = match args.rt.pose {
+        PoseMode::Sim => format!("--pose sim --pose-bind {}", args.ground_pose),
+        PoseMode::Natnet => format!(
+            "--pose natnet --pose-bind {} --status-to {}",
+            args.ground_pose,
+            session.status_addr()
+        ),
+    };
+    let ground_cmd = format!(
+        "ground --serial {} --baud {baud} {pose_flag} --scenario {}",
+        session.ground_tty().display(),
+        args.rt.scenario
+    );
+    let onboard_cmd = format!(
+        "onboard --serial {} --baud {baud} --imu sim --motors sim --sim-addr {}",
+        session.vehicle_tty().display(),
+        session.motor_addr()
+    );
+    println!("sim-link serve: ready");
+    println!("  ground:  {ground_cmd}");
+    println!("  onboard: {onboard_cmd}");
+    if let Some(p) = &args.info_json {
+        let info = serde_json::json!({
+            "ground_tty": session.ground_tty(),
+            "vehicle_tty": session.vehicle_tty(),
+            "motor_addr": session.motor_addr().to_string(),
+            "status_addr": session.status_addr().to_string(),
+            "ground_pose": args.ground_pose.to_string(),
+            "baud": baud,
+            "ground_cmd": ground_cmd,
+            "onboard_cmd": onboard_cmd,
+        });
+        let tmp = p.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(&info)? + "\n")
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        // Rename so a reader polling for the file never sees half of it.
+        std::fs::rename(&tmp, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let mut done_since: Option<Duration> = None;
+    loop {
+        std::thread::sleep(Duration::from_millis(100));
+        if signals.load(Ordering::SeqCst) > 0 {
+            eprintln!("sim-link serve: signal received, stopping");
+            break;
+        }
+        if session.thread_failed() {
+            break;
+        }
+        if args.exit_when_done && matches!(session.shared().mission_phase(), 5 | 6) {
+            let since = *done_since.get_or_insert(session.elapsed());
+            if session.elapsed() - since > Duration::from_secs(1) {
+                break;
+            }
+        }
+    }
+    let report = session.finish()?;
+    let written = report.write(&args.out)?;
+    let m = &report.plant.metrics;
+    println!(
+        "sim-link serve: flew {:.1} s, MAE ξ {:.1} mm, setpoints {:.2} Hz, uplink CRC errors {}; wrote {} files to {}",
+        m.sim_s,
+        m.mae_xi_m * 1e3,
+        report.link.setpoint_rate_hz,
+        report.link.uplink.received.crc_errors,
+        written.len(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,439 @@
+//! The emulated serial radio between the two pseudo-terminal masters, on the wall clock.
+//!
+//! Four decoding taps watch the bytes: what the ground sent (before the radio), what the vehicle got
+//! (after it), and the same two for the downlink. The "sent" taps measure the daemons themselves (the
+//! setpoint rate is the ground's, not the radio's); the "received" taps see exactly what each daemon's
+//! decoder sees, so their CRC and malformed counts are the decode errors of the run.
+
+use core::time::Duration;
+use std::os::fd::AsFd;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::Result;
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use protocol::{ArmState, Decoder, FailsafeState, LinkStats, Message, Setpoint};
+use serde::Serialize;
+
+use super::Shared;
+use crate::link_emulator::{LinkConfig, LinkEmulator, LinkEmulatorStats};
+use crate::pty::PtyPair;
+
+/// Mission phase code of "flying" (ground `MissionPhase::Flying`).
+pub const PHASE_FLYING: u8 = 2;
+
+/// A link outage, in mission time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Outage {
+    /// Start [s after the mission started].
+    pub start_s: f64,
+    /// Length [s].
+    pub duration_s: f64,
+}
+
+impl std::str::FromStr for Outage {
+    type Err = String;
+
+    /// `START:DURATION` in seconds, like `8:3`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (a, b) = s
+            .split_once(':')
+            .ok_or_else(|| format!("outage {s:?} is not START:DURATION (seconds), e.g. 8:3"))?;
+        let start_s: f64 = a
+            .trim()
+            .parse()
+            .map_err(|_| format!("outage start {a:?} is not a number of seconds"))?;
+        let duration_s: f64 = b
+            .trim()
+            .parse()
+            .map_err(|_| format!("outage duration {b:?} is not a number of seconds"))?;
+        if !(start_s >= 0.0 && duration_s > 0.0 && start_s.is_finite() && duration_s.is_finite()) {
+            return Err(format!("outage {s:?}: start must be ≥ 0 and duration > 0"));
+        }
+        Ok(Self {
+            start_s,
+            duration_s,
+        })
+    }
+}
+
+/// What the taps pass to the plant loop for its samples.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TapLatest {
+    /// The latest setpoint delivered to the vehicle.
+    pub setpoint: Option<Setpoint>,
+    /// β3 from the latest telemetry delivered to the ground [rad/s²].
+    pub beta3: [f32; 2],
+    /// Arming state from that telemetry.
+    pub arm: ArmState,
+    /// Failsafe stage from that telemetry.
+    pub failsafe: FailsafeState,
+}
+
+/// One change of the vehicle's reported state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StateChange {
+    /// Runner clock [s].
+    pub t_s: f64,
+    /// Mission time [s], NaN before takeoff.
+    pub mission_t_s: f64,
+    /// Arming state, as its name.
+    pub arm: &'static str,
+    /// Failsafe stage, as its name.
+    pub failsafe: &'static str,
+}
+
+/// Decoder counts as the report shows them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct TapCounts {
+    /// Valid frames.
+    pub frames: u64,
+    /// Frames missing by sequence number.
+    pub lost: u64,
+    /// CRC mismatches.
+    pub crc_errors: u64,
+    /// Resynchronisations.
+    pub resyncs: u64,
+    /// Bytes outside any valid frame.
+    pub bytes_discarded: u64,
+    /// CRC-valid frames with impossible content.
+    pub malformed: u64,
+}
+
+impl From<&LinkStats> for TapCounts {
+    fn from(s: &LinkStats) -> Self {
+        Self {
+            frames: s.frames,
+            lost: s.lost,
+            crc_errors: s.crc_errors,
+            resyncs: s.resyncs,
+            bytes_discarded: s.bytes_discarded,
+            malformed: s.malformed,
+        }
+    }
+}
+
+/// One direction of the radio in the report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct DirectionReport {
+    /// What the emulator did.
+    pub emulator: LinkEmulatorStats,
+    /// Decoded from the sender's bytes, before the radio.
+    pub sent: TapCounts,
+    /// Decoded from the bytes delivered to the receiver.
+    pub received: TapCounts,
+    /// Bytes the receiver's PTY did not take (it was not reading) [bytes].
+    pub bytes_not_taken: u64,
+}
+
+/// Everything the link thread measured.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LinkReport {
+    /// Ground → vehicle.
+    pub uplink: DirectionReport,
+    /// Vehicle → ground.
+    pub downlink: DirectionReport,
+    /// Setpoint frames the ground sent while the mission was flying [frames].
+    pub setpoints_sent_flying: u64,
+    /// Their mean rate: (n − 1) / (last − first) [Hz].
+    pub setpoint_rate_hz: f64,
+    /// Median interval between consecutive sent setpoints [ms].
+    pub setpoint_interval_p50_ms: f64,
+    /// Largest interval [ms].
+    pub setpoint_interval_max_ms: f64,
+    /// The vehicle's reported arm/failsafe changes, in order.
+    pub vehicle_states: Vec<StateChange>,
+    /// The outages applied, in runner time [s].
+    pub outages_applied: Vec<(f64, f64)>,
+}
+
+/// Settings of the link thread.
+#[derive(Debug, Clone)]
+pub struct LinkLoopConfig {
+    /// Ground → vehicle radio.
+    pub uplink: LinkConfig,
+    /// Vehicle → ground radio.
+    pub downlink: LinkConfig,
+    /// Seed of both directions' random streams.
+    pub seed: u64,
+    /// Outages to apply once the mission has started.
+    pub outages: Vec<Outage>,
+}
+
+fn arm_name(a: ArmState) -> &'static str {
+    match a {
+        ArmState::Disarmed => "disarmed",
+        ArmState::Armed => "armed",
+        ArmState::Landing => "landing",
+        ArmState::Killed => "killed",
+    }
+}
+
+fn failsafe_name(f: FailsafeState) -> &'static str {
+    match f {
+        FailsafeState::Nominal => "nominal",
+        FailsafeState::Hold => "hold",
+        FailsafeState::LevelDescend => "level-descend",
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// Runs until `shared.stopping()`; returns what it measured.
+pub fn run(
+    cfg: LinkLoopConfig,
+    ground: &PtyPair,
+    vehicle: &PtyPair,
+    epoch: Instant,
+    shared: &Shared,
+    latest: &Arc<Mutex<TapLatest>>,
+) -> Result<LinkReport> {
+    let mut up = LinkEmulator::new(cfg.uplink.clone(), cfg.seed ^ 0x5550);
+    let mut down = LinkEmulator::new(cfg.downlink.clone(), cfg.seed ^ 0xD0D0);
+    let mut up_sent = Decoder::new();
+    let mut up_recv = Decoder::new();
+    let mut down_sent = Decoder::new();
+    let mut down_recv = Decoder::new();
+    let mut report = LinkReport::default();
+    let mut setpoint_times_us: Vec<u64> = Vec::with_capacity(8192);
+    let mut outages_scheduled = false;
+    let mut buf = [0u8; 4096];
+    let mut out = Vec::with_capacity(4096);
+    let mut last_state: Option<(ArmState, FailsafeState)> = None;
+
+    while !shared.stopping() {
+        let now = epoch.elapsed();
+        let mission_start = shared.mission_start_us();
+        if !outages_scheduled && let Some(start_us) = mission_start {
+            for o in &cfg.outages {
+                let at = Duration::from_micros(start_us) + Duration::from_secs_f64(o.start_s);
+                let len = Duration::from_secs_f64(o.duration_s);
+                up.add_outage(at, len);
+                down.add_outage(at, len);
+                report
+                    .outages_applied
+                    .push((at.as_secs_f64(), (at + len).as_secs_f64()));
+            }
+            outages_scheduled = true;
+        }
+
+        // Sleep until bytes arrive or the next delivery is due, at most 1 ms (poll's granularity).
+        let next = [up.next_delivery(), down.next_delivery()]
+            .into_iter()
+            .flatten()
+            .min();
+        let timeout = match next {
+            Some(t) if t <= now => PollTimeout::ZERO,
+            _ => PollTimeout::from(1u8),
+        };
+        {
+            let mut fds = [
+                PollFd::new(ground.master().as_fd(), PollFlags::POLLIN),
+                PollFd::new(vehicle.master().as_fd(), PollFlags::POLLIN),
+            ];
+            match poll(&mut fds, timeout) {
+                Ok(_) | Err(nix::errno::Errno::EINTR) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let now = epoch.elapsed();
+        let flying = shared.mission_phase() == PHASE_FLYING;
+
+        // Ground → radio.
+        loop {
+            let n = ground.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            up_sent.feed(&buf[..n], |f| {
+                if flying && matches!(f.message, Message::Setpoint(_)) {
+                    setpoint_times_us.push(now.as_micros() as u64);
+                }
+            });
+            up.push(&buf[..n], now);
+        }
+        // Vehicle → radio.
+        loop {
+            let n = vehicle.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            down_sent.feed(&buf[..n], |_| {});
+            down.push(&buf[..n], now);
+        }
+
+        // Radio → vehicle.
+        out.clear();
+        if up.poll_deliver(now, &mut out) > 0 {
+            let took = vehicle.write(&out)?;
+            report.uplink.bytes_not_taken += (out.len() - took) as u64;
+            let mut sp = None;
+            up_recv.feed(&out[..took], |f| {
+                if let Message::Setpoint(s) = f.message {
+                    sp = Some(s);
+                }
+            });
+            if let Some(s) = sp
+                && let Ok(mut l) = latest.lock()
+            {
+                l.setpoint = Some(s);
+            }
+        }
+        // Radio → ground.
+        out.clear();
+        if down.poll_deliver(now, &mut out) > 0 {
+            let took = ground.write(&out)?;
+            report.downlink.bytes_not_taken += (out.len() - took) as u64;
+            let mut tm = None;
+            down_recv.feed(&out[..took], |f| {
+                if let Message::Telemetry(t) = f.message {
+                    tm = Some(t);
+                }
+            });
+            if let Some(t) = tm {
+                if let Ok(mut l) = latest.lock() {
+                    l.beta3 = t.beta3;
+                    l.arm = t.arm;
+                    l.failsafe = t.failsafe;
+                }
+                if last_state != Some((t.arm, t.failsafe)) {
+                    last_state = Some((t.arm, t.failsafe));
+                    let mt = mission_start
+                        .map(|s| now.as_secs_f64() - s as f64 * 1e-6)
+                        .unwrap_or(f64::NAN);
+                    report.vehicle_states.push(StateChange {
+                        t_s: now.as_secs_f64(),
+                        mission_t_s: mt,
+                        arm: arm_name(t.arm),
+                        failsafe: failsafe_name(t.failsafe),
+                    });
+                }
+            }
+        }
+
+        let (us, ds) = (up.stats(), down.stats());
+        let crc = up_recv.stats().crc_errors + down_recv.stats().crc_errors;
+        let (sent, got) = (setpoint_times_us.len() as u64, up_recv.stats().frames);
+        let outage = up.outage_active(now);
+        shared.update_progress(|p| {
+            p.setpoints_tx = sent;
+            p.setpoints_rx = got;
+            p.chunks_lost = us.chunks_lost + ds.chunks_lost;
+            p.crc_errors = crc;
+            p.outage = outage;
+        });
+    }
+
+    report.uplink.emulator = up.stats();
+    report.downlink.emulator = down.stats();
+    report.uplink.sent = up_sent.stats().into();
+    report.uplink.received = up_recv.stats().into();
+    report.downlink.sent = down_sent.stats().into();
+    report.downlink.received = down_recv.stats().into();
+    report.setpoints_sent_flying = setpoint_times_us.len() as u64;
+    if let (Some(first), Some(last)) = (setpoint_times_us.first(), setpoint_times_us.last())
+        && last > first
+    {
+        report.setpoint_rate_hz =
+            (setpoint_times_us.len() - 1) as f64 / ((last - first) as f64 * 1e-6);
+        let mut gaps: Vec<f64> = setpoint_times_us
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as f64 * 1e-3)
+            .collect();
+        gaps.sort_by(f64::total_cmp);
+        report.setpoint_interval_p50_ms = percentile(&gaps, 0.5);
+        report.setpoint_interval_max_ms = gaps.last().copied().unwrap_or(f64::NAN);
+    }
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outage_flag_parses_and_rejects_nonsense() {
+        let o: Outage = "8:3".parse().expect("parses");
+        assert_eq!(
+            o,
+            Outage {
+                start_s: 8.0,
+                duration_s: 3.0
+            }
+        );
+        assert!("8".parse::<Outage>().is_err());
+        assert!("a:3".parse::<Outage>().is_err());
+        assert!("3:0".parse::<Outage>().is_err());
+        assert!("-1:2".parse::<Outage>().is_err());
+    }
+
+    #[test]
+    fn bytes_cross_between_two_ptys_through_the_emulator() {
+        use std::fs::OpenOptions;
+        use std::io::{Read, Write};
+        let ground = PtyPair::open().expect("pty");
+        let vehicle = PtyPair::open().expect("pty");
+        let shared = Arc::new(Shared::new());
+        let latest = Arc::new(Mutex::new(TapLatest::default()));
+        let mut g = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(ground.slave_path())
+            .expect("open ground end");
+        let mut v = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(vehicle.slave_path())
+            .expect("open vehicle end");
+        let mut frame = [0u8; protocol::MAX_FRAME_LEN];
+        let sp = Setpoint {
+            theta_d: 0.1,
+            phi_d: 0.0,
+            theta_rate_d: 0.0,
+            phi_rate_d: 0.0,
+            u_tilde: 0.0,
+            tau_psi_tilde: 0.0,
+        };
+        let n = protocol::encode(&Message::Setpoint(sp), 1, &mut frame).expect("encode");
+        let cfg = LinkLoopConfig {
+            uplink: LinkConfig {
+                baud: 57_600,
+                ..LinkConfig::ideal()
+            },
+            downlink: LinkConfig::ideal(),
+            seed: 1,
+            outages: vec![],
+        };
+        let report = std::thread::scope(|s| {
+            let h = s.spawn(|| run(cfg, &ground, &vehicle, Instant::now(), &shared, &latest));
+            g.write_all(&frame[..n]).expect("ground writes");
+            let mut got = vec![0u8; n];
+            v.read_exact(&mut got).expect("vehicle reads");
+            assert_eq!(got, &frame[..n]);
+            v.write_all(b"back").expect("vehicle writes");
+            let mut back = [0u8; 4];
+            g.read_exact(&mut back).expect("ground reads");
+            assert_eq!(&back, b"back");
+            shared.request_stop();
+            h.join().expect("thread").expect("link loop")
+        });
+        assert_eq!(report.uplink.sent.frames, 1);
+        assert_eq!(report.uplink.received.frames, 1);
+        assert_eq!(report.uplink.emulator.bytes_out, n as u64);
+        assert_eq!(report.downlink.emulator.bytes_out, 4);
+        assert_eq!(
+            latest
+                .lock()
+                .expect("lock")
+                .setpoint
+                .map(|s| s.theta_d > 0.09),
+            Some(true)
+        );
+    }
+}

@@ -1,0 +1,314 @@
+//! One real-time session: the PTY pairs, the sockets, the plant and link threads, and the report.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use ground::scenario::Scenario;
+use onboard::vehicle::VehicleParams;
+use serde::Serialize;
+
+use super::Shared;
+use super::link_loop::{self, LinkLoopConfig, LinkReport, Outage, TapLatest};
+use super::plant_loop::{self, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
+use crate::link_emulator::{GilbertElliott, LinkConfig};
+use crate::metrics::LinkCounts;
+use crate::profile::Profile;
+use crate::pty::PtyPair;
+
+/// Everything a session needs.
+#[derive(Debug, Clone)]
+pub struct SessionConfig {
+    /// The mission (for the perturbation and the start point).
+    pub scenario: Scenario,
+    /// Realism profile.
+    pub profile: Profile,
+    /// Seed of every random source.
+    pub seed: u64,
+    /// The simulated airframe.
+    pub vehicle: VehicleParams,
+    /// Where pose goes.
+    pub pose_out: PoseOut,
+    /// Where the onboard daemon sends motor packets (port 0: any free port).
+    pub motor_bind: SocketAddr,
+    /// Where the ground sends status datagrams when the pose is NatNet (port 0: any free port).
+    pub status_bind: SocketAddr,
+    /// Outages in mission time.
+    pub outages: Vec<Outage>,
+    /// Baud override [bit/s] (`None`: the profile's).
+    pub baud: Option<u32>,
+    /// Turn the profile's random loss and bit errors off (fault-free run; outages still apply).
+    pub no_random_faults: bool,
+    /// Keep samples for CSV and figures.
+    pub record: bool,
+}
+
+/// The radio of a profile, as the emulator takes it.
+pub fn link_config(profile: &Profile, baud: Option<u32>, no_random_faults: bool) -> LinkConfig {
+    let l = &profile.link;
+    let loss = if no_random_faults {
+        GilbertElliott::NONE
+    } else {
+        GilbertElliott {
+            p_good_to_bad: l.loss.p_good_to_bad,
+            p_bad_to_good: l.loss.p_bad_to_good,
+            loss_good: l.loss.loss_good,
+            loss_bad: l.loss.loss_bad,
+        }
+    };
+    LinkConfig {
+        baud: baud.or(l.baud).unwrap_or(0),
+        latency: Duration::from_secs_f64(l.latency_s.max(0.0)),
+        loss,
+        bit_error_rate: if no_random_faults {
+            0.0
+        } else {
+            l.bit_error_rate
+        },
+        // A few hundred bytes of radio buffer, like an XBee; more than a second of frames at 57600 baud.
+        buffer_bytes: 4096,
+    }
+}
+
+/// A running session.
+pub struct Session {
+    shared: Arc<Shared>,
+    ground_tty: PathBuf,
+    vehicle_tty: PathBuf,
+    motor_addr: SocketAddr,
+    status_addr: SocketAddr,
+    epoch: Instant,
+    plant: Option<JoinHandle<Result<PlantReport>>>,
+    link: Option<JoinHandle<Result<LinkReport>>>,
+    profile: Profile,
+    link_cfg: LinkConfig,
+    outages: Vec<Outage>,
+}
+
+/// What a session measured.
+#[derive(Debug, Clone)]
+pub struct SessionReport {
+    /// Plant side: metrics, samples, tick timing.
+    pub plant: PlantReport,
+    /// Link side: frame and emulator counts, setpoint rate, vehicle states.
+    pub link: LinkReport,
+    /// Wall time of the session [s].
+    pub wall_s: f64,
+    /// The profile flown.
+    pub profile: Profile,
+    /// The radio as emulated.
+    pub link_cfg: LinkConfig,
+    /// The outages requested.
+    pub outages: Vec<Outage>,
+}
+
+#[derive(Serialize)]
+struct LinkJson<'a> {
+    profile: &'a str,
+    baud: u32,
+    latency_ms: f64,
+    outages: &'a [Outage],
+    link: &'a LinkReport,
+    plant_ticks: u64,
+    plant_ticks_dropped: u64,
+    plant_max_lateness_ms: f64,
+    motor_packets: u64,
+    imu_sent: u64,
+    poses_sent: u64,
+    bad_datagrams: u64,
+    wall_s: f64,
+}
+
+impl Session {
+    /// Opens the PTYs and sockets and starts both threads.
+    pub fn start(cfg: SessionConfig) -> Result<Self> {
+        let ground_pty = Arc::new(PtyPair::open().context("ground-side pty")?);
+        let vehicle_pty = Arc::new(PtyPair::open().context("vehicle-side pty")?);
+        let motor = UdpSocket::bind(cfg.motor_bind)
+            .with_context(|| format!("binding the motor socket {}", cfg.motor_bind))?;
+        let status_bind = match cfg.pose_out {
+            // With sim pose, status comes back to the socket the pose leaves from.
+            PoseOut::Sim { .. } => SocketAddr::from(([127, 0, 0, 1], 0)),
+            PoseOut::NatNet { .. } => cfg.status_bind,
+        };
+        let status = UdpSocket::bind(status_bind)
+            .with_context(|| format!("binding the status socket {status_bind}"))?;
+        let motor_addr = motor.local_addr()?;
+        let status_addr = status.local_addr()?;
+        let shared = Arc::new(Shared::new());
+        let latest = Arc::new(Mutex::new(TapLatest::default()));
+        let epoch = Instant::now();
+        let link_cfg = link_config(&cfg.profile, cfg.baud, cfg.no_random_faults);
+
+        let plant_cfg = PlantLoopConfig {
+            scenario: cfg.scenario.clone(),
+            profile: cfg.profile,
+            seed: cfg.seed,
+            vehicle: cfg.vehicle.clone(),
+            pose_out: cfg.pose_out.clone(),
+            record: cfg.record,
+        };
+        let (s, l) = (Arc::clone(&shared), Arc::clone(&latest));
+        let plant = std::thread::Builder::new()
+            .name("plant".into())
+            .spawn(move || {
+                let r = plant_loop::run(plant_cfg, PlantSockets { motor, status }, epoch, &s, &l);
+                if r.is_err() {
+                    s.request_stop();
+                }
+                r
+            })
+            .context("spawning the plant thread")?;
+        let link_loop_cfg = LinkLoopConfig {
+            uplink: link_cfg.clone(),
+            downlink: link_cfg.clone(),
+            seed: cfg.seed,
+            outages: cfg.outages.clone(),
+        };
+        let (s, l) = (Arc::clone(&shared), Arc::clone(&latest));
+        let (g, v) = (Arc::clone(&ground_pty), Arc::clone(&vehicle_pty));
+        let link = std::thread::Builder::new()
+            .name("link".into())
+            .spawn(move || {
+                let r = link_loop::run(link_loop_cfg, &g, &v, epoch, &s, &l);
+                if r.is_err() {
+                    s.request_stop();
+                }
+                r
+            })
+            .context("spawning the link thread")?;
+        Ok(Self {
+            shared,
+            ground_tty: ground_pty.slave_path().to_path_buf(),
+            vehicle_tty: vehicle_pty.slave_path().to_path_buf(),
+            motor_addr,
+            status_addr,
+            epoch,
+            plant: Some(plant),
+            link: Some(link),
+            profile: cfg.profile,
+            link_cfg,
+            outages: cfg.outages,
+        })
+    }
+
+    /// The serial device the ground daemon opens.
+    pub fn ground_tty(&self) -> &Path {
+        &self.ground_tty
+    }
+
+    /// The serial device the onboard daemon opens.
+    pub fn vehicle_tty(&self) -> &Path {
+        &self.vehicle_tty
+    }
+
+    /// Where the onboard daemon's sim backend sends motor packets (`--sim-addr`).
+    pub fn motor_addr(&self) -> SocketAddr {
+        self.motor_addr
+    }
+
+    /// Where the ground sends status with a NatNet pose source (`--status-to`).
+    pub fn status_addr(&self) -> SocketAddr {
+        self.status_addr
+    }
+
+    /// State shared with the threads (progress, mission phase).
+    pub fn shared(&self) -> &Shared {
+        &self.shared
+    }
+
+    /// Seconds since the session started.
+    pub fn elapsed(&self) -> Duration {
+        self.epoch.elapsed()
+    }
+
+    /// Whether a thread has stopped (on its own, that is an error to collect with [`Session::finish`]).
+    pub fn thread_failed(&self) -> bool {
+        self.plant.as_ref().is_none_or(|h| h.is_finished())
+            || self.link.as_ref().is_none_or(|h| h.is_finished())
+    }
+
+    /// Stops both threads and gathers what they measured.
+    pub fn finish(mut self) -> Result<SessionReport> {
+        self.shared.request_stop();
+        let plant = self
+            .plant
+            .take()
+            .ok_or_else(|| anyhow!("plant thread already collected"))?
+            .join()
+            .map_err(|_| anyhow!("the plant thread panicked"))??;
+        let link = self
+            .link
+            .take()
+            .ok_or_else(|| anyhow!("link thread already collected"))?
+            .join()
+            .map_err(|_| anyhow!("the link thread panicked"))??;
+        let mut plant = plant;
+        let up = &link.uplink;
+        plant.metrics.link = LinkCounts {
+            frames_sent: up.sent.frames,
+            frames_dropped: up.emulator.chunks_lost,
+            frames_received: up.received.frames,
+            frames_lost: up.sent.frames.saturating_sub(up.received.frames),
+            crc_errors: up.received.crc_errors,
+            bits_flipped: up.emulator.bits_flipped,
+            ..LinkCounts::default()
+        };
+        Ok(SessionReport {
+            plant,
+            link,
+            wall_s: self.epoch.elapsed().as_secs_f64(),
+            profile: self.profile,
+            link_cfg: self.link_cfg.clone(),
+            outages: std::mem::take(&mut self.outages),
+        })
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.shared.request_stop();
+    }
+}
+
+impl SessionReport {
+    /// Writes the flight report (`samples.csv`, `metrics.json`, figures, as `fly` does) and `link.json`
+    /// into `dir`; returns the paths written.
+    pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
+        let mut written = crate::report::write_all(dir, &self.plant.samples, &self.plant.metrics)?;
+        written.push(self.write_link_json(dir)?);
+        Ok(written)
+    }
+
+    /// Writes only `link.json`.
+    pub fn write_link_json(&self, dir: &Path) -> Result<PathBuf> {
+        write_link_json(dir, self)
+    }
+}
+
+fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let p = &report.plant;
+    let json = LinkJson {
+        profile: report.profile.name,
+        baud: report.link_cfg.baud,
+        latency_ms: report.link_cfg.latency.as_secs_f64() * 1e3,
+        outages: &report.outages,
+        link: &report.link,
+        plant_ticks: p.ticks,
+        plant_ticks_dropped: p.ticks_dropped,
+        plant_max_lateness_ms: p.max_lateness_ms,
+        motor_packets: p.motor_packets,
+        imu_sent: p.imu_sent,
+        poses_sent: p.poses_sent,
+        bad_datagrams: p.bad_datagrams,
+        wall_s: report.wall_s,
+    };
+    let path = dir.join("link.json");
+    let text = serde_json::to_string_pretty(&json).context("serialising link.json")?;
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}

@@ -1,6 +1,7 @@
 //! Ground station: trajectory planner, pose filter and the ground side of the control law.
 #![deny(unsafe_code)]
 
+pub mod config;
 pub mod gains;
 pub mod law;
 pub mod pose;
@@ -8,5 +9,6 @@ pub mod pose_filter;
 pub mod scenario;
 pub mod serial_link;
 pub mod signal;
+pub mod station;
 pub mod telemetry_log;
 pub mod trajectory;

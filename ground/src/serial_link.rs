@@ -51,7 +51,7 @@ impl Default for Backoff {
 
 /// Why the serial port could not be opened at start.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot open serial device {path} at {baud} baud: {source}")]
+#[error("cannot open serial device {path} at {baud} baud: {}", source.description)]
 pub struct OpenError {
     /// The device path.
     pub path: String,

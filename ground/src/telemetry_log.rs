@@ -64,7 +64,7 @@ impl TelemetryLog {
         )?;
         self.rows += 1;
         // Flush about once a second of telemetry, so a killed daemon loses little.
-        if self.rows % 50 == 0 {
+        if self.rows.is_multiple_of(50) {
             self.out.flush()?;
         }
         Ok(())

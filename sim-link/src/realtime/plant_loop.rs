@@ -325,7 +325,7 @@ pub fn run(
             && !finished
         {
             acc.observe_pwm(&pwm_pct, st.ref_pos.z <= -AIRBORNE_Z_M);
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 let tap = latest.lock().map(|l| *l).unwrap_or_default();
                 let sp = tap.setpoint.unwrap_or_default();
                 let e = state.euler();
@@ -367,7 +367,7 @@ pub fn run(
             }
             acc.check_crash(t, &state.pos.into(), state.cos_tilt(), &duty);
         }
-        if k % 100 == 0 {
+        if k.is_multiple_of(100) {
             let err = status
                 .as_ref()
                 .map(|st| (st.ref_pos - state.pos).norm())

@@ -1,0 +1,402 @@
+//! The ground daemon's TOML configuration. Every field has a default, so an empty file (or none) is a
+//! valid configuration for flying against sim-link; `docs/deploy.md` has the full reference.
+//!
+//! ```toml
+//! [vehicle]
+//! name = "hummingbird"
+//!
+//! [serial]
+//! device = "/dev/ttyUSB0"   # the radio; required (here or --serial)
+//! baud = 57600
+//!
+//! [pose]
+//! source = "natnet"          # or "sim"
+//! bind = "0.0.0.0:1511"
+//! multicast = "239.255.42.99"
+//! rigid_body_id = 1
+//!
+//! [mission]
+//! scenario = "paper-18"      # or a path to a scenario TOML
+//!
+//! [gains]                    # any subset of ground::gains::GroundGains
+//! a41 = [2.5, 2.5]
+//!
+//! [filter]                   # ground::pose_filter::PoseFilterParams
+//! pos_noise_std_m = 0.0005
+//! ```
+
+use std::net::{Ipv4Addr, SocketAddr};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::gains::GroundGains;
+use crate::pose::NatNetSettings;
+use crate::pose::natnet::{AxisMap, NatNetVersion};
+use crate::pose_filter::PoseFilterParams;
+use crate::station::StationConfig;
+
+/// A configuration problem, with enough context to fix it.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this schema.
+    #[error("malformed config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("invalid config: {0}")]
+    Invalid(String),
+}
+
+/// `[vehicle]`: which vehicle this ground station flies. The ground side needs no physical parameters
+/// (the law's ground lines use only g and the gains); the name goes into logs and the summary.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// Free-form vehicle name.
+    pub name: String,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        Self {
+            name: "quadrotor".into(),
+        }
+    }
+}
+
+/// `[serial]`: the radio.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SerialConfig {
+    /// Device path (`/dev/ttyUSB0`, `/dev/serial/by-id/...`, a PTY from sim-link).
+    pub device: Option<String>,
+    /// Line rate [bit/s]; must match the radio's air/UART setting.
+    pub baud: u32,
+}
+
+impl Default for SerialConfig {
+    fn default() -> Self {
+        Self {
+            device: None,
+            baud: 57_600,
+        }
+    }
+}
+
+/// Which pose source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseKind {
+    /// Datagrams from sim-link.
+    Sim,
+    /// OptiTrack Motive over NatNet.
+    Natnet,
+}
+
+/// `[pose]`: where the vehicle's pose comes from.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PoseConfig {
+    /// `sim` or `natnet`.
+    pub source: PoseKind,
+    /// Local address to listen on; default 127.0.0.1:14600 for sim, 0.0.0.0:1511 for NatNet.
+    pub bind: Option<SocketAddr>,
+    /// NatNet multicast group (Motive's default is 239.255.42.99); unset for unicast.
+    pub multicast: Option<Ipv4Addr>,
+    /// Local interface address for the multicast join.
+    pub interface: Ipv4Addr,
+    /// NatNet layout: "4.1" (Motive 3.x) or "3" (NatNet 3.0–4.0).
+    pub natnet_version: NatNetVersion,
+    /// Motive streaming id of the vehicle's rigid body.
+    pub rigid_body_id: i32,
+    /// Motive axis feeding north, east, down (default Motive Y-up: `["+x", "+z", "-y"]`).
+    pub axis_map: Vec<String>,
+    /// Capture-to-receive latency assumed for NatNet [ms] (sim sends its own).
+    pub latency_ms: f64,
+    /// Where to send mission status datagrams when the source is NatNet (sim-link's status port).
+    pub status_to: Option<SocketAddr>,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        Self {
+            source: PoseKind::Sim,
+            bind: None,
+            multicast: None,
+            interface: Ipv4Addr::UNSPECIFIED,
+            natnet_version: NatNetVersion::V41,
+            rigid_body_id: 1,
+            axis_map: vec!["+x".into(), "+z".into(), "-y".into()],
+            latency_ms: 5.0,
+            status_to: None,
+        }
+    }
+}
+
+impl PoseConfig {
+    /// The address to bind.
+    pub fn bind_addr(&self) -> SocketAddr {
+        self.bind.unwrap_or_else(|| match self.source {
+            PoseKind::Sim => SocketAddr::from(([127, 0, 0, 1], 14_600)),
+            PoseKind::Natnet => SocketAddr::from(([0, 0, 0, 0], 1_511)),
+        })
+    }
+
+    /// NatNet receiver settings.
+    pub fn natnet(&self) -> Result<NatNetSettings, ConfigError> {
+        Ok(NatNetSettings {
+            bind: self.bind_addr(),
+            multicast: self.multicast,
+            interface: self.interface,
+            version: self.natnet_version,
+            rigid_body_id: self.rigid_body_id,
+            axis_map: AxisMap::parse(&self.axis_map).map_err(ConfigError::Invalid)?,
+            latency: Duration::from_secs_f64(self.latency_ms.max(0.0) / 1000.0),
+            status_to: self.status_to,
+        })
+    }
+}
+
+/// `[mission]`: what to fly.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MissionConfig {
+    /// Built-in scenario name (`paper-15`, `paper-18`, `hover`) or path to a scenario TOML.
+    pub scenario: String,
+    /// Fly only the first `duration_s` seconds of the scenario, then land [s].
+    pub duration_s: Option<f64>,
+    /// Arm and take off as soon as pose arrives.
+    pub auto_start: bool,
+    /// Landing descent speed [m/s].
+    pub land_speed_m_s: f64,
+    /// Height that counts as touched down [m].
+    pub touchdown_height_m: f64,
+    /// Setpoints sent before the arm command [ms].
+    pub pre_arm_ms: u64,
+    /// After SIGINT, how long a landing may take before the ground disarms regardless [s].
+    pub shutdown_land_timeout_s: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        Self {
+            scenario: "paper-18".into(),
+            duration_s: None,
+            auto_start: true,
+            land_speed_m_s: 0.3,
+            touchdown_height_m: 0.05,
+            pre_arm_ms: 300,
+            shutdown_land_timeout_s: 10.0,
+        }
+    }
+}
+
+/// `[link]`: frame timing.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Setpoint frame rate [Hz] (paper: 50).
+    pub setpoint_hz: f64,
+    /// Heartbeat period [ms].
+    pub heartbeat_ms: u64,
+    /// Command resend delay [ms].
+    pub command_retry_ms: u64,
+    /// Sends per command before giving up [count].
+    pub command_attempts: u32,
+    /// Setpoints stop when the newest pose is older than this [ms].
+    pub pose_timeout_ms: u64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            setpoint_hz: 50.0,
+            heartbeat_ms: 500,
+            command_retry_ms: 100,
+            command_attempts: 30,
+            pose_timeout_ms: 200,
+        }
+    }
+}
+
+/// `[telemetry]`: outputs.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct TelemetryConfig {
+    /// Telemetry CSV path; unset for none.
+    pub csv: Option<PathBuf>,
+    /// JSON summary written at exit; unset for none.
+    pub summary_json: Option<PathBuf>,
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// `[vehicle]`.
+    pub vehicle: VehicleConfig,
+    /// `[serial]`.
+    pub serial: SerialConfig,
+    /// `[pose]`.
+    pub pose: PoseConfig,
+    /// `[mission]`.
+    pub mission: MissionConfig,
+    /// `[link]`.
+    pub link: LinkConfig,
+    /// `[gains]`: ground-side gains, paper values by default.
+    pub gains: GroundGains,
+    /// `[filter]`: the pose filter's noise model.
+    pub filter: PoseFilterParams,
+    /// `[telemetry]`.
+    pub telemetry: TelemetryConfig,
+}
+
+impl Config {
+    /// Parses TOML text (`path` is only for messages).
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Reads and parses a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.into(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Checks ranges that the types cannot express.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        if self.serial.baud == 0 {
+            return bad("serial.baud must be positive".into());
+        }
+        if !(self.link.setpoint_hz > 0.0 && self.link.setpoint_hz <= 1000.0) {
+            return bad(format!(
+                "link.setpoint_hz = {} is outside (0, 1000]",
+                self.link.setpoint_hz
+            ));
+        }
+        if !(self.mission.land_speed_m_s > 0.0 && self.mission.land_speed_m_s <= 2.0) {
+            return bad(format!(
+                "mission.land_speed_m_s = {} is outside (0, 2]",
+                self.mission.land_speed_m_s
+            ));
+        }
+        if let Some(d) = self.mission.duration_s
+            && !(d > 0.0 && d.is_finite())
+        {
+            return bad(format!("mission.duration_s = {d} must be positive"));
+        }
+        AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
+        self.gains
+            .validate()
+            .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
+        Ok(())
+    }
+
+    /// The station settings this configuration implies.
+    pub fn station(&self) -> StationConfig {
+        StationConfig {
+            setpoint_period: Duration::from_secs_f64(1.0 / self.link.setpoint_hz),
+            heartbeat_period: Duration::from_millis(self.link.heartbeat_ms.max(1)),
+            command_retry: Duration::from_millis(self.link.command_retry_ms.max(1)),
+            command_attempts: self.link.command_attempts.max(1),
+            pre_arm: Duration::from_millis(self.mission.pre_arm_ms),
+            pose_timeout: Duration::from_millis(self.link.pose_timeout_ms.max(1)),
+            land_speed: self.mission.land_speed_m_s,
+            touchdown_height: self.mission.touchdown_height_m,
+            auto_start: self.mission.auto_start,
+            duration: self.mission.duration_s,
+            ..StationConfig::default()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_default() {
+        let c = Config::from_toml("", Path::new("x.toml")).expect("parses");
+        assert_eq!(c, Config::default());
+        c.validate().expect("valid");
+        assert_eq!(c.station().setpoint_period, Duration::from_millis(20));
+    }
+
+    #[test]
+    fn full_file_parses() {
+        let text = r#"
+            [vehicle]
+            name = "hummingbird"
+            [serial]
+            device = "/dev/ttyUSB0"
+            baud = 9600
+            [pose]
+            source = "natnet"
+            multicast = "239.255.42.99"
+            natnet_version = "3"
+            rigid_body_id = 4
+            axis_map = ["+x", "-y", "-z"]
+            [mission]
+            scenario = "hover"
+            duration_s = 20.0
+            [link]
+            setpoint_hz = 25.0
+            [gains]
+            a41 = [2.5, 2.5]
+            [telemetry]
+            csv = "out/t.csv"
+        "#;
+        let c = Config::from_toml(text, Path::new("x.toml")).expect("parses");
+        c.validate().expect("valid");
+        assert_eq!(c.serial.baud, 9600);
+        assert_eq!(c.pose.bind_addr(), "0.0.0.0:1511".parse().expect("addr"));
+        let n = c.pose.natnet().expect("natnet");
+        assert_eq!(n.rigid_body_id, 4);
+        assert_eq!(n.version, NatNetVersion::V3);
+        assert_eq!(c.gains.a41, [2.5, 2.5]);
+        assert_eq!(c.station().setpoint_period, Duration::from_millis(40));
+    }
+
+    #[test]
+    fn malformed_and_invalid_files_say_what_is_wrong() {
+        let e = Config::from_toml("[serial]\nbaud = \"fast\"\n", Path::new("my.toml"))
+            .expect_err("type error");
+        let m = e.to_string();
+        assert!(m.contains("my.toml") && m.contains("baud"), "{m}");
+        let e = Config::from_toml("[serail]\n", Path::new("my.toml")).expect_err("unknown table");
+        assert!(e.to_string().contains("serail"), "{e}");
+        let c = Config::from_toml(
+            "[pose]\naxis_map = [\"+x\", \"+y\", \"+y\"]\n",
+            Path::new("a"),
+        )
+        .expect("parses");
+        assert!(c.validate().is_err());
+        let c = Config::from_toml("[link]\nsetpoint_hz = 0.0\n", Path::new("a")).expect("parses");
+        assert!(c.validate().is_err());
+        assert!(matches!(
+            Config::load(Path::new("/nonexistent/ground.toml")),
+            Err(ConfigError::Read { .. })
+        ));
+    }
+}

@@ -1,0 +1,659 @@
+//! The ground pipeline, sans-IO: poses in → pose filter → ground law at the pose rate → setpoint frames at
+//! 50 Hz out, plus the mission (wait for pose → arm → fly the scenario → land → disarm), commands with
+//! retry until acknowledged, heartbeats, and the decoding of what the vehicle sends back.
+//!
+//! quinn-proto style: `handle_*` take inputs, `poll_*` hand out outputs, `now` is always a parameter (a
+//! monotonic [`Duration`] since an arbitrary epoch). The daemon, the tests and any simulator drive the very
+//! same code.
+//!
+//! Why the integrators freeze: β1, β2 integrate tracking errors. While the vehicle is not flying under the
+//! ground's setpoints (before takeoff, after touchdown, or while its failsafe holds/levels because frames
+//! are not arriving) the errors say nothing about the perturbation, and integrating them would wind β up
+//! so that the vehicle lurches when frames return. So the law integrates only while the mission is flying
+//! *and* the latest telemetry (fresh, ≤ [`StationConfig::telemetry_timeout`]) says Armed + Nominal.
+
+use core::time::Duration;
+use std::collections::VecDeque;
+
+use nalgebra::Vector3;
+use protocol::{
+    ArmState, Command, CommandKind, Decoder, FailsafeState, Heartbeat, LinkStats, Message, Role,
+    Sender, Setpoint, Telemetry,
+};
+
+use crate::law::{GroundLaw, GroundOutput, PoseEstimate};
+use crate::pose::sim_wire::StatusDatagram;
+use crate::pose_filter::{PoseFilter, PoseMeasurement};
+use crate::scenario::Scenario;
+use crate::signal::Deriv;
+use crate::trajectory::RefSample;
+
+/// Timing and mission settings. Defaults are the paper's rates and conservative lab values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StationConfig {
+    /// Setpoint frame period [s]; 20 ms is the paper's 50 Hz.
+    pub setpoint_period: Duration,
+    /// Heartbeat period [s].
+    pub heartbeat_period: Duration,
+    /// Delay before a command without ack is resent [s].
+    pub command_retry: Duration,
+    /// Sends of one command before giving up [count].
+    pub command_attempts: u32,
+    /// Setpoints sent before the arm command, so the vehicle sees them fresh [s].
+    pub pre_arm: Duration,
+    /// No setpoints are sent when the newest pose is older than this [s]: without pose the ground cannot
+    /// control, and silence lets the vehicle's failsafe act instead of flying on a stale command.
+    pub pose_timeout: Duration,
+    /// Telemetry older than this counts as "vehicle state unknown" (integrators freeze) [s].
+    pub telemetry_timeout: Duration,
+    /// Descent speed of the landing reference [m/s].
+    pub land_speed: f64,
+    /// Height above the floor at which the vehicle counts as landed [m].
+    pub touchdown_height: f64,
+    /// Time spent at or below `touchdown_height` before disarming [s].
+    pub touchdown_settle: Duration,
+    /// Arm and fly as soon as pose arrives; `false` waits for [`Station::request_start`].
+    pub auto_start: bool,
+    /// Mission length override [s]; `None` uses the scenario's `duration_s`.
+    pub duration: Option<f64>,
+}
+
+impl Default for StationConfig {
+    fn default() -> Self {
+        Self {
+            setpoint_period: Duration::from_millis(20),
+            heartbeat_period: Duration::from_millis(500),
+            command_retry: Duration::from_millis(100),
+            command_attempts: 30,
+            pre_arm: Duration::from_millis(300),
+            pose_timeout: Duration::from_millis(200),
+            telemetry_timeout: Duration::from_millis(500),
+            land_speed: 0.3,
+            touchdown_height: 0.05,
+            touchdown_settle: Duration::from_millis(500),
+            auto_start: true,
+            duration: None,
+        }
+    }
+}
+
+/// Where the mission is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MissionPhase {
+    /// No pose yet: nothing to control.
+    WaitPose,
+    /// Pose is there; sending setpoints for t = 0 and, after `pre_arm`, the arm command.
+    Arming,
+    /// Flying the scenario's reference.
+    Flying,
+    /// Following a reference that descends to the floor.
+    Landing,
+    /// Disarm sent, waiting for the ack.
+    Disarming,
+    /// Disarmed after a completed (or interrupted) mission.
+    Done,
+    /// Gave up: a command was never acknowledged, or the vehicle disarmed itself in flight.
+    Aborted,
+}
+
+impl MissionPhase {
+    /// Code in [`StatusDatagram::phase`].
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// Lower-case name for logs and CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            MissionPhase::WaitPose => "wait-pose",
+            MissionPhase::Arming => "arming",
+            MissionPhase::Flying => "flying",
+            MissionPhase::Landing => "landing",
+            MissionPhase::Disarming => "disarming",
+            MissionPhase::Done => "done",
+            MissionPhase::Aborted => "aborted",
+        }
+    }
+
+    /// Whether the mission is over (nothing more will be commanded).
+    pub fn is_finished(self) -> bool {
+        matches!(self, MissionPhase::Done | MissionPhase::Aborted)
+    }
+}
+
+/// Things the daemon may want to log or record.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StationEvent {
+    /// Telemetry arrived.
+    Telemetry {
+        /// When it arrived.
+        at: Duration,
+        /// What it said.
+        telemetry: Telemetry,
+    },
+    /// The mission changed phase.
+    Phase {
+        /// When.
+        at: Duration,
+        /// New phase.
+        phase: MissionPhase,
+        /// Why, for the log.
+        reason: &'static str,
+    },
+    /// A command was acknowledged.
+    Ack {
+        /// Which.
+        kind: CommandKind,
+        /// Accepted or refused.
+        accepted: bool,
+    },
+}
+
+/// Counters for the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StationStats {
+    /// Setpoint frames produced [frames].
+    pub setpoints_sent: u64,
+    /// Heartbeats produced [frames].
+    pub heartbeats_sent: u64,
+    /// Command frames produced, resends included [frames].
+    pub commands_sent: u64,
+    /// Law steps run [steps].
+    pub law_steps: u64,
+    /// Poses handled [poses].
+    pub poses: u64,
+    /// Telemetry frames received [frames].
+    pub telemetry_received: u64,
+    /// Setpoint slots skipped because the pose was stale [slots].
+    pub setpoints_withheld: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PendingCommand {
+    kind: CommandKind,
+    next_send: Duration,
+    attempts: u32,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Landing {
+    start: Duration,
+    from: Vector3<f64>,
+    psi: f64,
+}
+
+/// The ground station pipeline.
+pub struct Station {
+    cfg: StationConfig,
+    scenario: Scenario,
+    filter: PoseFilter,
+    law: GroundLaw,
+    sender: Sender,
+    decoder: Decoder,
+    phase: MissionPhase,
+    phase_since: Duration,
+    mission_start: Option<Duration>,
+    landing: Option<Landing>,
+    arm_at: Option<Duration>,
+    touchdown_since: Option<Duration>,
+    pending: Option<PendingCommand>,
+    last_law_at: Option<Duration>,
+    last_pose_at: Option<Duration>,
+    est: PoseEstimate,
+    output: GroundOutput,
+    reference: RefSample,
+    setpoint: Option<Setpoint>,
+    next_setpoint: Option<Duration>,
+    next_heartbeat: Duration,
+    started_at: Option<Duration>,
+    telemetry: Option<(Duration, Telemetry)>,
+    vehicle_heartbeat: Option<(Duration, Heartbeat)>,
+    events: VecDeque<StationEvent>,
+    stats: StationStats,
+}
+
+fn constant(v: f64) -> Deriv {
+    [v, 0.0, 0.0, 0.0, 0.0]
+}
+
+impl Station {
+    /// A station flying `scenario` with the given law and pose filter.
+    pub fn new(cfg: StationConfig, scenario: Scenario, law: GroundLaw, filter: PoseFilter) -> Self {
+        Self {
+            cfg,
+            scenario,
+            filter,
+            law,
+            sender: Sender::new(),
+            decoder: Decoder::new(),
+            phase: MissionPhase::WaitPose,
+            phase_since: Duration::ZERO,
+            mission_start: None,
+            landing: None,
+            arm_at: None,
+            touchdown_since: None,
+            pending: None,
+            last_law_at: None,
+            last_pose_at: None,
+            est: PoseEstimate::default(),
+            output: GroundOutput::default(),
+            reference: RefSample::default(),
+            setpoint: None,
+            next_setpoint: None,
+            next_heartbeat: Duration::ZERO,
+            started_at: None,
+            telemetry: None,
+            vehicle_heartbeat: None,
+            events: VecDeque::new(),
+            stats: StationStats::default(),
+        }
+    }
+
+    /// Mission length [s].
+    pub fn duration(&self) -> f64 {
+        self.cfg.duration.unwrap_or(self.scenario.duration_s)
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> MissionPhase {
+        self.phase
+    }
+
+    /// Mission time [s] (`None` before takeoff).
+    pub fn mission_time(&self, now: Duration) -> Option<f64> {
+        self.mission_start
+            .map(|s| now.saturating_sub(s).as_secs_f64())
+    }
+
+    /// The latest pose estimate.
+    pub fn estimate(&self) -> &PoseEstimate {
+        &self.est
+    }
+
+    /// The latest law output.
+    pub fn output(&self) -> &GroundOutput {
+        &self.output
+    }
+
+    /// The reference used by the latest law step.
+    pub fn reference(&self) -> &RefSample {
+        &self.reference
+    }
+
+    /// The latest telemetry and when it arrived.
+    pub fn telemetry(&self) -> Option<&(Duration, Telemetry)> {
+        self.telemetry.as_ref()
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> StationStats {
+        self.stats
+    }
+
+    /// What the decoder saw on the downlink.
+    pub fn link_stats(&self) -> &LinkStats {
+        self.decoder.stats()
+    }
+
+    /// Next event for the log, if any.
+    pub fn poll_event(&mut self) -> Option<StationEvent> {
+        self.events.pop_front()
+    }
+
+    /// The status datagram for a simulator.
+    pub fn status(&self, now: Duration) -> StatusDatagram {
+        StatusDatagram {
+            phase: self.phase.code(),
+            mission_t: self.mission_time(now).unwrap_or(f64::NAN),
+            ref_pos: Vector3::new(
+                self.reference.x[0],
+                self.reference.y[0],
+                self.reference.z[0],
+            ),
+            ref_psi: self.reference.psi[0],
+            frames_sent: self.stats.setpoints_sent,
+            beta12: [
+                self.output.beta1[0] as f32,
+                self.output.beta1[1] as f32,
+                self.output.beta2[0] as f32,
+                self.output.beta2[1] as f32,
+            ],
+        }
+    }
+
+    fn set_phase(&mut self, phase: MissionPhase, now: Duration, reason: &'static str) {
+        if self.phase != phase {
+            self.phase = phase;
+            self.phase_since = now;
+            self.events.push_back(StationEvent::Phase {
+                at: now,
+                phase,
+                reason,
+            });
+        }
+    }
+
+    fn queue(&mut self, kind: CommandKind, now: Duration) {
+        self.pending = Some(PendingCommand {
+            kind,
+            next_send: now,
+            attempts: 0,
+        });
+    }
+
+    /// Starts the mission when `auto_start` is off.
+    pub fn request_start(&mut self, now: Duration) {
+        if self.phase == MissionPhase::Arming && self.arm_at.is_none() {
+            self.arm_at = Some(now + self.cfg.pre_arm);
+        }
+    }
+
+    /// Land now from wherever the vehicle is (SIGINT, operator). Before takeoff this disarms instead.
+    pub fn request_land(&mut self, now: Duration) {
+        match self.phase {
+            MissionPhase::Flying => self.begin_landing(now, "land requested"),
+            MissionPhase::WaitPose | MissionPhase::Arming => self.request_disarm(now),
+            _ => {}
+        }
+    }
+
+    /// Disarm now (stops the motors wherever the vehicle is).
+    pub fn request_disarm(&mut self, now: Duration) {
+        if self.phase.is_finished() && self.phase != MissionPhase::Aborted {
+            return;
+        }
+        if self.phase == MissionPhase::WaitPose && self.telemetry.is_none() {
+            // Never heard of a vehicle: nothing to disarm, nobody to wait for.
+            self.set_phase(
+                MissionPhase::Done,
+                now,
+                "stopped before any vehicle was seen",
+            );
+            return;
+        }
+        self.queue(CommandKind::Disarm, now);
+        self.set_phase(MissionPhase::Disarming, now, "disarm requested");
+    }
+
+    /// Kill: motors off at once, latched on the vehicle.
+    pub fn request_kill(&mut self, now: Duration) {
+        self.queue(CommandKind::Kill, now);
+        self.set_phase(MissionPhase::Disarming, now, "kill requested");
+    }
+
+    fn begin_landing(&mut self, now: Duration, reason: &'static str) {
+        // Descend from the current reference if the vehicle is near it, else from where it is.
+        let here = self.est.pos;
+        let r = Vector3::new(
+            self.reference.x[0],
+            self.reference.y[0],
+            self.reference.z[0],
+        );
+        let from = if (r - here).norm() < 0.3 { r } else { here };
+        self.landing = Some(Landing {
+            start: now,
+            from,
+            psi: self.reference.psi[0],
+        });
+        self.touchdown_since = None;
+        self.set_phase(MissionPhase::Landing, now, reason);
+    }
+
+    fn landing_reference(&self, l: &Landing, now: Duration) -> RefSample {
+        let t = now.saturating_sub(l.start).as_secs_f64();
+        // Floor is z = 0 (NED); aim a little below it so the vehicle settles with weight on the floor.
+        let target = 0.1;
+        let z = (l.from.z + self.cfg.land_speed * t).min(target);
+        let vz = if z < target { self.cfg.land_speed } else { 0.0 };
+        RefSample {
+            x: constant(l.from.x),
+            y: constant(l.from.y),
+            z: [z, vz, 0.0, 0.0, 0.0],
+            psi: constant(l.psi),
+        }
+    }
+
+    fn reference_at(&self, now: Duration) -> RefSample {
+        match self.phase {
+            MissionPhase::Flying => {
+                let t = self.mission_time(now).unwrap_or(0.0).min(self.duration());
+                self.scenario.reference.sample(t)
+            }
+            MissionPhase::Landing => match &self.landing {
+                Some(l) => self.landing_reference(l, now),
+                None => self.scenario.reference.sample(0.0),
+            },
+            _ => self.scenario.reference.sample(0.0),
+        }
+    }
+
+    fn vehicle_following(&self, now: Duration) -> bool {
+        match &self.telemetry {
+            Some((at, tm)) => {
+                now.saturating_sub(*at) <= self.cfg.telemetry_timeout
+                    && tm.arm == ArmState::Armed
+                    && tm.failsafe == FailsafeState::Nominal
+            }
+            None => false,
+        }
+    }
+
+    /// One pose measurement, received at `now`. Runs the filter and one law step.
+    pub fn handle_pose(&mut self, meas: PoseMeasurement, now: Duration) {
+        self.stats.poses += 1;
+        self.started_at.get_or_insert(now);
+        self.est = self.filter.update(&meas, now);
+        self.last_pose_at = Some(now);
+        if self.phase == MissionPhase::WaitPose {
+            self.set_phase(MissionPhase::Arming, now, "pose received");
+            if self.cfg.auto_start {
+                self.arm_at = Some(now + self.cfg.pre_arm);
+            }
+        }
+        self.advance(now);
+        let dt = match self.last_law_at {
+            // The law runs at the pose rate; clamp dt so a gap (lost poses) cannot make one step huge.
+            Some(prev) => now.saturating_sub(prev).as_secs_f64().clamp(1e-4, 0.05),
+            None => 0.01,
+        };
+        self.last_law_at = Some(now);
+        let flying = matches!(self.phase, MissionPhase::Flying | MissionPhase::Landing);
+        let near_floor = -self.est.pos.z < 2.0 * self.cfg.touchdown_height;
+        self.law.set_integrating(
+            flying
+                && self.vehicle_following(now)
+                && !(self.phase == MissionPhase::Landing && near_floor),
+        );
+        if !flying {
+            // Before takeoff the law must not carry state from a previous attempt.
+            self.law.reset();
+        }
+        self.reference = self.reference_at(now);
+        self.output = self.law.update(&self.est, &self.reference, dt);
+        self.stats.law_steps += 1;
+        let sp = self.output.to_setpoint();
+        if sp.to_array().iter().all(|v| v.is_finite()) {
+            self.setpoint = Some(sp);
+        }
+        if self.next_setpoint.is_none() {
+            self.next_setpoint = Some(now);
+        }
+    }
+
+    /// Mission transitions that depend on time and state.
+    fn advance(&mut self, now: Duration) {
+        match self.phase {
+            MissionPhase::Arming => {
+                if let Some(at) = self.arm_at
+                    && now >= at
+                    && self.pending.is_none()
+                {
+                    self.arm_at = None;
+                    self.queue(CommandKind::Arm, now);
+                }
+            }
+            MissionPhase::Flying => {
+                if let Some((_, tm)) = &self.telemetry
+                    && matches!(tm.arm, ArmState::Disarmed | ArmState::Killed)
+                    && now.saturating_sub(self.phase_since) > self.cfg.telemetry_timeout
+                {
+                    // The vehicle stopped its motors on its own (failsafe touchdown, kill switch). Re-arming
+                    // by ourselves could start motors next to a person who just caught it: stop here.
+                    self.set_phase(
+                        MissionPhase::Aborted,
+                        now,
+                        "vehicle disarmed itself in flight",
+                    );
+                    return;
+                }
+                if self.mission_time(now).unwrap_or(0.0) >= self.duration() {
+                    self.begin_landing(now, "scenario finished");
+                }
+            }
+            MissionPhase::Landing => {
+                if -self.est.pos.z <= self.cfg.touchdown_height {
+                    let since = *self.touchdown_since.get_or_insert(now);
+                    if now.saturating_sub(since) >= self.cfg.touchdown_settle {
+                        self.queue(CommandKind::Disarm, now);
+                        self.set_phase(MissionPhase::Disarming, now, "touchdown");
+                    }
+                } else {
+                    self.touchdown_since = None;
+                }
+                if let Some((_, tm)) = &self.telemetry
+                    && tm.arm == ArmState::Disarmed
+                    && now.saturating_sub(self.phase_since) > self.cfg.telemetry_timeout
+                {
+                    self.pending = None;
+                    self.set_phase(MissionPhase::Done, now, "vehicle disarmed on touchdown");
+                }
+            }
+            MissionPhase::Disarming if self.pending.is_none() => {
+                self.set_phase(MissionPhase::Done, now, "disarmed");
+            }
+            _ => {}
+        }
+    }
+
+    /// Bytes from the serial port.
+    pub fn handle_bytes(&mut self, bytes: &[u8], now: Duration) {
+        let mut frames = Vec::new();
+        self.decoder.feed(bytes, |f| frames.push(f));
+        for f in frames {
+            match f.message {
+                Message::Telemetry(tm) => {
+                    self.stats.telemetry_received += 1;
+                    self.telemetry = Some((now, tm));
+                    self.events.push_back(StationEvent::Telemetry {
+                        at: now,
+                        telemetry: tm,
+                    });
+                }
+                Message::Heartbeat(hb) if hb.role == Role::Vehicle => {
+                    self.vehicle_heartbeat = Some((now, hb));
+                }
+                Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
+                _ => {}
+            }
+        }
+        self.advance(now);
+    }
+
+    fn on_ack(&mut self, kind: CommandKind, accepted: bool, now: Duration) {
+        self.events.push_back(StationEvent::Ack { kind, accepted });
+        let Some(p) = self.pending else { return };
+        if p.kind != kind {
+            return;
+        }
+        if !accepted {
+            // Refused (e.g. arm before the vehicle saw fresh setpoints): keep retrying until attempts run out.
+            return;
+        }
+        self.pending = None;
+        match kind {
+            CommandKind::Arm if self.phase == MissionPhase::Arming => {
+                self.mission_start = Some(now);
+                self.set_phase(MissionPhase::Flying, now, "armed");
+            }
+            CommandKind::Disarm | CommandKind::Kill => {
+                self.set_phase(MissionPhase::Done, now, "disarm acknowledged");
+            }
+            _ => {}
+        }
+    }
+
+    /// When `poll_transmit` next has something to send (for the daemon's sleep).
+    pub fn next_deadline(&self) -> Duration {
+        let mut d = self.next_heartbeat;
+        if let Some(s) = self.next_setpoint {
+            d = d.min(s);
+        }
+        if let Some(p) = &self.pending {
+            d = d.min(p.next_send);
+        }
+        d
+    }
+
+    /// The next frame to send at `now`, encoded into `buf`; call until `None`.
+    pub fn poll_transmit(&mut self, now: Duration, buf: &mut [u8]) -> Option<usize> {
+        self.advance(now);
+        if let Some(p) = self.pending
+            && now >= p.next_send
+        {
+            if p.attempts >= self.cfg.command_attempts {
+                self.pending = None;
+                tracing::warn!(
+                    "command {:?} not acknowledged after {} sends",
+                    p.kind,
+                    p.attempts
+                );
+                self.set_phase(MissionPhase::Aborted, now, "command not acknowledged");
+            } else {
+                self.pending = Some(PendingCommand {
+                    next_send: now + self.cfg.command_retry,
+                    attempts: p.attempts + 1,
+                    ..p
+                });
+                self.stats.commands_sent += 1;
+                let msg = Message::Command(Command { kind: p.kind });
+                return self.sender.encode_next(&msg, buf).ok();
+            }
+        }
+        if let Some(due) = self.next_setpoint
+            && now >= due
+        {
+            // Exactly every period of `now`; after a stall, skip the missed slots instead of bursting.
+            let mut next = due + self.cfg.setpoint_period;
+            if next <= now {
+                next = now + self.cfg.setpoint_period;
+            }
+            self.next_setpoint = Some(next);
+            let pose_fresh = self
+                .last_pose_at
+                .is_some_and(|t| now.saturating_sub(t) <= self.cfg.pose_timeout);
+            let sending = !matches!(self.phase, MissionPhase::Done | MissionPhase::Aborted);
+            if let Some(sp) = self.setpoint.filter(|_| pose_fresh && sending) {
+                self.stats.setpoints_sent += 1;
+                return self.sender.encode_next(&Message::Setpoint(sp), buf).ok();
+            }
+            self.stats.setpoints_withheld += 1;
+        }
+        if now >= self.next_heartbeat {
+            self.next_heartbeat = now + self.cfg.heartbeat_period;
+            let (arm, failsafe) = self
+                .telemetry
+                .map(|(_, t)| (t.arm, t.failsafe))
+                .unwrap_or_default();
+            let uptime = now.saturating_sub(self.started_at.unwrap_or(now));
+            let hb = Heartbeat {
+                role: Role::Ground,
+                uptime_ms: uptime.as_millis() as u32,
+                arm,
+                failsafe,
+            };
+            self.stats.heartbeats_sent += 1;
+            return self.sender.encode_next(&Message::Heartbeat(hb), buf).ok();
+        }
+        None
+    }
+}

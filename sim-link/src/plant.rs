@@ -194,15 +194,6 @@ pub fn w_times(phi: f64, theta: f64, eta_dot: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(a - st * c, cp * b + ct * sp * c, -sp * b + ct * cp * c)
 }
 
-/// Time derivative of [`RigidState`], same layout.
-#[derive(Debug, Clone, Copy)]
-struct Deriv {
-    pos: Vector3<f64>,
-    vel: Vector3<f64>,
-    q: Quaternion<f64>,
-    omega: Vector3<f64>,
-}
-
 /// Inputs frozen over one integration step, pre-divided by m and J.
 #[derive(Debug, Clone, Copy)]
 struct StepInputs {
@@ -270,7 +261,7 @@ impl RigidBody {
         if self.on_floor {
             // Resting on the legs: the floor takes any net downward force and friction
             // any sideways force or torque, so nothing moves until thrust lifts it.
-            let az = self.deriv(&self.state, &inputs).vel.z;
+            let az = inputs.accel_external.z - self.state.cos_tilt() * inputs.thrust_per_mass;
             if az >= 0.0 {
                 return;
             }
@@ -290,57 +281,80 @@ impl RigidBody {
         self.on_floor = true;
     }
 
-    fn deriv(&self, s: &RigidState, u: &StepInputs) -> Deriv {
-        let (w, x, y, z) = (s.q.w, s.q.i, s.q.j, s.q.k);
-        // Third column of R(q): the body z axis in world coordinates.
-        let body_z = Vector3::new(
-            2.0 * (x * z + w * y),
-            2.0 * (y * z - w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        );
-        let acc = u.accel_external - body_z * u.thrust_per_mass;
-        let j = &self.params.inertia;
-        let j_omega = s.omega.component_mul(j);
-        let omega_dot =
-            j_omega.cross(&s.omega).component_mul(&self.inv_inertia) + u.ang_accel_input;
-        let (p, qq, r) = (s.omega.x, s.omega.y, s.omega.z);
-        // ½ q ⊗ (0, Ω)
-        let q_dot = Quaternion::new(
-            -0.5 * (x * p + y * qq + z * r),
-            0.5 * (w * p + y * r - z * qq),
-            0.5 * (w * qq + z * p - x * r),
-            0.5 * (w * r + x * qq - y * p),
-        );
-        Deriv {
-            pos: s.vel,
-            vel: acc,
-            q: q_dot,
-            omega: omega_dot,
-        }
-    }
-
     fn rk4(&mut self, u: &StepInputs, dt: f64) {
-        let s0 = self.state;
-        let advance = |d: &Deriv, h: f64| RigidState {
-            pos: s0.pos + d.pos * h,
-            vel: s0.vel + d.vel * h,
-            q: s0.q + d.q * h,
-            omega: s0.omega + d.omega * h,
+        // Flat 13-element state [ξ, ξ̇, q(w,x,y,z), Ω]: the stage combinations become plain
+        // loops the compiler vectorises; this is the simulator's hot path.
+        let st = &self.state;
+        let s0: Flat = [
+            st.pos.x, st.pos.y, st.pos.z, st.vel.x, st.vel.y, st.vel.z, st.q.w, st.q.i, st.q.j,
+            st.q.k, st.omega.x, st.omega.y, st.omega.z,
+        ];
+        let j = [
+            self.params.inertia.x,
+            self.params.inertia.y,
+            self.params.inertia.z,
+        ];
+        let ji = [self.inv_inertia.x, self.inv_inertia.y, self.inv_inertia.z];
+        let stage = |d: &Flat, h: f64| {
+            let mut s = s0;
+            for (si, di) in s.iter_mut().zip(d) {
+                *si += h * di;
+            }
+            s
         };
-        let k1 = self.deriv(&s0, u);
-        let k2 = self.deriv(&advance(&k1, 0.5 * dt), u);
-        let k3 = self.deriv(&advance(&k2, 0.5 * dt), u);
-        let k4 = self.deriv(&advance(&k3, dt), u);
+        let k1 = flat_deriv(&s0, u, &j, &ji);
+        let k2 = flat_deriv(&stage(&k1, 0.5 * dt), u, &j, &ji);
+        let k3 = flat_deriv(&stage(&k2, 0.5 * dt), u, &j, &ji);
+        let k4 = flat_deriv(&stage(&k3, dt), u, &j, &ji);
         let h6 = dt / 6.0;
-        let mut q = s0.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * h6;
-        q /= q.norm();
+        let mut s = s0;
+        for i in 0..13 {
+            s[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
+        let n = (s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9]).sqrt();
         self.state = RigidState {
-            pos: s0.pos + (k1.pos + (k2.pos + k3.pos) * 2.0 + k4.pos) * h6,
-            vel: s0.vel + (k1.vel + (k2.vel + k3.vel) * 2.0 + k4.vel) * h6,
-            q,
-            omega: s0.omega + (k1.omega + (k2.omega + k3.omega) * 2.0 + k4.omega) * h6,
+            pos: Vector3::new(s[0], s[1], s[2]),
+            vel: Vector3::new(s[3], s[4], s[5]),
+            q: Quaternion::new(s[6] / n, s[7] / n, s[8] / n, s[9] / n),
+            omega: Vector3::new(s[10], s[11], s[12]),
         };
     }
+}
+
+/// [`RigidState`] flattened for the integrator: [ξ, ξ̇, q(w,x,y,z), Ω].
+type Flat = [f64; 13];
+
+/// Right-hand side of (1) and the quaternion kinematics on the flat state.
+#[inline(always)]
+fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
+    let (w, x, y, z) = (s[6], s[7], s[8], s[9]);
+    let (p, q, r) = (s[10], s[11], s[12]);
+    let tm = u.thrust_per_mass;
+    let (ae, aa) = (&u.accel_external, &u.ang_accel_input);
+    // Body z axis in world coordinates (third column of R(q)).
+    let bz = [
+        2.0 * (x * z + w * y),
+        2.0 * (y * z - w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ];
+    // JΩ × Ω
+    let (jp, jq, jr) = (j[0] * p, j[1] * q, j[2] * r);
+    let g = [jq * r - jr * q, jr * p - jp * r, jp * q - jq * p];
+    [
+        s[3],
+        s[4],
+        s[5],
+        ae.x - bz[0] * tm,
+        ae.y - bz[1] * tm,
+        ae.z - bz[2] * tm,
+        -0.5 * (x * p + y * q + z * r),
+        0.5 * (w * p + y * r - z * q),
+        0.5 * (w * q + z * p - x * r),
+        0.5 * (w * r + x * q - y * p),
+        g[0] * ji[0] + aa.x,
+        g[1] * ji[1] + aa.y,
+        g[2] * ji[2] + aa.z,
+    ]
 }
 
 /// First-order lag per rotor, T(k+1) = T_cmd + (T(k) − T_cmd)·e^(−dt/τm), exact for a

@@ -285,6 +285,11 @@ impl Station {
         self.telemetry.as_ref()
     }
 
+    /// Whether the law's integrators (β1, β2) are running.
+    pub fn integrating(&self) -> bool {
+        self.law.is_integrating()
+    }
+
     /// Counters.
     pub fn stats(&self) -> StationStats {
         self.stats
@@ -401,8 +406,9 @@ impl Station {
 
     fn landing_reference(&self, l: &Landing, now: Duration) -> RefSample {
         let t = now.saturating_sub(l.start).as_secs_f64();
-        // Floor is z = 0 (NED); aim a little below it so the vehicle settles with weight on the floor.
-        let target = 0.1;
+        // Floor is z = 0 (NED). Aim at it, not below: the touchdown check ([`Self::advance`]) fires within
+        // `touchdown_height` of it, and a reference under the floor would only wind the z error up.
+        let target = 0.0;
         let z = (l.from.z + self.cfg.land_speed * t).min(target);
         let vz = if z < target { self.cfg.land_speed } else { 0.0 };
         RefSample {

@@ -34,8 +34,8 @@ use crate::sensors::{Imu, Mocap};
 pub const SUBSTEPS: u32 = 10;
 /// Ticks the loop may run back to back to catch up after a stall.
 pub const MAX_CATCH_UP: u64 = 50;
-/// Mission phases after which nothing more is recorded (ground `Done`, `Aborted`).
-const PHASE_FINISHED: [u8; 2] = [5, 6];
+/// Mission phases in which nothing is recorded (ground `Disarming`, `Done`, `Aborted`).
+const PHASE_FINISHED: [u8; 3] = [4, 5, 6];
 /// Motor commands older than this stop the motors, like an ESC's signal-loss cut-off [s].
 const MOTOR_TIMEOUT: Duration = Duration::from_millis(50);
 

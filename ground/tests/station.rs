@@ -1,0 +1,377 @@
+//! The ground station pipeline on virtual time, against a scripted vehicle that speaks the real protocol.
+
+use core::time::Duration;
+
+use ground::gains::GroundGains;
+use ground::law::GroundLaw;
+use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
+use ground::scenario::Scenario;
+use ground::station::{MissionPhase, Station, StationConfig};
+use nalgebra::Vector3;
+use protocol::{
+    ArmState, CommandAck, CommandKind, FailsafeState, LinkCounters, Message, Telemetry,
+    decode_frame, encode,
+};
+
+/// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
+/// (or wherever the test puts it).
+struct Rig {
+    st: Station,
+    now: Duration,
+    arm: ArmState,
+    failsafe: FailsafeState,
+    pos: Vector3<f64>,
+    follow: bool,
+    sent: Vec<(Duration, Message)>,
+    seq: u8,
+    pose_every: Duration,
+    next_pose: Duration,
+    poses_on: bool,
+}
+
+impl Rig {
+    fn new(cfg: StationConfig, scenario: &str) -> Self {
+        let scenario = Scenario::load(scenario).expect("scenario");
+        let st = Station::new(
+            cfg,
+            scenario,
+            GroundLaw::new(GroundGains::paper()),
+            PoseFilter::new(PoseFilterParams::default()),
+        );
+        Self {
+            st,
+            now: Duration::ZERO,
+            arm: ArmState::Disarmed,
+            failsafe: FailsafeState::Nominal,
+            pos: Vector3::zeros(),
+            follow: true,
+            sent: Vec::new(),
+            seq: 0,
+            pose_every: Duration::from_millis(10),
+            next_pose: Duration::from_millis(10),
+            poses_on: true,
+        }
+    }
+
+    fn reply(&mut self, msg: Message) {
+        let mut b = [0u8; protocol::MAX_FRAME_LEN];
+        let n = encode(&msg, self.seq, &mut b).expect("encode");
+        self.seq = self.seq.wrapping_add(1);
+        self.st.handle_bytes(&b[..n], self.now);
+    }
+
+    fn telemetry(&mut self) {
+        self.reply(Message::Telemetry(Telemetry {
+            attitude_rad: [0.0; 3],
+            rates_rad_s: [0.0; 3],
+            beta3: [0.0; 2],
+            pwm_duty: [0.5; 4],
+            arm: self.arm,
+            failsafe: self.failsafe,
+            link: LinkCounters::default(),
+        }));
+    }
+
+    /// Advances virtual time by 1 ms steps up to `t`.
+    fn run_until(&mut self, t: Duration) {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        while self.now < t {
+            self.now += Duration::from_millis(1);
+            if self.poses_on && self.now >= self.next_pose {
+                self.next_pose += self.pose_every;
+                if self.follow {
+                    let r = self.st.reference();
+                    self.pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
+                }
+                self.st.handle_pose(
+                    PoseMeasurement {
+                        pos: self.pos,
+                        psi: 0.0,
+                        captured_at: self.now,
+                    },
+                    self.now,
+                );
+            }
+            while let Some(n) = self.st.poll_transmit(self.now, &mut buf) {
+                let (f, used) = decode_frame(&buf[..n]).expect("station emits valid frames");
+                assert_eq!(used, n);
+                self.sent.push((self.now, f.message));
+                if let Message::Command(c) = f.message {
+                    match c.kind {
+                        CommandKind::Arm => self.arm = ArmState::Armed,
+                        CommandKind::Disarm | CommandKind::Kill => self.arm = ArmState::Disarmed,
+                        CommandKind::Land => self.arm = ArmState::Landing,
+                    }
+                    self.reply(Message::CommandAck(CommandAck {
+                        kind: c.kind,
+                        accepted: true,
+                    }));
+                }
+            }
+            if self.now.as_millis() % 20 == 5 {
+                self.telemetry();
+            }
+        }
+    }
+
+    fn setpoint_times(&self) -> Vec<Duration> {
+        self.sent
+            .iter()
+            .filter(|(_, m)| matches!(m, Message::Setpoint(_)))
+            .map(|(t, _)| *t)
+            .collect()
+    }
+}
+
+fn ms(v: u64) -> Duration {
+    Duration::from_millis(v)
+}
+
+#[test]
+fn setpoints_go_out_exactly_every_20_ms() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(10_000));
+    let t = rig.setpoint_times();
+    // First pose at 10 ms, then one frame per 20 ms to the end.
+    assert!((495..=500).contains(&t.len()), "{} setpoints", t.len());
+    assert!(
+        t.windows(2).all(|w| w[1] - w[0] == ms(20)),
+        "uneven spacing"
+    );
+    assert_eq!(rig.st.stats().setpoints_sent, t.len() as u64);
+}
+
+#[test]
+fn arms_after_pre_arm_setpoints_then_flies_on_mission_time() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(5));
+    assert_eq!(rig.st.phase(), MissionPhase::WaitPose);
+    assert!(
+        rig.sent
+            .iter()
+            .all(|(_, m)| !matches!(m, Message::Setpoint(_)))
+    );
+    rig.run_until(ms(200));
+    assert_eq!(rig.st.phase(), MissionPhase::Arming);
+    rig.run_until(ms(1000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let arm_at = rig
+        .sent
+        .iter()
+        .find(|(_, m)| matches!(m, Message::Command(_)))
+        .map(|(t, _)| *t)
+        .expect("an arm command");
+    // Pre-arm: 300 ms of setpoints after the first pose (10 ms) before the arm command.
+    assert!(arm_at >= ms(300), "armed at {arm_at:?}");
+    let first_sp = rig.setpoint_times()[0];
+    assert!(first_sp < arm_at);
+    let mt = rig.st.mission_time(rig.now).expect("mission time");
+    assert!(
+        (mt - (rig.now - arm_at).as_secs_f64()).abs() < 0.01,
+        "mission time {mt}"
+    );
+}
+
+#[test]
+fn commands_are_resent_until_acknowledged() {
+    let cfg = StationConfig {
+        command_attempts: 5,
+        ..StationConfig::default()
+    };
+    let mut st = Station::new(
+        cfg,
+        Scenario::load("hover").expect("hover"),
+        GroundLaw::new(GroundGains::paper()),
+        PoseFilter::new(PoseFilterParams::default()),
+    );
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    let mut arms = Vec::new();
+    for k in 0..2000u64 {
+        let now = ms(k);
+        if k % 10 == 0 {
+            st.handle_pose(
+                PoseMeasurement {
+                    pos: Vector3::zeros(),
+                    psi: 0.0,
+                    captured_at: now,
+                },
+                now,
+            );
+        }
+        while let Some(n) = st.poll_transmit(now, &mut buf) {
+            if let Message::Command(c) = decode_frame(&buf[..n]).expect("frame").0.message {
+                assert_eq!(c.kind, CommandKind::Arm);
+                arms.push(now);
+            }
+        }
+    }
+    // No vehicle answers: 5 sends 100 ms apart, then the mission gives up.
+    assert_eq!(arms.len(), 5);
+    assert!(arms.windows(2).all(|w| w[1] - w[0] == ms(100)));
+    assert_eq!(st.phase(), MissionPhase::Aborted);
+}
+
+#[test]
+fn integrators_freeze_while_the_vehicle_is_in_failsafe() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(2000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert!(rig.st.integrating());
+    rig.failsafe = FailsafeState::Hold;
+    rig.run_until(ms(2100));
+    assert!(
+        !rig.st.integrating(),
+        "β integrates during a vehicle failsafe"
+    );
+    rig.failsafe = FailsafeState::Nominal;
+    rig.run_until(ms(2200));
+    assert!(rig.st.integrating());
+}
+
+#[test]
+fn integrators_freeze_when_telemetry_stops() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(2000));
+    assert!(rig.st.integrating());
+    // Telemetry older than 500 ms: the vehicle's state is unknown.
+    let last = rig.st.telemetry().expect("telemetry").0;
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    for k in 1..=700u64 {
+        let now = last + ms(k);
+        if k % 10 == 0 {
+            rig.st.handle_pose(
+                PoseMeasurement {
+                    pos: Vector3::new(0.0, 0.0, -0.01),
+                    psi: 0.0,
+                    captured_at: now,
+                },
+                now,
+            );
+        }
+        while rig.st.poll_transmit(now, &mut buf).is_some() {}
+    }
+    assert!(!rig.st.integrating());
+}
+
+#[test]
+fn stale_pose_withholds_setpoints_so_the_vehicle_failsafe_acts() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(2000));
+    let before = rig.setpoint_times().len();
+    rig.poses_on = false;
+    rig.run_until(ms(3000));
+    let during = rig.setpoint_times().len() - before;
+    // 200 ms of pose timeout lets about 10 more frames out, then nothing.
+    assert!(
+        (9..=11).contains(&during),
+        "{during} setpoints without pose"
+    );
+    assert!(rig.st.stats().setpoints_withheld >= 39);
+    rig.poses_on = true;
+    rig.next_pose = rig.now;
+    rig.run_until(ms(3500));
+    assert!(rig.setpoint_times().len() - before - during >= 24);
+}
+
+#[test]
+fn mission_lands_and_disarms_at_the_end() {
+    let cfg = StationConfig {
+        duration: Some(8.0),
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::new(cfg, "paper-18");
+    rig.run_until(ms(8000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    // Mission ends 8 s after the arm (~0.3 s): then it descends at 0.3 m/s from ~0.45 m.
+    rig.run_until(ms(14_000));
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+    let disarm = rig
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::Command(c) if c.kind == CommandKind::Disarm))
+        .count();
+    assert!(disarm >= 1);
+    assert_eq!(rig.arm, ArmState::Disarmed);
+    // Nothing is commanded once done.
+    let n = rig.sent.len();
+    rig.run_until(ms(15_000));
+    assert!(
+        rig.sent[n..]
+            .iter()
+            .all(|(_, m)| matches!(m, Message::Heartbeat(_)))
+    );
+}
+
+#[test]
+fn landing_on_request_descends_from_where_the_vehicle_is() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(6000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let height = -rig.pos.z;
+    assert!(
+        height > 0.3,
+        "hover scenario should be airborne, at {height} m"
+    );
+    rig.st.request_land(rig.now);
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+    rig.run_until(rig.now + ms(1000));
+    assert!(
+        -rig.pos.z < height - 0.25,
+        "not descending: {} m",
+        -rig.pos.z
+    );
+    rig.run_until(rig.now + Duration::from_secs_f64(height / 0.3 + 2.0));
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+}
+
+#[test]
+fn a_vehicle_that_disarms_itself_in_flight_aborts_the_mission() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(3000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    rig.arm = ArmState::Disarmed;
+    rig.run_until(ms(3100));
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+}
+
+#[test]
+fn stopping_before_any_vehicle_is_seen_finishes_at_once() {
+    let mut st = Station::new(
+        StationConfig::default(),
+        Scenario::load("hover").expect("hover"),
+        GroundLaw::new(GroundGains::paper()),
+        PoseFilter::new(PoseFilterParams::default()),
+    );
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    while st.poll_transmit(ms(100), &mut buf).is_some() {}
+    st.request_land(ms(100));
+    assert_eq!(st.phase(), MissionPhase::Done);
+}
+
+#[test]
+fn stopping_while_arming_disarms_with_acknowledgement() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(100));
+    assert_eq!(rig.st.phase(), MissionPhase::Arming);
+    rig.st.request_land(rig.now);
+    assert_eq!(rig.st.phase(), MissionPhase::Disarming);
+    rig.run_until(ms(200));
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+    assert!(
+        rig.sent
+            .iter()
+            .any(|(_, m)| matches!(m, Message::Command(c) if c.kind == CommandKind::Disarm))
+    );
+}
+
+#[test]
+fn status_reports_mission_clock_and_reference() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(100));
+    assert!(rig.st.status(rig.now).mission_t.is_nan());
+    rig.run_until(ms(3000));
+    let s = rig.st.status(rig.now);
+    assert_eq!(s.phase, MissionPhase::Flying.code());
+    assert!(s.mission_t > 2.0 && s.mission_t < 3.0);
+    assert_eq!(s.frames_sent, rig.st.stats().setpoints_sent);
+}

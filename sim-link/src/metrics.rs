@@ -143,6 +143,8 @@ impl BetaChannels {
 pub struct LinkCounts {
     /// Frames handed to the channel by the ground side.
     pub frames_sent: u64,
+    /// Setpoints the ground side could not encode (non-finite field) and so never sent.
+    pub frames_unencodable: u64,
     /// Frames the channel dropped (loss model).
     pub frames_dropped: u64,
     /// Frames the decoder accepted.
@@ -265,11 +267,11 @@ impl MetricsAccumulator {
         self.max_abs_theta_d = self.max_abs_theta_d.max(s.theta_d.abs());
         self.max_abs_phi_d = self.max_abs_phi_d.max(s.phi_d.abs());
         let delta = s.delta_in_beta_order();
-        for i in 0..6 {
+        for (i, d) in delta.iter().enumerate() {
             if self.perturbed[i] && s.gate[i] > BETA_GATE_ON {
                 self.beta_n[i] += 1;
-                self.beta_err_sum[i] += (s.beta[i] - delta[i]).abs();
-                self.delta_abs_sum[i] += delta[i].abs();
+                self.beta_err_sum[i] += (s.beta[i] - d).abs();
+                self.delta_abs_sum[i] += d.abs();
             }
         }
     }

@@ -120,7 +120,7 @@ fn draw_figure(
             .y_desc(&panel.y_desc)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(RGBColor(246, 246, 246))
             .draw()
             .map_err(|e| err(e.to_string()))?;
         for s in &panel.series {

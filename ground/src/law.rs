@@ -207,7 +207,8 @@ impl GroundLaw {
         let du1 = ddv1 + h2.dh.component_mul(&de2) + dbeta1 * live;
 
         let u_raw = u1[0];
-        let u_tilde = u_raw.clamp(g.u_tilde_min, g.u_tilde_max);
+        // max/min rather than clamp: unvalidated gains with crossed bounds must not panic.
+        let u_tilde = u_raw.max(g.u_tilde_min).min(g.u_tilde_max);
         let thrust_limited = u_tilde != u_raw || !u_raw.is_finite();
         let u_tilde = if u_tilde.is_finite() { u_tilde } else { 0.0 };
         // A clamped ũ is constant, so its rate is zero.

@@ -50,7 +50,8 @@ impl Mixer {
         Mixer {
             alloc,
             inv,
-            max_rotor_n: params.pwm.max_thrust_n,
+            // `max` also maps NaN to 0, so the clamps below can never see crossed bounds.
+            max_rotor_n: params.pwm.max_thrust_n.max(0.0),
         }
     }
 
@@ -87,7 +88,13 @@ impl Mixer {
         // 2. Collective: the uniform per-rotor thrust closest to the request that fits roll/pitch.
         //    (For these symmetric frames B⁻¹[u,0,0,0] = u/4 on every rotor.)
         let c_req = coll.mean();
-        let c = c_req.clamp(-rp.min(), fmax - rp.max());
+        let (lo, hi) = (-rp.min(), fmax - rp.max());
+        // After the scaling above lo ≤ hi up to rounding; never call clamp with crossed bounds.
+        let c = if lo <= hi {
+            c_req.clamp(lo, hi)
+        } else {
+            0.5 * (lo + hi)
+        };
         let base = rp.add_scalar(c);
         // 3. Yaw: the largest fraction of it that still fits.
         let mut s: f64 = 1.0;
@@ -102,10 +109,10 @@ impl Mixer {
         let f = base + yaw * s;
         MixOutput {
             rotor_n: [
-                f[0].clamp(0.0, fmax),
-                f[1].clamp(0.0, fmax),
-                f[2].clamp(0.0, fmax),
-                f[3].clamp(0.0, fmax),
+                bound(f[0], fmax),
+                bound(f[1], fmax),
+                bound(f[2], fmax),
+                bound(f[3], fmax),
             ],
             saturated: true,
         }
@@ -115,6 +122,15 @@ impl Mixer {
     pub fn unmix(&self, rotor_n: [f64; 4]) -> (f64, Vector3<f64>) {
         let w = self.alloc * Vector4::from(rotor_n);
         (w[0], Vector3::new(w[1], w[2], w[3]))
+    }
+}
+
+/// `f` limited to [0, fmax]; anything non-finite is 0 (a motor never sees NaN).
+fn bound(f: f64, fmax: f64) -> f64 {
+    if f.is_finite() {
+        f.clamp(0.0, fmax)
+    } else {
+        0.0
     }
 }
 
@@ -191,6 +207,19 @@ mod tests {
         // Negative thrust request: nothing below zero.
         let out = m.mix(-1.0, Vector3::zeros());
         assert!(out.saturated && out.rotor_n == [0.0; 4]);
+        // Roll/pitch wider than the rotor range (the scaled spread equals fmax up to rounding):
+        // no panic, everything within range, roll/pitch direction kept.
+        for i in 0..2000 {
+            let tx = 1.1 + 0.003 * i as f64;
+            let out = m.mix(4.0 * fmax / 2.0, Vector3::new(tx, 0.7 * tx, 0.01));
+            assert!(out.saturated);
+            assert!(
+                out.rotor_n.iter().all(|f| (0.0..=fmax).contains(f)),
+                "{out:?}"
+            );
+            let (_, t) = m.unmix(out.rotor_n);
+            assert!((t.y / t.x - 0.7).abs() < 1e-9, "{t:?}");
+        }
         // Non-finite input: all rotors off, reported.
         let out = m.mix(f64::NAN, Vector3::zeros());
         assert!(out.saturated && out.rotor_n == [0.0; 4]);

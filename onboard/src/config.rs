@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::failsafe_config::FailsafeConfig;
+use crate::law::AirGains;
 
 /// Which IMU / motor implementation to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -19,7 +20,7 @@ pub enum BackendKind {
 }
 
 /// The whole file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub serial: SerialConfig,
@@ -32,6 +33,8 @@ pub struct Config {
     pub rt_loop: LoopConfig,
     pub failsafe: FailsafeConfig,
     pub vehicle: VehicleConfig,
+    /// `[gains]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
+    pub gains: AirGains,
 }
 
 /// `[serial]`: the radio.
@@ -255,6 +258,9 @@ impl Config {
             return bad("linux.filter_tau_s must be > 0".into());
         }
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
+        self.gains
+            .validate()
+            .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
         Ok(())
     }
 
@@ -299,6 +305,8 @@ mod tests {
             cpu = 1
             [failsafe]
             level_after_s = 0.8
+            [gains]
+            k3 = [40.0, 45.0]
         "#;
         let c = Config::parse(text).expect("parses");
         assert_eq!(c.serial.baud, 9600);
@@ -307,6 +315,8 @@ mod tests {
         assert_eq!(c.rt_loop.cpu, Some(1));
         assert_eq!(c.failsafe.level_after_s, 0.8);
         assert_eq!(c.failsafe.stale_after_s, 0.1);
+        assert_eq!(c.gains.k3, [40.0, 45.0]);
+        assert_eq!(c.gains.a51, AirGains::paper().a51);
         c.validate().expect("valid");
         // 39 B (2 header + 33 payload + 4 CRC-32C) × 5 Hz over 960 B/s.
         assert!((c.telemetry_link_load() - 195.0 / 960.0).abs() < 1e-9);

@@ -17,3 +17,4 @@ pub mod params;
 pub mod ring;
 pub mod signals;
 pub mod vehicle_node;
+pub mod daemon;

@@ -348,21 +348,36 @@ impl VehicleNode {
         };
 
         if self.ticks.is_multiple_of(self.heartbeat_every) {
-            let uptime = now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() as u32;
-            self.queue(Message::Heartbeat(Heartbeat {
-                role: Role::Vehicle,
-                uptime_ms: uptime,
-                arm: out.arm,
-                failsafe: out.failsafe,
-            }));
+            self.queue_heartbeat(now);
         }
         if self.ticks.is_multiple_of(self.telemetry_every) {
-            let t = self.telemetry();
-            self.queue(Message::Telemetry(t));
-            self.counters.telemetry_sent += 1;
+            self.queue_telemetry();
         }
         self.ticks += 1;
         self.last
+    }
+
+    fn queue_heartbeat(&mut self, now: Duration) {
+        let uptime = now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() as u32;
+        self.queue(Message::Heartbeat(Heartbeat {
+            role: Role::Vehicle,
+            uptime_ms: uptime,
+            arm: self.supervisor.arm_state(),
+            failsafe: self.supervisor.failsafe_state(),
+        }));
+    }
+
+    fn queue_telemetry(&mut self) {
+        let t = self.telemetry();
+        self.queue(Message::Telemetry(t));
+        self.counters.telemetry_sent += 1;
+    }
+
+    /// Queues a heartbeat and a telemetry frame now, outside their schedule (e.g. at shutdown,
+    /// so the ground sees the final state at once).
+    pub fn queue_status(&mut self, now: Duration) {
+        self.queue_heartbeat(now);
+        self.queue_telemetry();
     }
 
     fn note_arm(&mut self, from: ArmState, to: ArmState) {

@@ -7,5 +7,6 @@
 
 pub mod clock;
 pub mod histogram;
+pub mod memory;
 pub mod periodic;
 pub mod realtime;

@@ -11,7 +11,7 @@ use core::time::Duration;
 use super::clock::{monotonic_now, sleep_until};
 use super::histogram::Histogram;
 
-/// Timing of a run of the loop. Histograms are 1 µs bins up to 20 ms.
+/// Timing of a run of the loop. Lateness: 1 µs bins up to 20 ms; compute: 100 ns bins up to 5 ms.
 #[derive(Debug, Clone)]
 pub struct LoopStats {
     /// Wake-up time minus deadline.
@@ -47,13 +47,14 @@ pub struct Tick {
     pub now: Duration,
 }
 
-/// Runs `body` every `period` until `stop` is set or `body` returns `false`. Blocks the calling
+/// Runs `body` every `period` until `stop` is set or `body` returns `false`; `body` also sees
+/// the statistics so far (for periodic reports). Blocks the calling
 /// thread (which should be the dedicated loop thread). Allocation-free after `stats` exists.
 pub fn run_periodic(
     period: Duration,
     stop: &AtomicBool,
     stats: &mut LoopStats,
-    mut body: impl FnMut(Tick) -> bool,
+    mut body: impl FnMut(Tick, &LoopStats) -> bool,
 ) {
     let period_ns = period.as_nanos().max(1);
     let start = monotonic_now() + period;
@@ -63,11 +64,14 @@ pub fn run_periodic(
         sleep_until(deadline);
         let now = monotonic_now();
         stats.lateness.record(now.saturating_sub(deadline));
-        let keep_going = body(Tick {
-            index,
-            deadline,
-            now,
-        });
+        let keep_going = body(
+            Tick {
+                index,
+                deadline,
+                now,
+            },
+            stats,
+        );
         let done = monotonic_now();
         stats.compute.record(done.saturating_sub(now));
         stats.ticks += 1;
@@ -92,7 +96,7 @@ mod tests {
         let mut stats = LoopStats::default();
         let mut indices = Vec::with_capacity(64);
         let t0 = monotonic_now();
-        run_periodic(Duration::from_millis(1), &stop, &mut stats, |tick| {
+        run_periodic(Duration::from_millis(1), &stop, &mut stats, |tick, _| {
             assert!(tick.now >= tick.deadline);
             indices.push(tick.index);
             if tick.index == 5 {
@@ -114,7 +118,55 @@ mod tests {
     fn stop_flag_ends_loop() {
         let stop = AtomicBool::new(true);
         let mut stats = LoopStats::default();
-        run_periodic(Duration::from_millis(1), &stop, &mut stats, |_| true);
+        run_periodic(Duration::from_millis(1), &stop, &mut stats, |_, _| true);
         assert_eq!(stats.ticks, 0);
+    }
+}
+
+/// The figures of a [`LoopStats`] (a `Copy` snapshot, cheap to send to a logging thread).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LoopSummary {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Deadlines skipped.
+    pub missed: u64,
+    /// Lateness median, 99th percentile, max.
+    pub lateness: [Duration; 3],
+    /// Compute time median, 99th percentile, max.
+    pub compute: [Duration; 3],
+    /// Mean compute time.
+    pub compute_mean: Duration,
+}
+
+impl LoopStats {
+    /// Percentiles from the histograms (a scan of the bins: tens of µs, not for every tick).
+    pub fn summary(&self) -> LoopSummary {
+        let q = |h: &Histogram| [h.quantile(0.5), h.quantile(0.99), h.max()];
+        LoopSummary {
+            ticks: self.ticks,
+            missed: self.missed,
+            lateness: q(&self.lateness),
+            compute: q(&self.compute),
+            compute_mean: self.compute.mean(),
+        }
+    }
+}
+
+impl core::fmt::Display for LoopSummary {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let us = |d: Duration| d.as_secs_f64() * 1e6;
+        write!(
+            f,
+            "ticks {} missed {} | lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs | compute p50 {:.1} µs p99 {:.1} µs max {:.1} µs mean {:.2} µs",
+            self.ticks,
+            self.missed,
+            us(self.lateness[0]),
+            us(self.lateness[1]),
+            us(self.lateness[2]),
+            us(self.compute[0]),
+            us(self.compute[1]),
+            us(self.compute[2]),
+            us(self.compute_mean),
+        )
     }
 }

@@ -1,0 +1,326 @@
+//! The onboard daemon's wiring: backends, serial I/O thread, the 1 kHz loop thread, logging,
+//! shutdown. Everything that decides anything lives in [`VehicleNode`]; this file only moves
+//! bytes and samples between it and the world.
+//!
+//! Threads: `rt-loop` (SCHED_FIFO when permitted; owns the node and the backends; never blocks
+//! or allocates per tick), `serial-io` (owns the port; reopens it), and the main thread (logs
+//! what the loop reports through a bounded channel, since formatting a log line allocates).
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
+use std::time::Duration;
+
+use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
+use crate::backend::{Imu, Motors, sim};
+use crate::config::{BackendKind, Config};
+use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic};
+use crate::rt::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
+use crate::serial_io::{self, Backoff, SerialStatus};
+use crate::vehicle::VehicleParams;
+use crate::vehicle_node::{NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+
+/// How the daemon ended badly. `Setup` errors are the operator's input (exit code 2).
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// Bad config, missing device, unreadable file.
+    #[error("{0}")]
+    Setup(String),
+    /// Something failed while running.
+    #[error("{0}")]
+    Runtime(String),
+}
+
+impl DaemonError {
+    /// Process exit code: 2 for setup problems, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            DaemonError::Setup(_) => 2,
+            DaemonError::Runtime(_) => 1,
+        }
+    }
+}
+
+/// Options that are not part of the config file.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    /// Period of the loop-statistics log line.
+    pub stats_every: Duration,
+}
+
+/// What the loop thread reports to the main thread.
+#[derive(Debug, Clone, Copy)]
+enum Report {
+    Realtime(RealtimeStatus),
+    Event(NodeEvent),
+    Stats(LoopSummary),
+}
+
+/// What the loop thread returns at exit.
+struct LoopResult {
+    summary: LoopSummary,
+    counters: NodeCounters,
+    link: protocol::LinkStats,
+}
+
+type ImuBox = Box<dyn Imu + Send>;
+type MotorsBox = Box<dyn Motors + Send>;
+
+fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
+    let setup = |what: &str, e: &dyn std::fmt::Display| DaemonError::Setup(format!("{what}: {e}"));
+    let needs_sim = cfg.imu.backend == BackendKind::Sim || cfg.motors.backend == BackendKind::Sim;
+    let (sim_imu, sim_motors) = if needs_sim {
+        let (i, m) = sim::open(cfg.sim.bind, cfg.sim.addr).map_err(|e| {
+            setup(
+                &format!(
+                    "sim backend (bind {}, sim-link {})",
+                    cfg.sim.bind, cfg.sim.addr
+                ),
+                &e,
+            )
+        })?;
+        (Some(i), Some(m))
+    } else {
+        (None, None)
+    };
+    let imu: ImuBox = match (cfg.imu.backend, sim_imu) {
+        (BackendKind::Sim, Some(i)) => Box::new(i),
+        _ => {
+            let axes = AxisMap::parse(&cfg.linux.imu_axes)
+                .map_err(|e| DaemonError::Setup(format!("linux.imu_axes: {e}")))?;
+            let iio = IioConfig {
+                sysfs_root: cfg.linux.sysfs_root.clone(),
+                gyro_device: cfg.linux.gyro_device.clone(),
+                accel_device: cfg.linux.accel_device.clone(),
+                axes,
+                filter_tau_s: cfg.linux.filter_tau_s,
+            };
+            Box::new(IioImu::open(&iio).map_err(|e| setup("IIO IMU", &e))?)
+        }
+    };
+    let motors: MotorsBox = match (cfg.motors.backend, sim_motors) {
+        (BackendKind::Sim, Some(m)) => Box::new(m),
+        _ => {
+            let pwm = PwmConfig {
+                sysfs_root: cfg.linux.sysfs_root.clone(),
+                chip: cfg.linux.pwm_chip,
+                channels: cfg.linux.pwm_channels,
+                period_ns: cfg.linux.pwm_period_ns,
+                pulse_min_ns: cfg.linux.pwm_pulse_min_ns,
+                pulse_max_ns: cfg.linux.pwm_pulse_max_ns,
+            };
+            Box::new(SysfsPwmMotors::open(&pwm).map_err(|e| setup("sysfs PWM motors", &e))?)
+        }
+    };
+    Ok((imu, motors))
+}
+
+fn load_vehicle(path: Option<&Path>) -> Result<VehicleParams, DaemonError> {
+    let Some(path) = path else {
+        return Ok(VehicleParams::paper());
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        DaemonError::Setup(format!("cannot read vehicle file {}: {e}", path.display()))
+    })?;
+    VehicleParams::from_toml_str(&text)
+        .map_err(|e| DaemonError::Setup(format!("malformed vehicle file {}: {e}", path.display())))
+}
+
+/// Runs the daemon until SIGINT/SIGTERM; returns after the motors were stopped.
+pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
+    cfg.validate()
+        .map_err(|e| DaemonError::Setup(e.to_string()))?;
+    let vehicle = load_vehicle(cfg.vehicle.params_file.as_deref())?;
+    let load = cfg.telemetry_link_load();
+    if load > 0.8 {
+        tracing::warn!(
+            "telemetry at {} Hz needs {:.0} % of {} baud; setpoints share the radio: lower telemetry.rate_hz",
+            cfg.telemetry.rate_hz,
+            load * 100.0,
+            cfg.serial.baud
+        );
+    }
+    crate::signals::install()
+        .map_err(|e| DaemonError::Runtime(format!("cannot install signal handlers: {e}")))?;
+    let (imu, motors) = build_backends(cfg)?;
+
+    let serial_stop = Arc::new(AtomicBool::new(false));
+    let serial_status = Arc::new(SerialStatus::default());
+    let backoff = Backoff {
+        initial: Duration::from_secs_f64(cfg.serial.reopen_initial_s),
+        max: Duration::from_secs_f64(cfg.serial.reopen_max_s),
+    };
+    let (ends, serial_thread) = serial_io::spawn(
+        &cfg.serial.device,
+        cfg.serial.baud,
+        backoff,
+        serial_stop.clone(),
+        serial_status.clone(),
+    )
+    .map_err(|e| DaemonError::Setup(e.to_string()))?;
+    tracing::info!(
+        "onboard: serial {} at {} baud, imu {:?}, motors {:?}, loop {} Hz, telemetry {} Hz",
+        cfg.serial.device.display(),
+        cfg.serial.baud,
+        cfg.imu.backend,
+        cfg.motors.backend,
+        cfg.rt_loop.rate_hz,
+        cfg.telemetry.rate_hz
+    );
+
+    let node_cfg = NodeConfig {
+        vehicle,
+        gains: cfg.gains,
+        failsafe: cfg.failsafe,
+        loop_hz: cfg.rt_loop.rate_hz,
+        telemetry_hz: cfg.telemetry.rate_hz,
+        heartbeat_hz: cfg.telemetry.heartbeat_hz,
+    };
+    let rt_req = RealtimeRequest {
+        fifo_priority: (cfg.rt_loop.fifo_priority > 0).then_some(cfg.rt_loop.fifo_priority),
+        lock_memory: cfg.rt_loop.lock_memory,
+        cpu: cfg.rt_loop.cpu,
+    };
+    let (report_tx, report_rx) = sync_channel::<Report>(256);
+    let rate = cfg.rt_loop.rate_hz;
+    let stats_every_ticks = (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64;
+    let status_for_loop = serial_status.clone();
+    let loop_thread = std::thread::Builder::new()
+        .name("rt-loop".into())
+        .spawn(move || {
+            let node = VehicleNode::new(&node_cfg);
+            rt_thread(
+                node,
+                imu,
+                motors,
+                ends,
+                &status_for_loop,
+                rt_req,
+                rate,
+                stats_every_ticks,
+                &report_tx,
+            )
+        })
+        .map_err(|e| DaemonError::Runtime(format!("cannot start loop thread: {e}")))?;
+
+    // Main thread: log what the loop reports until it ends.
+    loop {
+        match report_rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(Report::Realtime(s)) => {
+                tracing::info!(
+                    "rt-loop: SCHED_FIFO {}, mlockall {}, pinned {}",
+                    s.fifo,
+                    s.locked,
+                    s.pinned
+                )
+            }
+            Ok(Report::Event(ev)) => log_event(&ev),
+            Ok(Report::Stats(s)) => tracing::info!("rt-loop: {s}"),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+    }
+    let result = loop_thread
+        .join()
+        .map_err(|_| DaemonError::Runtime("loop thread panicked".into()))?;
+    // Let the I/O thread write the final disarmed heartbeat/telemetry, then stop it.
+    std::thread::sleep(Duration::from_millis(50));
+    serial_stop.store(true, Ordering::Relaxed);
+    let _ = serial_thread.join();
+
+    let rss = crate::rt::memory::vm_rss_kib().map_or("?".to_string(), |k| format!("{k} KiB"));
+    tracing::info!("onboard: stopped, motors off. {}", result.summary);
+    tracing::info!(
+        "onboard: link frames {} lost {} crc_errors {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | VmRSS {rss}",
+        result.link.frames,
+        result.link.lost,
+        result.link.crc_errors,
+        result.link.resyncs,
+        result.counters.setpoints,
+        result.counters.commands,
+        serial_status.reopens.load(Ordering::Relaxed),
+        serial_status.rx_dropped.load(Ordering::Relaxed),
+        serial_status.tx_dropped.load(Ordering::Relaxed),
+    );
+    Ok(())
+}
+
+fn log_event(ev: &NodeEvent) {
+    match ev {
+        NodeEvent::Command {
+            kind,
+            refused: None,
+        } => tracing::info!("command {kind:?} accepted"),
+        NodeEvent::Command {
+            kind,
+            refused: Some(r),
+        } => tracing::warn!("command {kind:?} refused: {r:?}"),
+        NodeEvent::ParamSet { id, value, ok } => tracing::info!(
+            "param 0x{id:04X} = {value}: {}",
+            if *ok { "set" } else { "refused" }
+        ),
+        NodeEvent::Arm { from, to } => tracing::info!("arm state {from:?} -> {to:?}"),
+        NodeEvent::Failsafe { from, to } => tracing::warn!("failsafe {from:?} -> {to:?}"),
+        NodeEvent::AutoDisarm(reason) => tracing::warn!("supervisor disarmed: {reason:?}"),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rt_thread(
+    mut node: VehicleNode,
+    mut imu: ImuBox,
+    mut motors: MotorsBox,
+    serial: serial_io::SerialEnds,
+    serial_status: &SerialStatus,
+    rt_req: RealtimeRequest,
+    rate_hz: u32,
+    stats_every_ticks: u64,
+    reports: &SyncSender<Report>,
+) -> LoopResult {
+    let status = enter_realtime(&rt_req);
+    let _ = reports.try_send(Report::Realtime(status));
+    let mut stats = LoopStats::default();
+    let mut txbuf = [0u8; protocol::MAX_FRAME_LEN];
+    let never = AtomicBool::new(false);
+    let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
+    run_periodic(period, &never, &mut stats, |tick, stats| {
+        let now = tick.now;
+        while let Ok(chunk) = serial.rx.try_recv() {
+            node.handle_bytes(chunk.bytes(), now);
+        }
+        let sample = imu.read(now);
+        let act = node.tick(sample.as_ref(), now);
+        motors.write(&act.duty, act.armed, now);
+        while let Some(n) = node.poll_transmit(now, &mut txbuf) {
+            serial.send(&txbuf[..n], serial_status);
+        }
+        while let Some(ev) = node.poll_event() {
+            let _ = reports.try_send(Report::Event(ev));
+        }
+        if tick.index > 0 && tick.index.is_multiple_of(stats_every_ticks) {
+            let _ = reports.try_send(Report::Stats(stats.summary()));
+        }
+        !crate::signals::stop_requested()
+    });
+    // Shutdown: disarm through the node (so telemetry/heartbeat say so), stop the motors.
+    let now = crate::rt::clock::monotonic_now();
+    node.force_disarm(now);
+    let act = node.tick(None, now);
+    motors.write(&act.duty, act.armed, now);
+    motors.stop();
+    tracing::info!("rt-loop: stop requested; disarmed and motors stopped");
+    // The ground sees the disarm at once, not at the next telemetry slot.
+    node.queue_status(now);
+    while let Some(n) = node.poll_transmit(now, &mut txbuf) {
+        serial.send(&txbuf[..n], serial_status);
+    }
+    while let Some(ev) = node.poll_event() {
+        let _ = reports.try_send(Report::Event(ev));
+    }
+    LoopResult {
+        summary: stats.summary(),
+        counters: node.counters(),
+        link: *node.link_stats(),
+    }
+}

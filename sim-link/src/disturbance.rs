@@ -58,11 +58,22 @@ pub fn signal_value(signal: &Signal, t: f64) -> f64 {
             phase,
         } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
         Signal::Gate { t1, t2, p1, p2 } => {
-            0.25 * (((t - t1) * p1).tanh() + 1.0) * (1.0 - ((t - t2) * p2).tanh())
+            0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2))
         }
-        Signal::Rise { t0, p } => 0.5 * (1.0 + ((t - t0) * p).tanh()),
+        Signal::Rise { t0, p } => 0.5 * (1.0 + tanh_exact((t - t0) * p)),
         Signal::Sum { terms } => terms.iter().map(|s| signal_value(s, t)).sum(),
         Signal::Product { factors } => factors.iter().map(|s| signal_value(s, t)).product(),
+    }
+}
+
+/// tanh, skipping the libm call where the result is exactly ±1 in f64 (|x| ≥ 19.1):
+/// the gates (16) of a 100 s mission sit there most of the time.
+#[inline]
+fn tanh_exact(x: f64) -> f64 {
+    if x.abs() >= 19.5 {
+        x.signum()
+    } else {
+        x.tanh()
     }
 }
 
@@ -115,6 +126,16 @@ mod tests {
         for t in [0.0, 1.9, 2.0, 2.5, 9.0] {
             assert!((signal_value(&rise, t) - rise.value(t)).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn tanh_shortcut_is_exact() {
+        for x in [19.5f64, 20.0, 50.0, 1e6] {
+            assert_eq!(x.tanh(), 1.0);
+            assert_eq!(tanh_exact(x), x.tanh());
+            assert_eq!(tanh_exact(-x), (-x).tanh());
+        }
+        assert_eq!(tanh_exact(0.3), 0.3f64.tanh());
     }
 
     #[test]

@@ -172,6 +172,10 @@ pub struct LoopConfig {
     pub lock_memory: bool,
     /// Pin the loop thread to this CPU.
     pub cpu: Option<usize>,
+    /// Busy-wait this long before each deadline instead of sleeping [µs]; 0 = pure
+    /// clock_nanosleep. Costs spin_us/period of a core; lowers wake-up lateness on VMs and
+    /// CPUs with deep idle states (docs/benchmarks.md has measurements).
+    pub spin_us: u32,
 }
 
 impl Default for LoopConfig {
@@ -181,6 +185,7 @@ impl Default for LoopConfig {
             fifo_priority: 50,
             lock_memory: true,
             cpu: None,
+            spin_us: 0,
         }
     }
 }
@@ -247,6 +252,12 @@ impl Config {
             if hz == 0 || hz > rate || !rate.is_multiple_of(hz) {
                 return bad(format!("{name} = {hz}: must divide loop.rate_hz = {rate}"));
             }
+        }
+        if u64::from(self.rt_loop.spin_us) * u64::from(rate) >= 500_000 {
+            return bad(format!(
+                "loop.spin_us = {}: must be below half the loop period",
+                self.rt_loop.spin_us
+            ));
         }
         if !(0..=99).contains(&self.rt_loop.fifo_priority) {
             return bad(format!(

@@ -15,7 +15,7 @@ use std::time::Duration;
 use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
-use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic};
+use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
 use crate::rt::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
@@ -185,6 +185,7 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     let (report_tx, report_rx) = sync_channel::<Report>(256);
     let rate = cfg.rt_loop.rate_hz;
     let stats_every_ticks = (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64;
+    let spin = Duration::from_micros(u64::from(cfg.rt_loop.spin_us));
     let status_for_loop = serial_status.clone();
     let loop_thread = std::thread::Builder::new()
         .name("rt-loop".into())
@@ -198,6 +199,7 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
                 &status_for_loop,
                 rt_req,
                 rate,
+                spin,
                 stats_every_ticks,
                 &report_tx,
             )
@@ -275,6 +277,7 @@ fn rt_thread(
     serial_status: &SerialStatus,
     rt_req: RealtimeRequest,
     rate_hz: u32,
+    spin: Duration,
     stats_every_ticks: u64,
     reports: &SyncSender<Report>,
 ) -> LoopResult {
@@ -284,7 +287,7 @@ fn rt_thread(
     let mut txbuf = [0u8; protocol::MAX_FRAME_LEN];
     let never = AtomicBool::new(false);
     let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
-    run_periodic(period, &never, &mut stats, |tick, stats| {
+    run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
         while let Ok(chunk) = serial.rx.try_recv() {
             node.handle_bytes(chunk.bytes(), now);

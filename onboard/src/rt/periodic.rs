@@ -54,6 +54,20 @@ pub fn run_periodic(
     period: Duration,
     stop: &AtomicBool,
     stats: &mut LoopStats,
+    body: impl FnMut(Tick, &LoopStats) -> bool,
+) {
+    run_periodic_spin(period, Duration::ZERO, stop, stats, body)
+}
+
+/// [`run_periodic`] that sleeps only until `spin` before each deadline and busy-waits the rest.
+/// On virtual machines and deep C-states the wake-up from a timer sleep costs tens of µs and
+/// leaves caches cold; spinning the last few µs trades `spin / period` of a core for lower and
+/// steadier lateness. `spin = 0` is pure `clock_nanosleep`.
+pub fn run_periodic_spin(
+    period: Duration,
+    spin: Duration,
+    stop: &AtomicBool,
+    stats: &mut LoopStats,
     mut body: impl FnMut(Tick, &LoopStats) -> bool,
 ) {
     let period_ns = period.as_nanos().max(1);
@@ -61,7 +75,14 @@ pub fn run_periodic(
     let mut index: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
         let deadline = start + period * index as u32;
-        sleep_until(deadline);
+        if spin.is_zero() {
+            sleep_until(deadline);
+        } else {
+            sleep_until(deadline.saturating_sub(spin));
+            while monotonic_now() < deadline {
+                core::hint::spin_loop();
+            }
+        }
         let now = monotonic_now();
         stats.lateness.record(now.saturating_sub(deadline));
         let keep_going = body(

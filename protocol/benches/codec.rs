@@ -45,11 +45,12 @@ struct Repeat<'a> {
 
 impl Read for Repeat<'_> {
     fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
-        for b in out.iter_mut() {
-            *b = self.frame[self.pos];
-            self.pos = (self.pos + 1) % self.frame.len();
-        }
-        Ok(out.len())
+        // Hand out the rest of the current copy of the frame (a bulk copy, so the source costs
+        // mavlink next to nothing).
+        let n = out.len().min(self.frame.len() - self.pos);
+        out[..n].copy_from_slice(&self.frame[self.pos..self.pos + n]);
+        self.pos = (self.pos + n) % self.frame.len();
+        Ok(n)
     }
 }
 

@@ -11,10 +11,44 @@
 //! cancel; `tests` shows it), so the one longer frame, telemetry (35 data bytes = 280 bits), carries
 //! CRC-32C (Castagnoli, as in iSCSI/ext4) instead, which keeps HD >= 5 at that length.
 
-use crc::{CRC_16_M17, CRC_32_ISCSI, Crc};
+#[cfg(test)]
+use crc::CRC_16_M17;
+use crc::{CRC_32_ISCSI, Crc};
 
-/// The CRC engine (256-entry table built at compile time).
-const CRC: Crc<u16> = Crc::<u16>::new(&CRC_16_M17);
+/// Slice-by-4 tables: `TABLES[k][x]` is the CRC register contribution of byte `x` followed by `k`
+/// zero bytes, starting from a zero register. Four bytes per step shorten the serial dependency chain
+/// of the bytewise algorithm, which is what bounds decode time for a 14-byte setpoint body.
+const TABLES: [[u16; 256]; 4] = build_tables();
+
+const fn build_tables() -> [[u16; 256]; 4] {
+    let mut t = [[0u16; 256]; 4];
+    let mut x = 0;
+    while x < 256 {
+        let mut reg = (x as u16) << 8;
+        let mut bit = 0;
+        while bit < 8 {
+            reg = if reg & 0x8000 != 0 {
+                (reg << 1) ^ POLY
+            } else {
+                reg << 1
+            };
+            bit += 1;
+        }
+        t[0][x] = reg;
+        x += 1;
+    }
+    let mut k = 1;
+    while k < 4 {
+        let mut x = 0;
+        while x < 256 {
+            let prev = t[k - 1][x];
+            t[k][x] = (prev << 8) ^ t[0][(prev >> 8) as usize];
+            x += 1;
+        }
+        k += 1;
+    }
+    t
+}
 
 /// CRC polynomial in normal (MSB-first, implicit x^16) form.
 pub const POLY: u16 = 0x5935;
@@ -25,7 +59,21 @@ pub const CHECK: u16 = 0x772B;
 
 /// CRC-16/M17 of `bytes`.
 pub fn crc16(bytes: &[u8]) -> u16 {
-    CRC.checksum(bytes)
+    let [t0, t1, t2, t3] = &TABLES;
+    let mut reg = INIT;
+    let mut blocks = bytes.chunks_exact(4);
+    for b in &mut blocks {
+        // Fold the register into the first two bytes, then every byte's contribution is independent.
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t3[usize::from(c >> 8)]
+            ^ t2[usize::from(c & 0xFF)]
+            ^ t1[usize::from(b[2])]
+            ^ t0[usize::from(b[3])];
+    }
+    for &b in blocks.remainder() {
+        reg = (reg << 8) ^ t0[usize::from((reg >> 8) as u8 ^ b)];
+    }
+    reg
 }
 
 /// The CRC-32C engine (reflected, init and final xor 0xFFFFFFFF).
@@ -52,6 +100,16 @@ mod tests {
     #[test]
     fn check_value() {
         assert_eq!(crc32c(b"123456789"), CHECK32);
+        assert_eq!(CRC_16_M17.check, CHECK);
+        let catalogue = Crc::<u16>::new(&CRC_16_M17);
+        let data: Vec<u8> = (0..200u32).map(|i| (i * 131 + 7) as u8).collect();
+        for n in 0..data.len() {
+            assert_eq!(
+                crc16(&data[..n]),
+                catalogue.checksum(&data[..n]),
+                "length {n}"
+            );
+        }
         assert_eq!(crc16(b"123456789"), CHECK);
         assert_eq!(CRC_16_M17.poly, POLY);
         assert_eq!(CRC_16_M17.init, INIT);

@@ -54,13 +54,23 @@ impl Decoder {
     /// contains two complete short ones) two frames become ready at once: the second is returned by
     /// [`Decoder::poll`] or by the next `push`. [`Decoder::feed`] drains both.
     pub fn push(&mut self, byte: u8) -> Option<Frame> {
-        if self.len == MAX_FRAME_LEN {
+        if self.len == 0 {
+            // Fast path for the byte that may start a frame: nothing buffered, nothing to rescan.
+            if frame_len(byte).is_none() {
+                self.note_discard();
+                return None;
+            }
+        } else if self.len == MAX_FRAME_LEN {
             // Unreachable: scan() leaves fewer than MAX_FRAME_LEN bytes. Kept so that a logic error
             // costs one discarded byte instead of a panic.
             self.discard_one();
         }
         self.buf[self.len] = byte;
         self.len += 1;
+        // Until the candidate is complete there is nothing to check (buf[0] is a header byte).
+        if frame_len(self.buf[0]).is_some_and(|need| self.len < need) {
+            return None;
+        }
         self.scan()
     }
 
@@ -69,14 +79,42 @@ impl Decoder {
         self.scan()
     }
 
-    /// Takes a chunk of bytes, calling `on_frame` for every frame completed.
-    pub fn feed(&mut self, bytes: &[u8], mut on_frame: impl FnMut(Frame)) {
-        for &b in bytes {
-            if let Some(f) = self.push(b) {
-                on_frame(f);
-                while let Some(f) = self.poll() {
-                    on_frame(f);
+    /// Takes a chunk of bytes, calling `on_frame` for every frame completed. Same result as pushing
+    /// the bytes one by one (and draining [`Decoder::poll`]), but frames that lie whole inside the
+    /// chunk are decoded in place, without going through the buffer.
+    pub fn feed(&mut self, mut bytes: &[u8], mut on_frame: impl FnMut(Frame)) {
+        while let Some((&first, rest)) = bytes.split_first() {
+            if self.len == 0 {
+                match frame_len(first) {
+                    None => {
+                        self.note_discard();
+                        bytes = rest;
+                        continue;
+                    }
+                    Some(need) if bytes.len() >= need => {
+                        match decode_frame(&bytes[..need]) {
+                            Ok((frame, n)) => {
+                                self.on_valid(frame.seq);
+                                on_frame(frame);
+                                bytes = &bytes[n..];
+                            }
+                            Err(e) => {
+                                self.note_reject(e);
+                                self.note_discard();
+                                bytes = rest;
+                            }
+                        }
+                        continue;
+                    }
+                    Some(_) => {}
                 }
+            }
+            // A partial frame at the end of the chunk, or bytes already buffered: byte by byte.
+            bytes = rest;
+            let mut next = self.push(first);
+            while let Some(f) = next {
+                on_frame(f);
+                next = self.poll();
             }
         }
     }
@@ -87,10 +125,22 @@ impl Decoder {
         self.len -= n;
     }
 
-    fn discard_one(&mut self) {
-        self.consume(1);
+    fn note_discard(&mut self) {
         self.stats.bytes_discarded += 1;
         self.in_sync = false;
+    }
+
+    fn note_reject(&mut self, e: DecodeError) {
+        if e == DecodeError::Malformed {
+            self.stats.malformed += 1;
+        } else {
+            self.stats.crc_errors += 1;
+        }
+    }
+
+    fn discard_one(&mut self) {
+        self.consume(1);
+        self.note_discard();
     }
 
     /// Establishes the invariant "buffer empty, or it starts with a header byte and holds less than
@@ -111,11 +161,7 @@ impl Decoder {
                     return Some(frame);
                 }
                 Err(e) => {
-                    if e == DecodeError::Malformed {
-                        self.stats.malformed += 1;
-                    } else {
-                        self.stats.crc_errors += 1;
-                    }
+                    self.note_reject(e);
                     self.discard_one();
                 }
             }

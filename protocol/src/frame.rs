@@ -230,9 +230,11 @@ pub fn decode_frame(bytes: &[u8]) -> Result<(Frame, usize), DecodeError> {
     let frame = bytes.get(..len).ok_or(DecodeError::Truncated)?;
     let body = len - ty.fcs_len();
     let crc_ok = if ty.fcs_len() == 2 {
-        crc16(&frame[..body]).to_be_bytes() == frame[body..]
+        u32::from(crc16(&frame[..body]))
+            == u32::from(u16::from_be_bytes([frame[body], frame[body + 1]]))
     } else {
-        crc32c(&frame[..body]).to_le_bytes() == frame[body..]
+        let c = &frame[body..];
+        crc32c(&frame[..body]) == u32::from_le_bytes([c[0], c[1], c[2], c[3]])
     };
     if !crc_ok {
         return Err(DecodeError::BadCrc);

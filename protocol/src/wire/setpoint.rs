@@ -14,7 +14,7 @@
 //! Out-of-range values saturate to ±32767, which the receiver reads as "at or beyond the limit"
 //! ([`Setpoint::saturated`]); -32768 is reserved and rejected.
 
-use super::fixed::{dequantize_i16, get_i16, put_i16, quantize_i16, saturates_i16};
+use super::fixed::{get_i16, put_i16, quantize_i16, saturates_i16};
 use crate::{DecodeError, EncodeError};
 
 mod field {
@@ -24,6 +24,15 @@ mod field {
     pub const PHI_RATE_D: usize = 6;
     pub const U_TILDE: usize = 8;
     pub const TAU_PSI_TILDE: usize = 10;
+    /// Offsets in wire order.
+    pub const ALL: [usize; 6] = [
+        THETA_D,
+        PHI_D,
+        THETA_RATE_D,
+        PHI_RATE_D,
+        U_TILDE,
+        TAU_PSI_TILDE,
+    ];
 }
 
 /// Resolution of θd and φd [rad].
@@ -120,14 +129,7 @@ impl Setpoint {
     /// Writes the payload. Nothing is written if a field is NaN or infinite.
     pub fn emit(&self, out: &mut [u8; Self::WIRE_LEN]) -> Result<(), EncodeError> {
         let codes = self.to_codes()?;
-        let at = [
-            field::THETA_D,
-            field::PHI_D,
-            field::THETA_RATE_D,
-            field::PHI_RATE_D,
-            field::U_TILDE,
-            field::TAU_PSI_TILDE,
-        ];
+        let at = field::ALL;
         for (code, at) in codes.into_iter().zip(at) {
             put_i16(out, at, code);
         }
@@ -136,14 +138,14 @@ impl Setpoint {
 
     /// Reads a payload; the reserved code -32768 in any field is `Malformed`.
     pub fn parse(bytes: &[u8; Self::WIRE_LEN]) -> Result<Self, DecodeError> {
-        Ok(Setpoint {
-            theta_d: dequantize_i16(get_i16(bytes, field::THETA_D), ANGLE_LSB)?,
-            phi_d: dequantize_i16(get_i16(bytes, field::PHI_D), ANGLE_LSB)?,
-            theta_rate_d: dequantize_i16(get_i16(bytes, field::THETA_RATE_D), RATE_LSB)?,
-            phi_rate_d: dequantize_i16(get_i16(bytes, field::PHI_RATE_D), RATE_LSB)?,
-            u_tilde: dequantize_i16(get_i16(bytes, field::U_TILDE), ACCEL_LSB)?,
-            tau_psi_tilde: dequantize_i16(get_i16(bytes, field::TAU_PSI_TILDE), YAW_ACCEL_LSB)?,
-        })
+        let codes: [i16; 6] = core::array::from_fn(|i| get_i16(bytes, field::ALL[i]));
+        // One check for the reserved code, then branch-free scaling (every code is exact in f32).
+        if codes.contains(&i16::MIN) {
+            return Err(DecodeError::Malformed);
+        }
+        Ok(Setpoint::from_array(core::array::from_fn(|i| {
+            f32::from(codes[i]) * FIELD_LSB[i]
+        })))
     }
 }
 

@@ -252,10 +252,10 @@ impl RigidBody {
 
     /// Advances by `dt` [s] with the rotor wrench and the perturbation held constant.
     pub fn step(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64) {
-        let m = self.params.mass;
+        let inv_m = 1.0 / self.params.mass;
         let inputs = StepInputs {
-            thrust_per_mass: input.thrust / m,
-            accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force / m,
+            thrust_per_mass: input.thrust * inv_m,
+            accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force * inv_m,
             ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
         };
         if self.on_floor {
@@ -315,7 +315,7 @@ impl RigidBody {
         self.state = RigidState {
             pos: Vector3::new(s[0], s[1], s[2]),
             vel: Vector3::new(s[3], s[4], s[5]),
-            q: Quaternion::new(s[6] / n, s[7] / n, s[8] / n, s[9] / n),
+            q: Quaternion::new(s[6], s[7], s[8], s[9]) * (1.0 / n),
             omega: Vector3::new(s[10], s[11], s[12]),
         };
     }

@@ -276,6 +276,8 @@ fn run(cfg: Config, scenario: Scenario) -> Result<ExitCode> {
             );
         }
     }
+    // Tell the simulator (if any) the mission is over: the loop above only reports after poses.
+    source.report_status(&station.status(clock()));
     // Let the last frames (the disarm ack exchange is done) leave the UART before closing.
     std::thread::sleep(Duration::from_millis(50));
     drain_events(&mut station, &mut out, clock());

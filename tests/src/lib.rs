@@ -33,10 +33,16 @@ pub fn release_dir() -> PathBuf {
     target.join("release")
 }
 
-/// Builds the three daemons once per test process and returns the directory holding them.
+/// Builds the three daemons once per test process and returns the directory holding them
+/// (`E2E_BIN_DIR` set: that directory, unbuilt).
 pub fn binaries() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
+        // A directory of prebuilt binaries (for example a known-good build while the tree is being
+        // edited) skips the build.
+        if let Some(dir) = std::env::var_os("E2E_BIN_DIR") {
+            return PathBuf::from(dir);
+        }
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let status = Command::new(cargo)
             .current_dir(workspace_root())

@@ -256,6 +256,7 @@ fn a_3_s_outage_levels_and_descends_then_recovers() {
 
     let report = r.out.join("report");
     let link = read_json(&report.join("link.json"));
+    assert!(f(&link, &["link", "uplink", "emulator", "bytes_outage"]) > 0.0);
     assert_eq!(
         link["link"]["outages_applied"].as_array().map(Vec::len),
         Some(1)
@@ -305,17 +306,20 @@ fn a_3_s_outage_levels_and_descends_then_recovers() {
             "not recovered 6 s after the outage: error {e:.3} m"
         );
     }
-    // The vehicle said so itself: level-descend during the outage, nominal again after it.
-    let states = link["link"]["vehicle_states"].as_array().expect("states");
-    let ld = states
-        .iter()
-        .position(|s| s["failsafe"] == "level-descend" && s["arm"] == "armed")
-        .expect("a level-descend state while armed");
+    // The vehicle said so itself (its telemetry is cut by the outage too, so read its log): it went to
+    // level-descend and came back to nominal, armed all along.
+    let log = r.onboard.log_text();
+    let ld = log
+        .find("-> LevelDescend")
+        .expect("onboard entered LevelDescend");
     assert!(
-        states[ld..]
-            .iter()
-            .any(|s| s["failsafe"] == "nominal" && s["arm"] == "armed"),
-        "no recovery to nominal: {states:?}"
+        log[ld..].contains("LevelDescend -> Nominal"),
+        "onboard did not recover to Nominal:\n{log}"
+    );
+    let disarms = log.matches("-> Disarmed").count();
+    assert_eq!(
+        disarms, 1,
+        "disarmed more than once (only at the end):\n{log}"
     );
 }
 

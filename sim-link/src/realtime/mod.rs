@@ -33,6 +33,7 @@ pub struct Shared {
     mission_start_us: AtomicU64,
     mission_phase: AtomicU64,
     progress: Mutex<Progress>,
+    no_fifo: AtomicBool,
 }
 
 /// What the demo prints once a second.
@@ -71,7 +72,17 @@ impl Shared {
                 mission_t: f64::NAN,
                 ..Progress::default()
             }),
+            no_fifo: AtomicBool::new(false),
         }
+    }
+
+    fn note_no_fifo(&self) {
+        self.no_fifo.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether a simulator thread had to run without SCHED_FIFO (timing then depends on the load).
+    pub fn ran_without_fifo(&self) -> bool {
+        self.no_fifo.load(Ordering::SeqCst)
     }
 
     /// Asks both threads to finish.

@@ -73,6 +73,23 @@ pub fn link_config(profile: &Profile, baud: Option<u32>, no_random_faults: bool)
     }
 }
 
+/// SCHED_FIFO priority of the plant and link threads: below the onboard daemon's loop (50), whose timing
+/// is what the benchmarks measure, above every ordinary process, so that compiler jobs sharing the two
+/// cores cannot stall the simulated IMU past the vehicle's 50 ms IMU timeout.
+pub const SIM_FIFO_PRIORITY: i32 = 45;
+
+/// Best effort: without the privilege the threads stay SCHED_OTHER (noted in the report).
+fn raise_priority(shared: &Shared) {
+    let st = onboard::rt::realtime::enter_realtime(&onboard::rt::realtime::RealtimeRequest {
+        fifo_priority: Some(SIM_FIFO_PRIORITY),
+        lock_memory: false,
+        cpu: None,
+    });
+    if !st.fifo {
+        shared.note_no_fifo();
+    }
+}
+
 /// A running session.
 pub struct Session {
     shared: Arc<Shared>,
@@ -97,6 +114,8 @@ pub struct SessionReport {
     pub link: LinkReport,
     /// Wall time of the session [s].
     pub wall_s: f64,
+    /// Whether the plant and link threads got SCHED_FIFO.
+    pub sim_fifo: bool,
     /// The profile flown.
     pub profile: Profile,
     /// The radio as emulated.
@@ -119,6 +138,7 @@ struct LinkJson<'a> {
     imu_sent: u64,
     poses_sent: u64,
     bad_datagrams: u64,
+    sim_fifo: bool,
     wall_s: f64,
 }
 
@@ -155,6 +175,7 @@ impl Session {
         let plant = std::thread::Builder::new()
             .name("plant".into())
             .spawn(move || {
+                raise_priority(&s);
                 let r = plant_loop::run(plant_cfg, PlantSockets { motor, status }, epoch, &s, &l);
                 if r.is_err() {
                     s.request_stop();
@@ -173,6 +194,7 @@ impl Session {
         let link = std::thread::Builder::new()
             .name("link".into())
             .spawn(move || {
+                raise_priority(&s);
                 let r = link_loop::run(link_loop_cfg, &g, &v, epoch, &s, &l);
                 if r.is_err() {
                     s.request_stop();
@@ -261,6 +283,7 @@ impl Session {
             plant,
             link,
             wall_s: self.epoch.elapsed().as_secs_f64(),
+            sim_fifo: !self.shared.ran_without_fifo(),
             profile: self.profile,
             link_cfg: self.link_cfg.clone(),
             outages: std::mem::take(&mut self.outages),
@@ -305,6 +328,7 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
         imu_sent: p.imu_sent,
         poses_sent: p.poses_sent,
         bad_datagrams: p.bad_datagrams,
+        sim_fifo: report.sim_fifo,
         wall_s: report.wall_s,
     };
     let path = dir.join("link.json");

@@ -80,6 +80,22 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Tick label with as many decimals as the axis span needs, and no "-0".
+fn tick_label(v: f64, span: f64) -> String {
+    let step = (span / 10.0).abs().max(1e-12);
+    let decimals = (-step.log10().floor()).clamp(0.0, 9.0) as usize;
+    let text = format!("{v:.decimals$}");
+    if text
+        .trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        text.trim_start_matches('-').to_owned()
+    } else {
+        text
+    }
+}
+
 fn draw_figure(
     path: &Path,
     title: &str,
@@ -114,8 +130,13 @@ fn draw_figure(
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| err(e.to_string()))?;
+        let (x_span, y_span) = (x1 - x0, y1 - y0);
+        let x_fmt = move |v: &f64| tick_label(*v, x_span);
+        let y_fmt = move |v: &f64| tick_label(*v, y_span);
         chart
             .configure_mesh()
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&y_fmt)
             .x_desc(panel.x_desc)
             .y_desc(&panel.y_desc)
             .label_style((FONT, 13))
@@ -393,6 +414,15 @@ mod tests {
     use super::*;
     use crate::disturbance::Delta;
     use crate::metrics::{LinkCounts, MetricsAccumulator};
+
+    #[test]
+    fn tick_labels_have_no_negative_zero_and_enough_decimals() {
+        assert_eq!(tick_label(-0.0, 1.0), "0.0");
+        assert_eq!(tick_label(-0.00001, 1.0), "0.0");
+        assert_eq!(tick_label(0.26, 1.0), "0.3");
+        assert_eq!(tick_label(0.0125, 0.05), "0.013");
+        assert_eq!(tick_label(40.0, 100.0), "40");
+    }
 
     #[test]
     fn figures_are_written_as_png_files() {

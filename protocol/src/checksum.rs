@@ -15,13 +15,14 @@
 use crc::CRC_16_M17;
 use crc::{CRC_32_ISCSI, Crc};
 
-/// Slice-by-4 tables: `TABLES[k][x]` is the CRC register contribution of byte `x` followed by `k`
-/// zero bytes, starting from a zero register. Four bytes per step shorten the serial dependency chain
-/// of the bytewise algorithm, which is what bounds decode time for a 14-byte setpoint body.
-const TABLES: [[u16; 256]; 4] = build_tables();
+/// Slice-by-8 tables: `TABLES[k][x]` is the CRC register contribution of byte `x` followed by `k`
+/// zero bytes, starting from a zero register. Eight bytes per step shorten the serial dependency
+/// chain of the bytewise algorithm, which is what bounds decode time: a 14-byte setpoint body takes
+/// three dependent steps (8 + 4 + 2 bytes) instead of fourteen. 4 KiB of tables.
+const TABLES: [[u16; 256]; 8] = build_tables();
 
-const fn build_tables() -> [[u16; 256]; 4] {
-    let mut t = [[0u16; 256]; 4];
+const fn build_tables() -> [[u16; 256]; 8] {
+    let mut t = [[0u16; 256]; 8];
     let mut x = 0;
     while x < 256 {
         let mut reg = (x as u16) << 8;
@@ -38,7 +39,7 @@ const fn build_tables() -> [[u16; 256]; 4] {
         x += 1;
     }
     let mut k = 1;
-    while k < 4 {
+    while k < 8 {
         let mut x = 0;
         while x < 256 {
             let prev = t[k - 1][x];
@@ -58,20 +59,40 @@ pub const INIT: u16 = 0xFFFF;
 pub const CHECK: u16 = 0x772B;
 
 /// CRC-16/M17 of `bytes`.
+#[inline]
 pub fn crc16(bytes: &[u8]) -> u16 {
-    let [t0, t1, t2, t3] = &TABLES;
+    let t = &TABLES;
     let mut reg = INIT;
-    let mut blocks = bytes.chunks_exact(4);
-    for b in &mut blocks {
-        // Fold the register into the first two bytes, then every byte's contribution is independent.
+    let mut rest = bytes;
+    // The register is folded into the first two bytes of each block; after that every byte's
+    // contribution is a table lookup independent of the others.
+    while let Some((b, tail)) = rest.split_first_chunk::<8>() {
         let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
-        reg = t3[usize::from(c >> 8)]
-            ^ t2[usize::from(c & 0xFF)]
-            ^ t1[usize::from(b[2])]
-            ^ t0[usize::from(b[3])];
+        reg = t[7][usize::from(c >> 8)]
+            ^ t[6][usize::from(c & 0xFF)]
+            ^ t[5][usize::from(b[2])]
+            ^ t[4][usize::from(b[3])]
+            ^ t[3][usize::from(b[4])]
+            ^ t[2][usize::from(b[5])]
+            ^ t[1][usize::from(b[6])]
+            ^ t[0][usize::from(b[7])];
+        rest = tail;
     }
-    for &b in blocks.remainder() {
-        reg = (reg << 8) ^ t0[usize::from((reg >> 8) as u8 ^ b)];
+    if let Some((b, tail)) = rest.split_first_chunk::<4>() {
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t[3][usize::from(c >> 8)]
+            ^ t[2][usize::from(c & 0xFF)]
+            ^ t[1][usize::from(b[2])]
+            ^ t[0][usize::from(b[3])];
+        rest = tail;
+    }
+    if let Some((b, tail)) = rest.split_first_chunk::<2>() {
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t[1][usize::from(c >> 8)] ^ t[0][usize::from(c & 0xFF)];
+        rest = tail;
+    }
+    if let Some(&b) = rest.first() {
+        reg = (reg << 8) ^ t[0][usize::from((reg >> 8) as u8 ^ b)];
     }
     reg
 }

@@ -125,11 +125,13 @@ impl Decoder {
         self.len -= n;
     }
 
+    #[inline]
     fn note_discard(&mut self) {
         self.stats.bytes_discarded += 1;
         self.in_sync = false;
     }
 
+    #[inline]
     fn note_reject(&mut self, e: DecodeError) {
         if e == DecodeError::Malformed {
             self.stats.malformed += 1;
@@ -169,6 +171,7 @@ impl Decoder {
         None
     }
 
+    #[inline]
     fn on_valid(&mut self, seq: u8) {
         let s = &mut self.stats;
         s.frames += 1;

@@ -78,6 +78,7 @@ impl MessageType {
     }
 
     /// The type whose frames start with `byte`, if `byte` is a valid header byte.
+    #[inline]
     pub fn from_header(byte: u8) -> Option<Self> {
         if byte >> 4 != MAGIC {
             return None;
@@ -86,6 +87,7 @@ impl MessageType {
     }
 
     /// Payload length [bytes].
+    #[inline]
     pub fn payload_len(self) -> usize {
         match self {
             MessageType::Setpoint => Setpoint::WIRE_LEN,
@@ -101,6 +103,7 @@ impl MessageType {
 
     /// Check-value length [bytes]: 2 (CRC-16/M17) while header + payload fit in
     /// [`MAX_CRC16_DATA_LEN`], else 4 (CRC-32C).
+    #[inline]
     pub fn fcs_len(self) -> usize {
         if HEADER_LEN + self.payload_len() <= MAX_CRC16_DATA_LEN {
             2
@@ -110,12 +113,14 @@ impl MessageType {
     }
 
     /// Frame length on the wire [bytes].
+    #[inline]
     pub fn frame_len(self) -> usize {
         HEADER_LEN + self.payload_len() + self.fcs_len()
     }
 }
 
 /// Frame length implied by a header byte, or `None` if it is not a header byte.
+#[inline]
 pub fn frame_len(header: u8) -> Option<usize> {
     MessageType::from_header(header).map(MessageType::frame_len)
 }
@@ -205,6 +210,7 @@ pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, Encod
 }
 
 /// Parses the payload of a frame of type `ty` (`payload.len() == ty.payload_len()`).
+#[inline]
 fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError> {
     Ok(match ty {
         MessageType::Setpoint => Message::Setpoint(Setpoint::parse(sub(payload, 0))?),
@@ -220,6 +226,7 @@ fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError
 
 /// Decodes one frame starting at `bytes[0]`, returning it and its length on the wire. Bytes after
 /// the frame are ignored. For a byte stream with garbage in it, use [`crate::Decoder`].
+#[inline]
 pub fn decode_frame(bytes: &[u8]) -> Result<(Frame, usize), DecodeError> {
     let &header = bytes.first().ok_or(DecodeError::Truncated)?;
     if header >> 4 != MAGIC {

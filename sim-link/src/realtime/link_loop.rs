@@ -321,13 +321,7 @@ pub fn run(
         let crc = up_recv.stats().crc_errors + down_recv.stats().crc_errors;
         let (sent, got) = (setpoint_times_us.len() as u64, up_recv.stats().frames);
         let outage = up.outage_active(now);
-        shared.update_progress(|p| {
-            p.setpoints_tx = sent;
-            p.setpoints_rx = got;
-            p.chunks_lost = us.chunks_lost + ds.chunks_lost;
-            p.crc_errors = crc;
-            p.outage = outage;
-        });
+        shared.set_link_progress(sent, got, us.chunks_lost + ds.chunks_lost, crc, outage);
     }
 
     report.uplink.emulator = up.stats();

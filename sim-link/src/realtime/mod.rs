@@ -18,7 +18,6 @@ pub mod plant_loop;
 pub mod session;
 pub mod signals;
 
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 pub use session::{Session, SessionConfig, SessionReport};
@@ -26,14 +25,42 @@ pub use session::{Session, SessionConfig, SessionReport};
 /// Sentinel for "mission start not known yet".
 const UNKNOWN: u64 = u64::MAX;
 
-/// State the threads share. Atomics for what is read every tick; one mutex for the progress snapshot.
+/// State the threads share, all atomics: the plant and link threads run SCHED_FIFO, and a mutex shared
+/// with an ordinary thread (the demo's progress printer) could be held by that thread while it is
+/// preempted, stalling the simulator for as long as the scheduler pleases (priority inversion; seen as
+/// 70 ms IMU gaps under a loaded machine before this was lock-free).
 #[derive(Debug)]
 pub struct Shared {
     stop: AtomicBool,
     mission_start_us: AtomicU64,
     mission_phase: AtomicU64,
-    progress: Mutex<Progress>,
     no_fifo: AtomicBool,
+    mission_t: AtomicF64,
+    phase: AtomicU64,
+    pos_err_m: AtomicF64,
+    height_m: AtomicF64,
+    pwm_pct: [AtomicF64; 4],
+    setpoints_tx: AtomicU64,
+    setpoints_rx: AtomicU64,
+    chunks_lost: AtomicU64,
+    crc_errors: AtomicU64,
+    outage: AtomicBool,
+}
+
+/// An `f64` in an `AtomicU64` (relaxed: each field is a sample for display, not a synchronisation).
+#[derive(Debug)]
+struct AtomicF64(AtomicU64);
+
+impl AtomicF64 {
+    fn new(v: f64) -> Self {
+        Self(AtomicU64::new(v.to_bits()))
+    }
+    fn set(&self, v: f64) {
+        self.0.store(v.to_bits(), Ordering::Relaxed);
+    }
+    fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
 }
 
 /// What the demo prints once a second.
@@ -49,9 +76,9 @@ pub struct Progress {
     pub height_m: f64,
     /// Rotor duties [%].
     pub pwm_pct: [f64; 4],
-    /// Setpoint frames the ground sent (uplink tap) [frames].
+    /// Setpoint frames the ground sent while flying (uplink tap) [frames].
     pub setpoints_tx: u64,
-    /// Setpoint frames delivered to the vehicle [frames].
+    /// Frames the vehicle decoded [frames].
     pub setpoints_rx: u64,
     /// Frames lost by the emulated radio, both directions [chunks].
     pub chunks_lost: u64,
@@ -68,11 +95,17 @@ impl Shared {
             stop: AtomicBool::new(false),
             mission_start_us: AtomicU64::new(UNKNOWN),
             mission_phase: AtomicU64::new(0),
-            progress: Mutex::new(Progress {
-                mission_t: f64::NAN,
-                ..Progress::default()
-            }),
             no_fifo: AtomicBool::new(false),
+            mission_t: AtomicF64::new(f64::NAN),
+            phase: AtomicU64::new(0),
+            pos_err_m: AtomicF64::new(f64::NAN),
+            height_m: AtomicF64::new(0.0),
+            pwm_pct: std::array::from_fn(|_| AtomicF64::new(0.0)),
+            setpoints_tx: AtomicU64::new(0),
+            setpoints_rx: AtomicU64::new(0),
+            chunks_lost: AtomicU64::new(0),
+            crc_errors: AtomicU64::new(0),
+            outage: AtomicBool::new(false),
         }
     }
 
@@ -118,20 +151,38 @@ impl Shared {
         self.mission_phase.store(u64::from(code), Ordering::SeqCst);
     }
 
-    /// A copy of the latest progress.
+    /// A snapshot of the latest progress (fields may come from slightly different instants).
     pub fn progress(&self) -> Progress {
-        match self.progress.lock() {
-            Ok(p) => *p,
-            Err(p) => *p.into_inner(),
+        Progress {
+            mission_t: self.mission_t.get(),
+            phase: self.phase.load(Ordering::Relaxed) as u8,
+            pos_err_m: self.pos_err_m.get(),
+            height_m: self.height_m.get(),
+            pwm_pct: std::array::from_fn(|i| self.pwm_pct[i].get()),
+            setpoints_tx: self.setpoints_tx.load(Ordering::Relaxed),
+            setpoints_rx: self.setpoints_rx.load(Ordering::Relaxed),
+            chunks_lost: self.chunks_lost.load(Ordering::Relaxed),
+            crc_errors: self.crc_errors.load(Ordering::Relaxed),
+            outage: self.outage.load(Ordering::Relaxed),
         }
     }
 
-    fn update_progress(&self, f: impl FnOnce(&mut Progress)) {
-        let mut g = match self.progress.lock() {
-            Ok(g) => g,
-            Err(p) => p.into_inner(),
-        };
-        f(&mut g);
+    fn set_plant_progress(&self, mission_t: f64, phase: u8, err: f64, height: f64, pwm: [f64; 4]) {
+        self.mission_t.set(mission_t);
+        self.phase.store(u64::from(phase), Ordering::Relaxed);
+        self.pos_err_m.set(err);
+        self.height_m.set(height);
+        for (a, v) in self.pwm_pct.iter().zip(pwm) {
+            a.set(v);
+        }
+    }
+
+    fn set_link_progress(&self, tx: u64, rx: u64, lost: u64, crc: u64, outage: bool) {
+        self.setpoints_tx.store(tx, Ordering::Relaxed);
+        self.setpoints_rx.store(rx, Ordering::Relaxed);
+        self.chunks_lost.store(lost, Ordering::Relaxed);
+        self.crc_errors.store(crc, Ordering::Relaxed);
+        self.outage.store(outage, Ordering::Relaxed);
     }
 }
 

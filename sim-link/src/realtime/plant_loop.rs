@@ -373,13 +373,13 @@ pub fn run(
                 .map(|st| (st.ref_pos - state.pos).norm())
                 .unwrap_or(f64::NAN);
             let phase = shared.mission_phase();
-            shared.update_progress(|p| {
-                p.mission_t = mission_t.unwrap_or(f64::NAN);
-                p.phase = phase;
-                p.pos_err_m = err;
-                p.height_m = -state.pos.z;
-                p.pwm_pct = pwm_pct;
-            });
+            shared.set_plant_progress(
+                mission_t.unwrap_or(f64::NAN),
+                phase,
+                err,
+                -state.pos.z,
+                pwm_pct,
+            );
         }
         k += 1;
     }

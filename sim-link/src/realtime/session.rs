@@ -82,7 +82,9 @@ pub const SIM_FIFO_PRIORITY: i32 = 45;
 fn raise_priority(shared: &Shared) {
     let st = onboard::rt::realtime::enter_realtime(&onboard::rt::realtime::RealtimeRequest {
         fifo_priority: Some(SIM_FIFO_PRIORITY),
-        lock_memory: false,
+        // mlockall is process-wide: sim-link is a few MB, and a page fault in the plant loop is a gap
+        // in the vehicle's IMU stream.
+        lock_memory: true,
         cpu: None,
     });
     if !st.fifo {

@@ -34,6 +34,14 @@ enum Mode {
     Sequential,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Work {
+    /// VehicleNode: decode, supervisor, AttitudeController, telemetry.
+    Node,
+    /// An empty body: the floor of the compute measurement (clock reads, cache state).
+    Null,
+}
+
 #[derive(Parser, Debug)]
 #[command(
     name = "onboard-timing",
@@ -55,6 +63,9 @@ struct Args {
     /// Pin the RT loop thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Per-tick work: the real node, or nothing (to see the measurement floor).
+    #[arg(long, value_enum, default_value_t = Work::Node)]
+    work: Work,
     /// Also measure the resident memory of this onboard daemon binary.
     #[arg(long, value_name = "BIN")]
     daemon: Option<std::path::PathBuf>,
@@ -67,10 +78,11 @@ struct Workload {
     txbuf: [u8; protocol::MAX_FRAME_LEN],
     tx_bytes: u64,
     tick: u64,
+    null: bool,
 }
 
 impl Workload {
-    fn new() -> Self {
+    fn new(work: Work) -> Self {
         let mut node = VehicleNode::new(&NodeConfig::paper());
         // Pre-encode 50 distinct setpoints (a slow circle) so decoding is real work.
         let frames: Vec<Vec<u8>> = (0..50u8)
@@ -108,11 +120,17 @@ impl Workload {
             txbuf: [0; protocol::MAX_FRAME_LEN],
             tx_bytes: 0,
             tick: 0,
+            null: work == Work::Null,
         }
     }
 
     /// One tick of daemon work, minus the syscalls (serial channel, UDP) the daemon adds.
     fn step(&mut self, now: Duration) {
+        if self.null {
+            self.tick += 1;
+            std::hint::black_box(now);
+            return;
+        }
         if self.tick.is_multiple_of(20) {
             let f = &self.frames[((self.tick / 20) % 50) as usize];
             self.node.handle_bytes(f, now);
@@ -143,13 +161,14 @@ fn run_rt(
     fifo_priority: i32,
     spin: Duration,
     cpu: Option<usize>,
+    work: Work,
 ) -> (LoopSummary, String, bool) {
     let status = enter_realtime(&RealtimeRequest {
         fifo_priority: (fifo_priority > 0).then_some(fifo_priority),
         lock_memory: true,
         cpu,
     });
-    let mut work = Workload::new();
+    let mut work = Workload::new(work);
     let mut stats = LoopStats::default();
     let stop = AtomicBool::new(false);
     let end = monotonic_now() + Duration::from_secs_f64(secs);
@@ -177,13 +196,13 @@ fn run_rt(
     )
 }
 
-fn run_tokio(secs: f64) -> (LoopSummary, bool) {
+fn run_tokio(secs: f64, work: Work) -> (LoopSummary, bool) {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_time()
         .build()
         .expect("tokio runtime");
     rt.block_on(async move {
-        let mut work = Workload::new();
+        let mut work = Workload::new(work);
         let mut lateness = Histogram::new(20_000);
         let mut compute = Histogram::with_resolution(50_000, 100);
         let mut ticks = 0u64;
@@ -333,6 +352,7 @@ fn main() -> ExitCode {
     let fifo = args.fifo_priority;
     let spin = Duration::from_micros(args.spin_us);
     let cpu = args.cpu;
+    let work = args.work;
     println!(
         "onboard-timing: {secs} s per loop, mode {:?}, {} CPUs",
         args.mode,
@@ -342,11 +362,11 @@ fn main() -> ExitCode {
         Mode::Concurrent => {
             let rt = std::thread::Builder::new()
                 .name("rt-loop".into())
-                .spawn(move || run_rt(secs, fifo, spin, cpu))
+                .spawn(move || run_rt(secs, fifo, spin, cpu, work))
                 .expect("spawn");
             let tk = std::thread::Builder::new()
                 .name("tokio-loop".into())
-                .spawn(move || run_tokio(secs))
+                .spawn(move || run_tokio(secs, work))
                 .expect("spawn");
             (
                 rt.join().expect("rt thread"),
@@ -354,19 +374,23 @@ fn main() -> ExitCode {
             )
         }
         Mode::Sequential => {
-            let rt = std::thread::spawn(move || run_rt(secs, fifo, spin, cpu))
+            let rt = std::thread::spawn(move || run_rt(secs, fifo, spin, cpu, work))
                 .join()
                 .expect("rt thread");
-            let tk = std::thread::spawn(move || run_tokio(secs))
+            let tk = std::thread::spawn(move || run_tokio(secs, work))
                 .join()
                 .expect("tokio thread");
             (rt, tk)
         }
     };
-    println!(
-        "RT loop: {rt_status}; both workloads stayed armed: {}",
-        rt_armed && tk_armed
-    );
+    if work == Work::Node {
+        println!(
+            "RT loop: {rt_status}; both workloads stayed armed: {}",
+            rt_armed && tk_armed
+        );
+    } else {
+        println!("RT loop: {rt_status}; empty per-tick body (measurement floor)");
+    }
     println!(
         "{:<26} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "loop",

@@ -28,7 +28,7 @@ impl Default for LoopStats {
     fn default() -> Self {
         Self {
             lateness: Histogram::new(20_000),
-            compute: Histogram::new(20_000),
+            compute: Histogram::with_resolution(50_000, 100),
             ticks: 0,
             missed: 0,
         }
@@ -84,7 +84,6 @@ pub fn run_periodic_spin(
             }
         }
         let now = monotonic_now();
-        stats.lateness.record(now.saturating_sub(deadline));
         let keep_going = body(
             Tick {
                 index,
@@ -95,6 +94,8 @@ pub fn run_periodic_spin(
         );
         let done = monotonic_now();
         stats.compute.record(done.saturating_sub(now));
+        // Recorded after the compute window so the histogram update is not counted as compute.
+        stats.lateness.record(now.saturating_sub(deadline));
         stats.ticks += 1;
         if !keep_going {
             break;

@@ -1,0 +1,143 @@
+//! The 1 kHz path allocates nothing: a counting global allocator watches VehicleNode ticks
+//! (setpoints decoded, arm/kill commands, parameter traffic, telemetry encoded, the whole
+//! failsafe sequence), the sim UDP backend and the loop statistics, after construction.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use onboard::backend::sim_wire::ImuPacket;
+use onboard::backend::{Imu, ImuSample, Motors, sim};
+use onboard::rt::periodic::LoopStats;
+use onboard::vehicle_node::{NodeConfig, NodeEvent, VehicleNode};
+use protocol::{Command, CommandKind, FailsafeState, Message, ParamGet, ParamSet, Setpoint};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usize {
+    protocol::encode(m, seq, out).expect("encodes")
+}
+
+#[test]
+fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
+    // Everything the loop owns is built first.
+    let mut node = VehicleNode::new(&NodeConfig::paper());
+    let sim_link = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    let (mut imu, mut motors) = sim::open(
+        "127.0.0.1:0".parse().expect("addr"),
+        sim_link.local_addr().expect("addr"),
+    )
+    .expect("open");
+    let mut stats = LoopStats::default();
+    let mut frame = [0u8; protocol::MAX_FRAME_LEN];
+    let mut tx = [0u8; protocol::MAX_FRAME_LEN];
+    let mut now = Duration::from_secs(5);
+    // Learn onboard's address so sim-link can send IMU packets back.
+    motors.write(&[0.0; 4], false, now);
+    let mut buf = [0u8; 64];
+    let (_, onboard_addr) = sim_link.recv_from(&mut buf).expect("motor packet");
+    let imu_bytes = ImuPacket {
+        accel: [0.0, 0.0, -9.81],
+        ..Default::default()
+    }
+    .encode();
+
+    COUNTING.store(true, Ordering::SeqCst);
+    let mut seq = 0u8;
+    let mut level_descends = 0;
+    for tick in 0u64..6000 {
+        now += Duration::from_millis(1);
+        // Link up for 2 s, down for 3 s (hold, level-descend), up again.
+        let link_up = !(2000..5000).contains(&tick);
+        if link_up && tick.is_multiple_of(20) {
+            let n = encode(&Message::Setpoint(Setpoint::default()), seq, &mut frame);
+            node.handle_bytes(&frame[..n], now);
+            seq = seq.wrapping_add(1);
+        }
+        let command = match tick {
+            100 => Some(Message::Command(Command {
+                kind: CommandKind::Arm,
+            })),
+            300 => Some(Message::ParamSet(ParamSet {
+                id: 0x0108,
+                value: 40.0,
+            })),
+            301 => Some(Message::ParamGet(ParamGet { id: 0x0201 })),
+            5900 => Some(Message::Command(Command {
+                kind: CommandKind::Kill,
+            })),
+            _ => None,
+        };
+        if let Some(m) = command {
+            let n = encode(&m, seq, &mut frame);
+            node.handle_bytes(&frame[..n], now);
+            seq = seq.wrapping_add(1);
+        }
+        let _ = sim_link.send_to(&imu_bytes, onboard_addr);
+        let sample = imu.read(now).or(Some(ImuSample {
+            at: now,
+            euler: [0.0; 3],
+            euler_rates: [0.0; 3],
+            accel: [0.0, 0.0, -9.81],
+        }));
+        let act = node.tick(sample.as_ref(), now);
+        motors.write(&act.duty, act.armed, now);
+        while node.poll_transmit(now, &mut tx).is_some() {}
+        while let Some(ev) = node.poll_event() {
+            if ev
+                == (NodeEvent::Failsafe {
+                    from: FailsafeState::Hold,
+                    to: FailsafeState::LevelDescend,
+                })
+            {
+                level_descends += 1;
+            }
+        }
+        stats.lateness.record(Duration::from_micros(tick % 50));
+        stats.compute.record(Duration::from_nanos(tick % 5000));
+        // Keep the fake sim-link's receive queue short (not part of the vehicle side).
+        let _ = sim_link.set_nonblocking(true);
+        while sim_link.recv_from(&mut buf).is_ok() {}
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let allocs = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(allocs, 0, "{allocs} allocations in 6000 ticks");
+    // The run really went through the whole sequence.
+    let c = node.counters();
+    // 3 s of link at 50 Hz, two commands, two parameter requests, one level-descend.
+    assert!(
+        c.setpoints == 150 && c.commands == 2 && c.param_requests == 2,
+        "{c:?}"
+    );
+    assert_eq!(level_descends, 1);
+    assert_eq!(node.arm_state(), protocol::ArmState::Killed);
+}

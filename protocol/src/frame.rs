@@ -26,10 +26,10 @@ use crate::{DecodeError, EncodeError};
 pub const MAGIC: u8 = 0xA;
 /// Header bytes before the payload (type byte, sequence byte).
 pub const HEADER_LEN: usize = 2;
-/// Largest header + payload protected by the 16-bit CRC [bytes]: 30 bytes = 240 bits, within the
+/// Largest header + payload protected by the 16-bit CRC \[bytes\]: 30 bytes = 240 bits, within the
 /// 241-bit reach of CRC-16/M17's Hamming distance 5. Longer frames carry CRC-32C.
 pub const MAX_CRC16_DATA_LEN: usize = 30;
-/// Largest frame on the wire (telemetry: 2 + 33 + 4) [bytes].
+/// Largest frame on the wire (telemetry: 2 + 33 + 4) \[bytes\].
 pub const MAX_FRAME_LEN: usize = HEADER_LEN + Telemetry::WIRE_LEN + 4;
 
 mod field {
@@ -86,7 +86,7 @@ impl MessageType {
         MessageType::ALL.get(usize::from(byte & 0x0F)).copied()
     }
 
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     #[inline]
     pub fn payload_len(self) -> usize {
         match self {
@@ -101,7 +101,7 @@ impl MessageType {
         }
     }
 
-    /// Check-value length [bytes]: 2 (CRC-16/M17) while header + payload fit in
+    /// Check-value length \[bytes\]: 2 (CRC-16/M17) while header + payload fit in
     /// [`MAX_CRC16_DATA_LEN`], else 4 (CRC-32C).
     #[inline]
     pub fn fcs_len(self) -> usize {
@@ -112,7 +112,7 @@ impl MessageType {
         }
     }
 
-    /// Frame length on the wire [bytes].
+    /// Frame length on the wire \[bytes\].
     #[inline]
     pub fn frame_len(self) -> usize {
         HEADER_LEN + self.payload_len() + self.fcs_len()

@@ -52,7 +52,7 @@ pub struct Command {
 }
 
 impl Command {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 1;
 
     /// Writes the payload.
@@ -78,7 +78,7 @@ pub struct CommandAck {
 }
 
 impl CommandAck {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 2;
 
     /// Writes the payload.

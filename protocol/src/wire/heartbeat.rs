@@ -5,7 +5,7 @@
 //! | --- | --- | --- |
 //! | 0 | role | 0 = ground, 1 = vehicle |
 //! | 1 | state | arm code (bits 0..4) \| failsafe code << 4 |
-//! | 2..6 | uptime | u32 LE [ms], wraps after 49.7 days |
+//! | 2..6 | uptime | u32 LE \[ms\], wraps after 49.7 days |
 
 use super::state::{ArmState, FailsafeState, pack, unpack};
 use crate::DecodeError;
@@ -32,7 +32,7 @@ pub enum Role {
 pub struct Heartbeat {
     /// Sender.
     pub role: Role,
-    /// Time since the sender started [ms], wrapping.
+    /// Time since the sender started \[ms\], wrapping.
     pub uptime_ms: u32,
     /// Arming state.
     pub arm: ArmState,
@@ -41,7 +41,7 @@ pub struct Heartbeat {
 }
 
 impl Heartbeat {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 6;
 
     /// Writes the payload.

@@ -48,7 +48,7 @@ pub struct ParamValue {
 }
 
 impl ParamGet {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 2;
 
     /// Writes the payload.
@@ -65,7 +65,7 @@ impl ParamGet {
 }
 
 impl ParamSet {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 6;
 
     /// Writes the payload; `NonFinite` for NaN/infinity (nothing written).
@@ -85,7 +85,7 @@ impl ParamSet {
 }
 
 impl ParamValue {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 7;
 
     /// Writes the payload; `NonFinite` for NaN/infinity (nothing written).

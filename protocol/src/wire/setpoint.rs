@@ -35,7 +35,7 @@ mod field {
     ];
 }
 
-/// Resolution of θd and φd [rad].
+/// Resolution of θd and φd \[rad\].
 pub const ANGLE_LSB: f32 = 1.0 / 16384.0;
 /// Resolution of θ̇d and φ̇d [rad/s].
 pub const RATE_LSB: f32 = 1.0 / 2048.0;
@@ -67,9 +67,9 @@ pub const FIELD_LIMIT: [f32; 6] = [
 /// The ground law's output for the air side (paper Fig. 17).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Setpoint {
-    /// Desired pitch θd [rad].
+    /// Desired pitch θd \[rad\].
     pub theta_d: f32,
-    /// Desired roll φd [rad].
+    /// Desired roll φd \[rad\].
     pub phi_d: f32,
     /// Desired pitch rate θ̇d [rad/s].
     pub theta_rate_d: f32,
@@ -82,7 +82,7 @@ pub struct Setpoint {
 }
 
 impl Setpoint {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 12;
 
     /// Fields in wire order.

@@ -28,7 +28,7 @@ mod field {
     pub const LINK: usize = 25;
 }
 
-/// Resolution of the attitude angles [rad].
+/// Resolution of the attitude angles \[rad\].
 pub const ATTITUDE_LSB: f32 = 1.0 / 8192.0;
 /// Resolution of the Euler rates [rad/s].
 pub const RATE_LSB: f32 = 1.0 / 1024.0;
@@ -54,7 +54,7 @@ pub struct LinkCounters {
 /// The vehicle's state for the ground station.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Telemetry {
-    /// φ, θ, ψ [rad].
+    /// φ, θ, ψ \[rad\].
     pub attitude_rad: [f32; 3],
     /// φ̇, θ̇, ψ̇ Euler rates [rad/s].
     pub rates_rad_s: [f32; 3],
@@ -71,7 +71,7 @@ pub struct Telemetry {
 }
 
 impl Telemetry {
-    /// Payload length [bytes].
+    /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 33;
 
     /// Writes the payload. Nothing is written if any value is NaN or infinite.

@@ -6,10 +6,13 @@
 //! u2 = [τ̃θ τ̃φ] = v̇5 + A61 tanh(A62 e6) + β3        β̇3 = K3 e6
 //! ```
 //! with x5 = [θ φ] and x6 = [θ̇ φ̇] (Euler angles and Euler-angle rates).
+//!
+//! One addition: β̇3 = K3 sat(e6) with |sat(e6)| ≤ `beta3_error_limit` (anti-windup, see the field).
 
 use serde::Deserialize;
 
-/// Air-side gains (paper section 4.2); each `[f64; 2]` is a diagonal ordered [θ, φ].
+/// Air-side gains (paper section 4.2) plus one anti-windup limit; each `[f64; 2]` is a diagonal
+/// ordered [θ, φ].
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AirGains {
@@ -23,6 +26,11 @@ pub struct AirGains {
     pub a62: [f64; 2],
     /// K3: integral gain of β3 [1/s] (β̇3 = K3 e6; β3 in [rad/s²]).
     pub k3: [f64; 2],
+    /// Anti-windup, not in the paper: e6 is limited to ±this before it is integrated into β3
+    /// [rad/s]. In normal flight |e6| stays well below it (the `ideal` and `lab` flights are
+    /// unchanged); after a burst of lost frames the attitude setpoint jumps, e6 becomes large for a
+    /// moment and an unlimited K3 = 50 would wind β3 up into an oscillation.
+    pub beta3_error_limit: [f64; 2],
 }
 
 impl Default for AirGains {
@@ -40,6 +48,7 @@ impl AirGains {
             a61: [50.0, 50.0],
             a62: [0.6, 0.6],
             k3: [50.0, 50.0],
+            beta3_error_limit: [2.0, 2.0],
         }
     }
 
@@ -51,6 +60,7 @@ impl AirGains {
             ("a61", self.a61),
             ("a62", self.a62),
             ("k3", self.k3),
+            ("beta3_error_limit", self.beta3_error_limit),
         ] {
             if !v.iter().all(|x| x.is_finite() && *x > 0.0) {
                 return Err(format!("gain {name} = {v:?} must be positive and finite"));
@@ -184,9 +194,18 @@ impl AirLaw {
         out.tau_theta_tilde = u2[0];
         out.tau_phi_tilde = u2[1];
         if self.integrating && dt.is_finite() && dt > 0.0 {
+            // max/min instead of clamp: unvalidated gains must not panic.
+            // A non-finite e6 stays non-finite so the check below rejects the step.
+            let lim = |e: f64, l: f64| {
+                if e.is_finite() {
+                    e.max(-l).min(l)
+                } else {
+                    f64::NAN
+                }
+            };
             let nb = [
-                self.beta3[0] + g.k3[0] * out.e6[0] * dt,
-                self.beta3[1] + g.k3[1] * out.e6[1] * dt,
+                self.beta3[0] + g.k3[0] * lim(out.e6[0], g.beta3_error_limit[0]) * dt,
+                self.beta3[1] + g.k3[1] * lim(out.e6[1], g.beta3_error_limit[1]) * dt,
             ];
             if nb.iter().all(|b| b.is_finite()) {
                 self.beta3 = nb;
@@ -278,6 +297,32 @@ mod tests {
             "β3 = {:?}",
             law.beta3()
         );
+    }
+
+    #[test]
+    fn beta3_integration_is_limited_for_large_e6_only() {
+        let g = AirGains::paper();
+        let dt = 1e-3;
+        // Small error: exactly K3 e6 dt.
+        let mut law = AirLaw::new(g);
+        let sp = AttitudeSetpoint {
+            theta_d: 0.01,
+            ..Default::default()
+        };
+        let out = law.update(&sp, &AttitudeState::default(), dt);
+        assert!(out.e6[0].abs() < g.beta3_error_limit[0]);
+        assert!((law.beta3()[0] - g.k3[0] * out.e6[0] * dt).abs() < 1e-15);
+        // A 0.5 rad step: e6 ≈ 50 tanh(0.3) ≈ 14.6 rad/s, integrated as 2 rad/s.
+        let mut law = AirLaw::new(g);
+        let sp = AttitudeSetpoint {
+            theta_d: 0.5,
+            phi_d: -0.5,
+            ..Default::default()
+        };
+        let out = law.update(&sp, &AttitudeState::default(), dt);
+        assert!(out.e6[0] > 10.0);
+        assert!((law.beta3()[0] - g.k3[0] * g.beta3_error_limit[0] * dt).abs() < 1e-15);
+        assert!((law.beta3()[1] + g.k3[1] * g.beta3_error_limit[1] * dt).abs() < 1e-15);
     }
 
     #[test]

@@ -112,6 +112,21 @@ fn angle_acceleration_feedforward_cuts_paper_15_error() {
         assert!(!ff.crashed && !base.crashed);
         ratios.push(ff.mae_xi_m / base.mae_xi_m);
     }
+    let cfg = FlightConfig::paper(
+        Scenario::load("paper-18").expect("built-in"),
+        Profile::IDEAL,
+        1,
+        false,
+    );
+    let (base, ff) = (fly_paper(&cfg).metrics, fly_with_feedforward(&cfg));
+    println!(
+        "paper-18 ideal: MAE xi {:.2} -> {:.2} mm, AME xi {:.1} -> {:.1} mm",
+        base.mae_xi_m * 1e3,
+        ff.mae_xi_m * 1e3,
+        base.ame_xi_m * 1e3,
+        ff.ame_xi_m * 1e3
+    );
+    assert!(!ff.crashed && ff.mae_xi_m < base.mae_xi_m);
     assert!(
         ratios[0] < 0.6,
         "ideal: feed-forward should cut MAE by > 40 %: ratio {}",

@@ -340,6 +340,47 @@ fn natnet_pose_path_flies_end_to_end() {
     assert!(f(&g, &["poses"]) > 700.0, "{g}");
 }
 
+#[test]
+fn the_ground_reopens_its_port_when_it_vanishes_mid_flight() {
+    let _one_at_a_time = flight_lock();
+    let link = out_dir("vanish-link").join("ground-radio");
+    let link_s = link.display().to_string();
+    // Unplugged at mission time 8 s for 1.4 s: the ground's backoff retries at +0.1, +0.3, +0.7 and
+    // +1.5 s, so the last one finds the radio back.
+    let mut r = start(
+        "vanish",
+        &[
+            "--ground-link",
+            &link_s,
+            "--vanish-ground-port",
+            "8:1.4",
+            "--exit-when-done",
+        ],
+        &[],
+        false,
+    );
+    expect_exit_0(&mut r.ground, Duration::from_secs(60));
+    r.onboard.signal(Signal::SIGINT);
+    expect_exit_0(&mut r.onboard, Duration::from_secs(10));
+    expect_exit_0(&mut r.serve, Duration::from_secs(30));
+    let g = read_json(&r.out.join("ground.json"));
+    assert_eq!(g["phase"], "done", "{g}");
+    assert!(f(&g, &["serial", "losses"]) >= 1.0, "{g}");
+    assert!(f(&g, &["serial", "reopens"]) >= 1.0, "{g}");
+    let log = r.ground.log_text();
+    assert!(
+        log.contains("port lost") && log.contains("reopened"),
+        "{log}"
+    );
+    let link_json = read_json(&r.out.join("report/link.json"));
+    assert!(
+        link_json["link"]["ground_port_vanished"].is_array(),
+        "{link_json}"
+    );
+    let m = read_json(&r.out.join("report/metrics.json"));
+    assert_eq!(m["crashed"], false, "{m}");
+}
+
 fn bad_input(bin: &Path, args: &[&str], want: &str) {
     let (st, text) = run_to_end(bin, args, Duration::from_secs(20));
     assert!(

@@ -61,6 +61,13 @@ pub struct RtArgs {
     /// Vehicle parameters TOML (the onboard crate's format; default: the paper's vehicle).
     #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
+    /// Give the ground's serial device this stable name (a symlink to the PTY), like a udev name.
+    #[arg(long, value_name = "PATH")]
+    pub ground_link: Option<PathBuf>,
+    /// Unplug the ground's serial port for DURATION s from mission time START, then plug a new one in
+    /// behind --ground-link (tests the ground's reopen with backoff).
+    #[arg(long, value_name = "START:DURATION", requires = "ground_link")]
+    pub vanish_ground_port: Option<Outage>,
 }
 
 impl RtArgs {
@@ -128,6 +135,8 @@ impl RtArgs {
             baud: self.baud,
             no_random_faults: self.no_random_faults,
             record: true,
+            ground_link: self.ground_link.clone(),
+            vanish_ground_port: self.vanish_ground_port,
         })
     }
 }

@@ -7,6 +7,7 @@
 
 use core::time::Duration;
 use std::os::fd::AsFd;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -145,6 +146,27 @@ pub struct LinkReport {
     pub vehicle_states: Vec<StateChange>,
     /// The outages applied, in runner time [s].
     pub outages_applied: Vec<(f64, f64)>,
+    /// When the ground's port was unplugged and plugged back in, in runner time [s].
+    pub ground_port_vanished: Option<(f64, f64)>,
+    /// Bytes for the ground dropped while its port was gone [bytes].
+    pub bytes_to_vanished_port: u64,
+}
+
+/// Unplugging the ground's radio: the ground PTY pair is closed (the daemon's port hangs up and the
+/// device node disappears) and a new one appears behind the same symlink when the window ends, like a
+/// USB radio pulled and plugged back in under its udev name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vanish {
+    /// When, in mission time.
+    pub window: Outage,
+    /// The stable name the ground daemon opens (a symlink to the current `/dev/pts/N`).
+    pub link: PathBuf,
+}
+
+/// Points `link` at `target`, replacing whatever was there.
+pub fn relink(link: &Path, target: &Path) -> std::io::Result<()> {
+    let _ = std::fs::remove_file(link);
+    std::os::unix::fs::symlink(target, link)
 }
 
 /// Settings of the link thread.
@@ -158,6 +180,8 @@ pub struct LinkLoopConfig {
     pub seed: u64,
     /// Outages to apply once the mission has started.
     pub outages: Vec<Outage>,
+    /// Unplug the ground's port for a while.
+    pub vanish: Option<Vanish>,
 }
 
 fn arm_name(a: ArmState) -> &'static str {
@@ -188,7 +212,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// Runs until `shared.stopping()`; returns what it measured.
 pub fn run(
     cfg: LinkLoopConfig,
-    ground: &PtyPair,
+    ground: PtyPair,
     vehicle: &PtyPair,
     epoch: Instant,
     shared: &Shared,
@@ -206,10 +230,31 @@ pub fn run(
     let mut buf = [0u8; 4096];
     let mut out = Vec::with_capacity(4096);
     let mut last_state: Option<(ArmState, FailsafeState)> = None;
+    let mut ground = Some(ground);
+    let mut vanish_at: Option<(Duration, Duration)> = None;
+    let mut replugged = false;
 
     while !shared.stopping() {
         let now = epoch.elapsed();
         let mission_start = shared.mission_start_us();
+        if let (Some(v), Some(start_us), None) = (&cfg.vanish, mission_start, vanish_at) {
+            let at = Duration::from_micros(start_us) + Duration::from_secs_f64(v.window.start_s);
+            vanish_at = Some((at, at + Duration::from_secs_f64(v.window.duration_s)));
+        }
+        if let (Some((a, b)), Some(v)) = (vanish_at, &cfg.vanish) {
+            if ground.is_some() && !replugged && now >= a {
+                // Closing both ends hangs the daemon's port up; removing the name makes reopening fail.
+                ground = None;
+                let _ = std::fs::remove_file(&v.link);
+            }
+            if ground.is_none() && now >= b {
+                let pty = PtyPair::open()?;
+                relink(&v.link, pty.slave_path())?;
+                ground = Some(pty);
+                replugged = true;
+                report.ground_port_vanished = Some((a.as_secs_f64(), now.as_secs_f64()));
+            }
+        }
         if !outages_scheduled && let Some(start_us) = mission_start {
             for o in &cfg.outages {
                 let at = Duration::from_micros(start_us) + Duration::from_secs_f64(o.start_s);
@@ -233,10 +278,11 @@ pub fn run(
             _ => PollTimeout::from(1u8),
         };
         {
-            let mut fds = [
-                PollFd::new(ground.master().as_fd(), PollFlags::POLLIN),
-                PollFd::new(vehicle.master().as_fd(), PollFlags::POLLIN),
-            ];
+            let mut fds: Vec<PollFd> = [ground.as_ref(), Some(vehicle)]
+                .into_iter()
+                .flatten()
+                .map(|p| PollFd::new(p.master().as_fd(), PollFlags::POLLIN))
+                .collect();
             match poll(&mut fds, timeout) {
                 Ok(_) | Err(nix::errno::Errno::EINTR) => {}
                 Err(e) => return Err(e.into()),
@@ -246,8 +292,8 @@ pub fn run(
         let flying = shared.mission_phase() == PHASE_FLYING;
 
         // Ground → radio.
-        loop {
-            let n = ground.read(&mut buf)?;
+        while let Some(g) = &ground {
+            let n = g.read(&mut buf)?;
             if n == 0 {
                 break;
             }
@@ -288,7 +334,13 @@ pub fn run(
         // Radio → ground.
         out.clear();
         if down.poll_deliver(now, &mut out) > 0 {
-            let took = ground.write(&out)?;
+            let took = match &ground {
+                Some(g) => g.write(&out)?,
+                None => {
+                    report.bytes_to_vanished_port += out.len() as u64;
+                    0
+                }
+            };
             report.downlink.bytes_not_taken += (out.len() - took) as u64;
             let mut tm = None;
             down_recv.feed(&out[..took], |f| {
@@ -403,9 +455,10 @@ mod tests {
             downlink: LinkConfig::ideal(),
             seed: 1,
             outages: vec![],
+            vanish: None,
         };
         let report = std::thread::scope(|s| {
-            let h = s.spawn(|| run(cfg, &ground, &vehicle, Instant::now(), &shared, &latest));
+            let h = s.spawn(|| run(cfg, ground, &vehicle, Instant::now(), &shared, &latest));
             g.write_all(&frame[..n]).expect("ground writes");
             let mut got = vec![0u8; n];
             v.read_exact(&mut got).expect("vehicle reads");

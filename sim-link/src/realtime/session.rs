@@ -12,7 +12,7 @@ use onboard::vehicle::VehicleParams;
 use serde::Serialize;
 
 use super::Shared;
-use super::link_loop::{self, LinkLoopConfig, LinkReport, Outage, TapLatest};
+use super::link_loop::{self, LinkLoopConfig, LinkReport, Outage, TapLatest, Vanish, relink};
 use super::plant_loop::{self, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
 use crate::link_emulator::{GilbertElliott, LinkConfig};
 use crate::metrics::LinkCounts;
@@ -44,6 +44,10 @@ pub struct SessionConfig {
     pub no_random_faults: bool,
     /// Keep samples for CSV and figures.
     pub record: bool,
+    /// A stable name (symlink) for the ground's serial device; required by `vanish_ground_port`.
+    pub ground_link: Option<PathBuf>,
+    /// Unplug the ground's port during this window of mission time (and plug it back in).
+    pub vanish_ground_port: Option<Outage>,
 }
 
 /// The radio of a profile, as the emulator takes it.
@@ -147,7 +151,27 @@ struct LinkJson<'a> {
 impl Session {
     /// Opens the PTYs and sockets and starts both threads.
     pub fn start(cfg: SessionConfig) -> Result<Self> {
-        let ground_pty = Arc::new(PtyPair::open().context("ground-side pty")?);
+        let ground_pty = PtyPair::open().context("ground-side pty")?;
+        let ground_tty = match &cfg.ground_link {
+            Some(link) => {
+                relink(link, ground_pty.slave_path())
+                    .with_context(|| format!("creating the symlink {}", link.display()))?;
+                link.clone()
+            }
+            None => ground_pty.slave_path().to_path_buf(),
+        };
+        let vanish = match (cfg.vanish_ground_port, &cfg.ground_link) {
+            (Some(window), Some(link)) => Some(Vanish {
+                window,
+                link: link.clone(),
+            }),
+            (Some(_), None) => {
+                return Err(anyhow!(
+                    "unplugging the ground port needs a stable name for it (--ground-link PATH)"
+                ));
+            }
+            (None, _) => None,
+        };
         let vehicle_pty = Arc::new(PtyPair::open().context("vehicle-side pty")?);
         let motor = UdpSocket::bind(cfg.motor_bind)
             .with_context(|| format!("binding the motor socket {}", cfg.motor_bind))?;
@@ -190,14 +214,15 @@ impl Session {
             downlink: link_cfg.clone(),
             seed: cfg.seed,
             outages: cfg.outages.clone(),
+            vanish,
         };
         let (s, l) = (Arc::clone(&shared), Arc::clone(&latest));
-        let (g, v) = (Arc::clone(&ground_pty), Arc::clone(&vehicle_pty));
+        let v = Arc::clone(&vehicle_pty);
         let link = std::thread::Builder::new()
             .name("link".into())
             .spawn(move || {
                 raise_priority(&s);
-                let r = link_loop::run(link_loop_cfg, &g, &v, epoch, &s, &l);
+                let r = link_loop::run(link_loop_cfg, ground_pty, &v, epoch, &s, &l);
                 if r.is_err() {
                     s.request_stop();
                 }
@@ -206,7 +231,7 @@ impl Session {
             .context("spawning the link thread")?;
         Ok(Self {
             shared,
-            ground_tty: ground_pty.slave_path().to_path_buf(),
+            ground_tty,
             vehicle_tty: vehicle_pty.slave_path().to_path_buf(),
             motor_addr,
             status_addr,

@@ -35,7 +35,7 @@ pub struct GroundGains {
     pub k2: [f64; 2],
     /// Gravity g in G = (ũ − g)[...] [m/s²].
     pub gravity_mps2: f64,
-    /// Implementation-only limit on |θd| and |φd| (paper section 2) [rad].
+    /// Implementation-only limit on |θd| and |φd| (paper section 2) \[rad\].
     pub tilt_limit_rad: f64,
     /// Upper bound on ũ [m/s²] (Remark 2: ũ = g would make G singular, i.e. command free fall).
     /// Must be below `gravity_mps2`; the default g − 2 keeps |ũ − g| ≥ 2 m/s².

@@ -26,11 +26,11 @@ use crate::trajectory::RefSample;
 /// Pose and velocity of the vehicle as the control law sees it (filtered, predicted to now).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PoseEstimate {
-    /// Position x, y, z [m], NED (z down).
+    /// Position x, y, z \[m\], NED (z down).
     pub pos: Vector3<f64>,
     /// Velocity ẋ, ẏ, ż [m/s], NED.
     pub vel: Vector3<f64>,
-    /// Yaw ψ [rad].
+    /// Yaw ψ \[rad\].
     pub psi: f64,
     /// Yaw rate ψ̇ [rad/s] (Euler-angle rate).
     pub psi_rate: f64,
@@ -39,9 +39,9 @@ pub struct PoseEstimate {
 /// Everything one step of the ground law produces (outputs for the vehicle plus internals for logs).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GroundOutput {
-    /// Desired pitch θd [rad] (after the tilt limit).
+    /// Desired pitch θd \[rad\] (after the tilt limit).
     pub theta_d: f64,
-    /// Desired roll φd [rad] (after the tilt limit).
+    /// Desired roll φd \[rad\] (after the tilt limit).
     pub phi_d: f64,
     /// Desired pitch rate θ̇d [rad/s] (0 while θd is clipped).
     pub theta_rate_d: f64,
@@ -59,7 +59,7 @@ pub struct GroundOutput {
     pub e1: [f64; 2],
     /// e2 = v1 − x2 [m/s, rad/s].
     pub e2: [f64; 2],
-    /// e3 = x3d − x3 = [ex, ey] [m].
+    /// e3 = x3d − x3 = [ex, ey] \[m\].
     pub e3: [f64; 2],
     /// e4 = v3 − x4 [m/s].
     pub e4: [f64; 2],
@@ -83,7 +83,7 @@ impl GroundOutput {
     }
 }
 
-/// Wraps an angle into (−π, π] [rad].
+/// Wraps an angle into (−π, π] \[rad\].
 pub fn wrap_pi(a: f64) -> f64 {
     use core::f64::consts::{PI, TAU};
     let w = a.rem_euclid(TAU);
@@ -175,7 +175,7 @@ impl GroundLaw {
     }
 
     /// One step: outputs from the estimate and reference, then β += K e · dt (explicit Euler) when
-    /// integrating and `dt` [s] is positive and finite.
+    /// integrating and `dt` \[s\] is positive and finite.
     pub fn update(&mut self, est: &PoseEstimate, r: &RefSample, dt: f64) -> GroundOutput {
         let g = &self.gains;
         let grav = g.gravity_mps2;
@@ -292,7 +292,7 @@ impl GroundLaw {
     }
 }
 
-/// Limits `angle` to ±`lim` [rad]; the rate is zeroed while clipped (the clipped value is constant).
+/// Limits `angle` to ±`lim` \[rad\]; the rate is zeroed while clipped (the clipped value is constant).
 fn clip_angle(angle: f64, rate: f64, lim: f64) -> (f64, f64, bool) {
     if angle > lim {
         (lim, 0.0, true)

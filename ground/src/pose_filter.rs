@@ -20,15 +20,15 @@ use crate::law::{PoseEstimate, wrap_pi};
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PoseFilterParams {
-    /// Standard deviation of the position measurement noise [m].
+    /// Standard deviation of the position measurement noise \[m\].
     pub pos_noise_std_m: f64,
-    /// Standard deviation of the ψ measurement noise [rad].
+    /// Standard deviation of the ψ measurement noise \[rad\].
     pub psi_noise_std_rad: f64,
     /// White-jerk power spectral density for x, y, z [m²/s⁵].
     pub pos_jerk_psd: f64,
     /// White-jerk power spectral density for ψ [rad²/s⁵].
     pub psi_jerk_psd: f64,
-    /// Restart after this long without a usable measurement [s].
+    /// Restart after this long without a usable measurement \[s\].
     pub reset_after_s: f64,
 }
 
@@ -49,9 +49,9 @@ impl Default for PoseFilterParams {
 /// One motion-capture sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseMeasurement {
-    /// Position x, y, z [m], NED.
+    /// Position x, y, z \[m\], NED.
     pub pos: Vector3<f64>,
-    /// Yaw ψ [rad].
+    /// Yaw ψ \[rad\].
     pub psi: f64,
     /// When the cameras captured it (now − latency), same epoch as `now`.
     pub captured_at: Duration,

@@ -54,7 +54,7 @@ pub mod channel {
 }
 
 impl Perturbation {
-    /// Values at `t` [s], ordered `[δx, δy, δz, δψ, δθ, δφ]` (see [`channel`]).
+    /// Values at `t` \[s\], ordered `[δx, δy, δz, δψ, δθ, δφ]` (see [`channel`]).
     pub fn at(&self, t: f64) -> [f64; 6] {
         [
             self.x.value(t),
@@ -110,7 +110,7 @@ impl Perturbation {
 pub struct Scenario {
     /// Human-readable name (used in reports).
     pub name: String,
-    /// Mission length [s].
+    /// Mission length \[s\].
     pub duration_s: f64,
     /// Desired trajectory h(t).
     pub reference: Reference,

@@ -82,15 +82,15 @@ pub enum Signal {
         /// Angular frequency part in [rad/s] multiplied by π: contributes `omega_per_pi / π`.
         #[serde(default)]
         omega_per_pi: f64,
-        /// Phase [rad].
+        /// Phase \[rad\].
         #[serde(default)]
         phase: f64,
     },
     /// The smooth gate (16): `Sf(t,t1,t2,p1,p2) = (tanh((t-t1)p1)+1)(1-tanh((t-t2)p2))/4`.
     Gate {
-        /// Switch-on time [s].
+        /// Switch-on time \[s\].
         t1: f64,
-        /// Switch-off time [s].
+        /// Switch-off time \[s\].
         t2: f64,
         /// Switch-on rate [1/s].
         p1: f64,
@@ -99,7 +99,7 @@ pub enum Signal {
     },
     /// A smooth step from 0 to 1: `(1 + tanh((t - t0) p)) / 2` (a gate that never closes).
     Rise {
-        /// Time of the half-way point [s].
+        /// Time of the half-way point \[s\].
         t0: f64,
         /// Rate [1/s].
         p: f64,
@@ -158,7 +158,7 @@ impl Signal {
         Signal::Product { factors }
     }
 
-    /// Value and derivatives 0..=4 at time `t` [s].
+    /// Value and derivatives 0..=4 at time `t` \[s\].
     pub fn eval(&self, t: f64) -> Deriv {
         match self {
             Signal::Const { value } => [*value, 0.0, 0.0, 0.0, 0.0],
@@ -211,7 +211,7 @@ impl Signal {
         }
     }
 
-    /// Value only at time `t` [s].
+    /// Value only at time `t` \[s\].
     pub fn value(&self, t: f64) -> f64 {
         self.eval(t)[0]
     }

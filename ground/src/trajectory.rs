@@ -4,7 +4,7 @@ use serde::Deserialize;
 
 use crate::signal::{Deriv, Signal};
 
-/// The reference and its derivatives 0..=4 at one instant. Positions [m], ψ [rad] (NED).
+/// The reference and its derivatives 0..=4 at one instant. Positions \[m\], ψ \[rad\] (NED).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RefSample {
     /// x_d and derivatives [m, m/s, m/s², m/s³, m/s⁴].
@@ -21,16 +21,16 @@ pub struct RefSample {
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Reference {
-    /// x_d(t) [m].
+    /// x_d(t) \[m\].
     #[serde(default)]
     pub x: Signal,
-    /// y_d(t) [m].
+    /// y_d(t) \[m\].
     #[serde(default)]
     pub y: Signal,
-    /// z_d(t) [m], NED (negative is up).
+    /// z_d(t) \[m\], NED (negative is up).
     #[serde(default)]
     pub z: Signal,
-    /// ψ_d(t) [rad].
+    /// ψ_d(t) \[rad\].
     #[serde(default)]
     pub psi: Signal,
 }

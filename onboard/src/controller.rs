@@ -13,11 +13,11 @@ use crate::pwm::PwmMap;
 use crate::setpoint_hold::HeldSetpoint;
 use crate::vehicle::VehicleParams;
 
-/// Nominal loop period [s] (used when `dt` is not a number).
+/// Nominal loop period \[s\] (used when `dt` is not a number).
 pub const NOMINAL_DT_S: f64 = 1e-3;
-/// Smallest accepted `dt` [s].
+/// Smallest accepted `dt` \[s\].
 pub const MIN_DT_S: f64 = 2e-4;
-/// Largest accepted `dt` [s] (a late tick must not make one huge β3 step).
+/// Largest accepted `dt` \[s\] (a late tick must not make one huge β3 step).
 pub const MAX_DT_S: f64 = 2e-2;
 
 /// Everything one tick produces.
@@ -25,11 +25,11 @@ pub const MAX_DT_S: f64 = 2e-2;
 pub struct MotorOutput {
     /// PWM duty of rotors 1..4, each in [0, 1].
     pub duty: [f64; 4],
-    /// Rotor thrusts after mixing and saturation [N].
+    /// Rotor thrusts after mixing and saturation \[N\].
     pub rotor_n: [f64; 4],
-    /// Total thrust u requested by (14) [N].
+    /// Total thrust u requested by (14) \[N\].
     pub thrust_n: f64,
-    /// Body torque τ requested by (14) [N·m], order [x (roll), y (pitch), z (yaw)].
+    /// Body torque τ requested by (14) \[N·m\], order [x (roll), y (pitch), z (yaw)].
     pub torque_nm: Vector3<f64>,
     /// The mixer could not meet (u, τ) and reduced collective or yaw (or roll/pitch).
     pub mixer_saturated: bool,
@@ -84,7 +84,7 @@ impl AttitudeController {
         &self.mixer
     }
 
-    /// One tick. `dt` [s] is clamped to [`MIN_DT_S`, `MAX_DT_S`] ([`NOMINAL_DT_S`] if not finite).
+    /// One tick. `dt` \[s\] is clamped to [`MIN_DT_S`, `MAX_DT_S`] ([`NOMINAL_DT_S`] if not finite).
     pub fn tick(&mut self, sp: &HeldSetpoint, att: &AttitudeState, dt: f64) -> MotorOutput {
         let dt = if dt.is_finite() {
             dt.clamp(MIN_DT_S, MAX_DT_S)

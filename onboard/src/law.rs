@@ -73,9 +73,9 @@ impl AirGains {
 /// Desired pitch and roll with their first two derivatives.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AttitudeSetpoint {
-    /// θd [rad].
+    /// θd \[rad\].
     pub theta_d: f64,
-    /// φd [rad].
+    /// φd \[rad\].
     pub phi_d: f64,
     /// θ̇d [rad/s].
     pub theta_rate_d: f64,
@@ -87,14 +87,14 @@ pub struct AttitudeSetpoint {
     pub phi_acc_d: f64,
 }
 
-/// Measured attitude: Euler angles η = [φ θ ψ] [rad] and Euler-angle rates η̇ [rad/s].
+/// Measured attitude: Euler angles η = [φ θ ψ] \[rad\] and Euler-angle rates η̇ [rad/s].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AttitudeState {
-    /// Roll φ [rad].
+    /// Roll φ \[rad\].
     pub phi: f64,
-    /// Pitch θ [rad].
+    /// Pitch θ \[rad\].
     pub theta: f64,
-    /// Yaw ψ [rad].
+    /// Yaw ψ \[rad\].
     pub psi: f64,
     /// φ̇ [rad/s].
     pub phi_rate: f64,
@@ -111,7 +111,7 @@ pub struct AirOutput {
     pub tau_theta_tilde: f64,
     /// τ̃φ [rad/s²].
     pub tau_phi_tilde: f64,
-    /// e5 = [eθ, eφ] [rad].
+    /// e5 = [eθ, eφ] \[rad\].
     pub e5: [f64; 2],
     /// e6 = [eθ̇, eφ̇] [rad/s].
     pub e6: [f64; 2],
@@ -167,7 +167,7 @@ impl AirLaw {
         self.integrating
     }
 
-    /// One step; β3 += K3 e6 dt (explicit Euler, after the outputs) when integrating, `dt` [s] is
+    /// One step; β3 += K3 e6 dt (explicit Euler, after the outputs) when integrating, `dt` \[s\] is
     /// positive and the result is finite.
     pub fn update(&mut self, sp: &AttitudeSetpoint, att: &AttitudeState, dt: f64) -> AirOutput {
         let g = &self.gains;

@@ -13,7 +13,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::vehicle::VehicleParams;
 
-/// Smallest CθCφ used in (14) [-] (see module docs).
+/// Smallest CθCφ used in (14) \[-\] (see module docs).
 pub const MIN_COS_PRODUCT: f64 = 0.25;
 
 /// Mass, gravity and inertia needed by (3) and (14).
@@ -59,18 +59,18 @@ impl Linearization {
         }
     }
 
-    /// Total thrust u [N] of (14) for ũ [m/s²] at pitch θ and roll φ [rad] (guarded, ≥ 0).
+    /// Total thrust u \[N\] of (14) for ũ [m/s²] at pitch θ and roll φ \[rad\] (guarded, ≥ 0).
     pub fn thrust(&self, u_tilde: f64, theta: f64, phi: f64) -> f64 {
         let cc = (theta.cos() * phi.cos()).max(MIN_COS_PRODUCT);
         (self.mass_kg * (self.gravity - u_tilde) / cc).max(0.0)
     }
 
-    /// Body torque τ = J τ̃ [N·m] of (14); `tau_tilde` = [τ̃φ, τ̃θ, τ̃ψ] [rad/s²].
+    /// Body torque τ = J τ̃ \[N·m\] of (14); `tau_tilde` = [τ̃φ, τ̃θ, τ̃ψ] [rad/s²].
     pub fn torque(&self, tau_tilde: Vector3<f64>) -> Vector3<f64> {
         self.inertia.component_mul(&tau_tilde)
     }
 
-    /// The simplified linearization (14): (u [N], τ [N·m]).
+    /// The simplified linearization (14): (u \[N\], τ \[N·m\]).
     pub fn simplified(
         &self,
         u_tilde: f64,

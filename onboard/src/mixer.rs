@@ -17,7 +17,7 @@ use crate::vehicle::VehicleParams;
 /// Result of [`Mixer::mix`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MixOutput {
-    /// Thrust of rotors 1..4 [N], each in [0, max].
+    /// Thrust of rotors 1..4 \[N\], each in [0, max].
     pub rotor_n: [f64; 4],
     /// The request could not be met exactly (something was reduced).
     pub saturated: bool,
@@ -55,12 +55,12 @@ impl Mixer {
         }
     }
 
-    /// Maximum thrust of one rotor [N].
+    /// Maximum thrust of one rotor \[N\].
     pub fn max_rotor_n(&self) -> f64 {
         self.max_rotor_n
     }
 
-    /// Rotor thrusts for total thrust `thrust_n` [N] and body torque `torque_nm` [N·m].
+    /// Rotor thrusts for total thrust `thrust_n` \[N\] and body torque `torque_nm` \[N·m\].
     pub fn mix(&self, thrust_n: f64, torque_nm: Vector3<f64>) -> MixOutput {
         let fmax = self.max_rotor_n;
         if !(thrust_n.is_finite() && torque_nm.iter().all(|t| t.is_finite())) {
@@ -118,7 +118,7 @@ impl Mixer {
         }
     }
 
-    /// Total thrust [N] and body torque [N·m] produced by rotor thrusts `rotor_n` [N].
+    /// Total thrust \[N\] and body torque \[N·m\] produced by rotor thrusts `rotor_n` \[N\].
     pub fn unmix(&self, rotor_n: [f64; 4]) -> (f64, Vector3<f64>) {
         let w = self.alloc * Vector4::from(rotor_n);
         (w[0], Vector3::new(w[1], w[2], w[3]))

@@ -8,14 +8,14 @@
 
 use serde::Deserialize;
 
-/// Paper vehicle: mass [kg] × gravity [m/s²] / 4 rotors / 0.5² (hover at 50 % duty) [N].
+/// Paper vehicle: mass \[kg\] × gravity [m/s²] / 4 rotors / 0.5² (hover at 50 % duty) \[N\].
 pub const PAPER_MAX_ROTOR_THRUST_N: f64 = 0.616 * 9.81 / 4.0 / 0.25;
 
 /// Quadratic thrust map `f = max_thrust_n · duty²`.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PwmMap {
-    /// Thrust of one rotor at 100 % duty [N].
+    /// Thrust of one rotor at 100 % duty \[N\].
     pub max_thrust_n: f64,
 }
 
@@ -33,7 +33,7 @@ impl PwmMap {
         }
     }
 
-    /// Duty in [0, 1] that produces `thrust_n` [N], and whether it had to be clipped
+    /// Duty in [0, 1] that produces `thrust_n` \[N\], and whether it had to be clipped
     /// (negative, above `max_thrust_n`, or not a number → 0).
     pub fn thrust_to_duty(&self, thrust_n: f64) -> (f64, bool) {
         if !thrust_n.is_finite() {
@@ -48,7 +48,7 @@ impl PwmMap {
         ((thrust_n / self.max_thrust_n).sqrt(), false)
     }
 
-    /// Thrust [N] produced by `duty` (clipped into [0, 1]).
+    /// Thrust \[N\] produced by `duty` (clipped into [0, 1]).
     pub fn duty_to_thrust(&self, duty: f64) -> f64 {
         let d = if duty.is_finite() {
             duty.clamp(0.0, 1.0)

@@ -22,15 +22,15 @@ use crate::law::AttitudeSetpoint;
 /// Default extrapolation horizon: 5 frame periods at 50 Hz.
 pub const DEFAULT_MAX_EXTRAPOLATION: Duration = Duration::from_millis(100);
 
-/// Extrapolated angles are limited to this [rad] (the ground law's tilt limit, π/3).
+/// Extrapolated angles are limited to this \[rad\] (the ground law's tilt limit, π/3).
 pub const TILT_LIMIT_RAD: f64 = core::f64::consts::FRAC_PI_3;
 
 /// The six ground values of one setpoint frame, in f64 (units as in [`protocol::Setpoint`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SetpointValues {
-    /// θd [rad].
+    /// θd \[rad\].
     pub theta_d: f64,
-    /// φd [rad].
+    /// φd \[rad\].
     pub phi_d: f64,
     /// θ̇d [rad/s].
     pub theta_rate_d: f64,

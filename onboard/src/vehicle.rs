@@ -48,7 +48,7 @@ impl RotorSpin {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VehicleParams {
-    /// Mass m [kg].
+    /// Mass m \[kg\].
     pub mass_kg: f64,
     /// Gravitational acceleration g [m/s²].
     pub gravity: f64,
@@ -56,15 +56,15 @@ pub struct VehicleParams {
     pub inertia_kgm2: [f64; 3],
     /// Rotor layout.
     pub geometry: FrameGeometry,
-    /// Distance from the centre of mass to each rotor axis [m].
+    /// Distance from the centre of mass to each rotor axis \[m\].
     pub arm_length_m: f64,
-    /// Rotor drag torque per unit thrust k (τz = ±k f) [m].
+    /// Rotor drag torque per unit thrust k (τz = ±k f) \[m\].
     pub yaw_moment_coeff_m: f64,
     /// Spin of rotors 1..4 (opposite rotors spin the same way).
     pub spin: [RotorSpin; 4],
     /// Thrust ↔ duty map of each rotor.
     pub pwm: PwmMap,
-    /// First-order motor time constant [s] (used by the simulated plant only; 0 = instantaneous).
+    /// First-order motor time constant \[s\] (used by the simulated plant only; 0 = instantaneous).
     pub motor_time_constant_s: f64,
 }
 
@@ -138,7 +138,7 @@ impl VehicleParams {
         Ok(())
     }
 
-    /// Body position (px, py) [m] of rotors 1..4 (see [`FrameGeometry`] for the numbering).
+    /// Body position (px, py) \[m\] of rotors 1..4 (see [`FrameGeometry`] for the numbering).
     pub fn rotor_positions(&self) -> [(f64, f64); 4] {
         let l = self.arm_length_m;
         match self.geometry {

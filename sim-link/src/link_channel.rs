@@ -159,6 +159,7 @@ impl LinkChannel {
         let s = self.decoder.stats();
         LinkCounts {
             frames_sent: self.frames_sent,
+            frames_unencodable: 0,
             frames_dropped: self.frames_dropped,
             frames_received: s.frames,
             frames_lost: self.frames_sent.saturating_sub(s.frames),

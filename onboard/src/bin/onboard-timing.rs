@@ -256,7 +256,7 @@ fn print_row(name: &str, s: &LoopSummary) {
 }
 
 /// Starts the daemon on a PTY against a fake sim-link, arms it, reads VmRSS after `secs`.
-fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<u64, String> {
+fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<(u64, String), String> {
     use serialport::SerialPort;
     use std::io::Write;
     use std::os::fd::AsRawFd;
@@ -302,7 +302,7 @@ fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<u64, String> {
             "--telemetry-hz",
             "50",
         ])
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .map_err(|e| format!("spawn {}: {e}", bin.display()))?;
     let start = Instant::now();
@@ -334,12 +334,23 @@ fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<u64, String> {
     let pid = nix::unistd::Pid::from_raw(child.id() as i32);
     let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT);
     let code = child.wait().map_err(|e| e.to_string())?.code();
+    let mut log = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        let _ = e.read_to_string(&mut log);
+    }
+    // The daemon's own loop figures (its compute includes the UDP and channel syscalls).
+    let summary = log
+        .lines()
+        .find(|l| l.contains("stopped, motors off"))
+        .and_then(|l| l.split("motors off. ").nth(1))
+        .unwrap_or("(no summary line)")
+        .to_string();
     stop.store(true, Ordering::Relaxed);
     let _ = sim.join();
     if code != Some(0) {
         return Err(format!("daemon exited with {code:?}"));
     }
-    Ok(rss)
+    Ok((rss, summary))
 }
 
 fn main() -> ExitCode {
@@ -421,21 +432,28 @@ fn main() -> ExitCode {
     println!("VmRSS of this benchmark process: {rss}");
     if let Some(bin) = &args.daemon {
         match daemon_rss(bin, 5.0) {
-            Ok(k) => println!(
-                "VmRSS of the onboard daemon after 5 s armed on a PTY + fake sim-link: {k} KiB"
-            ),
+            Ok((k, summary)) => {
+                println!(
+                    "VmRSS of the onboard daemon after 5 s armed on a PTY + fake sim-link: {k} KiB"
+                );
+                println!(
+                    "the daemon's own loop over those 5 s (compute includes UDP + channel syscalls): {summary}"
+                );
+            }
             Err(e) => {
                 eprintln!("onboard-timing: daemon RSS: {e}");
                 return ExitCode::FAILURE;
             }
         }
     }
-    let ok = rt.lateness[1] <= Duration::from_micros(300)
-        && ratio(tk.lateness[1], rt.lateness[1]) >= 3.0
-        && rt.compute[1] <= Duration::from_micros(5);
-    println!(
-        "targets (rt p99 ≤ 300 µs, ≥ 3× better p99 than tokio, compute p99 ≤ 5 µs): {}",
-        if ok { "met" } else { "NOT met" }
-    );
+    if work == Work::Node {
+        let ok = rt.lateness[1] <= Duration::from_micros(300)
+            && ratio(tk.lateness[1], rt.lateness[1]) >= 3.0
+            && rt.compute[1] <= Duration::from_micros(5);
+        println!(
+            "targets (rt p99 ≤ 300 µs, ≥ 3× better p99 than tokio, compute p99 ≤ 5 µs): {}",
+            if ok { "met" } else { "NOT met" }
+        );
+    }
     ExitCode::SUCCESS
 }

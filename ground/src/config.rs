@@ -233,6 +233,21 @@ impl Default for LinkConfig {
     }
 }
 
+/// `[realtime]`: scheduling of the daemon.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// SCHED_FIFO priority 1..=99 for the ground process; 0 keeps SCHED_OTHER. Default 40: above
+    /// ordinary processes, below the onboard daemon's loop (50) when both run on one machine (sim).
+    pub fifo_priority: i32,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self { fifo_priority: 40 }
+    }
+}
+
 /// `[telemetry]`: outputs.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -263,6 +278,8 @@ pub struct Config {
     pub filter: PoseFilterParams,
     /// `[telemetry]`.
     pub telemetry: TelemetryConfig,
+    /// `[realtime]`.
+    pub realtime: RealtimeConfig,
 }
 
 impl Config {
@@ -305,6 +322,12 @@ impl Config {
             && !(d > 0.0 && d.is_finite())
         {
             return bad(format!("mission.duration_s = {d} must be positive"));
+        }
+        if !(0..=99).contains(&self.realtime.fifo_priority) {
+            return bad(format!(
+                "realtime.fifo_priority = {} is outside 0..=99",
+                self.realtime.fifo_priority
+            ));
         }
         AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
         self.gains

@@ -116,6 +116,32 @@ fn install_signal_counter() -> Result<Arc<AtomicU32>> {
     Ok(count)
 }
 
+/// SCHED_FIFO for the whole ground process at `priority` (0 = leave SCHED_OTHER). The ground's loop is
+/// 100 Hz and needs well under 1 % of a core, but on a PC busy with other work an ordinary thread can be
+/// kept off the CPU for 100 ms and more (seen as 135 ms gaps between setpoint frames in a demo run while
+/// compilers ran), which the vehicle would see as a stale-setpoint hold. Best effort: without
+/// CAP_SYS_NICE or an RLIMIT_RTPRIO it logs and carries on.
+fn raise_priority(priority: i32) {
+    if priority <= 0 {
+        return;
+    }
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 is this
+    // process; the call has no other memory effects.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!("SCHED_FIFO priority {priority}");
+    } else {
+        tracing::warn!(
+            "SCHED_FIFO priority {priority} refused ({}); running SCHED_OTHER (grant CAP_SYS_NICE or \
+             LimitRTPRIO to fix)",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 struct Outputs {
     csv: Option<TelemetryLog>,
 }
@@ -150,6 +176,7 @@ fn main() -> ExitCode {
 }
 
 fn run(cfg: Config, scenario: Scenario) -> Result<ExitCode> {
+    raise_priority(cfg.realtime.fifo_priority);
     let signals = install_signal_counter()?;
     let device = cfg.serial.device.clone().context(
         "no serial device: set serial.device in the config or pass --serial /dev/ttyUSB0",

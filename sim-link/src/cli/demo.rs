@@ -42,6 +42,17 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// The onboard settings the demo adds to the defaults (written next to the logs as `onboard-sim.toml`).
+///
+/// Only the IMU timeout changes. On real hardware a 50 ms gap in IMU samples means a broken sensor and
+/// the vehicle must stop its motors. Here the IMU is a UDP stream from another process, and on a
+/// virtual machine the hypervisor now and then stops a vCPU for ~100 ms (steal time; seen as 110 ms
+/// gaps with every thread involved at SCHED_FIFO), which would end the demo with a spurious "IMU
+/// lost" disarm. 0.3 s rides that out and still disarms if sim-link really dies.
+pub const ONBOARD_SIM_TOML: &str = "# Written by `sim-link demo`: onboard defaults except the IMU timeout (see sim-link/src/cli/demo.rs).\n\
+[failsafe]\n\
+imu_timeout_s = 0.3\n";
+
 /// Peak resident memory seen per process [kB].
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Rss {
@@ -160,8 +171,13 @@ pub fn run(args: Args) -> Result<()> {
         let p = args.out.join(name);
         File::create(&p).with_context(|| format!("creating {}", p.display()))
     };
+    let onboard_cfg = args.out.join("onboard-sim.toml");
+    std::fs::write(&onboard_cfg, ONBOARD_SIM_TOML)
+        .with_context(|| format!("writing {}", onboard_cfg.display()))?;
     let mut onboard_cmd = Command::new(&onboard_bin);
     onboard_cmd
+        .arg("--config")
+        .arg(&onboard_cfg)
         .arg("--serial")
         .arg(session.vehicle_tty())
         .args([

@@ -74,9 +74,13 @@ pub fn flight_lock() -> MutexGuard<'static, ()> {
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// A fresh, empty output directory for one test.
+/// A fresh, empty output directory for one test, private to this test process: two `cargo test`
+/// runs on one machine (two developers, or CI next to a developer) must not read each other's
+/// `info.json` and open each other's serial devices.
 pub fn out_dir(name: &str) -> PathBuf {
-    let d = release_dir().join("e2e-out").join(name);
+    let d = release_dir()
+        .join("e2e-out")
+        .join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("creating the test output directory");
     d

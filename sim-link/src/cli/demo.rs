@@ -2,6 +2,7 @@
 //! `ground` daemons (the binaries next to this one) over its pseudo-terminals, lets the ground arm, fly the
 //! scenario, land and disarm, prints one progress line per second, stops everything cleanly and writes the
 //! report (as `fly` does, plus `link.json`, the daemons' logs, the telemetry CSV and `demo.json`).
+//! Run through `cargo run`, it first builds the two daemons so the README's first command just works.
 //!
 //! Ctrl-C lands: the demo forwards SIGINT to the ground daemon (which lands and disarms), then stops the
 //! onboard daemon and writes the report of what was flown. A second Ctrl-C kills the motors.
@@ -92,6 +93,31 @@ fn find_binary(dir: &Path, name: &str) -> Result<PathBuf> {
     }
 }
 
+/// Under `cargo run` (which sets `CARGO`), builds the two daemons in the same profile first, so that
+/// `cargo run --release -p sim-link -- demo` works from a fresh checkout and never flies stale
+/// binaries. Outside cargo nothing is built: the binaries must be there.
+fn build_siblings_under_cargo(bin_dir: &Path) -> Result<()> {
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        return Ok(());
+    };
+    let release = bin_dir.file_name().is_some_and(|n| n == "release");
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "-p", "ground", "-p", "onboard", "--bins"]);
+    if release {
+        cmd.arg("--release");
+    }
+    eprintln!(
+        "sim-link demo: building the ground and onboard daemons (cargo build -p ground -p onboard)"
+    );
+    let status = cmd
+        .status()
+        .context("running cargo build for the daemons")?;
+    if !status.success() {
+        bail!("building the ground and onboard daemons failed ({status})");
+    }
+    Ok(())
+}
+
 /// VmRSS of a process [kB], from /proc.
 pub fn vm_rss_kb(pid: u32) -> Option<u64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -152,6 +178,9 @@ pub fn run(args: Args) -> Result<()> {
             .map(Path::to_path_buf)
             .context("this executable has no directory")?,
     };
+    if args.bin_dir.is_none() {
+        build_siblings_under_cargo(&bin_dir)?;
+    }
     let ground_bin = find_binary(&bin_dir, "ground")?;
     let onboard_bin = find_binary(&bin_dir, "onboard")?;
     let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));

@@ -13,9 +13,9 @@ use crate::law::AirGains;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum BackendKind {
-    /// UDP to sim-link (`[sim]`).
+    /// UDP to sim-link (config table `sim`).
     Sim,
-    /// Linux IIO + sysfs PWM (`[linux]`).
+    /// Linux IIO + sysfs PWM (config table `linux`).
     Linux,
 }
 
@@ -33,11 +33,11 @@ pub struct Config {
     pub rt_loop: LoopConfig,
     pub failsafe: FailsafeConfig,
     pub vehicle: VehicleConfig,
-    /// `[gains]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
+    /// `\[gains\]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
     pub gains: AirGains,
 }
 
-/// `[serial]`: the radio.
+/// `\[serial\]`: the radio.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SerialConfig {
@@ -45,9 +45,9 @@ pub struct SerialConfig {
     pub device: PathBuf,
     /// Baud rate [bit/s], 8N1. XBee default 9600; 57600 recommended (docs/deploy.md).
     pub baud: u32,
-    /// First reopen delay after the port vanished [s]; doubles up to `reopen_max_s`.
+    /// First reopen delay after the port vanished \[s\]; doubles up to `reopen_max_s`.
     pub reopen_initial_s: f64,
-    /// Longest reopen delay [s].
+    /// Longest reopen delay \[s\].
     pub reopen_max_s: f64,
 }
 
@@ -62,7 +62,7 @@ impl Default for SerialConfig {
     }
 }
 
-/// `[imu]` / `[motors]`: backend choice.
+/// `\[imu\]` / `\[motors\]`: backend choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BackendSelect {
@@ -77,7 +77,7 @@ impl Default for BackendSelect {
     }
 }
 
-/// `[sim]`: where sim-link listens.
+/// `\[sim\]`: where sim-link listens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
@@ -96,7 +96,7 @@ impl Default for SimConfig {
     }
 }
 
-/// `[linux]`: IIO and PWM.
+/// `\[linux\]`: IIO and PWM.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinuxConfig {
@@ -108,17 +108,17 @@ pub struct LinuxConfig {
     pub accel_device: Option<String>,
     /// Body forward/right/down as chip axes, e.g. `["x", "-y", "-z"]` for a chip printed FLU.
     pub imu_axes: [String; 3],
-    /// Complementary filter crossover [s].
+    /// Complementary filter crossover \[s\].
     pub filter_tau_s: f64,
     /// `pwmchipN`.
     pub pwm_chip: u32,
     /// PWM channel of motors 1..4.
     pub pwm_channels: [u32; 4],
-    /// PWM period [ns].
+    /// PWM period \[ns\].
     pub pwm_period_ns: u64,
-    /// Pulse for duty 0 [ns].
+    /// Pulse for duty 0 \[ns\].
     pub pwm_pulse_min_ns: u64,
-    /// Pulse for duty 1 [ns].
+    /// Pulse for duty 1 \[ns\].
     pub pwm_pulse_max_ns: u64,
 }
 
@@ -140,14 +140,14 @@ impl Default for LinuxConfig {
     }
 }
 
-/// `[telemetry]`.
+/// `\[telemetry\]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TelemetryConfig {
-    /// Telemetry frames per second [Hz], a divisor of the loop rate. Default 10 Hz: a 39-byte
+    /// Telemetry frames per second \[Hz\], a divisor of the loop rate. Default 10 Hz: a 39-byte
     /// frame at 10 Hz uses 41 % of a 9600-baud link; at 57600 baud 50 Hz is fine.
     pub rate_hz: u32,
-    /// Heartbeats per second [Hz], a divisor of the loop rate.
+    /// Heartbeats per second \[Hz\], a divisor of the loop rate.
     pub heartbeat_hz: u32,
 }
 
@@ -160,11 +160,11 @@ impl Default for TelemetryConfig {
     }
 }
 
-/// `[loop]`: the real-time loop.
+/// `\[loop\]`: the real-time loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LoopConfig {
-    /// Control rate [Hz]; the paper's 1 kHz.
+    /// Control rate \[Hz\]; the paper's 1 kHz.
     pub rate_hz: u32,
     /// SCHED_FIFO priority 1..=99; 0 = do not ask for real-time scheduling.
     pub fifo_priority: i32,
@@ -172,7 +172,7 @@ pub struct LoopConfig {
     pub lock_memory: bool,
     /// Pin the loop thread to this CPU.
     pub cpu: Option<usize>,
-    /// Busy-wait this long before each deadline instead of sleeping [µs]; 0 = pure
+    /// Busy-wait this long before each deadline instead of sleeping \[µs\]; 0 = pure
     /// clock_nanosleep. Costs spin_us/period of a core; lowers wake-up lateness on VMs and
     /// CPUs with deep idle states (docs/benchmarks.md has measurements).
     pub spin_us: u32,
@@ -190,7 +190,7 @@ impl Default for LoopConfig {
     }
 }
 
-/// `[vehicle]`: physical parameters and air-side gains.
+/// `\[vehicle\]`: physical parameters and air-side gains.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct VehicleConfig {

@@ -9,16 +9,16 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FailsafeConfig {
-    /// Setpoints older than this are stale: Nominal → Hold [s]. Default 0.1 s = five missed
+    /// Setpoints older than this are stale: Nominal → Hold \[s\]. Default 0.1 s = five missed
     /// 50 Hz frames, so ordinary 1–10 % loss never leaves Nominal.
     pub stale_after_s: f64,
-    /// Setpoints older than this: Hold → LevelDescend [s]. Default 0.5 s, Crazyflie's "level
+    /// Setpoints older than this: Hold → LevelDescend \[s\]. Default 0.5 s, Crazyflie's "level
     /// after 500 ms": long enough to ride out a radio glitch on the extrapolated setpoint,
     /// short enough that the held attitude cannot carry the vehicle far (PX4 gives up offboard
     /// control after 1 s).
     pub level_after_s: f64,
     /// Longest descent (LevelDescend or Landing) before the motors are cut whatever the
-    /// touchdown detector says [s]. Default 20 s: at `descent_speed` 0.12 m/s that covers 2.4 m,
+    /// touchdown detector says \[s\]. Default 20 s: at `descent_speed` 0.12 m/s that covers 2.4 m,
     /// above the lab's flight envelope. Crazyflie cuts after 2 s, but it falls from its
     /// setpoint timeout on purpose; we descend instead, which takes longer.
     pub descent_timeout_s: f64,
@@ -36,14 +36,14 @@ pub struct FailsafeConfig {
     pub touchdown_speed: f64,
     /// ... and |a_z| below this [m/s²] ... Default 1.5 m/s² (the impact itself is far above).
     pub touchdown_accel: f64,
-    /// ... continuously for this long [s]. Default 0.5 s.
+    /// ... continuously for this long \[s\]. Default 0.5 s.
     pub touchdown_time_s: f64,
-    /// Touchdown is not checked in the first part of a descent [s]: the speed estimate is still
+    /// Touchdown is not checked in the first part of a descent \[s\]: the speed estimate is still
     /// ramping from hover to the descent speed. Default 1 s.
     pub touchdown_arm_delay_s: f64,
-    /// Arming is refused above this tilt max(|φ|, |θ|) [rad]. Default 0.35 rad (20°).
+    /// Arming is refused above this tilt max(|φ|, |θ|) \[rad\]. Default 0.35 rad (20°).
     pub arm_max_tilt: f64,
-    /// IMU samples older than this are stale [s]: arming refused, and an armed vehicle cuts its
+    /// IMU samples older than this are stale \[s\]: arming refused, and an armed vehicle cuts its
     /// motors (it cannot stabilise without attitude). Default 0.05 s = 50 loop ticks.
     pub imu_timeout_s: f64,
 }

@@ -39,13 +39,13 @@ struct Cli {
     /// sim-link's UDP address for the sim backends (overrides sim.addr).
     #[arg(long, value_name = "ADDR")]
     sim_addr: Option<SocketAddr>,
-    /// Telemetry rate [Hz], must divide the loop rate (overrides telemetry.rate_hz).
+    /// Telemetry rate in Hz, must divide the loop rate (overrides telemetry.rate_hz).
     #[arg(long, value_name = "N")]
     telemetry_hz: Option<u32>,
     /// Do not ask for SCHED_FIFO or mlockall (same as loop.fifo_priority = 0, loop.lock_memory = false).
     #[arg(long)]
     no_realtime: bool,
-    /// Period of the loop-timing log line [s].
+    /// Period of the loop-timing log line, in seconds.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     stats_every: f64,
 }

@@ -95,9 +95,9 @@ pub struct OpenError {
 /// Reopen policy.
 #[derive(Debug, Clone, Copy)]
 pub struct Backoff {
-    /// First delay [s].
+    /// First delay \[s\].
     pub initial: Duration,
-    /// Cap [s].
+    /// Cap \[s\].
     pub max: Duration,
 }
 

@@ -28,9 +28,9 @@ use protocol::{ArmState, CommandKind, FailsafeState};
 use crate::failsafe_config::FailsafeConfig;
 use crate::vertical_speed::VerticalSpeed;
 
-/// Time constant of the ũ trim low-pass [s].
+/// Time constant of the ũ trim low-pass \[s\].
 const TRIM_TAU_S: f64 = 1.0;
-/// Leak and bias time constants of the vertical-speed estimate [s] (see `vertical_speed`).
+/// Leak and bias time constants of the vertical-speed estimate \[s\] (see `vertical_speed`).
 const VZ_LEAK_TAU_S: f64 = 2.0;
 const VZ_BIAS_TAU_S: f64 = 10.0;
 
@@ -41,7 +41,7 @@ pub struct SupervisorInputs {
     pub link_age: Option<Duration>,
     /// Age of the newest IMU sample; `None` if none ever arrived.
     pub imu_age: Option<Duration>,
-    /// φ, θ, ψ [rad].
+    /// φ, θ, ψ \[rad\].
     pub euler: [f64; 3],
     /// Body specific force [m/s²], FRD.
     pub accel: [f64; 3],

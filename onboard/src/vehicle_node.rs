@@ -39,11 +39,11 @@ pub struct NodeConfig {
     pub gains: AirGains,
     /// Initial supervisor settings.
     pub failsafe: FailsafeConfig,
-    /// Tick rate [Hz] (1000).
+    /// Tick rate \[Hz\] (1000).
     pub loop_hz: u32,
-    /// Telemetry rate [Hz]; must divide `loop_hz`.
+    /// Telemetry rate \[Hz\]; must divide `loop_hz`.
     pub telemetry_hz: u32,
-    /// Heartbeat rate [Hz]; must divide `loop_hz`.
+    /// Heartbeat rate \[Hz\]; must divide `loop_hz`.
     pub heartbeat_hz: u32,
 }
 

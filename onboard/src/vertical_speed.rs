@@ -22,9 +22,9 @@ const G: f64 = 9.81;
 /// Vertical speed estimator state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VerticalSpeed {
-    /// Leak time constant of the speed integrator [s].
+    /// Leak time constant of the speed integrator \[s\].
     pub leak_tau: f64,
-    /// Time constant of the accelerometer-bias low-pass [s].
+    /// Time constant of the accelerometer-bias low-pass \[s\].
     pub bias_tau: f64,
     v: f64,
     bias: f64,
@@ -43,7 +43,7 @@ impl VerticalSpeed {
         }
     }
 
-    /// Advances by `dt` [s] with attitude `euler` (φ, θ, ψ) [rad] and body specific force
+    /// Advances by `dt` \[s\] with attitude `euler` (φ, θ, ψ) \[rad\] and body specific force
     /// `accel` [m/s²] (FRD). `nominal` while the vehicle flies under ground control: learn
     /// the bias and leak the speed; otherwise integrate only.
     pub fn update(&mut self, euler: [f64; 3], accel: [f64; 3], dt: f64, nominal: bool) {

@@ -13,7 +13,7 @@ pub mod sim_wire;
 pub struct ImuSample {
     /// When the sample was taken, on the daemon's monotonic clock.
     pub at: Duration,
-    /// φ, θ, ψ [rad] (ZYX Euler, NED/FRD).
+    /// φ, θ, ψ \[rad\] (ZYX Euler, NED/FRD).
     pub euler: [f64; 3],
     /// φ̇, θ̇, ψ̇ [rad/s].
     pub euler_rates: [f64; 3],

@@ -23,8 +23,8 @@
 //! | offset | type     | field        | unit / meaning                                            |
 //! |--------|----------|--------------|-----------------------------------------------------------|
 //! | 4      | u32      | seq          | increments by one per packet, wraps                       |
-//! | 8      | u64      | time_us      | sender's sample time [µs] since an arbitrary epoch         |
-//! | 16     | 3 × f32  | euler        | φ (roll), θ (pitch), ψ (yaw) [rad], ZYX, NED/FRD           |
+//! | 8      | u64      | time_us      | sender's sample time \[µs\] since an arbitrary epoch         |
+//! | 16     | 3 × f32  | euler        | φ (roll), θ (pitch), ψ (yaw) \[rad\], ZYX, NED/FRD           |
 //! | 28     | 3 × f32  | euler_rates  | φ̇, θ̇, ψ̇ [rad/s] (Euler-angle rates, not body rates)      |
 //! | 40     | 3 × f32  | gyro         | body rates p, q, r [rad/s], FRD                            |
 //! | 52     | 3 × f32  | accel        | specific force [m/s²], FRD (level at rest: (0, 0, −9.81)) |
@@ -37,7 +37,7 @@
 //! | offset | type     | field   | unit / meaning                                              |
 //! |--------|----------|---------|-------------------------------------------------------------|
 //! | 4      | u32      | seq     | increments by one per packet, wraps                         |
-//! | 8      | u64      | time_us | onboard's tick time [µs] since onboard's own epoch          |
+//! | 8      | u64      | time_us | onboard's tick time \[µs\] since onboard's own epoch          |
 //! | 16     | 4 × f32  | duty    | PWM duty of motors 1..4 as a fraction 0.0..=1.0 (not %)     |
 //! | 32     | u8       | armed   | 1 = armed (motors may turn), 0 = disarmed/killed            |
 //! | 33     | 3        | pad     | zero                                                        |
@@ -54,9 +54,9 @@ pub const MAGIC: [u8; 2] = *b"QS";
 pub const KIND_IMU: u8 = 1;
 /// Kind byte of a [`MotorPacket`].
 pub const KIND_MOTOR: u8 = 2;
-/// Length of an encoded [`ImuPacket`] [bytes].
+/// Length of an encoded [`ImuPacket`] \[bytes\].
 pub const IMU_PACKET_LEN: usize = 64;
-/// Length of an encoded [`MotorPacket`] [bytes].
+/// Length of an encoded [`MotorPacket`] \[bytes\].
 pub const MOTOR_PACKET_LEN: usize = 36;
 
 /// Why a datagram was rejected.
@@ -84,9 +84,9 @@ pub enum WireError {
 pub struct ImuPacket {
     /// Packet counter, wraps.
     pub seq: u32,
-    /// Sample time [µs] since the sender's epoch.
+    /// Sample time \[µs\] since the sender's epoch.
     pub time_us: u64,
-    /// φ, θ, ψ [rad].
+    /// φ, θ, ψ \[rad\].
     pub euler: [f32; 3],
     /// φ̇, θ̇, ψ̇ [rad/s].
     pub euler_rates: [f32; 3],
@@ -101,7 +101,7 @@ pub struct ImuPacket {
 pub struct MotorPacket {
     /// Packet counter, wraps.
     pub seq: u32,
-    /// Tick time [µs] since onboard's epoch.
+    /// Tick time \[µs\] since onboard's epoch.
     pub time_us: u64,
     /// Duty of motors 1..4, fraction 0.0..=1.0.
     pub duty: [f32; 4],

@@ -57,7 +57,7 @@ struct Args {
     /// SCHED_FIFO priority for the RT loop (0 = do not ask).
     #[arg(long, default_value_t = 50)]
     fifo_priority: i32,
-    /// Busy-wait this long before each RT deadline instead of sleeping [µs] (0 = pure sleep).
+    /// Busy-wait this long before each RT deadline instead of sleeping, in µs (0 = pure sleep).
     #[arg(long, default_value_t = 0)]
     spin_us: u64,
     /// Pin the RT loop thread to this CPU.

@@ -19,12 +19,12 @@ pub struct Histogram {
 }
 
 impl Histogram {
-    /// Histogram with 1 µs bins covering `0..limit_us` [µs]; larger values go to the overflow bin.
+    /// Histogram with 1 µs bins covering `0..limit_us` \[µs\]; larger values go to the overflow bin.
     pub fn new(limit_us: usize) -> Self {
         Self::with_resolution(limit_us, 1000)
     }
 
-    /// Histogram of `bins` bins of `bin_ns` [ns] each (limit = bins × bin_ns).
+    /// Histogram of `bins` bins of `bin_ns` \[ns\] each (limit = bins × bin_ns).
     pub fn with_resolution(bins: usize, bin_ns: u64) -> Self {
         Self {
             bins: vec![0; bins.max(1)].into_boxed_slice(),

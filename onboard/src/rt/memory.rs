@@ -1,7 +1,7 @@
 //! Resident memory of this process, from /proc/self/status (for the exit summary and the
 //! timing benchmark).
 
-/// VmRSS [KiB], `None` if /proc is unavailable or the line is missing.
+/// VmRSS \[KiB\], `None` if /proc is unavailable or the line is missing.
 pub fn vm_rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     parse_vm_rss(&status)

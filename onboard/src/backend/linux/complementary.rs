@@ -2,17 +2,17 @@
 //! slow part. Sans-IO, allocation-free, `dt` passed in.
 //!
 //! Why this and not an EKF: the air law needs φ, θ and their rates at 1 kHz; the gyro gives the
-//! rates directly and the accelerometer removes the gyro's drift on a time scale of `tau` [s].
+//! rates directly and the accelerometer removes the gyro's drift on a time scale of `tau` \[s\].
 //! ψ has no absolute reference onboard (no magnetometer in the paper's set-up; the ground closes
 //! yaw from motion capture through τ̃ψ), so ψ is gyro-only and drifts slowly.
 
 /// Standard gravity [m/s²].
 const G: f64 = 9.81;
 
-/// Filter state: Euler angles φ, θ, ψ [rad] (ZYX, NED/FRD).
+/// Filter state: Euler angles φ, θ, ψ \[rad\] (ZYX, NED/FRD).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ComplementaryFilter {
-    /// Crossover time constant [s]: below 1/tau the accelerometer wins, above it the gyro.
+    /// Crossover time constant \[s\]: below 1/tau the accelerometer wins, above it the gyro.
     pub tau: f64,
     /// Accelerometer corrections are skipped when |‖f‖ − g| exceeds this [m/s²]: during strong
     /// manoeuvres the specific force is not gravity and would tilt the estimate.
@@ -24,7 +24,7 @@ pub struct ComplementaryFilter {
 /// One filter output.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EulerEstimate {
-    /// φ, θ, ψ [rad].
+    /// φ, θ, ψ \[rad\].
     pub euler: [f64; 3],
     /// φ̇, θ̇, ψ̇ [rad/s] from the gyro through the Euler kinematics.
     pub euler_rates: [f64; 3],
@@ -41,7 +41,7 @@ impl ComplementaryFilter {
         }
     }
 
-    /// Advances by `dt` [s] with body rates `gyro` (p, q, r) [rad/s] and specific force `accel`
+    /// Advances by `dt` \[s\] with body rates `gyro` (p, q, r) [rad/s] and specific force `accel`
     /// [m/s²], both FRD.
     pub fn update(&mut self, gyro: [f64; 3], accel: [f64; 3], dt: f64) -> EulerEstimate {
         let tilt = accel_tilt(accel);
@@ -73,7 +73,7 @@ impl ComplementaryFilter {
     }
 }
 
-/// Roll and pitch [rad] that make `accel` (specific force, FRD) point along −z, i.e. the
+/// Roll and pitch \[rad\] that make `accel` (specific force, FRD) point along −z, i.e. the
 /// attitude that explains the reading as gravity alone. `None` for a near-zero reading.
 pub fn accel_tilt(f: [f64; 3]) -> Option<(f64, f64)> {
     let yz = (f[1] * f[1] + f[2] * f[2]).sqrt();

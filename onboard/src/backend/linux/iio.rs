@@ -72,7 +72,7 @@ pub struct IioConfig {
     pub accel_device: Option<String>,
     /// Chip-to-body axis map, applied to both sensors.
     pub axes: AxisMap,
-    /// Complementary filter crossover [s].
+    /// Complementary filter crossover \[s\].
     pub filter_tau_s: f64,
 }
 

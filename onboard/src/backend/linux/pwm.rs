@@ -20,11 +20,11 @@ pub struct PwmConfig {
     pub chip: u32,
     /// PWM channel of motors 1..4 (mixer numbering).
     pub channels: [u32; 4],
-    /// PWM period [ns] (2 500 000 = 400 Hz).
+    /// PWM period \[ns\] (2 500 000 = 400 Hz).
     pub period_ns: u64,
-    /// Pulse width for duty 0, i.e. motor stopped [ns].
+    /// Pulse width for duty 0, i.e. motor stopped \[ns\].
     pub pulse_min_ns: u64,
-    /// Pulse width for duty 1, i.e. full thrust [ns].
+    /// Pulse width for duty 1, i.e. full thrust \[ns\].
     pub pulse_max_ns: u64,
 }
 
@@ -88,7 +88,7 @@ impl SysfsPwmMotors {
         })
     }
 
-    /// Pulse width [ns] for a duty fraction; NaN and out-of-range values saturate.
+    /// Pulse width \[ns\] for a duty fraction; NaN and out-of-range values saturate.
     pub fn pulse_ns(&self, duty: f64) -> u64 {
         let d = if duty.is_finite() {
             duty.clamp(0.0, 1.0)

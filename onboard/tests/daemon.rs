@@ -353,3 +353,67 @@ fn bad_input_exits_2_with_a_clear_message() {
     let e = run_expect_exit2(&["--imu", "gpu"]);
     assert!(e.contains("gpu"), "{e}");
 }
+
+#[test]
+fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
+    let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let sim = FakeSim::start();
+    // A stable name for the radio (a udev symlink on a vehicle), pointing at PTY A.
+    let link = std::env::temp_dir().join(format!("onboard-radio-{}", std::process::id()));
+    let _ = std::fs::remove_file(&link);
+    let (master_a, name_a) = pty_pair();
+    std::os::unix::fs::symlink(&name_a, &link).expect("symlink");
+    let mut child = spawn_onboard(link.to_str().expect("utf8"), &sim);
+    let mut ground = Ground {
+        port: master_a,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    ground.wait_for_vehicle();
+    ground.fly(Duration::from_millis(300));
+    ground.send(&Message::Command(protocol::Command {
+        kind: CommandKind::Arm,
+    }));
+    ground.fly(Duration::from_millis(300));
+    assert!(sim.motor().expect("motor").armed);
+
+    // The radio vanishes for 1 s (the vehicle goes to LevelDescend), then comes back as PTY B
+    // under the same name.
+    drop(ground);
+    std::thread::sleep(Duration::from_millis(1000));
+    let (master_b, name_b) = pty_pair();
+    std::fs::remove_file(&link).expect("rm symlink");
+    std::os::unix::fs::symlink(&name_b, &link).expect("symlink");
+    let mut ground = Ground {
+        port: master_b,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    // Backoff is at most 2 s; frames resume and the vehicle is Nominal again, still armed.
+    ground.fly(Duration::from_millis(3500));
+    let last = ground
+        .received
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            Message::Telemetry(t) => Some(*t),
+            _ => None,
+        })
+        .expect("telemetry through the reopened port");
+    assert_eq!(last.arm, ArmState::Armed);
+    assert_eq!(last.failsafe, protocol::FailsafeState::Nominal);
+    assert!(sim.motor().expect("motor").armed);
+
+    let (status, stderr) = sigint_and_wait(&mut child, Some(&mut ground));
+    let _ = std::fs::remove_file(&link);
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert!(stderr.contains("serial: lost"), "{stderr}");
+    assert!(stderr.contains("serial: reopened"), "{stderr}");
+    // Once when the first setpoint arrives, once more on recovery.
+    assert!(
+        stderr.matches("LevelDescend -> Nominal").count() >= 2,
+        "{stderr}"
+    );
+}

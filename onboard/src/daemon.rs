@@ -54,12 +54,20 @@ pub struct RunOptions {
 enum Report {
     Realtime(RealtimeStatus),
     Event(NodeEvent),
-    Stats(LoopSummary),
+    Stats(LoopSummary, BackendFaults),
+}
+
+/// Backend fault counters, reported with the loop statistics.
+#[derive(Debug, Clone, Copy, Default)]
+struct BackendFaults {
+    imu: u64,
+    motors: u64,
 }
 
 /// What the loop thread returns at exit.
 struct LoopResult {
     summary: LoopSummary,
+    faults: BackendFaults,
     counters: NodeCounters,
     link: protocol::LinkStats,
 }
@@ -218,7 +226,12 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
                 )
             }
             Ok(Report::Event(ev)) => log_event(&ev),
-            Ok(Report::Stats(s)) => tracing::info!("rt-loop: {s}"),
+            Ok(Report::Stats(s, f)) => {
+                tracing::info!("rt-loop: {s}");
+                if f.imu + f.motors > 0 {
+                    tracing::warn!("backend faults so far: imu {} motors {}", f.imu, f.motors);
+                }
+            }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
@@ -234,7 +247,7 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     let rss = crate::rt::memory::vm_rss_kib().map_or("?".to_string(), |k| format!("{k} KiB"));
     tracing::info!("onboard: stopped, motors off. {}", result.summary);
     tracing::info!(
-        "onboard: link frames {} lost {} crc_errors {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | VmRSS {rss}",
+        "onboard: link frames {} lost {} crc_errors {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
         result.link.frames,
         result.link.lost,
         result.link.crc_errors,
@@ -244,6 +257,8 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
         serial_status.reopens.load(Ordering::Relaxed),
         serial_status.rx_dropped.load(Ordering::Relaxed),
         serial_status.tx_dropped.load(Ordering::Relaxed),
+        result.faults.imu,
+        result.faults.motors,
     );
     Ok(())
 }
@@ -302,7 +317,11 @@ fn rt_thread(
             let _ = reports.try_send(Report::Event(ev));
         }
         if tick.index > 0 && tick.index.is_multiple_of(stats_every_ticks) {
-            let _ = reports.try_send(Report::Stats(stats.summary()));
+            let faults = BackendFaults {
+                imu: imu.faults(),
+                motors: motors.faults(),
+            };
+            let _ = reports.try_send(Report::Stats(stats.summary(), faults));
         }
         !crate::signals::stop_requested()
     });
@@ -323,6 +342,10 @@ fn rt_thread(
     }
     LoopResult {
         summary: stats.summary(),
+        faults: BackendFaults {
+            imu: imu.faults(),
+            motors: motors.faults(),
+        },
         counters: node.counters(),
         link: *node.link_stats(),
     }

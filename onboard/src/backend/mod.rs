@@ -27,6 +27,10 @@ pub trait Imu {
     /// Newest sample available at `now`, or `None` if nothing new arrived since the last call.
     /// Must not block or allocate.
     fn read(&mut self, now: Duration) -> Option<ImuSample>;
+    /// Failed or rejected reads so far (for the daemon's log; 0 if the backend cannot fail).
+    fn faults(&self) -> u64 {
+        0
+    }
 }
 
 /// Sink for motor duties.
@@ -36,6 +40,10 @@ pub trait Motors {
     fn write(&mut self, duties: &[f64; 4], armed: bool, now: Duration);
     /// Stops every motor now (duty 0, outputs disabled where the hardware allows).
     fn stop(&mut self);
+    /// Failed writes so far (for the daemon's log).
+    fn faults(&self) -> u64 {
+        0
+    }
 }
 
 pub mod linux;

@@ -51,6 +51,10 @@ impl SimImu {
 }
 
 impl Imu for SimImu {
+    fn faults(&self) -> u64 {
+        self.bad_packets
+    }
+
     fn read(&mut self, now: Duration) -> Option<ImuSample> {
         // One byte larger than a packet so an oversized datagram is seen as such, not truncated.
         let mut buf = [0u8; IMU_PACKET_LEN + 1];
@@ -110,6 +114,10 @@ impl SimMotors {
 }
 
 impl Motors for SimMotors {
+    fn faults(&self) -> u64 {
+        self.send_errors
+    }
+
     fn write(&mut self, duties: &[f64; 4], armed: bool, now: Duration) {
         let mut d = [0.0f32; 4];
         if armed {

@@ -200,6 +200,10 @@ impl IioImu {
 }
 
 impl Imu for IioImu {
+    fn faults(&self) -> u64 {
+        self.read_errors
+    }
+
     fn read(&mut self, now: Duration) -> Option<ImuSample> {
         let (gyro, accel) = match (self.gyro.read(), self.accel.read()) {
             (Ok(g), Ok(a)) => (self.axes.apply(g), self.axes.apply(a)),

@@ -122,6 +122,10 @@ fn export(chip: &Path, channel: u32) -> Result<PathBuf, SysfsError> {
 }
 
 impl Motors for SysfsPwmMotors {
+    fn faults(&self) -> u64 {
+        self.write_errors
+    }
+
     fn write(&mut self, duties: &[f64; 4], armed: bool, _now: Duration) {
         for (i, attr) in self.duty.iter().enumerate() {
             let pulse = if armed {

@@ -178,15 +178,16 @@ pub fn run(args: Args) -> Result<()> {
             .map(Path::to_path_buf)
             .context("this executable has no directory")?,
     };
+    // Bad arguments fail before anything is built or started.
+    let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
+    let cfg = args
+        .rt
+        .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
     if args.bin_dir.is_none() {
         build_siblings_under_cargo(&bin_dir)?;
     }
     let ground_bin = find_binary(&bin_dir, "ground")?;
     let onboard_bin = find_binary(&bin_dir, "onboard")?;
-    let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
-    let cfg = args
-        .rt
-        .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
     let baud = link_config(&cfg.profile, cfg.baud, cfg.no_random_faults).baud;
     let profile_name = cfg.profile.name;
     let scenario_name = cfg.scenario.name.clone();

@@ -112,6 +112,28 @@ pub struct NodeCounters {
     pub telemetry_sent: u64,
 }
 
+/// Yaw-rate damping of the level failsafe [1/s]: τ̃ψ = −k·ψ̇. Without mocap the ground's yaw
+/// loop is gone; damping the rate stops a spin from persisting (ψ itself drifts freely).
+pub const LEVEL_YAW_DAMPING: f64 = 4.0;
+/// Bound of that yaw command [rad/s²]: the paper's A21 yaw-acceleration bound, 6.28 = 2π.
+pub const LEVEL_YAW_ACCEL_LIMIT: f64 = core::f64::consts::TAU;
+
+/// The failsafe's level setpoint: θd = φd = 0 with zero rates, the descent ũ [m/s²], and
+/// yaw-rate damping from the IMU's ψ̇ [rad/s].
+pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoint {
+    let tau_psi = if psi_rate.is_finite() {
+        (-LEVEL_YAW_DAMPING * psi_rate).clamp(-LEVEL_YAW_ACCEL_LIMIT, LEVEL_YAW_ACCEL_LIMIT)
+    } else {
+        0.0
+    };
+    HeldSetpoint {
+        attitude: AttitudeSetpoint::default(),
+        u_tilde,
+        tau_psi_tilde: tau_psi,
+        age,
+    }
+}
+
 /// The vehicle pipeline.
 #[derive(Debug, Clone)]
 pub struct VehicleNode {
@@ -306,12 +328,10 @@ impl VehicleNode {
                 u_tilde,
                 ..self.hold.at(now)
             }),
-            Control::Level { u_tilde } => Some(HeldSetpoint {
-                attitude: AttitudeSetpoint::default(),
-                u_tilde,
-                tau_psi_tilde: 0.0,
-                age: self.hold.at(now).age,
-            }),
+            Control::Level { u_tilde } => {
+                let psi_rate = self.last_imu.map_or(0.0, |s| s.euler_rates[2]);
+                Some(level_setpoint(u_tilde, psi_rate, self.hold.at(now).age))
+            }
         };
         self.last = match (held, self.last_imu) {
             (Some(held), Some(imu)) => {
@@ -457,5 +477,26 @@ impl VehicleNode {
     /// Node counters.
     pub fn counters(&self) -> NodeCounters {
         self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn level_setpoint_is_level_and_damps_yaw_rate_within_bounds() {
+        let s = level_setpoint(0.3, 0.5, Duration::from_secs(1));
+        assert_eq!(s.attitude, AttitudeSetpoint::default());
+        assert_eq!(s.u_tilde, 0.3);
+        assert!((s.tau_psi_tilde + 2.0).abs() < 1e-12);
+        assert_eq!(
+            level_setpoint(0.0, -10.0, Duration::ZERO).tau_psi_tilde,
+            LEVEL_YAW_ACCEL_LIMIT
+        );
+        assert_eq!(
+            level_setpoint(0.0, f64::NAN, Duration::ZERO).tau_psi_tilde,
+            0.0
+        );
     }
 }

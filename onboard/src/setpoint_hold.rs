@@ -1,16 +1,29 @@
 //! Holds the last ground setpoint between the 50 Hz frames for the 1 kHz loop.
 //!
-//! θd and φd are extrapolated from the frame's arrival time by the rates the frame carries
-//! (first order), for at most `max_extrapolation` (default 100 ms = 5 frame periods). Past that the
-//! angles freeze and their rates are reported as zero, so the air law is not asked to keep rotating
-//! towards an angle it is no longer being moved to; the failsafe supervisor decides what happens next
-//! from `age`. Extrapolated angles are also kept within ±π/3, the ground law's tilt limit.
+//! θ̈d, φ̈d (the ẍ5d of v̇5 in the air law) are not sent by the ground. They are estimated here as the
+//! difference of the rates of two consecutive frames over their send spacing. The frames carry no
+//! send time, so the spacing is the arrival interval rounded to whole frame periods: link jitter below
+//! half a period does not enter the estimate, one lost frame makes it a 40 ms difference (still the
+//! mean acceleration over that span), and a frame arriving right behind a late one counts as one
+//! period. A frame whose values equal the previous one's and that arrives less than half a period
+//! after it is a duplicate and is ignored. When the previous frame is older than the extrapolation
+//! horizon (and before the first pair) there is no estimate: 0. The estimate is clamped to
+//! ±[`DEFAULT_ANGLE_ACC_LIMIT`] and can be low-passed ([`SetpointHold::with_acc_filter`], off by
+//! default: it changed no MAE by more than 1 %).
 //!
-//! θ̈d, φ̈d are set to zero. The ground law's rates are exact (chain rule), but a second derivative
-//! estimated from consecutive frames' rates would be a 20 ms-lagged difference of 16-bit fixed-point
-//! values fed straight into the torque (u2 = v̇5 + …, v̇5 = ẍ5d + …). For the paper's trajectories
-//! |θ̈d| stays below about 0.5 rad/s² while the attitude loop's stiffness is A51·A52·A61·A62 = 900 s⁻²,
-//! so omitting it costs well under a milliradian of lag, less than the quantisation noise it would add.
+//! θd and φd are extrapolated from the frame's arrival time: to second order (θ̇d grows by θ̈d·h)
+//! for the first frame period (`DEFAULT_SECOND_ORDER_HORIZON`), then at that rate, for at most
+//! `max_extrapolation` (default 100 ms = 5 frame periods). Past that the angles freeze and their rates
+//! and accelerations are reported as zero, so the air law is not asked to keep rotating towards an
+//! angle it is no longer being moved to and the failsafe's level setpoint is not polluted; the
+//! failsafe supervisor decides what happens next from `age`. Extrapolated angles are also kept within
+//! ±π/3, the ground law's tilt limit (a clamped axis has zero rate and acceleration).
+//!
+//! Why: the rates' LSB is 2⁻¹¹ rad/s, so the difference's quantisation is only 0.024 rad/s², while on
+//! paper-15 |φ̈d| reaches 4.3 rad/s². Without the estimate e_φ reaches 18 mrad and β3φ swings
+//! ±4.8 rad/s² to make up for it; paper-15's MAE ξ is 1.40 mm without it, 0.55 mm with it and first
+//! order extrapolation, 0.08 mm with the second-order hold (figures, commands and the sweep behind
+//! the defaults in docs/paper-to-code.md, "θ̈d, φ̈d onboard").
 //!
 //! Before the first frame, the hold returns a level, zero-rate attitude with ũ = g, which the
 //! linearization (14) turns into zero thrust: nothing spins up on its own.
@@ -21,6 +34,18 @@ use crate::law::AttitudeSetpoint;
 
 /// Default extrapolation horizon: 5 frame periods at 50 Hz.
 pub const DEFAULT_MAX_EXTRAPOLATION: Duration = Duration::from_millis(100);
+
+/// Send period of the ground's setpoint frames (50 Hz), the unit the arrival intervals are
+/// rounded to.
+pub const DEFAULT_FRAME_PERIOD: Duration = Duration::from_millis(20);
+
+/// Bound of the θ̈d, φ̈d estimate \[rad/s²\]. Five times paper-15's peak |φ̈d| (4.3 rad/s²) and
+/// below the air law's own correction bound A61 = 50 rad/s², so a corrupted or jumping rate cannot
+/// command more feed-forward torque than the feedback can take back.
+pub const DEFAULT_ANGLE_ACC_LIMIT: f64 = 20.0;
+
+/// Default second-order extrapolation horizon (see [`SetpointHold::with_second_order_horizon`]).
+pub const DEFAULT_SECOND_ORDER_HORIZON: Duration = Duration::from_millis(20);
 
 /// Extrapolated angles are limited to this \[rad\] (the ground law's tilt limit, π/3).
 pub const TILT_LIMIT_RAD: f64 = core::f64::consts::FRAC_PI_3;
@@ -58,7 +83,7 @@ impl From<&protocol::Setpoint> for SetpointValues {
 /// What the 1 kHz loop uses at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeldSetpoint {
-    /// Attitude setpoint (extrapolated θd, φd; their rates; θ̈d = φ̈d = 0).
+    /// Attitude setpoint (extrapolated θd, φd; their rates; the estimated θ̈d, φ̈d).
     pub attitude: AttitudeSetpoint,
     /// ũ [m/s²] of the last frame.
     pub u_tilde: f64,
@@ -68,12 +93,19 @@ pub struct HeldSetpoint {
     pub age: Duration,
 }
 
-/// Zero-order hold with first-order angle extrapolation (sans-IO: `now` is passed in).
+/// Zero-order hold with first-order angle extrapolation and a frame-difference estimate of θ̈d, φ̈d
+/// (sans-IO: `now` is passed in).
 #[derive(Debug, Clone)]
 pub struct SetpointHold {
     last: Option<(SetpointValues, Duration)>,
+    /// [θ̈d, φ̈d] \[rad/s²\], already clamped and filtered.
+    acc: [f64; 2],
     max_extrapolation: Duration,
     gravity: f64,
+    frame_period: Duration,
+    acc_limit: f64,
+    acc_filter: Duration,
+    second_order_horizon: Duration,
 }
 
 impl Default for SetpointHold {
@@ -84,13 +116,52 @@ impl Default for SetpointHold {
 
 impl SetpointHold {
     /// `max_extrapolation`: horizon of the angle extrapolation; `gravity` [m/s²]: the ũ that means
-    /// zero thrust, used before the first frame.
+    /// zero thrust, used before the first frame. Frame period, acceleration bound and filter take
+    /// their defaults ([`DEFAULT_FRAME_PERIOD`], [`DEFAULT_ANGLE_ACC_LIMIT`], no filter).
     pub fn new(max_extrapolation: Duration, gravity: f64) -> Self {
         SetpointHold {
             last: None,
+            acc: [0.0; 2],
             max_extrapolation,
             gravity,
+            frame_period: DEFAULT_FRAME_PERIOD,
+            acc_limit: DEFAULT_ANGLE_ACC_LIMIT,
+            acc_filter: Duration::ZERO,
+            second_order_horizon: DEFAULT_SECOND_ORDER_HORIZON,
         }
+    }
+
+    /// Send period of the frames (arrival intervals are rounded to multiples of it). A zero period
+    /// is replaced by [`DEFAULT_FRAME_PERIOD`].
+    pub fn with_frame_period(mut self, period: Duration) -> Self {
+        self.frame_period = if period.is_zero() {
+            DEFAULT_FRAME_PERIOD
+        } else {
+            period
+        };
+        self
+    }
+
+    /// Bound of the θ̈d, φ̈d estimate \[rad/s²\] (its absolute value; a non-finite bound means 0,
+    /// i.e. no feed-forward).
+    pub fn with_acc_limit(mut self, limit: f64) -> Self {
+        self.acc_limit = if limit.is_finite() { limit.abs() } else { 0.0 };
+        self
+    }
+
+    /// Time constant of a first-order low-pass on the θ̈d, φ̈d estimate, applied once per frame
+    /// (`Duration::ZERO`, the default: no filter).
+    pub fn with_acc_filter(mut self, time_constant: Duration) -> Self {
+        self.acc_filter = time_constant;
+        self
+    }
+
+    /// How long θd, φd are extrapolated to second order (θ̇d grows by θ̈d·h) before the rates are
+    /// held; past it the angles continue at the last extrapolated rate. `Duration::ZERO`: first
+    /// order only.
+    pub fn with_second_order_horizon(mut self, horizon: Duration) -> Self {
+        self.second_order_horizon = horizon;
+        self
     }
 
     /// A frame arrived at `now`. Returns false (and keeps the previous one) if a field is not finite.
@@ -110,10 +181,60 @@ impl SetpointHold {
         ]
         .iter()
         .all(|v| v.is_finite());
-        if ok {
-            self.last = Some((*sp, now));
+        if !ok {
+            return false;
         }
-        ok
+        if let Some((prev, arrived)) = self.last {
+            let interval = now.saturating_sub(arrived);
+            if *sp == prev && interval < self.frame_period / 2 {
+                // The same frame delivered twice: its data is as old as the first copy's.
+                return true;
+            }
+            self.acc = if interval > self.max_extrapolation {
+                // The previous frame is stale: its rates say nothing about the present.
+                [0.0; 2]
+            } else {
+                self.estimate_acc(&prev, sp, interval)
+            };
+        } else {
+            self.acc = [0.0; 2];
+        }
+        self.last = Some((*sp, now));
+        true
+    }
+
+    /// θ̈d, φ̈d from the rates of `prev` and `next`, which arrived `interval` apart.
+    fn estimate_acc(
+        &self,
+        prev: &SetpointValues,
+        next: &SetpointValues,
+        interval: Duration,
+    ) -> [f64; 2] {
+        let period = self.frame_period.as_secs_f64();
+        // Send spacing: whole periods, at least one (a frame right behind a late one).
+        let periods = (interval.as_secs_f64() / period).round().max(1.0);
+        let spacing = periods * period;
+        let lim = self.acc_limit;
+        let raw = [
+            ((next.theta_rate_d - prev.theta_rate_d) / spacing).clamp(-lim, lim),
+            ((next.phi_rate_d - prev.phi_rate_d) / spacing).clamp(-lim, lim),
+        ];
+        let tau = self.acc_filter.as_secs_f64();
+        let alpha = if tau > 0.0 {
+            1.0 - (-spacing / tau).exp()
+        } else {
+            1.0
+        };
+        [
+            self.acc[0] + alpha * (raw[0] - self.acc[0]),
+            self.acc[1] + alpha * (raw[1] - self.acc[1]),
+        ]
+    }
+
+    /// The current [θ̈d, φ̈d] estimate \[rad/s²\] (before the staleness and tilt-limit checks of
+    /// [`Self::at`]).
+    pub fn angle_acc_estimate(&self) -> [f64; 2] {
+        self.acc
     }
 
     /// Whether any frame has been received since creation or [`Self::clear`].
@@ -121,9 +242,10 @@ impl SetpointHold {
         self.last.is_some()
     }
 
-    /// Forgets the last frame.
+    /// Forgets the last frame and the acceleration estimate.
     pub fn clear(&mut self) {
         self.last = None;
+        self.acc = [0.0; 2];
     }
 
     /// The setpoint to use at `now`.
@@ -143,19 +265,25 @@ impl SetpointHold {
             (age, 1.0)
         };
         let h = horizon.as_secs_f64();
+        // The rates grow by θ̈d·h up to the second-order horizon and stay there after it.
+        let h2 = horizon.min(self.second_order_horizon).as_secs_f64();
         let lim = TILT_LIMIT_RAD;
-        let theta = (sp.theta_d + sp.theta_rate_d * h).clamp(-lim, lim);
-        let phi = (sp.phi_d + sp.phi_rate_d * h).clamp(-lim, lim);
-        // A clamped angle is constant: its rate is zero.
-        let theta_rate = if theta.abs() >= lim {
-            0.0
-        } else {
-            sp.theta_rate_d * rate_scale
+        let extrapolate = |angle: f64, rate: f64, acc: f64| {
+            let angle = angle + rate * h + acc * h2 * (h - 0.5 * h2);
+            (angle.clamp(-lim, lim), rate + acc * h2)
         };
-        let phi_rate = if phi.abs() >= lim {
-            0.0
+        let (theta, theta_rate) = extrapolate(sp.theta_d, sp.theta_rate_d, self.acc[0]);
+        let (phi, phi_rate) = extrapolate(sp.phi_d, sp.phi_rate_d, self.acc[1]);
+        // A clamped angle is constant: its rate and acceleration are zero.
+        let (theta_rate, theta_acc) = if theta.abs() >= lim {
+            (0.0, 0.0)
         } else {
-            sp.phi_rate_d * rate_scale
+            (theta_rate * rate_scale, self.acc[0] * rate_scale)
+        };
+        let (phi_rate, phi_acc) = if phi.abs() >= lim {
+            (0.0, 0.0)
+        } else {
+            (phi_rate * rate_scale, self.acc[1] * rate_scale)
         };
         HeldSetpoint {
             attitude: AttitudeSetpoint {
@@ -163,8 +291,8 @@ impl SetpointHold {
                 phi_d: phi,
                 theta_rate_d: theta_rate,
                 phi_rate_d: phi_rate,
-                theta_acc_d: 0.0,
-                phi_acc_d: 0.0,
+                theta_acc_d: theta_acc,
+                phi_acc_d: phi_acc,
             },
             u_tilde: sp.u_tilde,
             tau_psi_tilde: sp.tau_psi_tilde,
@@ -248,5 +376,183 @@ mod tests {
         assert_eq!(h.at(ms(10)).attitude.theta_d, 0.1);
         h.clear();
         assert!(!h.has_setpoint());
+    }
+
+    fn rates(theta_rate_d: f64, phi_rate_d: f64) -> SetpointValues {
+        SetpointValues {
+            theta_d: 0.1,
+            phi_d: -0.2,
+            theta_rate_d,
+            phi_rate_d,
+            ..Default::default()
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-9
+    }
+
+    #[test]
+    fn first_frame_gives_no_acceleration() {
+        let mut h = SetpointHold::default();
+        assert!(h.on_values(&rates(0.5, -1.0), ms(1000)));
+        assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
+        let s = h.at(ms(1010));
+        assert_eq!((s.attitude.theta_acc_d, s.attitude.phi_acc_d), (0.0, 0.0));
+        assert!(close(s.attitude.theta_rate_d, 0.5));
+    }
+
+    #[test]
+    fn consecutive_frames_give_rate_difference_and_second_order_hold() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, -1.0), ms(1000));
+        h.on_values(&rates(0.6, -1.1), ms(1020));
+        // (0.6 − 0.5) / 0.02 s = 5, (−1.1 + 1.0) / 0.02 s = −5 [rad/s²].
+        let [ta, pa] = h.angle_acc_estimate();
+        assert!(close(ta, 5.0) && close(pa, -5.0), "{ta} {pa}");
+        // 10 ms in: θ = 0.1 + 0.6·0.01 + ½·5·0.01² = 0.10625, θ̇ = 0.6 + 5·0.01 = 0.65.
+        let s = h.at(ms(1030)).attitude;
+        assert!(close(s.theta_d, 0.10625), "{}", s.theta_d);
+        assert!(close(s.theta_rate_d, 0.65));
+        assert!(close(s.phi_d, -0.2 - 0.011 - 0.00025));
+        assert!(close(s.phi_rate_d, -1.15));
+        assert!(close(s.theta_acc_d, 5.0) && close(s.phi_acc_d, -5.0));
+        // 30 ms in, past the 20 ms second-order horizon: the rate stays at 0.6 + 5·0.02 = 0.7
+        // and θ = 0.1 + 0.6·0.03 + 5·0.02·(0.03 − 0.01) = 0.12.
+        let s = h.at(ms(1050)).attitude;
+        assert!(close(s.theta_rate_d, 0.7));
+        assert!(close(s.theta_d, 0.12), "{}", s.theta_d);
+        // First order only: the rate is the frame's.
+        let mut h1 = SetpointHold::default().with_second_order_horizon(Duration::ZERO);
+        h1.on_values(&rates(0.5, -1.0), ms(1000));
+        h1.on_values(&rates(0.6, -1.1), ms(1020));
+        let s = h1.at(ms(1030)).attitude;
+        assert!(close(s.theta_rate_d, 0.6) && close(s.theta_d, 0.106));
+        assert!(close(s.theta_acc_d, 5.0));
+    }
+
+    #[test]
+    fn jitter_is_rounded_to_whole_frame_periods() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        h.on_values(&rates(0.6, 0.0), ms(1027));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+        h.on_values(&rates(0.7, 0.0), ms(1041));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+    }
+
+    #[test]
+    fn lost_frame_divides_by_two_periods() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        // The 1020 ms frame was lost: (0.7 − 0.5) / 0.04 s = 5.
+        h.on_values(&rates(0.7, 0.0), ms(1040));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+        // Four lost (100 ms, the horizon): (0.2 − 0.7) / 0.1 s = −5.
+        h.on_values(&rates(0.2, 0.0), ms(1140));
+        assert!(close(h.angle_acc_estimate()[0], -5.0));
+    }
+
+    #[test]
+    fn duplicates_are_ignored_and_a_frame_behind_a_late_one_counts_one_period() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        h.on_values(&rates(0.6, 0.0), ms(1020));
+        // The same frame again 3 ms later: no change, not even to the age.
+        assert!(h.on_values(&rates(0.6, 0.0), ms(1023)));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+        assert_eq!(h.at(ms(1030)).age, ms(10));
+        // A new frame 1 ms behind a late one: (0.7 − 0.6) / 0.02 s = 5, not / 0.001 s.
+        h.on_values(&rates(0.7, 0.0), ms(1048));
+        h.on_values(&rates(0.8, 0.0), ms(1049));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+        // Equal values a full period later are a real frame: zero acceleration.
+        h.on_values(&rates(0.8, 0.0), ms(1069));
+        assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
+        assert_eq!(h.at(ms(1069)).age, Duration::ZERO);
+    }
+
+    #[test]
+    fn stale_hold_reports_no_acceleration_and_restarts_the_estimate() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        h.on_values(&rates(0.6, 0.0), ms(1020));
+        let s = h.at(ms(1121)).attitude; // 101 ms old: past the 100 ms horizon
+        assert_eq!((s.theta_acc_d, s.theta_rate_d), (0.0, 0.0));
+        // Frozen at the 100 ms value: 0.1 + 0.6·0.1 + 5·0.02·(0.1 − 0.01) = 0.169.
+        assert!(close(s.theta_d, 0.169), "{}", s.theta_d);
+        // The next frame, 200 ms after the last: no estimate from so old a frame.
+        h.on_values(&rates(0.0, 0.0), ms(1220));
+        assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
+        h.on_values(&rates(0.1, 0.0), ms(1240));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+    }
+
+    #[test]
+    fn estimate_is_clamped() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.0, 0.0), ms(0));
+        // 1 rad/s in 20 ms = 50 rad/s², beyond the 20 rad/s² bound.
+        h.on_values(&rates(1.0, -1.0), ms(20));
+        let [ta, pa] = h.angle_acc_estimate();
+        assert_eq!(
+            (ta, pa),
+            (DEFAULT_ANGLE_ACC_LIMIT, -DEFAULT_ANGLE_ACC_LIMIT)
+        );
+        let mut off = SetpointHold::default().with_acc_limit(0.0);
+        off.on_values(&rates(0.0, 0.0), ms(0));
+        off.on_values(&rates(1.0, -1.0), ms(20));
+        assert_eq!(off.angle_acc_estimate(), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn low_pass_moves_by_one_minus_exp() {
+        let mut h = SetpointHold::default().with_acc_filter(ms(20));
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        h.on_values(&rates(0.6, 0.0), ms(1020));
+        // One frame period = one time constant: 5·(1 − e⁻¹).
+        let expected = 5.0 * (1.0 - (-1.0f64).exp());
+        assert!(close(h.angle_acc_estimate()[0], expected));
+    }
+
+    #[test]
+    fn clear_and_bad_frames_leave_no_stale_estimate() {
+        let mut h = SetpointHold::default();
+        h.on_values(&rates(0.5, 0.0), ms(1000));
+        h.on_values(&rates(0.6, 0.0), ms(1020));
+        let bad = SetpointValues {
+            phi_rate_d: f64::INFINITY,
+            ..rates(9.0, 0.0)
+        };
+        assert!(!h.on_values(&bad, ms(1040)));
+        assert!(close(h.angle_acc_estimate()[0], 5.0));
+        h.clear();
+        assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
+        h.on_values(&rates(0.9, 0.0), ms(1060));
+        assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn tilt_limited_axis_has_no_acceleration() {
+        let mut h = SetpointHold::default();
+        h.on_values(
+            &SetpointValues {
+                theta_d: 1.0,
+                theta_rate_d: 1.0,
+                ..Default::default()
+            },
+            ms(0),
+        );
+        h.on_values(
+            &SetpointValues {
+                theta_d: 1.04,
+                theta_rate_d: 1.1,
+                ..Default::default()
+            },
+            ms(20),
+        );
+        let s = h.at(ms(60)).attitude;
+        assert_eq!(s.theta_d, TILT_LIMIT_RAD);
+        assert_eq!((s.theta_rate_d, s.theta_acc_d), (0.0, 0.0));
     }
 }

@@ -1,13 +1,15 @@
-//! Evidence for a finding about the onboard side, using the `VehicleNode` seam.
+//! Regression test for the θ̈d, φ̈d feed-forward of `onboard::setpoint_hold`.
 //!
-//! `onboard::setpoint_hold` sets θ̈d = φ̈d = 0, arguing |θ̈d| < 0.5 rad/s² on the paper's
-//! trajectories. On paper-15 max |φ̈d| is about 4.3 rad/s², and β3φ swings ±4.8 rad/s² to
-//! make up for it. This node differs from `PaperVehicle` only in feeding the air law an
-//! estimate of θ̈d, φ̈d: the difference of the rates carried by the last two frames over
-//! their arrival interval, held until the next frame. The test asserts that this alone
-//! cuts the paper-15 tracking error substantially, and prints both runs.
+//! The ground sends θ̇d, φ̇d but not θ̈d, φ̈d; `SetpointHold` estimates them from consecutive
+//! frames, feeds them to the air law and extrapolates θd, φd with them to second order for one frame
+//! period. On paper-15 |φ̈d| reaches 4.3 rad/s²; without the estimate e_φ reaches 18 mrad and the
+//! tracking error is 17 times larger. These tests fly the paper's vehicle software through the
+//! `VehicleNode` seam with the estimate as shipped and with it switched off (bound 0), everything
+//! else equal, and assert the improvement.
 //!
-//! `cargo test -p sim-link --release --test attitude_feedforward -- --nocapture`
+//! `cargo test -p sim-link --release --test attitude_feedforward -- --nocapture` prints the pairs;
+//! `... -- --ignored --nocapture` also runs the sweep behind the defaults (filter, bound, second-order
+//! extrapolation).
 
 use std::time::Duration;
 
@@ -16,35 +18,47 @@ use ground::law::GroundLaw;
 use ground::scenario::Scenario;
 use onboard::controller::AttitudeController;
 use onboard::law::{AirGains, AttitudeState};
-use onboard::setpoint_hold::{DEFAULT_MAX_EXTRAPOLATION, SetpointHold};
+use onboard::setpoint_hold::{
+    DEFAULT_ANGLE_ACC_LIMIT, DEFAULT_MAX_EXTRAPOLATION, DEFAULT_SECOND_ORDER_HORIZON, SetpointHold,
+};
 use onboard::vehicle::VehicleParams;
 use protocol::Setpoint;
-use sim_link::lockstep::{FlightConfig, NodeOutput, VehicleNode, fly, fly_paper, pose_filter_for};
+use sim_link::lockstep::{FlightConfig, NodeOutput, VehicleNode, fly, pose_filter_for};
 use sim_link::metrics::Metrics;
 use sim_link::plant::VehicleAirframe;
 use sim_link::profile::Profile;
 use sim_link::sensors::ImuSample;
 
-struct FeedForwardNode {
-    hold: SetpointHold,
-    controller: AttitudeController,
-    last: Option<(Setpoint, Duration)>,
-    /// [θ̈d, φ̈d] [rad/s²].
-    acc: [f64; 2],
+/// How the hold is set up for one flight.
+#[derive(Debug, Clone, Copy)]
+struct Variant {
+    /// Bound of the estimate [rad/s²]; 0 switches the feed-forward off.
+    acc_limit: f64,
+    /// Low-pass time constant on the estimate.
+    acc_filter: Duration,
+    /// Second-order extrapolation horizon of the hold (zero: first order).
+    second_order: Duration,
 }
 
-impl VehicleNode for FeedForwardNode {
+const SHIPPED: Variant = Variant {
+    acc_limit: DEFAULT_ANGLE_ACC_LIMIT,
+    acc_filter: Duration::ZERO,
+    second_order: DEFAULT_SECOND_ORDER_HORIZON,
+};
+
+const OFF: Variant = Variant {
+    acc_limit: 0.0,
+    ..SHIPPED
+};
+
+/// `PaperVehicle` (hold → attitude controller) with a configurable hold.
+struct HoldNode {
+    hold: SetpointHold,
+    controller: AttitudeController,
+}
+
+impl VehicleNode for HoldNode {
     fn handle_setpoint(&mut self, sp: &Setpoint, now: Duration) {
-        if let Some((prev, at)) = self.last {
-            let dt = now.saturating_sub(at).as_secs_f64();
-            if dt > 0.0 {
-                self.acc = [
-                    f64::from(sp.theta_rate_d - prev.theta_rate_d) / dt,
-                    f64::from(sp.phi_rate_d - prev.phi_rate_d) / dt,
-                ];
-            }
-        }
-        self.last = Some((*sp, now));
         self.hold.on_setpoint(sp, now);
     }
 
@@ -57,9 +71,7 @@ impl VehicleNode for FeedForwardNode {
             theta_rate: imu.theta_rate,
             psi_rate: imu.psi_rate,
         };
-        let mut held = self.hold.at(now);
-        held.attitude.theta_acc_d = self.acc[0];
-        held.attitude.phi_acc_d = self.acc[1];
+        let held = self.hold.at(now);
         let out = self.controller.tick(&held, &att, dt);
         NodeOutput {
             duty: out.duty,
@@ -68,19 +80,26 @@ impl VehicleNode for FeedForwardNode {
     }
 }
 
-fn fly_with_feedforward(cfg: &FlightConfig) -> Metrics {
+fn fly_variant(scenario: &str, profile: Profile, seed: u64, variant: Variant) -> Metrics {
+    let cfg = FlightConfig::paper(
+        Scenario::load(scenario).expect("built-in scenario"),
+        profile,
+        seed,
+        false,
+    );
     let mut v = VehicleParams::paper();
     v.motor_time_constant_s = cfg.profile.motor_lag_s;
-    let mut node = FeedForwardNode {
-        hold: SetpointHold::new(DEFAULT_MAX_EXTRAPOLATION, v.gravity),
+    let mut node = HoldNode {
+        hold: SetpointHold::new(DEFAULT_MAX_EXTRAPOLATION, v.gravity)
+            .with_acc_limit(variant.acc_limit)
+            .with_acc_filter(variant.acc_filter)
+            .with_second_order_horizon(variant.second_order),
         controller: AttitudeController::new(&v, AirGains::paper()),
-        last: None,
-        acc: [0.0; 2],
     };
     let mut law = GroundLaw::new(GroundGains::paper());
     let mut filter = pose_filter_for(&cfg.profile);
     fly(
-        cfg,
+        &cfg,
         &VehicleAirframe::new(&v),
         &mut node,
         &mut law,
@@ -89,52 +108,106 @@ fn fly_with_feedforward(cfg: &FlightConfig) -> Metrics {
     .metrics
 }
 
-#[test]
-fn angle_acceleration_feedforward_cuts_paper_15_error() {
-    let mut ratios = Vec::new();
-    for profile in [Profile::IDEAL, Profile::LAB] {
-        let cfg = FlightConfig::paper(
-            Scenario::load("paper-15").expect("built-in"),
-            profile,
-            1,
-            false,
-        );
-        let base = fly_paper(&cfg).metrics;
-        let ff = fly_with_feedforward(&cfg);
-        println!(
-            "paper-15 {:<5}: MAE xi {:.2} -> {:.2} mm, AME xi {:.1} -> {:.1} mm (SetpointHold as is -> with estimated angle accelerations)",
-            profile.name,
-            base.mae_xi_m * 1e3,
-            ff.mae_xi_m * 1e3,
-            base.ame_xi_m * 1e3,
-            ff.ame_xi_m * 1e3
-        );
-        assert!(!ff.crashed && !base.crashed);
-        ratios.push(ff.mae_xi_m / base.mae_xi_m);
-    }
-    let cfg = FlightConfig::paper(
-        Scenario::load("paper-18").expect("built-in"),
-        Profile::IDEAL,
-        1,
-        false,
-    );
-    let (base, ff) = (fly_paper(&cfg).metrics, fly_with_feedforward(&cfg));
+/// Flies `scenario` with the feed-forward off and as shipped; returns (off, shipped).
+fn off_and_shipped(scenario: &str, profile: Profile) -> (Metrics, Metrics) {
+    let off = fly_variant(scenario, profile, 1, OFF);
+    let on = fly_variant(scenario, profile, 1, SHIPPED);
     println!(
-        "paper-18 ideal: MAE xi {:.2} -> {:.2} mm, AME xi {:.1} -> {:.1} mm",
-        base.mae_xi_m * 1e3,
-        ff.mae_xi_m * 1e3,
-        base.ame_xi_m * 1e3,
-        ff.ame_xi_m * 1e3
+        "{scenario} {:<5}: MAE xi {:.2} -> {:.2} mm, AME xi {:.1} -> {:.1} mm (feed-forward off -> on)",
+        profile.name,
+        off.mae_xi_m * 1e3,
+        on.mae_xi_m * 1e3,
+        off.ame_xi_m * 1e3,
+        on.ame_xi_m * 1e3
     );
-    assert!(!ff.crashed && ff.mae_xi_m < base.mae_xi_m);
+    assert!(!off.crashed && !on.crashed);
+    (off, on)
+}
+
+#[test]
+fn feedforward_cuts_paper_15_ideal_error() {
+    let (off, on) = off_and_shipped("paper-15", Profile::IDEAL);
+    assert!(off.mae_xi_m > 1.2e-3, "without it: {} m", off.mae_xi_m);
+    assert!(on.mae_xi_m < 0.3e-3, "MAE xi {} m", on.mae_xi_m);
+    assert!(on.ame_xi_m < 2e-3, "AME xi {} m", on.ame_xi_m);
+    assert!(on.mae_xi_m < 0.25 * off.mae_xi_m);
+}
+
+#[test]
+fn feedforward_helps_under_lab_noise_and_loss() {
+    let (off, on) = off_and_shipped("paper-15", Profile::LAB);
     assert!(
-        ratios[0] < 0.6,
-        "ideal: feed-forward should cut MAE by > 40 %: ratio {}",
-        ratios[0]
+        on.mae_xi_m < 0.7 * off.mae_xi_m,
+        "lab: {} -> {} m",
+        off.mae_xi_m,
+        on.mae_xi_m
     );
-    assert!(
-        ratios[1] < 0.9,
-        "lab: feed-forward should help under noise too: ratio {}",
-        ratios[1]
-    );
+    let (off, on) = off_and_shipped("paper-18", Profile::IDEAL);
+    assert!(on.mae_xi_m < 0.85 * off.mae_xi_m);
+}
+
+/// The sweep behind the defaults; asserts the shipped variant is within 5 % of the best MAE on
+/// paper-15 ideal and lab. harsh is printed for the failsafe work (loss bursts dominate it).
+#[test]
+#[ignore = "sweep (about 30 flights); run with --ignored"]
+fn sweep_filter_bound_and_second_order() {
+    let mut variants = vec![SHIPPED, OFF];
+    for ms in [10, 20, 40] {
+        variants.push(Variant {
+            acc_filter: Duration::from_millis(ms),
+            ..SHIPPED
+        });
+    }
+    variants.push(Variant {
+        acc_limit: 50.0,
+        ..SHIPPED
+    });
+    variants.push(Variant {
+        acc_limit: 5.0,
+        ..SHIPPED
+    });
+    for ms in [0, 10, 40, 100] {
+        variants.push(Variant {
+            second_order: Duration::from_millis(ms),
+            ..SHIPPED
+        });
+    }
+    let cases = [
+        ("paper-15", Profile::IDEAL),
+        ("paper-15", Profile::LAB),
+        ("paper-18", Profile::IDEAL),
+        ("paper-18", Profile::LAB),
+        ("paper-15", Profile::HARSH),
+        ("paper-18", Profile::HARSH),
+    ];
+    for (scenario, profile) in cases {
+        let mut best = f64::INFINITY;
+        let mut shipped = f64::NAN;
+        for (i, v) in variants.iter().enumerate() {
+            let m = fly_variant(scenario, profile, 1, *v);
+            println!(
+                "{scenario} {:<5} limit {:>4.1} filter {:>2} ms 2nd-order {:>3} ms: MAE xi {:.3} mm AME xi {:.1} mm MAE psi {:.2} mrad crashed {}",
+                profile.name,
+                v.acc_limit,
+                v.acc_filter.as_millis(),
+                v.second_order.as_millis(),
+                m.mae_xi_m * 1e3,
+                m.ame_xi_m * 1e3,
+                m.mae_psi_rad * 1e3,
+                m.crashed
+            );
+            assert!(!m.crashed);
+            if i == 0 {
+                shipped = m.mae_xi_m;
+            }
+            best = best.min(m.mae_xi_m);
+        }
+        if scenario == "paper-15" && profile.name != "harsh" {
+            assert!(
+                shipped < 1.05 * best,
+                "{scenario} {}: shipped {shipped}, best {best}",
+                profile.name
+            );
+        }
+    }
 }

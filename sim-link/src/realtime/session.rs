@@ -363,3 +363,109 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
     std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ground::pose::sim_wire::{PoseDatagram, StatusDatagram};
+    use nalgebra::Vector3;
+    use onboard::backend::sim_wire::{ImuPacket, MotorPacket};
+
+    #[test]
+    fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {
+        let ground = UdpSocket::bind("127.0.0.1:0").expect("ground socket");
+        ground
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .expect("timeout");
+        let cfg = SessionConfig {
+            scenario: Scenario::load("hover").expect("hover"),
+            profile: Profile::IDEAL,
+            seed: 1,
+            vehicle: VehicleParams::paper(),
+            pose_out: PoseOut::Sim {
+                ground: ground.local_addr().expect("addr"),
+            },
+            motor_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+            status_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
+            outages: vec![],
+            baud: None,
+            no_random_faults: false,
+            record: true,
+            ground_link: None,
+            vanish_ground_port: None,
+        };
+        let session = Session::start(cfg).expect("session");
+        assert!(session.ground_tty().starts_with("/dev/pts"));
+        let onboard = UdpSocket::bind("127.0.0.1:0").expect("onboard socket");
+        onboard.set_nonblocking(true).expect("nonblocking");
+        let mut imu = Vec::new();
+        let mut buf = [0u8; 256];
+        // Half a second of full thrust: the vehicle must leave the floor.
+        let start = Instant::now();
+        let mut seq = 0;
+        while start.elapsed() < Duration::from_millis(500) {
+            let m = MotorPacket {
+                seq,
+                time_us: start.elapsed().as_micros() as u64,
+                duty: [0.8; 4],
+                armed: true,
+            };
+            seq += 1;
+            onboard
+                .send_to(&m.encode(), session.motor_addr())
+                .expect("send motor");
+            while let Ok(n) = onboard.recv(&mut buf) {
+                imu.push(ImuPacket::decode(&buf[..n]).expect("valid IMU packet"));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // At 1 kHz minus start-up: hundreds of samples, specific force about -g·(thrust/weight) upward.
+        assert!(imu.len() > 300, "{} IMU packets", imu.len());
+        let first = imu[0];
+        assert!(
+            (first.accel[2] + 9.81).abs() < 0.5,
+            "at rest: {:?}",
+            first.accel
+        );
+        // Pose datagrams reached the ground; the last one shows the climb (NED: z < 0).
+        let mut poses = Vec::new();
+        while let Ok((n, from)) = ground.recv_from(&mut buf) {
+            poses.push((PoseDatagram::decode(&buf[..n]).expect("valid pose"), from));
+            if poses.len() >= 40 {
+                break;
+            }
+        }
+        assert!(poses.len() >= 40, "{} poses", poses.len());
+        let (last, sim_addr) = poses[poses.len() - 1];
+        assert!(last.pos.z < -0.05, "did not climb: z = {}", last.pos.z);
+        // The ground's status sets the mission clock.
+        let st = StatusDatagram {
+            phase: 2,
+            mission_t: 0.2,
+            ref_pos: Vector3::new(0.0, 0.0, -1.0),
+            ref_psi: 0.0,
+            frames_sent: 0,
+            beta12: [0.0; 4],
+        };
+        ground.send_to(&st.encode(), sim_addr).expect("status");
+        let until = Instant::now() + Duration::from_secs(1);
+        while session.shared().mission_start_us().is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let start_us = session.shared().mission_start_us().expect("mission start");
+        let expected = session.elapsed().as_secs_f64() - 0.2;
+        assert!((start_us as f64 * 1e-6 - expected).abs() < 0.1);
+        assert_eq!(session.shared().mission_phase(), 2);
+        // Flying now: 100 Hz samples are recorded.
+        std::thread::sleep(Duration::from_millis(100));
+        let report = session.finish().expect("finish");
+        assert!(report.plant.motor_packets > 300);
+        assert!(report.plant.imu_sent > 300);
+        let n = report.plant.samples.len();
+        assert!(
+            (5..=20).contains(&n),
+            "{n} samples in 0.1 s of mission at 100 Hz"
+        );
+        assert!(report.plant.samples.iter().all(|s| s.pos_d[2] == -1.0));
+    }
+}

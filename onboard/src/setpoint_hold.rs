@@ -9,7 +9,7 @@
 //! after it is a duplicate and is ignored. When the previous frame is older than the extrapolation
 //! horizon (and before the first pair) there is no estimate: 0. The estimate is clamped to
 //! ±[`DEFAULT_ANGLE_ACC_LIMIT`] and can be low-passed ([`SetpointHold::with_acc_filter`], off by
-//! default: it changed no MAE by more than 1 %).
+//! default: on the paper's scenarios it changed no ideal/lab MAE by more than 1.3 %).
 //!
 //! θd and φd are extrapolated from the frame's arrival time: to second order (θ̇d grows by θ̈d·h)
 //! for the first frame period (`DEFAULT_SECOND_ORDER_HORIZON`), then at that rate, for at most
@@ -39,7 +39,7 @@ pub const DEFAULT_MAX_EXTRAPOLATION: Duration = Duration::from_millis(100);
 /// rounded to.
 pub const DEFAULT_FRAME_PERIOD: Duration = Duration::from_millis(20);
 
-/// Bound of the θ̈d, φ̈d estimate \[rad/s²\]. Five times paper-15's peak |φ̈d| (4.3 rad/s²) and
+/// Bound of the θ̈d, φ̈d estimate \[rad/s²\]. About 5× paper-15's peak |φ̈d| (4.3 rad/s²) and
 /// below the air law's own correction bound A61 = 50 rad/s², so a corrupted or jumping rate cannot
 /// command more feed-forward torque than the feedback can take back.
 pub const DEFAULT_ANGLE_ACC_LIMIT: f64 = 20.0;

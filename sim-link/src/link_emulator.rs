@@ -18,6 +18,8 @@ use std::collections::VecDeque;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
+use crate::profile::LossProfile;
+
 /// Bits on the wire per byte for 8N1 framing (start + 8 data + stop).
 pub const BITS_PER_BYTE_8N1: u32 = 10;
 
@@ -29,7 +31,7 @@ pub struct LinkConfig {
     /// One-way latency added after a byte's last bit left the sender [s].
     pub latency: Duration,
     /// Chunk loss model (a chunk is one write, in practice one frame).
-    pub loss: GilbertElliott,
+    pub loss: LossProfile,
     /// Probability that any one bit is flipped [0..1].
     pub bit_error_rate: f64,
     /// Bytes the radio can buffer before it drops new ones (an XBee holds about 200) [bytes].
@@ -42,7 +44,7 @@ impl LinkConfig {
         Self {
             baud: 0,
             latency: Duration::ZERO,
-            loss: GilbertElliott::NONE,
+            loss: LossProfile::NONE,
             bit_error_rate: 0.0,
             buffer_bytes: usize::MAX,
         }
@@ -56,39 +58,6 @@ impl LinkConfig {
             Duration::from_nanos(
                 (u64::from(BITS_PER_BYTE_8N1) * 1_000_000_000).div_ceil(u64::from(self.baud)),
             )
-        }
-    }
-}
-
-/// Gilbert–Elliott two-state loss, stepped once per chunk: bursts of loss while "bad".
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GilbertElliott {
-    /// P(good → bad) per chunk [0..1].
-    pub p_good_to_bad: f64,
-    /// P(bad → good) per chunk [0..1].
-    pub p_bad_to_good: f64,
-    /// Loss probability while good [0..1].
-    pub loss_good: f64,
-    /// Loss probability while bad [0..1].
-    pub loss_bad: f64,
-}
-
-impl GilbertElliott {
-    /// Nothing lost.
-    pub const NONE: Self = Self {
-        p_good_to_bad: 0.0,
-        p_bad_to_good: 1.0,
-        loss_good: 0.0,
-        loss_bad: 0.0,
-    };
-
-    /// Independent losses with probability `p` [0..1].
-    pub const fn bernoulli(p: f64) -> Self {
-        Self {
-            p_good_to_bad: 0.0,
-            p_bad_to_good: 1.0,
-            loss_good: p,
-            loss_bad: p,
         }
     }
 }
@@ -341,7 +310,7 @@ mod tests {
     #[test]
     fn loss_rate_matches_configuration() {
         let cfg = LinkConfig {
-            loss: GilbertElliott::bernoulli(0.1),
+            loss: LossProfile::bernoulli(0.1),
             ..LinkConfig::ideal()
         };
         let mut e = LinkEmulator::new(cfg, 7);
@@ -357,7 +326,7 @@ mod tests {
     fn gilbert_elliott_loses_in_bursts() {
         // Loss only while bad, mean burst 1/0.25 = 4 chunks, 10 % mean loss (the harsh profile's model).
         let cfg = LinkConfig {
-            loss: GilbertElliott {
+            loss: LossProfile {
                 p_good_to_bad: 0.25 / 9.0,
                 p_bad_to_good: 0.25,
                 loss_good: 0.0,

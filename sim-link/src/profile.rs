@@ -31,16 +31,17 @@ pub struct ImuProfile {
     pub rate_noise_rad_s: f64,
 }
 
-/// Gilbert–Elliott two-state loss model, evaluated per frame.
+/// Gilbert–Elliott two-state loss model: bursts of loss while "bad". Stepped once per frame by the
+/// lockstep link channel and once per write chunk (in practice one frame) by the real-time link emulator.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LossProfile {
-    /// P(good → bad) per frame.
+    /// P(good → bad) per frame [0..1].
     pub p_good_to_bad: f64,
-    /// P(bad → good) per frame.
+    /// P(bad → good) per frame [0..1].
     pub p_bad_to_good: f64,
-    /// Loss probability while good.
+    /// Loss probability while good [0..1].
     pub loss_good: f64,
-    /// Loss probability while bad.
+    /// Loss probability while bad [0..1].
     pub loss_bad: f64,
 }
 

@@ -14,9 +14,9 @@ use serde::Serialize;
 use super::Shared;
 use super::link_loop::{self, LinkLoopConfig, LinkReport, Outage, TapLatest, Vanish, relink};
 use super::plant_loop::{self, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
-use crate::link_emulator::{GilbertElliott, LinkConfig};
+use crate::link_emulator::LinkConfig;
 use crate::metrics::LinkCounts;
-use crate::profile::Profile;
+use crate::profile::{LossProfile, Profile};
 use crate::pty::PtyPair;
 
 /// Everything a session needs.
@@ -54,14 +54,9 @@ pub struct SessionConfig {
 pub fn link_config(profile: &Profile, baud: Option<u32>, no_random_faults: bool) -> LinkConfig {
     let l = &profile.link;
     let loss = if no_random_faults {
-        GilbertElliott::NONE
+        LossProfile::NONE
     } else {
-        GilbertElliott {
-            p_good_to_bad: l.loss.p_good_to_bad,
-            p_bad_to_good: l.loss.p_bad_to_good,
-            loss_good: l.loss.loss_good,
-            loss_bad: l.loss.loss_bad,
-        }
+        l.loss
     };
     LinkConfig {
         baud: baud.or(l.baud).unwrap_or(0),

@@ -1,20 +1,28 @@
 //! Vehicle side: the attitude loop that runs at 1 kHz on the companion computer.
+//!
+//! Sans-IO math and state machines (used by the daemon, the lockstep simulator and the tests alike):
+//! [`law`] (paper eq. (9), last two lines), [`linearization`] (14), [`mixer`], [`pwm`],
+//! [`setpoint_hold`], [`controller`] (one 1 kHz tick), [`supervisor`] (arming and link-loss failsafe),
+//! [`vehicle_node`] (bytes in, tick, frames out). I/O around them: [`backend`] (IMU and motors),
+//! [`rt`] (the real-time loop), [`serial_io`], [`daemon`].
+#![deny(unsafe_code)]
+
 pub mod backend;
-pub mod rt;
-pub mod failsafe_config;
-pub mod supervisor;
-pub mod vertical_speed;
 pub mod config;
-pub mod serial_io;
 pub mod controller;
+pub mod daemon;
+pub mod failsafe_config;
 pub mod law;
 pub mod linearization;
 pub mod mixer;
-pub mod pwm;
-pub mod setpoint_hold;
-pub mod vehicle;
 pub mod params;
+pub mod pwm;
 pub mod ring;
+pub mod rt;
+pub mod serial_io;
+pub mod setpoint_hold;
 pub mod signals;
+pub mod supervisor;
+pub mod vehicle;
 pub mod vehicle_node;
-pub mod daemon;
+pub mod vertical_speed;

@@ -12,6 +12,8 @@ extern "C" fn on_signal(_: libc::c_int) {
 }
 
 /// Installs the handlers for SIGINT and SIGTERM.
+// sigaction is unsafe in nix because a handler could do anything; ours only stores an atomic.
+#[allow(unsafe_code)]
 pub fn install() -> nix::Result<()> {
     // No SA_RESTART: a blocking call in another thread may return EINTR, which is what lets a
     // stuck read notice the stop request sooner.

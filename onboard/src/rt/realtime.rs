@@ -77,6 +77,8 @@ pub fn enter_realtime(req: &RealtimeRequest) -> RealtimeStatus {
     status
 }
 
+// The one FFI call nix does not wrap (it has no pthread_setschedparam).
+#[allow(unsafe_code)]
 fn set_fifo(priority: i32) -> Result<(), nix::errno::Errno> {
     let param = libc::sched_param {
         sched_priority: priority,

@@ -543,26 +543,35 @@ impl Station {
 
     /// Bytes from the serial port.
     pub fn handle_bytes(&mut self, bytes: &[u8], now: Duration) {
-        let mut frames = Vec::new();
-        self.decoder.feed(bytes, |f| frames.push(f));
-        for f in frames {
-            match f.message {
-                Message::Telemetry(tm) => {
-                    self.stats.telemetry_received += 1;
-                    self.telemetry = Some((now, tm));
-                    self.events.push_back(StationEvent::Telemetry {
-                        at: now,
-                        telemetry: tm,
-                    });
+        // Frame by frame, as `VehicleNode::handle_bytes` does: no buffer of frames, so the lockstep
+        // simulator's loop stays free of allocation.
+        for &b in bytes {
+            if let Some(frame) = self.decoder.push(b) {
+                self.handle_frame(frame, now);
+                while let Some(frame) = self.decoder.poll() {
+                    self.handle_frame(frame, now);
                 }
-                Message::Heartbeat(hb) if hb.role == Role::Vehicle => {
-                    self.vehicle_heartbeat = Some((now, hb));
-                }
-                Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
-                _ => {}
             }
         }
         self.advance(now);
+    }
+
+    fn handle_frame(&mut self, f: protocol::Frame, now: Duration) {
+        match f.message {
+            Message::Telemetry(tm) => {
+                self.stats.telemetry_received += 1;
+                self.telemetry = Some((now, tm));
+                self.events.push_back(StationEvent::Telemetry {
+                    at: now,
+                    telemetry: tm,
+                });
+            }
+            Message::Heartbeat(hb) if hb.role == Role::Vehicle => {
+                self.vehicle_heartbeat = Some((now, hb));
+            }
+            Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
+            _ => {}
+        }
     }
 
     fn on_ack(&mut self, kind: CommandKind, accepted: bool, now: Duration) {

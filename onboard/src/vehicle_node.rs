@@ -193,6 +193,12 @@ impl VehicleNode {
         }
     }
 
+    /// Replaces the setpoint hold (the simulator's tests compare hold variants on the real node).
+    pub fn with_hold(mut self, hold: SetpointHold) -> Self {
+        self.hold = hold;
+        self
+    }
+
     /// Serial bytes received at `now`, in any chunking.
     pub fn handle_bytes(&mut self, bytes: &[u8], now: Duration) {
         for &b in bytes {

@@ -1,85 +1,59 @@
-//! The lockstep runner: the whole system in one thread on simulated time.
+//! The lockstep runner: the whole system in one thread on simulated time, running the very
+//! nodes the daemons run — [`Station`] on the ground, [`VehicleNode`] on board — with bytes
+//! both ways through a [`LinkChannel`] per direction.
 //!
-//! One fixed pipeline per 1 kHz tick (Crazyflie `stabilizer.c` style, slower loops as
-//! `tick % n == 0`):
+//! One fixed pipeline per 1 kHz tick (Crazyflie `stabilizer.c` style):
 //!
-//! 1. every 10th tick (100 Hz): mocap (or the exact state) → pose filter → ground law;
-//!    every 20th tick (50 Hz): its setpoint → real encoder → [`LinkChannel`];
-//! 2. bytes due now → real decoder → the vehicle node;
-//! 3. IMU → vehicle node tick (air law, linearization (14), mixer, PWM map) → duties;
-//! 4. perturbation (17) evaluated once and held for the millisecond;
+//! 1. mocap (or, for the ideal profile, the exact pose every 10th tick) → `Station::handle_pose`
+//!    (pose filter, ground law, mission);
+//! 2. `Station::poll_transmit` (setpoints at 50 Hz, commands with retry, heartbeats) → uplink;
+//!    frames due now → `VehicleNode::handle_bytes`;
+//! 3. IMU → `VehicleNode::tick` (supervisor, hold, air law, (14), mixer) → duties;
+//!    `VehicleNode::poll_transmit` (telemetry, acks, heartbeats) → downlink; frames due now →
+//!    `Station::handle_bytes`;
+//! 4. perturbation (17) at mission time, held for the millisecond;
 //! 5. ten 0.1 ms RK4 plant steps: duty → thrust → motor lag → unmix → rigid body (1).
 //!
-//! The vehicle side is behind the [`VehicleNode`] trait so that a fuller sans-IO
-//! vehicle node (arming, failsafe) can replace the bare attitude controller without
-//! touching the loop. Deterministic for a given seed; no allocation inside the loop
-//! (the sample buffer is reserved up front).
+//! The mission is the ground daemon's: wait for pose → arm → fly the scenario → land → disarm.
+//! Metrics and samples compare the plant with the scenario's reference at *mission time*
+//! (t = 0 when the arm is acknowledged and the scenario starts, as in the paper's figures) over
+//! [0, duration]; the perturbation acts over the same window. Before take-off and while landing
+//! only the crash check runs. Deterministic for a given seed; no allocation inside the loop by
+//! the simulator itself (the sample buffer is reserved up front).
 
 use std::time::{Duration, Instant};
 
-use ground::law::{GroundLaw, GroundOutput, PoseEstimate};
+use ground::gains::GroundGains;
+use ground::law::GroundLaw;
+use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::{Perturbation, Scenario};
 use ground::signal::Signal;
+use ground::station::{MissionPhase, Station, StationConfig};
 use nalgebra::Vector3;
-use protocol::Setpoint;
+use onboard::backend::ImuSample as OnboardImu;
+use onboard::vehicle_node::{NodeConfig, VehicleNode};
+use protocol::{FailsafeState, MAX_FRAME_LEN};
 
 pub use crate::disturbance::delta_at;
-use crate::disturbance::{signal_value, wrench};
-use crate::link_channel::LinkChannel;
+use crate::disturbance::{Delta, signal_value, wrench};
+use crate::link_channel::{DOWNLINK_STREAM, LinkChannel, UPLINK_STREAM};
 use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample};
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState, VehicleAirframe};
 use crate::profile::Profile;
-use crate::sensors::{Imu, ImuSample, Mocap, MocapSample};
-use ground::gains::GroundGains;
-use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
-use onboard::controller::AttitudeController;
-use onboard::law::{AirGains, AttitudeState};
-use onboard::setpoint_hold::{DEFAULT_MAX_EXTRAPOLATION, SetpointHold};
+use crate::sensors::{Imu, Mocap};
 use onboard::vehicle::VehicleParams;
 
 /// Control (onboard) rate [Hz].
 pub const CONTROL_HZ: u32 = 1000;
 /// Plant steps per control tick (10 kHz physics).
 pub const PLANT_SUBSTEPS: u32 = 10;
-/// Control ticks per ground-law tick (100 Hz).
-pub const GROUND_DIVIDER: u64 = 10;
-/// Control ticks per setpoint frame (50 Hz).
-pub const FRAME_DIVIDER: u64 = 20;
-/// Control ticks per recorded sample (100 Hz).
+/// Control ticks per exact pose handed to the ground in the ideal profile (100 Hz).
+pub const EXACT_POSE_DIVIDER: u64 = 10;
+/// Control ticks per recorded sample (100 Hz, counted in mission time).
 pub const SAMPLE_DIVIDER: u64 = 10;
-
-/// What the vehicle node hands to the motors each tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct NodeOutput {
-    /// Rotor duties, 0..1.
-    pub duty: [f64; 4],
-    /// β3 = [β3θ, β3φ] [rad/s²], for the report.
-    pub beta3: [f64; 2],
-}
-
-/// The vehicle's software as the lockstep runner drives it: sans-IO, time passed in.
-pub trait VehicleNode {
-    /// A setpoint decoded from the link at `now`.
-    fn handle_setpoint(&mut self, setpoint: &Setpoint, now: Duration);
-    /// One control tick with the IMU reading; `dt` [s] since the previous tick.
-    fn tick(&mut self, imu: &ImuSample, now: Duration, dt: f64) -> NodeOutput;
-}
-
-/// The ground side's pose filter, as the lockstep runner drives it.
-pub trait PoseEstimator {
-    /// A mocap sample delivered at `now`.
-    fn handle(&mut self, sample: &MocapSample, now: Duration);
-    /// The estimate predicted to `now`.
-    fn estimate(&mut self, now: Duration) -> PoseEstimate;
-}
-
-/// Where the ground law's pose estimate comes from.
-enum PoseSource<'a> {
-    /// The exact plant state (ideal profile).
-    Exact,
-    /// Mocap model → the ground's pose filter.
-    Measured(Box<Mocap>, &'a mut dyn PoseEstimator),
-}
+/// Simulated time allowed beyond the scenario for waiting for pose, arming, landing and
+/// disarming before the run is cut off [s].
+pub const MISSION_MARGIN_S: f64 = 60.0;
 
 /// The gate (16) factor of a perturbation channel at `t`: the product of its `gate`
 /// and `rise` factors (1 if it has none).
@@ -117,134 +91,193 @@ pub struct FlightConfig {
     pub record: bool,
 }
 
+/// How far the ground's mission got.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionOutcome {
+    /// Phase when the run ended (`done` after a full mission).
+    pub phase: MissionPhase,
+    /// Simulated time at which the arm was acknowledged and the scenario began [s]
+    /// (`None`: it never started, and the metrics cover nothing).
+    pub takeoff_at_s: Option<f64>,
+    /// Simulated time when the run ended [s] (take-off wait and landing included).
+    pub end_s: f64,
+    /// Time of the scenario window the vehicle's failsafe spent in `hold` [s].
+    pub hold_s: f64,
+    /// Time of the scenario window the vehicle's failsafe spent in `level-descend` [s].
+    pub level_s: f64,
+}
+
 /// Result of a flight.
 #[derive(Debug, Clone)]
 pub struct FlightResult {
-    /// The figures of merit.
+    /// The figures of merit; `link` counts the uplink (ground → vehicle), `sim_s` the mission
+    /// seconds of the scenario flown.
     pub metrics: Metrics,
-    /// 100 Hz samples (empty unless `record`).
+    /// Downlink (vehicle → ground) counts.
+    pub downlink: LinkCounts,
+    /// The mission as the ground saw it.
+    pub mission: MissionOutcome,
+    /// 100 Hz samples over the scenario window (empty unless `record`).
     pub samples: Vec<Sample>,
 }
 
-/// Runs one flight to the end of the scenario (or until a crash). `filter` is used
-/// unless the profile gives the ground law the exact state.
+fn onboard_imu(at: Duration, e: &crate::sensors::ImuSample, accel: Vector3<f64>) -> OnboardImu {
+    OnboardImu {
+        at,
+        euler: [e.phi, e.theta, e.psi],
+        euler_rates: [e.phi_rate, e.theta_rate, e.psi_rate],
+        accel: accel.into(),
+    }
+}
+
+/// Runs one flight: the ground's whole mission, or until a crash, or [`MISSION_MARGIN_S`]
+/// past the scenario's length.
 pub fn fly(
     cfg: &FlightConfig,
     airframe: &dyn Airframe,
-    node: &mut dyn VehicleNode,
-    law: &mut GroundLaw,
-    filter: &mut dyn PoseEstimator,
+    node: &mut VehicleNode,
+    station: &mut Station,
 ) -> FlightResult {
     let wall_start = Instant::now();
     let scenario = &cfg.scenario;
     let profile = &cfg.profile;
+    let duration = scenario.duration_s;
     let dt_ctrl = 1.0 / f64::from(CONTROL_HZ);
     let dt_plant = dt_ctrl / f64::from(PLANT_SUBSTEPS);
-    let ticks = (scenario.duration_s * f64::from(CONTROL_HZ)).round() as u64;
+    let max_ticks = ((duration + MISSION_MARGIN_S) * f64::from(CONTROL_HZ)).round() as u64;
+    let window_ticks = (duration * f64::from(CONTROL_HZ)).round() as u64;
 
-    // Start at rest on the floor below the trajectory's start point, armed.
+    // Start at rest on the floor below the trajectory's start point, disarmed.
     let r0 = scenario.reference.sample(0.0);
     let start = RigidState::at_rest(Vector3::new(r0.x[0], r0.y[0], 0.0), r0.psi[0]);
     let mut body = RigidBody::new(cfg.body, start);
     let mut lag = MotorLag::new(profile.motor_lag_s, dt_plant);
     let mut imu = Imu::new(profile.imu, cfg.seed);
-    let mut link = LinkChannel::new(profile.link, cfg.seed);
-    let mut pose = if profile.mocap.exact {
-        PoseSource::Exact
-    } else {
-        PoseSource::Measured(Box::new(Mocap::new(profile.mocap, cfg.seed)), filter)
-    };
+    let mut uplink = LinkChannel::new(profile.link, cfg.seed, UPLINK_STREAM);
+    let mut downlink = LinkChannel::new(profile.link, cfg.seed, DOWNLINK_STREAM);
+    let mut mocap = (!profile.mocap.exact).then(|| Mocap::new(profile.mocap, cfg.seed));
+    let gravity = Vector3::new(0.0, 0.0, cfg.body.gravity);
 
     let channels = beta_order(&scenario.perturbation);
-    let perturbed = channels.map(|s| !is_zero(s, scenario.duration_s));
+    let perturbed = channels.map(|s| !is_zero(s, duration));
     let mut acc = MetricsAccumulator::new(perturbed);
     let mut samples = Vec::with_capacity(if cfg.record {
-        (ticks / SAMPLE_DIVIDER + 1) as usize
+        (window_ticks / SAMPLE_DIVIDER + 1) as usize
     } else {
         0
     });
-    let mut ground_out = GroundOutput::default();
-    let mut ground_ref = r0;
-    let mut encode_failures = 0u64;
+    let mut tx = [0u8; MAX_FRAME_LEN];
+    let mut prev_vel = start.vel;
+    let mut takeoff_tick: Option<u64> = None;
+    let mut flown_ticks = 0u64;
+    let (mut hold_ticks, mut level_ticks) = (0u64, 0u64);
     let mut last_tick = 0u64;
 
-    for k in 0..=ticks {
+    for k in 0..=max_ticks {
         last_tick = k;
-        let now = Duration::from_micros(k * 1000);
-        let t = k as f64 * dt_ctrl;
+        let now = Duration::from_millis(k);
         let state = *body.state();
         let euler = state.euler();
-        let delta = delta_at(&scenario.perturbation, t);
 
-        // 1. Ground station at 100 Hz, frames at 50 Hz.
-        if k % GROUND_DIVIDER == 0 {
-            let est = match &mut pose {
-                PoseSource::Exact => PoseEstimate {
+        // 1. Pose to the ground.
+        match &mut mocap {
+            None if k % EXACT_POSE_DIVIDER == 0 => {
+                let meas = PoseMeasurement {
                     pos: state.pos,
-                    vel: state.vel,
                     psi: euler.psi,
-                    psi_rate: euler.psi_rate,
-                },
-                PoseSource::Measured(mocap, filter) => {
-                    if let Some(m) = mocap.update(now, &state) {
-                        filter.handle(&m, now);
-                    }
-                    filter.estimate(now)
+                    captured_at: now,
+                };
+                station.handle_pose(meas, now);
+            }
+            None => {}
+            Some(m) => {
+                if let Some(s) = m.update(now, &state) {
+                    let meas = PoseMeasurement {
+                        pos: s.pos,
+                        psi: s.psi,
+                        captured_at: s.captured_at,
+                    };
+                    station.handle_pose(meas, now);
                 }
-            };
-            ground_ref = scenario.reference.sample(t);
-            ground_out = law.update(&est, &ground_ref, dt_ctrl * GROUND_DIVIDER as f64);
-            if k % FRAME_DIVIDER == 0 && link.send(now, &ground_out.to_setpoint()).is_err() {
-                encode_failures += 1;
-            }
-        } else if let PoseSource::Measured(mocap, filter) = &mut pose {
-            // The mocap runs on its own clock; keep feeding it between ground ticks.
-            if let Some(m) = mocap.update(now, &state) {
-                filter.handle(&m, now);
             }
         }
 
-        // 2. Link delivery.
-        if let Some(sp) = link.poll(now) {
-            node.handle_setpoint(&sp, now);
+        // 2. Uplink.
+        while let Some(n) = station.poll_transmit(now, &mut tx) {
+            uplink.send(now, &tx[..n]);
         }
+        uplink.poll(now, |bytes| node.handle_bytes(bytes, now));
 
-        // 3. Onboard control at 1 kHz.
+        // 3. Onboard at 1 kHz, then the downlink.
         let reading = imu.read_euler(&euler);
-        let out = node.tick(&reading, now, dt_ctrl);
-        let pwm_pct = out.duty.map(|d| 100.0 * d);
-        acc.observe_pwm(&pwm_pct, ground_ref.z[0] <= -AIRBORNE_Z_M);
+        let specific = state.attitude().inverse() * ((state.vel - prev_vel) / dt_ctrl - gravity);
+        prev_vel = state.vel;
+        let act = node.tick(Some(&onboard_imu(now, &reading, specific)), now);
+        while let Some(n) = node.poll_transmit(now, &mut tx) {
+            downlink.send(now, &tx[..n]);
+        }
+        downlink.poll(now, |bytes| station.handle_bytes(bytes, now));
+        // Nobody logs in the simulator; keep the queues from growing.
+        while station.poll_event().is_some() {}
+        while node.poll_event().is_some() {}
 
-        // Record at 100 Hz, state at time t.
-        if k % SAMPLE_DIVIDER == 0 {
-            let e = euler;
-            let b1 = ground_out.beta1;
-            let b2 = ground_out.beta2;
-            let s = Sample {
-                t,
-                pos_d: [ground_ref.x[0], ground_ref.y[0], ground_ref.z[0]],
-                pos: state.pos.into(),
-                psi_d: ground_ref.psi[0],
-                psi: e.psi,
-                theta_d: ground_out.theta_d,
-                phi_d: ground_out.phi_d,
-                theta: e.theta,
-                phi: e.phi,
-                theta_rate_d: ground_out.theta_rate_d,
-                phi_rate_d: ground_out.phi_rate_d,
-                theta_rate: e.theta_rate,
-                phi_rate: e.phi_rate,
-                psi_rate: e.psi_rate,
-                u_tilde: ground_out.u_tilde,
-                tau_psi_tilde: ground_out.tau_psi_tilde,
-                pwm_pct,
-                delta,
-                gate: channels.map(|c| gate_of(c, t)),
-                beta: [b1[0], b1[1], b2[0], b2[1], out.beta3[0], out.beta3[1]],
-            };
-            acc.observe_sample(&s);
-            if cfg.record {
-                samples.push(s);
+        // Mission time in whole ticks; the ack arrives on a tick, so this is exact.
+        if takeoff_tick.is_none() && station.mission_time(now).is_some() {
+            takeoff_tick = Some(k);
+        }
+        let mission_tick = takeoff_tick.map(|s| k - s).filter(|m| *m <= window_ticks);
+        let t = mission_tick.map_or(0.0, |m| m as f64 * dt_ctrl);
+        let delta = match mission_tick {
+            Some(_) => delta_at(&scenario.perturbation, t),
+            None => Delta::default(),
+        };
+
+        if let Some(m) = mission_tick {
+            flown_ticks = m;
+            match node.failsafe_state() {
+                FailsafeState::Nominal => {}
+                FailsafeState::Hold => hold_ticks += 1,
+                FailsafeState::LevelDescend => level_ticks += 1,
+            }
+            let r = scenario.reference.sample(t);
+            let pwm_pct = act.duty.map(|d| 100.0 * d);
+            acc.observe_pwm(&pwm_pct, r.z[0] <= -AIRBORNE_Z_M);
+            if m % SAMPLE_DIVIDER == 0 {
+                let g = station.output();
+                let beta3 = node.telemetry().beta3;
+                let s = Sample {
+                    t,
+                    pos_d: [r.x[0], r.y[0], r.z[0]],
+                    pos: state.pos.into(),
+                    psi_d: r.psi[0],
+                    psi: euler.psi,
+                    theta_d: g.theta_d,
+                    phi_d: g.phi_d,
+                    theta: euler.theta,
+                    phi: euler.phi,
+                    theta_rate_d: g.theta_rate_d,
+                    phi_rate_d: g.phi_rate_d,
+                    theta_rate: euler.theta_rate,
+                    phi_rate: euler.phi_rate,
+                    psi_rate: euler.psi_rate,
+                    u_tilde: g.u_tilde,
+                    tau_psi_tilde: g.tau_psi_tilde,
+                    pwm_pct,
+                    delta,
+                    gate: channels.map(|c| gate_of(c, t)),
+                    beta: [
+                        g.beta1[0],
+                        g.beta1[1],
+                        g.beta2[0],
+                        g.beta2[1],
+                        f64::from(beta3[0]),
+                        f64::from(beta3[1]),
+                    ],
+                };
+                acc.observe_sample(&s);
+                if cfg.record {
+                    samples.push(s);
+                }
             }
         }
 
@@ -253,14 +286,14 @@ pub fn fly(
             &state.pos.into(),
             state.cos_tilt(),
             &[
-                out.duty[0],
-                out.duty[1],
-                out.duty[2],
-                out.duty[3],
-                ground_out.u_tilde,
+                act.duty[0],
+                act.duty[1],
+                act.duty[2],
+                act.duty[3],
+                station.output().u_tilde,
             ],
         );
-        if acc.crashed() || k == ticks {
+        if acc.crashed() || station.phase().is_finished() || k == max_ticks {
             break;
         }
 
@@ -268,7 +301,7 @@ pub fn fly(
         let dist = wrench(&delta, euler.phi, euler.theta, &cfg.body);
 
         // 5. Plant at 10 kHz.
-        let command = out.duty.map(|d| airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
+        let command = act.duty.map(|d| airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
         let steady = airframe.unmix(&command);
         for _ in 0..PLANT_SUBSTEPS {
             let input = if profile.motor_lag_s > 0.0 {
@@ -280,73 +313,25 @@ pub fn fly(
         }
     }
 
-    let sim_s = last_tick as f64 * dt_ctrl;
     let metrics = acc.finish(
         &scenario.name,
         profile.name,
         cfg.seed,
-        sim_s,
+        flown_ticks as f64 * dt_ctrl,
         wall_start.elapsed().as_secs_f64(),
-        LinkCounts {
-            frames_unencodable: encode_failures,
-            ..link.counts()
-        },
+        uplink.counts(node.link_stats()),
     );
-    FlightResult { metrics, samples }
-}
-
-/// The paper's vehicle software: `SetpointHold` → `AttitudeController` (air law, (14),
-/// mixer, PWM map), always armed.
-#[derive(Debug)]
-pub struct PaperVehicle {
-    hold: SetpointHold,
-    controller: AttitudeController,
-}
-
-impl PaperVehicle {
-    /// With the given vehicle description and the paper's air gains.
-    pub fn new(params: &VehicleParams) -> Self {
-        Self {
-            hold: SetpointHold::new(DEFAULT_MAX_EXTRAPOLATION, params.gravity),
-            controller: AttitudeController::new(params, AirGains::paper()),
-        }
-    }
-}
-
-impl VehicleNode for PaperVehicle {
-    fn handle_setpoint(&mut self, setpoint: &Setpoint, now: Duration) {
-        self.hold.on_setpoint(setpoint, now);
-    }
-
-    fn tick(&mut self, imu: &ImuSample, now: Duration, dt: f64) -> NodeOutput {
-        let att = AttitudeState {
-            phi: imu.phi,
-            theta: imu.theta,
-            psi: imu.psi,
-            phi_rate: imu.phi_rate,
-            theta_rate: imu.theta_rate,
-            psi_rate: imu.psi_rate,
-        };
-        let out = self.controller.tick(&self.hold.at(now), &att, dt);
-        NodeOutput {
-            duty: out.duty,
-            beta3: out.air.beta3,
-        }
-    }
-}
-
-impl PoseEstimator for PoseFilter {
-    fn handle(&mut self, sample: &MocapSample, now: Duration) {
-        let meas = PoseMeasurement {
-            pos: sample.pos,
-            psi: sample.psi,
-            captured_at: sample.captured_at,
-        };
-        self.update(&meas, now);
-    }
-
-    fn estimate(&mut self, now: Duration) -> PoseEstimate {
-        self.predict(now)
+    FlightResult {
+        metrics,
+        downlink: downlink.counts(station.link_stats()),
+        mission: MissionOutcome {
+            phase: station.phase(),
+            takeoff_at_s: takeoff_tick.map(|k| k as f64 * dt_ctrl),
+            end_s: last_tick as f64 * dt_ctrl,
+            hold_s: hold_ticks as f64 * dt_ctrl,
+            level_s: level_ticks as f64 * dt_ctrl,
+        },
+        samples,
     }
 }
 
@@ -354,8 +339,8 @@ impl PoseEstimator for PoseFilter {
 pub fn pose_filter_for(profile: &Profile) -> PoseFilter {
     let defaults = PoseFilterParams::default();
     PoseFilter::new(PoseFilterParams {
-        pos_noise_std_m: profile.mocap.pos_noise_m.max(1e-4),
-        psi_noise_std_rad: profile.mocap.psi_noise_rad.max(1e-4),
+        pos_noise_std_m: profile.mocap.pos_noise_m.max(1e-6),
+        psi_noise_std_rad: profile.mocap.psi_noise_rad.max(1e-6),
         ..defaults
     })
 }
@@ -371,15 +356,38 @@ impl FlightConfig {
             record,
         }
     }
+
+    /// The paper's vehicle description with this profile's motor lag.
+    pub fn vehicle(&self) -> VehicleParams {
+        let mut vehicle = VehicleParams::paper();
+        vehicle.motor_time_constant_s = self.profile.motor_lag_s;
+        vehicle
+    }
+
+    /// The onboard node as the daemon builds it for the paper's vehicle.
+    pub fn node_config(&self) -> NodeConfig {
+        NodeConfig {
+            vehicle: self.vehicle(),
+            ..NodeConfig::paper()
+        }
+    }
+
+    /// The ground station as the daemon builds it: default timing, the paper's gains, the
+    /// pose filter tuned to the profile.
+    pub fn station(&self) -> Station {
+        Station::new(
+            StationConfig::default(),
+            self.scenario.clone(),
+            GroundLaw::new(GroundGains::paper()),
+            pose_filter_for(&self.profile),
+        )
+    }
 }
 
-/// Flies `cfg` with the paper's vehicle software, airframe and ground law.
+/// Flies `cfg` with the paper's vehicle node, airframe and ground station.
 pub fn fly_paper(cfg: &FlightConfig) -> FlightResult {
-    let mut vehicle = VehicleParams::paper();
-    vehicle.motor_time_constant_s = cfg.profile.motor_lag_s;
-    let airframe = VehicleAirframe::new(&vehicle);
-    let mut node = PaperVehicle::new(&vehicle);
-    let mut law = GroundLaw::new(GroundGains::paper());
-    let mut filter = pose_filter_for(&cfg.profile);
-    fly(cfg, &airframe, &mut node, &mut law, &mut filter)
+    let airframe = VehicleAirframe::new(&cfg.vehicle());
+    let mut node = VehicleNode::new(&cfg.node_config());
+    let mut station = cfg.station();
+    fly(cfg, &airframe, &mut node, &mut station)
 }

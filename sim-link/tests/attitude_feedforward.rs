@@ -3,9 +3,9 @@
 //! The ground sends θ̇d, φ̇d but not θ̈d, φ̈d; `SetpointHold` estimates them from consecutive
 //! frames, feeds them to the air law and extrapolates θd, φd with them to second order for one frame
 //! period. On paper-15 |φ̈d| reaches 4.3 rad/s²; without the estimate e_φ reaches 18 mrad and the
-//! tracking error is 17 times larger. These tests fly the paper's vehicle software through the
-//! `VehicleNode` seam with the estimate as shipped and with it switched off (bound 0), everything
-//! else equal, and assert the improvement.
+//! tracking error is 17 times larger. These tests fly the real `VehicleNode` (with its hold
+//! replaced) against the real ground `Station` in the lockstep simulator, with the estimate as
+//! shipped and with it switched off (bound 0), everything else equal, and assert the improvement.
 //!
 //! `cargo test -p sim-link --release --test attitude_feedforward -- --nocapture` prints the pairs;
 //! `... -- --ignored --nocapture` also runs the sweep behind the defaults (filter, bound, second-order
@@ -13,21 +13,15 @@
 
 use std::time::Duration;
 
-use ground::gains::GroundGains;
-use ground::law::GroundLaw;
 use ground::scenario::Scenario;
-use onboard::controller::AttitudeController;
-use onboard::law::{AirGains, AttitudeState};
 use onboard::setpoint_hold::{
     DEFAULT_ANGLE_ACC_LIMIT, DEFAULT_MAX_EXTRAPOLATION, DEFAULT_SECOND_ORDER_HORIZON, SetpointHold,
 };
-use onboard::vehicle::VehicleParams;
-use protocol::Setpoint;
-use sim_link::lockstep::{FlightConfig, NodeOutput, VehicleNode, fly, pose_filter_for};
+use onboard::vehicle_node::VehicleNode;
+use sim_link::lockstep::{FlightConfig, fly};
 use sim_link::metrics::Metrics;
 use sim_link::plant::VehicleAirframe;
 use sim_link::profile::Profile;
-use sim_link::sensors::ImuSample;
 
 /// How the hold is set up for one flight.
 #[derive(Debug, Clone, Copy)]
@@ -51,35 +45,6 @@ const OFF: Variant = Variant {
     ..SHIPPED
 };
 
-/// `PaperVehicle` (hold → attitude controller) with a configurable hold.
-struct HoldNode {
-    hold: SetpointHold,
-    controller: AttitudeController,
-}
-
-impl VehicleNode for HoldNode {
-    fn handle_setpoint(&mut self, sp: &Setpoint, now: Duration) {
-        self.hold.on_setpoint(sp, now);
-    }
-
-    fn tick(&mut self, imu: &ImuSample, now: Duration, dt: f64) -> NodeOutput {
-        let att = AttitudeState {
-            phi: imu.phi,
-            theta: imu.theta,
-            psi: imu.psi,
-            phi_rate: imu.phi_rate,
-            theta_rate: imu.theta_rate,
-            psi_rate: imu.psi_rate,
-        };
-        let held = self.hold.at(now);
-        let out = self.controller.tick(&held, &att, dt);
-        NodeOutput {
-            duty: out.duty,
-            beta3: out.air.beta3,
-        }
-    }
-}
-
 fn fly_variant(scenario: &str, profile: Profile, seed: u64, variant: Variant) -> Metrics {
     let cfg = FlightConfig::paper(
         Scenario::load(scenario).expect("built-in scenario"),
@@ -87,25 +52,16 @@ fn fly_variant(scenario: &str, profile: Profile, seed: u64, variant: Variant) ->
         seed,
         false,
     );
-    let mut v = VehicleParams::paper();
-    v.motor_time_constant_s = cfg.profile.motor_lag_s;
-    let mut node = HoldNode {
-        hold: SetpointHold::new(DEFAULT_MAX_EXTRAPOLATION, v.gravity)
-            .with_acc_limit(variant.acc_limit)
-            .with_acc_filter(variant.acc_filter)
-            .with_second_order_horizon(variant.second_order),
-        controller: AttitudeController::new(&v, AirGains::paper()),
-    };
-    let mut law = GroundLaw::new(GroundGains::paper());
-    let mut filter = pose_filter_for(&cfg.profile);
-    fly(
-        &cfg,
-        &VehicleAirframe::new(&v),
-        &mut node,
-        &mut law,
-        &mut filter,
-    )
-    .metrics
+    let v = cfg.vehicle();
+    let hold = SetpointHold::new(DEFAULT_MAX_EXTRAPOLATION, v.gravity)
+        .with_acc_limit(variant.acc_limit)
+        .with_acc_filter(variant.acc_filter)
+        .with_second_order_horizon(variant.second_order);
+    let mut node = VehicleNode::new(&cfg.node_config()).with_hold(hold);
+    let mut station = cfg.station();
+    let r = fly(&cfg, &VehicleAirframe::new(&v), &mut node, &mut station);
+    assert!(r.mission.takeoff_at_s.is_some(), "{:?}", r.mission);
+    r.metrics
 }
 
 /// Flies `scenario` with the feed-forward off and as shipped; returns (off, shipped).

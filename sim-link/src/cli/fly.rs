@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use ground::scenario::Scenario;
 
-use crate::lockstep::{self, FlightConfig};
-use crate::metrics::{BETA_NAMES, Metrics};
+use crate::lockstep::{self, FlightConfig, FlightResult};
+use crate::metrics::{BETA_NAMES, LinkCounts, Metrics};
 use crate::profile::Profile;
 
 /// Arguments of `sim-link fly`.
@@ -56,15 +56,84 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut stdout = std::io::stdout().lock();
     if args.json {
-        let json = serde_json::to_string(&result.metrics).context("cannot serialise metrics")?;
+        let json =
+            serde_json::to_string(&json_report(&result)).context("cannot serialise metrics")?;
         writeln!(stdout, "{json}").context("cannot write to stdout")?;
     } else {
         write!(stdout, "{}", summary(&result.metrics)).context("cannot write to stdout")?;
+        write!(stdout, "{}", link_and_mission(&result)).context("cannot write to stdout")?;
         for path in written {
             writeln!(stdout, "wrote {}", path.display()).context("cannot write to stdout")?;
         }
     }
     Ok(())
+}
+
+/// `--json`: the metrics' keys in their order, then `downlink` (vehicle → ground counts; `link`
+/// is the uplink) and `mission` (final phase, take-off and end times on the simulation clock [s]).
+#[derive(serde::Serialize)]
+struct JsonReport<'a> {
+    #[serde(flatten)]
+    metrics: &'a Metrics,
+    downlink: &'a LinkCounts,
+    mission: JsonMission,
+}
+
+#[derive(serde::Serialize)]
+struct JsonMission {
+    phase: &'static str,
+    takeoff_at_s: Option<f64>,
+    end_s: f64,
+    hold_s: f64,
+    level_s: f64,
+}
+
+fn json_report(r: &FlightResult) -> JsonReport<'_> {
+    JsonReport {
+        metrics: &r.metrics,
+        downlink: &r.downlink,
+        mission: JsonMission {
+            phase: r.mission.phase.name(),
+            takeoff_at_s: r.mission.takeoff_at_s,
+            end_s: r.mission.end_s,
+            hold_s: r.mission.hold_s,
+            level_s: r.mission.level_s,
+        },
+    }
+}
+
+/// Downlink counts and the mission's course, for the human-readable report.
+fn link_and_mission(r: &FlightResult) -> String {
+    let l = &r.downlink;
+    let mut s = format!(
+        "downlink  sent {}  received {}  lost {}  (dropped by channel {}, crc errors {}, bits flipped {})\n",
+        l.frames_sent,
+        l.frames_received,
+        l.frames_lost,
+        l.frames_dropped,
+        l.crc_errors,
+        l.bits_flipped
+    );
+    let m = &r.mission;
+    match m.takeoff_at_s {
+        Some(t) => {
+            s += &format!(
+                "mission  armed at {t:.3} s, ended {} at {:.3} s (simulation clock); failsafe hold {:.2} s, level-descend {:.2} s\n",
+                m.phase.name(),
+                m.end_s,
+                m.hold_s,
+                m.level_s
+            )
+        }
+        None => {
+            s += &format!(
+                "mission  NEVER STARTED (phase {} at {:.3} s)\n",
+                m.phase.name(),
+                m.end_s
+            )
+        }
+    }
+    s
 }
 
 /// The human-readable report.
@@ -125,7 +194,7 @@ pub fn summary(m: &Metrics) -> String {
     }
     let l = &m.link;
     s += &format!(
-        "link  sent {}  received {}  lost {}  (dropped by channel {}, crc errors {}, bits flipped {})\n",
+        "uplink  sent {}  received {}  lost {}  (dropped by channel {}, crc errors {}, bits flipped {})\n",
         l.frames_sent,
         l.frames_received,
         l.frames_lost,

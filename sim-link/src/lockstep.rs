@@ -85,7 +85,10 @@ pub struct FlightConfig {
     pub profile: Profile,
     /// Seed of every random source.
     pub seed: u64,
-    /// Rigid-body parameters of the simulated vehicle.
+    /// The vehicle, as both the onboard software and the plant see it (the profile's motor lag
+    /// replaces its `motor_time_constant_s`, see [`FlightConfig::vehicle`]).
+    pub vehicle: VehicleParams,
+    /// Rigid-body parameters of the simulated vehicle (derived from `vehicle`).
     pub body: RigidBodyParams,
     /// Record 100 Hz samples (needed for CSV and figures; metrics do not need them).
     pub record: bool,
@@ -352,14 +355,23 @@ impl FlightConfig {
             scenario,
             profile,
             seed,
+            vehicle: VehicleParams::paper(),
             body: RigidBodyParams::from_vehicle(&VehicleParams::paper()),
             record,
         }
     }
 
-    /// The paper's vehicle description with this profile's motor lag.
+    /// The same flight with another vehicle (e.g. from `--vehicle FILE.toml`).
+    pub fn with_vehicle(mut self, vehicle: VehicleParams) -> Self {
+        self.body = RigidBodyParams::from_vehicle(&vehicle);
+        self.vehicle = vehicle;
+        self
+    }
+
+    /// The vehicle description with this profile's motor lag: the profile decides how realistic the
+    /// motors are (`ideal` has none), the vehicle file everything else.
     pub fn vehicle(&self) -> VehicleParams {
-        let mut vehicle = VehicleParams::paper();
+        let mut vehicle = self.vehicle.clone();
         vehicle.motor_time_constant_s = self.profile.motor_lag_s;
         vehicle
     }

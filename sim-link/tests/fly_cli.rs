@@ -107,3 +107,48 @@ fn bad_input_is_a_clear_error_not_a_panic() {
     assert_fails_cleanly(&["fly", "--scenario", &bad_s, "--json"], "scenario");
     std::fs::remove_file(&bad).ok();
 }
+
+#[test]
+fn vehicle_file_changes_the_flown_vehicle_and_bad_files_are_refused() {
+    let tmp = std::env::temp_dir();
+    let pid = std::process::id();
+    // 20 % heavier than the paper's vehicle: it still hovers, on visibly more throttle.
+    let heavy = tmp.join(format!("sim-link-heavy-{pid}.toml"));
+    std::fs::write(&heavy, "mass_kg = 0.74\n").expect("temp file");
+    let fly = |extra: &[&str]| {
+        let out = sim_link()
+            .args(["fly", "--scenario", "hover", "--json"])
+            .args(extra)
+            .output()
+            .expect("binary runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("one JSON object")
+    };
+    let paper = fly(&[]);
+    let heavy_s = heavy.to_string_lossy().to_string();
+    let heavier = fly(&["--vehicle", &heavy_s]);
+    assert_eq!(heavier["crashed"], false, "{heavier}");
+    assert!(
+        heavier["mae_xi_m"].as_f64().expect("mae") < 0.005,
+        "{heavier}"
+    );
+    let mean = |v: &serde_json::Value| v["pwm_pct"]["mean"].as_f64().expect("pwm mean");
+    // f = f_max d²: 1.2× the weight needs √1.2 ≈ 1.095× the duty.
+    let ratio = mean(&heavier) / mean(&paper);
+    assert!((1.07..1.12).contains(&ratio), "duty ratio {ratio}");
+
+    let bad = tmp.join(format!("sim-link-bad-vehicle-{pid}.toml"));
+    std::fs::write(&bad, "mass_kg = -1\n").expect("temp file");
+    let bad_s = bad.to_string_lossy().to_string();
+    assert_fails_cleanly(&["fly", "--vehicle", &bad_s, "--json"], "mass_kg");
+    assert_fails_cleanly(
+        &["fly", "--vehicle", "/no/such/vehicle.toml", "--json"],
+        "cannot read vehicle file",
+    );
+    std::fs::remove_file(&heavy).ok();
+    std::fs::remove_file(&bad).ok();
+}

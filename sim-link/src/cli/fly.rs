@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use ground::scenario::Scenario;
+use onboard::vehicle::VehicleParams;
 
 use crate::lockstep::{self, FlightConfig, FlightResult};
 use crate::metrics::{BETA_NAMES, LinkCounts, Metrics};
@@ -28,6 +29,18 @@ pub struct Args {
     /// Print exactly one JSON object with the metrics on stdout, nothing else.
     #[arg(long)]
     pub json: bool,
+    /// Vehicle description (TOML, `onboard::vehicle::VehicleParams`; missing keys keep the paper's
+    /// vehicle: m = 0.616 kg, J = diag(3.605, 3.721, 7.031)e-3 kg m², + frame). Flown by the plant and
+    /// the onboard software alike; the profile still decides the motor lag.
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+}
+
+/// Reads and validates a vehicle file.
+fn load_vehicle(path: &Path) -> anyhow::Result<VehicleParams> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read vehicle file {}", path.display()))?;
+    VehicleParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// Fails early, before a long flight, if `dir` cannot hold the report.
@@ -48,7 +61,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.out {
         check_writable(dir)?;
     }
-    let cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some());
+    let mut cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some());
+    if let Some(path) = &args.vehicle {
+        cfg = cfg.with_vehicle(load_vehicle(path)?);
+    }
     let result = lockstep::fly_paper(&cfg);
     let mut written = Vec::new();
     if let Some(dir) = &args.out {

@@ -12,6 +12,7 @@
 //!   q̇  = ½ q ⊗ (0, Ω)
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use onboard::law::AttitudeState;
 use onboard::mixer::Mixer;
 use onboard::pwm::PwmMap;
 use onboard::vehicle::VehicleParams;
@@ -117,23 +118,6 @@ pub struct RigidState {
     pub omega: Vector3<f64>,
 }
 
-/// Euler angles and their rates in the paper's convention.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct EulerState {
-    /// Roll φ [rad].
-    pub phi: f64,
-    /// Pitch θ [rad].
-    pub theta: f64,
-    /// Yaw ψ [rad], in (−π, π].
-    pub psi: f64,
-    /// φ̇ [rad/s].
-    pub phi_rate: f64,
-    /// θ̇ [rad/s].
-    pub theta_rate: f64,
-    /// ψ̇ [rad/s].
-    pub psi_rate: f64,
-}
-
 impl RigidState {
     /// At rest at `pos` with yaw `psi` [rad], level.
     pub fn at_rest(pos: Vector3<f64>, psi: f64) -> Self {
@@ -152,13 +136,13 @@ impl RigidState {
     }
 
     /// Euler angles (ZYX) from the quaternion and rates η̇ = W⁻¹ Ω.
-    pub fn euler(&self) -> EulerState {
+    pub fn euler(&self) -> AttitudeState {
         let (w, x, y, z) = (self.q.w, self.q.i, self.q.j, self.q.k);
         let phi = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
         let theta = (2.0 * (w * y - x * z)).clamp(-1.0, 1.0).asin();
         let psi = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
         let rates = euler_rates(phi, theta, &self.omega);
-        EulerState {
+        AttitudeState {
             phi,
             theta,
             psi,

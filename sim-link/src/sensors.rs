@@ -12,8 +12,9 @@ use nalgebra::Vector3;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
-use crate::plant::{EulerState, RigidState};
+use crate::plant::RigidState;
 use crate::profile::{ImuProfile, MocapProfile};
+use onboard::law::AttitudeState;
 
 /// Builds the PCG stream for one random source; `stream` separates sources sharing a seed.
 pub fn rng_for(seed: u64, stream: u64) -> Pcg64Mcg {
@@ -107,7 +108,7 @@ impl Mocap {
 }
 
 /// What the onboard side reads from its IMU.
-pub type ImuSample = EulerState;
+pub type ImuSample = AttitudeState;
 
 /// IMU: the true Euler attitude and rates plus white noise (`None` profile: exact).
 #[derive(Debug)]
@@ -132,7 +133,7 @@ impl Imu {
 
     /// Reads the sensor given the true Euler state (saves a second extraction when the
     /// caller already has it).
-    pub fn read_euler(&mut self, truth: &EulerState) -> ImuSample {
+    pub fn read_euler(&mut self, truth: &AttitudeState) -> ImuSample {
         let mut e = *truth;
         if let Some(p) = self.profile {
             let r = &mut self.rng;

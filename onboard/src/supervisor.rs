@@ -105,6 +105,8 @@ pub struct SupervisorOutput {
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: FailsafeConfig,
+    /// `cfg`'s timeouts as `Duration`s, converted once rather than on every 1 kHz update.
+    limits: Limits,
     arm: ArmState,
     stage: FailsafeState,
     descent_start: Option<Duration>,
@@ -114,10 +116,29 @@ pub struct Supervisor {
     last_update: Option<Duration>,
 }
 
+/// The timeouts [`Supervisor::update`] checks every tick, as `FailsafeConfig::dur` gives them.
+#[derive(Debug, Clone, Copy)]
+struct Limits {
+    stale_after: Duration,
+    level_after: Duration,
+    imu_timeout: Duration,
+}
+
+impl Limits {
+    fn of(cfg: &FailsafeConfig) -> Self {
+        Self {
+            stale_after: FailsafeConfig::dur(cfg.stale_after_s),
+            level_after: FailsafeConfig::dur(cfg.level_after_s),
+            imu_timeout: FailsafeConfig::dur(cfg.imu_timeout_s),
+        }
+    }
+}
+
 impl Supervisor {
     /// Disarmed supervisor with `cfg` (validated by the caller).
     pub fn new(cfg: FailsafeConfig) -> Self {
         Self {
+            limits: Limits::of(&cfg),
             cfg,
             arm: ArmState::Disarmed,
             stage: FailsafeState::LevelDescend,
@@ -137,6 +158,7 @@ impl Supervisor {
     /// Replaces the settings (parameter writes); takes effect on the next update.
     pub fn set_config(&mut self, cfg: FailsafeConfig) {
         self.cfg = cfg;
+        self.limits = Limits::of(&cfg);
     }
 
     /// Arming state.
@@ -229,10 +251,9 @@ impl Supervisor {
             .last_update
             .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
         self.last_update = Some(now);
-        let cfg = self.cfg;
         self.stage = match inputs.link_age {
-            Some(a) if a < FailsafeConfig::dur(cfg.stale_after_s) => FailsafeState::Nominal,
-            Some(a) if a < FailsafeConfig::dur(cfg.level_after_s) => FailsafeState::Hold,
+            Some(a) if a < self.limits.stale_after => FailsafeState::Nominal,
+            Some(a) if a < self.limits.level_after => FailsafeState::Hold,
             _ => FailsafeState::LevelDescend,
         };
         let nominal_flight = self.arm == ArmState::Armed && self.stage == FailsafeState::Nominal;
@@ -246,9 +267,7 @@ impl Supervisor {
         let control = match self.arm {
             ArmState::Disarmed | ArmState::Killed => Control::Off,
             ArmState::Armed | ArmState::Landing => {
-                let imu_ok = inputs
-                    .imu_age
-                    .is_some_and(|a| a < FailsafeConfig::dur(cfg.imu_timeout_s));
+                let imu_ok = inputs.imu_age.is_some_and(|a| a < self.limits.imu_timeout);
                 let descending =
                     self.arm == ArmState::Landing || self.stage == FailsafeState::LevelDescend;
                 if !descending {

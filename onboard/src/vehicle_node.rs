@@ -261,7 +261,7 @@ impl VehicleNode {
     fn handle_command(&mut self, kind: CommandKind, now: Duration) {
         self.counters.commands += 1;
         let before = self.supervisor.arm_state();
-        let inputs = self.supervisor_inputs(now);
+        let inputs = self.supervisor_inputs(now, &self.hold.at(now));
         let result = self.supervisor.command(kind, now, &inputs);
         let after = self.supervisor.arm_state();
         if before != ArmState::Armed && after == ArmState::Armed {
@@ -284,14 +284,15 @@ impl VehicleNode {
         self.handle_command(CommandKind::Disarm, now);
     }
 
-    fn supervisor_inputs(&self, now: Duration) -> SupervisorInputs {
+    /// `held` is `self.hold.at(now)`, passed in because the tick needs it too.
+    fn supervisor_inputs(&self, now: Duration, held: &HeldSetpoint) -> SupervisorInputs {
         let imu = self.last_imu.unwrap_or_default();
         SupervisorInputs {
             link_age: self.monitor.age(now),
             imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
             euler: imu.euler,
             accel: imu.accel,
-            setpoint_u_tilde: self.hold.has_setpoint().then(|| self.hold.at(now).u_tilde),
+            setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
         }
     }
 
@@ -307,7 +308,10 @@ impl VehicleNode {
         });
         self.last_tick = Some(now);
 
-        let inputs = self.supervisor_inputs(now);
+        // The hold does not change within a tick: extrapolate it once for the supervisor
+        // and the controller.
+        let held_now = self.hold.at(now);
+        let inputs = self.supervisor_inputs(now, &held_now);
         let before = self
             .last_out
             .map_or((ArmState::Disarmed, FailsafeState::LevelDescend), |o| {
@@ -329,14 +333,14 @@ impl VehicleNode {
 
         let held = match out.control {
             Control::Off => None,
-            Control::Follow => Some(self.hold.at(now)),
+            Control::Follow => Some(held_now),
             Control::FollowDescend { u_tilde } => Some(HeldSetpoint {
                 u_tilde,
-                ..self.hold.at(now)
+                ..held_now
             }),
             Control::Level { u_tilde } => {
                 let psi_rate = self.last_imu.map_or(0.0, |s| s.euler_rates[2]);
-                Some(level_setpoint(u_tilde, psi_rate, self.hold.at(now).age))
+                Some(level_setpoint(u_tilde, psi_rate, held_now.age))
             }
         };
         self.last = match (held, self.last_imu) {

@@ -49,6 +49,40 @@ impl Delta {
 /// the first; the perturbation is needed 1000 times per simulated second and only as a
 /// value, so this walks the same tree and computes the value alone (same formulas).
 pub fn signal_value(signal: &Signal, t: f64) -> f64 {
+    value_memo(signal, t, &mut GateMemo::default())
+}
+
+/// Gates (16) already evaluated at one `t`, keyed by their parameters' bits.
+///
+/// The paper's perturbation (17) multiplies all four perturbed channels by the same gate;
+/// evaluating each distinct gate once per tick saves most of the `tanh` calls of
+/// [`delta_at`]. A hit returns the value the same formula produced, so results are
+/// bit-identical; gates beyond the capacity are simply not remembered.
+#[derive(Default)]
+struct GateMemo {
+    keys: [[u64; 4]; 4],
+    values: [f64; 4],
+    len: usize,
+}
+
+impl GateMemo {
+    fn gate(&mut self, t: f64, t1: f64, t2: f64, p1: f64, p2: f64) -> f64 {
+        let key = [t1.to_bits(), t2.to_bits(), p1.to_bits(), p2.to_bits()];
+        if let Some(i) = self.keys[..self.len].iter().position(|k| *k == key) {
+            return self.values[i];
+        }
+        let v = 0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2));
+        if self.len < self.keys.len() {
+            self.keys[self.len] = key;
+            self.values[self.len] = v;
+            self.len += 1;
+        }
+        v
+    }
+}
+
+/// [`signal_value`] sharing `memo` (valid for this `t` only) between calls.
+fn value_memo(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
     match signal {
         Signal::Const { value } => *value,
         Signal::Sin {
@@ -57,12 +91,10 @@ pub fn signal_value(signal: &Signal, t: f64) -> f64 {
             omega_per_pi,
             phase,
         } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
-        Signal::Gate { t1, t2, p1, p2 } => {
-            0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2))
-        }
+        Signal::Gate { t1, t2, p1, p2 } => memo.gate(t, *t1, *t2, *p1, *p2),
         Signal::Rise { t0, p } => 0.5 * (1.0 + tanh_exact((t - t0) * p)),
-        Signal::Sum { terms } => terms.iter().map(|s| signal_value(s, t)).sum(),
-        Signal::Product { factors } => factors.iter().map(|s| signal_value(s, t)).product(),
+        Signal::Sum { terms } => terms.iter().map(|s| value_memo(s, t, memo)).sum(),
+        Signal::Product { factors } => factors.iter().map(|s| value_memo(s, t, memo)).product(),
     }
 }
 
@@ -79,13 +111,14 @@ fn tanh_exact(x: f64) -> f64 {
 
 /// The perturbation of a scenario at `t` [s], model-(4) units.
 pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
+    let mut memo = GateMemo::default();
     Delta {
-        x: signal_value(&p.x, t),
-        y: signal_value(&p.y, t),
-        z: signal_value(&p.z, t),
-        phi: signal_value(&p.phi, t),
-        theta: signal_value(&p.theta, t),
-        psi: signal_value(&p.psi, t),
+        x: value_memo(&p.x, t, &mut memo),
+        y: value_memo(&p.y, t, &mut memo),
+        z: value_memo(&p.z, t, &mut memo),
+        phi: value_memo(&p.phi, t, &mut memo),
+        theta: value_memo(&p.theta, t, &mut memo),
+        psi: value_memo(&p.psi, t, &mut memo),
     }
 }
 
@@ -126,6 +159,26 @@ mod tests {
         for t in [0.0, 1.9, 2.0, 2.5, 9.0] {
             assert!((signal_value(&rise, t) - rise.value(t)).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn shared_gates_give_bit_identical_channels() {
+        // delta_at evaluates the gate shared by the four channels once; each channel must
+        // still equal its own evaluation exactly, through the transitions and the plateau.
+        let p = Perturbation::paper17();
+        for i in 0..=20_000 {
+            let t = i as f64 * 0.005;
+            let d = delta_at(&p, t);
+            let own = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| signal_value(s, t));
+            let got = [d.x, d.y, d.z, d.phi, d.theta, d.psi];
+            assert_eq!(got.map(f64::to_bits), own.map(f64::to_bits), "t={t}");
+        }
+        // Different gates are not confused with one another.
+        let mut p2 = Perturbation::paper17();
+        p2.y = Signal::gate(30.0, 60.0, 0.5, 0.5);
+        let d = delta_at(&p2, 25.0);
+        assert_eq!(d.y, signal_value(&p2.y, 25.0));
+        assert!(d.y < 0.1 && d.x > 0.2, "{d:?}");
     }
 
     #[test]

@@ -242,10 +242,14 @@ pub fn fly(
                 FailsafeState::Hold => hold_ticks += 1,
                 FailsafeState::LevelDescend => level_ticks += 1,
             }
-            let r = scenario.reference.sample(t);
             let pwm_pct = act.duty.map(|d| 100.0 * d);
-            acc.observe_pwm(&pwm_pct, r.z[0] <= -AIRBORNE_Z_M);
+            // Only the reference altitude is needed every tick; the full sample (four signals,
+            // derivatives 0..=4 each) only at the 100 Hz sample ticks. Same formulas, so the
+            // same value as `sample(t).z[0]`.
+            let ref_airborne = signal_value(&scenario.reference.z, t) <= -AIRBORNE_Z_M;
+            acc.observe_pwm(&pwm_pct, ref_airborne);
             if m % SAMPLE_DIVIDER == 0 {
+                let r = scenario.reference.sample(t);
                 let g = station.output();
                 let beta3 = node.telemetry().beta3;
                 let s = Sample {

@@ -193,6 +193,8 @@ struct StepInputs {
 #[derive(Debug, Clone)]
 pub struct RigidBody {
     params: RigidBodyParams,
+    /// 1/m [1/kg], kept so the 10 kHz step does not divide.
+    inv_mass: f64,
     inv_inertia: Vector3<f64>,
     state: RigidState,
     on_floor: bool,
@@ -205,6 +207,7 @@ impl RigidBody {
         let on_floor = state.pos.z >= 0.0 && state.vel.z >= 0.0;
         Self {
             params,
+            inv_mass: 1.0 / params.mass,
             inv_inertia: params.inertia.map(|j| 1.0 / j),
             state,
             on_floor,
@@ -236,7 +239,7 @@ impl RigidBody {
 
     /// Advances by `dt` [s] with the rotor wrench and the perturbation held constant.
     pub fn step(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64) {
-        let inv_m = 1.0 / self.params.mass;
+        let inv_m = self.inv_mass;
         let inputs = StepInputs {
             thrust_per_mass: input.thrust * inv_m,
             accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force * inv_m,

@@ -309,14 +309,12 @@ pub fn fly(
 
         // 5. Plant at 10 kHz.
         let command = act.duty.map(|d| airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
-        let steady = airframe.unmix(&command);
-        for _ in 0..PLANT_SUBSTEPS {
-            let input = if profile.motor_lag_s > 0.0 {
-                airframe.unmix(&lag.step(&command))
-            } else {
-                steady
-            };
-            body.step(&input, &dist, dt_plant);
+        if profile.motor_lag_s > 0.0 {
+            for _ in 0..PLANT_SUBSTEPS {
+                body.step(&airframe.unmix(&lag.step(&command)), &dist, dt_plant);
+            }
+        } else {
+            body.step_n(&airframe.unmix(&command), &dist, dt_plant, PLANT_SUBSTEPS);
         }
     }
 

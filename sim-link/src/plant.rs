@@ -239,12 +239,50 @@ impl RigidBody {
 
     /// Advances by `dt` [s] with the rotor wrench and the perturbation held constant.
     pub fn step(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64) {
+        let inputs = self.step_inputs(input, dist);
+        self.advance(&inputs, dt);
+    }
+
+    /// [`Self::step`] `n` times with the same wrench and perturbation (the lockstep holds
+    /// both over a millisecond when the motors have no lag): the same arithmetic, bit for
+    /// bit, with the inputs scaled once instead of `n` times and, in flight, the state kept
+    /// in the integrator's flat form from one step to the next.
+    pub fn step_n(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64, n: u32) {
+        let inputs = self.step_inputs(input, dist);
+        let mut left = n;
+        while left > 0 {
+            if self.on_floor {
+                // Take-off and contact are decided step by step, as in `step`.
+                self.advance(&inputs, dt);
+                left -= 1;
+                continue;
+            }
+            let mut s = to_flat(&self.state);
+            while left > 0 {
+                s = self.rk4_flat(&s, &inputs, dt);
+                left -= 1;
+                if self.floor_enabled && s[2] >= 0.0 {
+                    break;
+                }
+            }
+            self.state = from_flat(&s);
+            if self.floor_enabled && self.state.pos.z >= 0.0 {
+                self.touch_down();
+            }
+        }
+    }
+
+    fn step_inputs(&self, input: &BodyWrench, dist: &DisturbanceWrench) -> StepInputs {
         let inv_m = self.inv_mass;
-        let inputs = StepInputs {
+        StepInputs {
             thrust_per_mass: input.thrust * inv_m,
             accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force * inv_m,
             ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
-        };
+        }
+    }
+
+    #[inline(always)]
+    fn advance(&mut self, inputs: &StepInputs, dt: f64) {
         if self.on_floor {
             // Resting on the legs: the floor takes any net downward force and friction
             // any sideways force or torque, so nothing moves until thrust lifts it.
@@ -254,7 +292,7 @@ impl RigidBody {
             }
             self.on_floor = false;
         }
-        self.rk4(&inputs, dt);
+        self.rk4(inputs, dt);
         if self.floor_enabled && self.state.pos.z >= 0.0 {
             self.touch_down();
         }
@@ -269,13 +307,14 @@ impl RigidBody {
     }
 
     fn rk4(&mut self, u: &StepInputs, dt: f64) {
+        self.state = from_flat(&self.rk4_flat(&to_flat(&self.state), u, dt));
+    }
+
+    /// One RK4 step of the flat state, the quaternion renormalised.
+    #[inline(always)]
+    fn rk4_flat(&self, s0: &Flat, u: &StepInputs, dt: f64) -> Flat {
         // Flat 13-element state [ξ, ξ̇, q(w,x,y,z), Ω]: the stage combinations become plain
         // loops the compiler vectorises; this is the simulator's hot path.
-        let st = &self.state;
-        let s0: Flat = [
-            st.pos.x, st.pos.y, st.pos.z, st.vel.x, st.vel.y, st.vel.z, st.q.w, st.q.i, st.q.j,
-            st.q.k, st.omega.x, st.omega.y, st.omega.z,
-        ];
         let j = [
             self.params.inertia.x,
             self.params.inertia.y,
@@ -283,28 +322,43 @@ impl RigidBody {
         ];
         let ji = [self.inv_inertia.x, self.inv_inertia.y, self.inv_inertia.z];
         let stage = |d: &Flat, h: f64| {
-            let mut s = s0;
+            let mut s = *s0;
             for (si, di) in s.iter_mut().zip(d) {
                 *si += h * di;
             }
             s
         };
-        let k1 = flat_deriv(&s0, u, &j, &ji);
+        let k1 = flat_deriv(s0, u, &j, &ji);
         let k2 = flat_deriv(&stage(&k1, 0.5 * dt), u, &j, &ji);
         let k3 = flat_deriv(&stage(&k2, 0.5 * dt), u, &j, &ji);
         let k4 = flat_deriv(&stage(&k3, dt), u, &j, &ji);
         let h6 = dt / 6.0;
-        let mut s = s0;
+        let mut s = *s0;
         for i in 0..13 {
             s[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
         }
         let n = (s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9]).sqrt();
-        self.state = RigidState {
-            pos: Vector3::new(s[0], s[1], s[2]),
-            vel: Vector3::new(s[3], s[4], s[5]),
-            q: Quaternion::new(s[6], s[7], s[8], s[9]) * (1.0 / n),
-            omega: Vector3::new(s[10], s[11], s[12]),
-        };
+        let inv_n = 1.0 / n;
+        for v in &mut s[6..10] {
+            *v *= inv_n;
+        }
+        s
+    }
+}
+
+fn to_flat(st: &RigidState) -> Flat {
+    [
+        st.pos.x, st.pos.y, st.pos.z, st.vel.x, st.vel.y, st.vel.z, st.q.w, st.q.i, st.q.j, st.q.k,
+        st.omega.x, st.omega.y, st.omega.z,
+    ]
+}
+
+fn from_flat(s: &Flat) -> RigidState {
+    RigidState {
+        pos: Vector3::new(s[0], s[1], s[2]),
+        vel: Vector3::new(s[3], s[4], s[5]),
+        q: Quaternion::new(s[6], s[7], s[8], s[9]),
+        omega: Vector3::new(s[10], s[11], s[12]),
     }
 }
 
@@ -422,6 +476,45 @@ mod tests {
         // It did tumble: the attitude moved far from the start.
         assert!(start_att.angle_to(&body.state().attitude()) > 0.5);
         assert!(body.state().pos.norm() < 1e-12);
+    }
+
+    #[test]
+    fn step_n_is_n_steps_bit_for_bit() {
+        // Take-off from the floor, flight with a tumble, and a touch-down, all inside the
+        // batches: step_n must reproduce `step` exactly through each.
+        let params = RigidBodyParams::paper();
+        let start = RigidState::at_rest(Vector3::new(0.1, -0.2, 0.0), 0.4);
+        let (mut a, mut b) = (RigidBody::new(params, start), RigidBody::new(params, start));
+        let dist = DisturbanceWrench {
+            force: Vector3::new(0.01, -0.02, 0.03),
+            torque: Vector3::new(1e-4, 0.0, 2e-4),
+        };
+        let bits = |s: &RigidState| {
+            let f = to_flat(s);
+            f.map(f64::to_bits)
+        };
+        let (mut took_off, mut landed) = (false, false);
+        for k in 0..3000 {
+            // Climb for 0.1 s, then cut the thrust and fall back.
+            let thrust = if k < 100 {
+                2.0 * params.mass * params.gravity
+            } else {
+                0.0
+            };
+            let input = BodyWrench {
+                thrust,
+                torque: Vector3::new(2e-4, -1e-4, 0.0),
+            };
+            for _ in 0..10 {
+                a.step(&input, &dist, DT);
+            }
+            b.step_n(&input, &dist, DT, 10);
+            assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
+            assert_eq!(a.on_floor(), b.on_floor());
+            took_off |= !a.on_floor();
+            landed |= took_off && a.on_floor();
+        }
+        assert!(took_off && landed);
     }
 
     #[test]

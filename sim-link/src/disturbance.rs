@@ -84,6 +84,17 @@ impl GateMemo {
 /// [`signal_value`] sharing `memo` (valid for this `t` only) between calls.
 fn value_memo(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
     match signal {
+        Signal::Sum { terms } => terms.iter().map(|s| node_value(s, t, memo)).sum(),
+        Signal::Product { factors } => factors.iter().map(|s| node_value(s, t, memo)).product(),
+        _ => node_value(signal, t, memo),
+    }
+}
+
+/// One node of [`value_memo`]: leaves in place, sums and products by recursion. Inlined so
+/// that the leaves (most nodes) cost no call each; the perturbation is evaluated every tick.
+#[inline(always)]
+fn node_value(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
+    match signal {
         Signal::Const { value } => *value,
         Signal::Sin {
             amp,
@@ -93,8 +104,7 @@ fn value_memo(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
         } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
         Signal::Gate { t1, t2, p1, p2 } => memo.gate(t, *t1, *t2, *p1, *p2),
         Signal::Rise { t0, p } => 0.5 * (1.0 + tanh_exact((t - t0) * p)),
-        Signal::Sum { terms } => terms.iter().map(|s| value_memo(s, t, memo)).sum(),
-        Signal::Product { factors } => factors.iter().map(|s| value_memo(s, t, memo)).product(),
+        Signal::Sum { .. } | Signal::Product { .. } => value_memo(signal, t, memo),
     }
 }
 

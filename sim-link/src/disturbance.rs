@@ -132,6 +132,114 @@ pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
     }
 }
 
+/// The perturbation of a scenario prepared once for evaluation at every 1 kHz tick.
+///
+/// Gives exactly [`delta_at`]'s values. Channels of the paper's shape (17),
+/// `(c + amp·sin(ω t + phase)) · gate`, are evaluated in closed form: ω is combined once,
+/// no tree is walked, and a gate shared by several channels (all four of (17) share one) is
+/// evaluated once per tick. The closed form is the tree's arithmetic with its identities
+/// removed: the sum folds from −0 (−0 + c = c) and the product from 1 (1 · x = x), so the
+/// bits are the same. Other channels fall back to [`signal_value`].
+#[derive(Debug, Clone)]
+pub struct PerturbationEval<'a> {
+    /// In [`Delta`] field order: x, y, z, φ, θ, ψ.
+    channels: [Channel<'a>; 6],
+    /// Distinct gates (t1, t2, p1, p2) of the closed-form channels.
+    gates: Vec<[f64; 4]>,
+    /// Their values at the current `t`, reused every tick.
+    gate_values: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+enum Channel<'a> {
+    Const(f64),
+    /// (offset + amp·sin(w t + phase)) · gates[gate].
+    GatedSine {
+        offset: f64,
+        amp: f64,
+        w: f64,
+        phase: f64,
+        gate: usize,
+    },
+    Tree(&'a Signal),
+}
+
+impl<'a> PerturbationEval<'a> {
+    /// Prepares `p` for [`Self::at`].
+    pub fn new(p: &'a Perturbation) -> Self {
+        let mut gates: Vec<[f64; 4]> = Vec::new();
+        let channels = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| match s {
+            Signal::Const { value } => Channel::Const(*value),
+            Signal::Product { factors } => match factors.as_slice() {
+                [Signal::Sum { terms }, Signal::Gate { t1, t2, p1, p2 }] => {
+                    match terms.as_slice() {
+                        [
+                            Signal::Const { value },
+                            Signal::Sin {
+                                amp,
+                                omega,
+                                omega_per_pi,
+                                phase,
+                            },
+                        ] => {
+                            let key = [*t1, *t2, *p1, *p2];
+                            let same = |g: &[f64; 4]| g.map(f64::to_bits) == key.map(f64::to_bits);
+                            let gate = gates.iter().position(same).unwrap_or_else(|| {
+                                gates.push(key);
+                                gates.len() - 1
+                            });
+                            Channel::GatedSine {
+                                offset: *value,
+                                amp: *amp,
+                                w: omega + omega_per_pi / std::f64::consts::PI,
+                                phase: *phase,
+                                gate,
+                            }
+                        }
+                        _ => Channel::Tree(s),
+                    }
+                }
+                _ => Channel::Tree(s),
+            },
+            _ => Channel::Tree(s),
+        });
+        let gate_values = vec![0.0; gates.len()];
+        Self {
+            channels,
+            gates,
+            gate_values,
+        }
+    }
+
+    /// The perturbation at `t` [s], model-(4) units (equal to `delta_at(p, t)`).
+    pub fn at(&mut self, t: f64) -> Delta {
+        for (v, &[t1, t2, p1, p2]) in self.gate_values.iter_mut().zip(&self.gates) {
+            *v = 0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2));
+        }
+        let g = &self.gate_values;
+        let value = |c: &Channel| match *c {
+            Channel::Const(v) => v,
+            Channel::GatedSine {
+                offset,
+                amp,
+                w,
+                phase,
+                gate,
+            } => (offset + amp * (w * t + phase).sin()) * g[gate],
+            Channel::Tree(s) => signal_value(s, t),
+        };
+        let [x, y, z, phi, theta, psi] = &self.channels;
+        Delta {
+            x: value(x),
+            y: value(y),
+            z: value(z),
+            phi: value(phi),
+            theta: value(theta),
+            psi: value(psi),
+        }
+    }
+}
+
 /// δξ = m·δ_lin (world frame) and δη = J·W(φ, θ)·δ_ang (body frame) at attitude (φ, θ) [rad].
 pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> DisturbanceWrench {
     let lin = Vector3::new(delta.x, delta.y, delta.z);
@@ -189,6 +297,35 @@ mod tests {
         let d = delta_at(&p2, 25.0);
         assert_eq!(d.y, signal_value(&p2.y, 25.0));
         assert!(d.y < 0.1 && d.x > 0.2, "{d:?}");
+    }
+
+    #[test]
+    fn prepared_perturbation_equals_delta_at_bit_for_bit() {
+        // The paper's (17) in closed form, and other shapes through the fallback.
+        let mut other = Perturbation::paper17();
+        other.theta = Signal::product(vec![
+            Signal::Rise { t0: 30.0, p: 2.0 },
+            Signal::sin_per_pi(0.1, 3.0),
+        ]);
+        other.phi = Signal::product(vec![
+            Signal::sum(vec![Signal::constant(-0.05), Signal::sin_per_pi(0.3, 0.7)]),
+            Signal::gate(20.0, 60.0, 0.5, 0.5),
+        ]);
+        other.y = Signal::constant(0.125);
+        for p in [Perturbation::paper17(), other] {
+            let mut prepared = PerturbationEval::new(&p);
+            for i in 0..=20_000 {
+                let t = i as f64 * 0.005;
+                let (a, b) = (prepared.at(t), delta_at(&p, t));
+                let bits = |d: Delta| [d.x, d.y, d.z, d.phi, d.theta, d.psi].map(f64::to_bits);
+                assert_eq!(bits(a), bits(b), "t={t}");
+            }
+        }
+        // (17) multiplies four channels by one gate: it is evaluated once per tick.
+        let p = Perturbation::paper17();
+        let prepared = PerturbationEval::new(&p);
+        assert_eq!(prepared.gates.len(), 1);
+        assert!(matches!(prepared.channels[0], Channel::GatedSine { .. }));
     }
 
     #[test]

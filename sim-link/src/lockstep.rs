@@ -35,7 +35,7 @@ use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{FailsafeState, MAX_FRAME_LEN};
 
 pub use crate::disturbance::delta_at;
-use crate::disturbance::{Delta, signal_value, wrench};
+use crate::disturbance::{Delta, PerturbationEval, signal_value, wrench};
 use crate::link_channel::{DOWNLINK_STREAM, LinkChannel, UPLINK_STREAM};
 use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample};
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState, VehicleAirframe};
@@ -162,6 +162,7 @@ pub fn fly(
     let gravity = Vector3::new(0.0, 0.0, cfg.body.gravity);
 
     let channels = beta_order(&scenario.perturbation);
+    let mut perturbation = PerturbationEval::new(&scenario.perturbation);
     let perturbed = channels.map(|s| !is_zero(s, duration));
     let mut acc = MetricsAccumulator::new(perturbed);
     let mut samples = Vec::with_capacity(if cfg.record {
@@ -231,7 +232,7 @@ pub fn fly(
         let mission_tick = takeoff_tick.map(|s| k - s).filter(|m| *m <= window_ticks);
         let t = mission_tick.map_or(0.0, |m| m as f64 * dt_ctrl);
         let delta = match mission_tick {
-            Some(_) => delta_at(&scenario.perturbation, t),
+            Some(_) => perturbation.at(t),
             None => Delta::default(),
         };
 

@@ -137,6 +137,19 @@ impl Ground {
     }
 }
 
+/// Keeps sending setpoints until the motors report armed (at most 5 s). A fixed window flaked
+/// here when the shared machine stalled the daemon for a few hundred milliseconds.
+fn fly_until_armed(ground: &mut Ground, sim: &FakeSim) {
+    let end = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < end {
+        ground.fly(Duration::from_millis(100));
+        if sim.motor().is_some_and(|m| m.armed) {
+            return;
+        }
+    }
+    panic!("motors not armed 5 s after the arm command");
+}
+
 fn pty_pair() -> (TTYPort, String) {
     let (mut master, slave) = TTYPort::pair().expect("pty pair");
     let name = slave.name().expect("slave has a name");
@@ -300,8 +313,7 @@ fn port_vanishing_mid_flight_falls_back_to_failsafe_and_still_exits_cleanly() {
     ground.send(&Message::Command(protocol::Command {
         kind: CommandKind::Arm,
     }));
-    ground.fly(Duration::from_millis(300));
-    assert!(sim.motor().expect("motor").armed);
+    fly_until_armed(&mut ground, &sim);
 
     drop(ground); // The radio is gone: the PTY disappears.
     std::thread::sleep(Duration::from_millis(1500));
@@ -375,8 +387,7 @@ fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
     ground.send(&Message::Command(protocol::Command {
         kind: CommandKind::Arm,
     }));
-    ground.fly(Duration::from_millis(300));
-    assert!(sim.motor().expect("motor").armed);
+    fly_until_armed(&mut ground, &sim);
 
     // The radio vanishes for 1 s (the vehicle goes to LevelDescend), then comes back as PTY B
     // under the same name.

@@ -166,6 +166,19 @@ fn pty_pair() -> (TTYPort, String) {
     (master, name)
 }
 
+/// A PTY pair, the onboard daemon on its slave side, and a fake ground station on its master.
+fn start_onboard(sim: &FakeSim) -> (Child, Ground) {
+    let (master, name) = pty_pair();
+    let child = spawn_onboard(&name, sim);
+    let ground = Ground {
+        port: master,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    (child, ground)
+}
+
 fn spawn_onboard(serial: &str, sim: &FakeSim) -> Child {
     Command::new(BIN)
         .args([
@@ -216,14 +229,7 @@ fn sigint_and_wait(
 fn arm_fly_kill_and_sigint_over_a_pty() {
     let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     let sim = FakeSim::start();
-    let (master, name) = pty_pair();
-    let mut child = spawn_onboard(&name, &sim);
-    let mut ground = Ground {
-        port: master,
-        seq: 0,
-        decoder: Decoder::new(),
-        received: Vec::new(),
-    };
+    let (mut child, mut ground) = start_onboard(&sim);
     ground.wait_for_vehicle();
 
     ground.fly(Duration::from_millis(500));
@@ -300,14 +306,7 @@ fn arm_fly_kill_and_sigint_over_a_pty() {
 fn port_vanishing_mid_flight_falls_back_to_failsafe_and_still_exits_cleanly() {
     let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     let sim = FakeSim::start();
-    let (master, name) = pty_pair();
-    let mut child = spawn_onboard(&name, &sim);
-    let mut ground = Ground {
-        port: master,
-        seq: 0,
-        decoder: Decoder::new(),
-        received: Vec::new(),
-    };
+    let (mut child, mut ground) = start_onboard(&sim);
     ground.wait_for_vehicle();
     ground.fly(Duration::from_millis(300));
     ground.send(&Message::Command(protocol::Command {

@@ -8,7 +8,7 @@ pub mod pose;
 pub mod pose_filter;
 pub mod scenario;
 pub mod serial_link;
-pub mod signal;
+pub mod waveform;
 pub mod station;
 pub mod telemetry_log;
 pub mod trajectory;

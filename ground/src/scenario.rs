@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::signal::Signal;
+use crate::waveform::Signal;
 use crate::trajectory::Reference;
 
 /// Names accepted by [`Scenario::builtin`].

@@ -22,10 +22,10 @@ use protocol::{
 };
 
 use crate::law::{GroundLaw, GroundOutput, PoseEstimate};
-use crate::pose::sim_wire::StatusDatagram;
+use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseMeasurement};
 use crate::scenario::Scenario;
-use crate::signal::Deriv;
+use crate::waveform::Deriv;
 use crate::trajectory::RefSample;
 
 /// Timing and mission settings. Defaults are the paper's rates and conservative lab values.

@@ -2,7 +2,7 @@
 
 use serde::Deserialize;
 
-use crate::signal::{Deriv, Signal};
+use crate::waveform::{Deriv, Signal};
 
 /// The reference and its derivatives 0..=4 at one instant. Positions \[m\], ψ \[rad\] (NED).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use onboard::backend::sim_wire::{ImuPacket, MotorPacket};
+use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
 use protocol::{ArmState, CommandKind, Decoder, Message, Setpoint};
 use serialport::{SerialPort, TTYPort};
 

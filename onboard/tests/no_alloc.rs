@@ -7,7 +7,7 @@ use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use onboard::backend::sim_wire::ImuPacket;
+use onboard::backend::sim_imu_wire::ImuPacket;
 use onboard::backend::{Imu, ImuSample, Motors, sim};
 use onboard::rt::periodic::LoopStats;
 use onboard::vehicle_node::{NodeConfig, NodeEvent, VehicleNode};

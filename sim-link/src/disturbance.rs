@@ -12,7 +12,7 @@
 //! accuracy and keeps sines and W out of the hot loop.
 
 use ground::scenario::Perturbation;
-use ground::signal::Signal;
+use ground::waveform::Signal;
 use nalgebra::Vector3;
 
 use crate::plant::{DisturbanceWrench, RigidBodyParams, w_times};

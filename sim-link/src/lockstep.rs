@@ -27,7 +27,7 @@ use ground::gains::GroundGains;
 use ground::law::GroundLaw;
 use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::{Perturbation, Scenario};
-use ground::signal::Signal;
+use ground::waveform::Signal;
 use ground::station::{MissionPhase, Station, StationConfig};
 use nalgebra::Vector3;
 use onboard::backend::ImuSample as OnboardImu;

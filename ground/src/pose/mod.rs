@@ -1,10 +1,10 @@
 //! Where the ground daemon's pose comes from: one interface, [`PoseSource`], with a `sim` implementation
-//! (datagrams from sim-link, [`sim_wire`]) and an OptiTrack NatNet implementation ([`natnet`]).
+//! (datagrams from sim-link, [`sim_pose_wire`]) and an OptiTrack NatNet implementation ([`natnet`]).
 //!
 //! A source only receives and converts; stamping, filtering and the law live in [`crate::station`].
 
 pub mod natnet;
-pub mod sim_wire;
+pub mod sim_pose_wire;
 
 use core::time::Duration;
 use std::io::ErrorKind;
@@ -13,7 +13,7 @@ use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use nalgebra::Vector3;
 
 use natnet::{AxisMap, NatNetVersion};
-use sim_wire::{PoseDatagram, StatusDatagram};
+use sim_pose_wire::{PoseDatagram, StatusDatagram};
 
 /// One pose measurement as a source delivers it.
 #[derive(Debug, Clone, Copy, PartialEq)]

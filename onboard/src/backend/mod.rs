@@ -6,7 +6,7 @@
 
 use core::time::Duration;
 
-pub mod sim_wire;
+pub mod sim_imu_wire;
 
 /// What the attitude loop needs from the IMU side, already in the control law's terms.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

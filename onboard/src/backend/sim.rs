@@ -1,12 +1,12 @@
 //! The `sim` backend: IMU samples from and motor commands to `sim-link` over UDP on the
-//! loopback, in the [`sim_wire`](super::sim_wire) format. One non-blocking socket (duplicated
+//! loopback, in the [`sim_imu_wire`](super::sim_imu_wire) format. One non-blocking socket (duplicated
 //! for the two halves); fixed receive buffer; a lost or late datagram just means "no new sample".
 
 use core::time::Duration;
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 
-use super::sim_wire::{IMU_PACKET_LEN, ImuPacket, MotorPacket};
+use super::sim_imu_wire::{IMU_PACKET_LEN, ImuPacket, MotorPacket};
 use super::{Imu, ImuSample, Motors};
 
 /// Opens the socket pair: bound to `local` (port 0 = any), connected to sim-link at `sim_addr`.
@@ -140,7 +140,7 @@ impl Motors for SimMotors {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::sim_wire::MOTOR_PACKET_LEN;
+    use crate::backend::sim_imu_wire::MOTOR_PACKET_LEN;
 
     #[test]
     fn exchanges_packets_with_a_fake_sim_link() {

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
 use onboard::backend::ImuSample;
-use onboard::backend::sim_wire::{ImuPacket, MotorPacket};
+use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
 use onboard::rt::clock::monotonic_now;
 use onboard::rt::histogram::Histogram;
 use onboard::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};

@@ -14,10 +14,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use ground::pose::natnet::{AxisMap, NatNetVersion};
-use ground::pose::sim_wire::{PoseDatagram, StatusDatagram};
+use ground::pose::sim_pose_wire::{PoseDatagram, StatusDatagram};
 use ground::scenario::Scenario;
 use nalgebra::{UnitQuaternion, Vector3};
-use onboard::backend::sim_wire::{ImuPacket, MotorPacket};
+use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
 use onboard::vehicle::VehicleParams;
 
 use super::Shared;

@@ -362,9 +362,9 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ground::pose::sim_wire::{PoseDatagram, StatusDatagram};
+    use ground::pose::sim_pose_wire::{PoseDatagram, StatusDatagram};
     use nalgebra::Vector3;
-    use onboard::backend::sim_wire::{ImuPacket, MotorPacket};
+    use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
 
     #[test]
     fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {

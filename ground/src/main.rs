@@ -130,6 +130,7 @@ fn raise_priority(priority: i32) {
     };
     // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 is this
     // process; the call has no other memory effects.
+    #[allow(unsafe_code)]
     let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
     if rc == 0 {
         tracing::info!("SCHED_FIFO priority {priority}");

@@ -29,6 +29,7 @@ fn loopback_multicast_sender() -> UdpSocket {
         s_addr: u32::from_ne_bytes(Ipv4Addr::LOCALHOST.octets()),
     };
     // SAFETY: a valid socket descriptor, a pointer to a live in_addr and its exact size.
+    #[allow(unsafe_code)]
     let rc = unsafe {
         libc::setsockopt(
             s.as_raw_fd(),

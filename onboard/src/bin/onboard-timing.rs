@@ -264,7 +264,10 @@ fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<(u64, String), String>
     let name = slave.name().ok_or("pty has no name")?;
     drop(slave);
     // SAFETY: fcntl(F_SETFD) on an fd we own.
-    unsafe { libc::fcntl(master.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC) };
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::fcntl(master.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC)
+    };
     master
         .set_timeout(Duration::from_millis(5))
         .map_err(|e| e.to_string())?;

@@ -1,4 +1,18 @@
 //! Small pieces the daemons share. Sans-IO parts (angles, policies with `now` passed in) sit beside
 //! the operating-system plumbing so that each exists exactly once in the workspace.
+//!
+//! | module | what | sans-IO |
+//! | --- | --- | --- |
+//! | [`angle`] | `wrap_pi` | yes (no dependencies) |
+//! | [`backoff`] | the reconnect policy of a serial port (`Backoff`), the open error (`OpenError`) | yes |
+//! | [`signals`] | SIGINT/SIGTERM/SIGHUP as a shutdown counter (`Shutdown`, via `signal-hook`) | no |
+//! | [`realtime`] | SCHED_FIFO, mlockall, CPU pinning, best effort with a logged fallback | no |
+//! | [`process`] | `vm_rss_kib(pid)`, `wait_timeout(child, limit)` | no |
+//! | [`fd`] | `set_cloexec(fd)` | no |
 
 pub mod angle;
+pub mod backoff;
+pub mod fd;
+pub mod process;
+pub mod realtime;
+pub mod signals;

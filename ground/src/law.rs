@@ -83,12 +83,8 @@ impl GroundOutput {
     }
 }
 
-/// Wraps an angle into (−π, π] \[rad\].
-pub fn wrap_pi(a: f64) -> f64 {
-    use core::f64::consts::{PI, TAU};
-    let w = a.rem_euclid(TAU);
-    if w > PI { w - TAU } else { w }
-}
+/// The workspace's one angle wrap, into (−π, π] \[rad\] (re-exported for the pose filter).
+pub use common::angle::wrap_pi;
 
 /// Bounded correction `h(e) = A1 tanh(A2 e)` per component, with `h'` and `h''` (w.r.t. e).
 #[derive(Debug, Clone, Copy)]

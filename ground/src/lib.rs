@@ -1,5 +1,4 @@
 //! Ground station: trajectory planner, pose filter and the ground side of the control law.
-#![deny(unsafe_code)]
 
 pub mod config;
 pub mod gains;
@@ -8,7 +7,7 @@ pub mod pose;
 pub mod pose_filter;
 pub mod scenario;
 pub mod serial_link;
-pub mod waveform;
 pub mod station;
 pub mod telemetry_log;
 pub mod trajectory;
+pub mod waveform;

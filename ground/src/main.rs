@@ -5,23 +5,23 @@
 //! Exit codes: 0 mission finished or interrupted and disarmed; 1 runtime failure or mission aborted;
 //! 2 bad configuration or command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use nix::sys::signal::{SigSet, Signal};
+use common::realtime::{RealtimeRequest, enter_realtime};
+use common::signals::Shutdown;
+use serde::Serialize;
 
 use ground::config::{Config, PoseKind};
 use ground::law::GroundLaw;
 use ground::pose::{NatNetSource, PoseSource, SimPoseSource};
 use ground::pose_filter::{PoseFilter, PoseMeasurement};
 use ground::scenario::Scenario;
-use ground::serial_link::SerialLink;
-use ground::station::{MissionPhase, Station, StationEvent};
+use ground::serial_link::{SerialLink, SerialStats};
+use ground::station::{MissionPhase, Station, StationEvent, StationStats};
 use ground::telemetry_log::TelemetryLog;
 
 /// Ground-station daemon: pose in, setpoint frames out over a serial radio.
@@ -96,55 +96,24 @@ fn configure(cli: &Cli) -> Result<Config> {
     Ok(cfg)
 }
 
-/// Blocks SIGINT/SIGTERM in every thread and counts them from one waiting thread; no unsafe handler.
-fn install_signal_counter() -> Result<Arc<AtomicU32>> {
-    let mut set = SigSet::empty();
-    set.add(Signal::SIGINT);
-    set.add(Signal::SIGTERM);
-    set.thread_block().context("blocking SIGINT/SIGTERM")?;
-    let count = Arc::new(AtomicU32::new(0));
-    let c = Arc::clone(&count);
-    std::thread::Builder::new()
-        .name("signals".into())
-        .spawn(move || {
-            while let Ok(sig) = set.wait() {
-                tracing::info!("received {sig:?}");
-                c.fetch_add(1, Ordering::SeqCst);
-            }
-        })
-        .context("spawning the signal thread")?;
-    Ok(count)
-}
-
-/// SCHED_FIFO for the whole ground process at `priority` (0 = leave SCHED_OTHER). The ground's loop is
-/// 100 Hz and needs well under 1 % of a core, but on a PC busy with other work an ordinary thread can be
-/// kept off the CPU for 100 ms and more (seen as 135 ms gaps between setpoint frames in a demo run while
-/// compilers ran), which the vehicle would see as a stale-setpoint hold. Best effort: without
-/// CAP_SYS_NICE or an RLIMIT_RTPRIO it logs and carries on.
+/// SCHED_FIFO for the whole ground process at `priority` (0 = leave SCHED_OTHER), set on the main thread
+/// before any other starts so they all inherit it. The ground's loop is 100 Hz and needs well under 1 % of
+/// a core, but on a PC busy with other work an ordinary thread can be kept off the CPU for 100 ms and more
+/// (seen as 135 ms gaps between setpoint frames in a demo run while compilers ran), which the vehicle
+/// would see as a stale-setpoint hold. Best effort: without CAP_SYS_NICE or an RLIMIT_RTPRIO
+/// [`enter_realtime`] logs and the daemon carries on.
 fn raise_priority(priority: i32) {
     if priority <= 0 {
         return;
     }
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 is this
-    // process; the call has no other memory effects.
-    #[allow(unsafe_code)]
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
+    let status = enter_realtime(&RealtimeRequest {
+        fifo_priority: Some(priority),
+        lock_memory: false,
+        cpu: None,
+    });
+    if status.fifo {
         tracing::info!("SCHED_FIFO priority {priority}");
-    } else {
-        tracing::warn!(
-            "SCHED_FIFO priority {priority} refused ({}); running SCHED_OTHER (grant CAP_SYS_NICE or \
-             LimitRTPRIO to fix)",
-            std::io::Error::last_os_error()
-        );
     }
-}
-
-struct Outputs {
-    csv: Option<TelemetryLog>,
 }
 
 fn main() -> ExitCode {
@@ -178,158 +147,243 @@ fn main() -> ExitCode {
 
 fn run(cfg: Config, scenario: Scenario) -> Result<ExitCode> {
     raise_priority(cfg.realtime.fifo_priority);
-    let signals = install_signal_counter()?;
-    let device = cfg.serial.device.clone().context(
-        "no serial device: set serial.device in the config or pass --serial /dev/ttyUSB0",
-    )?;
-    let mut serial = SerialLink::open(&device, cfg.serial.baud)?;
-    let mut source: Box<dyn PoseSource> = match cfg.pose.source {
-        PoseKind::Sim => Box::new(
-            SimPoseSource::bind(cfg.pose.bind_addr())
-                .with_context(|| format!("binding sim pose socket {}", cfg.pose.bind_addr()))?,
-        ),
-        PoseKind::Natnet => Box::new(
-            NatNetSource::open(cfg.pose.natnet()?)
-                .with_context(|| format!("opening NatNet socket {}", cfg.pose.bind_addr()))?,
-        ),
-    };
-    let mut out = Outputs {
-        csv: match &cfg.telemetry.csv {
-            Some(p) => Some(
-                TelemetryLog::create(p)
-                    .with_context(|| format!("creating telemetry CSV {}", p.display()))?,
-            ),
-            None => None,
-        },
-    };
-    tracing::info!(
-        "ground: vehicle {:?}, scenario {} ({:.0} s), serial {} at {} baud, {}",
-        cfg.vehicle.name,
-        scenario.name,
-        cfg.mission.duration_s.unwrap_or(scenario.duration_s),
-        device,
-        cfg.serial.baud,
-        source.describe()
-    );
-    let mut station = Station::new(
-        cfg.station(),
-        scenario,
-        GroundLaw::new(cfg.gains),
-        PoseFilter::new(cfg.filter),
-    );
+    let shutdown = Shutdown::install().context("installing the signal handlers")?;
+    let mut d = Daemon::open(&cfg, scenario, shutdown)?;
+    while !d.station.phase().is_finished() {
+        d.step()?;
+    }
+    d.finish(cfg.telemetry.summary_json.as_deref())
+}
 
-    let epoch = Instant::now();
-    let clock = || epoch.elapsed();
-    let mut rx = [0u8; 512];
-    let mut tx = [0u8; protocol::MAX_FRAME_LEN];
-    let mut signals_seen = 0;
-    let mut shutdown_at: Option<Duration> = None;
-    let mut next_progress = Duration::from_secs(5);
-    let land_timeout = Duration::from_secs_f64(cfg.mission.shutdown_land_timeout_s.max(0.0));
+/// Telemetry outputs; the CSV is dropped (with one warning) after a write error.
+struct Outputs {
+    csv: Option<TelemetryLog>,
+}
 
-    while !station.phase().is_finished() {
-        let now = clock();
-        let sigs = signals.load(Ordering::SeqCst);
-        if sigs > signals_seen {
-            signals_seen = sigs;
+/// What answers the operator's signals: land on the first, kill on the second, and disarm where it is if
+/// the landing takes longer than `land_timeout`.
+struct ShutdownPolicy {
+    signals: Shutdown,
+    seen: usize,
+    since: Option<Duration>,
+    land_timeout: Duration,
+}
+
+impl ShutdownPolicy {
+    fn apply(&mut self, station: &mut Station, now: Duration) {
+        let sigs = self.signals.count();
+        if sigs > self.seen {
+            self.seen = sigs;
             if sigs == 1 {
                 tracing::info!(
                     "shutdown requested in phase {}: landing/disarming",
                     station.phase().name()
                 );
-                shutdown_at = Some(now);
+                self.since = Some(now);
                 station.request_land(now);
             } else {
                 tracing::warn!("second signal: kill");
                 station.request_kill(now);
             }
         }
-        if let Some(at) = shutdown_at
-            && now.saturating_sub(at) > land_timeout
+        if let Some(at) = self.since
+            && now.saturating_sub(at) > self.land_timeout
             && station.phase() == MissionPhase::Landing
         {
-            tracing::warn!("landing took longer than {land_timeout:?}: disarming where it is");
+            tracing::warn!(
+                "landing took longer than {:?}: disarming where it is",
+                self.land_timeout
+            );
             station.request_disarm(now);
         }
+    }
+}
 
-        let wait = station
+/// The running daemon: the sans-IO station and the I/O around it.
+struct Daemon {
+    station: Station,
+    serial: SerialLink,
+    source: Box<dyn PoseSource>,
+    out: Outputs,
+    shutdown: ShutdownPolicy,
+    epoch: Instant,
+    next_progress: Duration,
+    rx: [u8; 512],
+    tx: [u8; protocol::MAX_FRAME_LEN],
+}
+
+impl Daemon {
+    /// Opens the serial port, the pose source and the telemetry CSV; builds the station.
+    fn open(cfg: &Config, scenario: Scenario, signals: Shutdown) -> Result<Self> {
+        let device = cfg.serial.device.clone().context(
+            "no serial device: set serial.device in the config or pass --serial /dev/ttyUSB0",
+        )?;
+        let serial = SerialLink::open(&device, cfg.serial.baud)?;
+        let source: Box<dyn PoseSource> = match cfg.pose.source {
+            PoseKind::Sim => Box::new(
+                SimPoseSource::bind(cfg.pose.bind_addr())
+                    .with_context(|| format!("binding sim pose socket {}", cfg.pose.bind_addr()))?,
+            ),
+            PoseKind::Natnet => Box::new(
+                NatNetSource::open(cfg.pose.natnet()?)
+                    .with_context(|| format!("opening NatNet socket {}", cfg.pose.bind_addr()))?,
+            ),
+        };
+        let csv = match &cfg.telemetry.csv {
+            Some(p) => Some(
+                TelemetryLog::create(p)
+                    .with_context(|| format!("creating telemetry CSV {}", p.display()))?,
+            ),
+            None => None,
+        };
+        tracing::info!(
+            "ground: vehicle {:?}, scenario {} ({:.0} s), serial {} at {} baud, {}",
+            cfg.vehicle.name,
+            scenario.name,
+            cfg.mission.duration_s.unwrap_or(scenario.duration_s),
+            device,
+            cfg.serial.baud,
+            source.describe()
+        );
+        let station = Station::new(
+            cfg.station(),
+            scenario,
+            GroundLaw::new(cfg.gains),
+            PoseFilter::new(cfg.filter),
+        );
+        Ok(Self {
+            station,
+            serial,
+            source,
+            out: Outputs { csv },
+            shutdown: ShutdownPolicy {
+                signals,
+                seen: 0,
+                since: None,
+                land_timeout: Duration::from_secs_f64(cfg.mission.shutdown_land_timeout_s.max(0.0)),
+            },
+            epoch: Instant::now(),
+            next_progress: Duration::from_secs(5),
+            rx: [0; 512],
+            tx: [0; protocol::MAX_FRAME_LEN],
+        })
+    }
+
+    fn clock(&self) -> Duration {
+        self.epoch.elapsed()
+    }
+
+    /// One pass of the loop: signals, at most one pose (waiting up to 5 ms or the station's next
+    /// deadline), serial in and out, events, the progress line.
+    fn step(&mut self) -> Result<()> {
+        let now = self.clock();
+        self.shutdown.apply(&mut self.station, now);
+        self.receive_pose(now)?;
+        self.pump_serial();
+        let now = self.clock();
+        drain_events(&mut self.station, &mut self.out, now);
+        self.log_progress();
+        Ok(())
+    }
+
+    fn receive_pose(&mut self, now: Duration) -> Result<()> {
+        let wait = self
+            .station
             .next_deadline()
             .saturating_sub(now)
             .min(Duration::from_millis(5));
-        match source.recv(wait) {
+        match self.source.recv(wait) {
             Ok(Some(s)) => {
-                let now = clock();
+                let now = self.clock();
                 let meas = PoseMeasurement {
                     pos: s.pos,
                     psi: s.psi,
                     captured_at: now.saturating_sub(s.age),
                 };
-                station.handle_pose(meas, now);
-                source.report_status(&station.status(now));
+                self.station.handle_pose(meas, now);
+                self.source.report_status(&self.station.status(now));
+                Ok(())
             }
-            Ok(None) => {}
-            Err(e) => return Err(e).context("pose source failed"),
+            Ok(None) => Ok(()),
+            Err(e) => Err(e).context("pose source failed"),
         }
-        serial.maintain();
+    }
+
+    fn pump_serial(&mut self) {
+        self.serial.maintain(self.clock());
         loop {
-            let n = serial.read(&mut rx);
+            let n = self.serial.read(&mut self.rx);
             if n == 0 {
                 break;
             }
-            station.handle_bytes(&rx[..n], clock());
+            let now = self.clock();
+            self.station.handle_bytes(&self.rx[..n], now);
         }
-        while let Some(n) = station.poll_transmit(clock(), &mut tx) {
-            serial.write_frame(&tx[..n]);
-        }
-        drain_events(&mut station, &mut out, clock());
-        let now = clock();
-        if now >= next_progress {
-            next_progress = now + Duration::from_secs(5);
-            let e = station.estimate();
-            let r = station.reference();
-            tracing::info!(
-                "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={}",
-                station.mission_time(now).unwrap_or(0.0),
-                station.phase().name(),
-                e.pos.x,
-                e.pos.y,
-                e.pos.z,
-                ((e.pos.x - r.x[0]).powi(2)
-                    + (e.pos.y - r.y[0]).powi(2)
-                    + (e.pos.z - r.z[0]).powi(2))
-                .sqrt(),
-                station.stats().setpoints_sent,
-                station.stats().telemetry_received,
-                station.link_stats().crc_errors,
-            );
+        while let Some(n) = self.station.poll_transmit(self.clock(), &mut self.tx) {
+            self.serial.write_frame(&self.tx[..n]);
         }
     }
-    // Tell the simulator (if any) the mission is over: the loop above only reports after poses.
-    source.report_status(&station.status(clock()));
-    // Let the last frames (the disarm ack exchange is done) leave the UART before closing.
-    std::thread::sleep(Duration::from_millis(50));
-    drain_events(&mut station, &mut out, clock());
-    if let Some(csv) = out.csv.as_mut() {
-        csv.flush().context("flushing telemetry CSV")?;
-    }
-    let phase = station.phase();
-    if let Some(p) = &cfg.telemetry.summary_json {
-        write_summary(p, &station, &serial, signals_seen > 0, clock())?;
-    }
-    tracing::info!(
-        "ground: finished in phase {} (setpoints sent {}, telemetry {}, downlink crc errors {})",
-        phase.name(),
-        station.stats().setpoints_sent,
-        station.stats().telemetry_received,
-        station.link_stats().crc_errors
-    );
-    Ok(if phase == MissionPhase::Done {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
-}
 
+    fn log_progress(&mut self) {
+        let now = self.clock();
+        if now < self.next_progress {
+            return;
+        }
+        self.next_progress = now + Duration::from_secs(5);
+        let st = &self.station;
+        let (e, r) = (st.estimate(), st.reference());
+        tracing::info!(
+            "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={}",
+            st.mission_time(now).unwrap_or(0.0),
+            st.phase().name(),
+            e.pos.x,
+            e.pos.y,
+            e.pos.z,
+            ((e.pos.x - r.x[0]).powi(2) + (e.pos.y - r.y[0]).powi(2) + (e.pos.z - r.z[0]).powi(2))
+                .sqrt(),
+            st.stats().setpoints_sent,
+            st.stats().telemetry_received,
+            st.link_stats().crc_errors,
+        );
+    }
+
+    /// After the mission: last status and frames out, CSV flushed, summary written; exit code 0 only if
+    /// the mission ended `Done`.
+    fn finish(mut self, summary_json: Option<&Path>) -> Result<ExitCode> {
+        // Tell the simulator (if any) the mission is over: the loop only reports after poses.
+        self.source
+            .report_status(&self.station.status(self.clock()));
+        // Let the last frames (the disarm ack exchange is done) leave the UART before closing.
+        std::thread::sleep(Duration::from_millis(50));
+        let now = self.clock();
+        drain_events(&mut self.station, &mut self.out, now);
+        if let Some(csv) = self.out.csv.as_mut() {
+            csv.flush().context("flushing telemetry CSV")?;
+        }
+        let phase = self.station.phase();
+        if let Some(p) = summary_json {
+            let summary = Summary::new(
+                &self.station,
+                self.serial.stats(),
+                self.shutdown.seen > 0,
+                self.clock(),
+            );
+            write_summary(p, &summary)?;
+        }
+        tracing::info!(
+            "ground: finished in phase {} (setpoints sent {}, telemetry {}, downlink crc errors {})",
+            phase.name(),
+            self.station.stats().setpoints_sent,
+            self.station.stats().telemetry_received,
+            self.station.link_stats().crc_errors
+        );
+        Ok(if phase == MissionPhase::Done {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        })
+    }
+}
 fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
     while let Some(ev) = station.poll_event() {
         match ev {
@@ -369,40 +423,55 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
     }
 }
 
-fn write_summary(
-    path: &std::path::Path,
-    station: &Station,
-    serial: &SerialLink,
+/// The exit summary (`--summary-json`).
+#[derive(Debug, Serialize)]
+struct Summary {
+    phase: &'static str,
     interrupted: bool,
-    now: Duration,
-) -> Result<()> {
-    let s = station.stats();
-    let l = station.link_stats();
-    let ss = serial.stats();
-    let json = format!(
-        "{{\n  \"phase\": \"{}\",\n  \"interrupted\": {},\n  \"uptime_s\": {:.3},\n  \"setpoints_sent\": {},\n  \"setpoints_withheld\": {},\n  \"heartbeats_sent\": {},\n  \"commands_sent\": {},\n  \"law_steps\": {},\n  \"poses\": {},\n  \"telemetry_received\": {},\n  \"downlink\": {{\"frames\": {}, \"lost\": {}, \"crc_errors\": {}, \"resyncs\": {}, \"bytes_discarded\": {}, \"malformed\": {}}},\n  \"serial\": {{\"bytes_written\": {}, \"bytes_read\": {}, \"writes_dropped\": {}, \"losses\": {}, \"reopens\": {}}}\n}}\n",
-        station.phase().name(),
-        interrupted,
-        now.as_secs_f64(),
-        s.setpoints_sent,
-        s.setpoints_withheld,
-        s.heartbeats_sent,
-        s.commands_sent,
-        s.law_steps,
-        s.poses,
-        s.telemetry_received,
-        l.frames,
-        l.lost,
-        l.crc_errors,
-        l.resyncs,
-        l.bytes_discarded,
-        l.malformed,
-        ss.bytes_written,
-        ss.bytes_read,
-        ss.writes_dropped,
-        ss.losses,
-        ss.reopens
-    );
+    uptime_s: f64,
+    setpoints_sent: u64,
+    setpoints_withheld: u64,
+    heartbeats_sent: u64,
+    commands_sent: u64,
+    law_steps: u64,
+    poses: u64,
+    telemetry_received: u64,
+    /// The station's decoder of the downlink.
+    downlink: protocol::LinkStats,
+    serial: SerialStats,
+}
+
+impl Summary {
+    fn new(station: &Station, serial: SerialStats, interrupted: bool, now: Duration) -> Self {
+        let StationStats {
+            setpoints_sent,
+            heartbeats_sent,
+            commands_sent,
+            law_steps,
+            poses,
+            telemetry_received,
+            setpoints_withheld,
+        } = station.stats();
+        Self {
+            phase: station.phase().name(),
+            interrupted,
+            // Milliseconds are all the clock is good for here.
+            uptime_s: (now.as_secs_f64() * 1e3).round() / 1e3,
+            setpoints_sent,
+            setpoints_withheld,
+            heartbeats_sent,
+            commands_sent,
+            law_steps,
+            poses,
+            telemetry_received,
+            downlink: *station.link_stats(),
+            serial,
+        }
+    }
+}
+
+fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    let json = serde_json::to_string_pretty(summary)? + "\n";
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

@@ -4,8 +4,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::waveform::Signal;
 use crate::trajectory::Reference;
+use crate::waveform::Signal;
 
 /// Names accepted by [`Scenario::builtin`].
 pub const BUILTIN_NAMES: [&str; 3] = ["paper-15", "paper-18", "hover"];

@@ -8,62 +8,13 @@
 
 use core::time::Duration;
 use std::io::{ErrorKind, Read, Write};
-use std::time::Instant;
+use std::path::PathBuf;
 
+use common::backoff::{Backoff, OpenError};
 use serialport::{SerialPort, TTYPort};
 
-/// Reopen delays: 100 ms, doubling, capped at 2 s.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Backoff {
-    min: Duration,
-    max: Duration,
-    next: Duration,
-}
-
-impl Backoff {
-    /// Starts at `min`, doubles up to `max`.
-    pub fn new(min: Duration, max: Duration) -> Self {
-        Self {
-            min,
-            max,
-            next: min,
-        }
-    }
-
-    /// The delay to wait now; the following one is twice as long (up to the cap).
-    pub fn next_delay(&mut self) -> Duration {
-        let d = self.next;
-        self.next = (self.next * 2).min(self.max);
-        d
-    }
-
-    /// Back to the shortest delay after a success.
-    pub fn reset(&mut self) {
-        self.next = self.min;
-    }
-}
-
-impl Default for Backoff {
-    fn default() -> Self {
-        Self::new(Duration::from_millis(100), Duration::from_secs(2))
-    }
-}
-
-/// Why the serial port could not be opened at start.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot open serial device {path} at {baud} baud: {}", source.description)]
-pub struct OpenError {
-    /// The device path.
-    pub path: String,
-    /// The requested baud rate [bit/s].
-    pub baud: u32,
-    /// What the OS said.
-    #[source]
-    pub source: serialport::Error,
-}
-
 /// Counters for the summary.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SerialStats {
     /// Bytes written [bytes].
     pub bytes_written: u64,
@@ -82,8 +33,9 @@ pub struct SerialLink {
     path: String,
     baud: u32,
     port: Option<TTYPort>,
+    /// Lost by a read or write, not yet scheduled for reopening (the next `maintain` does, with its `now`).
+    lost: bool,
     backoff: Backoff,
-    retry_at: Instant,
     stats: SerialStats,
 }
 
@@ -100,18 +52,19 @@ fn open_port(path: &str, baud: u32) -> Result<TTYPort, serialport::Error> {
 
 impl SerialLink {
     /// Opens the device; fails with a clear message if it does not exist or cannot be configured.
+    /// Reopens after a loss follow [`Backoff::default`] (100 ms, doubling, capped at 2 s).
     pub fn open(path: &str, baud: u32) -> Result<Self, OpenError> {
         let port = open_port(path, baud).map_err(|source| OpenError {
-            path: path.into(),
+            path: PathBuf::from(path),
             baud,
-            source,
+            source: source.into(),
         })?;
         Ok(Self {
             path: path.into(),
             baud,
             port: Some(port),
+            lost: false,
             backoff: Backoff::default(),
-            retry_at: Instant::now(),
             stats: SerialStats::default(),
         })
     }
@@ -128,31 +81,39 @@ impl SerialLink {
 
     fn lose(&mut self, what: &str, e: &std::io::Error) {
         self.port = None;
+        self.lost = true;
         self.stats.losses += 1;
-        let delay = self.backoff.next_delay();
-        self.retry_at = Instant::now() + delay;
-        tracing::warn!(
-            "serial {}: {what} failed ({e}); port lost, reopening in {} ms",
-            self.path,
-            delay.as_millis()
-        );
+        tracing::warn!("serial {}: {what} failed ({e}); port lost", self.path);
     }
 
-    /// Tries to reopen a lost port when its backoff delay has passed.
-    pub fn maintain(&mut self) {
-        if self.port.is_some() || Instant::now() < self.retry_at {
+    /// Schedules the reopen of a port lost since the last call, and tries to reopen it when its backoff
+    /// delay has passed. `now`: the caller's monotonic clock (any epoch, the same on every call).
+    pub fn maintain(&mut self, now: Duration) {
+        if self.port.is_some() {
+            return;
+        }
+        if self.lost {
+            self.lost = false;
+            let delay = self.backoff.failed(now);
+            tracing::info!(
+                "serial {}: reopening in {} ms",
+                self.path,
+                delay.as_millis()
+            );
+            return;
+        }
+        if !self.backoff.due(now) {
             return;
         }
         match open_port(&self.path, self.baud) {
             Ok(p) => {
                 self.port = Some(p);
                 self.stats.reopens += 1;
-                self.backoff.reset();
+                self.backoff.succeeded();
                 tracing::info!("serial {}: reopened", self.path);
             }
             Err(e) => {
-                let delay = self.backoff.next_delay();
-                self.retry_at = Instant::now() + delay;
+                let delay = self.backoff.failed(now);
                 tracing::warn!(
                     "serial {}: reopen failed ({e}); next try in {} ms",
                     self.path,
@@ -216,15 +177,9 @@ impl SerialLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Instant;
 
-    #[test]
-    fn backoff_doubles_from_100ms_to_2s() {
-        let mut b = Backoff::default();
-        let got: Vec<u64> = (0..8).map(|_| b.next_delay().as_millis() as u64).collect();
-        assert_eq!(got, [100, 200, 400, 800, 1600, 2000, 2000, 2000]);
-        b.reset();
-        assert_eq!(b.next_delay(), Duration::from_millis(100));
-    }
+    const MS: Duration = Duration::from_millis(1);
 
     #[test]
     fn a_missing_device_is_a_clear_error() {
@@ -232,15 +187,17 @@ mod tests {
             panic!("opened a device that does not exist");
         };
         let msg = e.to_string();
-        assert!(msg.contains("/dev/does-not-exist-ttyQ9"), "{msg}");
-        assert!(msg.contains("57600"), "{msg}");
+        assert!(
+            msg.starts_with("cannot open /dev/does-not-exist-ttyQ9 at 57600 baud: "),
+            "{msg}"
+        );
     }
 
     #[test]
     fn a_vanished_port_is_reopened_after_backoff() {
         // The daemon opens a stable name (a symlink, as udev gives /dev/serial/by-id/...); dropping the pty
         // master makes the slave hang up like an unplugged USB radio, and a new pty behind the same name is
-        // the radio plugged back in.
+        // the radio plugged back in. The backoff runs on virtual time (`t0 + ...`): no sleeps.
         let dir = std::env::temp_dir().join(format!("ground-serial-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let name = dir.join("radio");
@@ -253,29 +210,31 @@ mod tests {
         drop(master);
         drop(slave);
         let mut buf = [0u8; 16];
+        // The hang-up is an I/O event: poll for it (it is there at the first read on Linux).
         let deadline = Instant::now() + Duration::from_secs(2);
         while link.is_open() && Instant::now() < deadline {
             link.read(&mut buf);
             link.write_frame(b"x");
-            std::thread::sleep(Duration::from_millis(5));
         }
         assert!(!link.is_open(), "the hang-up was not noticed");
         assert_eq!(link.stats().losses, 1);
-        // Still unplugged: the first retry (after 100 ms) fails and backs off without panicking.
-        std::thread::sleep(Duration::from_millis(120));
+        let t0 = Duration::from_secs(1000);
+        link.maintain(t0); // schedules the first retry at t0 + 100 ms
+        // Still unplugged: the retry at 100 ms fails and backs off 200 ms without panicking.
         std::fs::remove_file(&name).expect("unplug");
-        link.maintain();
+        link.maintain(t0 + 99 * MS);
+        link.maintain(t0 + 100 * MS);
         assert!(!link.is_open());
         assert!(!link.write_frame(b"y"));
-        // Plugged back in: the next retry (200 ms later) opens it and bytes flow again.
+        // Plugged back in: not before its delay (t0 + 300 ms), then bytes flow again.
         let (mut master2, slave2) = TTYPort::pair().expect("pty pair");
         std::os::unix::fs::symlink(slave2.name().expect("slave name"), &name).expect("symlink");
-        link.maintain();
+        link.maintain(t0 + 299 * MS);
         assert!(!link.is_open(), "retried before its backoff delay");
-        std::thread::sleep(Duration::from_millis(250));
-        link.maintain();
+        link.maintain(t0 + 300 * MS);
         assert!(link.is_open());
         assert_eq!(link.stats().reopens, 1);
+        assert_eq!(link.stats().losses, 1);
         assert!(link.write_frame(b"hello"));
         master2
             .set_timeout(Duration::from_secs(1))

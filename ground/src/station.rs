@@ -25,8 +25,8 @@ use crate::law::{GroundLaw, GroundOutput, PoseEstimate};
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseMeasurement};
 use crate::scenario::Scenario;
-use crate::waveform::Deriv;
 use crate::trajectory::RefSample;
+use crate::waveform::Deriv;
 
 /// Timing and mission settings. Defaults are the paper's rates and conservative lab values.
 #[derive(Debug, Clone, PartialEq)]
@@ -100,6 +100,29 @@ impl MissionPhase {
     /// Code in [`StatusDatagram::phase`].
     pub fn code(self) -> u8 {
         self as u8
+    }
+
+    /// The phase with wire code `code`, if there is one.
+    pub fn from_code(code: u8) -> Option<Self> {
+        [
+            MissionPhase::WaitPose,
+            MissionPhase::Arming,
+            MissionPhase::Flying,
+            MissionPhase::Landing,
+            MissionPhase::Disarming,
+            MissionPhase::Done,
+            MissionPhase::Aborted,
+        ]
+        .into_iter()
+        .find(|p| p.code() == code)
+    }
+
+    /// Whether the flight itself is over: disarming, done or aborted (a simulator stops recording).
+    pub fn flight_over(self) -> bool {
+        matches!(
+            self,
+            MissionPhase::Disarming | MissionPhase::Done | MissionPhase::Aborted
+        )
     }
 
     /// Lower-case name for logs and CSV.

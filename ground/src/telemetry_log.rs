@@ -1,29 +1,119 @@
-//! Telemetry from the vehicle, one CSV row per received telemetry frame.
+//! Telemetry from the vehicle, one CSV row per received telemetry frame, written by the `csv` crate from
+//! one row struct ([`Row`]): the header is the struct's field names, so it cannot drift from the rows.
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 
-use protocol::Telemetry;
+use protocol::{ArmState, FailsafeState, Telemetry};
+use serde::Serialize;
 
-/// The CSV header; the column order of [`TelemetryLog::write`].
-pub const HEADER: &str = "t_s,mission_t_s,phase,phi_rad,theta_rad,psi_rad,p_rad_s,q_rad_s,r_rad_s,\
-beta3_theta,beta3_phi,pwm1,pwm2,pwm3,pwm4,arm,failsafe,rx_frames,rx_lost,rx_crc_errors,rx_resyncs";
+/// One CSV row. Field names are the column names, in this order.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Row<'a> {
+    /// The ground's clock [s].
+    pub t_s: f64,
+    /// Mission time [s]; NaN before takeoff.
+    pub mission_t_s: f64,
+    /// The station's mission phase.
+    pub phase: &'a str,
+    /// Attitude φ, θ, ψ [rad].
+    pub phi_rad: f64,
+    pub theta_rad: f64,
+    pub psi_rad: f64,
+    /// Body rates p, q, r [rad/s].
+    pub p_rad_s: f64,
+    pub q_rad_s: f64,
+    pub r_rad_s: f64,
+    /// β3 estimates (θ, φ).
+    pub beta3_theta: f64,
+    pub beta3_phi: f64,
+    /// PWM duties [0..1].
+    pub pwm1: f64,
+    pub pwm2: f64,
+    pub pwm3: f64,
+    pub pwm4: f64,
+    /// Arming state (`Disarmed`, `Armed`, ...).
+    pub arm: ArmState,
+    /// Failsafe stage (`Nominal`, ...).
+    pub failsafe: FailsafeState,
+    /// The vehicle's 16-bit wrapping link counters.
+    pub rx_frames: u16,
+    pub rx_lost: u16,
+    pub rx_crc_errors: u16,
+    pub rx_resyncs: u16,
+}
+
+/// Rounds to `decimals` places, so the shortest round-trip form the writer prints stays short (the
+/// telemetry itself is 16-bit fixed point: more digits would be noise).
+fn round(x: f64, decimals: i32) -> f64 {
+    let k = 10f64.powi(decimals);
+    (x * k).round() / k
+}
+
+impl<'a> Row<'a> {
+    /// The row for telemetry `tm` received at ground time `t` [s], mission time `mission_t` [s] (NaN
+    /// before takeoff), in phase `phase`.
+    pub fn new(t: f64, mission_t: f64, phase: &'a str, tm: &Telemetry) -> Self {
+        let [phi, theta, psi] = tm.attitude_rad.map(|v| round(f64::from(v), 5));
+        let [p, q, r] = tm.rates_rad_s.map(|v| round(f64::from(v), 4));
+        let [b_theta, b_phi] = tm.beta3.map(|v| round(f64::from(v), 4));
+        let [pwm1, pwm2, pwm3, pwm4] = tm.pwm_duty.map(|v| round(f64::from(v), 4));
+        let l = tm.link;
+        Self {
+            t_s: round(t, 4),
+            mission_t_s: round(mission_t, 4),
+            phase,
+            phi_rad: phi,
+            theta_rad: theta,
+            psi_rad: psi,
+            p_rad_s: p,
+            q_rad_s: q,
+            r_rad_s: r,
+            beta3_theta: b_theta,
+            beta3_phi: b_phi,
+            pwm1,
+            pwm2,
+            pwm3,
+            pwm4,
+            arm: tm.arm,
+            failsafe: tm.failsafe,
+            rx_frames: l.received,
+            rx_lost: l.lost,
+            rx_crc_errors: l.crc_errors,
+            rx_resyncs: l.resyncs,
+        }
+    }
+}
+
+/// The CSV header line (without the newline), derived from [`Row`].
+pub fn header() -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.serialize(Row::new(0.0, 0.0, "", &Telemetry::default()))
+        .expect("a Row always serializes");
+    let bytes = w.into_inner().expect("in-memory writer");
+    let text = String::from_utf8(bytes).expect("ASCII field names");
+    text.lines().next().unwrap_or_default().to_owned()
+}
 
 /// A CSV file of telemetry rows.
 pub struct TelemetryLog {
-    out: BufWriter<File>,
+    out: csv::Writer<File>,
     rows: u64,
 }
 
 impl TelemetryLog {
-    /// Creates (truncates) the file and writes the header.
+    /// Creates (truncates) the file and writes the header (so a run without telemetry still leaves a
+    /// file a CSV reader accepts).
     pub fn create(path: &Path) -> std::io::Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let mut out = BufWriter::new(File::create(path)?);
-        writeln!(out, "{HEADER}")?;
+        let mut file = File::create(path)?;
+        writeln!(file, "{}", header())?;
+        let out = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(file);
         Ok(Self { out, rows: 0 })
     }
 
@@ -35,33 +125,7 @@ impl TelemetryLog {
         phase: &str,
         tm: &Telemetry,
     ) -> std::io::Result<()> {
-        let a = tm.attitude_rad;
-        let r = tm.rates_rad_s;
-        let b = tm.beta3;
-        let p = tm.pwm_duty;
-        let l = tm.link;
-        writeln!(
-            self.out,
-            "{t:.4},{mission_t:.4},{phase},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:?},{:?},{},{},{},{}",
-            a[0],
-            a[1],
-            a[2],
-            r[0],
-            r[1],
-            r[2],
-            b[0],
-            b[1],
-            p[0],
-            p[1],
-            p[2],
-            p[3],
-            tm.arm,
-            tm.failsafe,
-            l.received,
-            l.lost,
-            l.crc_errors,
-            l.resyncs
-        )?;
+        self.out.serialize(Row::new(t, mission_t, phase, tm))?;
         self.rows += 1;
         // Flush about once a second of telemetry, so a killed daemon loses little.
         if self.rows.is_multiple_of(50) {
@@ -86,6 +150,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn header_is_the_row_fields_in_order() {
+        assert_eq!(
+            header(),
+            "t_s,mission_t_s,phase,phi_rad,theta_rad,psi_rad,p_rad_s,q_rad_s,r_rad_s,\
+             beta3_theta,beta3_phi,pwm1,pwm2,pwm3,pwm4,arm,failsafe,rx_frames,rx_lost,rx_crc_errors,\
+             rx_resyncs"
+        );
+    }
+
+    #[test]
     fn writes_header_and_rows_with_matching_columns() {
         let path = std::env::temp_dir().join(format!("ground-tlm-{}.csv", std::process::id()));
         let mut log = TelemetryLog::create(&path).expect("create");
@@ -96,22 +170,26 @@ mod tests {
             pwm_duty: [0.5; 4],
             arm: protocol::ArmState::Armed,
             failsafe: protocol::FailsafeState::Nominal,
-            link: protocol::LinkCounters::default(),
+            link: protocol::LinkCounters {
+                received: 7,
+                lost: 1,
+                crc_errors: 2,
+                resyncs: 3,
+            },
         };
         log.write(1.5, 0.25, "flying", &tm).expect("row");
+        log.write(2.0, f64::NAN, "arming", &tm).expect("row");
         log.flush().expect("flush");
+        assert_eq!(log.rows(), 2);
         let text = std::fs::read_to_string(&path).expect("read");
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines.len(), 2);
-        assert_eq!(lines[0], HEADER);
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[0], header());
         assert_eq!(
-            lines[1].split(',').count(),
-            HEADER.split(',').count(),
-            "{}",
-            lines[1]
+            lines[1],
+            "1.5,0.25,flying,0.1,-0.2,0.3,0.0,0.0,0.0,0.5,-0.5,0.5,0.5,0.5,0.5,Armed,Nominal,7,1,2,3"
         );
-        assert!(lines[1].starts_with("1.5000,0.2500,flying,0.10000,-0.20000"));
-        assert!(lines[1].contains(",Armed,Nominal,"));
+        assert!(lines[2].starts_with("2.0,NaN,arming,"), "{}", lines[2]);
         let _ = std::fs::remove_file(&path);
     }
 }

@@ -20,9 +20,9 @@
 //! length check is done by the type system; they do not panic either.
 //!
 //! The core is `no_std` and allocation-free; the `std` feature (default) adds `std::error::Error` impls
-//! and the `linkdump` tool.
+//! and the `linkdump` tool; the `serde` feature derives `Serialize` for [`LinkStats`], [`LinkCounters`],
+//! [`ArmState`] and [`FailsafeState`] (no_std-compatible). `unsafe_code` is denied workspace-wide.
 #![cfg_attr(not(feature = "std"), no_std)]
-#![deny(unsafe_code)]
 
 #[cfg(feature = "std")]
 pub mod ber;

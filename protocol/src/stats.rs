@@ -4,6 +4,7 @@ use crate::wire::telemetry::LinkCounters;
 
 /// What the decoder has seen since it was created. All counts saturate at `u64::MAX` (never in practice).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct LinkStats {
     /// Valid frames decoded.
     pub frames: u64,

@@ -5,6 +5,7 @@ use crate::DecodeError;
 
 /// Arming state of the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum ArmState {
     /// Motors stopped; an arm command with fresh setpoints may start them. Code 0.
     #[default]
@@ -19,6 +20,7 @@ pub enum ArmState {
 
 /// Link-loss stage of the onboard failsafe supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum FailsafeState {
     /// Setpoints are fresh. Code 0.
     #[default]

@@ -40,6 +40,7 @@ pub const PWM_FULL_CODE: u16 = 10_000;
 /// Link statistics as the vehicle sees them; 16-bit wrapping counters (take differences with
 /// `wrapping_sub`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct LinkCounters {
     /// Valid frames received.
     pub received: u16,

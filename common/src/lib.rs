@@ -8,7 +8,7 @@
 //! | [`signals`] | SIGINT/SIGTERM/SIGHUP as a shutdown counter (`Shutdown`, via `signal-hook`) | no |
 //! | [`realtime`] | SCHED_FIFO, mlockall, CPU pinning, best effort with a logged fallback | no |
 //! | [`process`] | `vm_rss_kib(pid)`, `wait_timeout(child, limit)` | no |
-//! | [`fd`] | `set_cloexec(fd)` | no |
+//! | [`fd`] | `set_cloexec(fd)`, `set_cloexec_raw(raw_fd)` | no |
 
 pub mod angle;
 pub mod backoff;

@@ -12,11 +12,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
 use std::time::Duration;
 
+use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
+use common::signals::Shutdown;
+
 use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
-use crate::rt::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
 use crate::vehicle_node::{NodeConfig, NodeCounters, NodeEvent, VehicleNode};
@@ -135,7 +137,7 @@ fn load_vehicle(path: Option<&Path>) -> Result<VehicleParams, DaemonError> {
         .map_err(|e| DaemonError::Setup(format!("malformed vehicle file {}: {e}", path.display())))
 }
 
-/// Runs the daemon until SIGINT/SIGTERM; returns after the motors were stopped.
+/// Runs the daemon until SIGINT/SIGTERM/SIGHUP; returns after the motors were stopped.
 pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     cfg.validate()
         .map_err(|e| DaemonError::Setup(e.to_string()))?;
@@ -149,16 +151,16 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
             cfg.serial.baud
         );
     }
-    crate::signals::install()
+    let shutdown = Shutdown::install()
         .map_err(|e| DaemonError::Runtime(format!("cannot install signal handlers: {e}")))?;
     let (imu, motors) = build_backends(cfg)?;
 
     let serial_stop = Arc::new(AtomicBool::new(false));
     let serial_status = Arc::new(SerialStatus::default());
-    let backoff = Backoff {
-        initial: Duration::from_secs_f64(cfg.serial.reopen_initial_s),
-        max: Duration::from_secs_f64(cfg.serial.reopen_max_s),
-    };
+    let backoff = Backoff::new(
+        Duration::from_secs_f64(cfg.serial.reopen_initial_s),
+        Duration::from_secs_f64(cfg.serial.reopen_max_s),
+    );
     let (ends, serial_thread) = serial_io::spawn(
         &cfg.serial.device,
         cfg.serial.baud,
@@ -192,26 +194,23 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     };
     let (report_tx, report_rx) = sync_channel::<Report>(256);
     let rate = cfg.rt_loop.rate_hz;
-    let stats_every_ticks = (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64;
-    let spin = Duration::from_micros(u64::from(cfg.rt_loop.spin_us));
-    let status_for_loop = serial_status.clone();
+    let timing = LoopTiming {
+        rate_hz: rate,
+        spin: Duration::from_micros(u64::from(cfg.rt_loop.spin_us)),
+        stats_every_ticks: (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64,
+        realtime: rt_req,
+    };
+    let io = LoopIo {
+        imu,
+        motors,
+        serial: ends,
+        serial_status: serial_status.clone(),
+        reports: report_tx,
+        shutdown,
+    };
     let loop_thread = std::thread::Builder::new()
         .name("rt-loop".into())
-        .spawn(move || {
-            let node = VehicleNode::new(&node_cfg);
-            rt_thread(
-                node,
-                imu,
-                motors,
-                ends,
-                &status_for_loop,
-                rt_req,
-                rate,
-                spin,
-                stats_every_ticks,
-                &report_tx,
-            )
-        })
+        .spawn(move || rt_thread(VehicleNode::new(&node_cfg), io, timing))
         .map_err(|e| DaemonError::Runtime(format!("cannot start loop thread: {e}")))?;
 
     // Main thread: log what the loop reports until it ends.
@@ -244,7 +243,8 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     serial_stop.store(true, Ordering::Relaxed);
     let _ = serial_thread.join();
 
-    let rss = crate::rt::memory::vm_rss_kib().map_or("?".to_string(), |k| format!("{k} KiB"));
+    let rss = common::process::vm_rss_kib(std::process::id())
+        .map_or("?".to_string(), |k| format!("{k} KiB"));
     tracing::info!("onboard: stopped, motors off. {}", result.summary);
     tracing::info!(
         "onboard: link frames {} lost {} crc_errors {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
@@ -283,19 +283,42 @@ fn log_event(ev: &NodeEvent) {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn rt_thread(
-    mut node: VehicleNode,
-    mut imu: ImuBox,
-    mut motors: MotorsBox,
-    serial: serial_io::SerialEnds,
-    serial_status: &SerialStatus,
-    rt_req: RealtimeRequest,
+/// How the loop thread runs: rate, spin before each deadline, report period, real-time request.
+#[derive(Debug, Clone, Copy)]
+struct LoopTiming {
     rate_hz: u32,
     spin: Duration,
     stats_every_ticks: u64,
-    reports: &SyncSender<Report>,
-) -> LoopResult {
+    realtime: RealtimeRequest,
+}
+
+/// What the loop thread talks to: the backends, the serial I/O thread's channel ends, the main thread's
+/// report channel and the shutdown request it polls every tick.
+struct LoopIo {
+    imu: ImuBox,
+    motors: MotorsBox,
+    serial: serial_io::SerialEnds,
+    serial_status: Arc<SerialStatus>,
+    reports: SyncSender<Report>,
+    shutdown: Shutdown,
+}
+
+fn rt_thread(mut node: VehicleNode, io: LoopIo, timing: LoopTiming) -> LoopResult {
+    let LoopIo {
+        mut imu,
+        mut motors,
+        serial,
+        serial_status,
+        reports,
+        shutdown,
+    } = io;
+    let (serial_status, reports) = (&*serial_status, &reports);
+    let LoopTiming {
+        rate_hz,
+        spin,
+        stats_every_ticks,
+        realtime: rt_req,
+    } = timing;
     let status = enter_realtime(&rt_req);
     let _ = reports.try_send(Report::Realtime(status));
     let mut stats = LoopStats::default();
@@ -323,7 +346,7 @@ fn rt_thread(
             };
             let _ = reports.try_send(Report::Stats(stats.summary(), faults));
         }
-        !crate::signals::stop_requested()
+        !shutdown.requested()
     });
     // Shutdown: disarm through the node (so telemetry/heartbeat say so), stop the motors.
     let now = crate::rt::clock::monotonic_now();

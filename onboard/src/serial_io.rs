@@ -5,15 +5,18 @@
 //!
 //! If the port vanishes (USB radio unplugged, PTY peer gone) the thread logs it, keeps draining
 //! the outgoing channel (so the RT side never sees it fill), and reopens with exponential
-//! backoff. The vehicle meanwhile sees its setpoints go stale and follows the failsafe.
+//! backoff ([`common::backoff::Backoff`], the same policy as the ground's, fed this thread's clock).
+//! The vehicle meanwhile sees its setpoints go stale and follows the failsafe.
 
-use std::io::{ErrorKind, Read, Write};
+use std::io::ErrorKind;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+pub use common::backoff::{Backoff, OpenError};
 
 /// Bytes per chunk; larger than any protocol frame.
 pub const CHUNK_LEN: usize = 64;
@@ -83,24 +86,6 @@ impl SerialEnds {
     }
 }
 
-/// Port opening failure, worded for the operator.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot open {path}: {source}")]
-pub struct OpenError {
-    pub path: PathBuf,
-    #[source]
-    pub source: serialport::Error,
-}
-
-/// Reopen policy.
-#[derive(Debug, Clone, Copy)]
-pub struct Backoff {
-    /// First delay \[s\].
-    pub initial: Duration,
-    /// Cap \[s\].
-    pub max: Duration,
-}
-
 fn open_port(path: &Path, baud: u32) -> Result<Box<dyn serialport::SerialPort>, OpenError> {
     serialport::new(path.to_string_lossy(), baud)
         .data_bits(serialport::DataBits::Eight)
@@ -111,12 +96,13 @@ fn open_port(path: &Path, baud: u32) -> Result<Box<dyn serialport::SerialPort>, 
         .open()
         .map_err(|source| OpenError {
             path: path.to_path_buf(),
-            source,
+            baud,
+            source: source.into(),
         })
 }
 
 /// Opens the port now (so a wrong path fails at start-up with a clear message) and starts the
-/// I/O thread. The thread exits when `stop` is set.
+/// I/O thread. The thread exits when `stop` is set; `backoff` paces the reopens after a loss.
 pub fn spawn(
     path: &Path,
     baud: u32,
@@ -128,13 +114,23 @@ pub fn spawn(
     status.connected.store(true, Ordering::Relaxed);
     let (rx_tx, rx_rx) = sync_channel::<Chunk>(CHANNEL_DEPTH);
     let (tx_tx, tx_rx) = sync_channel::<Chunk>(CHANNEL_DEPTH);
-    let path = path.to_path_buf();
+    let io = IoThread {
+        path: path.to_path_buf(),
+        baud,
+        backoff,
+        epoch: Instant::now(),
+        stop,
+        status,
+        to_rt: rx_tx,
+        from_rt: tx_rx,
+    };
     let handle = std::thread::Builder::new()
         .name("serial-io".into())
-        .spawn(move || io_thread(port, &path, baud, backoff, &stop, &status, &rx_tx, &tx_rx))
+        .spawn(move || io.run(port))
         .map_err(|e| OpenError {
-            path: PathBuf::from("serial-io thread"),
-            source: serialport::Error::from(e),
+            path: path.to_path_buf(),
+            baud,
+            source: std::io::Error::other(format!("starting the serial-io thread: {e}")),
         })?;
     Ok((
         SerialEnds {
@@ -145,55 +141,86 @@ pub fn spawn(
     ))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn io_thread(
-    port: Box<dyn serialport::SerialPort>,
-    path: &Path,
+/// What the I/O thread owns besides the port.
+struct IoThread {
+    path: PathBuf,
     baud: u32,
     backoff: Backoff,
-    stop: &AtomicBool,
-    status: &SerialStatus,
-    to_rt: &SyncSender<Chunk>,
-    from_rt: &Receiver<Chunk>,
-) {
-    let mut port = Some(port);
-    let mut delay = backoff.initial;
-    let mut next_attempt = std::time::Instant::now();
-    let mut buf = [0u8; CHUNK_LEN];
-    while !stop.load(Ordering::Relaxed) {
-        let Some(p) = port.as_mut() else {
-            // Disconnected: drop outgoing frames (they would be stale by reconnection anyway).
-            while from_rt.try_recv().is_ok() {
-                status.tx_dropped.fetch_add(1, Ordering::Relaxed);
+    /// Origin of the clock handed to `backoff`.
+    epoch: Instant,
+    stop: Arc<AtomicBool>,
+    status: Arc<SerialStatus>,
+    /// Received bytes, to the RT thread.
+    to_rt: SyncSender<Chunk>,
+    /// Bytes to send, from the RT thread.
+    from_rt: Receiver<Chunk>,
+}
+
+impl IoThread {
+    fn run(mut self, port: Box<dyn serialport::SerialPort>) {
+        let mut port = Some(port);
+        let mut buf = [0u8; CHUNK_LEN];
+        while !self.stop.load(Ordering::Relaxed) {
+            let Some(p) = port.as_mut() else {
+                port = self.disconnected();
+                continue;
+            };
+            if let Some(e) = self.pump(p.as_mut(), &mut buf) {
+                tracing::warn!(
+                    "serial: lost {} ({e}); vehicle follows the failsafe, reopening with backoff",
+                    self.path.display()
+                );
+                self.status.connected.store(false, Ordering::Relaxed);
+                port = None;
+                self.backoff.failed(self.epoch.elapsed());
             }
-            if std::time::Instant::now() >= next_attempt {
-                match open_port(path, baud) {
-                    Ok(p) => {
-                        tracing::info!("serial: reopened {}", path.display());
-                        status.reopens.fetch_add(1, Ordering::Relaxed);
-                        status.connected.store(true, Ordering::Relaxed);
-                        port = Some(p);
-                        delay = backoff.initial;
-                    }
-                    Err(e) => {
-                        tracing::debug!("serial: {e}; retrying in {delay:?}");
-                        next_attempt = std::time::Instant::now() + delay;
-                        delay = (delay * 2).min(backoff.max);
-                    }
+        }
+    }
+
+    /// While the port is down: drop outgoing frames (they would be stale by reconnection anyway) and
+    /// try to reopen when the backoff says so.
+    fn disconnected(&mut self) -> Option<Box<dyn serialport::SerialPort>> {
+        while self.from_rt.try_recv().is_ok() {
+            self.status.tx_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        let now = self.epoch.elapsed();
+        let mut reopened = None;
+        if self.backoff.due(now) {
+            match open_port(&self.path, self.baud) {
+                Ok(p) => {
+                    tracing::info!("serial: reopened {}", self.path.display());
+                    self.status.reopens.fetch_add(1, Ordering::Relaxed);
+                    self.status.connected.store(true, Ordering::Relaxed);
+                    self.backoff.succeeded();
+                    reopened = Some(p);
+                }
+                Err(e) => {
+                    let delay = self.backoff.failed(now);
+                    tracing::debug!("serial: {e}; retrying in {delay:?}");
                 }
             }
+        }
+        if reopened.is_none() {
             std::thread::sleep(Duration::from_millis(10));
-            continue;
-        };
-        let failure = match p.read(&mut buf) {
+        }
+        reopened
+    }
+
+    /// One read (up to [`READ_TIMEOUT`]) and all pending writes; the error that lost the port, if any.
+    fn pump(
+        &self,
+        p: &mut dyn serialport::SerialPort,
+        buf: &mut [u8; CHUNK_LEN],
+    ) -> Option<std::io::Error> {
+        let failure = match p.read(buf) {
             Ok(0) => Some(std::io::Error::new(
                 ErrorKind::UnexpectedEof,
                 "end of file (peer hung up)",
             )),
             Ok(n) => {
-                status.rx_bytes.fetch_add(n as u64, Ordering::Relaxed);
-                if to_rt.try_send(Chunk::new(&buf[..n])).is_err() {
-                    status.rx_dropped.fetch_add(1, Ordering::Relaxed);
+                self.status.rx_bytes.fetch_add(n as u64, Ordering::Relaxed);
+                if self.to_rt.try_send(Chunk::new(&buf[..n])).is_err() {
+                    self.status.rx_dropped.fetch_add(1, Ordering::Relaxed);
                 }
                 None
             }
@@ -207,28 +234,18 @@ fn io_thread(
             }
             Err(e) => Some(e),
         };
-        let failure = failure.or_else(|| {
-            while let Ok(chunk) = from_rt.try_recv() {
+        failure.or_else(|| {
+            while let Ok(chunk) = self.from_rt.try_recv() {
                 if let Err(e) = p.write_all(chunk.bytes()) {
-                    status.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                    self.status.tx_dropped.fetch_add(1, Ordering::Relaxed);
                     return Some(e);
                 }
-                status
+                self.status
                     .tx_bytes
                     .fetch_add(chunk.bytes().len() as u64, Ordering::Relaxed);
             }
             None
-        });
-        if let Some(e) = failure {
-            tracing::warn!(
-                "serial: lost {} ({e}); vehicle follows the failsafe, reopening with backoff",
-                path.display()
-            );
-            status.connected.store(false, Ordering::Relaxed);
-            port = None;
-            next_attempt = std::time::Instant::now() + backoff.initial;
-            delay = backoff.initial;
-        }
+        })
     }
 }
 
@@ -249,17 +266,14 @@ mod tests {
         let err = spawn(
             Path::new("/dev/does-not-exist-onboard"),
             57_600,
-            Backoff {
-                initial: Duration::from_millis(10),
-                max: Duration::from_millis(20),
-            },
+            Backoff::new(Duration::from_millis(10), Duration::from_millis(20)),
             Arc::new(AtomicBool::new(false)),
             Arc::new(SerialStatus::default()),
         )
         .expect_err("no such device");
         assert!(
             err.to_string()
-                .starts_with("cannot open /dev/does-not-exist-onboard:"),
+                .starts_with("cannot open /dev/does-not-exist-onboard at 57600 baud: "),
             "{err}"
         );
     }

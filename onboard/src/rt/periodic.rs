@@ -74,7 +74,7 @@ pub fn run_periodic_spin(
     let start = monotonic_now() + period;
     let mut index: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
-        let deadline = start + period * index as u32;
+        let deadline = deadline_at(start, period, index);
         if spin.is_zero() {
             sleep_until(deadline);
         } else {
@@ -102,15 +102,59 @@ pub fn run_periodic_spin(
         }
         // Next deadline strictly after `done`; everything in between is a miss.
         let behind = done.saturating_sub(start).as_nanos() / period_ns;
-        let next = (behind as u64 + 1).max(index + 1);
+        let next = u64::try_from(behind)
+            .unwrap_or(u64::MAX)
+            .saturating_add(1)
+            .max(index + 1);
         stats.missed += next - index - 1;
         index = next;
     }
 }
 
+/// `start + period·index`, exact for every `index` (saturating at `Duration::MAX`, some 10¹¹ years
+/// away). Not `period * index as u32`: that wraps after 2³² ticks (49.7 days at 1 kHz), after which
+/// every deadline is in the past and the loop runs flat out.
+pub fn deadline_at(start: Duration, period: Duration, index: u64) -> Duration {
+    const NS: u128 = 1_000_000_000;
+    let ns = period.as_nanos().saturating_mul(u128::from(index));
+    let secs = u64::try_from(ns / NS).unwrap_or(u64::MAX);
+    // < 10⁹: always fits.
+    let sub = (ns % NS) as u32;
+    start.saturating_add(Duration::new(secs, sub))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn deadlines_stay_exact_past_two_to_the_32_ticks() {
+        let start = Duration::new(12_345, 678);
+        let ms = Duration::from_millis(1);
+        let i = (1u64 << 32) + 5;
+        // 2³² + 5 ms after start: 49.7 days, not the 5 ms a u32 index wraps to.
+        assert_eq!(
+            deadline_at(start, ms, i),
+            start + Duration::from_millis(4_294_967_301)
+        );
+        assert_eq!(
+            deadline_at(start, ms, i + 1) - deadline_at(start, ms, i),
+            ms
+        );
+        // A sub-millisecond period (1 kHz loops use 1 ms; 3 kHz gives 333 333 ns) at u64::MAX / 2.
+        let p = Duration::from_nanos(333_333);
+        let big = u64::MAX / 2;
+        let want_ns = 333_333u128 * u128::from(big);
+        let got = deadline_at(Duration::ZERO, p, big);
+        assert_eq!(got.as_nanos(), want_ns);
+        assert!(deadline_at(Duration::ZERO, p, big + 1) > got);
+        // Beyond Duration::MAX it saturates instead of panicking.
+        assert_eq!(
+            deadline_at(start, Duration::from_secs(u64::MAX), u64::MAX),
+            Duration::MAX
+        );
+        assert_eq!(deadline_at(start, ms, 0), start);
+    }
 
     #[test]
     fn runs_at_rate_and_counts_skipped_deadlines() {

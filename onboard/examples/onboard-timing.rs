@@ -4,7 +4,10 @@
 //! `AttitudeController`, telemetry encoded at 10 Hz). Prints lateness p50/p99/max and per-tick
 //! compute time for both, their ratio, and resident memory.
 //!
-//!     cargo run --release -p onboard --bin onboard-timing -- --secs 60
+//!     cargo run --release -p onboard --example onboard-timing -- --secs 60
+//!
+//! An example, not one of the daemon crate's binaries: tokio is only here (for the comparison), so it
+//! is a dev-dependency of `onboard`, not something the daemon links.
 //!
 //! `--mode concurrent` (default) runs the two loops at the same time on separate threads, so they
 //! see the same background load; `--mode sequential` runs RT first, then tokio.
@@ -263,11 +266,8 @@ fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<(u64, String), String>
     let (mut master, slave) = serialport::TTYPort::pair().map_err(|e| format!("pty: {e}"))?;
     let name = slave.name().ok_or("pty has no name")?;
     drop(slave);
-    // SAFETY: fcntl(F_SETFD) on an fd we own.
-    #[allow(unsafe_code)]
-    unsafe {
-        libc::fcntl(master.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC)
-    };
+    // posix_openpt gives no O_CLOEXEC: without it the daemon inherits the master and never sees EOF.
+    common::fd::set_cloexec_raw(master.as_raw_fd()).map_err(|e| format!("FD_CLOEXEC: {e}"))?;
     master
         .set_timeout(Duration::from_millis(5))
         .map_err(|e| e.to_string())?;
@@ -327,16 +327,21 @@ fn daemon_rss(bin: &std::path::Path, secs: f64) -> Result<(u64, String), String>
         let _ = master.read(&mut sink);
         std::thread::sleep(Duration::from_millis(20));
     }
-    let status = std::fs::read_to_string(format!("/proc/{}/status", child.id()))
-        .map_err(|e| e.to_string())?;
-    let rss = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|r| r.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        .ok_or("no VmRSS")?;
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT);
-    let code = child.wait().map_err(|e| e.to_string())?.code();
+    let rss = common::process::vm_rss_kib(child.id()).ok_or("no VmRSS for the daemon")?;
+    let pid = i32::try_from(child.id()).map_err(|e| format!("pid: {e}"))?;
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid),
+        nix::sys::signal::Signal::SIGINT,
+    );
+    let code = match common::process::wait_timeout(&mut child, Duration::from_secs(10)) {
+        Ok(Some(s)) => s.code(),
+        Ok(None) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err("the daemon did not stop within 10 s of SIGINT; killed".into());
+        }
+        Err(e) => return Err(format!("waiting for the daemon: {e}")),
+    };
     let mut log = String::new();
     if let Some(mut e) = child.stderr.take() {
         let _ = e.read_to_string(&mut log);
@@ -431,7 +436,8 @@ fn main() -> ExitCode {
         ratio(tk.lateness[1], rt.lateness[1]),
         ratio(tk.lateness[2], rt.lateness[2])
     );
-    let rss = onboard::rt::memory::vm_rss_kib().map_or("?".into(), |k| format!("{k} KiB"));
+    let rss =
+        common::process::vm_rss_kib(std::process::id()).map_or("?".into(), |k| format!("{k} KiB"));
     println!("VmRSS of this benchmark process: {rss}");
     if let Some(bin) = &args.daemon {
         match daemon_rss(bin, 5.0) {

@@ -1,5 +1,5 @@
 //! Hot-cache cost of one 1 kHz tick of the vehicle pipeline (criterion): the real
-//! `VehicleNode` armed on setpoints, with a setpoint frame decoded every 20th tick and telemetry
+//! `VehicleNode` armed on setpoints, its complementary estimator on raw gyro/accelerometer, with a setpoint frame decoded every 20th tick and telemetry
 //! encoded every 100th, as in the daemon. The RT-loop figures in docs/benchmarks.md
 //! (`onboard-timing`) are the same work measured in place, with the caches as the loop finds them.
 //!
@@ -9,11 +9,16 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use onboard::backend::ImuSample;
+use onboard::estimator::EstimatorConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{Command, CommandKind, Message, Setpoint};
 
 fn bench(c: &mut Criterion) {
-    let mut node = VehicleNode::new(&NodeConfig::paper());
+    // The estimator a real vehicle flies (the default), so its cost is in the figure.
+    let mut node = VehicleNode::new(&NodeConfig {
+        estimator: EstimatorConfig::default(),
+        ..NodeConfig::paper()
+    });
     let mut frame = [0u8; protocol::MAX_FRAME_LEN];
     let sp = Setpoint {
         theta_d: 0.05,
@@ -24,11 +29,15 @@ fn bench(c: &mut Criterion) {
     let sp_len = protocol::encode(&Message::Setpoint(sp), 0, &mut frame).expect("encodes");
     let sp_bytes = frame[..sp_len].to_vec();
     let mut now = Duration::from_secs(1);
-    let imu = |now: Duration, k: u64| ImuSample {
-        at: now,
-        euler: [0.02 * (k as f64 * 1e-3).sin(), 0.01, 0.0],
-        euler_rates: [0.02 * (k as f64 * 1e-3).cos(), 0.0, 0.0],
-        accel: [0.0, 0.0, -9.81],
+    // Rocking gently in roll at rest: gyro p = φ̇ and the gravity reading of that roll.
+    let imu = |now: Duration, k: u64| {
+        let phi = 0.02 * (k as f64 * 1e-3).sin();
+        ImuSample {
+            at: now,
+            gyro: [0.02 * (k as f64 * 1e-3).cos(), 0.0, 0.0],
+            accel: [0.0, -9.81 * phi.sin(), -9.81 * phi.cos()],
+            exact_attitude: None,
+        }
     };
     node.handle_bytes(&sp_bytes, now);
     node.tick(Some(&imu(now, 0)), now);

@@ -153,9 +153,16 @@ fn imu(now: Duration, tick: u64) -> ImuSample {
     let t = tick as f64 * 1e-3;
     ImuSample {
         at: now,
-        euler: [0.05 * (2.0 * t).sin(), 0.05 * (1.5 * t).cos(), 0.0],
-        euler_rates: [0.1 * (2.0 * t).cos(), -0.075 * (1.5 * t).sin(), 0.0],
+        gyro: [0.1 * (2.0 * t).cos(), -0.075 * (1.5 * t).sin(), 0.0],
         accel: [0.0, 0.0, -9.81],
+        exact_attitude: Some(onboard::law::AttitudeState {
+            phi: 0.05 * (2.0 * t).sin(),
+            theta: 0.05 * (1.5 * t).cos(),
+            psi: 0.0,
+            phi_rate: 0.1 * (2.0 * t).cos(),
+            theta_rate: -0.075 * (1.5 * t).sin(),
+            psi_rate: 0.0,
+        }),
     }
 }
 

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::estimator::{EstimatorConfig, EstimatorKind};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::AirGains;
 
@@ -32,6 +33,9 @@ pub struct Config {
     #[serde(rename = "loop")]
     pub rt_loop: LoopConfig,
     pub failsafe: FailsafeConfig,
+    /// `\[estimator\]`: `kind = "complementary" | "ideal"` and the complementary gains
+    /// (onboard::estimator::EstimatorConfig). Default complementary.
+    pub estimator: EstimatorConfig,
     pub vehicle: VehicleConfig,
     /// `\[gains\]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
     pub gains: AirGains,
@@ -107,9 +111,8 @@ pub struct LinuxConfig {
     /// IIO accelerometer device; absent = first with `in_accel_x_raw`.
     pub accel_device: Option<String>,
     /// Body forward/right/down as chip axes, e.g. `["x", "-y", "-z"]` for a chip printed FLU.
+    /// (The attitude filter's gains are in `\[estimator\]`.)
     pub imu_axes: [String; 3],
-    /// Complementary filter crossover \[s\].
-    pub filter_tau_s: f64,
     /// `pwmchipN`.
     pub pwm_chip: u32,
     /// PWM channel of motors 1..4.
@@ -129,7 +132,6 @@ impl Default for LinuxConfig {
             gyro_device: None,
             accel_device: None,
             imu_axes: ["x".into(), "-y".into(), "-z".into()],
-            filter_tau_s: 0.5,
             pwm_chip: 0,
             pwm_channels: [0, 1, 2, 3],
             // 400 Hz ESC framing with the standard 1000–2000 µs throttle pulse.
@@ -265,8 +267,13 @@ impl Config {
                 self.rt_loop.fifo_priority
             ));
         }
-        if !(self.linux.filter_tau_s.is_finite() && self.linux.filter_tau_s > 0.0) {
-            return bad("linux.filter_tau_s must be > 0".into());
+        self.estimator.validate().map_err(ConfigError::Invalid)?;
+        if self.estimator.kind == EstimatorKind::Ideal && self.imu.backend != BackendKind::Sim {
+            return bad(format!(
+                "estimator.kind = \"ideal\" needs the exact attitude only the sim backend provides; \
+                 imu.backend = {:?} gives raw gyro/accelerometer: use \"complementary\"",
+                self.imu.backend
+            ));
         }
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
         self.gains
@@ -286,6 +293,44 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn estimator_section_defaults_to_complementary_and_is_validated() {
+        let c = Config::parse("").expect("parses");
+        assert_eq!(c.estimator, EstimatorConfig::default());
+        assert_eq!(c.estimator.kind, EstimatorKind::Complementary);
+
+        let e = Config::parse("[estimator]\nkind = \"kalman\"").expect_err("unknown kind");
+        assert!(e.contains("kalman"), "{e}");
+        let e = Config::parse("[estimator]\ntau = 0.5").expect_err("unknown key");
+        assert!(e.contains("tau"), "{e}");
+
+        let c = Config::parse("[estimator]\ntau_s = 0.0").expect("parses");
+        let e = c.validate().expect_err("tau 0").to_string();
+        assert!(e.contains("estimator.tau_s"), "{e}");
+        let c = Config::parse("[estimator]\naccel_reject = 12.0").expect("parses");
+        let e = c.validate().expect_err("gate above g").to_string();
+        assert!(e.contains("estimator.accel_reject"), "{e}");
+
+        // ideal flies the simulator's exact attitude: fine with the sim IMU, refused with IIO.
+        let c = Config::parse("[estimator]\nkind = \"ideal\"").expect("parses");
+        c.validate().expect("ideal with the sim backend");
+        let c = Config::parse("[imu]\nbackend = \"linux\"\n[estimator]\nkind = \"ideal\"")
+            .expect("parses");
+        let e = c
+            .validate()
+            .expect_err("ideal without exact attitude")
+            .to_string();
+        assert!(e.contains("ideal") && e.contains("complementary"), "{e}");
+    }
+
+    #[test]
+    fn stale_after_is_checked_as_the_hold_horizon() {
+        let c =
+            Config::parse("[failsafe]\nstale_after_s = 0.8\nlevel_after_s = 2.0").expect("parses");
+        let e = c.validate().expect_err("too long a horizon").to_string();
+        assert!(e.contains("stale_after_s"), "{e}");
+    }
 
     #[test]
     fn empty_file_is_all_defaults_and_valid() {
@@ -316,6 +361,10 @@ mod tests {
             cpu = 1
             [failsafe]
             level_after_s = 0.8
+            [estimator]
+            kind = "complementary"
+            tau_s = 1.5
+            accel_reject = 1.0
             [gains]
             k3 = [40.0, 45.0]
         "#;
@@ -328,6 +377,14 @@ mod tests {
         assert_eq!(c.failsafe.stale_after_s, 0.1);
         assert_eq!(c.gains.k3, [40.0, 45.0]);
         assert_eq!(c.gains.a51, AirGains::paper().a51);
+        assert_eq!(
+            c.estimator,
+            EstimatorConfig {
+                kind: EstimatorKind::Complementary,
+                tau_s: 1.5,
+                accel_reject: 1.0
+            }
+        );
         c.validate().expect("valid");
         // 39 B (2 header + 33 payload + 4 CRC-32C) × 5 Hz over 960 B/s.
         assert!((c.telemetry_link_load() - 195.0 / 960.0).abs() < 1e-9);
@@ -355,6 +412,8 @@ mod tests {
                 .to_string()
                 .contains("descent_speed")
         );
+        let e = Config::parse("[linux]\nfilter_tau_s = 0.5").expect_err("moved to [estimator]");
+        assert!(e.contains("filter_tau_s"), "{e}");
         let e = Config::load(Path::new("/nonexistent/onboard.toml")).expect_err("missing file");
         assert!(e.to_string().contains("/nonexistent/onboard.toml"));
     }

@@ -104,7 +104,6 @@ fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
                 gyro_device: cfg.linux.gyro_device.clone(),
                 accel_device: cfg.linux.accel_device.clone(),
                 axes,
-                filter_tau_s: cfg.linux.filter_tau_s,
             };
             Box::new(IioImu::open(&iio).map_err(|e| setup("IIO IMU", &e))?)
         }
@@ -183,6 +182,7 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
         vehicle,
         gains: cfg.gains,
         failsafe: cfg.failsafe,
+        estimator: cfg.estimator,
         loop_hz: cfg.rt_loop.rate_hz,
         telemetry_hz: cfg.telemetry.rate_hz,
         heartbeat_hz: cfg.telemetry.heartbeat_hz,
@@ -280,6 +280,7 @@ fn log_event(ev: &NodeEvent) {
         NodeEvent::Arm { from, to } => tracing::info!("arm state {from:?} -> {to:?}"),
         NodeEvent::Failsafe { from, to } => tracing::warn!("failsafe {from:?} -> {to:?}"),
         NodeEvent::AutoDisarm(reason) => tracing::warn!("supervisor disarmed: {reason:?}"),
+        NodeEvent::Estimator(e) => tracing::error!("IMU sample refused: {e}"),
     }
 }
 

@@ -5,12 +5,24 @@ use core::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+/// Default [`FailsafeConfig::stale_after_s`]: five missed 50 Hz frames. Also the default
+/// extrapolation horizon of the setpoint hold, which the node derives from `stale_after_s`.
+pub const DEFAULT_STALE_AFTER: Duration = Duration::from_millis(100);
+
+/// Upper bound of `stale_after_s` \[s\]. The node extrapolates the held setpoint for as long as
+/// it counts as fresh (the hold's horizon is `stale_after_s`), and a held rate must not carry the
+/// attitude setpoint for longer than Crazyflie waits before levelling (500 ms).
+pub const MAX_STALE_AFTER_S: f64 = 0.5;
+
 /// Supervisor settings. All fields have defaults, so a config file may set any subset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FailsafeConfig {
     /// Setpoints older than this are stale: Nominal → Hold \[s\]. Default 0.1 s = five missed
-    /// 50 Hz frames, so ordinary 1–10 % loss never leaves Nominal.
+    /// 50 Hz frames, so ordinary 1–10 % loss never leaves Nominal. It is also the setpoint
+    /// hold's extrapolation horizon (one value, so the hold extrapolates exactly while the link
+    /// is Nominal and the Hold stage holds the angles reached, rates zero). At most
+    /// [`MAX_STALE_AFTER_S`].
     pub stale_after_s: f64,
     /// Setpoints older than this: Hold → LevelDescend \[s\]. Default 0.5 s, Crazyflie's "level
     /// after 500 ms": long enough to ride out a radio glitch on the extrapolated setpoint,
@@ -51,7 +63,7 @@ pub struct FailsafeConfig {
 impl Default for FailsafeConfig {
     fn default() -> Self {
         Self {
-            stale_after_s: 0.1,
+            stale_after_s: DEFAULT_STALE_AFTER.as_secs_f64(),
             level_after_s: 0.5,
             descent_timeout_s: 20.0,
             descent_speed: 0.12,
@@ -93,6 +105,13 @@ impl FailsafeConfig {
         if !(self.touchdown_arm_delay_s.is_finite() && self.touchdown_arm_delay_s >= 0.0) {
             return Err("failsafe.touchdown_arm_delay_s must be >= 0".into());
         }
+        if self.stale_after_s > MAX_STALE_AFTER_S {
+            return Err(format!(
+                "failsafe.stale_after_s = {} s: at most {MAX_STALE_AFTER_S} s (it is also how \
+                 long the setpoint hold extrapolates a frame)",
+                self.stale_after_s
+            ));
+        }
         if self.level_after_s < self.stale_after_s {
             return Err(format!(
                 "failsafe.level_after_s ({}) must be >= stale_after_s ({})",
@@ -109,6 +128,12 @@ impl FailsafeConfig {
 
     pub(crate) fn dur(s: f64) -> Duration {
         Duration::from_secs_f64(if s.is_finite() { s.max(0.0) } else { 0.0 })
+    }
+
+    /// How long the setpoint hold extrapolates a frame: `stale_after_s`, the one source of
+    /// that number (see the field's doc).
+    pub fn hold_horizon(&self) -> Duration {
+        Self::dur(self.stale_after_s)
     }
 }
 
@@ -129,6 +154,32 @@ mod tests {
             ..Default::default()
         };
         assert!(bad.validate().unwrap_err().contains("descent_speed"));
+    }
+
+    #[test]
+    fn hold_horizon_is_stale_after_and_bounded() {
+        let d = FailsafeConfig::default();
+        assert_eq!(d.hold_horizon(), DEFAULT_STALE_AFTER);
+        assert_eq!(
+            crate::setpoint_hold::DEFAULT_MAX_EXTRAPOLATION,
+            d.hold_horizon()
+        );
+        let c = FailsafeConfig {
+            stale_after_s: 0.25,
+            ..d
+        };
+        assert_eq!(c.hold_horizon(), Duration::from_millis(250));
+        assert_eq!(c.validate(), Ok(()));
+        let too_long = FailsafeConfig {
+            stale_after_s: 0.6,
+            level_after_s: 1.0,
+            ..d
+        };
+        let e = too_long.validate().unwrap_err();
+        assert!(
+            e.contains("stale_after_s") && e.contains("extrapolates"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -2,15 +2,17 @@
 //!
 //! Sans-IO math and state machines (used by the daemon, the lockstep simulator and the tests alike):
 //! [`law`] (paper eq. (9), last two lines), [`linearization`] (14), [`mixer`], [`pwm`],
-//! [`setpoint_hold`], [`controller`] (one 1 kHz tick), [`supervisor`] (arming and link-loss failsafe),
-//! [`vehicle_node`] (bytes in, tick, frames out). I/O around them: [`backend`] (IMU and motors),
-//! [`rt`] (the real-time loop), [`serial_io`], [`daemon`].
+//! [`setpoint_hold`], [`estimator`] (raw IMU → attitude), [`controller`] (one 1 kHz tick),
+//! [`supervisor`] (arming and link-loss failsafe), [`vehicle_node`] (bytes in, tick, frames out).
+//! I/O around them: [`backend`] (IMU and motors), [`rt`] (the real-time loop), [`serial_io`],
+//! [`daemon`].
 #![deny(unsafe_code)]
 
 pub mod backend;
 pub mod config;
 pub mod controller;
 pub mod daemon;
+pub mod estimator;
 pub mod failsafe_config;
 pub mod law;
 pub mod linearization;

@@ -13,10 +13,11 @@
 //!
 //! θd and φd are extrapolated from the frame's arrival time: to second order (θ̇d grows by θ̈d·h)
 //! for the first frame period (`DEFAULT_SECOND_ORDER_HORIZON`), then at that rate, for at most
-//! `max_extrapolation` (default 100 ms = 5 frame periods). Past that the angles freeze and their rates
-//! and accelerations are reported as zero, so the air law is not asked to keep rotating towards an
-//! angle it is no longer being moved to and the failsafe's level setpoint is not polluted; the
-//! failsafe supervisor decides what happens next from `age`. Extrapolated angles are also kept within
+//! `max_extrapolation` (default 100 ms = 5 frame periods; the node sets it to the failsafe's
+//! `stale_after_s`, so extrapolation ends exactly when the link stops being Nominal). Past that
+//! the angles freeze and their rates and accelerations are reported as zero, so the air law is
+//! not asked to keep rotating towards an angle it is no longer being moved to and the failsafe's
+//! level setpoint is not polluted; the failsafe supervisor decides what happens next from `age`. Extrapolated angles are also kept within
 //! ±π/3, the ground law's tilt limit (a clamped axis has zero rate and acceleration).
 //!
 //! Why: the rates' LSB is 2⁻¹¹ rad/s, so the difference's quantisation is only 0.024 rad/s², while on
@@ -32,8 +33,12 @@ use core::time::Duration;
 
 use crate::law::AttitudeSetpoint;
 
-/// Default extrapolation horizon: 5 frame periods at 50 Hz.
-pub const DEFAULT_MAX_EXTRAPOLATION: Duration = Duration::from_millis(100);
+/// Default extrapolation horizon: 5 frame periods at 50 Hz. It is the failsafe's default
+/// `stale_after_s`, and the node keeps the two equal ([`FailsafeConfig::hold_horizon`]): the
+/// hold extrapolates while the link is Nominal, the Hold stage holds what was reached.
+///
+/// [`FailsafeConfig::hold_horizon`]: crate::failsafe_config::FailsafeConfig::hold_horizon
+pub const DEFAULT_MAX_EXTRAPOLATION: Duration = crate::failsafe_config::DEFAULT_STALE_AFTER;
 
 /// Send period of the ground's setpoint frames (50 Hz), the unit the arrival intervals are
 /// rounded to.
@@ -129,6 +134,17 @@ impl SetpointHold {
             acc_filter: Duration::ZERO,
             second_order_horizon: DEFAULT_SECOND_ORDER_HORIZON,
         }
+    }
+
+    /// Horizon of the angle extrapolation.
+    pub fn max_extrapolation(&self) -> Duration {
+        self.max_extrapolation
+    }
+
+    /// Changes the extrapolation horizon (the node sets it to `failsafe.stale_after_s` whenever
+    /// that changes). Takes effect at the next [`Self::at`]; a stored frame is kept.
+    pub fn set_max_extrapolation(&mut self, horizon: Duration) {
+        self.max_extrapolation = horizon;
     }
 
     /// Send period of the frames (arrival intervals are rounded to multiples of it). A zero period

@@ -2,9 +2,9 @@
 //!
 //! - [`VehicleNode::handle_bytes`]: serial bytes → protocol decoder → setpoints into the hold and
 //!   link monitor, commands into the supervisor (acks queued), parameter get/set (replies queued);
-//! - [`VehicleNode::tick`]: one 1 kHz step, fixed order: IMU sample → supervisor → setpoint (held,
-//!   or the failsafe's) → `AttitudeController` → duties, zero when disarmed or killed, the air
-//!   law's β3 frozen while the motors are off;
+//! - [`VehicleNode::tick`]: one 1 kHz step, fixed order: IMU sample → [`Estimator`] (attitude)
+//!   → supervisor → setpoint (held, or the failsafe's) → `AttitudeController` → duties, zero when
+//!   disarmed or killed, the air law's β3 frozen while the motors are off;
 //! - [`VehicleNode::poll_transmit`]: next outgoing frame (acks, parameter replies, heartbeat,
 //!   telemetry at the configured rate), encoded with `protocol`.
 //!
@@ -20,6 +20,7 @@ use protocol::{
 
 use crate::backend::ImuSample;
 use crate::controller::AttitudeController;
+use crate::estimator::{Estimator, EstimatorConfig, EstimatorError};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
@@ -37,8 +38,11 @@ pub struct NodeConfig {
     pub vehicle: VehicleParams,
     /// Initial air-side gains.
     pub gains: AirGains,
-    /// Initial supervisor settings.
+    /// Initial supervisor settings; `failsafe.stale_after_s` is also the setpoint hold's
+    /// extrapolation horizon.
     pub failsafe: FailsafeConfig,
+    /// Attitude estimator and its gains.
+    pub estimator: EstimatorConfig,
     /// Tick rate \[Hz\] (1000).
     pub loop_hz: u32,
     /// Telemetry rate \[Hz\]; must divide `loop_hz`.
@@ -48,12 +52,14 @@ pub struct NodeConfig {
 }
 
 impl NodeConfig {
-    /// Paper vehicle and gains, default failsafe, 1 kHz, telemetry 10 Hz, heartbeat 2 Hz.
+    /// Paper vehicle and gains, default failsafe, the `ideal` estimator (the paper's simulations
+    /// feed the law the exact attitude), 1 kHz, telemetry 10 Hz, heartbeat 2 Hz.
     pub fn paper() -> Self {
         Self {
             vehicle: VehicleParams::paper(),
             gains: AirGains::paper(),
             failsafe: FailsafeConfig::default(),
+            estimator: EstimatorConfig::ideal(),
             loop_hz: 1000,
             telemetry_hz: 10,
             heartbeat_hz: 2,
@@ -80,6 +86,9 @@ pub enum NodeEvent {
     },
     /// The supervisor disarmed by itself.
     AutoDisarm(AutoDisarm),
+    /// The estimator refused an IMU sample (pushed at the first of a run of refusals; the
+    /// samples are not used, so the IMU looks lost to the supervisor).
+    Estimator(EstimatorError),
 }
 
 /// What one tick commands.
@@ -110,6 +119,8 @@ pub struct NodeCounters {
     pub nonfinite_ticks: u64,
     /// Telemetry frames queued.
     pub telemetry_sent: u64,
+    /// IMU samples the estimator refused.
+    pub estimator_refused: u64,
 }
 
 /// Yaw-rate damping of the level failsafe [1/s]: τ̃ψ = −k·ψ̇. Without mocap the ground's yaw
@@ -142,11 +153,17 @@ pub struct VehicleNode {
     hold: SetpointHold,
     supervisor: Supervisor,
     controller: AttitudeController,
+    estimator: Estimator,
     tunables: Tunables,
     sender: Sender,
     outbox: Ring<Message, 16>,
     events: Ring<NodeEvent, 32>,
+    /// Newest sample the estimator accepted.
     last_imu: Option<ImuSample>,
+    /// The estimate from it.
+    attitude: Option<AttitudeState>,
+    /// The estimator refused the last sample (events are pushed on the transition only).
+    estimator_failing: bool,
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -165,12 +182,10 @@ impl VehicleNode {
         Self {
             decoder: Decoder::new(),
             monitor: LinkMonitor::new(FailsafeConfig::dur(cfg.failsafe.stale_after_s)),
-            hold: SetpointHold::new(
-                crate::setpoint_hold::DEFAULT_MAX_EXTRAPOLATION,
-                cfg.vehicle.gravity,
-            ),
+            hold: SetpointHold::new(cfg.failsafe.hold_horizon(), cfg.vehicle.gravity),
             supervisor: Supervisor::new(cfg.failsafe),
             controller: AttitudeController::new(&cfg.vehicle, cfg.gains),
+            estimator: Estimator::new(&cfg.estimator, cfg.vehicle.gravity),
             tunables: Tunables {
                 gains: cfg.gains,
                 failsafe: cfg.failsafe,
@@ -179,6 +194,8 @@ impl VehicleNode {
             outbox: Ring::default(),
             events: Ring::default(),
             last_imu: None,
+            attitude: None,
+            estimator_failing: false,
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -194,7 +211,9 @@ impl VehicleNode {
     }
 
     /// Replaces the setpoint hold (the simulator's tests compare hold variants on the real node).
-    pub fn with_hold(mut self, hold: SetpointHold) -> Self {
+    /// Its extrapolation horizon is set to `failsafe.stale_after_s`, the one source of it.
+    pub fn with_hold(mut self, mut hold: SetpointHold) -> Self {
+        hold.set_max_extrapolation(self.tunables.failsafe.hold_horizon());
         self.hold = hold;
         self
     }
@@ -237,6 +256,8 @@ impl VehicleNode {
                 if ok {
                     self.controller.air_law_mut().set_gains(self.tunables.gains);
                     self.supervisor.set_config(self.tunables.failsafe);
+                    self.hold
+                        .set_max_extrapolation(self.tunables.failsafe.hold_horizon());
                 }
                 let value = params::get(&self.tunables, set.id).unwrap_or(0.0) as f32;
                 self.events.push(NodeEvent::ParamSet {
@@ -287,21 +308,23 @@ impl VehicleNode {
     /// `held` is `self.hold.at(now)`, passed in because the tick needs it too.
     fn supervisor_inputs(&self, now: Duration, held: &HeldSetpoint) -> SupervisorInputs {
         let imu = self.last_imu.unwrap_or_default();
+        let att = self.attitude.unwrap_or_default();
         SupervisorInputs {
             link_age: self.monitor.age(now),
             imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
-            euler: imu.euler,
+            euler: [att.phi, att.theta, att.psi],
             accel: imu.accel,
             setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
         }
     }
 
     /// One control step at `now` with the IMU sample that arrived since the last tick (`None`
-    /// if none did: the previous one is reused until `imu_timeout`).
+    /// if none did: the previous estimate is reused until `imu_timeout`). Each sample goes
+    /// through the estimator exactly once, so pass a sample to one tick only.
     pub fn tick(&mut self, imu: Option<&ImuSample>, now: Duration) -> Actuation {
         self.epoch.get_or_insert(now);
         if let Some(s) = imu {
-            self.last_imu = Some(*s);
+            self.estimate(s, now);
         }
         let dt = self.last_tick.map_or(crate::controller::NOMINAL_DT_S, |t| {
             now.saturating_sub(t).as_secs_f64()
@@ -339,21 +362,13 @@ impl VehicleNode {
                 ..held_now
             }),
             Control::Level { u_tilde } => {
-                let psi_rate = self.last_imu.map_or(0.0, |s| s.euler_rates[2]);
+                let psi_rate = self.attitude.map_or(0.0, |a| a.psi_rate);
                 Some(level_setpoint(u_tilde, psi_rate, held_now.age))
             }
         };
-        self.last = match (held, self.last_imu) {
-            (Some(held), Some(imu)) => {
+        self.last = match (held, self.attitude) {
+            (Some(held), Some(att)) => {
                 self.controller.air_law_mut().set_integrating(true);
-                let att = AttitudeState {
-                    phi: imu.euler[0],
-                    theta: imu.euler[1],
-                    psi: imu.euler[2],
-                    phi_rate: imu.euler_rates[0],
-                    theta_rate: imu.euler_rates[1],
-                    psi_rate: imu.euler_rates[2],
-                };
                 let m = self.controller.tick(&held, &att, dt);
                 if m.nonfinite {
                     self.counters.nonfinite_ticks += 1;
@@ -387,6 +402,25 @@ impl VehicleNode {
         self.last
     }
 
+    /// The estimate stage: an accepted sample becomes the attitude and the IMU reading the
+    /// supervisor sees; a refused one is dropped (its age then runs into `imu_timeout`).
+    fn estimate(&mut self, s: &ImuSample, now: Duration) {
+        match self.estimator.update(s, now) {
+            Ok(att) => {
+                self.last_imu = Some(*s);
+                self.attitude = Some(att);
+                self.estimator_failing = false;
+            }
+            Err(e) => {
+                self.counters.estimator_refused += 1;
+                if !self.estimator_failing {
+                    self.events.push(NodeEvent::Estimator(e));
+                }
+                self.estimator_failing = true;
+            }
+        }
+    }
+
     fn queue_heartbeat(&mut self, now: Duration) {
         let uptime = now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() as u32;
         self.queue(Message::Heartbeat(Heartbeat {
@@ -418,12 +452,12 @@ impl VehicleNode {
 
     /// Telemetry as of the last tick; non-finite values are sent as 0 rather than not at all.
     pub fn telemetry(&self) -> Telemetry {
-        let imu = self.last_imu.unwrap_or_default();
+        let a = self.attitude.unwrap_or_default();
         let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
         let beta3 = self.controller.air_law().beta3();
         Telemetry {
-            attitude_rad: imu.euler.map(f),
-            rates_rad_s: imu.euler_rates.map(f),
+            attitude_rad: [a.phi, a.theta, a.psi].map(f),
+            rates_rad_s: [a.phi_rate, a.theta_rate, a.psi_rate].map(f),
             beta3: beta3.map(f),
             pwm_duty: self.last.duty.map(f),
             arm: self.supervisor.arm_state(),
@@ -472,6 +506,21 @@ impl VehicleNode {
     /// The supervisor (vertical speed, trim) for logs and tests.
     pub fn supervisor(&self) -> &Supervisor {
         &self.supervisor
+    }
+
+    /// The attitude estimate of the newest accepted IMU sample.
+    pub fn attitude(&self) -> Option<AttitudeState> {
+        self.attitude
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// The setpoint hold (its horizon follows `failsafe.stale_after_s`).
+    pub fn hold(&self) -> &SetpointHold {
+        &self.hold
     }
 
     /// Current tunables (gains, failsafe).

@@ -1,5 +1,5 @@
 //! The `linux` backend against a fake sysfs tree in a temporary directory: IIO channel discovery
-//! and scaling, axis mapping, attitude from gravity, PWM export/period/duty/enable, and clear
+//! and scaling, axis mapping, raw samples that the node's estimator turns into attitude, PWM export/period/duty/enable, and clear
 //! errors for a missing device.
 
 use std::fs;
@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use onboard::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
 use onboard::backend::{Imu, Motors};
+use onboard::estimator::{Estimator, EstimatorConfig};
 
 /// A fresh directory under the system temp dir, removed on drop.
 struct TempTree(PathBuf);
@@ -74,12 +75,11 @@ fn iio_cfg(root: &Path) -> IioConfig {
         gyro_device: None,
         accel_device: None,
         axes: AxisMap::default(),
-        filter_tau_s: 0.5,
     }
 }
 
 #[test]
-fn iio_imu_scales_maps_axes_and_estimates_tilt() {
+fn iio_imu_returns_raw_scaled_mapped_samples_the_estimator_levels() {
     let tree = TempTree::new("iio");
     // Rolled right by 0.2 rad: f_FRD = (0, −g sin φ, −g cos φ), and the FLU chip reads
     // f_chip = (f_x, −f_y, −f_z).
@@ -95,12 +95,20 @@ fn iio_imu_scales_maps_axes_and_estimates_tilt() {
     // Accelerometer in FRD: (0, −g sin φ, −g cos φ) within the raw quantisation.
     assert!((s.accel[1] + g * phi.sin()).abs() < 0.01, "{:?}", s.accel);
     assert!((s.accel[2] + g * phi.cos()).abs() < 0.01, "{:?}", s.accel);
-    // First sample initialises the tilt from gravity.
-    assert!((s.euler[0] - phi).abs() < 2e-3, "phi {}", s.euler[0]);
-    assert!(s.euler[1].abs() < 2e-3);
-    // Gyro (chip) 0.1, −0.05, 0.025 rad/s → FRD (0.1, 0.05, −0.025); φ̇ = p + … at θ = 0.
-    assert!((s.euler_rates[0] - 0.1).abs() < 1e-3, "{:?}", s.euler_rates);
-    assert!((s.euler_rates[1] - (phi.cos() * 0.05 - phi.sin() * -0.025)).abs() < 1e-4);
+    assert!(s.accel[0].abs() < 0.01, "{:?}", s.accel);
+    // Gyro (chip) 0.1, −0.05, 0.025 rad/s → FRD (0.1, 0.05, −0.025), unfiltered.
+    assert_eq!(s.gyro, [0.1, 0.05, -0.025]);
+    assert_eq!(s.exact_attitude, None, "a real IMU has no exact attitude");
+    // The node's estimator: the first sample initialises the tilt from gravity, and the Euler
+    // rates come from the gyro through W⁻¹ (φ̇ = p + …, θ̇ = cos φ·q − sin φ·r at θ = 0).
+    let mut est = Estimator::new(&EstimatorConfig::default(), g);
+    let a = est
+        .update(&s, s.at)
+        .expect("complementary takes raw samples");
+    assert!((a.phi - phi).abs() < 2e-3, "phi {}", a.phi);
+    assert!(a.theta.abs() < 2e-3);
+    assert!((a.phi_rate - 0.1).abs() < 1e-3, "{a:?}");
+    assert!((a.theta_rate - (phi.cos() * 0.05 - phi.sin() * -0.025)).abs() < 1e-4);
 
     // A changed raw value is seen on the next read (files are re-read, not cached).
     write(
@@ -108,11 +116,7 @@ fn iio_imu_scales_maps_axes_and_estimates_tilt() {
         "-300\n",
     );
     let s2 = imu.read(Duration::from_millis(2)).expect("sample");
-    assert!(
-        (s2.euler_rates[0] + 0.3).abs() < 0.02,
-        "{:?}",
-        s2.euler_rates
-    );
+    assert_eq!(s2.gyro[0], -0.3);
     assert_eq!(imu.read_errors(), 0);
 
     // A channel that turns to garbage makes read() return None and counts the error.

@@ -1,6 +1,11 @@
 //! The 1 kHz path allocates nothing: a counting global allocator watches VehicleNode ticks
 //! (setpoints decoded, arm/kill commands, parameter traffic, telemetry encoded, the whole
-//! failsafe sequence), the sim UDP backend and the loop statistics, after construction.
+//! failsafe sequence, the complementary estimator on every sample), the sim UDP backend and the
+//! loop statistics, after construction.
+
+// A counting global allocator has to implement the unsafe `GlobalAlloc` trait; it only forwards to
+// `System` (SAFETY comments below). Nothing else in this file is unsafe.
+#![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::net::UdpSocket;
@@ -9,6 +14,7 @@ use std::time::Duration;
 
 use onboard::backend::sim_imu_wire::ImuPacket;
 use onboard::backend::{Imu, ImuSample, Motors, sim};
+use onboard::estimator::EstimatorConfig;
 use onboard::rt::periodic::LoopStats;
 use onboard::vehicle_node::{NodeConfig, NodeEvent, VehicleNode};
 use protocol::{Command, CommandKind, FailsafeState, Message, ParamGet, ParamSet, Setpoint};
@@ -50,7 +56,11 @@ fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usiz
 #[test]
 fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     // Everything the loop owns is built first.
-    let mut node = VehicleNode::new(&NodeConfig::paper());
+    // The complementary estimator (the default): the one with state and arithmetic per sample.
+    let mut node = VehicleNode::new(&NodeConfig {
+        estimator: EstimatorConfig::default(),
+        ..NodeConfig::paper()
+    });
     let sim_link = UdpSocket::bind("127.0.0.1:0").expect("bind");
     let (mut imu, mut motors) = sim::open(
         "127.0.0.1:0".parse().expect("addr"),
@@ -105,9 +115,9 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
         let _ = sim_link.send_to(&imu_bytes, onboard_addr);
         let sample = imu.read(now).or(Some(ImuSample {
             at: now,
-            euler: [0.0; 3],
-            euler_rates: [0.0; 3],
+            gyro: [0.0; 3],
             accel: [0.0, 0.0, -9.81],
+            exact_attitude: None,
         }));
         let act = node.tick(sample.as_ref(), now);
         motors.write(&act.duty, act.armed, now);
@@ -131,6 +141,7 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     COUNTING.store(false, Ordering::SeqCst);
     let allocs = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(allocs, 0, "{allocs} allocations in 6000 ticks");
+    assert!(node.attitude().is_some() && node.counters().estimator_refused == 0);
     // The run really went through the whole sequence.
     let c = node.counters();
     // 3 s of link at 50 Hz, two commands, two parameter requests, one level-descend.

@@ -1,9 +1,14 @@
 //! VehicleNode end to end over encoded bytes with virtual time: arming rules, kill/disarm,
-//! link loss (hold → level-descend → recovery), telemetry contents and rates, parameters.
+//! link loss (hold → level-descend → recovery), telemetry contents and rates, parameters, the
+//! estimator stage (complementary on raw samples, ideal refused without an exact attitude) and
+//! the hold horizon following `failsafe.stale_after_s`.
 
 use std::time::Duration;
 
 use onboard::backend::ImuSample;
+use onboard::estimator::{EstimatorConfig, EstimatorError, EstimatorKind};
+use onboard::law::AttitudeState;
+use onboard::setpoint_hold::SetpointHold;
 use onboard::vehicle_node::{Actuation, NodeConfig, NodeEvent, VehicleNode};
 use protocol::{
     ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Message, ParamGet,
@@ -18,7 +23,18 @@ fn frame(m: &Message, seq: u8) -> Vec<u8> {
     buf[..n].to_vec()
 }
 
-/// A node, a virtual clock, a ground that sends a tilted setpoint at 50 Hz, and a level IMU.
+/// Specific force of a vehicle at rest at roll φ, pitch θ [m/s²], FRD.
+fn gravity_reading(phi: f64, theta: f64) -> [f64; 3] {
+    [
+        G * theta.sin(),
+        -G * phi.sin() * theta.cos(),
+        -G * phi.cos() * theta.cos(),
+    ]
+}
+
+/// A node, a virtual clock, a ground that sends a tilted setpoint at 50 Hz, and an IMU at rest
+/// at `imu_euler` (raw gravity reading, zero gyro, and the exact attitude unless `imu_exact` is
+/// off, as from a real IMU).
 struct Rig {
     node: VehicleNode,
     now: Duration,
@@ -26,13 +42,17 @@ struct Rig {
     link_up: bool,
     setpoint: Setpoint,
     imu_euler: [f64; 3],
+    imu_exact: bool,
     sent: Vec<Message>,
 }
 
 impl Rig {
     fn new() -> Self {
+        Self::with_config(&NodeConfig::paper())
+    }
+    fn with_config(cfg: &NodeConfig) -> Self {
         Self {
-            node: VehicleNode::new(&NodeConfig::paper()),
+            node: VehicleNode::new(cfg),
             now: Duration::from_secs(10),
             seq: 0,
             link_up: true,
@@ -43,6 +63,7 @@ impl Rig {
                 ..Default::default()
             },
             imu_euler: [0.0; 3],
+            imu_exact: true,
             sent: Vec::new(),
         }
     }
@@ -64,11 +85,17 @@ impl Rig {
         ack.expect("every command is acked").accepted
     }
     fn imu(&self) -> ImuSample {
+        let [phi, theta, psi] = self.imu_euler;
         ImuSample {
             at: self.now,
-            euler: self.imu_euler,
-            euler_rates: [0.0; 3],
-            accel: [0.0, 0.0, -G],
+            gyro: [0.0; 3],
+            accel: gravity_reading(phi, theta),
+            exact_attitude: self.imu_exact.then_some(AttitudeState {
+                phi,
+                theta,
+                psi,
+                ..Default::default()
+            }),
         }
     }
     fn step(&mut self) -> Actuation {
@@ -320,4 +347,138 @@ fn garbage_between_frames_is_survived() {
     rig.run(100);
     assert!(rig.command(CommandKind::Arm));
     assert!(hovering(&rig.run(10)));
+}
+
+fn complementary() -> NodeConfig {
+    NodeConfig {
+        estimator: EstimatorConfig::default(),
+        ..NodeConfig::paper()
+    }
+}
+
+#[test]
+fn complementary_estimator_flies_raw_samples_and_gates_arming_on_its_estimate() {
+    let mut rig = Rig::with_config(&complementary());
+    rig.imu_exact = false;
+    assert_eq!(rig.node.estimator().kind(), EstimatorKind::Complementary);
+    // Rolled 0.6 rad at rest: the first sample initialises the estimate from gravity.
+    rig.imu_euler = [0.6, 0.0, 0.0];
+    rig.run(100);
+    let a = rig.node.attitude().expect("estimated");
+    assert!((a.phi - 0.6).abs() < 1e-12, "{a:?}");
+    assert!(
+        !rig.command(CommandKind::Arm),
+        "0.6 rad is above arm_max_tilt"
+    );
+
+    // Set level: the estimate decays as α^n, α = τ/(τ + dt) = 0.5/0.501, so the tilt gate
+    // (0.35 rad) opens between 250 ms (0.364 rad) and 300 ms (0.329 rad).
+    rig.imu_euler = [0.0; 3];
+    rig.run(250);
+    let alpha: f64 = 0.5 / 0.501;
+    let phi = rig.node.attitude().expect("estimated").phi;
+    assert!((phi - 0.6 * alpha.powi(250)).abs() < 1e-9, "phi {phi}");
+    assert!(!rig.command(CommandKind::Arm), "phi {phi} still above 0.35");
+    rig.run(50);
+    let phi = rig.node.attitude().expect("estimated").phi;
+    assert!((phi - 0.6 * alpha.powi(300)).abs() < 1e-9, "phi {phi}");
+    assert!(rig.command(CommandKind::Arm), "phi {phi}");
+    assert!(hovering(&rig.run(200)));
+    // Telemetry reports the estimate (sent at most 100 ticks ago, so between the estimate now
+    // and the one 100 decay steps back), not the (absent) exact attitude.
+    let t = *rig.telemetry().last().expect("telemetry");
+    let phi = rig.node.attitude().expect("estimated").phi;
+    let sent = f64::from(t.attitude_rad[0]);
+    assert!(
+        sent >= phi - 1e-6 && sent <= phi / alpha.powi(100) + 1e-6,
+        "sent {sent}, now {phi}"
+    );
+    assert_eq!(rig.node.counters().estimator_refused, 0);
+}
+
+#[test]
+fn ideal_estimator_refuses_samples_without_exact_attitude_and_never_flies_them() {
+    let mut rig = Rig::new();
+    rig.imu_exact = false;
+    rig.run(200);
+    assert_eq!(rig.node.attitude(), None);
+    assert!(
+        !rig.command(CommandKind::Arm),
+        "no attitude: arming refused"
+    );
+    assert!(!rig.run(10).armed);
+    assert_eq!(rig.node.counters().estimator_refused, 210);
+    let refusals: Vec<NodeEvent> = std::iter::from_fn(|| rig.node.poll_event())
+        .filter(|e| matches!(e, NodeEvent::Estimator(_)))
+        .collect();
+    assert_eq!(
+        refusals,
+        [NodeEvent::Estimator(EstimatorError::NoExactAttitude)],
+        "one event per run of refusals"
+    );
+
+    // Flying on exact samples, then they lose the exact attitude: the IMU looks lost and the
+    // supervisor cuts the motors after imu_timeout (50 ms).
+    rig.imu_exact = true;
+    rig.run(10);
+    assert!(rig.command(CommandKind::Arm));
+    assert!(hovering(&rig.run(100)));
+    rig.imu_exact = false;
+    assert!(rig.run(49).armed);
+    assert!(!rig.run(3).armed);
+    assert_eq!(rig.node.arm_state(), ArmState::Disarmed);
+    assert!(
+        std::iter::from_fn(|| rig.node.poll_event())
+            .any(|e| e == NodeEvent::Estimator(EstimatorError::NoExactAttitude))
+    );
+}
+
+#[test]
+fn hold_horizon_is_stale_after_at_start_on_param_set_and_with_a_replaced_hold() {
+    let mut cfg = NodeConfig::paper();
+    cfg.failsafe.stale_after_s = 0.06;
+    let mut rig = Rig::with_config(&cfg);
+    assert_eq!(
+        rig.node.hold().max_extrapolation(),
+        Duration::from_millis(60)
+    );
+
+    // Setpoint with a rate: θd extrapolates for 60 ms, then freezes.
+    rig.setpoint.theta_rate_d = 0.5;
+    rig.send(Message::Setpoint(rig.setpoint));
+    let t0 = rig.now;
+    let theta_at = |rig: &Rig, ms| rig.node.hold().at(t0 + Duration::from_millis(ms));
+    let frozen = theta_at(&rig, 150).attitude;
+    assert!(
+        (frozen.theta_d - (0.05 + 0.5 * 0.06)).abs() < 1e-3,
+        "{frozen:?}"
+    );
+    assert_eq!(frozen.theta_rate_d, 0.0);
+
+    // stale_after set over the link: the hold follows.
+    rig.send(Message::ParamSet(ParamSet {
+        id: 0x0200,
+        value: 0.2,
+    }));
+    rig.drain();
+    assert!(rig.sent.contains(&Message::ParamValue(ParamValue {
+        id: 0x0200,
+        value: 0.2,
+        ok: true
+    })));
+    // The parameter travels as f32: 0.2 is 0.2000000030 s.
+    assert_eq!(
+        rig.node.hold().max_extrapolation(),
+        Duration::from_secs_f64(f64::from(0.2f32))
+    );
+    let moving = theta_at(&rig, 150).attitude;
+    assert!(
+        (moving.theta_d - (0.05 + 0.5 * 0.15)).abs() < 1e-3,
+        "{moving:?}"
+    );
+    assert!((moving.theta_rate_d - 0.5).abs() < 1e-3);
+
+    // A hold passed in by a caller gets the node's horizon too.
+    let node = VehicleNode::new(&cfg).with_hold(SetpointHold::default());
+    assert_eq!(node.hold().max_extrapolation(), Duration::from_millis(60));
 }

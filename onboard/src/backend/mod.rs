@@ -6,20 +6,26 @@
 
 use core::time::Duration;
 
+use crate::law::AttitudeState;
+
 pub mod sim_imu_wire;
 
-/// What the attitude loop needs from the IMU side, already in the control law's terms.
+/// One raw IMU sample, as the sensor reports it; the node's [`crate::estimator`] turns it into
+/// an attitude. Gyro and accelerometer are all a real IMU gives; a simulator also knows the
+/// exact attitude.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ImuSample {
     /// When the sample was taken, on the daemon's monotonic clock.
     pub at: Duration,
-    /// φ, θ, ψ \[rad\] (ZYX Euler, NED/FRD).
-    pub euler: [f64; 3],
-    /// φ̇, θ̇, ψ̇ [rad/s].
-    pub euler_rates: [f64; 3],
+    /// Body angular rates p, q, r [rad/s], FRD (roll right, pitch nose up, yaw right positive).
+    pub gyro: [f64; 3],
     /// Specific force in the body frame [m/s²], FRD (level at rest ≈ (0, 0, −9.81)).
-    /// The failsafe uses it for touchdown detection and the descent's vertical-speed estimate.
+    /// The estimator levels the attitude with it; the failsafe uses it for touchdown detection
+    /// and the descent's vertical-speed estimate.
     pub accel: [f64; 3],
+    /// Exact φ, θ, ψ \[rad\] (ZYX, NED/FRD) and φ̇, θ̇, ψ̇ [rad/s], which only a simulator can
+    /// provide (`None` from a real IMU). Read only by the `ideal` estimator.
+    pub exact_attitude: Option<AttitudeState>,
 }
 
 /// Source of IMU samples.

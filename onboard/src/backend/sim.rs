@@ -1,6 +1,9 @@
 //! The `sim` backend: IMU samples from and motor commands to `sim-link` over UDP on the
 //! loopback, in the [`sim_imu_wire`](super::sim_imu_wire) format. One non-blocking socket (duplicated
 //! for the two halves); fixed receive buffer; a lost or late datagram just means "no new sample".
+//!
+//! A sample carries the packet's raw gyro and accelerometer (what the node's estimator reads) and
+//! its Euler fields as the exact attitude (read only by the `ideal` estimator).
 
 use core::time::Duration;
 use std::io::ErrorKind;
@@ -8,6 +11,7 @@ use std::net::{SocketAddr, UdpSocket};
 
 use super::sim_imu_wire::{IMU_PACKET_LEN, ImuPacket, MotorPacket};
 use super::{Imu, ImuSample, Motors};
+use crate::law::AttitudeState;
 
 /// Opens the socket pair: bound to `local` (port 0 = any), connected to sim-link at `sim_addr`.
 pub fn open(local: SocketAddr, sim_addr: SocketAddr) -> std::io::Result<(SimImu, SimMotors)> {
@@ -76,11 +80,20 @@ impl Imu for SimImu {
         let p = newest?;
         self.last_seq = Some(p.seq);
         let f = |a: [f32; 3]| [f64::from(a[0]), f64::from(a[1]), f64::from(a[2])];
+        let [phi, theta, psi] = f(p.euler);
+        let [phi_rate, theta_rate, psi_rate] = f(p.euler_rates);
         Some(ImuSample {
             at: now,
-            euler: f(p.euler),
-            euler_rates: f(p.euler_rates),
+            gyro: f(p.gyro),
             accel: f(p.accel),
+            exact_attitude: Some(AttitudeState {
+                phi,
+                theta,
+                psi,
+                phi_rate,
+                theta_rate,
+                psi_rate,
+            }),
         })
     }
 }
@@ -167,7 +180,10 @@ mod tests {
         for seq in [1u32, 2] {
             let p = ImuPacket {
                 seq,
-                euler: [0.1 * seq as f32, 0.0, 0.0],
+                euler: [0.1 * seq as f32, -0.05, 3.0],
+                euler_rates: [0.5, 0.25, -0.125],
+                gyro: [0.25 * seq as f32, -0.5, 0.125],
+                accel: [0.5, -0.25, -9.75],
                 ..Default::default()
             };
             sim.send_to(&p.encode(), onboard_addr).expect("send");
@@ -175,7 +191,16 @@ mod tests {
         sim.send_to(b"junk", onboard_addr).expect("send");
         std::thread::sleep(Duration::from_millis(20));
         let s = imu.read(Duration::from_millis(5)).expect("sample");
-        assert!((s.euler[0] - 0.2).abs() < 1e-6);
+        // Raw fields as sent (f32 → f64 exactly), the Euler fields as the exact attitude.
+        assert_eq!(s.gyro, [0.5, -0.5, 0.125]);
+        assert_eq!(s.accel, [0.5, -0.25, -9.75]);
+        let exact = s.exact_attitude.expect("the simulator knows the attitude");
+        assert!((exact.phi - 0.2).abs() < 1e-6);
+        assert_eq!((exact.theta, exact.psi), (f64::from(-0.05f32), 3.0));
+        assert_eq!(
+            (exact.phi_rate, exact.theta_rate, exact.psi_rate),
+            (0.5, 0.25, -0.125)
+        );
         assert_eq!(s.at, Duration::from_millis(5));
         assert_eq!(imu.bad_packets(), 1);
         assert_eq!(imu.received(), 2);

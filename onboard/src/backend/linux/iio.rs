@@ -1,7 +1,8 @@
 //! IMU from Linux IIO: gyroscope and accelerometer channels under
 //! `<root>/bus/iio/devices/iio:deviceN/` (`in_anglvel_{x,y,z}_raw`, `in_accel_{x,y,z}_raw`, a
 //! shared `in_*_scale` or per-axis `in_*_{x,y,z}_scale`, optional `in_*_offset`), turned into
-//! FRD body rates and specific force, then into Euler angles by a [`ComplementaryFilter`].
+//! FRD body rates and specific force, returned raw: no filtering here, the node's
+//! [`crate::estimator`] turns them into an attitude (the same code the simulator flies).
 //!
 //! The sysfs "raw" interface is one synchronous read per channel (six `pread`s per tick on
 //! pre-opened files, no allocation). On a bus IMU each read may cost a bus transaction; the
@@ -10,7 +11,6 @@
 use core::time::Duration;
 use std::path::{Path, PathBuf};
 
-use super::complementary::ComplementaryFilter;
 use super::sysfs_file::{SysfsAttr, SysfsError};
 use crate::backend::{Imu, ImuSample};
 
@@ -72,8 +72,6 @@ pub struct IioConfig {
     pub accel_device: Option<String>,
     /// Chip-to-body axis map, applied to both sensors.
     pub axes: AxisMap,
-    /// Complementary filter crossover \[s\].
-    pub filter_tau_s: f64,
 }
 
 /// One three-axis IIO channel group with its calibration.
@@ -158,14 +156,12 @@ fn find_device(root: &Path, wanted: Option<&str>, probe: &str) -> Result<PathBuf
     })
 }
 
-/// IMU backend reading IIO sysfs channels and running the attitude filter.
+/// IMU backend reading IIO sysfs channels: calibrated, body-frame gyro and accelerometer.
 #[derive(Debug)]
 pub struct IioImu {
     gyro: Channel3,
     accel: Channel3,
     axes: AxisMap,
-    filter: ComplementaryFilter,
-    last_at: Option<Duration>,
     read_errors: u64,
 }
 
@@ -186,9 +182,6 @@ impl IioImu {
             gyro: Channel3::open(&gyro_dev, "anglvel")?,
             accel: Channel3::open(&accel_dev, "accel")?,
             axes: cfg.axes,
-            // 2 m/s² rejection: beyond that the specific force is manoeuvre, not gravity.
-            filter: ComplementaryFilter::new(cfg.filter_tau_s, 2.0),
-            last_at: None,
             read_errors: 0,
         })
     }
@@ -212,16 +205,11 @@ impl Imu for IioImu {
                 return None;
             }
         };
-        let dt = self
-            .last_at
-            .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
-        self.last_at = Some(now);
-        let est = self.filter.update(gyro, accel, dt);
         Some(ImuSample {
             at: now,
-            euler: est.euler,
-            euler_rates: est.euler_rates,
+            gyro,
             accel,
+            exact_attitude: None,
         })
     }
 }

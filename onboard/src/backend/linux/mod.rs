@@ -1,7 +1,7 @@
 //! The `linux` backend: IMU from IIO sysfs channels, motors through sysfs PWM. The sysfs root is
-//! configurable so tests run against a fake tree in a temporary directory.
+//! configurable so tests run against a fake tree in a temporary directory. The IMU returns raw
+//! gyro and accelerometer samples; attitude estimation is the node's ([`crate::estimator`]).
 
-pub mod complementary;
 pub mod iio;
 pub mod pwm;
 pub mod sysfs_file;

@@ -1,0 +1,241 @@
+//! Attitude estimation, the "estimate" stage of the node's pipeline (sensors → estimate →
+//! control, as in Crazyflie's `stabilizer.c`): raw IMU samples in, the air law's
+//! [`AttitudeState`] (φ, θ, ψ and η̇) out. The node owns one [`Estimator`], so the filter the
+//! hardware flies is the one the simulator flies.
+//!
+//! - [`complementary`]: gyro integration corrected by accelerometer tilt; what a real vehicle
+//!   (and the simulator's realistic profiles) fly.
+//! - [`ideal`]: passes through the exact attitude that only a simulator can provide
+//!   ([`ImuSample::exact_attitude`]); the paper-comparison profile.
+//!
+//! Sans-IO: no allocation, no I/O, time passed in.
+
+use core::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::backend::ImuSample;
+use crate::law::AttitudeState;
+
+pub mod complementary;
+pub mod ideal;
+
+pub use complementary::ComplementaryFilter;
+pub use ideal::IdealEstimator;
+
+/// Standard gravity [m/s²], the bound the accelerometer rejection is checked against.
+const STANDARD_GRAVITY: f64 = 9.81;
+
+/// Which estimator the node runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// [`ComplementaryFilter`] on gyro and accelerometer (the default: it needs only a real IMU).
+    #[default]
+    Complementary,
+    /// [`IdealEstimator`]: the simulator's exact attitude; refused by backends without one.
+    Ideal,
+}
+
+/// The estimator choice and its gains (the daemon's `[estimator]` table). Every key has a
+/// default, so a config file may set any subset.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Which estimator.
+    pub kind: EstimatorKind,
+    /// Complementary crossover time constant \[s\]: the accelerometer corrects gyro drift on
+    /// this time scale, the gyro wins above 1/`tau_s`. Default 0.5 s: a gyro bias b leaves a
+    /// steady tilt error b·τ (5 mrad for 0.01 rad/s). Range 0.01..=60 s.
+    pub tau_s: f64,
+    /// Complementary accelerometer gate [m/s²]: corrections are skipped while |‖f‖ − g|
+    /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
+    /// Range (0, 9.81): at g or above a free-fall reading (‖f‖ = 0) would pass as gravity.
+    pub accel_reject: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            kind: EstimatorKind::Complementary,
+            tau_s: 0.5,
+            accel_reject: 2.0,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The paper-comparison choice: the simulator's exact attitude, default gains kept.
+    pub fn ideal() -> Self {
+        Self {
+            kind: EstimatorKind::Ideal,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the gains' ranges (also for `ideal`, so switching kind cannot expose a bad
+    /// value); the message names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.tau_s.is_finite() && (0.01..=60.0).contains(&self.tau_s)) {
+            return Err(format!(
+                "estimator.tau_s = {}: expected 0.01..=60 s",
+                self.tau_s
+            ));
+        }
+        if !(self.accel_reject.is_finite()
+            && self.accel_reject > 0.0
+            && self.accel_reject < STANDARD_GRAVITY)
+        {
+            return Err(format!(
+                "estimator.accel_reject = {}: expected 0 < value < 9.81 m/s²",
+                self.accel_reject
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a sample produced no attitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum EstimatorError {
+    /// The `ideal` estimator got a sample without an exact attitude (a real IMU backend).
+    #[error(
+        "estimator `ideal` needs the exact attitude only a simulator provides; this IMU sample has none (use `complementary`)"
+    )]
+    NoExactAttitude,
+}
+
+/// The attitude estimator a node owns.
+#[derive(Debug, Clone)]
+pub enum Estimator {
+    /// Gyro + accelerometer.
+    Complementary(ComplementaryFilter),
+    /// Exact attitude pass-through.
+    Ideal(IdealEstimator),
+}
+
+impl Estimator {
+    /// A fresh estimator; `gravity` [m/s²] is the vehicle's (the accelerometer gate's reference).
+    pub fn new(cfg: &EstimatorConfig, gravity: f64) -> Self {
+        match cfg.kind {
+            EstimatorKind::Complementary => Estimator::Complementary(ComplementaryFilter::new(
+                cfg.tau_s,
+                cfg.accel_reject,
+                gravity,
+            )),
+            EstimatorKind::Ideal => Estimator::Ideal(IdealEstimator),
+        }
+    }
+
+    /// Which kind this is.
+    pub fn kind(&self) -> EstimatorKind {
+        match self {
+            Estimator::Complementary(_) => EstimatorKind::Complementary,
+            Estimator::Ideal(_) => EstimatorKind::Ideal,
+        }
+    }
+
+    /// Consumes one sample taken at (or consumed at) `now`, returns the attitude at it.
+    pub fn update(
+        &mut self,
+        imu: &ImuSample,
+        now: Duration,
+    ) -> Result<AttitudeState, EstimatorError> {
+        match self {
+            Estimator::Complementary(f) => Ok(f.update(imu, now)),
+            Estimator::Ideal(i) => i.update(imu),
+        }
+    }
+}
+
+/// Largest |θ| \[rad\] [`euler_rates`] evaluates at (88.8°): keeps the result finite at the
+/// ZYX singularity θ = ±π/2 (paper Assumption 1), where Euler rates mean nothing anyway.
+pub const EULER_RATES_MAX_THETA: f64 = 1.55;
+
+/// η̇ = W⁻¹(φ, θ) ω: body rates ω = (p, q, r) [rad/s] (FRD) to ZYX Euler rates (φ̇, θ̇, ψ̇)
+/// [rad/s], the paper's W inverted in closed form. θ \[rad\] is clamped to
+/// ±[`EULER_RATES_MAX_THETA`]; below that the map is exact. The one copy in the workspace (the
+/// estimator and sim-link's plant both use it).
+pub fn euler_rates(phi: f64, theta: f64, omega: [f64; 3]) -> [f64; 3] {
+    let (sp, cp) = phi.sin_cos();
+    let (st, ct) = theta
+        .clamp(-EULER_RATES_MAX_THETA, EULER_RATES_MAX_THETA)
+        .sin_cos();
+    let [p, q, r] = omega;
+    let qr = sp * q + cp * r;
+    [p + st / ct * qr, cp * q - sp * r, qr / ct]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// W(φ, θ) η̇ (the forward map), to check the inverse against.
+    fn w_times(phi: f64, theta: f64, eta_dot: [f64; 3]) -> [f64; 3] {
+        let (sp, cp) = phi.sin_cos();
+        let (st, ct) = theta.sin_cos();
+        let [a, b, c] = eta_dot;
+        [a - st * c, cp * b + ct * sp * c, -sp * b + ct * cp * c]
+    }
+
+    #[test]
+    fn euler_rates_invert_w_and_equal_body_rates_when_level() {
+        assert_eq!(euler_rates(0.0, 0.0, [0.1, 0.2, 0.3]), [0.1, 0.2, 0.3]);
+        let (phi, theta) = (0.4, -0.7);
+        let eta_dot = [0.3, -1.2, 2.5];
+        let back = euler_rates(phi, theta, w_times(phi, theta, eta_dot));
+        for (b, e) in back.iter().zip(eta_dot) {
+            assert!((b - e).abs() < 1e-12, "{back:?}");
+        }
+        // At the singularity the clamp keeps the result finite.
+        assert!(
+            euler_rates(0.1, core::f64::consts::FRAC_PI_2, [0.0, 1.0, 1.0])
+                .iter()
+                .all(|v| v.is_finite())
+        );
+    }
+
+    #[test]
+    fn config_defaults_are_complementary_and_valid_and_bad_gains_are_named() {
+        let c = EstimatorConfig::default();
+        assert_eq!(c.kind, EstimatorKind::Complementary);
+        assert_eq!(c.validate(), Ok(()));
+        assert_eq!(EstimatorConfig::ideal().validate(), Ok(()));
+        for bad in [0.0, 0.005, 61.0, f64::NAN] {
+            let e = EstimatorConfig { tau_s: bad, ..c }.validate().unwrap_err();
+            assert!(e.contains("estimator.tau_s"), "{e}");
+        }
+        for bad in [0.0, -1.0, 9.81, f64::INFINITY] {
+            let e = EstimatorConfig {
+                accel_reject: bad,
+                ..c
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.contains("estimator.accel_reject"), "{e}");
+        }
+    }
+
+    #[test]
+    fn toml_table_parses_and_rejects_unknown_keys_and_kinds() {
+        let c: EstimatorConfig = toml::from_str("kind = \"ideal\"\ntau_s = 2.0").expect("parses");
+        assert_eq!(c.kind, EstimatorKind::Ideal);
+        assert_eq!(c.tau_s, 2.0);
+        assert_eq!(c.accel_reject, 2.0);
+        assert!(toml::from_str::<EstimatorConfig>("tau = 1.0").is_err());
+        assert!(toml::from_str::<EstimatorConfig>("kind = \"ekf\"").is_err());
+    }
+
+    #[test]
+    fn new_builds_the_configured_kind() {
+        let g = 9.81;
+        assert_eq!(
+            Estimator::new(&EstimatorConfig::default(), g).kind(),
+            EstimatorKind::Complementary
+        );
+        assert_eq!(
+            Estimator::new(&EstimatorConfig::ideal(), g).kind(),
+            EstimatorKind::Ideal
+        );
+    }
+}

@@ -11,17 +11,19 @@ use std::fs::File;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use common::process::{vm_rss_kib, wait_timeout};
+use common::signals::Shutdown;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde::Serialize;
 
 use super::serve::{PoseMode, RtArgs, free_udp_port};
-use crate::realtime::session::link_config;
-use crate::realtime::{Session, signals};
+use crate::realtime::Session;
+use crate::realtime::session::SessionReport;
+use crate::realtime::session::link_profile;
 
 /// Arguments of `sim-link demo`.
 #[derive(clap::Args, Debug, Clone)]
@@ -118,27 +120,9 @@ fn build_siblings_under_cargo(bin_dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// VmRSS of a process [kB], from /proc.
-pub fn vm_rss_kb(pid: u32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
 fn send(child: &Child, sig: Signal) {
-    let _ = kill(Pid::from_raw(child.id() as i32), sig);
-}
-
-fn wait_timeout(child: &mut Child, limit: Duration) -> Result<Option<ExitStatus>> {
-    let until = Instant::now() + limit;
-    loop {
-        if let Some(s) = child.try_wait()? {
-            return Ok(Some(s));
-        }
-        if Instant::now() >= until {
-            return Ok(None);
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    if let Ok(pid) = i32::try_from(child.id()) {
+        let _ = kill(Pid::from_raw(pid), sig);
     }
 }
 
@@ -163,128 +147,145 @@ fn median(v: &mut [u64]) -> u64 {
     v[v.len() / 2]
 }
 
-/// Runs the subcommand.
-pub fn run(args: Args) -> Result<()> {
-    if let Some(d) = args.duration
-        && !(d > 0.0 && d.is_finite())
-    {
-        bail!("--duration must be a positive number of seconds, got {d}");
-    }
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
+/// Where the daemons' binaries are: `--bin-dir`, else next to this executable.
+fn bin_dir(args: &Args) -> Result<PathBuf> {
+    match &args.bin_dir {
+        Some(d) => Ok(d.clone()),
         None => std::env::current_exe()
             .context("locating this executable")?
             .parent()
             .map(Path::to_path_buf)
-            .context("this executable has no directory")?,
-    };
-    // Bad arguments fail before anything is built or started.
-    let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
-    let cfg = args
-        .rt
-        .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
-    if args.bin_dir.is_none() {
-        build_siblings_under_cargo(&bin_dir)?;
+            .context("this executable has no directory"),
     }
-    let ground_bin = find_binary(&bin_dir, "ground")?;
-    let onboard_bin = find_binary(&bin_dir, "onboard")?;
-    let baud = link_config(&cfg.profile, cfg.baud, cfg.no_random_faults).baud;
-    let profile_name = cfg.profile.name;
-    let scenario_name = cfg.scenario.name.clone();
-    let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating output directory {}", args.out.display()))?;
-    let signals = signals::counter()?;
-    let session = Session::start(cfg)?;
+}
 
-    let log = |name: &str| -> Result<File> {
-        let p = args.out.join(name);
-        File::create(&p).with_context(|| format!("creating {}", p.display()))
-    };
-    let onboard_cfg = args.out.join("onboard-sim.toml");
-    std::fs::write(&onboard_cfg, ONBOARD_SIM_TOML)
-        .with_context(|| format!("writing {}", onboard_cfg.display()))?;
-    let mut onboard_cmd = Command::new(&onboard_bin);
-    onboard_cmd
-        .arg("--config")
-        .arg(&onboard_cfg)
-        .arg("--serial")
-        .arg(session.vehicle_tty())
-        .args([
-            "--baud",
-            &baud.to_string(),
-            "--imu",
-            "sim",
-            "--motors",
-            "sim",
-        ])
-        .args(["--sim-addr", &session.motor_addr().to_string()]);
-    let mut ground_cmd = Command::new(&ground_bin);
-    ground_cmd
-        .arg("--serial")
-        .arg(session.ground_tty())
-        .args(["--baud", &baud.to_string(), "--scenario", &args.rt.scenario])
-        .args(["--pose-bind", &ground_pose.to_string()])
-        .arg("--telemetry-csv")
-        .arg(args.out.join("telemetry.csv"))
-        .arg("--summary-json")
-        .arg(args.out.join("ground-summary.json"));
-    match args.rt.pose {
-        PoseMode::Sim => {
-            ground_cmd.args(["--pose", "sim"]);
+/// The two daemons' command lines, before spawning.
+struct DaemonCommands {
+    onboard: Command,
+    ground: Command,
+}
+
+impl DaemonCommands {
+    fn new(
+        args: &Args,
+        session: &Session,
+        bins: [&Path; 2],
+        baud: u32,
+        ground_pose: SocketAddr,
+    ) -> Self {
+        let [onboard_bin, ground_bin] = bins;
+        let mut onboard = Command::new(onboard_bin);
+        onboard
+            .arg("--config")
+            .arg(args.out.join("onboard-sim.toml"))
+            .arg("--serial")
+            .arg(session.vehicle_tty())
+            .args([
+                "--baud",
+                &baud.to_string(),
+                "--imu",
+                "sim",
+                "--motors",
+                "sim",
+            ])
+            .args(["--sim-addr", &session.motor_addr().to_string()]);
+        let mut ground = Command::new(ground_bin);
+        ground
+            .arg("--serial")
+            .arg(session.ground_tty())
+            .args(["--baud", &baud.to_string(), "--scenario", &args.rt.scenario])
+            .args(["--pose-bind", &ground_pose.to_string()])
+            .arg("--telemetry-csv")
+            .arg(args.out.join("telemetry.csv"))
+            .arg("--summary-json")
+            .arg(args.out.join("ground-summary.json"));
+        match args.rt.pose {
+            PoseMode::Sim => {
+                ground.args(["--pose", "sim"]);
+            }
+            PoseMode::Natnet => {
+                ground
+                    .args(["--pose", "natnet", "--status-to"])
+                    .arg(session.status_addr().to_string());
+            }
         }
-        PoseMode::Natnet => {
-            ground_cmd
-                .args(["--pose", "natnet", "--status-to"])
-                .arg(session.status_addr().to_string());
+        if let Some(d) = args.duration {
+            ground.args(["--duration", &d.to_string()]);
         }
+        for c in [&mut onboard, &mut ground] {
+            // Own process groups: a Ctrl-C at the terminal reaches only the demo, which stops the
+            // daemons in the safe order (ground lands and disarms first).
+            std::os::unix::process::CommandExt::process_group(c, 0);
+            c.stdin(Stdio::null());
+        }
+        Self { onboard, ground }
     }
-    if let Some(d) = args.duration {
-        ground_cmd.args(["--duration", &d.to_string()]);
-    }
-    let describe = |c: &Command| {
+
+    /// The command line as one string (for demo.json).
+    fn describe(c: &Command) -> String {
         std::iter::once(c.get_program())
             .chain(c.get_args())
             .map(|a| a.to_string_lossy().into_owned())
             .collect::<Vec<_>>()
             .join(" ")
-    };
-    let (onboard_line, ground_line) = (describe(&onboard_cmd), describe(&ground_cmd));
-    for c in [&mut onboard_cmd, &mut ground_cmd] {
-        // Own process groups: a Ctrl-C at the terminal reaches only the demo, which stops the daemons
-        // in the safe order (ground lands and disarms first).
-        std::os::unix::process::CommandExt::process_group(c, 0);
-        c.stdin(Stdio::null());
-    }
-    let onboard_log = log("onboard.log")?;
-    let mut onboard = onboard_cmd
-        .stdout(onboard_log.try_clone().context("onboard.log")?)
-        .stderr(onboard_log)
-        .spawn()
-        .with_context(|| format!("starting {}", onboard_bin.display()))?;
-    // The ground starts once onboard is listening, so its first setpoints are not lost to a closed port.
-    std::thread::sleep(Duration::from_millis(300));
-    let ground_log = log("ground.log")?;
-    let mut ground = match ground_cmd
-        .stdout(ground_log.try_clone().context("ground.log")?)
-        .stderr(ground_log)
-        .spawn()
-    {
-        Ok(g) => g,
-        Err(e) => {
-            send(&onboard, Signal::SIGINT);
-            let _ = wait_timeout(&mut onboard, Duration::from_secs(5));
-            return Err(e).with_context(|| format!("starting {}", ground_bin.display()));
-        }
-    };
-    if !args.quiet {
-        println!(
-            "sim-link demo: {scenario_name} with the {profile_name} profile, {mission_s:.0} s of mission, \
-             logs and report in {}",
-            args.out.display()
-        );
     }
 
+    /// Starts onboard, then (once it listens) the ground, each logging to `<out>/<name>.log`.
+    fn spawn(mut self, out: &Path) -> Result<(Child, Child)> {
+        let log = |name: &str| -> Result<File> {
+            let p = out.join(name);
+            File::create(&p).with_context(|| format!("creating {}", p.display()))
+        };
+        let onboard_log = log("onboard.log")?;
+        let mut onboard = self
+            .onboard
+            .stdout(onboard_log.try_clone().context("onboard.log")?)
+            .stderr(onboard_log)
+            .spawn()
+            .with_context(|| {
+                format!("starting {}", self.onboard.get_program().to_string_lossy())
+            })?;
+        // The ground starts once onboard is listening, so its first setpoints are not lost to a
+        // closed port.
+        std::thread::sleep(Duration::from_millis(300));
+        let ground_log = log("ground.log")?;
+        match self
+            .ground
+            .stdout(ground_log.try_clone().context("ground.log")?)
+            .stderr(ground_log)
+            .spawn()
+        {
+            Ok(g) => Ok((onboard, g)),
+            Err(e) => {
+                send(&onboard, Signal::SIGINT);
+                let _ = wait_timeout(&mut onboard, Duration::from_secs(5));
+                Err(e).with_context(|| {
+                    format!("starting {}", self.ground.get_program().to_string_lossy())
+                })
+            }
+        }
+    }
+}
+
+/// What watching the flight produced.
+struct Watched {
+    ground_exit: Option<ExitStatus>,
+    interrupted: bool,
+    /// (ground, onboard, sim-link) VmRSS [KiB], once a second.
+    rss: Vec<(u64, u64, u64)>,
+}
+
+/// Watches the flight until the ground daemon exits: forwards Ctrl-C (first: land, second: kill),
+/// lands on overrun, stops on an early onboard exit or a simulator failure, samples memory and prints
+/// one progress line per second.
+fn watch(
+    args: &Args,
+    session: &Session,
+    shutdown: &Shutdown,
+    ground: &mut Child,
+    onboard: &mut Child,
+    mission_s: f64,
+) -> Result<Watched> {
     let started = Instant::now();
     // Generous: take-off wait, the mission, landing and disarm.
     let hard_limit = Duration::from_secs_f64(mission_s + 60.0);
@@ -294,7 +295,8 @@ pub fn run(args: Args) -> Result<()> {
     let mut forced_at: Option<Instant> = None;
     let mut rss: Vec<(u64, u64, u64)> = Vec::new();
     let ground_exit = loop {
-        std::thread::sleep(Duration::from_millis(50));
+        // Waits on the signal counter (woken at once by Ctrl-C), at most 50 ms.
+        let sigs = shutdown.wait_past(signals_seen, Duration::from_millis(50));
         if let Some(s) = ground.try_wait()? {
             break Some(s);
         }
@@ -303,20 +305,19 @@ pub fn run(args: Args) -> Result<()> {
                 "sim-link demo: the onboard daemon exited early ({s}); see {}",
                 args.out.join("onboard.log").display()
             );
-            send(&ground, Signal::SIGINT);
-            break wait_timeout(&mut ground, Duration::from_secs(15))?;
+            send(ground, Signal::SIGINT);
+            break wait_timeout(ground, Duration::from_secs(15))?;
         }
         if session.thread_failed() {
             eprintln!("sim-link demo: the simulator stopped; shutting the daemons down");
-            send(&ground, Signal::SIGINT);
-            break wait_timeout(&mut ground, Duration::from_secs(15))?;
+            send(ground, Signal::SIGINT);
+            break wait_timeout(ground, Duration::from_secs(15))?;
         }
-        let sigs = signals.load(Ordering::SeqCst);
         if sigs > signals_seen {
             signals_seen = sigs;
             interrupted = true;
             // First: land and disarm. Second: kill.
-            send(&ground, Signal::SIGINT);
+            send(ground, Signal::SIGINT);
             eprintln!(
                 "sim-link demo: {}",
                 if sigs == 1 {
@@ -328,7 +329,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         if started.elapsed() > hard_limit && forced_at.is_none() {
             eprintln!("sim-link demo: the mission overran {hard_limit:?}; landing");
-            send(&ground, Signal::SIGINT);
+            send(ground, Signal::SIGINT);
             forced_at = Some(Instant::now());
         }
         if let Some(at) = forced_at
@@ -340,75 +341,78 @@ pub fn run(args: Args) -> Result<()> {
         let el = session.elapsed();
         if el >= next_line {
             next_line += Duration::from_secs(1);
-            if let (Some(g), Some(o)) = (vm_rss_kb(ground.id()), vm_rss_kb(onboard.id())) {
-                rss.push((g, o, vm_rss_kb(std::process::id()).unwrap_or(0)));
+            if let (Some(g), Some(o)) = (vm_rss_kib(ground.id()), vm_rss_kib(onboard.id())) {
+                rss.push((g, o, vm_rss_kib(std::process::id()).unwrap_or(0)));
             }
             if !args.quiet {
-                let p = session.shared().progress();
-                println!(
-                    "t={:>6.1}s {:<9} err={:>6.1} mm h={:>5.2} m pwm=[{:>4.1} {:>4.1} {:>4.1} {:>4.1}]% \
-                     frames tx={} rx={} lost={} crc={}{}",
-                    if p.mission_t.is_finite() {
-                        p.mission_t
-                    } else {
-                        0.0
-                    },
-                    phase_name(p.phase),
-                    p.pos_err_m * 1e3,
-                    p.height_m,
-                    p.pwm_pct[0],
-                    p.pwm_pct[1],
-                    p.pwm_pct[2],
-                    p.pwm_pct[3],
-                    p.setpoints_tx,
-                    p.setpoints_rx,
-                    p.chunks_lost,
-                    p.crc_errors,
-                    if p.outage { " OUTAGE" } else { "" }
-                );
+                print_progress(session);
             }
         }
     };
+    Ok(Watched {
+        ground_exit,
+        interrupted,
+        rss,
+    })
+}
 
-    // The ground is done (it disarmed the vehicle); now the onboard daemon.
-    send(&onboard, Signal::SIGINT);
-    let onboard_exit = match wait_timeout(&mut onboard, Duration::from_secs(10))? {
+fn print_progress(session: &Session) {
+    let p = session.shared().progress();
+    println!(
+        "t={:>6.1}s {:<9} err={:>6.1} mm h={:>5.2} m pwm=[{:>4.1} {:>4.1} {:>4.1} {:>4.1}]% \
+         frames tx={} rx={} lost={} crc={}{}",
+        if p.mission_t.is_finite() {
+            p.mission_t
+        } else {
+            0.0
+        },
+        phase_name(p.phase),
+        p.pos_err_m * 1e3,
+        p.height_m,
+        p.pwm_pct[0],
+        p.pwm_pct[1],
+        p.pwm_pct[2],
+        p.pwm_pct[3],
+        p.setpoints_tx,
+        p.setpoints_rx,
+        p.chunks_lost,
+        p.crc_errors,
+        if p.outage { " OUTAGE" } else { "" }
+    );
+}
+
+/// SIGINT to the onboard daemon (the ground has disarmed the vehicle); killed if it does not stop.
+fn stop_onboard(onboard: &mut Child) -> Result<Option<ExitStatus>> {
+    send(onboard, Signal::SIGINT);
+    Ok(match wait_timeout(onboard, Duration::from_secs(10))? {
         Some(s) => Some(s),
         None => {
             eprintln!("sim-link demo: the onboard daemon did not stop on SIGINT; killing it");
             let _ = onboard.kill();
             None
         }
-    };
-    let report = session.finish()?;
-    let written = report.write(&args.out)?;
+    })
+}
+
+/// Peak and median of the memory samples.
+fn rss_figures(rss: &[(u64, u64, u64)]) -> (Rss, Rss) {
+    let col = |f: fn(&(u64, u64, u64)) -> u64| rss.iter().map(f).collect::<Vec<_>>();
+    let (mut g, mut o, mut s) = (col(|r| r.0), col(|r| r.1), col(|r| r.2));
     let peak = Rss {
-        ground_kb: rss.iter().map(|r| r.0).max().unwrap_or(0),
-        onboard_kb: rss.iter().map(|r| r.1).max().unwrap_or(0),
-        sim_link_kb: rss.iter().map(|r| r.2).max().unwrap_or(0),
+        ground_kb: g.iter().copied().max().unwrap_or(0),
+        onboard_kb: o.iter().copied().max().unwrap_or(0),
+        sim_link_kb: s.iter().copied().max().unwrap_or(0),
     };
     let med = Rss {
-        ground_kb: median(&mut rss.iter().map(|r| r.0).collect::<Vec<_>>()),
-        onboard_kb: median(&mut rss.iter().map(|r| r.1).collect::<Vec<_>>()),
-        sim_link_kb: median(&mut rss.iter().map(|r| r.2).collect::<Vec<_>>()),
+        ground_kb: median(&mut g),
+        onboard_kb: median(&mut o),
+        sim_link_kb: median(&mut s),
     };
-    let demo = DemoJson {
-        scenario: &scenario_name,
-        profile: profile_name,
-        duration_s: args.duration,
-        ground_exit: ground_exit.and_then(|s| s.code()),
-        onboard_exit: onboard_exit.and_then(|s| s.code()),
-        interrupted,
-        peak_rss: peak,
-        median_rss: med,
-        rss_samples: rss.len(),
-        ground_cmd: ground_line,
-        onboard_cmd: onboard_line,
-    };
-    let demo_path = args.out.join("demo.json");
-    std::fs::write(&demo_path, serde_json::to_string_pretty(&demo)? + "\n")
-        .with_context(|| format!("writing {}", demo_path.display()))?;
+    (peak, med)
+}
 
+/// The three closing lines: tracking, link and memory, files written.
+fn print_results(report: &SessionReport, peak: &Rss, files: usize, out: &Path) {
     let m = &report.plant.metrics;
     let l = &report.link;
     println!(
@@ -436,10 +440,93 @@ pub fn run(args: Args) -> Result<()> {
         peak.onboard_kb
     );
     println!(
-        "sim-link demo: wrote {} files to {} (+ demo.json, telemetry.csv, ground.log, onboard.log)",
-        written.len(),
-        args.out.display()
+        "sim-link demo: wrote {files} files to {} (+ demo.json, telemetry.csv, ground.log, onboard.log)",
+        out.display()
     );
+}
+
+/// Runs the subcommand: set up, start, watch, stop, report.
+pub fn run(args: Args) -> Result<()> {
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    let bin_dir = bin_dir(&args)?;
+    // Bad arguments fail before anything is built or started.
+    let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
+    let cfg = args
+        .rt
+        .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
+    if args.bin_dir.is_none() {
+        build_siblings_under_cargo(&bin_dir)?;
+    }
+    let ground_bin = find_binary(&bin_dir, "ground")?;
+    let onboard_bin = find_binary(&bin_dir, "onboard")?;
+    let baud = link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults)
+        .baud
+        .unwrap_or(0);
+    let profile_name = cfg.profile.name;
+    let scenario_name = cfg.scenario.name.clone();
+    let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating output directory {}", args.out.display()))?;
+    let shutdown = Shutdown::install().context("installing the signal handlers")?;
+    let session = Session::start(cfg)?;
+    let onboard_cfg = args.out.join("onboard-sim.toml");
+    std::fs::write(&onboard_cfg, ONBOARD_SIM_TOML)
+        .with_context(|| format!("writing {}", onboard_cfg.display()))?;
+    let cmds = DaemonCommands::new(
+        &args,
+        &session,
+        [&onboard_bin, &ground_bin],
+        baud,
+        ground_pose,
+    );
+    let (onboard_line, ground_line) = (
+        DaemonCommands::describe(&cmds.onboard),
+        DaemonCommands::describe(&cmds.ground),
+    );
+    let (mut onboard, mut ground) = cmds.spawn(&args.out)?;
+    if !args.quiet {
+        println!(
+            "sim-link demo: {scenario_name} with the {profile_name} profile, {mission_s:.0} s of mission, \
+             logs and report in {}",
+            args.out.display()
+        );
+    }
+    let watched = watch(
+        &args,
+        &session,
+        &shutdown,
+        &mut ground,
+        &mut onboard,
+        mission_s,
+    )?;
+    // The ground is done (it disarmed the vehicle); now the onboard daemon.
+    let onboard_exit = stop_onboard(&mut onboard)?;
+    let ground_exit = watched.ground_exit;
+    let report = session.finish()?;
+    let written = report.write(&args.out)?;
+    let (peak, med) = rss_figures(&watched.rss);
+    let demo = DemoJson {
+        scenario: &scenario_name,
+        profile: profile_name,
+        duration_s: args.duration,
+        ground_exit: ground_exit.and_then(|s| s.code()),
+        onboard_exit: onboard_exit.and_then(|s| s.code()),
+        interrupted: watched.interrupted,
+        peak_rss: peak,
+        median_rss: med,
+        rss_samples: watched.rss.len(),
+        ground_cmd: ground_line,
+        onboard_cmd: onboard_line,
+    };
+    let demo_path = args.out.join("demo.json");
+    std::fs::write(&demo_path, serde_json::to_string_pretty(&demo)? + "\n")
+        .with_context(|| format!("writing {}", demo_path.display()))?;
+    print_results(&report, &peak, written.len(), &args.out);
+    let m = &report.plant.metrics;
     let g_ok = ground_exit.is_some_and(|s| s.success());
     let o_ok = onboard_exit.is_some_and(|s| s.success());
     if !g_ok || !o_ok || m.crashed {

@@ -1,26 +1,37 @@
 //! The real `onboard` binary over a pseudo-terminal with a fake sim-link on UDP: arm, fly on
 //! setpoints, kill, SIGINT → disarmed and exit 0; the port vanishing mid-flight; bad input gives
 //! exit code 2 and a clear message. PTY tests run one at a time (serialport-rs does the same).
+//!
+//! Every wait is on an event the daemon produces (a frame decoded from its telemetry, a motor packet
+//! with a given state, a line in its log, its exit), with a generous deadline only as a failure guard.
+//! The fake ground sends setpoints at 50 Hz while it waits, as a ground station would: between two
+//! setpoints it blocks on the PTY for the vehicle's bytes.
 
-use std::io::{Read, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
+use std::os::fd::AsRawFd;
+use std::process::{Child, ChildStderr, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
-use protocol::{ArmState, CommandKind, Decoder, Message, Setpoint};
+use protocol::{ArmState, CommandKind, Decoder, FailsafeState, Message, Setpoint, Telemetry};
 use serialport::{SerialPort, TTYPort};
 
 static PTY_LOCK: Mutex<()> = Mutex::new(());
 const BIN: &str = env!("CARGO_BIN_EXE_onboard");
+/// Failure guard for every wait: far above what any of them takes on a loaded machine.
+const DEADLINE: Duration = Duration::from_secs(10);
+
+/// The newest motor packet, and a condition variable signalled on every packet.
+type MotorSlot = Arc<(Mutex<Option<MotorPacket>>, Condvar)>;
 
 /// Fake sim-link: answers motor packets with level IMU samples at 1 kHz, records the last motor
 /// packet.
 struct FakeSim {
     addr: std::net::SocketAddr,
-    last_motor: Arc<Mutex<Option<(MotorPacket, Instant)>>>,
+    last_motor: MotorSlot,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -31,7 +42,7 @@ impl FakeSim {
         sock.set_read_timeout(Some(Duration::from_millis(1)))
             .expect("timeout");
         let addr = sock.local_addr().expect("addr");
-        let last_motor = Arc::new(Mutex::new(None));
+        let last_motor: MotorSlot = Arc::new((Mutex::new(None), Condvar::new()));
         let stop = Arc::new(AtomicBool::new(false));
         let (lm, st) = (last_motor.clone(), stop.clone());
         let thread = std::thread::spawn(move || {
@@ -42,7 +53,8 @@ impl FakeSim {
                 if let Ok((n, from)) = sock.recv_from(&mut buf)
                     && let Ok(m) = MotorPacket::decode(&buf[..n])
                 {
-                    *lm.lock().expect("lock") = Some((m, Instant::now()));
+                    *lm.0.lock().expect("lock") = Some(m);
+                    lm.1.notify_all();
                     peer = Some(from);
                 }
                 if let Some(p) = peer {
@@ -63,8 +75,33 @@ impl FakeSim {
             thread: Some(thread),
         }
     }
+    /// The newest motor packet.
     fn motor(&self) -> Option<MotorPacket> {
-        self.last_motor.lock().expect("lock").map(|(m, _)| m)
+        *self.last_motor.0.lock().expect("lock")
+    }
+    /// Forgets the packets so far: [`Self::motor`] is `None` until the daemon sends the next one.
+    fn clear(&self) {
+        *self.last_motor.0.lock().expect("lock") = None;
+    }
+    /// The next motor packet after [`Self::clear`] (or the newest one).
+    fn wait_motor(&self) -> MotorPacket {
+        let until = Instant::now() + DEADLINE;
+        let (lock, cv) = &*self.last_motor;
+        let mut g = lock.lock().expect("lock");
+        loop {
+            if let Some(m) = *g {
+                return m;
+            }
+            let left = until.saturating_duration_since(Instant::now());
+            assert!(!left.is_zero(), "no motor packet within {DEADLINE:?}");
+            g = cv.wait_timeout(g, left).expect("lock").0;
+        }
+    }
+    fn armed(&self) -> bool {
+        self.motor().is_some_and(|m| m.armed)
+    }
+    fn stopped(&self) -> bool {
+        self.motor().is_some_and(|m| !m.armed && m.duty == [0.0; 4])
     }
 }
 
@@ -77,6 +114,134 @@ impl Drop for FakeSim {
     }
 }
 
+/// The onboard process with its stderr read line by line as it comes (so a waiting test wakes on the
+/// line it waits for, and a chatty daemon never blocks on a full pipe).
+struct Daemon {
+    child: Child,
+    log: Arc<(Mutex<(String, bool)>, Condvar)>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Daemon {
+    fn spawn(serial: &str, sim: &FakeSim) -> Self {
+        let mut child = Command::new(BIN)
+            .args([
+                "--serial", serial, "--baud", "57600", "--imu", "sim", "--motors", "sim",
+            ])
+            .args([
+                "--sim-addr",
+                &sim.addr.to_string(),
+                "--telemetry-hz",
+                "50",
+                "--stats-every",
+                "1",
+            ])
+            .env("NO_COLOR", "1")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn onboard");
+        let stderr = child.stderr.take().expect("stderr piped");
+        let log = Arc::new((Mutex::new((String::new(), false)), Condvar::new()));
+        let l = log.clone();
+        let reader = std::thread::spawn(move || read_lines(stderr, &l));
+        Self {
+            child,
+            log,
+            reader: Some(reader),
+        }
+    }
+
+    fn stderr(&self) -> String {
+        self.log.0.lock().expect("lock").0.clone()
+    }
+
+    /// Length of the log so far, for [`Self::wait_log`] to look only at what comes after.
+    fn mark(&self) -> usize {
+        self.log.0.lock().expect("lock").0.len()
+    }
+
+    /// Waits for a log line containing `needle` at or after byte `from`.
+    fn wait_log(&self, from: usize, needle: &str) {
+        let until = Instant::now() + DEADLINE;
+        let (lock, cv) = &*self.log;
+        let mut g = lock.lock().expect("lock");
+        while !g.0[from..].contains(needle) {
+            let left = until.saturating_duration_since(Instant::now());
+            assert!(!g.1, "onboard exited before logging {needle:?}:\n{}", g.0);
+            assert!(
+                !left.is_zero(),
+                "onboard did not log {needle:?} within {DEADLINE:?}:\n{}",
+                g.0
+            );
+            g = cv.wait_timeout(g, left).expect("lock").0;
+        }
+    }
+
+    fn running(&mut self) -> bool {
+        self.child.try_wait().expect("try_wait").is_none()
+    }
+
+    /// SIGINT, then waits for the exit (reading the ground's end meanwhile, if there is one: the final
+    /// heartbeat must be taken before the PTY's slave side closes) and for the whole log.
+    fn sigint_and_wait(mut self, mut ground: Option<&mut Ground>) -> (ExitStatus, String) {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+        let until = Instant::now() + DEADLINE;
+        let status = loop {
+            if let Some(g) = ground.as_deref_mut() {
+                if let Some(s) = self.child.try_wait().expect("wait") {
+                    break s;
+                }
+                // Blocks until the vehicle sends something (or 5 ms pass): the loop turns on its bytes.
+                g.read_for(Duration::from_millis(5));
+            } else if let Some(s) =
+                common::process::wait_timeout(&mut self.child, DEADLINE).expect("wait")
+            {
+                break s;
+            }
+            assert!(
+                Instant::now() < until,
+                "onboard did not exit within {DEADLINE:?} of SIGINT:\n{}",
+                self.stderr()
+            );
+        };
+        if let Some(g) = ground {
+            // What the vehicle wrote just before it exited.
+            g.read_for(Duration::from_millis(5));
+        }
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        (status, self.stderr())
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if self.running() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn read_lines(stderr: ChildStderr, log: &(Mutex<(String, bool)>, Condvar)) {
+    let mut r = BufReader::new(stderr);
+    let mut line = Vec::new();
+    while matches!(r.read_until(b'\n', &mut line), Ok(n) if n > 0) {
+        log.0
+            .lock()
+            .expect("lock")
+            .0
+            .push_str(&String::from_utf8_lossy(&line));
+        log.1.notify_all();
+        line.clear();
+    }
+    log.0.lock().expect("lock").1 = true;
+    log.1.notify_all();
+}
+
 /// The ground end of the PTY: sends frames, decodes what comes back.
 struct Ground {
     port: TTYPort,
@@ -85,7 +250,19 @@ struct Ground {
     received: Vec<Message>,
 }
 
+/// The setpoint period of a ground station (50 Hz).
+const SETPOINT_PERIOD: Duration = Duration::from_millis(20);
+
 impl Ground {
+    fn new(port: TTYPort) -> Self {
+        Self {
+            port,
+            seq: 0,
+            decoder: Decoder::new(),
+            received: Vec::new(),
+        }
+    }
+
     fn send(&mut self, m: &Message) {
         let mut buf = [0u8; protocol::MAX_FRAME_LEN];
         let n = protocol::encode(m, self.seq, &mut buf).expect("encode");
@@ -94,195 +271,177 @@ impl Ground {
         // would just lose the frame too.
         let _ = self.port.write_all(&buf[..n]);
     }
-    /// Waits until onboard's first heartbeat shows it has the port open.
-    fn wait_for_vehicle(&mut self) {
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while !self
-            .received
-            .iter()
-            .any(|m| matches!(m, Message::Heartbeat(_)))
-        {
-            assert!(
-                Instant::now() < deadline,
-                "no heartbeat from onboard within 10 s"
-            );
-            self.pump();
-            std::thread::sleep(Duration::from_millis(5));
-        }
+
+    fn command(&mut self, kind: CommandKind) {
+        self.send(&Message::Command(protocol::Command { kind }));
     }
-    fn pump(&mut self) {
+
+    /// Reads what the vehicle sends for up to `d` (returns at the first bytes).
+    fn read_for(&mut self, d: Duration) {
         let mut buf = [0u8; 512];
-        while let Ok(n) = self.port.read(&mut buf) {
-            if n == 0 {
-                break;
+        self.port
+            .set_timeout(d.max(Duration::from_millis(1)))
+            .expect("timeout");
+        match self.port.read(&mut buf) {
+            Ok(n) => {
+                let received = &mut self.received;
+                self.decoder.feed(&buf[..n], |f| received.push(f.message));
             }
-            let received = &mut self.received;
-            self.decoder.feed(&buf[..n], |f| received.push(f.message));
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+            // No process has the slave side open (the vehicle has not opened it yet, or has closed
+            // it): the master reads EIO at once and there is nothing to wait on but the next
+            // setpoint slot. Pacing of the 50 Hz stream, not synchronisation.
+            Err(_) => std::thread::sleep(d),
         }
     }
-    /// Sends hover setpoints at 50 Hz for `d`, reading replies.
-    fn fly(&mut self, d: Duration) {
-        let end = Instant::now() + d;
-        while Instant::now() < end {
-            self.send(&Message::Setpoint(Setpoint::default()));
-            self.pump();
-            std::thread::sleep(Duration::from_millis(20));
+
+    /// Sends hover setpoints at 50 Hz (if `setpoints`), reading what comes back, until `done` says
+    /// so; panics after [`DEADLINE`] with `what` and what was received.
+    fn until<T>(
+        &mut self,
+        what: &str,
+        setpoints: bool,
+        mut done: impl FnMut(&Ground) -> Option<T>,
+    ) -> T {
+        let until = Instant::now() + DEADLINE;
+        let mut next = Instant::now();
+        loop {
+            if let Some(v) = done(self) {
+                return v;
+            }
+            assert!(
+                Instant::now() < until,
+                "{what}: not within {DEADLINE:?}; received {} frames, last {:?}",
+                self.received.len(),
+                self.received.last()
+            );
+            let now = Instant::now();
+            if now >= next {
+                if setpoints {
+                    self.send(&Message::Setpoint(Setpoint::default()));
+                }
+                next = (next + SETPOINT_PERIOD).max(now);
+            }
+            self.read_for(next.saturating_duration_since(Instant::now()));
         }
     }
+
+    /// Waits (without sending) until onboard's first heartbeat shows it has the port open.
+    fn wait_for_vehicle(&mut self) {
+        self.until("a heartbeat from onboard", false, |g| {
+            g.received
+                .iter()
+                .any(|m| matches!(m, Message::Heartbeat(_)))
+                .then_some(())
+        });
+    }
+
     fn acked(&self, kind: CommandKind) -> Option<bool> {
         self.received.iter().rev().find_map(|m| match m {
             Message::CommandAck(a) if a.kind == kind => Some(a.accepted),
             _ => None,
         })
     }
+
+    fn acks(&self, kind: CommandKind) -> usize {
+        self.received
+            .iter()
+            .filter(|m| matches!(m, Message::CommandAck(a) if a.kind == kind))
+            .count()
+    }
+
+    fn telemetry(&self) -> impl Iterator<Item = &Telemetry> {
+        self.received.iter().filter_map(|m| match m {
+            Message::Telemetry(t) => Some(t),
+            _ => None,
+        })
+    }
+
+    fn last_telemetry(&self) -> Option<Telemetry> {
+        self.telemetry().last().copied()
+    }
 }
 
-/// Keeps sending setpoints until the motors report armed (at most 5 s). A fixed window flaked
-/// here when the shared machine stalled the daemon for a few hundred milliseconds.
-fn fly_until_armed(ground: &mut Ground, sim: &FakeSim) {
-    let end = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < end {
-        ground.fly(Duration::from_millis(100));
-        if sim.motor().is_some_and(|m| m.armed) {
-            return;
-        }
-    }
-    panic!("motors not armed 5 s after the arm command");
+/// Sends setpoints until the vehicle reports them fresh (telemetry or heartbeat says Nominal: Arm is
+/// refused on stale setpoints), then Arm, and keeps sending setpoints until the vehicle acknowledged
+/// it and the motors report armed.
+fn arm(ground: &mut Ground, sim: &FakeSim) {
+    ground.until("the vehicle seeing fresh setpoints", true, |g| {
+        g.received
+            .iter()
+            .rev()
+            .find_map(|m| match m {
+                Message::Telemetry(t) => Some(t.failsafe),
+                Message::Heartbeat(h) => Some(h.failsafe),
+                _ => None,
+            })
+            .filter(|f| *f == FailsafeState::Nominal)
+    });
+    let acks = ground.acks(CommandKind::Arm);
+    ground.command(CommandKind::Arm);
+    let accepted = ground.until("an answer to Arm", true, |g| {
+        (g.acks(CommandKind::Arm) > acks).then(|| g.acked(CommandKind::Arm))
+    });
+    assert_eq!(accepted, Some(true), "Arm refused");
+    ground.until("armed motors after the Arm ack", true, |_| {
+        sim.armed().then_some(())
+    });
 }
 
 fn pty_pair() -> (TTYPort, String) {
-    let (mut master, slave) = TTYPort::pair().expect("pty pair");
+    let (master, slave) = TTYPort::pair().expect("pty pair");
     let name = slave.name().expect("slave has a name");
     drop(slave);
     // posix_openpt gives no O_CLOEXEC: without this the onboard child inherits the master and
     // the PTY can never vanish while it runs.
-    use std::os::fd::AsRawFd;
-    // SAFETY: fcntl(F_SETFD) on an fd we own; no memory is passed.
-    let rc = unsafe { libc::fcntl(master.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC) };
-    assert_eq!(rc, 0, "set FD_CLOEXEC");
-    master
-        .set_timeout(Duration::from_millis(5))
-        .expect("timeout");
+    common::fd::set_cloexec_raw(master.as_raw_fd()).expect("set FD_CLOEXEC");
     (master, name)
 }
 
 /// A PTY pair, the onboard daemon on its slave side, and a fake ground station on its master.
-fn start_onboard(sim: &FakeSim) -> (Child, Ground) {
+fn start_onboard(sim: &FakeSim) -> (Daemon, Ground) {
     let (master, name) = pty_pair();
-    let child = spawn_onboard(&name, sim);
-    let ground = Ground {
-        port: master,
-        seq: 0,
-        decoder: Decoder::new(),
-        received: Vec::new(),
-    };
-    (child, ground)
-}
-
-fn spawn_onboard(serial: &str, sim: &FakeSim) -> Child {
-    Command::new(BIN)
-        .args([
-            "--serial", serial, "--baud", "57600", "--imu", "sim", "--motors", "sim",
-        ])
-        .args([
-            "--sim-addr",
-            &sim.addr.to_string(),
-            "--telemetry-hz",
-            "50",
-            "--stats-every",
-            "1",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn onboard")
-}
-
-fn sigint_and_wait(
-    child: &mut Child,
-    mut ground: Option<&mut Ground>,
-) -> (std::process::ExitStatus, String) {
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
-    let deadline = Instant::now() + Duration::from_secs(5);
-    loop {
-        if let Some(status) = child.try_wait().expect("wait") {
-            let mut err = String::new();
-            if let Some(mut e) = child.stderr.take() {
-                let _ = e.read_to_string(&mut err);
-            }
-            return (status, err);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "onboard did not exit within 5 s of SIGINT"
-        );
-        // Keep reading: the final heartbeat must be taken before the PTY's slave side closes.
-        if let Some(g) = ground.as_deref_mut() {
-            g.pump();
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let daemon = Daemon::spawn(&name, sim);
+    (daemon, Ground::new(master))
 }
 
 #[test]
 fn arm_fly_kill_and_sigint_over_a_pty() {
     let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     let sim = FakeSim::start();
-    let (mut child, mut ground) = start_onboard(&sim);
+    let (daemon, mut ground) = start_onboard(&sim);
     ground.wait_for_vehicle();
 
-    ground.fly(Duration::from_millis(500));
-    let m = sim
-        .motor()
-        .expect("onboard sends motor packets while disarmed");
-    assert!(!m.armed && m.duty == [0.0; 4]);
-
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    ground.fly(Duration::from_millis(500));
-    assert_eq!(ground.acked(CommandKind::Arm), Some(true));
-    let m = sim.motor().expect("motor packet");
-    assert!(m.armed, "{m:?}");
-    // Level hover setpoint with ũ = 0 and a level IMU: about the 50 % hover duty.
-    assert!(m.duty.iter().all(|d| (0.3..0.7).contains(d)), "{m:?}");
-    let tel: Vec<_> = ground
-        .received
-        .iter()
-        .filter_map(|m| {
-            if let Message::Telemetry(t) = m {
-                Some(*t)
-            } else {
-                None
-            }
-        })
-        .collect();
-    assert!(
-        tel.len() >= 30,
-        "telemetry at 50 Hz for 1 s, got {}",
-        tel.len()
-    );
-    assert_eq!(tel.last().expect("telemetry").arm, ArmState::Armed);
-
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Kill,
-    }));
-    ground.fly(Duration::from_millis(100));
-    assert_eq!(ground.acked(CommandKind::Kill), Some(true));
-    let m = sim.motor().expect("motor packet");
+    // Setpoints, not armed: the motor packets say so.
+    let m = ground.until("a motor packet while disarmed", true, |_| sim.motor());
     assert!(!m.armed && m.duty == [0.0; 4], "{m:?}");
 
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Disarm,
-    }));
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    ground.fly(Duration::from_millis(200));
-    assert!(sim.motor().expect("motor").armed);
+    arm(&mut ground, &sim);
+    // The vehicle's own telemetry reports the arm: ten frames of it, all armed.
+    let before = ground.telemetry().count();
+    ground.until("ten telemetry frames after the arm", true, |g| {
+        (g.telemetry().count() >= before + 10).then_some(())
+    });
+    let tel: Vec<Telemetry> = ground.telemetry().skip(before).copied().collect();
+    assert!(tel.iter().all(|t| t.arm == ArmState::Armed), "{tel:?}");
+    // Level hover setpoint with ũ = 0 and a level IMU: about the 50 % hover duty.
+    let m = sim.motor().expect("motor packet");
+    assert!(m.armed, "{m:?}");
+    assert!(m.duty.iter().all(|d| (0.3..0.7).contains(d)), "{m:?}");
 
-    let (status, stderr) = sigint_and_wait(&mut child, Some(&mut ground));
+    ground.command(CommandKind::Kill);
+    ground.until("motors stopped after Kill", true, |g| {
+        (g.acked(CommandKind::Kill) == Some(true) && sim.stopped()).then_some(())
+    });
+    let killed = ground.until("telemetry saying Killed", true, |g| {
+        g.last_telemetry().filter(|t| t.arm == ArmState::Killed)
+    });
+    assert_eq!(killed.pwm_duty, [0.0; 4], "{killed:?}");
+
+    ground.command(CommandKind::Disarm);
+    arm(&mut ground, &sim);
+
+    let (status, stderr) = daemon.sigint_and_wait(Some(&mut ground));
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
     let m = sim.motor().expect("motor packet");
     assert!(
@@ -306,29 +465,25 @@ fn arm_fly_kill_and_sigint_over_a_pty() {
 fn port_vanishing_mid_flight_falls_back_to_failsafe_and_still_exits_cleanly() {
     let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     let sim = FakeSim::start();
-    let (mut child, mut ground) = start_onboard(&sim);
+    let (mut daemon, mut ground) = start_onboard(&sim);
     ground.wait_for_vehicle();
-    ground.fly(Duration::from_millis(300));
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    fly_until_armed(&mut ground, &sim);
+    arm(&mut ground, &sim);
 
+    let mark = daemon.mark();
     drop(ground); // The radio is gone: the PTY disappears.
-    std::thread::sleep(Duration::from_millis(1500));
+    daemon.wait_log(mark, "serial: lost");
+    daemon.wait_log(mark, "Hold -> LevelDescend");
     // Still running, still armed, now descending on the failsafe (no touchdown: the fake IMU
-    // reports no motion, and the backstop is 20 s).
-    assert!(
-        child.try_wait().expect("wait").is_none(),
-        "onboard must survive a vanished port"
-    );
-    assert!(sim.motor().expect("motor").armed);
+    // reports no motion, and the backstop is 20 s): a motor packet sent after the failsafe began
+    // says so.
+    sim.clear();
+    let m = sim.wait_motor();
+    assert!(m.armed, "{m:?}");
+    assert!(daemon.running(), "onboard must survive a vanished port");
 
-    let (status, stderr) = sigint_and_wait(&mut child, None);
+    let (status, stderr) = daemon.sigint_and_wait(None);
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
-    assert!(stderr.contains("serial: lost"), "{stderr}");
-    assert!(stderr.contains("LevelDescend"), "{stderr}");
-    assert!(!sim.motor().expect("motor").armed);
+    assert!(!sim.armed(), "{:?}", sim.motor());
 }
 
 fn run_expect_exit2(args: &[&str]) -> String {
@@ -374,49 +529,31 @@ fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
     let _ = std::fs::remove_file(&link);
     let (master_a, name_a) = pty_pair();
     std::os::unix::fs::symlink(&name_a, &link).expect("symlink");
-    let mut child = spawn_onboard(link.to_str().expect("utf8"), &sim);
-    let mut ground = Ground {
-        port: master_a,
-        seq: 0,
-        decoder: Decoder::new(),
-        received: Vec::new(),
-    };
+    let daemon = Daemon::spawn(link.to_str().expect("utf8"), &sim);
+    let mut ground = Ground::new(master_a);
     ground.wait_for_vehicle();
-    ground.fly(Duration::from_millis(300));
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    fly_until_armed(&mut ground, &sim);
+    arm(&mut ground, &sim);
 
-    // The radio vanishes for 1 s (the vehicle goes to LevelDescend), then comes back as PTY B
-    // under the same name.
+    // The radio vanishes until the vehicle is in LevelDescend, then comes back as PTY B under the
+    // same name.
+    let mark = daemon.mark();
     drop(ground);
-    std::thread::sleep(Duration::from_millis(1000));
+    daemon.wait_log(mark, "serial: lost");
+    daemon.wait_log(mark, "Hold -> LevelDescend");
     let (master_b, name_b) = pty_pair();
     std::fs::remove_file(&link).expect("rm symlink");
     std::os::unix::fs::symlink(&name_b, &link).expect("symlink");
-    let mut ground = Ground {
-        port: master_b,
-        seq: 0,
-        decoder: Decoder::new(),
-        received: Vec::new(),
-    };
-    // Backoff is at most 2 s; frames resume and the vehicle is Nominal again, still armed.
-    ground.fly(Duration::from_millis(3500));
-    let last = ground
-        .received
-        .iter()
-        .rev()
-        .find_map(|m| match m {
-            Message::Telemetry(t) => Some(*t),
-            _ => None,
-        })
-        .expect("telemetry through the reopened port");
-    assert_eq!(last.arm, ArmState::Armed);
-    assert_eq!(last.failsafe, protocol::FailsafeState::Nominal);
-    assert!(sim.motor().expect("motor").armed);
+    let mut ground = Ground::new(master_b);
+    // The daemon retries with backoff (at most 2 s); frames resume and the vehicle reports Nominal
+    // again, still armed.
+    let last = ground.until("Nominal telemetry through the reopened port", true, |g| {
+        g.last_telemetry()
+            .filter(|t| t.failsafe == FailsafeState::Nominal)
+    });
+    assert_eq!(last.arm, ArmState::Armed, "{last:?}");
+    assert!(sim.armed(), "{:?}", sim.motor());
 
-    let (status, stderr) = sigint_and_wait(&mut child, Some(&mut ground));
+    let (status, stderr) = daemon.sigint_and_wait(Some(&mut ground));
     let _ = std::fs::remove_file(&link);
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
     assert!(stderr.contains("serial: lost"), "{stderr}");

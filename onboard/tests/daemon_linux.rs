@@ -2,6 +2,9 @@
 //! gyro/accelerometer files, a PWM chip with four exported channels) and a PTY radio: arming
 //! drives the PWM duty files inside the ESC pulse range, SIGINT writes the stop pulse and
 //! disables the outputs.
+//!
+//! Every wait is on an event (a sysfs file taking a value, a frame from the vehicle, the exit), with
+//! a generous deadline only as a failure guard.
 
 use std::fs;
 use std::io::{Read, Write};
@@ -10,10 +13,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use protocol::{CommandKind, Message, Setpoint};
+use protocol::{CommandKind, Decoder, Message, Setpoint};
 use serialport::{SerialPort, TTYPort};
 
 const BIN: &str = env!("CARGO_BIN_EXE_onboard");
+/// Failure guard for every wait: far above what any of them takes on a loaded machine.
+const DEADLINE: Duration = Duration::from_secs(10);
 
 fn write(path: &Path, text: &str) {
     fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
@@ -55,6 +60,76 @@ fn frame(m: &Message, seq: u8) -> Vec<u8> {
     buf[..n].to_vec()
 }
 
+/// The four channels' pulse widths [ns].
+fn pulses(chip: &Path) -> Vec<u64> {
+    (0..4)
+        .map(|ch| {
+            first_line(&chip.join(format!("pwm{ch}/duty_cycle")))
+                .parse()
+                .expect("number")
+        })
+        .collect()
+}
+
+/// Waits until `done` holds, re-reading the files it looks at between naps that grow from 1 to 10 ms
+/// (the daemon writing the file is the event; sysfs-like files give no notification).
+fn wait_files(what: &str, mut done: impl FnMut() -> bool) {
+    let until = Instant::now() + DEADLINE;
+    let mut nap = Duration::from_millis(1);
+    while !done() {
+        assert!(Instant::now() < until, "{what}: not within {DEADLINE:?}");
+        std::thread::sleep(nap);
+        nap = (nap * 2).min(Duration::from_millis(10));
+    }
+}
+
+/// The ground end of the radio: setpoints at 50 Hz, the vehicle's frames decoded.
+struct Ground {
+    port: TTYPort,
+    seq: u8,
+    decoder: Decoder,
+    received: Vec<Message>,
+}
+
+impl Ground {
+    fn send(&mut self, m: &Message) {
+        let _ = self.port.write_all(&frame(m, self.seq));
+        self.seq = self.seq.wrapping_add(1);
+    }
+
+    /// Sends setpoints at 50 Hz, blocking on the PTY for the vehicle's bytes in between, until `done`.
+    fn until(&mut self, what: &str, mut done: impl FnMut(&Ground) -> bool) {
+        let until = Instant::now() + DEADLINE;
+        let mut next = Instant::now();
+        let mut buf = [0u8; 512];
+        while !done(self) {
+            assert!(
+                Instant::now() < until,
+                "{what}: not within {DEADLINE:?}; received {:?}",
+                self.received.last()
+            );
+            let now = Instant::now();
+            if now >= next {
+                self.send(&Message::Setpoint(Setpoint::default()));
+                next = (next + Duration::from_millis(20)).max(now);
+            }
+            let wait = next.saturating_duration_since(Instant::now());
+            self.port
+                .set_timeout(wait.max(Duration::from_millis(1)))
+                .expect("timeout");
+            match self.port.read(&mut buf) {
+                Ok(n) => {
+                    let received = &mut self.received;
+                    self.decoder.feed(&buf[..n], |f| received.push(f.message));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                // The vehicle has not opened its end yet (EIO at once): wait for the next slot.
+                Err(_) => std::thread::sleep(wait),
+            }
+        }
+    }
+}
+
 #[test]
 fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
     let nanos = std::time::SystemTime::now()
@@ -73,15 +148,11 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
         ),
     );
 
-    let (mut master, slave) = TTYPort::pair().expect("pty pair");
+    let (master, slave) = TTYPort::pair().expect("pty pair");
     let name = slave.name().expect("name");
     drop(slave);
-    // SAFETY: fcntl(F_SETFD) on an fd we own; no memory is passed.
-    let rc = unsafe { libc::fcntl(master.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC) };
-    assert_eq!(rc, 0);
-    master
-        .set_timeout(Duration::from_millis(5))
-        .expect("timeout");
+    // The child must not inherit the master (posix_openpt gives no O_CLOEXEC).
+    common::fd::set_cloexec_raw(master.as_raw_fd()).expect("set FD_CLOEXEC");
     let mut child = Command::new(BIN)
         .args([
             "--config",
@@ -89,41 +160,50 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             "--serial",
             &name,
         ])
+        .env("NO_COLOR", "1")
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn onboard");
+    // Read the log as it comes, so the daemon never blocks on a full pipe.
+    let mut err_pipe = child.stderr.take().expect("stderr piped");
+    let stderr_reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = err_pipe.read_to_string(&mut text);
+        text
+    });
 
     let chip = root.join("class/pwm/pwmchip0");
     // Opening the backends set the period and enabled the outputs at the stop pulse.
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while first_line(&chip.join("pwm3/enable")) != "1" {
-        assert!(Instant::now() < deadline, "PWM never enabled");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_files("PWM outputs enabled", || {
+        first_line(&chip.join("pwm3/enable")) == "1"
+    });
     assert_eq!(first_line(&chip.join("pwm0/period")), "2500000");
     assert_eq!(first_line(&chip.join("pwm0/duty_cycle")), "1000000");
 
-    // Setpoints at 50 Hz, arm after 0.3 s, fly 0.5 s.
-    let mut sink = [0u8; 512];
-    for seq in 0..40u8 {
-        let m = if seq == 15 {
-            Message::Command(protocol::Command {
-                kind: CommandKind::Arm,
-            })
-        } else {
-            Message::Setpoint(Setpoint::default())
-        };
-        let _ = master.write_all(&frame(&m, seq));
-        let _ = master.read(&mut sink);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let pulses: Vec<u64> = (0..4)
-        .map(|ch| {
-            first_line(&chip.join(format!("pwm{ch}/duty_cycle")))
-                .parse()
-                .expect("number")
+    let mut ground = Ground {
+        port: master,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    // Setpoints until the vehicle's heartbeat or telemetry says it has fresh ones, then Arm, and
+    // setpoints until it is acknowledged and the duty files leave the stop pulse.
+    ground.until("the vehicle seeing fresh setpoints", |g| {
+        g.received.iter().any(|m| match m {
+            Message::Telemetry(t) => t.failsafe == protocol::FailsafeState::Nominal,
+            Message::Heartbeat(h) => h.failsafe == protocol::FailsafeState::Nominal,
+            _ => false,
         })
-        .collect();
+    });
+    ground.send(&Message::Command(protocol::Command {
+        kind: CommandKind::Arm,
+    }));
+    ground.until("Arm acknowledged and PWM above the stop pulse", |g| {
+        g.received.iter().any(
+            |m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm && a.accepted),
+        ) && pulses(&chip).iter().all(|&p| p > 1_000_000)
+    });
+    let pulses = pulses(&chip);
     // Hover is about 50 % duty → about 1.5 ms; anything strictly inside the range means armed.
     for p in &pulses {
         assert!((1_200_000..1_800_000).contains(p), "pulses {pulses:?}");
@@ -131,11 +211,11 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
 
     let pid = nix::unistd::Pid::from_raw(child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
-    let status = child.wait().expect("wait");
-    let mut stderr = String::new();
-    if let Some(mut e) = child.stderr.take() {
-        let _ = e.read_to_string(&mut stderr);
-    }
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
+    let stderr = stderr_reader.join().expect("stderr reader");
+    drop(ground);
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
     for ch in 0..4 {
         assert_eq!(

@@ -240,6 +240,27 @@ impl<'a> PerturbationEval<'a> {
     }
 }
 
+/// The gate (16) factor of a perturbation channel at `t`: the product of its `gate`
+/// and `rise` factors (1 if it has none).
+pub fn gate_of(signal: &Signal, t: f64) -> f64 {
+    match signal {
+        Signal::Gate { .. } | Signal::Rise { .. } => signal_value(signal, t),
+        Signal::Product { factors } => factors.iter().map(|f| gate_of(f, t)).product(),
+        Signal::Sum { terms } => terms.iter().map(|f| gate_of(f, t)).fold(0.0, f64::max),
+        _ => 1.0,
+    }
+}
+
+/// True when the signal is exactly zero at 1001 points spread over `duration_s`.
+pub fn is_zero(signal: &Signal, duration_s: f64) -> bool {
+    (0..=1000).all(|i| signal.value(duration_s * i as f64 / 1000.0) == 0.0)
+}
+
+/// Channels of a perturbation in β order (z, ψ, x, y, θ, φ).
+pub fn beta_order(p: &Perturbation) -> [&Signal; 6] {
+    [&p.z, &p.psi, &p.x, &p.y, &p.theta, &p.phi]
+}
+
 /// δξ = m·δ_lin (world frame) and δη = J·W(φ, θ)·δ_ang (body frame) at attitude (φ, θ) [rad].
 pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> DisturbanceWrench {
     let lin = Vector3::new(delta.x, delta.y, delta.z);

@@ -1,12 +1,14 @@
 //! sim-link: the simulated vehicle and the link between the daemons.
 //!
-//! The lockstep pieces (plant, disturbances, sensors, link channel, runner, metrics,
-//! report) are plain sans-IO structs on simulated time; the CLI in [`cli`] wires them up.
+//! One simulated vehicle ([`sim_vehicle`]) and one link model ([`link_model`]), both sans-IO on
+//! time passed in, serve both runners: the deterministic [`lockstep`] (everything in one thread on
+//! simulated time) and the [`realtime`] runner (the real daemons over pseudo-terminals on the wall
+//! clock). The CLI in [`cli`] wires them up.
 
 pub mod cli;
 pub mod disturbance;
-pub mod link_channel;
-pub mod link_emulator;
+pub mod faults;
+pub mod link_model;
 pub mod lockstep;
 pub mod metrics;
 pub mod natnet_tx;
@@ -16,3 +18,5 @@ pub mod pty;
 pub mod realtime;
 pub mod report;
 pub mod sensors;
+pub mod sim_vehicle;
+pub mod taps;

@@ -15,7 +15,7 @@ use std::f64::consts::FRAC_PI_2;
 use serde::Serialize;
 
 use crate::disturbance::Delta;
-use crate::sensors::wrap_pi;
+use common::angle::wrap_pi;
 
 /// The reference must be this far above the floor for the vehicle to count as airborne [m].
 pub const AIRBORNE_Z_M: f64 = 0.05;
@@ -155,6 +155,29 @@ pub struct LinkCounts {
     pub crc_errors: u64,
     /// Bits flipped by the channel.
     pub bits_flipped: u64,
+    /// Bytes cut by a scheduled outage.
+    pub bytes_outage: u64,
+    /// Bytes dropped because the radio buffer was full (traffic above the line rate).
+    pub bytes_overflow: u64,
+}
+
+impl LinkCounts {
+    /// The counts of one direction: what the model did and what the receiver's decoder saw. The
+    /// lockstep hands the model one frame per chunk, so chunks are frames.
+    pub fn of(model: &crate::link_model::LinkModel, rx: &protocol::LinkStats) -> Self {
+        let m = model.stats();
+        Self {
+            frames_sent: m.chunks_in,
+            frames_unencodable: 0,
+            frames_dropped: m.chunks_lost,
+            frames_received: rx.frames,
+            frames_lost: m.chunks_in.saturating_sub(rx.frames),
+            crc_errors: rx.crc_errors,
+            bits_flipped: m.bits_flipped,
+            bytes_outage: m.bytes_outage,
+            bytes_overflow: m.bytes_overflow,
+        }
+    }
 }
 
 /// Why a flight was declared crashed.

@@ -159,15 +159,11 @@ impl RigidState {
     }
 }
 
-/// η̇ = W⁻¹(φ, θ) Ω, the paper's W inverted in closed form.
+/// η̇ = W⁻¹(φ, θ) Ω: the onboard estimator's map (one copy in the workspace), on nalgebra vectors.
 ///
 /// Singular at |θ| = π/2 (Assumption 1); the plant itself never uses it.
 pub fn euler_rates(phi: f64, theta: f64, omega: &Vector3<f64>) -> Vector3<f64> {
-    let (sp, cp) = phi.sin_cos();
-    let (st, ct) = theta.sin_cos();
-    let (p, q, r) = (omega.x, omega.y, omega.z);
-    let qr = sp * q + cp * r;
-    Vector3::new(p + st / ct * qr, cp * q - sp * r, qr / ct)
+    onboard::estimator::euler_rates(phi, theta, (*omega).into()).into()
 }
 
 /// W(φ, θ) applied to a vector: Ω = W η̇.

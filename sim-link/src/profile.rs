@@ -8,10 +8,6 @@ use std::str::FromStr;
 /// Motion-capture (pose) sensor model.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct MocapProfile {
-    /// When true the ground law gets the exact plant position, velocity, ψ and ψ̇ every
-    /// ground tick, bypassing the mocap model and the pose filter (the paper's
-    /// simulation reads the states from the physics directly).
-    pub exact: bool,
     /// Sample rate [Hz].
     pub rate_hz: f64,
     /// Standard deviation of the position noise, per axis [m].
@@ -22,13 +18,13 @@ pub struct MocapProfile {
     pub latency_s: f64,
 }
 
-/// IMU model: Euler attitude and Euler rates as the onboard side reads them.
+/// IMU model: raw gyro and accelerometer with white noise, as the onboard estimator reads them.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ImuProfile {
-    /// Standard deviation of φ and θ noise [rad].
-    pub attitude_noise_rad: f64,
-    /// Standard deviation of φ̇ and θ̇ noise [rad/s].
-    pub rate_noise_rad_s: f64,
+    /// Standard deviation of each gyro axis, per 1 kHz sample [rad/s].
+    pub gyro_noise_rad_s: f64,
+    /// Standard deviation of each accelerometer axis, per 1 kHz sample [m/s²].
+    pub accel_noise_m_s2: f64,
 }
 
 /// Gilbert–Elliott two-state loss model: bursts of loss while "bad". Stepped once per frame by the
@@ -88,7 +84,13 @@ pub struct LinkProfile {
     pub loss: LossProfile,
     /// Probability that any one bit of a delivered frame is flipped.
     pub bit_error_rate: f64,
+    /// Bytes the radio holds in flight before it drops new ones [bytes].
+    pub buffer_bytes: usize,
 }
+
+/// Radio buffer of every named profile: an XBee holds a few hundred bytes; this is more than a
+/// second of frames at 57 600 baud, so only a link whose traffic exceeds its line rate overflows.
+pub const RADIO_BUFFER_BYTES: usize = 4096;
 
 /// A complete realism profile.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -97,7 +99,9 @@ pub struct Profile {
     pub name: &'static str,
     /// Pose sensor.
     pub mocap: MocapProfile,
-    /// Attitude sensor; `None` means exact attitude and rates.
+    /// IMU; `None` means exact rates and specific force, and the vehicle flies the `ideal`
+    /// estimator (the exact attitude), as the paper's simulation does. With a model the vehicle
+    /// flies the complementary estimator on the raw samples, as on hardware.
     pub imu: Option<ImuProfile>,
     /// Motor time constant τm [s]; 0 means thrust follows the duty instantly.
     pub motor_lag_s: f64,
@@ -110,7 +114,6 @@ impl Profile {
     pub const IDEAL: Self = Self {
         name: "ideal",
         mocap: MocapProfile {
-            exact: true,
             rate_hz: 100.0,
             pos_noise_m: 0.0,
             psi_noise_rad: 0.0,
@@ -123,24 +126,24 @@ impl Profile {
             baud: None,
             loss: LossProfile::NONE,
             bit_error_rate: 0.0,
+            buffer_bytes: RADIO_BUFFER_BYTES,
         },
     };
 
     /// An OptiTrack-class lab: 100 Hz mocap with 0.5 mm / 0.1° noise and 10 ms latency,
-    /// 0.2° / 0.01 rad/s IMU noise, 20 ms motor lag, 57 600 baud + 5 ms link latency, 1 %
+    /// 0.01 rad/s gyro and 0.05 m/s² accelerometer noise, 20 ms motor lag, 57 600 baud + 5 ms link latency, 1 %
     /// frame loss.
     pub const LAB: Self = Self {
         name: "lab",
         mocap: MocapProfile {
-            exact: false,
             rate_hz: 100.0,
             pos_noise_m: 0.5e-3,
             psi_noise_rad: 0.1 * std::f64::consts::PI / 180.0,
             latency_s: 0.010,
         },
         imu: Some(ImuProfile {
-            attitude_noise_rad: 0.2 * std::f64::consts::PI / 180.0,
-            rate_noise_rad_s: 0.01,
+            gyro_noise_rad_s: 0.01,
+            accel_noise_m_s2: 0.05,
         }),
         motor_lag_s: 0.020,
         link: LinkProfile {
@@ -148,24 +151,24 @@ impl Profile {
             baud: Some(57_600),
             loss: LossProfile::bernoulli(0.01),
             bit_error_rate: 0.0,
+            buffer_bytes: RADIO_BUFFER_BYTES,
         },
     };
 
-    /// A bad day: 1 mm / 0.3° mocap noise and 20 ms latency, 0.5° / 0.03 rad/s IMU
-    /// noise, 30 ms motor lag, 9600 baud + 5 ms link latency, 10 % bursty loss
+    /// A bad day: 1 mm / 0.3° mocap noise and 20 ms latency, 0.03 rad/s gyro and 0.15 m/s²
+    /// accelerometer noise, 30 ms motor lag, 9600 baud + 5 ms link latency, 10 % bursty loss
     /// (Gilbert–Elliott: mean burst 4 frames), bit error rate 1e-4.
     pub const HARSH: Self = Self {
         name: "harsh",
         mocap: MocapProfile {
-            exact: false,
             rate_hz: 100.0,
             pos_noise_m: 1.0e-3,
             psi_noise_rad: 0.3 * std::f64::consts::PI / 180.0,
             latency_s: 0.020,
         },
         imu: Some(ImuProfile {
-            attitude_noise_rad: 0.5 * std::f64::consts::PI / 180.0,
-            rate_noise_rad_s: 0.03,
+            gyro_noise_rad_s: 0.03,
+            accel_noise_m_s2: 0.15,
         }),
         motor_lag_s: 0.030,
         link: LinkProfile {
@@ -180,6 +183,7 @@ impl Profile {
                 loss_bad: 1.0,
             },
             bit_error_rate: 1e-4,
+            buffer_bytes: RADIO_BUFFER_BYTES,
         },
     };
 

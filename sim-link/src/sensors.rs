@@ -1,11 +1,11 @@
-//! Sensor models: motion capture (pose at its own rate, noise, latency) and the IMU
-//! (Euler attitude and Euler rates with noise). Deterministic for a given seed.
+//! Sensor models: motion capture (pose at its own rate, noise, latency) and the IMU (raw gyro
+//! and accelerometer with white noise, plus the exact attitude that only the `ideal` estimator
+//! reads). Deterministic for a given seed.
 //!
 //! Each sensor owns its own PCG stream, so adding noise to one sensor never changes the
 //! noise drawn by another.
 
 use std::collections::VecDeque;
-use std::f64::consts::PI;
 use std::time::Duration;
 
 use nalgebra::Vector3;
@@ -14,6 +14,7 @@ use rand_pcg::Pcg64Mcg;
 
 use crate::plant::RigidState;
 use crate::profile::{ImuProfile, MocapProfile};
+use common::angle::wrap_pi;
 use onboard::law::AttitudeState;
 
 /// Builds the PCG stream for one random source; `stream` separates sources sharing a seed.
@@ -30,12 +31,6 @@ fn gauss(rng: &mut Pcg64Mcg, sigma: f64) -> f64 {
     }
     let n: f64 = StandardNormal.sample(rng);
     sigma * n
-}
-
-/// Wraps an angle to (−π, π] [rad].
-pub fn wrap_pi(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w == -PI { PI } else { w }
 }
 
 /// One mocap pose, stamped with the moment it was captured.
@@ -107,10 +102,19 @@ impl Mocap {
     }
 }
 
-/// What the onboard side reads from its IMU.
-pub type ImuSample = AttitudeState;
+/// One IMU sample as the simulated sensor produces it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuReading {
+    /// Body angular rate (p, q, r), FRD, with noise [rad/s].
+    pub gyro: [f64; 3],
+    /// Specific force in the body frame, FRD, with noise [m/s²] (level at rest ≈ (0, 0, −g)).
+    pub accel: [f64; 3],
+    /// The exact attitude and Euler rates, for the `ideal` estimator of the paper-comparison
+    /// profile only (a real IMU has no such output).
+    pub attitude: AttitudeState,
+}
 
-/// IMU: the true Euler attitude and rates plus white noise (`None` profile: exact).
+/// IMU: the true body rate and specific force plus white noise (`None` profile: exact).
 #[derive(Debug)]
 pub struct Imu {
     profile: Option<ImuProfile>,
@@ -126,25 +130,24 @@ impl Imu {
         }
     }
 
-    /// Reads the sensor at the true state.
-    pub fn read(&mut self, state: &RigidState) -> ImuSample {
-        self.read_euler(&state.euler())
-    }
-
-    /// Reads the sensor given the true Euler state (saves a second extraction when the
-    /// caller already has it).
-    pub fn read_euler(&mut self, truth: &AttitudeState) -> ImuSample {
-        let mut e = *truth;
+    /// Reads the sensor at the true state, given the true specific force (body frame) [m/s²].
+    pub fn read(&mut self, state: &RigidState, specific_force: &Vector3<f64>) -> ImuReading {
+        let mut gyro: [f64; 3] = state.omega.into();
+        let mut accel: [f64; 3] = (*specific_force).into();
         if let Some(p) = self.profile {
             let r = &mut self.rng;
-            e.phi += gauss(r, p.attitude_noise_rad);
-            e.theta += gauss(r, p.attitude_noise_rad);
-            e.psi = wrap_pi(e.psi + gauss(r, p.attitude_noise_rad));
-            e.phi_rate += gauss(r, p.rate_noise_rad_s);
-            e.theta_rate += gauss(r, p.rate_noise_rad_s);
-            e.psi_rate += gauss(r, p.rate_noise_rad_s);
+            for g in &mut gyro {
+                *g += gauss(r, p.gyro_noise_rad_s);
+            }
+            for a in &mut accel {
+                *a += gauss(r, p.accel_noise_m_s2);
+            }
         }
-        e
+        ImuReading {
+            gyro,
+            accel,
+            attitude: state.euler(),
+        }
     }
 }
 
@@ -199,28 +202,25 @@ mod tests {
     }
 
     #[test]
-    fn ideal_imu_is_exact_and_lab_imu_is_noisy() {
+    fn ideal_imu_is_exact_and_lab_imu_is_noisy_with_the_profile_sigmas() {
         let mut s = RigidState::at_rest(Vector3::zeros(), 0.4);
         s.omega = Vector3::new(0.1, 0.2, 0.3);
-        let exact = s.euler();
-        assert_eq!(Imu::new(None, 1).read(&s), exact);
-        let mut imu = Imu::new(Profile::LAB.imu, 1);
+        let f = Vector3::new(0.0, 0.0, -9.81);
+        let exact = Imu::new(None, 1).read(&s, &f);
+        assert_eq!(exact.gyro, [0.1, 0.2, 0.3]);
+        assert_eq!(exact.accel, [0.0, 0.0, -9.81]);
+        assert_eq!(exact.attitude, s.euler());
+        let p = Profile::LAB.imu.expect("lab has an IMU model");
+        let mut imu = Imu::new(Some(p), 1);
         let n = 20_000;
-        let rms = (0..n)
-            .map(|_| (imu.read(&s).phi_rate - exact.phi_rate).powi(2))
-            .sum::<f64>()
-            / n as f64;
-        let sigma = Profile::LAB
-            .imu
-            .map(|p| p.rate_noise_rad_s)
-            .unwrap_or_default();
-        assert!((rms.sqrt() / sigma - 1.0).abs() < 0.05);
-    }
-
-    #[test]
-    fn wrap_pi_range() {
-        assert!((wrap_pi(3.0 * PI) - PI).abs() < 1e-12);
-        assert!((wrap_pi(-0.5) + 0.5).abs() < 1e-15);
-        assert!((wrap_pi(2.0 * PI + 0.25) - 0.25).abs() < 1e-12);
+        let (mut g2, mut a2) = (0.0, 0.0);
+        for _ in 0..n {
+            let r = imu.read(&s, &f);
+            g2 += (r.gyro[0] - 0.1).powi(2);
+            a2 += (r.accel[2] + 9.81).powi(2);
+            assert_eq!(r.attitude, exact.attitude);
+        }
+        assert!(((g2 / f64::from(n)).sqrt() / p.gyro_noise_rad_s - 1.0).abs() < 0.03);
+        assert!(((a2 / f64::from(n)).sqrt() / p.accel_noise_m_s2 - 1.0).abs() < 0.03);
     }
 }

@@ -12,27 +12,50 @@ fn fly(scenario: &str, profile: Profile, seed: u64) -> Metrics {
     fly_paper(&FlightConfig::paper(scenario, profile, seed, false)).metrics
 }
 
-fn assert_flight(m: &Metrics, mae_max_m: f64, ame_max_m: f64, pwm_range: (f64, f64)) {
+/// Today's figures of one flight (seed 1): the lockstep is deterministic, so these are regression
+/// bounds, not only acceptance bounds. Each is held to within [`REL`] of its value, so a change that
+/// moves a figure (better or worse) has to update this table on purpose, and a 20× regression on a
+/// 0.1 mm MAE fails instead of hiding under a 3 mm bound.
+struct Expected {
+    /// MAE ξ [m].
+    mae_xi_m: f64,
+    /// AME ξ [m].
+    ame_xi_m: f64,
+    /// MAE ψ [rad].
+    mae_psi_rad: f64,
+    /// PWM min and max while airborne [%].
+    pwm_pct: (f64, f64),
+}
+
+/// Relative band around each expected figure (the values move by 1e-12 with float reordering, by
+/// percent with any change to the law, the estimator, the link or the sensors).
+const REL: f64 = 0.02;
+/// Band around the PWM extremes [percentage points].
+const PWM_BAND: f64 = 0.25;
+
+fn assert_flight(m: &Metrics, e: &Expected) {
     let ctx = serde_json::to_string(m).unwrap_or_default();
     assert!(!m.crashed, "crashed: {ctx}");
     assert!(
         (m.sim_s - 100.0).abs() < 1e-9,
         "flew the whole mission: {ctx}"
     );
+    for (name, got, want) in [
+        ("MAE xi", m.mae_xi_m, e.mae_xi_m),
+        ("AME xi", m.ame_xi_m, e.ame_xi_m),
+        ("MAE psi", m.mae_psi_rad, e.mae_psi_rad),
+    ] {
+        assert!(
+            (got / want - 1.0).abs() <= REL,
+            "{name} {got} is not within {REL} of {want}: {ctx}"
+        );
+    }
     assert!(
-        m.mae_xi_m <= mae_max_m,
-        "MAE {} > {mae_max_m}: {ctx}",
-        m.mae_xi_m
-    );
-    assert!(
-        m.ame_xi_m <= ame_max_m,
-        "AME {} > {ame_max_m}: {ctx}",
-        m.ame_xi_m
-    );
-    assert!(
-        m.pwm_pct.min >= pwm_range.0 && m.pwm_pct.max <= pwm_range.1,
-        "PWM {:?} outside {pwm_range:?}: {ctx}",
-        m.pwm_pct
+        (m.pwm_pct.min - e.pwm_pct.0).abs() <= PWM_BAND
+            && (m.pwm_pct.max - e.pwm_pct.1).abs() <= PWM_BAND,
+        "PWM {:?} is not {:?} ± {PWM_BAND}: {ctx}",
+        m.pwm_pct,
+        e.pwm_pct
     );
     // It really flew: the mean duty carries the weight (hover is 50 %).
     assert!((m.pwm_pct.mean - 50.0).abs() < 5.0, "{ctx}");
@@ -63,28 +86,87 @@ fn assert_beta_converged(m: &Metrics, fraction: f64) {
 #[test]
 fn ideal_paper_15() {
     let m = fly("paper-15", Profile::IDEAL, 1);
-    assert_flight(&m, 0.003, 0.015, (35.0, 70.0));
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 0.100_48e-3,
+            ame_xi_m: 0.657_7e-3,
+            mae_psi_rad: 3.186_6e-3,
+            pwm_pct: (49.02, 54.16),
+        },
+    );
     assert_eq!(m.link.frames_lost, 0);
 }
 
 #[test]
 fn ideal_paper_18_and_beta_converges() {
     let m = fly("paper-18", Profile::IDEAL, 1);
-    assert_flight(&m, 0.004, 0.030, (35.0, 70.0));
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 1.354_5e-3,
+            ame_xi_m: 23.351e-3,
+            mae_psi_rad: 3.881_9e-3,
+            pwm_pct: (41.45, 56.18),
+        },
+    );
     assert_beta_converged(&m, 0.05);
 }
 
+/// `lab` flies the complementary estimator on the raw IMU (τ = 10 s), not the exact attitude.
 #[test]
 fn lab_paper_15() {
     let m = fly("paper-15", Profile::LAB, 1);
-    assert_flight(&m, 0.008, 0.040, (5.0, 95.0));
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 4.734_7e-3,
+            ame_xi_m: 21.876e-3,
+            mae_psi_rad: 4.047_7e-3,
+            pwm_pct: (31.96, 68.72),
+        },
+    );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
 }
 
 #[test]
 fn lab_paper_18() {
     let m = fly("paper-18", Profile::LAB, 1);
-    assert_flight(&m, 0.008, 0.040, (5.0, 95.0));
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 4.525_3e-3,
+            ame_xi_m: 23.123e-3,
+            mae_psi_rad: 4.311_3e-3,
+            pwm_pct: (33.79, 61.75),
+        },
+    );
+}
+
+/// `harsh` is not good yet (metre-scale AME on paper-15: the envelope issue's work); held here so
+/// that it is known, and so that it can only change on purpose.
+#[test]
+fn harsh_paper_15_and_18_as_they_are_today() {
+    let m = fly("paper-15", Profile::HARSH, 1);
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 18.102e-3,
+            ame_xi_m: 1.010_2,
+            mae_psi_rad: 28.573e-3,
+            pwm_pct: (0.0, 88.52),
+        },
+    );
+    let m = fly("paper-18", Profile::HARSH, 1);
+    assert_flight(
+        &m,
+        &Expected {
+            mae_xi_m: 10.429e-3,
+            ame_xi_m: 0.394_93,
+            mae_psi_rad: 25.735e-3,
+            pwm_pct: (0.0, 74.24),
+        },
+    );
 }
 
 #[test]

@@ -91,9 +91,11 @@ fn feedforward_cuts_paper_15_ideal_error() {
 
 #[test]
 fn feedforward_helps_under_lab_noise_and_loss() {
+    // Since lab flies the complementary estimator, its tilt error (not the missing θ̈d) dominates
+    // the lab figure: the feed-forward's gain fell from 4.1× (exact attitude) to 5 % (4.99 -> 4.73).
     let (off, on) = off_and_shipped("paper-15", Profile::LAB);
     assert!(
-        on.mae_xi_m < 0.7 * off.mae_xi_m,
+        on.mae_xi_m < 0.96 * off.mae_xi_m,
         "lab: {} -> {} m",
         off.mae_xi_m,
         on.mae_xi_m

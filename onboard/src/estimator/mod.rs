@@ -45,8 +45,12 @@ pub struct EstimatorConfig {
     /// Which estimator.
     pub kind: EstimatorKind,
     /// Complementary crossover time constant \[s\]: the accelerometer corrects gyro drift on
-    /// this time scale, the gyro wins above 1/`tau_s`. Default 0.5 s: a gyro bias b leaves a
-    /// steady tilt error b·τ (5 mrad for 0.01 rad/s). Range 0.01..=60 s.
+    /// this time scale, the gyro wins above 1/`tau_s`. Default 10 s: a multirotor's
+    /// accelerometer reads the thrust axis, not gravity, so in flight it pulls every sustained
+    /// tilt towards level on this time scale; at 0.5 s the lab profile crashed paper-15 and
+    /// paper-18 (the sweep: `cargo run --release -p sim-link --example estimator_sweep`,
+    /// docs/simulator.md). The price is drift: a gyro bias b leaves a tilt error up to b·τ
+    /// (20 mrad for a calibrated 2 mrad/s). Range 0.01..=60 s.
     pub tau_s: f64,
     /// Complementary accelerometer gate [m/s²]: corrections are skipped while |‖f‖ − g|
     /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
@@ -58,7 +62,7 @@ impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
             kind: EstimatorKind::Complementary,
-            tau_s: 0.5,
+            tau_s: 10.0,
             accel_reject: 2.0,
         }
     }

@@ -7,6 +7,7 @@ use anyhow::Context;
 use ground::scenario::Scenario;
 use onboard::vehicle::VehicleParams;
 
+use crate::cli::fault_args::FaultArgs;
 use crate::lockstep::{self, FlightConfig, FlightResult};
 use crate::metrics::{BETA_NAMES, LinkCounts, Metrics};
 use crate::profile::Profile;
@@ -34,6 +35,9 @@ pub struct Args {
     /// the onboard software alike; the profile still decides the motor lag.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
+    /// Scheduled link and IMU outages.
+    #[command(flatten)]
+    pub faults: FaultArgs,
 }
 
 /// Reads and validates a vehicle file.
@@ -61,7 +65,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.out {
         check_writable(dir)?;
     }
-    let mut cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some());
+    let mut cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some())
+        .with_faults(args.faults.plan());
     if let Some(path) = &args.vehicle {
         cfg = cfg.with_vehicle(load_vehicle(path)?);
     }

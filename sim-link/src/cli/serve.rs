@@ -6,7 +6,6 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -14,10 +13,12 @@ use ground::pose::natnet::{AxisMap, NatNetVersion};
 use ground::scenario::Scenario;
 use onboard::vehicle::VehicleParams;
 
+use crate::cli::fault_args::FaultArgs;
+use crate::faults::Window;
 use crate::profile::Profile;
-use crate::realtime::link_loop::Outage;
 use crate::realtime::plant_loop::PoseOut;
 use crate::realtime::{Session, SessionConfig, signals};
+use ground::station::MissionPhase;
 
 /// How sim-link hands pose to the ground.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -40,9 +41,9 @@ pub struct RtArgs {
     /// Seed of every random source.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Link outage START:DURATION in seconds of mission time (repeatable), e.g. --outage 8:3.
-    #[arg(long, value_name = "START:DURATION")]
-    pub outage: Vec<Outage>,
+    /// Scheduled link and IMU outages.
+    #[command(flatten)]
+    pub faults: FaultArgs,
     /// Radio baud rate [bit/s] (default: the profile's).
     #[arg(long)]
     pub baud: Option<u32>,
@@ -67,7 +68,7 @@ pub struct RtArgs {
     /// Unplug the ground's serial port for DURATION s from mission time START, then plug a new one in
     /// behind --ground-link (tests the ground's reopen with backoff).
     #[arg(long, value_name = "START:DURATION", requires = "ground_link")]
-    pub vanish_ground_port: Option<Outage>,
+    pub vanish_ground_port: Option<Window>,
 }
 
 impl RtArgs {
@@ -131,7 +132,7 @@ impl RtArgs {
             pose_out,
             motor_bind,
             status_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
-            outages: self.outage.clone(),
+            faults: self.faults.plan(),
             baud: self.baud,
             no_random_faults: self.no_random_faults,
             record: true,
@@ -172,8 +173,9 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.rt.session(args.ground_pose, args.motor_bind)?;
-    let baud =
-        crate::realtime::session::link_config(&cfg.profile, cfg.baud, cfg.no_random_faults).baud;
+    let baud = crate::realtime::session::link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults)
+        .baud
+        .unwrap_or(0);
     let signals = signals::counter()?;
     let session = Session::start(cfg)?;
     let pose_flag = match args.rt.pose {
@@ -217,14 +219,17 @@ pub fn run(args: Args) -> Result<()> {
     let mut done_since: Option<Duration> = None;
     loop {
         std::thread::sleep(Duration::from_millis(100));
-        if signals.load(Ordering::SeqCst) > 0 {
+        if signals.requested() {
             eprintln!("sim-link serve: signal received, stopping");
             break;
         }
         if session.thread_failed() {
             break;
         }
-        if args.exit_when_done && matches!(session.shared().mission_phase(), 5 | 6) {
+        if args.exit_when_done
+            && MissionPhase::from_code(session.shared().mission_phase())
+                .is_some_and(MissionPhase::is_finished)
+        {
             let since = *done_since.get_or_insert(session.elapsed());
             if session.elapsed() - since > Duration::from_secs(1) {
                 break;

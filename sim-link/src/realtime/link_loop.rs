@@ -12,51 +12,17 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::Result;
+use ground::station::MissionPhase;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use protocol::{ArmState, Decoder, FailsafeState, LinkStats, Message, Setpoint};
 use serde::Serialize;
 
 use super::Shared;
-use crate::link_emulator::{LinkConfig, LinkEmulator, LinkEmulatorStats};
+use crate::faults::{Direction, Outage, Window};
+use crate::link_model::{LinkModel, LinkModelStats};
+use crate::profile::LinkProfile;
 use crate::pty::PtyPair;
-
-/// Mission phase code of "flying" (ground `MissionPhase::Flying`).
-pub const PHASE_FLYING: u8 = 2;
-
-/// A link outage, in mission time.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Outage {
-    /// Start [s after the mission started].
-    pub start_s: f64,
-    /// Length [s].
-    pub duration_s: f64,
-}
-
-impl std::str::FromStr for Outage {
-    type Err = String;
-
-    /// `START:DURATION` in seconds, like `8:3`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (a, b) = s
-            .split_once(':')
-            .ok_or_else(|| format!("outage {s:?} is not START:DURATION (seconds), e.g. 8:3"))?;
-        let start_s: f64 = a
-            .trim()
-            .parse()
-            .map_err(|_| format!("outage start {a:?} is not a number of seconds"))?;
-        let duration_s: f64 = b
-            .trim()
-            .parse()
-            .map_err(|_| format!("outage duration {b:?} is not a number of seconds"))?;
-        if !(start_s >= 0.0 && duration_s > 0.0 && start_s.is_finite() && duration_s.is_finite()) {
-            return Err(format!("outage {s:?}: start must be ≥ 0 and duration > 0"));
-        }
-        Ok(Self {
-            start_s,
-            duration_s,
-        })
-    }
-}
+use crate::taps::Tap;
 
 /// What the taps pass to the plant loop for its samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -84,45 +50,15 @@ pub struct StateChange {
     pub failsafe: &'static str,
 }
 
-/// Decoder counts as the report shows them.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct TapCounts {
-    /// Valid frames.
-    pub frames: u64,
-    /// Frames missing by sequence number.
-    pub lost: u64,
-    /// CRC mismatches.
-    pub crc_errors: u64,
-    /// Resynchronisations.
-    pub resyncs: u64,
-    /// Bytes outside any valid frame.
-    pub bytes_discarded: u64,
-    /// CRC-valid frames with impossible content.
-    pub malformed: u64,
-}
-
-impl From<&LinkStats> for TapCounts {
-    fn from(s: &LinkStats) -> Self {
-        Self {
-            frames: s.frames,
-            lost: s.lost,
-            crc_errors: s.crc_errors,
-            resyncs: s.resyncs,
-            bytes_discarded: s.bytes_discarded,
-            malformed: s.malformed,
-        }
-    }
-}
-
 /// One direction of the radio in the report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct DirectionReport {
-    /// What the emulator did.
-    pub emulator: LinkEmulatorStats,
+    /// What the link model did.
+    pub emulator: LinkModelStats,
     /// Decoded from the sender's bytes, before the radio.
-    pub sent: TapCounts,
+    pub sent: LinkStats,
     /// Decoded from the bytes delivered to the receiver.
-    pub received: TapCounts,
+    pub received: LinkStats,
     /// Bytes the receiver's PTY did not take (it was not reading) [bytes].
     pub bytes_not_taken: u64,
 }
@@ -158,7 +94,7 @@ pub struct LinkReport {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Vanish {
     /// When, in mission time.
-    pub window: Outage,
+    pub window: Window,
     /// The stable name the ground daemon opens (a symlink to the current `/dev/pts/N`).
     pub link: PathBuf,
 }
@@ -172,10 +108,8 @@ pub fn relink(link: &Path, target: &Path) -> std::io::Result<()> {
 /// Settings of the link thread.
 #[derive(Debug, Clone)]
 pub struct LinkLoopConfig {
-    /// Ground → vehicle radio.
-    pub uplink: LinkConfig,
-    /// Vehicle → ground radio.
-    pub downlink: LinkConfig,
+    /// The radio, the same both ways.
+    pub link: LinkProfile,
     /// Seed of both directions' random streams.
     pub seed: u64,
     /// Outages to apply once the mission has started.
@@ -218,12 +152,12 @@ pub fn run(
     shared: &Shared,
     latest: &Arc<Mutex<TapLatest>>,
 ) -> Result<LinkReport> {
-    let mut up = LinkEmulator::new(cfg.uplink.clone(), cfg.seed ^ 0x5550);
-    let mut down = LinkEmulator::new(cfg.downlink.clone(), cfg.seed ^ 0xD0D0);
+    let mut up = LinkModel::new(cfg.link, Direction::Uplink, &cfg.outages, cfg.seed);
+    let mut down = LinkModel::new(cfg.link, Direction::Downlink, &cfg.outages, cfg.seed);
     let mut up_sent = Decoder::new();
-    let mut up_recv = Decoder::new();
+    let mut up_recv = Tap::new();
     let mut down_sent = Decoder::new();
-    let mut down_recv = Decoder::new();
+    let mut down_recv = Tap::new();
     let mut report = LinkReport::default();
     let mut setpoint_times_us: Vec<u64> = Vec::with_capacity(8192);
     let mut outages_scheduled = false;
@@ -256,14 +190,12 @@ pub fn run(
             }
         }
         if !outages_scheduled && let Some(start_us) = mission_start {
+            let start = Duration::from_micros(start_us);
+            up.set_mission_start(start);
+            down.set_mission_start(start);
             for o in &cfg.outages {
-                let at = Duration::from_micros(start_us) + Duration::from_secs_f64(o.start_s);
-                let len = Duration::from_secs_f64(o.duration_s);
-                up.add_outage(at, len);
-                down.add_outage(at, len);
-                report
-                    .outages_applied
-                    .push((at.as_secs_f64(), (at + len).as_secs_f64()));
+                let at = start.as_secs_f64() + o.window.start_s;
+                report.outages_applied.push((at, at + o.window.duration_s));
             }
             outages_scheduled = true;
         }
@@ -289,7 +221,7 @@ pub fn run(
             }
         }
         let now = epoch.elapsed();
-        let flying = shared.mission_phase() == PHASE_FLYING;
+        let flying = shared.mission_phase() == MissionPhase::Flying.code();
 
         // Ground → radio.
         while let Some(g) = &ground {
@@ -302,7 +234,7 @@ pub fn run(
                     setpoint_times_us.push(now.as_micros() as u64);
                 }
             });
-            up.push(&buf[..n], now);
+            up.push(now, &buf[..n]);
         }
         // Vehicle → radio.
         loop {
@@ -311,21 +243,16 @@ pub fn run(
                 break;
             }
             down_sent.feed(&buf[..n], |_| {});
-            down.push(&buf[..n], now);
+            down.push(now, &buf[..n]);
         }
 
         // Radio → vehicle.
         out.clear();
-        if up.poll_deliver(now, &mut out) > 0 {
+        if up.poll(now, |b| out.extend_from_slice(b)) > 0 {
             let took = vehicle.write(&out)?;
             report.uplink.bytes_not_taken += (out.len() - took) as u64;
-            let mut sp = None;
-            up_recv.feed(&out[..took], |f| {
-                if let Message::Setpoint(s) = f.message {
-                    sp = Some(s);
-                }
-            });
-            if let Some(s) = sp
+            up_recv.feed(&out[..took]);
+            if let Some(s) = up_recv.setpoint()
                 && let Ok(mut l) = latest.lock()
             {
                 l.setpoint = Some(s);
@@ -333,7 +260,7 @@ pub fn run(
         }
         // Radio → ground.
         out.clear();
-        if down.poll_deliver(now, &mut out) > 0 {
+        if down.poll(now, |b| out.extend_from_slice(b)) > 0 {
             let took = match &ground {
                 Some(g) => g.write(&out)?,
                 None => {
@@ -342,13 +269,7 @@ pub fn run(
                 }
             };
             report.downlink.bytes_not_taken += (out.len() - took) as u64;
-            let mut tm = None;
-            down_recv.feed(&out[..took], |f| {
-                if let Message::Telemetry(t) = f.message {
-                    tm = Some(t);
-                }
-            });
-            if let Some(t) = tm {
+            if let Some(t) = down_recv.feed(&out[..took]) {
                 if let Ok(mut l) = latest.lock() {
                     l.beta3 = t.beta3;
                     l.arm = t.arm;
@@ -378,10 +299,10 @@ pub fn run(
 
     report.uplink.emulator = up.stats();
     report.downlink.emulator = down.stats();
-    report.uplink.sent = up_sent.stats().into();
-    report.uplink.received = up_recv.stats().into();
-    report.downlink.sent = down_sent.stats().into();
-    report.downlink.received = down_recv.stats().into();
+    report.uplink.sent = *up_sent.stats();
+    report.uplink.received = *up_recv.stats();
+    report.downlink.sent = *down_sent.stats();
+    report.downlink.received = *down_recv.stats();
     report.setpoints_sent_flying = setpoint_times_us.len() as u64;
     if let (Some(first), Some(last)) = (setpoint_times_us.first(), setpoint_times_us.last())
         && last > first
@@ -402,22 +323,6 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn outage_flag_parses_and_rejects_nonsense() {
-        let o: Outage = "8:3".parse().expect("parses");
-        assert_eq!(
-            o,
-            Outage {
-                start_s: 8.0,
-                duration_s: 3.0
-            }
-        );
-        assert!("8".parse::<Outage>().is_err());
-        assert!("a:3".parse::<Outage>().is_err());
-        assert!("3:0".parse::<Outage>().is_err());
-        assert!("-1:2".parse::<Outage>().is_err());
-    }
 
     #[test]
     fn bytes_cross_between_two_ptys_through_the_emulator() {
@@ -448,11 +353,10 @@ mod tests {
         };
         let n = protocol::encode(&Message::Setpoint(sp), 1, &mut frame).expect("encode");
         let cfg = LinkLoopConfig {
-            uplink: LinkConfig {
-                baud: 57_600,
-                ..LinkConfig::ideal()
+            link: LinkProfile {
+                baud: Some(57_600),
+                ..crate::profile::Profile::IDEAL.link
             },
-            downlink: LinkConfig::ideal(),
             seed: 1,
             outages: vec![],
             vanish: None,
@@ -474,6 +378,7 @@ mod tests {
         assert_eq!(report.uplink.received.frames, 1);
         assert_eq!(report.uplink.emulator.bytes_out, n as u64);
         assert_eq!(report.downlink.emulator.bytes_out, 4);
+        assert_eq!(report.uplink.emulator.bytes_in, n as u64);
         assert_eq!(
             latest
                 .lock()

@@ -12,11 +12,11 @@ use onboard::vehicle::VehicleParams;
 use serde::Serialize;
 
 use super::Shared;
-use super::link_loop::{self, LinkLoopConfig, LinkReport, Outage, TapLatest, Vanish, relink};
+use super::link_loop::{self, LinkLoopConfig, LinkReport, TapLatest, Vanish, relink};
 use super::plant_loop::{self, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
-use crate::link_emulator::LinkConfig;
+use crate::faults::{FaultPlan, Outage, Window};
 use crate::metrics::LinkCounts;
-use crate::profile::{LossProfile, Profile};
+use crate::profile::{LinkProfile, LossProfile, Profile};
 use crate::pty::PtyPair;
 
 /// Everything a session needs.
@@ -36,8 +36,8 @@ pub struct SessionConfig {
     pub motor_bind: SocketAddr,
     /// Where the ground sends status datagrams when the pose is NatNet (port 0: any free port).
     pub status_bind: SocketAddr,
-    /// Outages in mission time.
-    pub outages: Vec<Outage>,
+    /// Link and IMU outages in mission time.
+    pub faults: FaultPlan,
     /// Baud override [bit/s] (`None`: the profile's).
     pub baud: Option<u32>,
     /// Turn the profile's random loss and bit errors off (fault-free run; outages still apply).
@@ -47,29 +47,19 @@ pub struct SessionConfig {
     /// A stable name (symlink) for the ground's serial device; required by `vanish_ground_port`.
     pub ground_link: Option<PathBuf>,
     /// Unplug the ground's port during this window of mission time (and plug it back in).
-    pub vanish_ground_port: Option<Outage>,
+    pub vanish_ground_port: Option<Window>,
 }
 
-/// The radio of a profile, as the emulator takes it.
-pub fn link_config(profile: &Profile, baud: Option<u32>, no_random_faults: bool) -> LinkConfig {
-    let l = &profile.link;
-    let loss = if no_random_faults {
-        LossProfile::NONE
-    } else {
-        l.loss
-    };
-    LinkConfig {
-        baud: baud.or(l.baud).unwrap_or(0),
-        latency: Duration::from_secs_f64(l.latency_s.max(0.0)),
-        loss,
-        bit_error_rate: if no_random_faults {
-            0.0
-        } else {
-            l.bit_error_rate
-        },
-        // A few hundred bytes of radio buffer, like an XBee; more than a second of frames at 57600 baud.
-        buffer_bytes: 4096,
+/// The radio of a profile with the session's overrides: another baud rate, or the random faults
+/// (loss, bit errors) off.
+pub fn link_profile(profile: &Profile, baud: Option<u32>, no_random_faults: bool) -> LinkProfile {
+    let mut l = profile.link;
+    l.baud = baud.or(l.baud);
+    if no_random_faults {
+        l.loss = LossProfile::NONE;
+        l.bit_error_rate = 0.0;
     }
+    l
 }
 
 /// SCHED_FIFO priority of the plant and link threads: below the onboard daemon's loop (50), whose timing
@@ -102,7 +92,7 @@ pub struct Session {
     plant: Option<JoinHandle<Result<PlantReport>>>,
     link: Option<JoinHandle<Result<LinkReport>>>,
     profile: Profile,
-    link_cfg: LinkConfig,
+    link_cfg: LinkProfile,
     outages: Vec<Outage>,
 }
 
@@ -120,7 +110,7 @@ pub struct SessionReport {
     /// The profile flown.
     pub profile: Profile,
     /// The radio as emulated.
-    pub link_cfg: LinkConfig,
+    pub link_cfg: LinkProfile,
     /// The outages requested.
     pub outages: Vec<Outage>,
 }
@@ -182,13 +172,14 @@ impl Session {
         let shared = Arc::new(Shared::new());
         let latest = Arc::new(Mutex::new(TapLatest::default()));
         let epoch = Instant::now();
-        let link_cfg = link_config(&cfg.profile, cfg.baud, cfg.no_random_faults);
+        let link_cfg = link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults);
 
         let plant_cfg = PlantLoopConfig {
             scenario: cfg.scenario.clone(),
             profile: cfg.profile,
             seed: cfg.seed,
             vehicle: cfg.vehicle.clone(),
+            faults: cfg.faults.clone(),
             pose_out: cfg.pose_out.clone(),
             record: cfg.record,
         };
@@ -205,10 +196,9 @@ impl Session {
             })
             .context("spawning the plant thread")?;
         let link_loop_cfg = LinkLoopConfig {
-            uplink: link_cfg.clone(),
-            downlink: link_cfg.clone(),
+            link: link_cfg,
             seed: cfg.seed,
-            outages: cfg.outages.clone(),
+            outages: cfg.faults.link_outages.clone(),
             vanish,
         };
         let (s, l) = (Arc::clone(&shared), Arc::clone(&latest));
@@ -235,7 +225,7 @@ impl Session {
             link: Some(link),
             profile: cfg.profile,
             link_cfg,
-            outages: cfg.outages,
+            outages: cfg.faults.link_outages,
         })
     }
 
@@ -299,6 +289,8 @@ impl Session {
             frames_lost: up.sent.frames.saturating_sub(up.received.frames),
             crc_errors: up.received.crc_errors,
             bits_flipped: up.emulator.bits_flipped,
+            bytes_outage: up.emulator.bytes_outage,
+            bytes_overflow: up.emulator.bytes_overflow,
             ..LinkCounts::default()
         };
         Ok(SessionReport {
@@ -307,7 +299,7 @@ impl Session {
             wall_s: self.epoch.elapsed().as_secs_f64(),
             sim_fifo: !self.shared.ran_without_fifo(),
             profile: self.profile,
-            link_cfg: self.link_cfg.clone(),
+            link_cfg: self.link_cfg,
             outages: std::mem::take(&mut self.outages),
         })
     }
@@ -339,8 +331,8 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
     let p = &report.plant;
     let json = LinkJson {
         profile: report.profile.name,
-        baud: report.link_cfg.baud,
-        latency_ms: report.link_cfg.latency.as_secs_f64() * 1e3,
+        baud: report.link_cfg.baud.unwrap_or(0),
+        latency_ms: report.link_cfg.latency_s * 1e3,
         outages: &report.outages,
         link: &report.link,
         plant_ticks: p.ticks,
@@ -360,107 +352,4 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use ground::pose::sim_pose_wire::{PoseDatagram, StatusDatagram};
-    use nalgebra::Vector3;
-    use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
-
-    #[test]
-    fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {
-        let ground = UdpSocket::bind("127.0.0.1:0").expect("ground socket");
-        ground
-            .set_read_timeout(Some(Duration::from_millis(200)))
-            .expect("timeout");
-        let cfg = SessionConfig {
-            scenario: Scenario::load("hover").expect("hover"),
-            profile: Profile::IDEAL,
-            seed: 1,
-            vehicle: VehicleParams::paper(),
-            pose_out: PoseOut::Sim {
-                ground: ground.local_addr().expect("addr"),
-            },
-            motor_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
-            status_bind: SocketAddr::from(([127, 0, 0, 1], 0)),
-            outages: vec![],
-            baud: None,
-            no_random_faults: false,
-            record: true,
-            ground_link: None,
-            vanish_ground_port: None,
-        };
-        let session = Session::start(cfg).expect("session");
-        assert!(session.ground_tty().starts_with("/dev/pts"));
-        let onboard = UdpSocket::bind("127.0.0.1:0").expect("onboard socket");
-        onboard.set_nonblocking(true).expect("nonblocking");
-        let mut imu = Vec::new();
-        let mut buf = [0u8; 256];
-        // Half a second of full thrust: the vehicle must leave the floor.
-        let start = Instant::now();
-        let mut seq = 0;
-        while start.elapsed() < Duration::from_millis(500) {
-            let m = MotorPacket {
-                seq,
-                time_us: start.elapsed().as_micros() as u64,
-                duty: [0.8; 4],
-                armed: true,
-            };
-            seq += 1;
-            onboard
-                .send_to(&m.encode(), session.motor_addr())
-                .expect("send motor");
-            while let Ok(n) = onboard.recv(&mut buf) {
-                imu.push(ImuPacket::decode(&buf[..n]).expect("valid IMU packet"));
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        // At 1 kHz minus start-up: hundreds of samples, specific force about -g·(thrust/weight) upward.
-        assert!(imu.len() > 300, "{} IMU packets", imu.len());
-        let first = imu[0];
-        assert!(
-            (first.accel[2] + 9.81).abs() < 0.5,
-            "at rest: {:?}",
-            first.accel
-        );
-        // Pose datagrams reached the ground; the last one shows the climb (NED: z < 0).
-        let mut poses = Vec::new();
-        while let Ok((n, from)) = ground.recv_from(&mut buf) {
-            poses.push((PoseDatagram::decode(&buf[..n]).expect("valid pose"), from));
-            if poses.len() >= 40 {
-                break;
-            }
-        }
-        assert!(poses.len() >= 40, "{} poses", poses.len());
-        let (last, sim_addr) = poses[poses.len() - 1];
-        assert!(last.pos.z < -0.05, "did not climb: z = {}", last.pos.z);
-        // The ground's status sets the mission clock.
-        let st = StatusDatagram {
-            phase: 2,
-            mission_t: 0.2,
-            ref_pos: Vector3::new(0.0, 0.0, -1.0),
-            ref_psi: 0.0,
-            frames_sent: 0,
-            beta12: [0.0; 4],
-        };
-        ground.send_to(&st.encode(), sim_addr).expect("status");
-        let until = Instant::now() + Duration::from_secs(1);
-        while session.shared().mission_start_us().is_none() && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        let start_us = session.shared().mission_start_us().expect("mission start");
-        let expected = session.elapsed().as_secs_f64() - 0.2;
-        assert!((start_us as f64 * 1e-6 - expected).abs() < 0.1);
-        assert_eq!(session.shared().mission_phase(), 2);
-        // Flying now: 100 Hz samples are recorded.
-        std::thread::sleep(Duration::from_millis(100));
-        let report = session.finish().expect("finish");
-        assert!(report.plant.motor_packets > 300);
-        assert!(report.plant.imu_sent > 300);
-        let n = report.plant.samples.len();
-        assert!(
-            (5..=20).contains(&n),
-            "{n} samples in 0.1 s of mission at 100 Hz"
-        );
-        assert!(report.plant.samples.iter().all(|s| s.pos_d[2] == -1.0));
-    }
-}
+mod tests;

@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 use crate::metrics::{BETA_NAMES, Metrics, Sample};
-use crate::sensors::wrap_pi;
+use common::angle::wrap_pi;
 
 const FONT: &str = "sans-serif";
 const DESIRED: RGBColor = RGBColor(220, 40, 40);

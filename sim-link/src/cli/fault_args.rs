@@ -1,0 +1,26 @@
+//! The fault options `fly`, `serve` and `demo` share: one spelling, one [`FaultPlan`].
+
+use crate::faults::{FaultPlan, Outage, Window};
+
+/// Scheduled faults, in mission time.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct FaultArgs {
+    /// Link outage START:DURATION[:up|down] in seconds of mission time (repeatable), e.g.
+    /// --outage 8:3 (both ways) or --outage 8:3:up (ground → vehicle only).
+    #[arg(long, value_name = "START:DURATION[:DIR]")]
+    pub outage: Vec<Outage>,
+    /// IMU outage START:DURATION in seconds of mission time (repeatable): the sensor delivers
+    /// nothing, as if its bus hung.
+    #[arg(long, value_name = "START:DURATION")]
+    pub imu_outage: Vec<Window>,
+}
+
+impl FaultArgs {
+    /// The plan these options describe.
+    pub fn plan(&self) -> FaultPlan {
+        FaultPlan {
+            link_outages: self.outage.clone(),
+            imu_outages: self.imu_outage.clone(),
+        }
+    }
+}

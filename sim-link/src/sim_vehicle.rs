@@ -1,0 +1,306 @@
+//! The simulated vehicle, sans-IO: plant (1) at 10 kHz, motor lag, IMU, motion capture,
+//! perturbation (17), the crash check and the 100 Hz recorder, stepped once per 1 kHz tick by
+//! both runners.
+//!
+//! A tick is two calls, in this order:
+//!
+//! 1. [`SimVehicle::sense`] reads the sensors at the current state: the IMU sample for the
+//!    onboard side (nothing while an IMU outage of the [`FaultPlan`] is in force) and the mocap
+//!    pose for the ground, if one is due after its latency;
+//! 2. [`SimVehicle::step`] takes the duties the vehicle software commanded for this millisecond,
+//!    records the sample of this tick (state before the step, duties applied during it), checks
+//!    for a crash, and integrates ten 0.1 ms RK4 steps under the perturbation at mission time.
+//!
+//! The lockstep calls them around function calls into the nodes; the real-time plant thread
+//! calls them around sockets. Every sample column therefore has one definition, the same in
+//! `fly` and `demo`:
+//!
+//! * reference `pos_d`, `psi_d`: the scenario at mission time;
+//! * `theta_d`, `phi_d`, their rates, `u_tilde`, `tau_psi_tilde`: the latest setpoint the radio
+//!   *delivered* to the vehicle (what it flies, not what the ground computed);
+//! * `beta` z, ψ, x, y: the ground's status report; θ, φ: the latest telemetry the radio
+//!   delivered to the ground;
+//! * true state, duties, δ and gates: the plant's.
+//!
+//! "Crashed" is checked every tick, in every phase: tilt past π/2, outside the ±10 m box, or a
+//! non-finite state or duty.
+
+use core::time::Duration;
+
+use ground::scenario::Scenario;
+use nalgebra::Vector3;
+use protocol::Setpoint;
+
+use crate::disturbance::{
+    Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench,
+};
+use crate::faults::FaultPlan;
+use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample};
+use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState};
+use crate::profile::Profile;
+use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
+
+/// Physics steps per 1 ms tick (10 kHz).
+pub const PLANT_SUBSTEPS: u32 = 10;
+/// Length of one tick [s].
+pub const TICK_S: f64 = 1e-3;
+/// Interval between recorded samples, in mission time [s] (100 Hz).
+pub const SAMPLE_PERIOD_S: f64 = 0.01;
+
+/// Mission time [s] at runner time `now` for a mission that started at `start`: the one formula
+/// both runners use, so the same instants give the same bits.
+pub fn mission_time(now: Duration, start: Duration) -> f64 {
+    now.saturating_sub(start).as_secs_f64()
+}
+
+/// What the radio and the ground reported, for the sample columns that do not come from the plant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Observed {
+    /// The latest setpoint delivered to the vehicle.
+    pub setpoint: Option<Setpoint>,
+    /// The ground law's β1z, β1ψ, β2x, β2y from its status [m/s², rad/s², m/s², m/s²].
+    pub beta12: [f32; 4],
+    /// β3θ, β3φ from the latest telemetry delivered to the ground [rad/s²].
+    pub beta3: [f32; 2],
+}
+
+/// Where the mission is, as the runner knows it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MissionView {
+    /// Mission time [s]; `None` before the scenario started.
+    pub t: Option<f64>,
+    /// The ground has finished (landing done, disarmed or aborted): nothing more is recorded.
+    pub finished: bool,
+}
+
+/// What the sensors produced this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensed {
+    /// The IMU sample (`None` during an IMU outage).
+    pub imu: Option<ImuReading>,
+    /// A mocap pose whose latency has elapsed, if one arrived this tick.
+    pub pose: Option<MocapSample>,
+}
+
+impl Sensed {
+    /// The IMU sample through `f` (e.g. into a datagram).
+    pub fn map_imu<T>(&self, f: impl FnOnce(ImuReading) -> T) -> Option<T> {
+        self.imu.map(f)
+    }
+}
+
+/// Everything a simulated vehicle needs.
+#[derive(Clone, Copy)]
+pub struct SimVehicleConfig<'a> {
+    /// The mission: start point, reference, perturbation (17).
+    pub scenario: &'a Scenario,
+    /// Realism profile (sensors, motor lag).
+    pub profile: &'a Profile,
+    /// Seed of every random source.
+    pub seed: u64,
+    /// Rigid-body parameters of the plant.
+    pub body: RigidBodyParams,
+    /// Rotors: duty → thrust → wrench.
+    pub airframe: &'a dyn Airframe,
+    /// Scheduled sensor faults.
+    pub faults: &'a FaultPlan,
+    /// Keep the samples (CSV, figures); metrics never need them.
+    pub record: bool,
+}
+
+/// The simulated vehicle.
+pub struct SimVehicle<'a> {
+    scenario: &'a Scenario,
+    airframe: &'a dyn Airframe,
+    faults: &'a FaultPlan,
+    body: RigidBody,
+    lag: Option<MotorLag>,
+    imu: Imu,
+    mocap: Mocap,
+    perturbation: PerturbationEval<'a>,
+    gravity: Vector3<f64>,
+    prev_vel: Vector3<f64>,
+    acc: MetricsAccumulator,
+    record: bool,
+    samples: Vec<Sample>,
+    next_sample: u64,
+    last_t_in_window: Option<f64>,
+}
+
+impl<'a> SimVehicle<'a> {
+    /// At rest on the floor below the reference's start point, heading its start yaw.
+    pub fn new(cfg: SimVehicleConfig<'a>) -> Self {
+        let scenario = cfg.scenario;
+        let r0 = scenario.reference.sample(0.0);
+        let start = RigidState::at_rest(Vector3::new(r0.x[0], r0.y[0], 0.0), r0.psi[0]);
+        let dt_plant = TICK_S / f64::from(PLANT_SUBSTEPS);
+        let perturbed =
+            beta_order(&scenario.perturbation).map(|s| !is_zero(s, scenario.duration_s));
+        let capacity = if cfg.record {
+            (scenario.duration_s / SAMPLE_PERIOD_S).ceil() as usize + 2
+        } else {
+            0
+        };
+        Self {
+            scenario,
+            airframe: cfg.airframe,
+            faults: cfg.faults,
+            body: RigidBody::new(cfg.body, start),
+            lag: (cfg.profile.motor_lag_s > 0.0)
+                .then(|| MotorLag::new(cfg.profile.motor_lag_s, dt_plant)),
+            imu: Imu::new(cfg.profile.imu, cfg.seed),
+            mocap: Mocap::new(cfg.profile.mocap, cfg.seed),
+            perturbation: PerturbationEval::new(&scenario.perturbation),
+            gravity: Vector3::new(0.0, 0.0, cfg.body.gravity),
+            prev_vel: start.vel,
+            acc: MetricsAccumulator::new(perturbed),
+            record: cfg.record,
+            samples: Vec::with_capacity(capacity),
+            next_sample: 0,
+            last_t_in_window: None,
+        }
+    }
+
+    /// The true state.
+    pub fn state(&self) -> &RigidState {
+        self.body.state()
+    }
+
+    /// True once a crash condition was met.
+    pub fn crashed(&self) -> bool {
+        self.acc.crashed()
+    }
+
+    /// Step 1 of a tick: the sensors at the current state, at runner time `now` and mission time
+    /// `mission_t` (for the fault plan).
+    pub fn sense(&mut self, now: Duration, mission_t: Option<f64>) -> Sensed {
+        let state = *self.body.state();
+        // Specific force from the velocity change over the last tick: what an accelerometer reads.
+        let accel_world = (state.vel - self.prev_vel) / TICK_S;
+        self.prev_vel = state.vel;
+        let specific = state.attitude().inverse() * (accel_world - self.gravity);
+        let imu = (!self.faults.imu_out(mission_t)).then(|| self.imu.read(&state, &specific));
+        Sensed {
+            imu,
+            pose: self.mocap.update(now, &state),
+        }
+    }
+
+    /// Step 2 of a tick: applies `duty` (fractions, clamped to 0..=1) for the next millisecond.
+    pub fn step(&mut self, duty: &[f64; 4], mission: MissionView, observed: &Observed) {
+        let state = *self.body.state();
+        let duration = self.scenario.duration_s;
+        let in_window = mission
+            .t
+            .filter(|t| !mission.finished && (0.0..=duration + 1e-9).contains(t));
+        let delta = match in_window {
+            Some(t) => self.perturbation.at(t),
+            None => Delta::default(),
+        };
+        if let Some(t) = in_window {
+            self.observe(t, &state, duty, &delta, observed);
+        }
+        self.acc.check_crash(
+            mission.t.unwrap_or(0.0),
+            &state.pos.into(),
+            state.cos_tilt(),
+            duty,
+        );
+
+        let euler = state.euler();
+        let dist = wrench(&delta, euler.phi, euler.theta, self.body.params());
+        let dt_plant = TICK_S / f64::from(PLANT_SUBSTEPS);
+        let command = duty.map(|d| self.airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
+        match &mut self.lag {
+            Some(lag) => {
+                for _ in 0..PLANT_SUBSTEPS {
+                    let input = self.airframe.unmix(&lag.step(&command));
+                    self.body.step(&input, &dist, dt_plant);
+                }
+            }
+            None => {
+                let input = self.airframe.unmix(&command);
+                self.body.step_n(&input, &dist, dt_plant, PLANT_SUBSTEPS);
+            }
+        }
+    }
+
+    fn observe(
+        &mut self,
+        t: f64,
+        state: &RigidState,
+        duty: &[f64; 4],
+        delta: &Delta,
+        obs: &Observed,
+    ) {
+        self.last_t_in_window = Some(t);
+        let pwm_pct = duty.map(|d| 100.0 * d);
+        // Only the reference altitude is needed every tick; the full sample (four signals,
+        // derivatives 0..=4 each) only at the sample ticks. Same formulas, same value.
+        let ref_airborne = signal_value(&self.scenario.reference.z, t) <= -AIRBORNE_Z_M;
+        self.acc.observe_pwm(&pwm_pct, ref_airborne);
+        // Sample k is taken on the first tick at or after k·10 ms of mission time; a runner that
+        // skipped ticks (a stalled machine) resumes on the next boundary instead of catching up.
+        if t + 1e-9 < self.next_sample as f64 * SAMPLE_PERIOD_S {
+            return;
+        }
+        self.next_sample = (t / SAMPLE_PERIOD_S + 1e-6).floor() as u64 + 1;
+        let r = self.scenario.reference.sample(t);
+        let e = state.euler();
+        let sp = obs.setpoint.unwrap_or_default();
+        let b = obs.beta12.map(f64::from);
+        let channels = beta_order(&self.scenario.perturbation);
+        let s = Sample {
+            t,
+            pos_d: [r.x[0], r.y[0], r.z[0]],
+            pos: state.pos.into(),
+            psi_d: r.psi[0],
+            psi: e.psi,
+            theta_d: f64::from(sp.theta_d),
+            phi_d: f64::from(sp.phi_d),
+            theta: e.theta,
+            phi: e.phi,
+            theta_rate_d: f64::from(sp.theta_rate_d),
+            phi_rate_d: f64::from(sp.phi_rate_d),
+            theta_rate: e.theta_rate,
+            phi_rate: e.phi_rate,
+            psi_rate: e.psi_rate,
+            u_tilde: f64::from(sp.u_tilde),
+            tau_psi_tilde: f64::from(sp.tau_psi_tilde),
+            pwm_pct,
+            delta: *delta,
+            gate: channels.map(|c| gate_of(c, t)),
+            beta: [
+                b[0],
+                b[1],
+                b[2],
+                b[3],
+                f64::from(obs.beta3[0]),
+                f64::from(obs.beta3[1]),
+            ],
+        };
+        self.acc.observe_sample(&s);
+        if self.record {
+            self.samples.push(s);
+        }
+    }
+
+    /// The figures of merit and the samples. `sim_s` is the last mission time flown inside the
+    /// scenario window.
+    pub fn finish(
+        self,
+        profile: &str,
+        seed: u64,
+        wall_s: f64,
+        link: LinkCounts,
+    ) -> (Metrics, Vec<Sample>) {
+        let sim_s = self.last_t_in_window.unwrap_or(0.0);
+        let m = self
+            .acc
+            .finish(&self.scenario.name, profile, seed, sim_s, wall_s, link);
+        (m, self.samples)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -333,6 +333,15 @@ impl Config {
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
+        // Tighter is the ground's choice; looser would ask for angles the vehicle clips when it holds a
+        // setpoint and that its linearization floor no longer covers.
+        if self.gains.tilt_limit_rad > protocol::TILT_LIMIT_RAD {
+            return bad(format!(
+                "gains.tilt_limit_rad = {} is above the vehicle's limit protocol::TILT_LIMIT_RAD = {} (π/3)",
+                self.gains.tilt_limit_rad,
+                protocol::TILT_LIMIT_RAD
+            ));
+        }
         Ok(())
     }
 
@@ -356,6 +365,19 @@ impl Config {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_tilt_limit_defaults_to_the_protocol_one_and_may_only_be_tighter() {
+        let mut c = Config::default();
+        assert_eq!(c.gains.tilt_limit_rad, protocol::TILT_LIMIT_RAD);
+        c.gains.tilt_limit_rad = 0.5;
+        c.validate()
+            .expect("a tighter limit is the ground's choice");
+        c.gains.tilt_limit_rad = protocol::TILT_LIMIT_RAD + 1e-9;
+        let e = c.validate().expect_err("looser than the vehicle's");
+        assert!(e.to_string().contains("gains.tilt_limit_rad"), "{e}");
+    }
+
     use super::*;
 
     #[test]

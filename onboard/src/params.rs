@@ -1,7 +1,8 @@
 //! Parameter table: protocol `ParamGet`/`ParamSet` ids → the air-side gains and failsafe
 //! settings, with units and ranges. A set is applied only if the value is in range *and* the
 //! whole gain set / failsafe config still validates; otherwise the reply carries `ok = false`
-//! and the value in force. docs/failsafe.md ("Parameter table") lists the same table.
+//! and the value in force. docs/failsafe.md ("Parameter table") lists the same table: [`markdown_rows`]
+//! prints it, and a test fails when the docs and [`PARAMS`] differ.
 //!
 //! Ids: 0x01xx air gains (x = [θ, φ] pairs), 0x02xx failsafe. Unknown ids answer `ok = false`.
 
@@ -96,6 +97,34 @@ pub fn find(id: u16) -> Option<&'static ParamDef> {
         .map(|i| &PARAMS[i])
 }
 
+/// The docs' parameter table rows (`| id | name | unit | range |`), in [`PARAMS`] order, with the
+/// axis written as the docs write it (`[θ]`, `[φ]`).
+pub fn markdown_rows() -> Vec<String> {
+    PARAMS
+        .iter()
+        .map(|p| {
+            let name = p.name.replace("[theta]", "[θ]").replace("[phi]", "[φ]");
+            format!(
+                "| 0x{:04X} | {name} | {} | {} .. {} |",
+                p.id,
+                p.unit,
+                fmt_bound(p.min),
+                fmt_bound(p.max)
+            )
+        })
+        .collect()
+}
+
+/// `1e-6`, `1e3`, `0.02`, `5`: how the docs write bounds.
+fn fmt_bound(v: f64) -> String {
+    let exp = v.abs().log10();
+    if v != 0.0 && exp.fract() == 0.0 && exp.abs() >= 3.0 {
+        format!("1e{exp}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// Why a set was refused.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ParamError {
@@ -156,6 +185,50 @@ mod tests {
                 Err(e) => panic!("{}: {e:?}", p.name),
             }
         }
+    }
+
+    #[test]
+    fn the_docs_table_is_the_code_table() {
+        let doc = include_str!("../../docs/failsafe.md");
+        let table: Vec<&str> = doc
+            .split("## Parameter table")
+            .nth(1)
+            .expect("docs/failsafe.md has a \"## Parameter table\" section")
+            .lines()
+            .filter(|l| l.starts_with("| 0x"))
+            .collect();
+        let want = markdown_rows();
+        assert_eq!(
+            table,
+            want,
+            "docs/failsafe.md's parameter table differs from onboard::params::PARAMS; the rows should \
+             read:\n{}",
+            want.join("\n")
+        );
+    }
+
+    /// Constants coupled across crates (here because this is the onboard file of shared settings).
+    #[test]
+    fn the_vehicle_tilt_limits_are_the_protocol_one() {
+        assert_eq!(
+            crate::setpoint_hold::TILT_LIMIT_RAD,
+            protocol::TILT_LIMIT_RAD
+        );
+        let c = protocol::TILT_LIMIT_RAD.cos();
+        assert!((crate::linearization::MIN_COS_PRODUCT - c * c).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bounds_print_as_the_docs_write_them() {
+        let f: Vec<String> = [1e-6, 1e3, 1e4, 0.02, 5.0, 0.0, 10.0, 300.0, 0.005, 0.1]
+            .map(fmt_bound)
+            .into();
+        assert_eq!(
+            f,
+            [
+                "1e-6", "1e3", "1e4", "0.02", "5", "0", "10", "300", "0.005", "0.1"
+            ]
+        );
     }
 
     #[test]

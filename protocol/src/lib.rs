@@ -53,6 +53,6 @@ pub use view::FrameView;
 pub use wire::command::{Command, CommandAck, CommandKind};
 pub use wire::heartbeat::{Heartbeat, Role};
 pub use wire::param::{ParamGet, ParamSet, ParamValue};
-pub use wire::setpoint::Setpoint;
+pub use wire::setpoint::{Setpoint, TILT_LIMIT_RAD};
 pub use wire::state::{ArmState, FailsafeState};
 pub use wire::telemetry::{LinkCounters, Telemetry};

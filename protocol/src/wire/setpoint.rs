@@ -35,6 +35,13 @@ mod field {
     ];
 }
 
+/// The largest |θd|, |φd| either side of the link flies with \[rad\] (π/3, the paper's section 2): the
+/// ground law clips its output here or tighter (`ground`'s `gains.tilt_limit_rad` may not exceed it), the
+/// vehicle clips extrapolated held angles here (`onboard::setpoint_hold::TILT_LIMIT_RAD`) and floors the
+/// linearization's CθCφ at cos²(π/3) = 0.25 (`onboard::linearization::MIN_COS_PRODUCT`). One value, so
+/// the two daemons cannot disagree about it; well inside the field's ±2 rad.
+pub const TILT_LIMIT_RAD: f64 = core::f64::consts::FRAC_PI_3;
+
 /// Resolution of θd and φd \[rad\].
 pub const ANGLE_LSB: f32 = 1.0 / 16384.0;
 /// Resolution of θ̇d and φ̇d [rad/s].
@@ -151,6 +158,13 @@ impl Setpoint {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_tilt_limit_is_carried_unsaturated() {
+        assert!(TILT_LIMIT_RAD < f64::from(FIELD_LIMIT[0]));
+        assert!(TILT_LIMIT_RAD < f64::from(FIELD_LIMIT[1]));
+    }
+
     use super::*;
 
     /// θd = 0.1 rad, φd = -0.05 rad, θ̇d = 0.5 rad/s, φ̇d = -1.25 rad/s, ũ = 9.81 m/s², τ̃ψ = 0.

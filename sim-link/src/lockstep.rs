@@ -32,7 +32,7 @@ use ground::station::{MissionPhase, Station, StationConfig};
 use onboard::backend::ImuSample as OnboardImu;
 use onboard::estimator::EstimatorConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
-use protocol::{FailsafeState, MAX_FRAME_LEN};
+use protocol::{ArmState, FailsafeState, MAX_FRAME_LEN};
 
 pub use crate::disturbance::{beta_order, delta_at, gate_of, is_zero};
 use crate::faults::{Direction, FaultPlan};
@@ -87,6 +87,22 @@ pub struct MissionOutcome {
     pub level_s: f64,
 }
 
+/// One change of the vehicle's arming or failsafe state, as the node reports it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct VehicleStateChange {
+    /// Simulated time [s].
+    pub t_s: f64,
+    /// Mission time [s] (`None` before take-off).
+    pub mission_t_s: Option<f64>,
+    /// Arming state from then on.
+    pub arm: ArmState,
+    /// Failsafe stage from then on.
+    pub failsafe: FailsafeState,
+}
+
+/// State changes reserved for up front, so a flight does not allocate for them.
+const TIMELINE_CAPACITY: usize = 64;
+
 /// Result of a flight.
 #[derive(Debug, Clone)]
 pub struct FlightResult {
@@ -99,6 +115,8 @@ pub struct FlightResult {
     pub mission: MissionOutcome,
     /// 100 Hz samples over the scenario window (empty unless `record`).
     pub samples: Vec<Sample>,
+    /// Every change of the vehicle's (arm, failsafe) state, the initial one first.
+    pub timeline: Vec<VehicleStateChange>,
 }
 
 /// The onboard backend's view of one simulated IMU sample (the sim backend builds the same from
@@ -154,6 +172,7 @@ pub fn fly(
     let mut takeoff_tick: Option<u64> = None;
     let (mut hold_ticks, mut level_ticks) = (0u64, 0u64);
     let mut last_tick = 0u64;
+    let mut timeline = Vec::with_capacity(TIMELINE_CAPACITY);
 
     for k in 0..=max_ticks {
         last_tick = k;
@@ -201,6 +220,18 @@ pub fn fly(
             downlink.set_mission_start(now);
         }
         let mission_tick = takeoff_tick.map(|s| k - s);
+        let state = (node.arm_state(), node.failsafe_state());
+        if timeline
+            .last()
+            .is_none_or(|c: &VehicleStateChange| (c.arm, c.failsafe) != state)
+        {
+            timeline.push(VehicleStateChange {
+                t_s: k as f64 * dt_ctrl,
+                mission_t_s: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),
+                arm: state.0,
+                failsafe: state.1,
+            });
+        }
         if mission_tick.is_some_and(|m| m <= window_ticks) {
             match node.failsafe_state() {
                 FailsafeState::Nominal => {}
@@ -244,6 +275,7 @@ pub fn fly(
             level_s: level_ticks as f64 * dt_ctrl,
         },
         samples,
+        timeline,
     }
 }
 

@@ -49,51 +49,6 @@ impl Delta {
 /// the first; the perturbation is needed 1000 times per simulated second and only as a
 /// value, so this walks the same tree and computes the value alone (same formulas).
 pub fn signal_value(signal: &Signal, t: f64) -> f64 {
-    value_memo(signal, t, &mut GateMemo::default())
-}
-
-/// Gates (16) already evaluated at one `t`, keyed by their parameters' bits.
-///
-/// The paper's perturbation (17) multiplies all four perturbed channels by the same gate;
-/// evaluating each distinct gate once per tick saves most of the `tanh` calls of
-/// [`delta_at`]. A hit returns the value the same formula produced, so results are
-/// bit-identical; gates beyond the capacity are simply not remembered.
-#[derive(Default)]
-struct GateMemo {
-    keys: [[u64; 4]; 4],
-    values: [f64; 4],
-    len: usize,
-}
-
-impl GateMemo {
-    fn gate(&mut self, t: f64, t1: f64, t2: f64, p1: f64, p2: f64) -> f64 {
-        let key = [t1.to_bits(), t2.to_bits(), p1.to_bits(), p2.to_bits()];
-        if let Some(i) = self.keys[..self.len].iter().position(|k| *k == key) {
-            return self.values[i];
-        }
-        let v = 0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2));
-        if self.len < self.keys.len() {
-            self.keys[self.len] = key;
-            self.values[self.len] = v;
-            self.len += 1;
-        }
-        v
-    }
-}
-
-/// [`signal_value`] sharing `memo` (valid for this `t` only) between calls.
-fn value_memo(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
-    match signal {
-        Signal::Sum { terms } => terms.iter().map(|s| node_value(s, t, memo)).sum(),
-        Signal::Product { factors } => factors.iter().map(|s| node_value(s, t, memo)).product(),
-        _ => node_value(signal, t, memo),
-    }
-}
-
-/// One node of [`value_memo`]: leaves in place, sums and products by recursion. Inlined so
-/// that the leaves (most nodes) cost no call each; the perturbation is evaluated every tick.
-#[inline(always)]
-fn node_value(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
     match signal {
         Signal::Const { value } => *value,
         Signal::Sin {
@@ -102,10 +57,17 @@ fn node_value(signal: &Signal, t: f64, memo: &mut GateMemo) -> f64 {
             omega_per_pi,
             phase,
         } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
-        Signal::Gate { t1, t2, p1, p2 } => memo.gate(t, *t1, *t2, *p1, *p2),
+        Signal::Gate { t1, t2, p1, p2 } => gate(t, *t1, *t2, *p1, *p2),
         Signal::Rise { t0, p } => 0.5 * (1.0 + tanh_exact((t - t0) * p)),
-        Signal::Sum { .. } | Signal::Product { .. } => value_memo(signal, t, memo),
+        Signal::Sum { terms } => terms.iter().map(|s| signal_value(s, t)).sum(),
+        Signal::Product { factors } => factors.iter().map(|s| signal_value(s, t)).product(),
     }
+}
+
+/// The gate (16) at `t` [s].
+#[inline]
+fn gate(t: f64, t1: f64, t2: f64, p1: f64, p2: f64) -> f64 {
+    0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2))
 }
 
 /// tanh, skipping the libm call where the result is exactly ±1 in f64 (|x| ≥ 19.1):
@@ -119,22 +81,9 @@ fn tanh_exact(x: f64) -> f64 {
     }
 }
 
-/// The perturbation of a scenario at `t` [s], model-(4) units.
-pub fn delta_at(p: &Perturbation, t: f64) -> Delta {
-    let mut memo = GateMemo::default();
-    Delta {
-        x: value_memo(&p.x, t, &mut memo),
-        y: value_memo(&p.y, t, &mut memo),
-        z: value_memo(&p.z, t, &mut memo),
-        phi: value_memo(&p.phi, t, &mut memo),
-        theta: value_memo(&p.theta, t, &mut memo),
-        psi: value_memo(&p.psi, t, &mut memo),
-    }
-}
-
 /// The perturbation of a scenario prepared once for evaluation at every 1 kHz tick.
 ///
-/// Gives exactly [`delta_at`]'s values. Channels of the paper's shape (17),
+/// Gives exactly [`signal_value`]'s values for each channel. Channels of the paper's shape (17),
 /// `(c + amp·sin(ω t + phase)) · gate`, are evaluated in closed form: ω is combined once,
 /// no tree is walked, and a gate shared by several channels (all four of (17) share one) is
 /// evaluated once per tick. The closed form is the tree's arithmetic with its identities
@@ -211,10 +160,10 @@ impl<'a> PerturbationEval<'a> {
         }
     }
 
-    /// The perturbation at `t` [s], model-(4) units (equal to `delta_at(p, t)`).
+    /// The perturbation at `t` [s], model-(4) units.
     pub fn at(&mut self, t: f64) -> Delta {
         for (v, &[t1, t2, p1, p2]) in self.gate_values.iter_mut().zip(&self.gates) {
-            *v = 0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2));
+            *v = gate(t, t1, t2, p1, p2);
         }
         let g = &self.gate_values;
         let value = |c: &Channel| match *c {
@@ -276,6 +225,20 @@ mod tests {
     use super::*;
     use crate::plant::{BodyWrench, RigidBody, RigidState, euler_rates};
 
+    /// Each channel walked on its own: the reference the prepared form must equal.
+    fn delta_at(p: &Perturbation, t: f64) -> Delta {
+        let [x, y, z, phi, theta, psi] =
+            [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| signal_value(s, t));
+        Delta {
+            x,
+            y,
+            z,
+            phi,
+            theta,
+            psi,
+        }
+    }
+
     #[test]
     fn value_only_evaluation_matches_the_scenario_signals() {
         let p = Perturbation::paper17();
@@ -301,26 +264,6 @@ mod tests {
     }
 
     #[test]
-    fn shared_gates_give_bit_identical_channels() {
-        // delta_at evaluates the gate shared by the four channels once; each channel must
-        // still equal its own evaluation exactly, through the transitions and the plateau.
-        let p = Perturbation::paper17();
-        for i in 0..=20_000 {
-            let t = i as f64 * 0.005;
-            let d = delta_at(&p, t);
-            let own = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| signal_value(s, t));
-            let got = [d.x, d.y, d.z, d.phi, d.theta, d.psi];
-            assert_eq!(got.map(f64::to_bits), own.map(f64::to_bits), "t={t}");
-        }
-        // Different gates are not confused with one another.
-        let mut p2 = Perturbation::paper17();
-        p2.y = Signal::gate(30.0, 60.0, 0.5, 0.5);
-        let d = delta_at(&p2, 25.0);
-        assert_eq!(d.y, signal_value(&p2.y, 25.0));
-        assert!(d.y < 0.1 && d.x > 0.2, "{d:?}");
-    }
-
-    #[test]
     fn prepared_perturbation_equals_delta_at_bit_for_bit() {
         // The paper's (17) in closed form, and other shapes through the fallback.
         let mut other = Perturbation::paper17();
@@ -342,6 +285,12 @@ mod tests {
                 assert_eq!(bits(a), bits(b), "t={t}");
             }
         }
+        // Different gates are not confused with one another.
+        let mut p2 = Perturbation::paper17();
+        p2.y = Signal::gate(30.0, 60.0, 0.5, 0.5);
+        let d = PerturbationEval::new(&p2).at(25.0);
+        assert_eq!(d.y, signal_value(&p2.y, 25.0));
+        assert!(d.y < 0.1 && d.x > 0.2, "{d:?}");
         // (17) multiplies four channels by one gate: it is evaluated once per tick.
         let p = Perturbation::paper17();
         let prepared = PerturbationEval::new(&p);

@@ -34,7 +34,7 @@ use onboard::estimator::EstimatorConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{ArmState, FailsafeState, MAX_FRAME_LEN};
 
-pub use crate::disturbance::{beta_order, delta_at, gate_of, is_zero};
+pub use crate::disturbance::{beta_order, gate_of, is_zero};
 use crate::faults::{Direction, FaultPlan};
 use crate::link_model::LinkModel;
 use crate::metrics::{LinkCounts, Metrics, Sample};

@@ -5,7 +5,7 @@
 //! slave open for the pair's whole life: without it, the master would read `EIO` whenever the daemon
 //! closes and reopens its port, and the path would vanish.
 
-use std::os::fd::{AsFd, AsRawFd, OwnedFd};
+use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
@@ -70,11 +70,6 @@ impl PtyPair {
             Err(nix::errno::Errno::EAGAIN) => Ok(0),
             Err(e) => Err(e).context("write to pty master"),
         }
-    }
-
-    /// Raw master descriptor, for `poll(2)`.
-    pub fn master_raw_fd(&self) -> i32 {
-        self.master.as_raw_fd()
     }
 }
 

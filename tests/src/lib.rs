@@ -1,5 +1,9 @@
 //! Helpers for the end-to-end tests in `tests/tests/`: find (and if needed build) the three release
-//! binaries, run them with logs captured, stop them with signals, read their reports.
+//! binaries, run them with their output captured line by line, wait on what they say and do (a line
+//! in their output, a file appearing, a process exiting), stop them with signals, read their reports.
+//!
+//! Nothing here waits on elapsed time as synchronisation: every wait is on an event, with a generous
+//! deadline that only turns a hang into a failure with the logs attached.
 //!
 //! Why the tests build the binaries themselves: a package's integration tests only get
 //! `CARGO_BIN_EXE_*` for its *own* binaries, and the daemons live in other packages. `cargo test
@@ -9,9 +13,11 @@
 //! nested `cargo build` does not deadlock (checked with both invocations; see docs/demo.md).
 
 use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use nix::sys::signal::{Signal, kill};
@@ -86,31 +92,115 @@ pub fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-/// A child process with its stdout and stderr in `<dir>/<name>.log`, killed if dropped while running.
+/// What a child has written so far (stdout and stderr interleaved by line), and how many of its two
+/// pipes are still open: both closed means it has exited (or closed them, which it never does).
+#[derive(Default)]
+struct Output {
+    text: String,
+    open_pipes: usize,
+}
+
+/// The output and a condition variable signalled on every line and on every pipe closing.
+#[derive(Default)]
+struct Shared {
+    out: Mutex<Output>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Output> {
+        self.out.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// A child process whose stdout and stderr are read line by line as they come (kept in memory and,
+/// if a log path is given, copied to `<dir>/<name>.log`), killed if dropped while running.
 pub struct Proc {
     /// The process.
     pub child: Child,
-    /// Its log file.
+    /// Its log file (empty path when not logged to a file).
     pub log: PathBuf,
     name: String,
+    shared: Arc<Shared>,
+    readers: Vec<JoinHandle<()>>,
+}
+
+/// Copies one pipe of a child into the shared text (and the log file), line by line, waking waiters.
+fn pump_pipe(mut pipe: impl Read, shared: &Shared, log: Option<&Mutex<File>>) {
+    let mut r = BufReader::new(&mut pipe);
+    let mut line = Vec::new();
+    loop {
+        line.clear();
+        match r.read_until(b'\n', &mut line) {
+            Ok(0) | Err(_) => break,
+            Ok(_) => {
+                if let Some(f) = log {
+                    let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
+                    let _ = f.write_all(&line);
+                }
+                let text = strip_ansi(&String::from_utf8_lossy(&line));
+                shared.lock().text.push_str(&text);
+                shared.changed.notify_all();
+            }
+        }
+    }
+    shared.lock().open_pipes -= 1;
+    shared.changed.notify_all();
+}
+
+/// Drops ANSI colour sequences (`ESC [ ... m`), so that tests match on the words of a log line.
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\x1b' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 impl Proc {
     /// Starts `bin` with `args`, logging to `<dir>/<name>.log`.
     pub fn spawn(bin: &Path, args: &[String], dir: &Path, name: &str) -> Self {
-        let log = dir.join(format!("{name}.log"));
-        let f = File::create(&log).expect("creating a log file");
-        let child = Command::new(bin)
+        Self::start(bin, args, Some(dir.join(format!("{name}.log"))), name)
+    }
+
+    /// Starts `bin` with `args`; its output is kept in memory and, with `log`, copied to that file.
+    pub fn start(bin: &Path, args: &[String], log: Option<PathBuf>, name: &str) -> Self {
+        let mut child = Command::new(bin)
             .args(args)
+            .env("NO_COLOR", "1")
             .stdin(Stdio::null())
-            .stdout(f.try_clone().expect("log file"))
-            .stderr(f)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
+        let file = log
+            .as_ref()
+            .map(|p| Arc::new(Mutex::new(File::create(p).expect("creating a log file"))));
+        let shared = Arc::new(Shared::default());
+        shared.lock().open_pipes = 2;
+        let stdout = child.stdout.take().expect("stdout piped");
+        let stderr = child.stderr.take().expect("stderr piped");
+        let (s1, f1) = (shared.clone(), file.clone());
+        let (s2, f2) = (shared.clone(), file);
+        let readers = vec![
+            std::thread::spawn(move || pump_pipe(stdout, &s1, f1.as_deref())),
+            std::thread::spawn(move || pump_pipe(stderr, &s2, f2.as_deref())),
+        ];
         Self {
             child,
-            log,
+            log: log.unwrap_or_default(),
             name: name.into(),
+            shared,
+            readers,
         }
     }
 
@@ -119,18 +209,29 @@ impl Proc {
         let _ = kill(Pid::from_raw(self.child.id() as i32), sig);
     }
 
-    /// Waits up to `limit`; `None` if still running.
+    /// Waits up to `limit` for the process to exit; `None` if still running. On exit, also waits
+    /// for the last of its output (its pipes close when it exits).
     pub fn wait_for(&mut self, limit: Duration) -> Option<ExitStatus> {
         let until = Instant::now() + limit;
-        loop {
-            if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return Some(s);
+        let status = common::process::wait_timeout(&mut self.child, limit).expect("waiting")?;
+        let mut out = self.shared.lock();
+        while out.open_pipes > 0 {
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
             }
-            if Instant::now() > until {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
+            out = self
+                .shared
+                .changed
+                .wait_timeout(out, left)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
+        drop(out);
+        for r in self.readers.drain(..) {
+            let _ = r.join();
+        }
+        Some(status)
     }
 
     /// Still running?
@@ -138,9 +239,52 @@ impl Proc {
         matches!(self.child.try_wait(), Ok(None))
     }
 
-    /// The log so far.
+    /// The output so far (colour codes removed).
     pub fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
+        self.shared.lock().text.clone()
+    }
+
+    /// Length of the output so far: pass it to [`Self::wait_line_after`] to wait for a line that comes
+    /// after this point.
+    pub fn mark(&self) -> usize {
+        self.shared.lock().text.len()
+    }
+
+    /// Waits up to `limit` for a line containing `needle` and returns that line. Panics (with the
+    /// output) at the deadline or if the process closes its output (exits) first.
+    pub fn wait_line(&self, needle: &str, limit: Duration) -> String {
+        self.wait_line_after(0, needle, limit)
+    }
+
+    /// [`Self::wait_line`] for a line starting at or after byte `from` of the output.
+    pub fn wait_line_after(&self, from: usize, needle: &str, limit: Duration) -> String {
+        let until = Instant::now() + limit;
+        let mut out = self.shared.lock();
+        loop {
+            let tail = out.text.get(from..).unwrap_or("");
+            if let Some(line) = tail.lines().find(|l| l.contains(needle)) {
+                return line.to_owned();
+            }
+            let left = until.saturating_duration_since(Instant::now());
+            assert!(
+                out.open_pipes > 0,
+                "{} exited before printing {needle:?}; output:\n{}",
+                self.name,
+                out.text
+            );
+            assert!(
+                !left.is_zero(),
+                "{} did not print {needle:?} within {limit:?}; output:\n{}",
+                self.name,
+                out.text
+            );
+            out = self
+                .shared
+                .changed
+                .wait_timeout(out, left)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
     }
 
     /// Name given at spawn.
@@ -160,49 +304,57 @@ impl Drop for Proc {
 
 /// Runs a binary to completion (bad-input cases) and returns (exit status, stdout + stderr).
 pub fn run_to_end(bin: &Path, args: &[&str], limit: Duration) -> (ExitStatus, String) {
-    let mut child = Command::new(bin)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {}: {e}", bin.display()));
-    let until = Instant::now() + limit;
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            break;
-        }
-        if Instant::now() > until {
-            let _ = child.kill();
-            panic!(
-                "{} {:?} did not exit within {limit:?} (a hang on bad input)",
-                bin.display(),
-                args
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().expect("output");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status, text)
+    let args: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+    let mut p = Proc::start(bin, &args, None, &bin.display().to_string());
+    let status = p.wait_for(limit).unwrap_or_else(|| {
+        panic!(
+            "{} {:?} did not exit within {limit:?} (a hang on bad input)",
+            bin.display(),
+            args
+        )
+    });
+    (status, p.log_text())
 }
 
-/// Polls until `path` exists and parses as JSON.
-pub fn wait_json(path: &Path, limit: Duration) -> serde_json::Value {
+/// Waits for something `owner` produces to appear on disk: re-reads `path` (a short, growing nap
+/// between reads; the file appearing or growing is the event) until `check` returns `Some`. Panics at
+/// the deadline or if `owner` exits first, with its output.
+pub fn wait_file<T>(
+    path: &Path,
+    owner: &mut Proc,
+    limit: Duration,
+    mut check: impl FnMut(&str) -> Option<T>,
+) -> T {
     let until = Instant::now() + limit;
+    let mut nap = Duration::from_millis(1);
     loop {
-        if let Ok(t) = std::fs::read_to_string(path)
-            && let Ok(v) = serde_json::from_str(&t)
+        if let Ok(text) = std::fs::read_to_string(path)
+            && let Some(v) = check(&text)
         {
             return v;
         }
-        assert!(Instant::now() < until, "{} did not appear", path.display());
-        std::thread::sleep(Duration::from_millis(50));
+        assert!(
+            owner.running(),
+            "{} exited before {} was ready; output:\n{}",
+            owner.name(),
+            path.display(),
+            owner.log_text()
+        );
+        assert!(
+            Instant::now() < until,
+            "{} not ready within {limit:?}; {} output:\n{}",
+            path.display(),
+            owner.name(),
+            owner.log_text()
+        );
+        std::thread::sleep(nap);
+        nap = (nap * 2).min(Duration::from_millis(20));
     }
+}
+
+/// Waits until `path` (written by `owner`) exists and parses as JSON.
+pub fn wait_json(path: &Path, owner: &mut Proc, limit: Duration) -> serde_json::Value {
+    wait_file(path, owner, limit, |t| serde_json::from_str(t).ok())
 }
 
 /// Reads a JSON file.
@@ -210,6 +362,39 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let t =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&t).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+/// A CSV file with a header line, as rows of text fields looked up by column name.
+pub struct Csv {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    /// Parses CSV text (no quoting: the daemons write none). A last line without its newline (a file
+    /// being written) is left out.
+    pub fn parse(text: &str) -> Option<Self> {
+        let complete = &text[..text.rfind('\n')? + 1];
+        let mut lines = complete.lines();
+        let header = lines.next()?.split(',').map(str::to_owned).collect();
+        let rows = lines
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect();
+        Some(Self { header, rows })
+    }
+
+    /// Column index by name.
+    pub fn col(&self, name: &str) -> usize {
+        self.header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {:?}", self.header))
+    }
+
+    /// The rows.
+    pub fn rows(&self) -> &[Vec<String>] {
+        &self.rows
+    }
 }
 
 /// `samples.csv` as rows of named columns.
@@ -256,5 +441,44 @@ impl Samples {
             .filter(|r| r[t] >= a && r[t] < b)
             .map(Vec::as_slice)
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ansi_colours_are_stripped() {
+        assert_eq!(
+            strip_ansi("\x1b[2m2026\x1b[0m \x1b[32m INFO\x1b[0m phase -> flying\n"),
+            "2026  INFO phase -> flying\n"
+        );
+    }
+
+    #[test]
+    fn csv_leaves_out_a_line_being_written() {
+        let c = Csv::parse("a,b\n1,2\n3,").expect("csv");
+        assert_eq!(c.rows(), &[vec!["1".to_owned(), "2".to_owned()]]);
+        assert_eq!(c.col("b"), 1);
+        assert!(Csv::parse("a,b").is_none());
+    }
+
+    #[test]
+    fn waits_on_lines_and_on_exit() {
+        let sh = Path::new("/bin/sh");
+        let args = ["-c", "echo one; echo two >&2; echo one again"].map(str::to_owned);
+        let mut p = Proc::start(sh, &args, None, "sh");
+        assert_eq!(p.wait_line("two", Duration::from_secs(10)), "two");
+        let st = p.wait_for(Duration::from_secs(10)).expect("exited");
+        assert!(st.success());
+        // Every line is there once the process has exited, stdout and stderr alike.
+        let text = p.log_text();
+        let after_first = text.find("one").expect("one") + 1;
+        assert_eq!(
+            p.wait_line_after(after_first, "one", Duration::from_secs(10)),
+            "one again"
+        );
+        assert_eq!(text.lines().count(), 3);
     }
 }

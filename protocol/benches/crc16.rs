@@ -1,118 +1,54 @@
-//! The hand-written slice-by-8 CRC-16/M17 (what `protocol::checksum::crc16` was; kept here) against the `crc` crate's
+//! The hand-written slice-by-8 CRC-16/M17 (`protocol::checksum::crc16`) against the `crc` crate's
 //! implementations of the same parameters, side by side in one run: `Table<1>` (bytewise, the crate's
 //! default), `Table<16>` (slice-by-16) and `NoTable` (bitwise), on the two lengths that matter: a setpoint
-//! frame's 14 checked bytes and the longest CRC-16 frame (30 bytes). `protocol::checksum::crc16` is now
-//! `Table<16>`.
+//! frame's 14 checked bytes and the longest CRC-16 frame (30 bytes).
 //!
 //! ```sh
 //! cargo bench -p protocol --bench crc16
 //! ```
-//! Medians: `target/criterion/crc16_<n>B/<impl>/new/estimates.json` (`median.point_estimate`, ns).
+//! First prints medians of interleaved rounds (all four alternate, so load on a shared machine hits them
+//! alike; docs/benchmarks.md quotes these), then runs the criterion groups; their medians are in
+//! `target/criterion/crc16_<n>B/<impl>/new/estimates.json` (`median.point_estimate`, ns).
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use crc::{CRC_16_M17, Crc, NoTable, Table};
-use criterion::{Criterion, criterion_group, criterion_main};
-use protocol::checksum::{INIT, POLY as POLY16, crc16};
+use criterion::{Criterion, criterion_group};
+use protocol::checksum::crc16;
 
 const SLICE16: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_M17);
 const BYTEWISE: Crc<u16, Table<1>> = Crc::<u16, Table<1>>::new(&CRC_16_M17);
 const BITWISE: Crc<u16, NoTable> = Crc::<u16, NoTable>::new(&CRC_16_M17);
 
-/// Slice-by-8 tables: `TABLES[k][x]` is the CRC register contribution of byte `x` followed by `k`
-/// zero bytes, starting from a zero register. Eight bytes per step shorten the serial dependency
-/// chain of the bytewise algorithm, which is what bounds decode time: a 14-byte setpoint body takes
-/// three dependent steps (8 + 4 + 2 bytes) instead of fourteen. 4 KiB of tables.
-const TABLES: [[u16; 256]; 8] = build_tables();
-
-const fn build_tables() -> [[u16; 256]; 8] {
-    let mut t = [[0u16; 256]; 8];
-    let mut x = 0;
-    while x < 256 {
-        let mut reg = (x as u16) << 8;
-        let mut bit = 0;
-        while bit < 8 {
-            reg = if reg & 0x8000 != 0 {
-                (reg << 1) ^ POLY16
-            } else {
-                reg << 1
-            };
-            bit += 1;
-        }
-        t[0][x] = reg;
-        x += 1;
-    }
-    let mut k = 1;
-    while k < 8 {
-        let mut x = 0;
-        while x < 256 {
-            let prev = t[k - 1][x];
-            t[k][x] = (prev << 8) ^ t[0][(prev >> 8) as usize];
-            x += 1;
-        }
-        k += 1;
-    }
-    t
+/// `protocol::checksum::crc16`: the hand-written slice-by-8.
+fn hand_slice8(bytes: &[u8]) -> u16 {
+    crc16(bytes)
 }
 
-/// CRC-16/M17 of `bytes`, slice-by-8 (the version `protocol::checksum` had before it used `crc`).
-#[inline]
-fn hand_slice8(bytes: &[u8]) -> u16 {
-    let t = &TABLES;
-    let mut reg = INIT;
-    let mut rest = bytes;
-    // The register is folded into the first two bytes of each block; after that every byte's
-    // contribution is a table lookup independent of the others.
-    while let Some((b, tail)) = rest.split_first_chunk::<8>() {
-        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
-        reg = t[7][usize::from(c >> 8)]
-            ^ t[6][usize::from(c & 0xFF)]
-            ^ t[5][usize::from(b[2])]
-            ^ t[4][usize::from(b[3])]
-            ^ t[3][usize::from(b[4])]
-            ^ t[2][usize::from(b[5])]
-            ^ t[1][usize::from(b[6])]
-            ^ t[0][usize::from(b[7])];
-        rest = tail;
-    }
-    if let Some((b, tail)) = rest.split_first_chunk::<4>() {
-        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
-        reg = t[3][usize::from(c >> 8)]
-            ^ t[2][usize::from(c & 0xFF)]
-            ^ t[1][usize::from(b[2])]
-            ^ t[0][usize::from(b[3])];
-        rest = tail;
-    }
-    if let Some((b, tail)) = rest.split_first_chunk::<2>() {
-        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
-        reg = t[1][usize::from(c >> 8)] ^ t[0][usize::from(c & 0xFF)];
-        rest = tail;
-    }
-    if let Some(&b) = rest.first() {
-        reg = (reg << 8) ^ t[0][usize::from((reg >> 8) as u8 ^ b)];
-    }
-    reg
+/// A setpoint frame's header + payload (what its CRC covers).
+fn setpoint_body() -> Vec<u8> {
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    let n = protocol::encode(
+        &protocol::Message::Setpoint(protocol::samples::SETPOINT),
+        7,
+        &mut buf,
+    )
+    .expect("fits");
+    buf[..n - 2].to_vec()
+}
+
+/// The longest body CRC-16 covers.
+fn long_body() -> Vec<u8> {
+    (0..protocol::MAX_CRC16_DATA_LEN as u8)
+        .map(|i| i.wrapping_mul(37) ^ 0x5A)
+        .collect()
 }
 
 fn bench(c: &mut Criterion) {
-    // A setpoint frame's header + payload, and the longest body CRC-16 covers.
-    let frame = {
-        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-        let n = protocol::encode(
-            &protocol::Message::Setpoint(protocol::samples::SETPOINT),
-            7,
-            &mut buf,
-        )
-        .expect("fits");
-        buf[..n - 2].to_vec()
-    };
-    let long: Vec<u8> = (0..protocol::MAX_CRC16_DATA_LEN as u8)
-        .map(|i| i.wrapping_mul(37) ^ 0x5A)
-        .collect();
+    let (frame, long) = (setpoint_body(), long_body());
     for data in [&frame[..], &long[..]] {
-        let want = hand_slice8(data);
-        assert_eq!(crc16(data), want);
+        let want = crc16(data);
         assert_eq!(SLICE16.checksum(data), want);
         assert_eq!(BYTEWISE.checksum(data), want);
         assert_eq!(BITWISE.checksum(data), want);
@@ -132,5 +68,59 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// Interleaved rounds: in each round every implementation runs `CALLS` dependent checksums, in a
+/// rotating order, so background load on a shared machine hits all of them alike; the medians over
+/// the rounds and the median of the per-round ratios are printed.
+fn interleaved(name: &str, data: &[u8]) {
+    const ROUNDS: usize = 101;
+    const CALLS: u32 = 100_000;
+    type Impl<'a> = (&'a str, &'a dyn Fn(&[u8]) -> u16);
+    let impls: [Impl; 4] = [
+        ("hand_slice8", &hand_slice8),
+        ("crc_table16", &|d| SLICE16.checksum(d)),
+        ("crc_table1", &|d| BYTEWISE.checksum(d)),
+        ("crc_notable", &|d| BITWISE.checksum(d)),
+    ];
+    let mut ns = vec![Vec::with_capacity(ROUNDS); impls.len()];
+    for round in 0..ROUNDS {
+        for k in 0..impls.len() {
+            let i = (k + round) % impls.len();
+            let f = impls[i].1;
+            // Each call's input depends on the previous result (its first byte), so this is the
+            // latency of one checksum, as a receiver sees it, not the throughput of overlapped calls.
+            let mut buf = data.to_vec();
+            let t0 = std::time::Instant::now();
+            let mut acc = 0u16;
+            for _ in 0..CALLS {
+                buf[0] ^= acc as u8;
+                acc = f(black_box(&buf));
+            }
+            black_box(acc);
+            ns[i].push(t0.elapsed().as_secs_f64() * 1e9 / f64::from(CALLS));
+        }
+    }
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let ratios: Vec<f64> = ns[1].iter().zip(&ns[0]).map(|(t16, h)| t16 / h).collect();
+    print!("interleaved {name} ({ROUNDS} rounds x {CALLS} calls), median ns/call:");
+    for (i, (label, _)) in impls.iter().enumerate() {
+        print!(" {label} {:.2}", median(&ns[i]));
+    }
+    println!(
+        "; crc_table16 / hand_slice8 = {:.3} (median of per-round ratios)",
+        median(&ratios)
+    );
+}
+
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+fn main() {
+    let (frame, long) = (setpoint_body(), long_body());
+    interleaved(&format!("crc16_{}B", frame.len()), &frame);
+    interleaved(&format!("crc16_{}B", long.len()), &long);
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

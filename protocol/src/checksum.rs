@@ -11,7 +11,47 @@
 //! cancel; `tests` shows it), so the one longer frame, telemetry (35 data bytes = 280 bits), carries
 //! CRC-32C (Castagnoli, as in iSCSI/ext4) instead, which keeps HD >= 5 at that length.
 
-use crc::{CRC_16_M17, CRC_32_ISCSI, Crc, Table};
+#[cfg(test)]
+use crc::CRC_16_M17;
+use crc::{CRC_32_ISCSI, Crc};
+
+/// Slice-by-8 tables: `TABLES[k][x]` is the CRC register contribution of byte `x` followed by `k`
+/// zero bytes, starting from a zero register. Eight bytes per step shorten the serial dependency
+/// chain of the bytewise algorithm, which is what bounds decode time: a 14-byte setpoint body takes
+/// three dependent steps (8 + 4 + 2 bytes) instead of fourteen. 4 KiB of tables. Kept over the `crc`
+/// crate's `Table<16>` because that one is bytewise below 16 bytes: one checksum of a setpoint body
+/// takes 2.3× as long with it (docs/benchmarks.md, "CRC-16 implementations"; `benches/crc16.rs`).
+const TABLES: [[u16; 256]; 8] = build_tables();
+
+const fn build_tables() -> [[u16; 256]; 8] {
+    let mut t = [[0u16; 256]; 8];
+    let mut x = 0;
+    while x < 256 {
+        let mut reg = (x as u16) << 8;
+        let mut bit = 0;
+        while bit < 8 {
+            reg = if reg & 0x8000 != 0 {
+                (reg << 1) ^ POLY
+            } else {
+                reg << 1
+            };
+            bit += 1;
+        }
+        t[0][x] = reg;
+        x += 1;
+    }
+    let mut k = 1;
+    while k < 8 {
+        let mut x = 0;
+        while x < 256 {
+            let prev = t[k - 1][x];
+            t[k][x] = (prev << 8) ^ t[0][(prev >> 8) as usize];
+            x += 1;
+        }
+        k += 1;
+    }
+    t
+}
 
 /// CRC polynomial in normal (MSB-first, implicit x^16) form.
 pub const POLY: u16 = 0x5935;
@@ -20,14 +60,43 @@ pub const INIT: u16 = 0xFFFF;
 /// CRC of the ASCII bytes "123456789".
 pub const CHECK: u16 = 0x772B;
 
-/// The CRC-16/M17 engine: the `crc` crate's slice-by-16 tables (8 KiB, built at compile time).
-/// A hand-written slice-by-8 version was no faster (docs/benchmarks.md, `benches/crc16.rs` keeps it).
-const CRC16: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_M17);
-
 /// CRC-16/M17 of `bytes`.
 #[inline]
 pub fn crc16(bytes: &[u8]) -> u16 {
-    CRC16.checksum(bytes)
+    let t = &TABLES;
+    let mut reg = INIT;
+    let mut rest = bytes;
+    // The register is folded into the first two bytes of each block; after that every byte's
+    // contribution is a table lookup independent of the others.
+    while let Some((b, tail)) = rest.split_first_chunk::<8>() {
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t[7][usize::from(c >> 8)]
+            ^ t[6][usize::from(c & 0xFF)]
+            ^ t[5][usize::from(b[2])]
+            ^ t[4][usize::from(b[3])]
+            ^ t[3][usize::from(b[4])]
+            ^ t[2][usize::from(b[5])]
+            ^ t[1][usize::from(b[6])]
+            ^ t[0][usize::from(b[7])];
+        rest = tail;
+    }
+    if let Some((b, tail)) = rest.split_first_chunk::<4>() {
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t[3][usize::from(c >> 8)]
+            ^ t[2][usize::from(c & 0xFF)]
+            ^ t[1][usize::from(b[2])]
+            ^ t[0][usize::from(b[3])];
+        rest = tail;
+    }
+    if let Some((b, tail)) = rest.split_first_chunk::<2>() {
+        let c = reg ^ u16::from_be_bytes([b[0], b[1]]);
+        reg = t[1][usize::from(c >> 8)] ^ t[0][usize::from(c & 0xFF)];
+        rest = tail;
+    }
+    if let Some(&b) = rest.first() {
+        reg = (reg << 8) ^ t[0][usize::from((reg >> 8) as u8 ^ b)];
+    }
+    reg
 }
 
 /// The CRC-32C engine (reflected, init and final xor 0xFFFFFFFF).

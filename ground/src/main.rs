@@ -477,3 +477,77 @@ fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
     }
     std::fs::write(path, json).with_context(|| format!("writing summary {}", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_json_has_the_documented_keys() {
+        let cfg = Config::default();
+        let station = Station::new(
+            cfg.station(),
+            Scenario::load("hover").expect("built-in scenario"),
+            GroundLaw::new(cfg.gains),
+            PoseFilter::new(cfg.filter),
+        );
+        let serial = SerialStats {
+            bytes_written: 16,
+            ..SerialStats::default()
+        };
+        let s = Summary::new(&station, serial, true, Duration::from_micros(1_234_567));
+        let v: serde_json::Value =
+            serde_json::from_str(&serde_json::to_string_pretty(&s).expect("json")).expect("parse");
+        let keys = |v: &serde_json::Value| -> Vec<String> {
+            v.as_object().expect("object").keys().cloned().collect()
+        };
+        let mut top = keys(&v);
+        top.sort();
+        assert_eq!(
+            top,
+            [
+                "commands_sent",
+                "downlink",
+                "heartbeats_sent",
+                "interrupted",
+                "law_steps",
+                "phase",
+                "poses",
+                "serial",
+                "setpoints_sent",
+                "setpoints_withheld",
+                "telemetry_received",
+                "uptime_s"
+            ]
+        );
+        let mut down = keys(&v["downlink"]);
+        down.sort();
+        assert_eq!(
+            down,
+            [
+                "bytes_discarded",
+                "crc_errors",
+                "frames",
+                "lost",
+                "malformed",
+                "resyncs"
+            ]
+        );
+        let mut ser = keys(&v["serial"]);
+        ser.sort();
+        assert_eq!(
+            ser,
+            [
+                "bytes_read",
+                "bytes_written",
+                "losses",
+                "reopens",
+                "writes_dropped"
+            ]
+        );
+        assert_eq!(v["interrupted"], true);
+        assert_eq!(v["uptime_s"], 1.235);
+        assert_eq!(v["serial"]["bytes_written"], 16);
+        assert_eq!(v["phase"], station.phase().name());
+    }
+}

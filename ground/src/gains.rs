@@ -69,7 +69,7 @@ impl GroundGains {
             a42: [1.9, 1.9],
             k2: [1.0, 1.0],
             gravity_mps2: PAPER_GRAVITY,
-            tilt_limit_rad: core::f64::consts::FRAC_PI_3,
+            tilt_limit_rad: protocol::TILT_LIMIT_RAD,
             u_tilde_max: PAPER_GRAVITY - 2.0,
             u_tilde_min: -2.0 * PAPER_GRAVITY,
         }

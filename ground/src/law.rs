@@ -83,8 +83,7 @@ impl GroundOutput {
     }
 }
 
-/// The workspace's one angle wrap, into (−π, π] \[rad\] (re-exported for the pose filter).
-pub use common::angle::wrap_pi;
+use common::angle::wrap_pi;
 
 /// Bounded correction `h(e) = A1 tanh(A2 e)` per component, with `h'` and `h''` (w.r.t. e).
 #[derive(Debug, Clone, Copy)]

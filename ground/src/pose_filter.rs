@@ -14,7 +14,8 @@ use core::time::Duration;
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
 
-use crate::law::{PoseEstimate, wrap_pi};
+use crate::law::PoseEstimate;
+use common::angle::wrap_pi;
 
 /// Tuning of [`PoseFilter`].
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]

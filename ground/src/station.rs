@@ -685,7 +685,8 @@ impl Station {
             let uptime = now.saturating_sub(self.started_at.unwrap_or(now));
             let hb = Heartbeat {
                 role: Role::Ground,
-                uptime_ms: uptime.as_millis() as u32,
+                // The wire field wraps after 49.7 days (docs/protocol.md): keep the low 32 bits.
+                uptime_ms: (uptime.as_millis() & 0xFFFF_FFFF) as u32,
                 arm,
                 failsafe,
             };

@@ -22,12 +22,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
+use common::realtime::{RealtimeRequest, enter_realtime};
 use onboard::backend::ImuSample;
 use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
 use onboard::rt::clock::monotonic_now;
 use onboard::rt::histogram::Histogram;
 use onboard::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
-use onboard::rt::realtime::{RealtimeRequest, enter_realtime};
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{Command, CommandKind, Message, Setpoint};
 

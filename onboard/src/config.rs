@@ -382,7 +382,8 @@ mod tests {
             EstimatorConfig {
                 kind: EstimatorKind::Complementary,
                 tau_s: 1.5,
-                accel_reject: 1.0
+                accel_reject: 1.0,
+                ..EstimatorConfig::default()
             }
         );
         c.validate().expect("valid");

@@ -23,7 +23,6 @@ pub mod ring;
 pub mod rt;
 pub mod serial_io;
 pub mod setpoint_hold;
-pub mod signals;
 pub mod supervisor;
 pub mod vehicle;
 pub mod vehicle_node;

@@ -53,7 +53,7 @@ pub const DEFAULT_ANGLE_ACC_LIMIT: f64 = 20.0;
 pub const DEFAULT_SECOND_ORDER_HORIZON: Duration = Duration::from_millis(20);
 
 /// Extrapolated angles are limited to this \[rad\] (the ground law's tilt limit, π/3).
-pub const TILT_LIMIT_RAD: f64 = core::f64::consts::FRAC_PI_3;
+pub const TILT_LIMIT_RAD: f64 = protocol::TILT_LIMIT_RAD;
 
 /// The six ground values of one setpoint frame, in f64 (units as in [`protocol::Setpoint`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

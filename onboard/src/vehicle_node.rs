@@ -405,6 +405,8 @@ impl VehicleNode {
     /// The estimate stage: an accepted sample becomes the attitude and the IMU reading the
     /// supervisor sees; a refused one is dropped (its age then runs into `imu_timeout`).
     fn estimate(&mut self, s: &ImuSample, now: Duration) {
+        let flying = matches!(self.arm_state(), ArmState::Armed | ArmState::Landing);
+        self.estimator.set_flying(flying);
         match self.estimator.update(s, now) {
             Ok(att) => {
                 self.last_imu = Some(*s);
@@ -422,7 +424,9 @@ impl VehicleNode {
     }
 
     fn queue_heartbeat(&mut self, now: Duration) {
-        let uptime = now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() as u32;
+        // The wire field wraps after 49.7 days (docs/protocol.md): keep the low 32 bits.
+        let uptime =
+            (now.saturating_sub(self.epoch.unwrap_or(now)).as_millis() & 0xFFFF_FFFF) as u32;
         self.queue(Message::Heartbeat(Heartbeat {
             role: Role::Vehicle,
             uptime_ms: uptime,

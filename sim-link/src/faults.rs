@@ -43,7 +43,7 @@ impl Window {
     /// nanoseconds, so a window of 0.1 s starting at 0.05 s ends at exactly 0.15 s.
     pub fn contains(&self, t: f64) -> bool {
         let ns = |s: f64| Duration::try_from_secs_f64(s).unwrap_or(Duration::MAX);
-        if !(t >= 0.0) {
+        if t.is_nan() || t < 0.0 {
             return false;
         }
         let (t, start) = (ns(t), ns(self.start_s));

@@ -1,6 +1,7 @@
 //! Named realism profiles, so that everyone measures the same thing.
 //!
-//! The numbers are repeated in `docs/simulator.md`; change both together.
+//! `docs/simulator.md` shows them as [`markdown_table`] renders them; a test fails when the two
+//! differ and prints the table to paste.
 
 use std::fmt;
 use std::str::FromStr;
@@ -220,9 +221,100 @@ impl FromStr for Profile {
     }
 }
 
+/// The profiles as the Markdown table in `docs/simulator.md`.
+pub fn markdown_table() -> String {
+    fn loss(l: &LossProfile) -> String {
+        if l.mean_loss() == 0.0 {
+            "0".into()
+        } else if l.p_good_to_bad == 0.0 {
+            format!("{} % independent", 100.0 * l.loss_good)
+        } else {
+            format!(
+                "{:.0} % bursty: Gilbert–Elliott P(g→b) = {:.4}, P(b→g) = {}, loss {} good / {} bad (mean burst {} frames)",
+                100.0 * l.mean_loss(),
+                l.p_good_to_bad,
+                l.p_bad_to_good,
+                l.loss_good,
+                l.loss_bad,
+                1.0 / l.p_bad_to_good
+            )
+        }
+    }
+    type Cell = fn(&Profile) -> String;
+    let rows: [(&str, Cell); 13] = [
+        ("mocap rate", |p| format!("{} Hz", p.mocap.rate_hz)),
+        ("mocap position noise (σ, per axis)", |p| {
+            format!("{} mm", p.mocap.pos_noise_m * 1e3)
+        }),
+        ("mocap ψ noise (σ)", |p| {
+            format!("{:.2}°", p.mocap.psi_noise_rad.to_degrees())
+        }),
+        ("mocap latency", |p| {
+            format!("{} ms", p.mocap.latency_s * 1e3)
+        }),
+        ("onboard estimator", |p| match p.imu {
+            None => "ideal (exact attitude)".into(),
+            Some(_) => "complementary on raw gyro + accelerometer".into(),
+        }),
+        ("gyro noise (σ, per axis, per 1 kHz sample)", |p| {
+            match p.imu {
+                None => "0".into(),
+                Some(i) => format!("{} rad/s", i.gyro_noise_rad_s),
+            }
+        }),
+        ("accelerometer noise (σ, per axis)", |p| match p.imu {
+            None => "0".into(),
+            Some(i) => format!("{} m/s²", i.accel_noise_m_s2),
+        }),
+        ("motor time constant τm", |p| {
+            format!("{} ms", p.motor_lag_s * 1e3)
+        }),
+        ("link baud (8N1)", |p| match p.link.baud {
+            None => "∞".into(),
+            Some(b) => b.to_string(),
+        }),
+        ("link latency on top of wire time", |p| {
+            format!("{} ms", p.link.latency_s * 1e3)
+        }),
+        ("frame loss", |p| loss(&p.link.loss)),
+        ("bit error rate", |p| match p.link.bit_error_rate {
+            0.0 => "0".into(),
+            b => format!("{b:e} per bit"),
+        }),
+        ("radio buffer", |p| format!("{} bytes", p.link.buffer_bytes)),
+    ];
+    let mut out = String::from("| |");
+    for p in Profile::ALL {
+        out += &format!(" `{}` |", p.name);
+    }
+    out += "\n| --- |";
+    out += &" --- |".repeat(Profile::ALL.len());
+    out += "\n";
+    for (name, cell) in rows {
+        out += &format!("| {name} |");
+        for p in &Profile::ALL {
+            out += &format!(" {} |", cell(p));
+        }
+        out += "\n";
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_docs_show_the_profiles_as_they_are() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/simulator.md"))
+                .expect("docs/simulator.md");
+        let table = markdown_table();
+        assert!(
+            doc.contains(&table),
+            "docs/simulator.md does not show the profiles as profile.rs defines them; paste:\n{table}"
+        );
+    }
 
     #[test]
     fn names_parse_and_unknown_is_an_error_naming_the_choices() {

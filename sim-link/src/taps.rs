@@ -13,6 +13,12 @@ pub struct Tap {
     telemetry: Option<Telemetry>,
 }
 
+impl Default for Tap {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Tap {
     /// A tap that has seen nothing.
     pub fn new() -> Self {

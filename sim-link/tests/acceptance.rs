@@ -113,17 +113,18 @@ fn ideal_paper_18_and_beta_converges() {
     assert_beta_converged(&m, 0.05);
 }
 
-/// `lab` flies the complementary estimator on the raw IMU (τ = 10 s), not the exact attitude.
+/// `lab` flies the complementary estimator on the raw IMU (τ = 10 s in flight, 0.5 s on the
+/// ground), not the exact attitude.
 #[test]
 fn lab_paper_15() {
     let m = fly("paper-15", Profile::LAB, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.734_7e-3,
-            ame_xi_m: 21.876e-3,
-            mae_psi_rad: 4.047_7e-3,
-            pwm_pct: (31.96, 68.72),
+            mae_xi_m: 4.730_2e-3,
+            ame_xi_m: 21.877e-3,
+            mae_psi_rad: 4.047_6e-3,
+            pwm_pct: (31.97, 68.74),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -135,10 +136,10 @@ fn lab_paper_18() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.525_3e-3,
-            ame_xi_m: 23.123e-3,
-            mae_psi_rad: 4.311_3e-3,
-            pwm_pct: (33.79, 61.75),
+            mae_xi_m: 4.525_0e-3,
+            ame_xi_m: 23.228e-3,
+            mae_psi_rad: 4.310_9e-3,
+            pwm_pct: (33.81, 61.75),
         },
     );
 }
@@ -151,20 +152,20 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 18.102e-3,
-            ame_xi_m: 1.010_2,
-            mae_psi_rad: 28.573e-3,
-            pwm_pct: (0.0, 88.52),
+            mae_xi_m: 17.500e-3,
+            ame_xi_m: 1.012_1,
+            mae_psi_rad: 28.439e-3,
+            pwm_pct: (0.0, 88.60),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 10.429e-3,
-            ame_xi_m: 0.394_93,
-            mae_psi_rad: 25.735e-3,
-            pwm_pct: (0.0, 74.24),
+            mae_xi_m: 10.046e-3,
+            ame_xi_m: 0.394_44,
+            mae_psi_rad: 25.756e-3,
+            pwm_pct: (0.0, 74.25),
         },
     );
 }

@@ -84,14 +84,14 @@ fn start(name: &str, serve_extra: &[&str], ground_extra: &[&str], natnet: bool) 
             .unwrap_or_else(|| panic!("info.json has no {k}"))
             .to_owned()
     };
-    // The same IMU timeout as the demo uses (see sim-link's ONBOARD_SIM_TOML for why).
-    let onboard_cfg = out.join("onboard-sim.toml");
-    std::fs::write(&onboard_cfg, "[failsafe]\nimu_timeout_s = 0.3\n").expect("onboard config");
+    // The onboard settings for a simulated vehicle, as sim-link writes them for this profile (its
+    // realtime/onboard_config.rs: the IMU timeout and the estimator), the same the demo uses.
+    let onboard_cfg = field("onboard_config");
     let onboard = Proc::spawn(
         &bins.join("onboard"),
         &[
             s("--config"),
-            onboard_cfg.display().to_string(),
+            onboard_cfg,
             s("--serial"),
             field("vehicle_tty"),
             s("--baud"),

@@ -58,6 +58,9 @@ fn recv_with_timeout(
     match sock.recv_from(buf) {
         Ok(r) => Ok(Some(r)),
         Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(None),
+        // A signal (SIGINT to land, SIGCONT after a stop) interrupts a timed receive, and Linux does
+        // not restart one with a timeout even under SA_RESTART: no pose yet, not a failure.
+        Err(e) if e.kind() == ErrorKind::Interrupted => Ok(None),
         // Linux reports an earlier ICMP port-unreachable (our status datagram to a sim-link that has
         // gone) on the next receive; that is not a receive failure.
         Err(e) if e.kind() == ErrorKind::ConnectionRefused => Ok(None),
@@ -247,6 +250,41 @@ impl PoseSource for NatNetSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A signal during a blocked receive (the daemon's SIGINT, a SIGCONT after a stop) is "no pose
+    /// yet", not a pose-source failure that ends the flight.
+    #[test]
+    fn a_signal_during_a_receive_is_no_pose_not_an_error() {
+        use std::sync::atomic::AtomicBool;
+        use std::sync::{Arc, mpsc};
+        signal_hook::flag::register(
+            signal_hook::consts::SIGUSR1,
+            Arc::new(AtomicBool::new(false)),
+        )
+        .expect("handle SIGUSR1");
+        let sock = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let (tx, rx) = mpsc::channel();
+        let (id_tx, id_rx) = mpsc::channel();
+        let waiter = std::thread::spawn(move || {
+            id_tx
+                .send(nix::sys::pthread::pthread_self())
+                .expect("send id");
+            let mut buf = [0u8; 64];
+            let r = recv_with_timeout(&sock, &mut buf, Duration::from_secs(30))
+                .map_err(|e| e.to_string());
+            tx.send(r).expect("send result");
+        });
+        let id = id_rx.recv().expect("thread id");
+        // Signal until the receive returns (the first signal may land before it blocks).
+        let result = loop {
+            nix::sys::pthread::pthread_kill(id, nix::sys::signal::Signal::SIGUSR1).expect("signal");
+            if let Ok(r) = rx.recv_timeout(Duration::from_millis(20)) {
+                break r;
+            }
+        };
+        waiter.join().expect("join");
+        assert_eq!(result, Ok(None));
+    }
 
     #[test]
     fn sim_source_receives_and_answers_status() {

@@ -25,8 +25,12 @@ pub const MAX_STEP_S: f64 = 0.05;
 /// Filter state: Euler angles φ, θ, ψ \[rad\] (ZYX, NED/FRD).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ComplementaryFilter {
-    /// Crossover time constant \[s\]: below 1/tau the accelerometer wins, above it the gyro.
+    /// Crossover time constant in flight \[s\]: below 1/tau the accelerometer wins, above it the gyro.
     tau: f64,
+    /// Crossover time constant with the motors off \[s\] (the accelerometer reads gravity there).
+    tau_ground: f64,
+    /// Whether the motors run (selects `tau` over `tau_ground`).
+    flying: bool,
     /// Accelerometer corrections are skipped when |‖f‖ − g| exceeds this [m/s²].
     accel_reject: f64,
     /// g [m/s²]: the specific-force magnitude of a vehicle at rest.
@@ -43,6 +47,8 @@ impl ComplementaryFilter {
     pub fn new(tau: f64, accel_reject: f64, gravity: f64) -> Self {
         Self {
             tau,
+            tau_ground: tau,
+            flying: false,
             accel_reject,
             gravity,
             euler: [0.0; 3],
@@ -50,6 +56,17 @@ impl ComplementaryFilter {
             last_update: None,
             last_out: AttitudeState::default(),
         }
+    }
+
+    /// The same filter with crossover `tau_ground` \[s\] while not flying (default: `tau`).
+    pub fn with_ground_tau(mut self, tau_ground: f64) -> Self {
+        self.tau_ground = tau_ground;
+        self
+    }
+
+    /// Selects the in-flight crossover (`true`) or the ground one (`false`).
+    pub fn set_flying(&mut self, flying: bool) {
+        self.flying = flying;
     }
 
     /// Forces the estimate to `euler` (φ, θ, ψ \[rad\]); the accelerometer initialisation is
@@ -103,7 +120,12 @@ impl ComplementaryFilter {
         if let Some((phi_a, theta_a)) =
             tilt.filter(|_| (norm - self.gravity).abs() <= self.accel_reject)
         {
-            let alpha = self.tau / (self.tau + dt);
+            let tau = if self.flying {
+                self.tau
+            } else {
+                self.tau_ground
+            };
+            let alpha = tau / (tau + dt);
             e[0] = alpha * e[0] + (1.0 - alpha) * phi_a;
             e[1] = alpha * e[1] + (1.0 - alpha) * theta_a;
         }
@@ -191,6 +213,27 @@ mod tests {
         // Steady-state error of a complementary filter with bias b is b·tau = 0.005 rad.
         assert!((est.phi - 0.2 - 0.005).abs() < 1e-3, "phi {}", est.phi);
         assert!(est.theta.abs() < 1e-6);
+    }
+
+    #[test]
+    fn trusts_the_accelerometer_on_the_ground_and_the_gyro_in_flight() {
+        // The same 0.3 rad error, 100 ms of level readings: α = τ/(τ + dt) per step.
+        let settle = |flying: bool| {
+            let mut f = ComplementaryFilter::new(10.0, 2.0, G).with_ground_tau(0.5);
+            f.set_flying(flying);
+            f.reset_to([0.3, 0.0, 0.0]);
+            (0..100)
+                .map(|_| f.step([0.0; 3], gravity_reading(0.0, 0.0), DT))
+                .last()
+                .expect("stepped")
+                .phi
+        };
+        let ground: f64 = 0.5 / (0.5 + DT);
+        let air: f64 = 10.0 / (10.0 + DT);
+        assert!((settle(false) - 0.3 * ground.powi(100)).abs() < 1e-12);
+        assert!((settle(true) - 0.3 * air.powi(100)).abs() < 1e-12);
+        // 82 % of the error left on the ground, 99 % in flight.
+        assert!(settle(false) < 0.25 && settle(true) > 0.297);
     }
 
     #[test]

@@ -44,14 +44,18 @@ pub enum EstimatorKind {
 pub struct EstimatorConfig {
     /// Which estimator.
     pub kind: EstimatorKind,
-    /// Complementary crossover time constant \[s\]: the accelerometer corrects gyro drift on
-    /// this time scale, the gyro wins above 1/`tau_s`. Default 10 s: a multirotor's
-    /// accelerometer reads the thrust axis, not gravity, so in flight it pulls every sustained
-    /// tilt towards level on this time scale; at 0.5 s the lab profile crashed paper-15 and
-    /// paper-18 (the sweep: `cargo run --release -p sim-link --example estimator_sweep`,
-    /// docs/simulator.md). The price is drift: a gyro bias b leaves a tilt error up to b·τ
-    /// (20 mrad for a calibrated 2 mrad/s). Range 0.01..=60 s.
+    /// Complementary crossover in flight \[s\]: the accelerometer corrects gyro drift on this
+    /// time scale, the gyro wins above 1/`tau_s`. Default 10 s: a multirotor's accelerometer
+    /// reads the thrust axis, not gravity, so in flight it pulls every sustained tilt towards
+    /// level on this time scale; at 0.5 s the lab profile crashed paper-15 and paper-18 (the
+    /// sweep: `cargo run --release -p sim-link --example estimator_sweep`, docs/simulator.md).
+    /// The price is drift: a gyro bias b leaves a tilt error up to b·τ (20 mrad for a calibrated
+    /// 2 mrad/s). Range 0.01..=60 s.
     pub tau_s: f64,
+    /// Complementary crossover while the motors are off \[s\]: on the ground the accelerometer
+    /// does read gravity, so the estimate settles quickly to the true tilt before arming (the
+    /// arming check reads it). Default 0.5 s. Range 0.01..=60 s.
+    pub tau_ground_s: f64,
     /// Complementary accelerometer gate [m/s²]: corrections are skipped while |‖f‖ − g|
     /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
     /// Range (0, 9.81): at g or above a free-fall reading (‖f‖ = 0) would pass as gravity.
@@ -63,6 +67,7 @@ impl Default for EstimatorConfig {
         Self {
             kind: EstimatorKind::Complementary,
             tau_s: 10.0,
+            tau_ground_s: 0.5,
             accel_reject: 2.0,
         }
     }
@@ -80,11 +85,10 @@ impl EstimatorConfig {
     /// Checks the gains' ranges (also for `ideal`, so switching kind cannot expose a bad
     /// value); the message names the key.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.tau_s.is_finite() && (0.01..=60.0).contains(&self.tau_s)) {
-            return Err(format!(
-                "estimator.tau_s = {}: expected 0.01..=60 s",
-                self.tau_s
-            ));
+        for (key, v) in [("tau_s", self.tau_s), ("tau_ground_s", self.tau_ground_s)] {
+            if !(v.is_finite() && (0.01..=60.0).contains(&v)) {
+                return Err(format!("estimator.{key} = {v}: expected 0.01..=60 s"));
+            }
         }
         if !(self.accel_reject.is_finite()
             && self.accel_reject > 0.0
@@ -122,11 +126,10 @@ impl Estimator {
     /// A fresh estimator; `gravity` [m/s²] is the vehicle's (the accelerometer gate's reference).
     pub fn new(cfg: &EstimatorConfig, gravity: f64) -> Self {
         match cfg.kind {
-            EstimatorKind::Complementary => Estimator::Complementary(ComplementaryFilter::new(
-                cfg.tau_s,
-                cfg.accel_reject,
-                gravity,
-            )),
+            EstimatorKind::Complementary => Estimator::Complementary(
+                ComplementaryFilter::new(cfg.tau_s, cfg.accel_reject, gravity)
+                    .with_ground_tau(cfg.tau_ground_s),
+            ),
             EstimatorKind::Ideal => Estimator::Ideal(IdealEstimator),
         }
     }
@@ -136,6 +139,14 @@ impl Estimator {
         match self {
             Estimator::Complementary(_) => EstimatorKind::Complementary,
             Estimator::Ideal(_) => EstimatorKind::Ideal,
+        }
+    }
+
+    /// Tells the estimator whether the motors are running: a complementary filter trusts the
+    /// accelerometer more on the ground, where it reads gravity, than in flight.
+    pub fn set_flying(&mut self, flying: bool) {
+        if let Estimator::Complementary(f) = self {
+            f.set_flying(flying);
         }
     }
 

@@ -9,4 +9,3 @@
 pub mod clock;
 pub mod histogram;
 pub mod periodic;
-pub mod realtime;

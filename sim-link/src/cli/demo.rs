@@ -22,8 +22,9 @@ use serde::Serialize;
 
 use super::serve::{PoseMode, RtArgs, free_udp_port};
 use crate::realtime::Session;
+use crate::realtime::onboard_config::onboard_sim_toml;
 use crate::realtime::session::SessionReport;
-use crate::realtime::session::link_profile;
+use crate::realtime::session::{daemon_baud, link_profile};
 
 /// Arguments of `sim-link demo`.
 #[derive(clap::Args, Debug, Clone)]
@@ -44,17 +45,6 @@ pub struct Args {
     #[arg(long)]
     pub quiet: bool,
 }
-
-/// The onboard settings the demo adds to the defaults (written next to the logs as `onboard-sim.toml`).
-///
-/// Only the IMU timeout changes. On real hardware a 50 ms gap in IMU samples means a broken sensor and
-/// the vehicle must stop its motors. Here the IMU is a UDP stream from another process, and on a
-/// virtual machine the hypervisor now and then stops a vCPU for ~100 ms (steal time; seen as 110 ms
-/// gaps with every thread involved at SCHED_FIFO), which would end the demo with a spurious "IMU
-/// lost" disarm. 0.3 s rides that out and still disarms if sim-link really dies.
-pub const ONBOARD_SIM_TOML: &str = "# Written by `sim-link demo`: onboard defaults except the IMU timeout (see sim-link/src/cli/demo.rs).\n\
-[failsafe]\n\
-imu_timeout_s = 0.3\n";
 
 /// Peak resident memory seen per process [kB].
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -463,10 +453,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     let ground_bin = find_binary(&bin_dir, "ground")?;
     let onboard_bin = find_binary(&bin_dir, "onboard")?;
-    let baud = link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults)
-        .baud
-        .unwrap_or(0);
+    let baud = daemon_baud(&link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults));
     let profile_name = cfg.profile.name;
+    let onboard_toml = onboard_sim_toml(&cfg.profile);
     let scenario_name = cfg.scenario.name.clone();
     let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
     std::fs::create_dir_all(&args.out)
@@ -474,7 +463,7 @@ pub fn run(args: Args) -> Result<()> {
     let shutdown = Shutdown::install().context("installing the signal handlers")?;
     let session = Session::start(cfg)?;
     let onboard_cfg = args.out.join("onboard-sim.toml");
-    std::fs::write(&onboard_cfg, ONBOARD_SIM_TOML)
+    std::fs::write(&onboard_cfg, onboard_toml)
         .with_context(|| format!("writing {}", onboard_cfg.display()))?;
     let cmds = DaemonCommands::new(
         &args,

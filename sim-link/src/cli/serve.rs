@@ -16,7 +16,9 @@ use onboard::vehicle::VehicleParams;
 use crate::cli::fault_args::FaultArgs;
 use crate::faults::Window;
 use crate::profile::Profile;
+use crate::realtime::onboard_config::onboard_sim_toml;
 use crate::realtime::plant_loop::PoseOut;
+use crate::realtime::session::{daemon_baud, link_profile};
 use crate::realtime::{Session, SessionConfig, signals};
 use ground::station::MissionPhase;
 
@@ -173,9 +175,12 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let cfg = args.rt.session(args.ground_pose, args.motor_bind)?;
-    let baud = crate::realtime::session::link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults)
-        .baud
-        .unwrap_or(0);
+    let baud = daemon_baud(&link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults));
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let onboard_cfg = args.out.join("onboard-sim.toml");
+    std::fs::write(&onboard_cfg, onboard_sim_toml(&cfg.profile))
+        .with_context(|| format!("writing {}", onboard_cfg.display()))?;
     let signals = signals::counter()?;
     let session = Session::start(cfg)?;
     let pose_flag = match args.rt.pose {
@@ -192,7 +197,8 @@ pub fn run(args: Args) -> Result<()> {
         args.rt.scenario
     );
     let onboard_cmd = format!(
-        "onboard --serial {} --baud {baud} --imu sim --motors sim --sim-addr {}",
+        "onboard --config {} --serial {} --baud {baud} --imu sim --motors sim --sim-addr {}",
+        onboard_cfg.display(),
         session.vehicle_tty().display(),
         session.motor_addr()
     );
@@ -209,6 +215,7 @@ pub fn run(args: Args) -> Result<()> {
             "baud": baud,
             "ground_cmd": ground_cmd,
             "onboard_cmd": onboard_cmd,
+            "onboard_config": onboard_cfg,
         });
         let tmp = p.with_extension("tmp");
         std::fs::write(&tmp, serde_json::to_string_pretty(&info)? + "\n")

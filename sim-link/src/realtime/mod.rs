@@ -14,6 +14,7 @@
 //! thin shells around it.
 
 pub mod link_loop;
+pub mod onboard_config;
 pub mod plant_loop;
 pub mod session;
 pub mod signals;

@@ -62,6 +62,12 @@ pub fn link_profile(profile: &Profile, baud: Option<u32>, no_random_faults: bool
     l
 }
 
+/// The baud rate to give the daemons for a link: the profile's, or 57 600 for an unpaced one
+/// (`ideal`): a pseudo-terminal ignores it, and the daemons refuse 0.
+pub fn daemon_baud(link: &LinkProfile) -> u32 {
+    link.baud.filter(|&b| b > 0).unwrap_or(57_600)
+}
+
 /// SCHED_FIFO priority of the plant and link threads: below the onboard daemon's loop (50), whose timing
 /// is what the benchmarks measure, above every ordinary process, so that compiler jobs sharing the two
 /// cores cannot stall the simulated IMU past the vehicle's 50 ms IMU timeout.
@@ -69,7 +75,7 @@ pub const SIM_FIFO_PRIORITY: i32 = 45;
 
 /// Best effort: without the privilege the threads stay SCHED_OTHER (noted in the report).
 fn raise_priority(shared: &Shared) {
-    let st = onboard::rt::realtime::enter_realtime(&onboard::rt::realtime::RealtimeRequest {
+    let st = common::realtime::enter_realtime(&common::realtime::RealtimeRequest {
         fifo_priority: Some(SIM_FIFO_PRIORITY),
         // mlockall is process-wide: sim-link is a few MB, and a page fault in the plant loop is a gap
         // in the vehicle's IMU stream.

@@ -135,6 +135,9 @@ impl LinkModel {
 
     /// Whether an outage is in force at `now`.
     pub fn outage_active(&self, now: Duration) -> bool {
+        if self.outages.is_empty() {
+            return false;
+        }
         let Some(start) = self.mission_start else {
             return false;
         };
@@ -186,7 +189,7 @@ impl LinkModel {
                 continue;
             }
             let byte = self.flip_bits(b);
-            let tail = (self.head + self.len) % self.bytes.len();
+            let tail = self.wrap(self.head + self.len);
             self.bytes[tail] = byte;
             self.due[tail] = done + self.latency;
             self.len += 1;
@@ -201,23 +204,33 @@ impl LinkModel {
     /// Hands every byte due by `now` to `deliver`, oldest first, in at most two contiguous slices.
     /// Returns how many bytes were delivered.
     pub fn poll(&mut self, now: Duration, mut deliver: impl FnMut(&[u8])) -> usize {
-        let cap = self.bytes.len();
-        let mut n = 0;
-        while n < self.len && self.due[(self.head + n) % cap] <= now {
-            n += 1;
-        }
-        if n == 0 {
+        // Called every tick; most ticks nothing is due.
+        if self.len == 0 || self.due[self.head] > now {
             return 0;
+        }
+        let cap = self.bytes.len();
+        let mut n = 1;
+        while n < self.len && self.due[self.wrap(self.head + n)] <= now {
+            n += 1;
         }
         let first = n.min(cap - self.head);
         deliver(&self.bytes[self.head..self.head + first]);
         if first < n {
             deliver(&self.bytes[..n - first]);
         }
-        self.head = (self.head + n) % cap;
+        self.head = self.wrap(self.head + n);
         self.len -= n;
         self.stats.bytes_out += n as u64;
         n
+    }
+
+    /// `i` (< 2 × capacity) as a ring index.
+    fn wrap(&self, i: usize) -> usize {
+        if i >= self.bytes.len() {
+            i - self.bytes.len()
+        } else {
+            i
+        }
     }
 
     fn chunk_is_lost(&mut self) -> bool {

@@ -162,6 +162,7 @@ impl RigidState {
 /// η̇ = W⁻¹(φ, θ) Ω: the onboard estimator's map (one copy in the workspace), on nalgebra vectors.
 ///
 /// Singular at |θ| = π/2 (Assumption 1); the plant itself never uses it.
+#[inline]
 pub fn euler_rates(phi: f64, theta: f64, omega: &Vector3<f64>) -> Vector3<f64> {
     onboard::estimator::euler_rates(phi, theta, (*omega).into()).into()
 }

@@ -130,8 +130,14 @@ impl Imu {
         }
     }
 
-    /// Reads the sensor at the true state, given the true specific force (body frame) [m/s²].
-    pub fn read(&mut self, state: &RigidState, specific_force: &Vector3<f64>) -> ImuReading {
+    /// Reads the sensor at the true state, given its Euler attitude (extracted once per tick by the
+    /// caller) and the true specific force (body frame) [m/s²].
+    pub fn read(
+        &mut self,
+        state: &RigidState,
+        attitude: &AttitudeState,
+        specific_force: &Vector3<f64>,
+    ) -> ImuReading {
         let mut gyro: [f64; 3] = state.omega.into();
         let mut accel: [f64; 3] = (*specific_force).into();
         if let Some(p) = self.profile {
@@ -146,7 +152,7 @@ impl Imu {
         ImuReading {
             gyro,
             accel,
-            attitude: state.euler(),
+            attitude: *attitude,
         }
     }
 }
@@ -206,7 +212,8 @@ mod tests {
         let mut s = RigidState::at_rest(Vector3::zeros(), 0.4);
         s.omega = Vector3::new(0.1, 0.2, 0.3);
         let f = Vector3::new(0.0, 0.0, -9.81);
-        let exact = Imu::new(None, 1).read(&s, &f);
+        let e = s.euler();
+        let exact = Imu::new(None, 1).read(&s, &e, &f);
         assert_eq!(exact.gyro, [0.1, 0.2, 0.3]);
         assert_eq!(exact.accel, [0.0, 0.0, -9.81]);
         assert_eq!(exact.attitude, s.euler());
@@ -215,7 +222,7 @@ mod tests {
         let n = 20_000;
         let (mut g2, mut a2) = (0.0, 0.0);
         for _ in 0..n {
-            let r = imu.read(&s, &f);
+            let r = imu.read(&s, &e, &f);
             g2 += (r.gyro[0] - 0.1).powi(2);
             a2 += (r.accel[2] + 9.81).powi(2);
             assert_eq!(r.attitude, exact.attitude);

@@ -39,6 +39,7 @@ use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Samp
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState};
 use crate::profile::Profile;
 use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
+use onboard::law::AttitudeState;
 
 /// Physics steps per 1 ms tick (10 kHz).
 pub const PLANT_SUBSTEPS: u32 = 10;
@@ -125,6 +126,8 @@ pub struct SimVehicle<'a> {
     samples: Vec<Sample>,
     next_sample: u64,
     last_t_in_window: Option<f64>,
+    /// The Euler attitude of the current state, extracted once per tick by `sense` for `step`.
+    euler: Option<AttitudeState>,
 }
 
 impl<'a> SimVehicle<'a> {
@@ -158,6 +161,7 @@ impl<'a> SimVehicle<'a> {
             samples: Vec::with_capacity(capacity),
             next_sample: 0,
             last_t_in_window: None,
+            euler: None,
         }
     }
 
@@ -179,7 +183,10 @@ impl<'a> SimVehicle<'a> {
         let accel_world = (state.vel - self.prev_vel) / TICK_S;
         self.prev_vel = state.vel;
         let specific = state.attitude().inverse() * (accel_world - self.gravity);
-        let imu = (!self.faults.imu_out(mission_t)).then(|| self.imu.read(&state, &specific));
+        let euler = state.euler();
+        self.euler = Some(euler);
+        let imu =
+            (!self.faults.imu_out(mission_t)).then(|| self.imu.read(&state, &euler, &specific));
         Sensed {
             imu,
             pose: self.mocap.update(now, &state),
@@ -189,6 +196,7 @@ impl<'a> SimVehicle<'a> {
     /// Step 2 of a tick: applies `duty` (fractions, clamped to 0..=1) for the next millisecond.
     pub fn step(&mut self, duty: &[f64; 4], mission: MissionView, observed: &Observed) {
         let state = *self.body.state();
+        let euler = self.euler.take().unwrap_or_else(|| state.euler());
         let duration = self.scenario.duration_s;
         let in_window = mission
             .t
@@ -198,7 +206,7 @@ impl<'a> SimVehicle<'a> {
             None => Delta::default(),
         };
         if let Some(t) = in_window {
-            self.observe(t, &state, duty, &delta, observed);
+            self.observe(t, &state, &euler, duty, &delta, observed);
         }
         self.acc.check_crash(
             mission.t.unwrap_or(0.0),
@@ -207,7 +215,6 @@ impl<'a> SimVehicle<'a> {
             duty,
         );
 
-        let euler = state.euler();
         let dist = wrench(&delta, euler.phi, euler.theta, self.body.params());
         let dt_plant = TICK_S / f64::from(PLANT_SUBSTEPS);
         let command = duty.map(|d| self.airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
@@ -229,6 +236,7 @@ impl<'a> SimVehicle<'a> {
         &mut self,
         t: f64,
         state: &RigidState,
+        e: &AttitudeState,
         duty: &[f64; 4],
         delta: &Delta,
         obs: &Observed,
@@ -246,7 +254,6 @@ impl<'a> SimVehicle<'a> {
         }
         self.next_sample = (t / SAMPLE_PERIOD_S + 1e-6).floor() as u64 + 1;
         let r = self.scenario.reference.sample(t);
-        let e = state.euler();
         let sp = obs.setpoint.unwrap_or_default();
         let b = obs.beta12.map(f64::from);
         let channels = beta_order(&self.scenario.perturbation);

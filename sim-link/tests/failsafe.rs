@@ -261,3 +261,17 @@ fn a_flight_with_faults_is_bit_reproducible() {
     assert_eq!(a.samples, b.samples);
     assert_eq!(a.timeline, b.timeline);
 }
+
+/// Found by the process smoke tests: an outage while the vehicle is still climbing to its hover
+/// height (hover scenario, 6 s) gives a level-descend that climbs 8.5 cm over 2.5 s instead of
+/// descending 0.30 m. The accelerometer speed estimate leaks towards zero while flying nominal, so
+/// the climb in progress at the outage reads as "still"; the descent loop then holds the climb.
+/// The failsafe rework (issue 10: a vertical-speed loop that lands) must make this pass.
+#[test]
+#[ignore = "known defect: the failsafe descent right after take-off (issue 10)"]
+fn an_outage_right_after_take_off_descends() {
+    let r = link_outage("hover", Outage::both(6.0, 3.0));
+    let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 5.0).expect("level");
+    let drop = sample_at(&r, 9.0).pos[2] - sample_at(&r, level).pos[2];
+    assert!(drop > 0.2, "descended {drop} m in the level-descend stage");
+}

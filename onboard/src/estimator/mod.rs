@@ -171,6 +171,7 @@ pub const EULER_RATES_MAX_THETA: f64 = 1.55;
 /// [rad/s], the paper's W inverted in closed form. θ \[rad\] is clamped to
 /// ±[`EULER_RATES_MAX_THETA`]; below that the map is exact. The one copy in the workspace (the
 /// estimator and sim-link's plant both use it).
+#[inline]
 pub fn euler_rates(phi: f64, theta: f64, omega: [f64; 3]) -> [f64; 3] {
     let (sp, cp) = phi.sin_cos();
     let (st, ct) = theta

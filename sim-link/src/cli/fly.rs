@@ -98,6 +98,8 @@ struct JsonReport<'a> {
     metrics: &'a Metrics,
     downlink: &'a LinkCounts,
     mission: JsonMission,
+    /// Every change of the vehicle's (arm, failsafe) state.
+    timeline: &'a [crate::lockstep::VehicleStateChange],
 }
 
 #[derive(serde::Serialize)]
@@ -120,6 +122,7 @@ fn json_report(r: &FlightResult) -> JsonReport<'_> {
             hold_s: r.mission.hold_s,
             level_s: r.mission.level_s,
         },
+        timeline: &r.timeline,
     }
 }
 

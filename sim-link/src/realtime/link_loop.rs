@@ -22,6 +22,7 @@ use crate::faults::{Direction, Outage, Window};
 use crate::link_model::{LinkModel, LinkModelStats};
 use crate::profile::LinkProfile;
 use crate::pty::PtyPair;
+use crate::sim_vehicle::mission_time;
 use crate::taps::Tap;
 
 /// What the taps pass to the plant loop for its samples.
@@ -143,6 +144,166 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
+/// The ground's serial port, which a [`Vanish`] may unplug and plug back in.
+struct GroundPort {
+    pty: Option<PtyPair>,
+    vanish: Option<Vanish>,
+    /// The unplugged window on the runner's clock, once the mission start is known.
+    window: Option<(Duration, Duration)>,
+    replugged: bool,
+}
+
+impl GroundPort {
+    fn new(pty: PtyPair, vanish: Option<Vanish>) -> Self {
+        Self {
+            pty: Some(pty),
+            vanish,
+            window: None,
+            replugged: false,
+        }
+    }
+
+    /// Unplugs or plugs back in as the window says.
+    fn update(
+        &mut self,
+        now: Duration,
+        mission_start: Option<Duration>,
+        report: &mut LinkReport,
+    ) -> Result<()> {
+        let Some(v) = &self.vanish else {
+            return Ok(());
+        };
+        if let (Some(start), None) = (mission_start, self.window) {
+            let at = start + Duration::from_secs_f64(v.window.start_s);
+            self.window = Some((at, at + Duration::from_secs_f64(v.window.duration_s)));
+        }
+        let Some((a, b)) = self.window else {
+            return Ok(());
+        };
+        if self.pty.is_some() && !self.replugged && now >= a {
+            // Closing both ends hangs the daemon's port up; removing the name makes reopening fail.
+            self.pty = None;
+            let _ = std::fs::remove_file(&v.link);
+        }
+        if self.pty.is_none() && now >= b {
+            let pty = PtyPair::open()?;
+            relink(&v.link, pty.slave_path())?;
+            self.pty = Some(pty);
+            self.replugged = true;
+            report.ground_port_vanished = Some((a.as_secs_f64(), now.as_secs_f64()));
+        }
+        Ok(())
+    }
+}
+
+/// One direction of the radio with its two taps: what the sender wrote, what the receiver got.
+struct Radio {
+    model: LinkModel,
+    sent: Decoder,
+    received: Tap,
+}
+
+impl Radio {
+    fn new(cfg: &LinkLoopConfig, direction: Direction) -> Self {
+        Self {
+            model: LinkModel::new(cfg.link, direction, &cfg.outages, cfg.seed),
+            sent: Decoder::new(),
+            received: Tap::new(),
+        }
+    }
+
+    /// Moves everything `from` has written into the radio; `on_frame` sees each frame the sender
+    /// wrote (before the radio).
+    fn take_from(
+        &mut self,
+        from: &PtyPair,
+        buf: &mut [u8],
+        now: Duration,
+        mut on_frame: impl FnMut(protocol::Frame),
+    ) -> Result<()> {
+        loop {
+            let n = from.read(buf)?;
+            if n == 0 {
+                return Ok(());
+            }
+            self.sent.feed(&buf[..n], &mut on_frame);
+            self.model.push(now, &buf[..n]);
+        }
+    }
+
+    /// Writes every byte due by `now` to `to` (dropped if the port is unplugged) and feeds what it
+    /// took to the receive tap; returns the newest telemetry among them.
+    fn deliver_to(
+        &mut self,
+        to: Option<&PtyPair>,
+        out: &mut Vec<u8>,
+        now: Duration,
+        report: &mut DirectionReport,
+        unplugged: &mut u64,
+    ) -> Result<Option<protocol::Telemetry>> {
+        out.clear();
+        if self.model.poll(now, |b| out.extend_from_slice(b)) == 0 {
+            return Ok(None);
+        }
+        let took = match to {
+            Some(p) => p.write(out)?,
+            None => {
+                *unplugged += out.len() as u64;
+                0
+            }
+        };
+        report.bytes_not_taken += (out.len() - took) as u64;
+        Ok(self.received.feed(&out[..took]))
+    }
+
+    fn report(&self, into: &mut DirectionReport) {
+        into.emulator = self.model.stats();
+        into.sent = *self.sent.stats();
+        into.received = *self.received.stats();
+    }
+}
+
+/// Blocks until a master has bytes or the next delivery is due, at most 1 ms (poll's granularity).
+fn wait_for_io(
+    ground: Option<&PtyPair>,
+    vehicle: &PtyPair,
+    next: Option<Duration>,
+    now: Duration,
+) -> Result<()> {
+    let timeout = match next {
+        Some(t) if t <= now => PollTimeout::ZERO,
+        _ => PollTimeout::from(1u8),
+    };
+    let mut fds: Vec<PollFd> = [ground, Some(vehicle)]
+        .into_iter()
+        .flatten()
+        .map(|p| PollFd::new(p.master().as_fd(), PollFlags::POLLIN))
+        .collect();
+    match poll(&mut fds, timeout) {
+        Ok(_) | Err(nix::errno::Errno::EINTR) => Ok(()),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Mean rate [Hz], median and largest interval [ms] of the setpoints sent at `times_us`.
+fn setpoint_timing(times_us: &[u64], report: &mut LinkReport) {
+    report.setpoints_sent_flying = times_us.len() as u64;
+    let (Some(first), Some(last)) = (times_us.first(), times_us.last()) else {
+        return;
+    };
+    if last <= first {
+        return;
+    }
+    report.setpoint_rate_hz = (times_us.len() - 1) as f64 / ((last - first) as f64 * 1e-6);
+    let mut gaps: Vec<f64> = times_us
+        .windows(2)
+        .map(|w| (w[1] - w[0]) as f64 * 1e-3)
+        .collect();
+    gaps.sort_by(f64::total_cmp);
+    report.setpoint_interval_p50_ms = percentile(&gaps, 0.5);
+    report.setpoint_interval_max_ms = gaps.last().copied().unwrap_or(f64::NAN);
+}
+
 /// Runs until `shared.stopping()`; returns what it measured.
 pub fn run(
     cfg: LinkLoopConfig,
@@ -152,171 +313,97 @@ pub fn run(
     shared: &Shared,
     latest: &Arc<Mutex<TapLatest>>,
 ) -> Result<LinkReport> {
-    let mut up = LinkModel::new(cfg.link, Direction::Uplink, &cfg.outages, cfg.seed);
-    let mut down = LinkModel::new(cfg.link, Direction::Downlink, &cfg.outages, cfg.seed);
-    let mut up_sent = Decoder::new();
-    let mut up_recv = Tap::new();
-    let mut down_sent = Decoder::new();
-    let mut down_recv = Tap::new();
+    let mut up = Radio::new(&cfg, Direction::Uplink);
+    let mut down = Radio::new(&cfg, Direction::Downlink);
     let mut report = LinkReport::default();
     let mut setpoint_times_us: Vec<u64> = Vec::with_capacity(8192);
-    let mut outages_scheduled = false;
+    let mut mission_start: Option<Duration> = None;
     let mut buf = [0u8; 4096];
     let mut out = Vec::with_capacity(4096);
     let mut last_state: Option<(ArmState, FailsafeState)> = None;
-    let mut ground = Some(ground);
-    let mut vanish_at: Option<(Duration, Duration)> = None;
-    let mut replugged = false;
+    let mut ground = GroundPort::new(ground, cfg.vanish.clone());
 
     while !shared.stopping() {
         let now = epoch.elapsed();
-        let mission_start = shared.mission_start_us();
-        if let (Some(v), Some(start_us), None) = (&cfg.vanish, mission_start, vanish_at) {
-            let at = Duration::from_micros(start_us) + Duration::from_secs_f64(v.window.start_s);
-            vanish_at = Some((at, at + Duration::from_secs_f64(v.window.duration_s)));
-        }
-        if let (Some((a, b)), Some(v)) = (vanish_at, &cfg.vanish) {
-            if ground.is_some() && !replugged && now >= a {
-                // Closing both ends hangs the daemon's port up; removing the name makes reopening fail.
-                ground = None;
-                let _ = std::fs::remove_file(&v.link);
-            }
-            if ground.is_none() && now >= b {
-                let pty = PtyPair::open()?;
-                relink(&v.link, pty.slave_path())?;
-                ground = Some(pty);
-                replugged = true;
-                report.ground_port_vanished = Some((a.as_secs_f64(), now.as_secs_f64()));
-            }
-        }
-        if !outages_scheduled && let Some(start_us) = mission_start {
-            let start = Duration::from_micros(start_us);
-            up.set_mission_start(start);
-            down.set_mission_start(start);
+        if mission_start.is_none()
+            && let Some(us) = shared.mission_start_us()
+        {
+            let start = Duration::from_micros(us);
+            mission_start = Some(start);
+            up.model.set_mission_start(start);
+            down.model.set_mission_start(start);
             for o in &cfg.outages {
                 let at = start.as_secs_f64() + o.window.start_s;
                 report.outages_applied.push((at, at + o.window.duration_s));
             }
-            outages_scheduled = true;
         }
-
-        // Sleep until bytes arrive or the next delivery is due, at most 1 ms (poll's granularity).
-        let next = [up.next_delivery(), down.next_delivery()]
+        ground.update(now, mission_start, &mut report)?;
+        let next = [up.model.next_delivery(), down.model.next_delivery()]
             .into_iter()
             .flatten()
             .min();
-        let timeout = match next {
-            Some(t) if t <= now => PollTimeout::ZERO,
-            _ => PollTimeout::from(1u8),
-        };
-        {
-            let mut fds: Vec<PollFd> = [ground.as_ref(), Some(vehicle)]
-                .into_iter()
-                .flatten()
-                .map(|p| PollFd::new(p.master().as_fd(), PollFlags::POLLIN))
-                .collect();
-            match poll(&mut fds, timeout) {
-                Ok(_) | Err(nix::errno::Errno::EINTR) => {}
-                Err(e) => return Err(e.into()),
-            }
-        }
+        wait_for_io(ground.pty.as_ref(), vehicle, next, now)?;
         let now = epoch.elapsed();
         let flying = shared.mission_phase() == MissionPhase::Flying.code();
 
-        // Ground → radio.
-        while let Some(g) = &ground {
-            let n = g.read(&mut buf)?;
-            if n == 0 {
-                break;
-            }
-            up_sent.feed(&buf[..n], |f| {
+        // Both masters → radio.
+        if let Some(g) = &ground.pty {
+            up.take_from(g, &mut buf, now, |f| {
                 if flying && matches!(f.message, Message::Setpoint(_)) {
                     setpoint_times_us.push(now.as_micros() as u64);
                 }
-            });
-            up.push(now, &buf[..n]);
+            })?;
         }
-        // Vehicle → radio.
-        loop {
-            let n = vehicle.read(&mut buf)?;
-            if n == 0 {
-                break;
-            }
-            down_sent.feed(&buf[..n], |_| {});
-            down.push(now, &buf[..n]);
-        }
+        down.take_from(vehicle, &mut buf, now, |_| {})?;
 
-        // Radio → vehicle.
-        out.clear();
-        if up.poll(now, |b| out.extend_from_slice(b)) > 0 {
-            let took = vehicle.write(&out)?;
-            report.uplink.bytes_not_taken += (out.len() - took) as u64;
-            up_recv.feed(&out[..took]);
-            if let Some(s) = up_recv.setpoint()
-                && let Ok(mut l) = latest.lock()
-            {
-                l.setpoint = Some(s);
-            }
+        // Radio → both masters.
+        let mut unplugged = 0;
+        up.deliver_to(
+            Some(vehicle),
+            &mut out,
+            now,
+            &mut report.uplink,
+            &mut unplugged,
+        )?;
+        if let Some(s) = up.received.setpoint()
+            && let Ok(mut l) = latest.lock()
+        {
+            l.setpoint = Some(s);
         }
-        // Radio → ground.
-        out.clear();
-        if down.poll(now, |b| out.extend_from_slice(b)) > 0 {
-            let took = match &ground {
-                Some(g) => g.write(&out)?,
-                None => {
-                    report.bytes_to_vanished_port += out.len() as u64;
-                    0
-                }
-            };
-            report.downlink.bytes_not_taken += (out.len() - took) as u64;
-            if let Some(t) = down_recv.feed(&out[..took]) {
-                if let Ok(mut l) = latest.lock() {
-                    l.beta3 = t.beta3;
-                    l.arm = t.arm;
-                    l.failsafe = t.failsafe;
-                }
-                if last_state != Some((t.arm, t.failsafe)) {
-                    last_state = Some((t.arm, t.failsafe));
-                    let mt = mission_start
-                        .map(|s| now.as_secs_f64() - s as f64 * 1e-6)
-                        .unwrap_or(f64::NAN);
-                    report.vehicle_states.push(StateChange {
-                        t_s: now.as_secs_f64(),
-                        mission_t_s: mt,
-                        arm: arm_name(t.arm),
-                        failsafe: failsafe_name(t.failsafe),
-                    });
-                }
+        let telemetry = down.deliver_to(
+            ground.pty.as_ref(),
+            &mut out,
+            now,
+            &mut report.downlink,
+            &mut report.bytes_to_vanished_port,
+        )?;
+        if let Some(t) = telemetry {
+            if let Ok(mut l) = latest.lock() {
+                l.beta3 = t.beta3;
+                l.arm = t.arm;
+                l.failsafe = t.failsafe;
+            }
+            if last_state != Some((t.arm, t.failsafe)) {
+                last_state = Some((t.arm, t.failsafe));
+                report.vehicle_states.push(StateChange {
+                    t_s: now.as_secs_f64(),
+                    mission_t_s: mission_start.map_or(f64::NAN, |s| mission_time(now, s)),
+                    arm: arm_name(t.arm),
+                    failsafe: failsafe_name(t.failsafe),
+                });
             }
         }
 
-        let (us, ds) = (up.stats(), down.stats());
-        let crc = up_recv.stats().crc_errors + down_recv.stats().crc_errors;
-        let (sent, got) = (setpoint_times_us.len() as u64, up_recv.stats().frames);
-        let outage = up.outage_active(now);
+        let (us, ds) = (up.model.stats(), down.model.stats());
+        let crc = up.received.stats().crc_errors + down.received.stats().crc_errors;
+        let (sent, got) = (setpoint_times_us.len() as u64, up.received.stats().frames);
+        let outage = up.model.outage_active(now);
         shared.set_link_progress(sent, got, us.chunks_lost + ds.chunks_lost, crc, outage);
     }
 
-    report.uplink.emulator = up.stats();
-    report.downlink.emulator = down.stats();
-    report.uplink.sent = *up_sent.stats();
-    report.uplink.received = *up_recv.stats();
-    report.downlink.sent = *down_sent.stats();
-    report.downlink.received = *down_recv.stats();
-    report.setpoints_sent_flying = setpoint_times_us.len() as u64;
-    if let (Some(first), Some(last)) = (setpoint_times_us.first(), setpoint_times_us.last())
-        && last > first
-    {
-        report.setpoint_rate_hz =
-            (setpoint_times_us.len() - 1) as f64 / ((last - first) as f64 * 1e-6);
-        let mut gaps: Vec<f64> = setpoint_times_us
-            .windows(2)
-            .map(|w| (w[1] - w[0]) as f64 * 1e-3)
-            .collect();
-        gaps.sort_by(f64::total_cmp);
-        report.setpoint_interval_p50_ms = percentile(&gaps, 0.5);
-        report.setpoint_interval_max_ms = gaps.last().copied().unwrap_or(f64::NAN);
-    }
+    up.report(&mut report.uplink);
+    down.report(&mut report.downlink);
+    setpoint_timing(&setpoint_times_us, &mut report);
     Ok(report)
 }
 

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use common::process::{vm_rss_kib, wait_timeout};
 use common::signals::Shutdown;
+use ground::station::MissionPhase;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde::Serialize;
@@ -117,15 +118,30 @@ fn send(child: &Child, sig: Signal) {
 }
 
 fn phase_name(code: u8) -> &'static str {
-    match code {
-        0 => "wait-pose",
-        1 => "arming",
-        2 => "flying",
-        3 => "landing",
-        4 => "disarming",
-        5 => "done",
-        6 => "aborted",
-        _ => "?",
+    MissionPhase::from_code(code).map_or("?", MissionPhase::name)
+}
+
+/// Waits until `path` holds a line containing `needle` (the onboard daemon's "rt-loop:" report:
+/// its port is open and its loop runs), or `child` exits, or `limit` passes.
+fn wait_for_log_line(path: &Path, needle: &str, child: &mut Child, limit: Duration) -> Result<()> {
+    let deadline = std::time::Instant::now() + limit;
+    let mut nap = Duration::from_millis(1);
+    loop {
+        if std::fs::read_to_string(path).is_ok_and(|t| t.contains(needle)) {
+            return Ok(());
+        }
+        if let Some(st) = child.try_wait().context("waiting for onboard")? {
+            bail!(
+                "onboard exited ({st}) before it was ready; see {}",
+                path.display()
+            );
+        }
+        if std::time::Instant::now() >= deadline {
+            bail!("onboard not ready after {limit:?}; see {}", path.display());
+        }
+        // A file has no change notification here; the nap grows so a slow start costs few reads.
+        std::thread::sleep(nap);
+        nap = (nap * 2).min(Duration::from_millis(20));
     }
 }
 
@@ -235,9 +251,18 @@ impl DaemonCommands {
             .with_context(|| {
                 format!("starting {}", self.onboard.get_program().to_string_lossy())
             })?;
-        // The ground starts once onboard is listening, so its first setpoints are not lost to a
-        // closed port.
-        std::thread::sleep(Duration::from_millis(300));
+        // The ground starts once onboard's loop runs (its port is open by then), so the ground's
+        // first setpoints are read as they come, not lost to a closed port.
+        if let Err(e) = wait_for_log_line(
+            &out.join("onboard.log"),
+            "rt-loop:",
+            &mut onboard,
+            Duration::from_secs(20),
+        ) {
+            send(&onboard, Signal::SIGINT);
+            let _ = wait_timeout(&mut onboard, Duration::from_secs(5));
+            return Err(e);
+        }
         let ground_log = log("ground.log")?;
         match self
             .ground

@@ -88,6 +88,28 @@ pub struct PlantSockets {
     pub status: UdpSocket,
 }
 
+/// What the plant thread counted (in `link.json` under these names).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct PlantCounts {
+    /// Ticks run [ticks].
+    #[serde(rename = "plant_ticks")]
+    pub ticks: u64,
+    /// Ticks dropped because the thread fell too far behind [ticks].
+    #[serde(rename = "plant_ticks_dropped")]
+    pub ticks_dropped: u64,
+    /// Largest lateness of a tick behind its deadline [ms].
+    #[serde(rename = "plant_max_lateness_ms")]
+    pub max_lateness_ms: f64,
+    /// Motor packets received [packets].
+    pub motor_packets: u64,
+    /// IMU samples sent [samples].
+    pub imu_sent: u64,
+    /// Pose samples sent [samples].
+    pub poses_sent: u64,
+    /// Datagrams rejected (bad length, magic, version, non-finite) [datagrams].
+    pub bad_datagrams: u64,
+}
+
 /// What the plant thread produced.
 #[derive(Debug, Clone)]
 pub struct PlantReport {
@@ -95,20 +117,8 @@ pub struct PlantReport {
     pub metrics: Metrics,
     /// 100 Hz samples (empty unless `record`).
     pub samples: Vec<Sample>,
-    /// Ticks dropped because the thread fell too far behind [ticks].
-    pub ticks_dropped: u64,
-    /// Ticks run [ticks].
-    pub ticks: u64,
-    /// Largest lateness of a tick behind its deadline [ms].
-    pub max_lateness_ms: f64,
-    /// Motor packets received [packets].
-    pub motor_packets: u64,
-    /// Datagrams rejected (bad length, magic, version, non-finite) [datagrams].
-    pub bad_datagrams: u64,
-    /// Pose samples sent [samples].
-    pub poses_sent: u64,
-    /// IMU samples sent [samples].
-    pub imu_sent: u64,
+    /// Tick timing and datagram counts.
+    pub counts: PlantCounts,
 }
 
 /// What one tick hands to the sockets.
@@ -242,17 +252,6 @@ pub fn imu_packet(seq: u32, now: Duration, r: &ImuReading) -> ImuPacket {
     }
 }
 
-#[derive(Default)]
-struct Counts {
-    ticks_dropped: u64,
-    ticks: u64,
-    max_lateness_ms: f64,
-    motor_packets: u64,
-    bad_datagrams: u64,
-    poses_sent: u64,
-    imu_sent: u64,
-}
-
 /// Runs until `shared.stopping()`.
 pub fn run(
     cfg: PlantLoopConfig,
@@ -290,7 +289,7 @@ pub fn run(
         PoseOut::Sim { .. } => None,
     };
     let mut onboard_addr: Option<SocketAddr> = None;
-    let mut report = Counts::default();
+    let mut report = PlantCounts::default();
     let mut buf = [0u8; 256];
     let mut k: u64 = 0;
 
@@ -400,13 +399,7 @@ pub fn run(
     Ok(PlantReport {
         metrics,
         samples,
-        ticks_dropped: report.ticks_dropped,
-        ticks: report.ticks,
-        max_lateness_ms: report.max_lateness_ms,
-        motor_packets: report.motor_packets,
-        bad_datagrams: report.bad_datagrams,
-        poses_sent: report.poses_sent,
-        imu_sent: report.imu_sent,
+        counts: report,
     })
 }
 

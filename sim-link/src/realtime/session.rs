@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::Shared;
 use super::link_loop::{self, LinkLoopConfig, LinkReport, TapLatest, Vanish, relink};
-use super::plant_loop::{self, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
+use super::plant_loop::{self, PlantCounts, PlantLoopConfig, PlantReport, PlantSockets, PoseOut};
 use crate::faults::{FaultPlan, Outage, Window};
 use crate::metrics::LinkCounts;
 use crate::profile::{LinkProfile, LossProfile, Profile};
@@ -128,13 +128,8 @@ struct LinkJson<'a> {
     latency_ms: f64,
     outages: &'a [Outage],
     link: &'a LinkReport,
-    plant_ticks: u64,
-    plant_ticks_dropped: u64,
-    plant_max_lateness_ms: f64,
-    motor_packets: u64,
-    imu_sent: u64,
-    poses_sent: u64,
-    bad_datagrams: u64,
+    #[serde(flatten)]
+    plant: PlantCounts,
     sim_fifo: bool,
     wall_s: f64,
 }
@@ -341,13 +336,7 @@ fn write_link_json(dir: &Path, report: &SessionReport) -> Result<PathBuf> {
         latency_ms: report.link_cfg.latency_s * 1e3,
         outages: &report.outages,
         link: &report.link,
-        plant_ticks: p.ticks,
-        plant_ticks_dropped: p.ticks_dropped,
-        plant_max_lateness_ms: p.max_lateness_ms,
-        motor_packets: p.motor_packets,
-        imu_sent: p.imu_sent,
-        poses_sent: p.poses_sent,
-        bad_datagrams: p.bad_datagrams,
+        plant: p.counts,
         sim_fifo: report.sim_fifo,
         wall_s: report.wall_s,
     };

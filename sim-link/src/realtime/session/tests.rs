@@ -118,8 +118,8 @@ fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {
     let start_us = session.shared().mission_start_us().expect("mission start");
     let report = session.finish().expect("finish");
     assert!(start_us > 0);
-    assert!(report.plant.motor_packets >= 400);
-    assert!(report.plant.imu_sent >= 400);
+    assert!(report.plant.counts.motor_packets >= 400);
+    assert!(report.plant.counts.imu_sent >= 400);
     let samples = &report.plant.samples;
     assert!(samples.len() >= 10, "{} samples", samples.len());
     // Samples start at the first 10 ms boundary after mission time 0.2 s and are 10 ms apart.
@@ -129,7 +129,7 @@ fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {
         samples[0].t
     );
     // Without dropped ticks (a stall longer than the catch-up allowance) they are 10 ms apart.
-    if report.plant.ticks_dropped == 0 {
+    if report.plant.counts.ticks_dropped == 0 {
         for w in samples.windows(2) {
             let dt = w[1].t - w[0].t;
             assert!((dt - 0.01).abs() < 1e-6, "sample spacing {dt}");

@@ -8,6 +8,7 @@
 pub mod cli;
 pub mod disturbance;
 pub mod faults;
+pub mod knobs;
 pub mod link_model;
 pub mod lockstep;
 pub mod metrics;

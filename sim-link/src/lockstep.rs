@@ -60,11 +60,12 @@ pub struct FlightConfig {
     pub profile: Profile,
     /// Seed of every random source.
     pub seed: u64,
-    /// The vehicle, as both the onboard software and the plant see it (the profile's motor lag
+    /// The vehicle the onboard software and the ground believe in (the profile's motor lag
     /// replaces its `motor_time_constant_s`, see [`FlightConfig::vehicle`]).
     pub vehicle: VehicleParams,
-    /// Rigid-body parameters of the simulated vehicle (derived from `vehicle`).
-    pub body: RigidBodyParams,
+    /// The vehicle the plant is, before the profile's `plant` scales (`None`: `vehicle`); see
+    /// [`FlightConfig::plant_vehicle`].
+    pub plant: Option<VehicleParams>,
     /// Record 100 Hz samples (needed for CSV and figures; metrics do not need them).
     pub record: bool,
     /// Scheduled link and IMU outages.
@@ -159,7 +160,7 @@ pub fn fly(
         scenario,
         profile,
         seed: cfg.seed,
-        body: cfg.body,
+        body: cfg.plant_body(),
         airframe,
         faults: &cfg.faults,
         record: cfg.record,
@@ -297,16 +298,24 @@ impl FlightConfig {
             profile,
             seed,
             vehicle: VehicleParams::paper(),
-            body: RigidBodyParams::from_vehicle(&VehicleParams::paper()),
+            plant: None,
             record,
             faults: FaultPlan::default(),
         }
     }
 
-    /// The same flight with another vehicle (e.g. from `--vehicle FILE.toml`).
+    /// The same flight with another vehicle (e.g. from `--vehicle FILE.toml`), for the software
+    /// and, unless [`FlightConfig::with_plant`] gives it another, the plant.
     pub fn with_vehicle(mut self, vehicle: VehicleParams) -> Self {
-        self.body = RigidBodyParams::from_vehicle(&vehicle);
         self.vehicle = vehicle;
+        self
+    }
+
+    /// The same flight with a plant that is `plant` (e.g. from `--plant FILE.toml`) while the
+    /// onboard node and the ground keep [`FlightConfig::vehicle`]. The profile's `plant` scales
+    /// still apply on top.
+    pub fn with_plant(mut self, plant: VehicleParams) -> Self {
+        self.plant = Some(plant);
         self
     }
 
@@ -316,6 +325,20 @@ impl FlightConfig {
         let mut vehicle = self.vehicle.clone();
         vehicle.motor_time_constant_s = self.profile.motor_lag_s;
         vehicle
+    }
+
+    /// The vehicle the plant simulates: [`FlightConfig::plant`] (else `vehicle`) with the
+    /// profile's motor lag and its `plant` scales (mass, inertia, thrust constant, arm length).
+    /// Equal to [`FlightConfig::vehicle`] for a nominal plant.
+    pub fn plant_vehicle(&self) -> VehicleParams {
+        let mut base = self.plant.clone().unwrap_or_else(|| self.vehicle.clone());
+        base.motor_time_constant_s = self.profile.motor_lag_s;
+        self.profile.plant.plant_of(&base)
+    }
+
+    /// Rigid-body parameters of the plant ([`FlightConfig::plant_vehicle`]).
+    pub fn plant_body(&self) -> RigidBodyParams {
+        RigidBodyParams::from_vehicle(&self.plant_vehicle())
     }
 
     /// The same flight with these faults scheduled.
@@ -348,7 +371,7 @@ impl FlightConfig {
 
 /// Flies `cfg` with the paper's vehicle node, airframe and ground station.
 pub fn fly_paper(cfg: &FlightConfig) -> FlightResult {
-    let airframe = VehicleAirframe::new(&cfg.vehicle());
+    let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
     let mut node = VehicleNode::new(&cfg.node_config());
     let mut station = cfg.station();
     fly(cfg, &airframe, &mut node, &mut station)

@@ -5,9 +5,13 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
 
 /// Motion-capture (pose) sensor model.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MocapProfile {
     /// Sample rate [Hz].
     pub rate_hz: f64,
@@ -17,20 +21,30 @@ pub struct MocapProfile {
     pub psi_noise_rad: f64,
     /// Capture-to-delivery latency [s].
     pub latency_s: f64,
+    /// Probability that a capture is lost (never delivered) [0..1]; 0 in every named profile.
+    #[serde(default)]
+    pub dropout_prob: f64,
 }
 
-/// IMU model: raw gyro and accelerometer with white noise, as the onboard estimator reads them.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// IMU model: raw gyro and accelerometer with white noise and a constant bias, as the onboard
+/// estimator reads them. Every field defaults to 0 in a file or a `--set`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ImuProfile {
     /// Standard deviation of each gyro axis, per 1 kHz sample [rad/s].
     pub gyro_noise_rad_s: f64,
     /// Standard deviation of each accelerometer axis, per 1 kHz sample [m/s²].
     pub accel_noise_m_s2: f64,
+    /// Constant gyro bias per body axis (p, q, r) [rad/s]; 0 in every named profile.
+    pub gyro_bias_rad_s: [f64; 3],
+    /// Constant accelerometer bias per body axis (x, y, z) [m/s²]; 0 in every named profile.
+    pub accel_bias_m_s2: [f64; 3],
 }
 
 /// Gilbert–Elliott two-state loss model: bursts of loss while "bad". Stepped once per frame by the
 /// lockstep link channel and once per write chunk (in practice one frame) by the real-time link emulator.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LossProfile {
     /// P(good → bad) per frame [0..1].
     pub p_good_to_bad: f64,
@@ -73,13 +87,15 @@ impl LossProfile {
 }
 
 /// Ground → vehicle setpoint link.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LinkProfile {
     /// Propagation and radio latency from encode to decode [s], on top of the time the
     /// frame takes on the wire at `baud`.
     pub latency_s: f64,
     /// Serial rate of the radio link [bit/s], 8N1 (10 bits per byte); `None` means
-    /// infinitely fast.
+    /// infinitely fast (a file leaves the key out; `--set link.baud=none`).
+    #[serde(default)]
     pub baud: Option<u32>,
     /// Frame loss model.
     pub loss: LossProfile,
@@ -93,21 +109,132 @@ pub struct LinkProfile {
 /// second of frames at 57 600 baud, so only a link whose traffic exceeds its line rate overflows.
 pub const RADIO_BUFFER_BYTES: usize = 4096;
 
-/// A complete realism profile.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// The rotors as the plant has them, beyond the vehicle file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotorsProfile {
+    /// Thrust of rotors 1..4 relative to what the PWM map promises [1] (1 = nominal, 0.8 = a
+    /// rotor that lost 20 %); the onboard software does not know.
+    pub thrust_scale: [f64; 4],
+}
+
+impl MotorsProfile {
+    /// Every rotor as the vehicle file says.
+    pub const NOMINAL: Self = Self {
+        thrust_scale: [1.0; 4],
+    };
+}
+
+impl Default for MotorsProfile {
+    fn default() -> Self {
+        Self::NOMINAL
+    }
+}
+
+/// The plant as it differs from the vehicle the software believes in, and the air it flies in.
+///
+/// The scales multiply the plant's vehicle (`--plant FILE`, else `--vehicle`, else the paper's);
+/// the onboard node and the ground keep the nominal vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantProfile {
+    /// Plant mass / model mass [1].
+    pub mass_scale: f64,
+    /// Plant inertia / model inertia, all three axes [1].
+    pub inertia_scale: f64,
+    /// Plant thrust constant (PWM map `max_thrust_n`) / model's, all rotors [1].
+    pub thrust_scale: f64,
+    /// Plant arm length / model's [1] (the torque each rotor's thrust makes).
+    pub arm_scale: f64,
+    /// Linear drag per world axis (N, E, D) [N·s/m]: force −c·(v − wind), inside the integrator.
+    pub drag_n_s_m: [f64; 3],
+    /// Constant wind (N, E, D) [m/s], added to the scenario's `wind` signals if it has them.
+    pub wind_m_s: [f64; 3],
+}
+
+impl PlantProfile {
+    /// The plant is the model; no drag, no wind.
+    pub const NOMINAL: Self = Self {
+        mass_scale: 1.0,
+        inertia_scale: 1.0,
+        thrust_scale: 1.0,
+        arm_scale: 1.0,
+        drag_n_s_m: [0.0; 3],
+        wind_m_s: [0.0; 3],
+    };
+
+    /// The plant's vehicle: `nominal` with the scales applied (bit-identical at scale 1).
+    pub fn plant_of(&self, nominal: &onboard::vehicle::VehicleParams) -> onboard::vehicle::VehicleParams {
+        let mut v = nominal.clone();
+        v.mass_kg *= self.mass_scale;
+        v.inertia_kgm2 = v.inertia_kgm2.map(|j| j * self.inertia_scale);
+        v.pwm.max_thrust_n *= self.thrust_scale;
+        v.arm_length_m *= self.arm_scale;
+        v
+    }
+
+    /// True when drag or wind act on the plant.
+    pub fn has_air(&self) -> bool {
+        self.drag_n_s_m.iter().any(|c| *c != 0.0)
+    }
+}
+
+impl Default for PlantProfile {
+    fn default() -> Self {
+        Self::NOMINAL
+    }
+}
+
+/// A complete realism profile: everything the simulator varies, as data.
+///
+/// [`Profile::IDEAL`], [`Profile::LAB`] and [`Profile::HARSH`] are the named ones; a TOML file
+/// with the same keys (see [`Profile::to_toml`]) and `--set KEY=VALUE` overrides make any other
+/// (`crate::knobs`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Profile {
-    /// Name as given on the command line.
+    /// Name as given on the command line or in the file (file stem if the file has none);
+    /// interned, see [`intern_name`].
+    #[serde(default, deserialize_with = "deserialize_name")]
     pub name: &'static str,
     /// Pose sensor.
     pub mocap: MocapProfile,
     /// IMU; `None` means exact rates and specific force, and the vehicle flies the `ideal`
     /// estimator (the exact attitude), as the paper's simulation does. With a model the vehicle
     /// flies the complementary estimator on the raw samples, as on hardware.
+    #[serde(default)]
     pub imu: Option<ImuProfile>,
     /// Motor time constant τm [s]; 0 means thrust follows the duty instantly.
     pub motor_lag_s: f64,
     /// Setpoint link.
     pub link: LinkProfile,
+    /// Per-rotor thrust loss.
+    #[serde(default)]
+    pub motors: MotorsProfile,
+    /// Plant against model, drag and wind.
+    #[serde(default)]
+    pub plant: PlantProfile,
+}
+
+/// Profile names live as long as the program: each distinct name read from a file is leaked once
+/// (a few bytes), so [`Profile`] stays `Copy` and the named profiles stay `const`.
+pub fn intern_name(name: &str) -> &'static str {
+    static NAMES: Mutex<Vec<&'static str>> = Mutex::new(Vec::new());
+    if let Some(p) = Profile::ALL.iter().find(|p| p.name == name) {
+        return p.name;
+    }
+    let mut names = NAMES.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(n) = names.iter().find(|n| **n == name) {
+        return n;
+    }
+    let leaked: &'static str = Box::leak(name.to_owned().into_boxed_str());
+    names.push(leaked);
+    leaked
+}
+
+fn deserialize_name<'de, D: serde::Deserializer<'de>>(d: D) -> Result<&'static str, D::Error> {
+    let s = String::deserialize(d)?;
+    Ok(intern_name(&s))
 }
 
 impl Profile {
@@ -119,6 +246,7 @@ impl Profile {
             pos_noise_m: 0.0,
             psi_noise_rad: 0.0,
             latency_s: 0.0,
+            dropout_prob: 0.0,
         },
         imu: None,
         motor_lag_s: 0.0,
@@ -129,6 +257,8 @@ impl Profile {
             bit_error_rate: 0.0,
             buffer_bytes: RADIO_BUFFER_BYTES,
         },
+        motors: MotorsProfile::NOMINAL,
+        plant: PlantProfile::NOMINAL,
     };
 
     /// An OptiTrack-class lab: 100 Hz mocap with 0.5 mm / 0.1° noise and 10 ms latency,
@@ -141,10 +271,13 @@ impl Profile {
             pos_noise_m: 0.5e-3,
             psi_noise_rad: 0.1 * std::f64::consts::PI / 180.0,
             latency_s: 0.010,
+            dropout_prob: 0.0,
         },
         imu: Some(ImuProfile {
             gyro_noise_rad_s: 0.01,
             accel_noise_m_s2: 0.05,
+            gyro_bias_rad_s: [0.0; 3],
+            accel_bias_m_s2: [0.0; 3],
         }),
         motor_lag_s: 0.020,
         link: LinkProfile {
@@ -154,6 +287,8 @@ impl Profile {
             bit_error_rate: 0.0,
             buffer_bytes: RADIO_BUFFER_BYTES,
         },
+        motors: MotorsProfile::NOMINAL,
+        plant: PlantProfile::NOMINAL,
     };
 
     /// A bad day: 1 mm / 0.3° mocap noise and 20 ms latency, 0.03 rad/s gyro and 0.15 m/s²
@@ -166,10 +301,13 @@ impl Profile {
             pos_noise_m: 1.0e-3,
             psi_noise_rad: 0.3 * std::f64::consts::PI / 180.0,
             latency_s: 0.020,
+            dropout_prob: 0.0,
         },
         imu: Some(ImuProfile {
             gyro_noise_rad_s: 0.03,
             accel_noise_m_s2: 0.15,
+            gyro_bias_rad_s: [0.0; 3],
+            accel_bias_m_s2: [0.0; 3],
         }),
         motor_lag_s: 0.030,
         link: LinkProfile {
@@ -186,10 +324,102 @@ impl Profile {
             bit_error_rate: 1e-4,
             buffer_bytes: RADIO_BUFFER_BYTES,
         },
+        motors: MotorsProfile::NOMINAL,
+        plant: PlantProfile::NOMINAL,
     };
 
     /// All named profiles.
     pub const ALL: [Self; 3] = [Self::IDEAL, Self::LAB, Self::HARSH];
+
+    /// The profile as a TOML file that [`Profile::from_toml_str`] reads back exactly (floats are
+    /// written in their shortest round-tripping form).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a profile is plain data")
+    }
+
+    /// Reads a profile file: every key of [`Profile::to_toml`] (`imu` and `link.baud` may be left
+    /// out: no IMU model, an unpaced link; `motors`, `plant`, `mocap.dropout_prob` and the IMU
+    /// biases default to nominal), unknown keys rejected; `name` defaults to `default_name`.
+    pub fn from_toml_str(text: &str, default_name: &str) -> Result<Self, String> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
+        let mut p: Profile = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.message().trim().to_owned())?;
+        if p.name.is_empty() {
+            p.name = intern_name(default_name);
+        }
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// Checks every number against its range; the error names the key (`mocap.latency_s = -0.01
+    /// must be ≥ 0`).
+    pub fn validate(&self) -> Result<(), String> {
+        fn check(key: &str, v: f64, ok: bool, what: &str) -> Result<(), String> {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v} must be {what}"))
+            }
+        }
+        let nonneg = |key: &str, v: f64| check(key, v, v >= 0.0, "≥ 0 and finite");
+        let positive = |key: &str, v: f64| check(key, v, v > 0.0, "> 0 and finite");
+        let prob = |key: &str, v: f64| check(key, v, (0.0..=1.0).contains(&v), "in [0, 1]");
+        let finite = |key: &str, v: f64| check(key, v, true, "finite");
+        let m = &self.mocap;
+        positive("mocap.rate_hz", m.rate_hz)?;
+        nonneg("mocap.pos_noise_m", m.pos_noise_m)?;
+        nonneg("mocap.psi_noise_rad", m.psi_noise_rad)?;
+        nonneg("mocap.latency_s", m.latency_s)?;
+        check(
+            "mocap.dropout_prob",
+            m.dropout_prob,
+            (0.0..1.0).contains(&m.dropout_prob),
+            "in [0, 1)",
+        )?;
+        if let Some(i) = &self.imu {
+            nonneg("imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
+            nonneg("imu.accel_noise_m_s2", i.accel_noise_m_s2)?;
+            for (k, b) in i.gyro_bias_rad_s.iter().enumerate() {
+                finite(&format!("imu.gyro_bias_rad_s[{k}]"), *b)?;
+            }
+            for (k, b) in i.accel_bias_m_s2.iter().enumerate() {
+                finite(&format!("imu.accel_bias_m_s2[{k}]"), *b)?;
+            }
+        }
+        nonneg("motor_lag_s", self.motor_lag_s)?;
+        let l = &self.link;
+        nonneg("link.latency_s", l.latency_s)?;
+        if l.baud == Some(0) {
+            return Err("link.baud = 0 must be > 0 (leave it out, or `none`, for an unpaced link)".into());
+        }
+        prob("link.loss.p_good_to_bad", l.loss.p_good_to_bad)?;
+        prob("link.loss.p_bad_to_good", l.loss.p_bad_to_good)?;
+        prob("link.loss.loss_good", l.loss.loss_good)?;
+        prob("link.loss.loss_bad", l.loss.loss_bad)?;
+        if l.loss.p_good_to_bad > 0.0 && l.loss.p_bad_to_good == 0.0 {
+            return Err("link.loss.p_bad_to_good = 0 with p_good_to_bad > 0 never leaves the bad state".into());
+        }
+        prob("link.bit_error_rate", l.bit_error_rate)?;
+        if l.buffer_bytes == 0 {
+            return Err("link.buffer_bytes = 0 must be > 0".into());
+        }
+        for (k, t) in self.motors.thrust_scale.iter().enumerate() {
+            nonneg(&format!("motors.thrust_scale[{k}]"), *t)?;
+        }
+        let pl = &self.plant;
+        positive("plant.mass_scale", pl.mass_scale)?;
+        positive("plant.inertia_scale", pl.inertia_scale)?;
+        positive("plant.thrust_scale", pl.thrust_scale)?;
+        positive("plant.arm_scale", pl.arm_scale)?;
+        for (k, c) in pl.drag_n_s_m.iter().enumerate() {
+            nonneg(&format!("plant.drag_n_s_m[{k}]"), *c)?;
+        }
+        for (k, w) in pl.wind_m_s.iter().enumerate() {
+            finite(&format!("plant.wind_m_s[{k}]"), *w)?;
+        }
+        Ok(())
+    }
 }
 
 /// A profile name that is not one of [`Profile::ALL`].

@@ -247,6 +247,7 @@ pub fn fly(
             setpoint: up_tap.setpoint(),
             beta12: status.beta12,
             beta3: down_tap.beta3(),
+            failsafe: node.failsafe_state(),
         };
         let mission = MissionView {
             t: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),

@@ -5,6 +5,14 @@
 //! crash check run at the 1 kHz control rate so that short PWM peaks and brief excursions
 //! are not missed.
 //!
+//! Crashes come in two kinds. *Terminal* ones end the run (the state is meaningless past them):
+//! tilt past π/2, leaving the ±[`CRASH_BOX_M`] box, a non-finite state or duty. *Outcome* ones
+//! are what a pilot calls a crash although the physics goes on: a distance from the reference
+//! beyond [`EXCURSION_CRASH_M`] held for longer than [`EXCURSION_CRASH_HOLD_S`], and floor
+//! contact while the reference is airborne held for longer than [`FLOOR_CRASH_HOLD_S`]. The
+//! runners stop only on terminal ones, so MAE/AME of a flight with an outcome crash still cover the
+//! whole window; `crashed` is true for either kind and `crash` names the first met.
+//!
 //! Take-off: the vehicle counts as airborne while the reference is at least
 //! [`AIRBORNE_Z_M`] above the floor (z_d ≤ −0.05 m, NED); PWM statistics cover only
 //! those ticks, so the idle duty on the floor before take-off and after landing does not
@@ -16,11 +24,27 @@ use serde::Serialize;
 
 use crate::disturbance::Delta;
 use common::angle::wrap_pi;
+use protocol::FailsafeState;
 
 /// The reference must be this far above the floor for the vehicle to count as airborne [m].
 pub const AIRBORNE_Z_M: f64 = 0.05;
 /// Half-width of the box the vehicle must stay in, centred on the origin [m].
 pub const CRASH_BOX_M: f64 = 10.0;
+/// Distance from the reference (‖p − p_d‖, 3-D) beyond which an excursion counts towards a crash [m].
+///
+/// Half a metre: the paper's trajectories fly at 0.5 m altitude inside a ±0.5 m square, so an
+/// error this large is the size of the whole manoeuvre, and downwards it is the floor; in a
+/// room-scale mocap volume it is the net or the wall. (The envelope's "holds" bound on AME ξ is
+/// 0.2 m, well inside.)
+pub const EXCURSION_CRASH_M: f64 = 0.5;
+/// An excursion beyond [`EXCURSION_CRASH_M`] lasting longer than this is a crash [s] (measured on
+/// the 100 Hz samples).
+pub const EXCURSION_CRASH_HOLD_S: f64 = 0.5;
+/// Floor contact while the reference is airborne lasting longer than this is a crash [s] (1 kHz
+/// ticks). Not zero: a grace of a few control periods for a vehicle whose take-off lags the
+/// reference (motor lag is swept up to ~0.1 s); the ideal, lab and harsh paper flights (seed 1)
+/// measure no contact at all.
+pub const FLOOR_CRASH_HOLD_S: f64 = 0.1;
 /// A perturbation channel counts as "on" while its gate exceeds this (dimensionless).
 pub const BETA_GATE_ON: f64 = 0.99;
 
@@ -220,10 +244,25 @@ pub struct Metrics {
     pub beta_error: BetaChannels,
     /// Mean |δ| per perturbed channel while on, the scale to judge `beta_error` against.
     pub delta_mean_abs: BetaChannels,
-    /// True if the vehicle tipped past π/2, left the ±10 m box or produced a non-finite value.
+    /// True if the vehicle tipped past π/2, left the ±10 m box, produced a non-finite value
+    /// (terminal: the run stops), or stayed farther than [`EXCURSION_CRASH_M`] from the reference
+    /// for longer than [`EXCURSION_CRASH_HOLD_S`], or sat on the floor while the reference was
+    /// airborne for longer than [`FLOOR_CRASH_HOLD_S`] (the run goes on).
     pub crashed: bool,
-    /// First crash condition met, if any.
+    /// First crash condition met, if any; its `t` is when the violation began [s, mission time].
     pub crash: Option<Crash>,
+    /// Largest distance ‖p − p_d‖ from the reference over the window, 100 Hz samples [m].
+    pub max_excursion_m: f64,
+    /// Time on the floor while the reference is airborne (z_d ≤ −[`AIRBORNE_Z_M`]), 1 kHz ticks [s].
+    pub floor_contact_s: f64,
+    /// Time with at least one rotor at 0 % duty while the reference is airborne [s].
+    pub saturated_low_s: f64,
+    /// Time with at least one rotor at 100 % duty while the reference is airborne [s].
+    pub saturated_high_s: f64,
+    /// Time of the window the vehicle's failsafe reported `hold` [s].
+    pub failsafe_hold_s: f64,
+    /// Time of the window the vehicle's failsafe reported `level-descend` [s].
+    pub failsafe_level_s: f64,
     /// Simulated time flown [s].
     pub sim_s: f64,
     /// Wall-clock time the lockstep run took [s].
@@ -248,7 +287,37 @@ pub struct MetricsAccumulator {
     pwm_sum: f64,
     pwm_min: f64,
     pwm_max: f64,
-    crash: Option<Crash>,
+    /// Ticks (of [`MetricsAccumulator::observe_tick`]) and their length [s].
+    tick_s: f64,
+    floor_ticks: u64,
+    sat_low_ticks: u64,
+    sat_high_ticks: u64,
+    hold_ticks: u64,
+    level_ticks: u64,
+    /// Start of the current floor contact while airborne [s], if in one.
+    floor_since: Option<f64>,
+    /// Start of the current excursion beyond the threshold [s], if in one.
+    excursion_since: Option<f64>,
+    max_excursion: f64,
+    /// First terminal crash (the runners stop).
+    terminal: Option<Crash>,
+    /// First outcome crash (excursion, floor contact).
+    outcome: Option<Crash>,
+}
+
+/// What one 1 kHz tick inside the window contributes to the outcome metrics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickObservation {
+    /// Mission time [s].
+    pub t: f64,
+    /// Rotor duties [%].
+    pub pwm_pct: [f64; 4],
+    /// The reference is airborne (z_d ≤ −[`AIRBORNE_Z_M`]).
+    pub ref_airborne: bool,
+    /// The plant sits on the floor.
+    pub on_floor: bool,
+    /// The vehicle's failsafe stage.
+    pub failsafe: FailsafeState,
 }
 
 impl MetricsAccumulator {
@@ -269,7 +338,59 @@ impl MetricsAccumulator {
             pwm_sum: 0.0,
             pwm_min: f64::INFINITY,
             pwm_max: f64::NEG_INFINITY,
-            crash: None,
+            tick_s: 1e-3,
+            floor_ticks: 0,
+            sat_low_ticks: 0,
+            sat_high_ticks: 0,
+            hold_ticks: 0,
+            level_ticks: 0,
+            floor_since: None,
+            excursion_since: None,
+            max_excursion: 0.0,
+            terminal: None,
+            outcome: None,
+        }
+    }
+
+    /// The same with ticks of `tick_s` [s] instead of 1 ms.
+    pub fn with_tick(mut self, tick_s: f64) -> Self {
+        self.tick_s = tick_s;
+        self
+    }
+
+    fn outcome_crash(&mut self, t: f64, reason: &'static str) {
+        if self.outcome.is_none() {
+            self.outcome = Some(Crash { t, reason });
+        }
+    }
+
+    /// Adds one control tick inside the window: PWM statistics (airborne only), rotor
+    /// saturation, floor contact while the reference is airborne, failsafe stage.
+    pub fn observe_tick(&mut self, o: &TickObservation) {
+        self.observe_pwm(&o.pwm_pct, o.ref_airborne);
+        match o.failsafe {
+            FailsafeState::Nominal => {}
+            FailsafeState::Hold => self.hold_ticks += 1,
+            FailsafeState::LevelDescend => self.level_ticks += 1,
+        }
+        if !o.ref_airborne {
+            self.floor_since = None;
+            return;
+        }
+        if o.pwm_pct.iter().any(|&p| p <= 0.0) {
+            self.sat_low_ticks += 1;
+        }
+        if o.pwm_pct.iter().any(|&p| p >= 100.0) {
+            self.sat_high_ticks += 1;
+        }
+        if o.on_floor {
+            self.floor_ticks += 1;
+            let since = *self.floor_since.get_or_insert(o.t);
+            if o.t - since > FLOOR_CRASH_HOLD_S + 1e-9 {
+                self.outcome_crash(since, "on the floor while the reference is airborne");
+            }
+        } else {
+            self.floor_since = None;
         }
     }
 
@@ -286,6 +407,19 @@ impl MetricsAccumulator {
             let a = e.abs();
             self.abs_err_sum[i] += a;
             self.abs_err_max[i] = self.abs_err_max[i].max(a);
+        }
+        let excursion = (errs[0] * errs[0] + errs[1] * errs[1] + errs[2] * errs[2]).sqrt();
+        // NaN never compares greater, so a non-finite sample does not hide the largest one.
+        if excursion > self.max_excursion {
+            self.max_excursion = excursion;
+        }
+        if excursion > EXCURSION_CRASH_M {
+            let since = *self.excursion_since.get_or_insert(s.t);
+            if s.t - since > EXCURSION_CRASH_HOLD_S + 1e-9 {
+                self.outcome_crash(since, "sustained excursion from the reference");
+            }
+        } else {
+            self.excursion_since = None;
         }
         self.max_abs_theta_d = self.max_abs_theta_d.max(s.theta_d.abs());
         self.max_abs_phi_d = self.max_abs_phi_d.max(s.phi_d.abs());
@@ -312,10 +446,10 @@ impl MetricsAccumulator {
         self.pwm_n += 4;
     }
 
-    /// Checks the crash conditions at time `t` [s]; the first one met is kept.
+    /// Checks the terminal crash conditions at time `t` [s]; the first one met is kept.
     /// `cos_tilt` is R₃₃ (tilt past π/2 ⇔ cos_tilt < 0), `values` any numbers that must be finite.
     pub fn check_crash(&mut self, t: f64, pos: &[f64; 3], cos_tilt: f64, values: &[f64]) {
-        if self.crash.is_some() {
+        if self.terminal.is_some() {
             return;
         }
         let reason = if !(cos_tilt.is_finite() && pos.iter().chain(values).all(|v| v.is_finite())) {
@@ -328,13 +462,21 @@ impl MetricsAccumulator {
             None
         };
         if let Some(reason) = reason {
-            self.crash = Some(Crash { t, reason });
+            self.terminal = Some(Crash { t, reason });
         }
     }
 
-    /// True once a crash condition was met.
+    /// True once a terminal crash condition was met (the runners stop there).
     pub fn crashed(&self) -> bool {
-        self.crash.is_some()
+        self.terminal.is_some()
+    }
+
+    /// The first crash of either kind, by the time its violation began.
+    pub fn first_crash(&self) -> Option<Crash> {
+        match (self.terminal, self.outcome) {
+            (Some(a), Some(b)) => Some(if b.t < a.t { b } else { a }),
+            (a, b) => a.or(b),
+        }
     }
 
     /// The final figures.
@@ -391,8 +533,14 @@ impl MetricsAccumulator {
             max_abs_phi_d_rad: self.max_abs_phi_d,
             beta_error: beta(&self.beta_err_sum),
             delta_mean_abs: beta(&self.delta_abs_sum),
-            crashed: self.crash.is_some(),
-            crash: self.crash,
+            crashed: self.first_crash().is_some(),
+            crash: self.first_crash(),
+            max_excursion_m: self.max_excursion,
+            floor_contact_s: self.floor_ticks as f64 * self.tick_s,
+            saturated_low_s: self.sat_low_ticks as f64 * self.tick_s,
+            saturated_high_s: self.sat_high_ticks as f64 * self.tick_s,
+            failsafe_hold_s: self.hold_ticks as f64 * self.tick_s,
+            failsafe_level_s: self.level_ticks as f64 * self.tick_s,
             sim_s,
             wall_s,
             link,
@@ -494,5 +642,130 @@ mod tests {
         let mut c = MetricsAccumulator::new([false; 6]);
         c.check_crash(1.0, &[0.0, 0.0, -1.0], 1.0, &[f64::NAN]);
         assert!(c.crashed());
+    }
+
+    fn tick(t: f64, pwm: f64, ref_airborne: bool, on_floor: bool) -> TickObservation {
+        TickObservation {
+            t,
+            pwm_pct: [pwm; 4],
+            ref_airborne,
+            on_floor,
+            failsafe: FailsafeState::Nominal,
+        }
+    }
+
+    /// 100 Hz samples with a 3-D error of `err` [m] over [t0, t1).
+    fn excursion(acc: &mut MetricsAccumulator, t0: f64, t1: f64, err: f64) {
+        let n = ((t1 - t0) / 0.01).round() as u64;
+        for k in 0..n {
+            let e = err / 3f64.sqrt();
+            acc.observe_sample(&sample(t0 + k as f64 * 0.01, e, e, e));
+        }
+    }
+
+    #[test]
+    fn excursion_longer_than_the_hold_time_is_a_crash_shorter_is_not() {
+        let over = EXCURSION_CRASH_M + 0.1;
+        // 0.40 s beyond, back, 0.40 s beyond again: never sustained.
+        let mut a = MetricsAccumulator::new([false; 6]);
+        excursion(&mut a, 0.0, 1.0, 0.01);
+        excursion(&mut a, 1.0, 1.4, over);
+        excursion(&mut a, 1.4, 1.5, 0.01);
+        excursion(&mut a, 1.5, 1.9, over);
+        let m = a.finish("s", "p", 1, 2.0, 0.0, LinkCounts::default());
+        assert!(!m.crashed, "{m:?}");
+        assert!((m.max_excursion_m - over).abs() < 1e-12);
+        // 0.60 s beyond: crashed, dated where it began.
+        let mut b = MetricsAccumulator::new([false; 6]);
+        excursion(&mut b, 0.0, 1.0, 0.01);
+        excursion(&mut b, 1.0, 1.6, over);
+        let m = b.finish("s", "p", 1, 2.0, 0.0, LinkCounts::default());
+        assert!(m.crashed, "{m:?}");
+        let c = m.crash.expect("crash");
+        assert!((c.t - 1.0).abs() < 1e-9, "{c:?}");
+        assert_eq!(c.reason, "sustained excursion from the reference");
+        // Just inside the distance for as long as you like: no crash.
+        let mut d = MetricsAccumulator::new([false; 6]);
+        excursion(&mut d, 0.0, 5.0, EXCURSION_CRASH_M - 1e-6);
+        assert!(
+            !d.finish("s", "p", 1, 5.0, 0.0, LinkCounts::default())
+                .crashed
+        );
+    }
+
+    #[test]
+    fn floor_contact_counts_only_while_the_reference_is_airborne() {
+        let mut a = MetricsAccumulator::new([false; 6]);
+        // 0.5 s on the floor with the reference down: nothing.
+        for k in 0..500 {
+            a.observe_tick(&tick(k as f64 * 1e-3, 5.0, false, true));
+        }
+        // 0.08 s on the floor with the reference up: counted, not a crash (≤ the hold time).
+        for k in 500..580 {
+            a.observe_tick(&tick(k as f64 * 1e-3, 0.0, true, true));
+        }
+        for k in 580..600 {
+            a.observe_tick(&tick(k as f64 * 1e-3, 50.0, true, false));
+        }
+        let m = a.finish("s", "p", 1, 0.6, 0.0, LinkCounts::default());
+        assert!((m.floor_contact_s - 0.080).abs() < 1e-9, "{m:?}");
+        assert!((m.saturated_low_s - 0.080).abs() < 1e-9, "{m:?}");
+        assert!(!m.crashed);
+        // Then 0.2 s on the floor: crashed, dated at the start of that contact.
+        for k in 600..800 {
+            a.observe_tick(&tick(k as f64 * 1e-3, 50.0, true, true));
+        }
+        let m = a.finish("s", "p", 1, 0.8, 0.0, LinkCounts::default());
+        assert!((m.floor_contact_s - 0.280).abs() < 1e-9, "{m:?}");
+        let c = m.crash.expect("crash");
+        assert!((c.t - 0.6).abs() < 1e-9, "{c:?}");
+        assert_eq!(c.reason, "on the floor while the reference is airborne");
+        // A floor contact does not stop the run.
+        assert!(!a.crashed());
+    }
+
+    #[test]
+    fn saturation_and_failsafe_time() {
+        let mut a = MetricsAccumulator::new([false; 6]);
+        let t = |pwm: [f64; 4], airborne: bool, failsafe: FailsafeState| TickObservation {
+            pwm_pct: pwm,
+            failsafe,
+            ..tick(0.0, 0.0, airborne, false)
+        };
+        for _ in 0..30 {
+            a.observe_tick(&t([0.0, 50.0, 50.0, 50.0], true, FailsafeState::Hold));
+        }
+        for _ in 0..20 {
+            a.observe_tick(&t(
+                [100.0, 0.0, 50.0, 50.0],
+                true,
+                FailsafeState::LevelDescend,
+            ));
+        }
+        for _ in 0..10 {
+            // On the ground: no saturation time, but the failsafe stage still counts.
+            a.observe_tick(&t([0.0; 4], false, FailsafeState::LevelDescend));
+        }
+        for _ in 0..40 {
+            a.observe_tick(&t([99.9, 0.1, 50.0, 50.0], true, FailsafeState::Nominal));
+        }
+        let m = a.finish("s", "p", 1, 0.1, 0.0, LinkCounts::default());
+        assert!((m.saturated_low_s - 0.050).abs() < 1e-12, "{m:?}");
+        assert!((m.saturated_high_s - 0.020).abs() < 1e-12, "{m:?}");
+        assert!((m.failsafe_hold_s - 0.030).abs() < 1e-12, "{m:?}");
+        assert!((m.failsafe_level_s - 0.030).abs() < 1e-12, "{m:?}");
+        assert_eq!(m.pwm_pct.min, 0.0);
+        assert_eq!(m.pwm_pct.max, 100.0);
+        assert!(!m.crashed);
+    }
+
+    #[test]
+    fn first_crash_is_the_earliest_of_either_kind() {
+        let mut a = MetricsAccumulator::new([false; 6]);
+        excursion(&mut a, 1.0, 2.0, 2.0 * EXCURSION_CRASH_M);
+        a.check_crash(1.8, &[0.0, 0.0, -1.0], -1.0, &[]);
+        let m = a.finish("s", "p", 1, 2.0, 0.0, LinkCounts::default());
+        assert_eq!(m.crash.map(|c| c.t), Some(1.0));
+        assert!(a.crashed());
     }
 }

@@ -22,20 +22,25 @@
 //!   delivered to the ground;
 //! * true state, duties, δ and gates: the plant's.
 //!
-//! "Crashed" is checked every tick, in every phase: tilt past π/2, outside the ±10 m box, or a
-//! non-finite state or duty.
+//! Terminal crashes are checked every tick, in every phase: tilt past π/2, outside the ±10 m box,
+//! or a non-finite state or duty; [`SimVehicle::crashed`] reports them and the runners stop. The
+//! outcome crashes (a sustained excursion from the reference, floor contact while the reference
+//! is airborne) and the outcome metrics (floor contact, rotor saturation, failsafe stages) are
+//! counted on the ticks inside the window (see [`crate::metrics`]).
 
 use core::time::Duration;
 
 use ground::scenario::Scenario;
 use nalgebra::Vector3;
-use protocol::Setpoint;
+use protocol::{FailsafeState, Setpoint};
 
 use crate::disturbance::{
     Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench,
 };
 use crate::faults::FaultPlan;
-use crate::metrics::{AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample};
+use crate::metrics::{
+    AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample, TickObservation,
+};
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState};
 use crate::profile::Profile;
 use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
@@ -63,6 +68,9 @@ pub struct Observed {
     pub beta12: [f32; 4],
     /// β3θ, β3φ from the latest telemetry delivered to the ground [rad/s²].
     pub beta3: [f32; 2],
+    /// The vehicle's failsafe stage: the node's own in the lockstep, the latest telemetry's in
+    /// real time (counted per tick into `failsafe_hold_s`, `failsafe_level_s`).
+    pub failsafe: FailsafeState,
 }
 
 /// Where the mission is, as the runner knows it.
@@ -170,7 +178,8 @@ impl<'a> SimVehicle<'a> {
         self.body.state()
     }
 
-    /// True once a crash condition was met.
+    /// True once a terminal crash condition was met (tilt past π/2, the box, non-finite): the
+    /// runners stop there. Outcome crashes only show in [`Metrics::crashed`].
     pub fn crashed(&self) -> bool {
         self.acc.crashed()
     }
@@ -246,7 +255,13 @@ impl<'a> SimVehicle<'a> {
         // Only the reference altitude is needed every tick; the full sample (four signals,
         // derivatives 0..=4 each) only at the sample ticks. Same formulas, same value.
         let ref_airborne = signal_value(&self.scenario.reference.z, t) <= -AIRBORNE_Z_M;
-        self.acc.observe_pwm(&pwm_pct, ref_airborne);
+        self.acc.observe_tick(&TickObservation {
+            t,
+            pwm_pct,
+            ref_airborne,
+            on_floor: self.body.on_floor(),
+            failsafe: obs.failsafe,
+        });
         // Sample k is taken on the first tick at or after k·10 ms of mission time; a runner that
         // skipped ticks (a stalled machine) resumes on the next boundary instead of catching up.
         if t + 1e-9 < self.next_sample as f64 * SAMPLE_PERIOD_S {

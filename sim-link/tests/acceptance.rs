@@ -36,6 +36,13 @@ const PWM_BAND: f64 = 0.25;
 fn assert_flight(m: &Metrics, e: &Expected) {
     let ctx = serde_json::to_string(m).unwrap_or_default();
     assert!(!m.crashed, "crashed: {ctx}");
+    assert_figures(m, e);
+}
+
+/// [`assert_flight`] without the crash verdict: the figures of a flight that may have crashed
+/// without stopping the run (an excursion or a floor contact, see `sim_link::metrics`).
+fn assert_figures(m: &Metrics, e: &Expected) {
+    let ctx = serde_json::to_string(m).unwrap_or_default();
     assert!(
         (m.sim_s - 100.0).abs() < 1e-9,
         "flew the whole mission: {ctx}"
@@ -145,11 +152,16 @@ fn lab_paper_18() {
 }
 
 /// `harsh` is not good yet (metre-scale AME on paper-15: the envelope issue's work); held here so
-/// that it is known, and so that it can only change on purpose.
+/// that it is known, and so that it can only change on purpose. Under the honest crash definition
+/// paper-15 crashes (more than 0.5 m from the reference for more than 0.5 s, the run goes on so the
+/// figures cover the window); paper-18 does not (its largest excursion is 0.47 m).
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
-    assert_flight(
+    let crash = m.crash.expect("harsh paper-15 crashes");
+    assert_eq!(crash.reason, "sustained excursion from the reference");
+    assert!(m.max_excursion_m > 1.0, "{}", m.max_excursion_m);
+    assert_figures(
         &m,
         &Expected {
             mae_xi_m: 17.500e-3,

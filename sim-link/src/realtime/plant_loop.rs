@@ -230,6 +230,7 @@ impl<'a> PlantNode<'a> {
             setpoint: link.setpoint,
             beta12: self.status.map(|s| s.beta12).unwrap_or_default(),
             beta3: link.beta3,
+            failsafe: link.failsafe,
         };
         let mission = MissionView {
             t: self.mission_t(now),

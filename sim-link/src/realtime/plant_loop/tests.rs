@@ -79,6 +79,7 @@ fn the_plant_node_and_a_directly_stepped_vehicle_record_identical_samples() {
         setpoint: link.setpoint,
         beta12: status.beta12,
         beta3: link.beta3,
+        failsafe: link.failsafe,
     };
     let mut ls_imu = Vec::new();
     for k in 0..1200u64 {

@@ -28,6 +28,8 @@ enum Command {
     Demo(cli::demo::Args),
     /// Run the simulated vehicle in real time for daemons started by hand.
     Serve(cli::serve::Args),
+    /// Monte Carlo and grid studies in the lockstep: seeds × scenarios × profiles × knob values, in parallel.
+    Sweep(cli::sweep::Args),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +38,7 @@ fn main() -> ExitCode {
         Command::Fly(args) => cli::fly::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Serve(args) => cli::serve::run(args),
+        Command::Sweep(args) => cli::sweep::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,3 +4,4 @@ pub mod demo;
 pub mod fault_args;
 pub mod fly;
 pub mod serve;
+pub mod sweep;

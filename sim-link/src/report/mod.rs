@@ -1,7 +1,9 @@
-//! Flight report: `samples.csv` and PNG figures like the paper's Figs 3–15.
+//! Flight report: `samples.csv` and PNG figures like the paper's Figs 3–15; the figures of a
+//! sweep in [`sweep_plots`].
 
 pub mod csv;
 pub mod plots;
+pub mod sweep_plots;
 
 use std::path::Path;
 

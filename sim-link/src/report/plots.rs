@@ -11,17 +11,17 @@ use plotters::style::FontStyle;
 use crate::metrics::{BETA_NAMES, Metrics, Sample};
 use common::angle::wrap_pi;
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const DESIRED: RGBColor = RGBColor(220, 40, 40);
 const ACTUAL: RGBColor = RGBColor(30, 90, 200);
-const PALETTE: [RGBColor; 4] = [
+pub(crate) const PALETTE: [RGBColor; 4] = [
     RGBColor(30, 90, 200),
     RGBColor(220, 40, 40),
     RGBColor(40, 160, 60),
     RGBColor(230, 150, 0),
 ];
 
-fn register_font() -> anyhow::Result<()> {
+pub(crate) fn register_font() -> anyhow::Result<()> {
     static ONCE: Once = Once::new();
     let mut result = Ok(());
     ONCE.call_once(|| {

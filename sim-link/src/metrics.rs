@@ -11,7 +11,10 @@
 //! beyond [`EXCURSION_CRASH_M`] held for longer than [`EXCURSION_CRASH_HOLD_S`], and floor
 //! contact while the reference is airborne held for longer than [`FLOOR_CRASH_HOLD_S`]. The
 //! runners stop only on terminal ones, so MAE/AME of a flight with an outcome crash still cover the
-//! whole window; `crashed` is true for either kind and `crash` names the first met.
+//! whole window; `crashed` is true for either kind and `crash` names the first met. An outcome
+//! condition that begins in, or passes through, failsafe level-descend is the failsafe's doing
+//! (it levels and descends without position on purpose, and lands if the link stays out): it
+//! shows in `max_excursion_m`, `floor_contact_s` and `failsafe_level_s`, not in `crashed`.
 //!
 //! Take-off: the vehicle counts as airborne while the reference is at least
 //! [`AIRBORNE_Z_M`] above the floor (z_d ≤ −0.05 m, NED); PWM statistics cover only
@@ -247,7 +250,8 @@ pub struct Metrics {
     /// True if the vehicle tipped past π/2, left the ±10 m box, produced a non-finite value
     /// (terminal: the run stops), or stayed farther than [`EXCURSION_CRASH_M`] from the reference
     /// for longer than [`EXCURSION_CRASH_HOLD_S`], or sat on the floor while the reference was
-    /// airborne for longer than [`FLOOR_CRASH_HOLD_S`] (the run goes on).
+    /// airborne for longer than [`FLOOR_CRASH_HOLD_S`] (the run goes on; not when that began in
+    /// or passed through failsafe level-descend, see the module doc).
     pub crashed: bool,
     /// First crash condition met, if any; its `t` is when the violation began [s, mission time].
     pub crash: Option<Crash>,
@@ -294,15 +298,39 @@ pub struct MetricsAccumulator {
     sat_high_ticks: u64,
     hold_ticks: u64,
     level_ticks: u64,
-    /// Start of the current floor contact while airborne [s], if in one.
-    floor_since: Option<f64>,
-    /// Start of the current excursion beyond the threshold [s], if in one.
-    excursion_since: Option<f64>,
+    /// The current floor contact while the reference is airborne, if in one.
+    floor: Option<Episode>,
+    /// The current excursion beyond [`EXCURSION_CRASH_M`], if in one.
+    excursion: Option<Episode>,
+    /// The failsafe is in level-descend on the latest tick.
+    leveling: bool,
     max_excursion: f64,
     /// First terminal crash (the runners stop).
     terminal: Option<Crash>,
     /// First outcome crash (excursion, floor contact).
     outcome: Option<Crash>,
+}
+
+/// One stretch of an outcome condition (an excursion, a floor contact while airborne).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Episode {
+    /// When it began [s].
+    since: f64,
+    /// It began in, or passed through, failsafe level-descend: the failsafe's doing (it
+    /// abandons the reference on purpose), not a crash.
+    excused: bool,
+}
+
+impl Episode {
+    /// The episode in `slot` at `t` (started now if there was none), excused if `leveling`.
+    fn update(slot: &mut Option<Episode>, t: f64, leveling: bool) -> Episode {
+        let e = slot.get_or_insert(Episode {
+            since: t,
+            excused: false,
+        });
+        e.excused |= leveling;
+        *e
+    }
 }
 
 /// What one 1 kHz tick inside the window contributes to the outcome metrics.
@@ -344,8 +372,9 @@ impl MetricsAccumulator {
             sat_high_ticks: 0,
             hold_ticks: 0,
             level_ticks: 0,
-            floor_since: None,
-            excursion_since: None,
+            floor: None,
+            excursion: None,
+            leveling: false,
             max_excursion: 0.0,
             terminal: None,
             outcome: None,
@@ -373,8 +402,9 @@ impl MetricsAccumulator {
             FailsafeState::Hold => self.hold_ticks += 1,
             FailsafeState::LevelDescend => self.level_ticks += 1,
         }
+        self.leveling = o.failsafe == FailsafeState::LevelDescend;
         if !o.ref_airborne {
-            self.floor_since = None;
+            self.floor = None;
             return;
         }
         if o.pwm_pct.iter().any(|&p| p <= 0.0) {
@@ -385,12 +415,12 @@ impl MetricsAccumulator {
         }
         if o.on_floor {
             self.floor_ticks += 1;
-            let since = *self.floor_since.get_or_insert(o.t);
-            if o.t - since > FLOOR_CRASH_HOLD_S + 1e-9 {
-                self.outcome_crash(since, "on the floor while the reference is airborne");
+            let e = Episode::update(&mut self.floor, o.t, self.leveling);
+            if !e.excused && o.t - e.since > FLOOR_CRASH_HOLD_S + 1e-9 {
+                self.outcome_crash(e.since, "on the floor while the reference is airborne");
             }
         } else {
-            self.floor_since = None;
+            self.floor = None;
         }
     }
 
@@ -414,12 +444,12 @@ impl MetricsAccumulator {
             self.max_excursion = excursion;
         }
         if excursion > EXCURSION_CRASH_M {
-            let since = *self.excursion_since.get_or_insert(s.t);
-            if s.t - since > EXCURSION_CRASH_HOLD_S + 1e-9 {
-                self.outcome_crash(since, "sustained excursion from the reference");
+            let e = Episode::update(&mut self.excursion, s.t, self.leveling);
+            if !e.excused && s.t - e.since > EXCURSION_CRASH_HOLD_S + 1e-9 {
+                self.outcome_crash(e.since, "sustained excursion from the reference");
             }
         } else {
-            self.excursion_since = None;
+            self.excursion = None;
         }
         self.max_abs_theta_d = self.max_abs_theta_d.max(s.theta_d.abs());
         self.max_abs_phi_d = self.max_abs_phi_d.max(s.phi_d.abs());
@@ -767,5 +797,37 @@ mod tests {
         let m = a.finish("s", "p", 1, 2.0, 0.0, LinkCounts::default());
         assert_eq!(m.crash.map(|c| c.t), Some(1.0));
         assert!(a.crashed());
+    }
+
+    #[test]
+    fn what_the_failsafe_does_on_purpose_is_not_a_crash() {
+        let level = |t: f64, on_floor: bool| TickObservation {
+            failsafe: FailsafeState::LevelDescend,
+            ..tick(t, 40.0, true, on_floor)
+        };
+        // An excursion that begins while levelling and lasts 2 s after the failsafe is back to
+        // nominal, then a floor contact that begins while levelling: neither is a crash.
+        let mut a = MetricsAccumulator::new([false; 6]);
+        a.observe_tick(&level(1.0, false));
+        excursion(&mut a, 1.0, 1.2, 2.0 * EXCURSION_CRASH_M);
+        a.observe_tick(&tick(1.2, 40.0, true, false));
+        excursion(&mut a, 1.2, 3.2, 2.0 * EXCURSION_CRASH_M);
+        excursion(&mut a, 3.2, 3.3, 0.01);
+        for k in 0..2000 {
+            let t = 4.0 + k as f64 * 1e-3;
+            a.observe_tick(&if k < 10 {
+                level(t, true)
+            } else {
+                tick(t, 0.0, true, true)
+            });
+        }
+        let m = a.finish("s", "p", 1, 6.0, 0.0, LinkCounts::default());
+        assert!(!m.crashed, "{m:?}");
+        assert!((m.floor_contact_s - 2.0).abs() < 1e-9, "{m:?}");
+        assert!((m.failsafe_level_s - 0.011).abs() < 1e-9, "{m:?}");
+        // The next excursion, begun in nominal flight, is one.
+        excursion(&mut a, 6.0, 6.6, 2.0 * EXCURSION_CRASH_M);
+        let m = a.finish("s", "p", 1, 7.0, 0.0, LinkCounts::default());
+        assert_eq!(m.crash.map(|c| c.t), Some(6.0), "{m:?}");
     }
 }

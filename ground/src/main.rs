@@ -527,9 +527,13 @@ mod tests {
             [
                 "bytes_discarded",
                 "crc_errors",
+                "downgrades",
                 "frames",
                 "lost",
+                "mac_failures",
                 "malformed",
+                "reorders",
+                "replays",
                 "resyncs"
             ]
         );

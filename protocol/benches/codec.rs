@@ -14,8 +14,12 @@ use std::time::Duration;
 use criterion::{Criterion, criterion_group, criterion_main};
 use mavlink::dialects::common::{AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA};
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
+use protocol::auth::COUNTER_LIMIT;
+use protocol::samples::AUTH_KEY;
 use protocol::samples::SETPOINT;
-use protocol::{Decoder, MAX_FRAME_LEN, Message, decode_frame, encode};
+use protocol::{
+    AuthDecoder, AuthSender, Decoder, Direction, Key, MAX_FRAME_LEN, Message, decode_frame, encode,
+};
 
 fn mav_message() -> MavMessage {
     MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
@@ -106,6 +110,63 @@ fn bench(c: &mut Criterion) {
     g.bench_function("protocol_decode_frame_oneshot", |b| {
         let frame = &ours[..ours_len];
         b.iter(|| decode_frame(black_box(frame)).expect("valid"))
+    });
+    g.finish();
+
+    // Authenticated (version 2) setpoint frames: 27 bytes, HMAC-SHA256 tag. The vehicle's cost is
+    // `auth_decode_stream`: CRC, counter, HMAC verify, payload parse, per frame. Every frame carries
+    // a new counter (a repeated frame would be a replay): frames are encoded in chunks outside the
+    // timed region.
+    let key = Key::from_bytes(AUTH_KEY);
+    let dir = Direction::GroundToVehicle;
+    let mut g = c.benchmark_group("auth_setpoint");
+    g.measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500));
+    g.bench_function("auth_encode", |b| {
+        let mut tx = AuthSender::new(&key, dir, 0, COUNTER_LIMIT);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        b.iter(|| tx.encode_next(black_box(&sp), &mut buf).expect("encodable"))
+    });
+    g.bench_function("auth_decode_stream", |b| {
+        b.iter_custom(|iters| {
+            const CHUNK: u64 = 1 << 14;
+            let mut tx = AuthSender::new(&key, dir, 0, COUNTER_LIMIT);
+            let mut d = AuthDecoder::new(&key, dir, None);
+            let len = protocol::MessageType::Setpoint.auth_frame_len();
+            let mut frames = vec![0u8; CHUNK as usize * len];
+            let mut total = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let n = left.min(CHUNK);
+                for f in frames.chunks_mut(len).take(n as usize) {
+                    tx.encode_next(&sp, f).expect("encodable");
+                }
+                let t = std::time::Instant::now();
+                let mut got = 0u64;
+                for f in frames.chunks(len).take(n as usize) {
+                    d.feed(black_box(f), |f| {
+                        black_box(f);
+                        got += 1
+                    });
+                }
+                total += t.elapsed();
+                assert_eq!(got, n, "every frame accepted");
+                left -= n;
+            }
+            total
+        })
+    });
+    g.bench_function("auth_reject_replay_stream", |b| {
+        let mut tx = AuthSender::new(&key, dir, 0, COUNTER_LIMIT);
+        let mut frame = [0u8; MAX_FRAME_LEN];
+        let len = tx.encode_next(&sp, &mut frame).expect("encodable");
+        let mut d = AuthDecoder::new(&key, dir, None);
+        d.feed(&frame[..len], |_| {});
+        b.iter(|| {
+            d.feed(black_box(&frame[..len]), |_| {
+                panic!("a replay was accepted")
+            })
+        })
     });
     g.finish();
 }

@@ -6,7 +6,7 @@
 //! at the next byte, so a valid frame hidden inside a corrupt one is still found.
 
 use crate::DecodeError;
-use crate::frame::{Frame, MAX_FRAME_LEN, decode_frame, frame_len};
+use crate::frame::{Frame, MAX_V1_FRAME_LEN as MAX_FRAME_LEN, decode_frame, frame_len};
 use crate::stats::LinkStats;
 
 /// Stream decoder with link statistics. No allocation, no I/O, no clock.

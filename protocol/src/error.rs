@@ -9,6 +9,9 @@ pub enum EncodeError {
     NonFinite,
     /// The output buffer is shorter than the frame ([`crate::MAX_FRAME_LEN`] always suffices).
     BufferTooSmall,
+    /// An authenticated sender has used up its reserved counters (or the 48-bit range): sending
+    /// would reuse a counter, so nothing is sent until the reservation is extended.
+    CounterExhausted,
 }
 
 impl fmt::Display for EncodeError {
@@ -18,6 +21,9 @@ impl fmt::Display for EncodeError {
                 f.write_str("a field is NaN or infinite; refusing to encode it")
             }
             EncodeError::BufferTooSmall => f.write_str("output buffer too small for the frame"),
+            EncodeError::CounterExhausted => f.write_str(
+                "authenticated counter reservation used up; refusing to reuse a counter",
+            ),
         }
     }
 }

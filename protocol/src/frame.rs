@@ -29,8 +29,12 @@ pub const HEADER_LEN: usize = 2;
 /// Largest header + payload protected by the 16-bit CRC \[bytes\]: 30 bytes = 240 bits, within the
 /// 241-bit reach of CRC-16/M17's Hamming distance 5. Longer frames carry CRC-32C.
 pub const MAX_CRC16_DATA_LEN: usize = 30;
-/// Largest frame on the wire (telemetry: 2 + 33 + 4) \[bytes\].
-pub const MAX_FRAME_LEN: usize = HEADER_LEN + Telemetry::WIRE_LEN + 4;
+/// Largest version-1 frame on the wire (telemetry: 2 + 33 + 4) \[bytes\].
+pub const MAX_V1_FRAME_LEN: usize = HEADER_LEN + Telemetry::WIRE_LEN + 4;
+/// Largest frame of either version on the wire (authenticated telemetry: 1 + 4 + 33 + 8 + 4)
+/// \[bytes\]; a buffer of this size holds any frame.
+pub const MAX_FRAME_LEN: usize =
+    crate::auth::AUTH_HEADER_LEN + Telemetry::WIRE_LEN + crate::auth::TAG_LEN + 4;
 
 mod field {
     pub const TYPE: usize = 0;
@@ -45,7 +49,7 @@ pub enum MessageType {
     Setpoint,
     /// 1: [`Heartbeat`], 6 bytes.
     Heartbeat,
-    /// 2: [`Command`], 1 byte.
+    /// 2: [`Command`], 2 bytes (kind, !kind), always CRC-32C.
     Command,
     /// 3: [`CommandAck`], 2 bytes.
     CommandAck,
@@ -102,10 +106,11 @@ impl MessageType {
     }
 
     /// Check-value length \[bytes\]: 2 (CRC-16/M17) while header + payload fit in
-    /// [`MAX_CRC16_DATA_LEN`], else 4 (CRC-32C).
+    /// [`MAX_CRC16_DATA_LEN`], else 4 (CRC-32C). Commands always carry CRC-32C, so that an arm or
+    /// kill cannot be born from line noise (docs/protocol.md §4.4).
     #[inline]
     pub fn fcs_len(self) -> usize {
-        if HEADER_LEN + self.payload_len() <= MAX_CRC16_DATA_LEN {
+        if self != MessageType::Command && HEADER_LEN + self.payload_len() <= MAX_CRC16_DATA_LEN {
             2
         } else {
             4

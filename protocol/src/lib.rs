@@ -11,6 +11,8 @@
 //! - [`LinkMonitor`]: setpoint freshness with time passed in.
 //! - [`Sender`]: owns the transmit sequence counter.
 //! - [`FrameView`]: a typed view over one frame's bytes (smoltcp's `Packet<T>`).
+//! - [`auth`]: authenticated frames (version 2): [`AuthSender`], [`AuthReceiver`], [`AuthDecoder`],
+//!   and [`LinkSender`] / [`LinkDecoder`] for a daemon that is keyed or explicitly insecure.
 //!
 //! # Panic contract
 //! Functions of the public API ([`encode`], [`decode_frame`], [`Decoder`], [`LinkMonitor`], [`Sender`],
@@ -24,8 +26,10 @@
 //! [`ArmState`] and [`FailsafeState`] (no_std-compatible). `unsafe_code` is denied workspace-wide.
 #![cfg_attr(not(feature = "std"), no_std)]
 
+pub mod auth;
 #[cfg(feature = "std")]
 pub mod ber;
+pub mod budget;
 pub mod checksum;
 mod decoder;
 mod error;
@@ -40,11 +44,15 @@ mod stats;
 mod view;
 pub mod wire;
 
+pub use auth::{
+    AuthDecoder, AuthError, AuthReceiver, AuthSender, Direction, Key, LinkDecoder, LinkSender,
+    encode_auth,
+};
 pub use decoder::Decoder;
 pub use error::{DecodeError, EncodeError};
 pub use frame::{
-    Frame, HEADER_LEN, MAGIC, MAX_CRC16_DATA_LEN, MAX_FRAME_LEN, Message, MessageType,
-    decode_frame, encode, frame_len,
+    Frame, HEADER_LEN, MAGIC, MAX_CRC16_DATA_LEN, MAX_FRAME_LEN, MAX_V1_FRAME_LEN, Message,
+    MessageType, decode_frame, encode, frame_len,
 };
 pub use monitor::LinkMonitor;
 pub use sender::Sender;

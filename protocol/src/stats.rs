@@ -20,6 +20,15 @@ pub struct LinkStats {
     /// Candidate frames whose CRC matched but whose payload held a value no encoder emits; counted
     /// separately because, past the CRC, this means a collision or a non-conforming sender.
     pub malformed: u64,
+    /// Keyed links: authenticated frames refused because their counter was at or below the
+    /// highest accepted one (outside the reorder window, or seen already). Never counted as lost.
+    pub replays: u64,
+    /// Keyed links: authenticated frames with a valid CRC and a wrong tag.
+    pub mac_failures: u64,
+    /// Keyed links: valid version-1 (unauthenticated) frames, all refused.
+    pub downgrades: u64,
+    /// Keyed links: frames accepted late, inside the reorder window (not counted as lost).
+    pub reorders: u64,
 }
 
 impl LinkStats {

@@ -17,7 +17,7 @@ fn linkdump(args: &[&str]) -> (i32, String, String) {
 
 #[test]
 fn decodes_hex_with_garbage() {
-    let hex = "FF 00 A0 10 66 06 CD FC 00 04 00 F6 3D 27 00 00 01 1B A2:12:03:89:66";
+    let hex = "FF 00 A0 10 66 06 CD FC 00 04 00 F6 3D 27 00 00 01 1B A2:12:03:FC:49:92:82:C7";
     let (code, out, _) = linkdump(&["--hex", hex]);
     assert_eq!(code, 0);
     assert!(

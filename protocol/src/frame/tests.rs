@@ -5,13 +5,17 @@ use crate::wire::setpoint::Setpoint;
 #[test]
 fn frame_lengths() {
     assert_eq!(MessageType::Setpoint.frame_len(), 16);
-    assert_eq!(MAX_FRAME_LEN, 39);
+    assert_eq!(MAX_V1_FRAME_LEN, 39);
+    assert_eq!(MAX_FRAME_LEN, 50);
+    assert_eq!(MessageType::Command.frame_len(), 8);
     let longest = MessageType::ALL.iter().map(|t| t.frame_len()).max();
+    assert_eq!(longest, Some(MAX_V1_FRAME_LEN));
+    let longest = MessageType::ALL.iter().map(|t| t.auth_frame_len()).max();
     assert_eq!(longest, Some(MAX_FRAME_LEN));
     for ty in MessageType::ALL {
         assert_eq!(
             ty.fcs_len() == 2,
-            HEADER_LEN + ty.payload_len() <= MAX_CRC16_DATA_LEN
+            ty != MessageType::Command && HEADER_LEN + ty.payload_len() <= MAX_CRC16_DATA_LEN
         );
         assert_eq!(MessageType::from_header(MAGIC << 4 | ty.code()), Some(ty));
     }
@@ -85,4 +89,39 @@ fn encode_errors() {
     });
     let mut out = [0u8; MAX_FRAME_LEN];
     assert_eq!(encode(&nan, 0, &mut out), Err(EncodeError::NonFinite));
+}
+
+/// A Command born from noise needs its header byte, a kind 1..=4 (4/256), the complement of the
+/// kind (1/256) and a CRC-32C match (2^-32): 2^-46 per byte position of garbage that starts with
+/// the header byte, 2^-54 per arbitrary position (docs/protocol.md §4.4). Neither random
+/// candidates nor well-formed payloads with a random check decode.
+#[test]
+fn commands_are_not_born_from_noise() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0xC0DE);
+    let mut buf = [0u8; 8];
+    let (mut random_ok, mut payload_ok) = (0, 0);
+    for _ in 0..(1 << 20) {
+        rng.fill(&mut buf[..]);
+        buf[0] = 0xA2;
+        random_ok += usize::from(decode_frame(&buf).is_ok());
+        let kind = rng.random_range(1..=4u8);
+        buf[2] = kind;
+        buf[3] = !kind;
+        payload_ok += usize::from(decode_frame(&buf).is_ok());
+    }
+    assert_eq!((random_ok, payload_ok), (0, 0));
+    // Every single-bit error and every 2-bit error of the kind byte pair is caught.
+    let mut out = [0u8; MAX_FRAME_LEN];
+    let n = encode(&MESSAGES[2], 0x12, &mut out).expect("encodes");
+    for i in 0..n * 8 {
+        for j in i..n * 8 {
+            let mut f = out;
+            f[i / 8] ^= 1 << (i % 8);
+            if j != i {
+                f[j / 8] ^= 1 << (j % 8);
+            }
+            assert!(decode_frame(&f[..n]).is_err(), "bits {i} {j}");
+        }
+    }
 }

@@ -1,6 +1,8 @@
 //! Commands (ground → vehicle) and their acknowledgements (vehicle → ground).
 //!
-//! Command, 1 byte: `kind` (1 = arm, 2 = disarm, 3 = kill, 4 = land).
+//! Command, 2 bytes: `kind` (1 = arm, 2 = disarm, 3 = kill, 4 = land), then `!kind` (its bitwise
+//! complement). With the CRC-32C every Command frame carries (docs/protocol.md §4.4), a command born
+//! from line noise needs a header byte, a valid kind, its complement and a 32-bit check to match.
 //! CommandAck, 2 bytes: `kind`, then `accepted` (0 = refused, 1 = accepted).
 //!
 //! The ground station resends a command until it sees an ack of the same kind; commands are
@@ -53,15 +55,20 @@ pub struct Command {
 
 impl Command {
     /// Payload length \[bytes\].
-    pub const WIRE_LEN: usize = 1;
+    pub const WIRE_LEN: usize = 2;
 
     /// Writes the payload.
     pub fn emit(&self, out: &mut [u8; Self::WIRE_LEN]) {
         out[0] = self.kind.code();
+        out[1] = !self.kind.code();
     }
 
-    /// Reads a payload; unknown kinds are `Malformed`.
+    /// Reads a payload; unknown kinds and a second byte other than the complement of the first are
+    /// `Malformed`.
     pub fn parse(b: &[u8; Self::WIRE_LEN]) -> Result<Self, DecodeError> {
+        if b[1] != !b[0] {
+            return Err(DecodeError::Malformed);
+        }
         Ok(Command {
             kind: CommandKind::from_code(b[0])?,
         })
@@ -114,12 +121,12 @@ mod tests {
 
     #[test]
     fn known_good_bytes() {
-        let mut out = [0u8; 1];
+        let mut out = [0u8; 2];
         Command {
             kind: CommandKind::Kill,
         }
         .emit(&mut out);
-        assert_eq!(out, [0x03]);
+        assert_eq!(out, [0x03, 0xFC]);
         let mut out = [0u8; 2];
         CommandAck {
             kind: CommandKind::Arm,
@@ -139,14 +146,17 @@ mod tests {
     #[test]
     fn every_byte_round_trips_or_is_rejected() {
         let mut valid = 0;
-        for b in 0..=255u8 {
-            if let Ok(c) = Command::parse(&[b]) {
-                let mut out = [0u8; 1];
-                c.emit(&mut out);
-                assert_eq!(out, [b]);
-                valid += 1;
+        for b0 in 0..=255u8 {
+            for b1 in 0..=255u8 {
+                if let Ok(c) = Command::parse(&[b0, b1]) {
+                    let mut out = [0u8; 2];
+                    c.emit(&mut out);
+                    assert_eq!(out, [b0, b1]);
+                    valid += 1;
+                }
             }
         }
+        // 4 of the 65536 payloads are commands.
         assert_eq!(valid, 4);
         for kind in KINDS {
             for accepted in [false, true] {

@@ -1,0 +1,105 @@
+//! Link budget: bytes per second of the periodic streams against the line rate (`docs/protocol.md`
+//! §8). Daemons check it at start-up and refuse a configuration above [`MAX_LINK_LOAD`].
+
+use crate::frame::MessageType;
+
+/// Highest fraction of the line rate the periodic streams of one direction may take; the rest is
+/// for command retries, acks, parameter traffic and resynchronisation after errors.
+pub const MAX_LINK_LOAD: f64 = 0.9;
+
+/// Bytes per second an 8N1 serial line carries at `baud` (10 bits per byte).
+pub fn line_bytes_per_s(baud: u32) -> f64 {
+    f64::from(baud) / 10.0
+}
+
+/// Frame length of `ty` \[bytes\], authenticated or not.
+pub fn frame_bytes(ty: MessageType, authenticated: bool) -> usize {
+    if authenticated {
+        ty.auth_frame_len()
+    } else {
+        ty.frame_len()
+    }
+}
+
+/// One direction's periodic streams: (type, rate \[Hz\]) pairs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Budget {
+    /// Bytes per second the streams need.
+    pub bytes_per_s: f64,
+    /// Bytes per second the line carries.
+    pub line_bytes_per_s: f64,
+}
+
+impl Budget {
+    /// The load of `streams` on a line at `baud`.
+    pub fn of(streams: &[(MessageType, f64)], authenticated: bool, baud: u32) -> Self {
+        let bytes_per_s = streams
+            .iter()
+            .map(|&(ty, hz)| frame_bytes(ty, authenticated) as f64 * hz)
+            .sum();
+        Budget {
+            bytes_per_s,
+            line_bytes_per_s: line_bytes_per_s(baud),
+        }
+    }
+
+    /// Fraction of the line rate used.
+    pub fn load(&self) -> f64 {
+        self.bytes_per_s / self.line_bytes_per_s
+    }
+
+    /// Whether the load is within [`MAX_LINK_LOAD`].
+    pub fn fits(&self) -> bool {
+        self.load() <= MAX_LINK_LOAD
+    }
+
+    /// Highest rate \[Hz\] of a stream of `ty` frames that keeps the load within
+    /// [`MAX_LINK_LOAD`] next to `other` bytes per second.
+    pub fn max_rate(ty: MessageType, authenticated: bool, baud: u32, other: f64) -> f64 {
+        let room = MAX_LINK_LOAD * line_bytes_per_s(baud) - other;
+        (room / frame_bytes(ty, authenticated) as f64).max(0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use MessageType::{Heartbeat, Setpoint, Telemetry};
+
+    /// The numbers of docs/protocol.md §8.
+    #[test]
+    fn the_spec_table() {
+        let up = [(Setpoint, 50.0), (Heartbeat, 2.0)];
+        let down = [(Telemetry, 20.0), (Heartbeat, 2.0)];
+        let pct = |s: &[(MessageType, f64)], auth, baud| {
+            (Budget::of(s, auth, baud).load() * 1000.0).round() / 10.0
+        };
+        assert_eq!(Budget::of(&up, true, 9600).bytes_per_s, 1392.0);
+        assert_eq!(Budget::of(&up, false, 9600).bytes_per_s, 820.0);
+        assert_eq!(
+            [9600, 57_600, 115_200].map(|b| pct(&up, false, b)),
+            [85.4, 14.2, 7.1]
+        );
+        assert_eq!(
+            [9600, 57_600, 115_200].map(|b| pct(&up, true, b)),
+            [145.0, 24.2, 12.1]
+        );
+        assert_eq!(
+            [9600, 57_600, 115_200].map(|b| pct(&down, false, b)),
+            [83.3, 13.9, 6.9]
+        );
+        assert_eq!(
+            [9600, 57_600, 115_200].map(|b| pct(&down, true, b)),
+            [108.5, 18.1, 9.0]
+        );
+        assert!(!Budget::of(&up, true, 9600).fits());
+        assert!(Budget::of(&up, false, 9600).fits());
+        // At 9600 baud, authenticated setpoints fit up to 30 Hz next to 2 Hz heartbeats.
+        let hb = 2.0 * frame_bytes(Heartbeat, true) as f64;
+        let max = Budget::max_rate(Setpoint, true, 9600, hb);
+        assert!((30.0..31.0).contains(&max), "{max}");
+        assert!(Budget::of(&[(Setpoint, 25.0), (Heartbeat, 2.0)], true, 9600).fits());
+        let max_tel = Budget::max_rate(Telemetry, true, 9600, hb);
+        assert!((16.0..17.0).contains(&max_tel), "{max_tel}");
+    }
+}

@@ -37,6 +37,23 @@ pub struct Perturbation {
     pub phi: Signal,
 }
 
+/// Wind velocity over mission time, NED [m/s], for the simulated plant's drag (the drag
+/// coefficients are the realism profile's `plant.drag_n_s_m`; without drag the wind does nothing).
+/// Every axis is zero unless the scenario sets it; any signal type works (only values are used).
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Wind {
+    /// North [m/s].
+    #[serde(default)]
+    pub x: Signal,
+    /// East [m/s].
+    #[serde(default)]
+    pub y: Signal,
+    /// Down [m/s].
+    #[serde(default)]
+    pub z: Signal,
+}
+
 /// Index of each channel in the array returned by [`Perturbation::at`].
 pub mod channel {
     /// δx [m/s²].
@@ -117,6 +134,9 @@ pub struct Scenario {
     /// Simulated perturbations (zero when absent).
     #[serde(default)]
     pub perturbation: Perturbation,
+    /// Wind for the simulated plant's drag (zero when absent).
+    #[serde(default)]
+    pub wind: Wind,
 }
 
 /// Why a scenario could not be loaded.
@@ -172,6 +192,7 @@ impl Scenario {
             duration_s,
             reference,
             perturbation,
+            wind: Wind::default(),
         })
     }
 
@@ -218,7 +239,24 @@ impl Scenario {
             ));
         }
         self.reference.validate()?;
-        self.perturbation.validate()
+        let r = &self.reference;
+        for (name, s) in [("x", &r.x), ("y", &r.y), ("z", &r.z), ("psi", &r.psi)] {
+            if !s.is_c4() {
+                return Err(format!(
+                    "reference.{name}: law (9) needs a C⁴ reference; a sharp step, a ramp or a \
+                     table is for perturbations and wind (use a step with rise_s > 0)"
+                ));
+            }
+        }
+        self.perturbation.validate()?;
+        for (name, s) in [
+            ("x", &self.wind.x),
+            ("y", &self.wind.y),
+            ("z", &self.wind.z),
+        ] {
+            s.validate().map_err(|e| format!("wind.{name}: {e}"))?;
+        }
+        Ok(())
     }
 }
 
@@ -318,5 +356,35 @@ mod tests {
         let s = Scenario::builtin("hover").expect("exists");
         assert_eq!(s.perturbation.at(10.0), [0.0; 6]);
         assert!((s.reference.sample(15.0).z[0] + 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_reference_must_be_c4_while_perturbation_and_wind_take_any_signal() {
+        let base = "name = \"t\"\nduration_s = 10.0\n[reference.z]\n";
+        let smooth = format!("{base}type = \"step\"\nvalue = -1.0\nt0 = 1.0\nrise_s = 2.0\n");
+        let s = Scenario::from_toml_str(&smooth).expect("a smooth step is a reference");
+        assert_eq!(s.reference.z.value(3.0), -1.0);
+        for bad in [
+            "type = \"step\"\nvalue = -1.0\nt0 = 1.0\n",
+            "type = \"ramp\"\nslope = -0.1\nt0 = 1.0\nt1 = 5.0\n",
+            "type = \"table\"\npoints = [[0, 0], [5, -1]]\n",
+        ] {
+            let e = Scenario::from_toml_str(&format!("{base}{bad}"))
+                .expect_err(bad)
+                .to_string();
+            assert!(e.contains("reference.z") && e.contains("C⁴"), "{e}");
+        }
+        let text = format!(
+            "{smooth}[perturbation.x]\ntype = \"table\"\npoints = [[0, 0], [5, 0.3]]\n\
+             [wind.y]\ntype = \"ramp\"\nslope = 0.5\nt0 = 2.0\nt1 = 4.0\n"
+        );
+        let s = Scenario::from_toml_str(&text).expect("any signal in perturbation and wind");
+        assert_eq!(s.perturbation.x.value(2.5), 0.15);
+        assert_eq!(s.wind.y.value(10.0), 1.0);
+        assert_eq!(s.wind.x.value(10.0), 0.0);
+        let e = Scenario::from_toml_str(&format!("{text}[wind.q]\ntype = \"const\"\nvalue = 1\n"))
+            .expect_err("unknown wind axis")
+            .to_string();
+        assert!(e.contains("unknown field") && e.contains('q'), "{e}");
     }
 }

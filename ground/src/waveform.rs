@@ -104,6 +104,37 @@ pub enum Signal {
         /// Rate [1/s].
         p: f64,
     },
+    /// A step of height `value` at `t0`: 0 before, `value` after. With `rise_s` = 0 (the default)
+    /// the step is sharp (discontinuous: perturbations and wind only); with `rise_s` > 0 it goes
+    /// from 0 at `t0` to `value` at `t0 + rise_s` along the 9th-degree smoothstep
+    /// `126x⁵ − 420x⁶ + 540x⁷ − 315x⁸ + 70x⁹` (x = (t − t0)/rise_s), whose first four derivatives
+    /// vanish at both ends: C⁴, usable in a reference.
+    Step {
+        /// Height of the step (unit of the quantity it describes).
+        value: f64,
+        /// Start of the step \[s\].
+        t0: f64,
+        /// Duration of the smooth transition \[s\] (0: a sharp step).
+        #[serde(default)]
+        rise_s: f64,
+    },
+    /// A ramp: 0 before `t0`, `slope · (t − t0)` from `t0`, held at `slope · (t1 − t0)` after `t1`
+    /// if given. Kinks at `t0` and `t1` (C⁰): perturbations and wind only.
+    Ramp {
+        /// Slope (unit of the quantity per second).
+        slope: f64,
+        /// Start \[s\].
+        t0: f64,
+        /// End \[s\] (none: the ramp goes on).
+        #[serde(default)]
+        t1: Option<f64>,
+    },
+    /// Linear interpolation between `(time [s], value)` points in increasing time, held constant
+    /// before the first and after the last. C⁰: perturbations and wind only.
+    Table {
+        /// The points, `[[t, value], ...]`, times strictly increasing.
+        points: Vec<[f64; 2]>,
+    },
     /// Sum of the terms (an empty sum is 0).
     Sum {
         /// The terms.
@@ -200,6 +231,18 @@ impl Signal {
                 }
                 r
             }
+            Signal::Step { value, t0, rise_s } => step_deriv(t, *value, *t0, *rise_s),
+            Signal::Ramp { slope, t0, t1 } => {
+                let end = t1.unwrap_or(f64::INFINITY);
+                if t <= *t0 {
+                    [0.0; 5]
+                } else if t < end {
+                    [slope * (t - t0), *slope, 0.0, 0.0, 0.0]
+                } else {
+                    [slope * (end - t0), 0.0, 0.0, 0.0, 0.0]
+                }
+            }
+            Signal::Table { points } => table_deriv(points, t),
             Signal::Sum { terms } => terms
                 .iter()
                 .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
@@ -214,6 +257,22 @@ impl Signal {
     /// Value only at time `t` \[s\].
     pub fn value(&self, t: f64) -> f64 {
         self.eval(t)[0]
+    }
+
+    /// True if the signal is C⁴ everywhere, as a reference must be (law (9) uses h⁽⁴⁾): every
+    /// block except a sharp `step`, a `ramp` and a `table`.
+    pub fn is_c4(&self) -> bool {
+        match self {
+            Signal::Const { .. }
+            | Signal::Sin { .. }
+            | Signal::Gate { .. }
+            | Signal::Rise { .. } => true,
+            Signal::Step { rise_s, .. } => *rise_s > 0.0,
+            Signal::Ramp { .. } | Signal::Table { .. } => false,
+            Signal::Sum { terms: list } | Signal::Product { factors: list } => {
+                list.iter().all(Signal::is_c4)
+            }
+        }
     }
 
     /// Checks that every parameter is finite; returns a description of the first bad one.
@@ -248,11 +307,93 @@ impl Signal {
                 finite("rise.t0", *t0)?;
                 finite("rise.p", *p)
             }
+            Signal::Step { value, t0, rise_s } => {
+                finite("step.value", *value)?;
+                finite("step.t0", *t0)?;
+                finite("step.rise_s", *rise_s)?;
+                if *rise_s < 0.0 {
+                    return Err(format!("step.rise_s = {rise_s} must be ≥ 0"));
+                }
+                Ok(())
+            }
+            Signal::Ramp { slope, t0, t1 } => {
+                finite("ramp.slope", *slope)?;
+                finite("ramp.t0", *t0)?;
+                if let Some(t1) = t1 {
+                    finite("ramp.t1", *t1)?;
+                    if t1 < t0 {
+                        return Err(format!("ramp.t1 = {t1} must be ≥ ramp.t0 = {t0}"));
+                    }
+                }
+                Ok(())
+            }
+            Signal::Table { points } => {
+                if points.is_empty() {
+                    return Err("table.points is empty".into());
+                }
+                for (i, [t, v]) in points.iter().enumerate() {
+                    finite(&format!("table.points[{i}] time"), *t)?;
+                    finite(&format!("table.points[{i}] value"), *v)?;
+                }
+                if let Some(i) = points.windows(2).position(|w| w[1][0] <= w[0][0]) {
+                    return Err(format!(
+                        "table.points: times must increase strictly (point {} at {} s after {} s)",
+                        i + 1,
+                        points[i + 1][0],
+                        points[i][0]
+                    ));
+                }
+                Ok(())
+            }
             Signal::Sum { terms: list } | Signal::Product { factors: list } => {
                 list.iter().try_for_each(Signal::validate)
             }
         }
     }
+}
+
+/// Coefficients of the 9th-degree smoothstep `Σ c_k x^k`, k = 5..=9 (derivatives 1..=4 zero at
+/// x = 0 and x = 1, value 0 and 1).
+const SMOOTHSTEP9: [(i32, f64); 5] = [(5, 126.0), (6, -420.0), (7, 540.0), (8, -315.0), (9, 70.0)];
+
+/// [`Signal::Step`]: value and derivatives 0..=4 at `t`.
+pub fn step_deriv(t: f64, value: f64, t0: f64, rise_s: f64) -> Deriv {
+    if t < t0 {
+        return [0.0; 5];
+    }
+    if rise_s <= 0.0 || t >= t0 + rise_s {
+        return [value, 0.0, 0.0, 0.0, 0.0];
+    }
+    let x = (t - t0) / rise_s;
+    let mut out = [0.0; 5];
+    for (n, o) in out.iter_mut().enumerate() {
+        // d^n/dt^n of c x^k = c k!/(k−n)! x^(k−n) / rise_s^n.
+        let mut sum = 0.0;
+        for (k, c) in SMOOTHSTEP9 {
+            let falling: f64 = (0..n as i32).map(|j| f64::from(k - j)).product();
+            sum += c * falling * x.powi(k - n as i32);
+        }
+        *o = value * sum / rise_s.powi(n as i32);
+    }
+    out
+}
+
+/// [`Signal::Table`]: the interpolated value and its slope (higher derivatives 0) at `t`.
+pub fn table_deriv(points: &[[f64; 2]], t: f64) -> Deriv {
+    let (Some(first), Some(last)) = (points.first(), points.last()) else {
+        return [0.0; 5];
+    };
+    if t <= first[0] {
+        return [first[1], 0.0, 0.0, 0.0, 0.0];
+    }
+    if t >= last[0] {
+        return [last[1], 0.0, 0.0, 0.0, 0.0];
+    }
+    // The first point after t (points are few; a binary search keeps long tables cheap).
+    let i = points.partition_point(|p| p[0] <= t);
+    let ([ta, va], [tb, vb]) = (points[i - 1], points[i]);
+    let slope = (vb - va) / (tb - ta);
+    [va + slope * (t - ta), slope, 0.0, 0.0, 0.0]
 }
 
 #[cfg(test)]
@@ -275,6 +416,73 @@ mod tests {
                 m[k + 1]
             );
         }
+    }
+
+    #[test]
+    fn smooth_step_is_c4_with_exact_derivatives_and_sharp_ramp_table_are_not() {
+        let s = Signal::Step {
+            value: 0.5,
+            t0: 2.0,
+            rise_s: 1.5,
+        };
+        for &t in &[2.1, 2.4, 2.75, 3.0, 3.4] {
+            check_fd(&s, t, 1e-5);
+        }
+        assert_eq!(s.eval(1.9), [0.0; 5]);
+        assert_eq!(s.eval(3.5), [0.5, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(s.value(2.75), 0.25, "half-way by symmetry");
+        // Continuity of derivatives 1..=4 at both ends (they vanish there).
+        for t in [2.0 + 1e-9, 3.5 - 1e-9] {
+            let d = s.eval(t);
+            assert!(d[1..].iter().all(|v| v.abs() < 1e-6), "{t}: {d:?}");
+        }
+        assert!(s.is_c4());
+        let sharp = Signal::Step {
+            value: 2.0,
+            t0: 1.0,
+            rise_s: 0.0,
+        };
+        assert_eq!((sharp.value(0.999), sharp.value(1.0)), (0.0, 2.0));
+        assert!(!sharp.is_c4());
+        let ramp = Signal::Ramp {
+            slope: 0.5,
+            t0: 1.0,
+            t1: Some(3.0),
+        };
+        assert_eq!(
+            [ramp.value(0.0), ramp.value(2.0), ramp.value(5.0)],
+            [0.0, 0.5, 1.0]
+        );
+        assert_eq!(ramp.eval(2.0)[1], 0.5);
+        assert!(!ramp.is_c4());
+        let table = Signal::Table {
+            points: vec![[0.0, 1.0], [2.0, 3.0], [4.0, -1.0]],
+        };
+        assert_eq!(
+            [
+                table.value(-1.0),
+                table.value(1.0),
+                table.value(3.0),
+                table.value(9.0)
+            ],
+            [1.0, 2.0, 1.0, -1.0]
+        );
+        assert_eq!(table.eval(3.0)[1], -2.0);
+        assert!(!table.is_c4());
+        assert!(!Signal::sum(vec![Signal::constant(1.0), table.clone()]).is_c4());
+        let bad = Signal::Table {
+            points: vec![[0.0, 1.0], [0.0, 2.0]],
+        };
+        assert!(bad.validate().unwrap_err().contains("increase"));
+        assert!(Signal::Table { points: vec![] }.validate().is_err());
+        let parsed: Signal =
+            toml::from_str("type = \"table\"\npoints = [[0, 0], [1, 2]]\n").expect("table");
+        assert_eq!(parsed.value(0.5), 1.0);
+        let parsed: Signal = toml::from_str("type = \"ramp\"\nslope = 1\nt0 = 0\n").expect("ramp");
+        assert_eq!(parsed.value(7.0), 7.0);
+        assert!(
+            toml::from_str::<Signal>("type = \"step\"\nvalue = 1\nt0 = 0\nrise = 1\n").is_err()
+        );
     }
 
     #[test]

@@ -92,7 +92,10 @@ pub const KEYS: &[(&str, &str)] = &[
         "plant.mass_scale",
         "[1] plant mass / the mass the software believes",
     ),
-    ("plant.inertia_scale", "[1] plant inertia / model's, all axes"),
+    (
+        "plant.inertia_scale",
+        "[1] plant inertia / model's, all axes",
+    ),
     (
         "plant.thrust_scale",
         "[1] plant thrust constant / model's, all rotors",
@@ -134,8 +137,7 @@ pub fn load(name_or_path: &str) -> anyhow::Result<Profile> {
         .file_stem()
         .and_then(|s| s.to_str())
         .unwrap_or(name_or_path);
-    Profile::from_toml_str(&text, stem)
-        .map_err(|e| anyhow!("profile file {}: {e}", path.display()))
+    Profile::from_toml_str(&text, stem).map_err(|e| anyhow!("profile file {}: {e}", path.display()))
 }
 
 /// The profile `name_or_path` (see [`load`]) with the `KEY=VALUE` overrides applied in order,
@@ -160,7 +162,8 @@ pub fn apply_set(profile: &Profile, set: &str) -> anyhow::Result<Profile> {
             .parse()
             .map_err(|_| anyhow!("--set {key}={raw}: expected a number"))?;
         let mut p = *profile;
-        p.link.loss = set_loss(&p.link.loss, key, v).map_err(|e| anyhow!("--set {key}={raw}: {e}"))?;
+        p.link.loss =
+            set_loss(&p.link.loss, key, v).map_err(|e| anyhow!("--set {key}={raw}: {e}"))?;
         return Ok(p);
     }
     if !KEYS.iter().any(|(k, _)| *k == key) {
@@ -171,9 +174,14 @@ pub fn apply_set(profile: &Profile, set: &str) -> anyhow::Result<Profile> {
             .filter(|k| k.split('.').next() == Some(section))
             .collect();
         if near.is_empty() {
-            bail!("--set: unknown key `{key}` (the keys are listed in docs/simulator.md, \"Knobs\")");
+            bail!(
+                "--set: unknown key `{key}` (the keys are listed in docs/simulator.md, \"Knobs\")"
+            );
         }
-        bail!("--set: unknown key `{key}` (keys under `{section}`: {})", near.join(", "));
+        bail!(
+            "--set: unknown key `{key}` (keys under `{section}`: {})",
+            near.join(", ")
+        );
     }
     let mut root = match Value::try_from(profile).context("serialising the profile")? {
         Value::Table(t) => t,
@@ -202,7 +210,8 @@ pub fn apply_set(profile: &Profile, set: &str) -> anyhow::Result<Profile> {
     if p.name.is_empty() {
         p.name = name;
     }
-    p.validate().map_err(|e| anyhow!("--set {key}={raw}: {e}"))?;
+    p.validate()
+        .map_err(|e| anyhow!("--set {key}={raw}: {e}"))?;
     Ok(p)
 }
 
@@ -272,7 +281,9 @@ pub fn load_vehicle_file(path: &Path, profile: &Profile) -> anyhow::Result<Vehic
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read vehicle file {}", path.display()))?;
     let v = VehicleParams::from_toml_str(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let table: Table = text.parse().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let table: Table = text
+        .parse()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     if table.contains_key("motor_time_constant_s") && v.motor_time_constant_s != profile.motor_lag_s
     {
         bail!(

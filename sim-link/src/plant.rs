@@ -7,7 +7,7 @@
 //! for sensors and metrics.
 //!
 //! Equations integrated (RK4, inputs held over one step):
-//!   m ξ̈ = m g e3 + R f − δξ,   f = [0, 0, −u]ᵀ
+//!   m ξ̈ = m g e3 + R f − δξ − C (ξ̇ − w),   f = [0, 0, −u]ᵀ
 //!   J Ω̇ = JΩ × Ω + τ − δη
 //!   q̇  = ½ q ⊗ (0, Ω)
 
@@ -184,6 +184,17 @@ struct StepInputs {
     accel_external: Vector3<f64>,
     /// J⁻¹(τ − δη) [rad/s²].
     ang_accel_input: Vector3<f64>,
+    /// Linear drag C/m per world axis [1/s]; `None` (no drag) keeps the drag-free arithmetic.
+    drag: Option<Drag>,
+}
+
+/// State-dependent linear drag, world frame: the force −C (ξ̇ − w).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drag {
+    /// C/m per world axis (N, E, D) [1/s] inside the integrator; C [N·s/m] in [`RigidBody::set_drag`].
+    pub per_mass: Vector3<f64>,
+    /// Wind velocity w (N, E, D) [m/s].
+    pub wind: Vector3<f64>,
 }
 
 /// The rigid body (1) plus the floor.
@@ -196,6 +207,7 @@ pub struct RigidBody {
     state: RigidState,
     on_floor: bool,
     floor_enabled: bool,
+    drag: Option<Drag>,
 }
 
 impl RigidBody {
@@ -209,7 +221,17 @@ impl RigidBody {
             state,
             on_floor,
             floor_enabled: true,
+            drag: None,
         }
+    }
+
+    /// Linear drag C per world axis (N, E, D) [N·s/m] against the air moving at `wind` [m/s]:
+    /// the force −C (ξ̇ − w) in (1), evaluated at every RK4 stage. All-zero C removes it.
+    pub fn set_drag(&mut self, c_n_s_m: Vector3<f64>, wind: Vector3<f64>) {
+        self.drag = (c_n_s_m != Vector3::zeros()).then(|| Drag {
+            per_mass: c_n_s_m * self.inv_mass,
+            wind,
+        });
     }
 
     /// Removes the floor (for free-flight tests such as a tumble or a free fall).
@@ -275,6 +297,7 @@ impl RigidBody {
             thrust_per_mass: input.thrust * inv_m,
             accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force * inv_m,
             ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
+            drag: self.drag,
         }
     }
 
@@ -378,13 +401,19 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
     // JΩ × Ω
     let (jp, jq, jr) = (j[0] * p, j[1] * q, j[2] * r);
     let g = [jq * r - jr * q, jr * p - jp * r, jp * q - jq * p];
+    let mut acc = [ae.x - bz[0] * tm, ae.y - bz[1] * tm, ae.z - bz[2] * tm];
+    if let Some(d) = &u.drag {
+        acc[0] -= d.per_mass.x * (s[3] - d.wind.x);
+        acc[1] -= d.per_mass.y * (s[4] - d.wind.y);
+        acc[2] -= d.per_mass.z * (s[5] - d.wind.z);
+    }
     [
         s[3],
         s[4],
         s[5],
-        ae.x - bz[0] * tm,
-        ae.y - bz[1] * tm,
-        ae.z - bz[2] * tm,
+        acc[0],
+        acc[1],
+        acc[2],
         -0.5 * (x * p + y * q + z * r),
         0.5 * (w * p + y * r - z * q),
         0.5 * (w * q + z * p - x * r),
@@ -714,5 +743,43 @@ mod tests {
         }
         let mut none = MotorLag::new(0.0, DT);
         assert_eq!(none.step(&cmd), cmd);
+    }
+
+    #[test]
+    fn linear_drag_gives_the_exponential_approach_to_wind_and_terminal_velocity() {
+        let params = RigidBodyParams::paper();
+        let c = 0.3;
+        let mut body = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(0.0, 0.0, -50.0), 0.0),
+        )
+        .without_floor();
+        body.set_drag(Vector3::new(c, c, c), Vector3::new(2.0, 0.0, 0.0));
+        let idle = BodyWrench::default();
+        for _ in 0..10_000 {
+            body.step(&idle, &DisturbanceWrench::default(), 1e-4);
+        }
+        let decay = 1.0 - (-c / params.mass * 1.0).exp();
+        let v = body.state().vel;
+        assert!((v.x - 2.0 * decay).abs() < 1e-9, "vx {}", v.x);
+        assert!(
+            (v.z - params.mass * params.gravity / c * decay).abs() < 1e-9,
+            "vz {}",
+            v.z
+        );
+        assert_eq!(v.y, 0.0);
+        // No drag: the drag-free arithmetic, bit for bit.
+        let mut a = RigidBody::new(
+            params,
+            RigidState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.0),
+        )
+        .without_floor();
+        let mut b = a.clone();
+        b.set_drag(Vector3::zeros(), Vector3::new(3.0, 0.0, 0.0));
+        for _ in 0..1000 {
+            a.step(&idle, &DisturbanceWrench::default(), 1e-4);
+            b.step(&idle, &DisturbanceWrench::default(), 1e-4);
+        }
+        assert_eq!(a.state(), b.state());
     }
 }

@@ -164,7 +164,10 @@ impl PlantProfile {
     };
 
     /// The plant's vehicle: `nominal` with the scales applied (bit-identical at scale 1).
-    pub fn plant_of(&self, nominal: &onboard::vehicle::VehicleParams) -> onboard::vehicle::VehicleParams {
+    pub fn plant_of(
+        &self,
+        nominal: &onboard::vehicle::VehicleParams,
+    ) -> onboard::vehicle::VehicleParams {
         let mut v = nominal.clone();
         v.mass_kg *= self.mass_scale;
         v.inertia_kgm2 = v.inertia_kgm2.map(|j| j * self.inertia_scale);
@@ -391,14 +394,19 @@ impl Profile {
         let l = &self.link;
         nonneg("link.latency_s", l.latency_s)?;
         if l.baud == Some(0) {
-            return Err("link.baud = 0 must be > 0 (leave it out, or `none`, for an unpaced link)".into());
+            return Err(
+                "link.baud = 0 must be > 0 (leave it out, or `none`, for an unpaced link)".into(),
+            );
         }
         prob("link.loss.p_good_to_bad", l.loss.p_good_to_bad)?;
         prob("link.loss.p_bad_to_good", l.loss.p_bad_to_good)?;
         prob("link.loss.loss_good", l.loss.loss_good)?;
         prob("link.loss.loss_bad", l.loss.loss_bad)?;
         if l.loss.p_good_to_bad > 0.0 && l.loss.p_bad_to_good == 0.0 {
-            return Err("link.loss.p_bad_to_good = 0 with p_good_to_bad > 0 never leaves the bad state".into());
+            return Err(
+                "link.loss.p_bad_to_good = 0 with p_good_to_bad > 0 never leaves the bad state"
+                    .into(),
+            );
         }
         prob("link.bit_error_rate", l.bit_error_rate)?;
         if l.buffer_bytes == 0 {
@@ -471,7 +479,7 @@ pub fn markdown_table() -> String {
         }
     }
     type Cell = fn(&Profile) -> String;
-    let rows: [(&str, Cell); 13] = [
+    let rows: [(&str, Cell); 16] = [
         ("mocap rate", |p| format!("{} Hz", p.mocap.rate_hz)),
         ("mocap position noise (σ, per axis)", |p| {
             format!("{} mm", p.mocap.pos_noise_m * 1e3)
@@ -512,6 +520,23 @@ pub fn markdown_table() -> String {
             b => format!("{b:e} per bit"),
         }),
         ("radio buffer", |p| format!("{} bytes", p.link.buffer_bytes)),
+        ("mocap dropouts", |p| {
+            format!("{} %", 100.0 * p.mocap.dropout_prob)
+        }),
+        ("IMU bias", |p| match p.imu {
+            Some(i) if i.gyro_bias_rad_s != [0.0; 3] || i.accel_bias_m_s2 != [0.0; 3] => format!(
+                "gyro {:?} rad/s, accelerometer {:?} m/s²",
+                i.gyro_bias_rad_s, i.accel_bias_m_s2
+            ),
+            _ => "0".into(),
+        }),
+        ("plant against the model, drag, wind", |p| {
+            if p.motors == MotorsProfile::NOMINAL && p.plant == PlantProfile::NOMINAL {
+                "none (the plant is the model)".into()
+            } else {
+                format!("{:?}, {:?}", p.motors, p.plant)
+            }
+        }),
     ];
     let mut out = String::from("| |");
     for p in Profile::ALL {

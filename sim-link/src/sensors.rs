@@ -9,6 +9,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use nalgebra::Vector3;
+use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
@@ -44,8 +45,8 @@ pub struct MocapSample {
     pub captured_at: Duration,
 }
 
-/// Motion capture: samples the true pose at `rate_hz`, adds noise and delivers each
-/// sample `latency_s` after its capture, in order.
+/// Motion capture: samples the true pose at `rate_hz`, adds noise, loses a capture with
+/// probability `dropout_prob` and delivers the others `latency_s` after their capture, in order.
 #[derive(Debug)]
 pub struct Mocap {
     profile: MocapProfile,
@@ -54,6 +55,8 @@ pub struct Mocap {
     next_capture: Duration,
     in_flight: VecDeque<MocapSample>,
     rng: Pcg64Mcg,
+    /// Draws the dropouts, a stream of its own so that the noise draws stay the same.
+    dropout_rng: Pcg64Mcg,
 }
 
 impl Mocap {
@@ -71,6 +74,7 @@ impl Mocap {
             next_capture: Duration::ZERO,
             in_flight: VecDeque::with_capacity(capacity),
             rng: rng_for(seed, 1),
+            dropout_rng: rng_for(seed, 5),
         }
     }
 
@@ -84,11 +88,15 @@ impl Mocap {
                 gauss(&mut self.rng, self.profile.pos_noise_m),
             );
             let psi = wrap_pi(state.euler().psi + gauss(&mut self.rng, self.profile.psi_noise_rad));
-            self.in_flight.push_back(MocapSample {
-                pos: state.pos + noise,
-                psi,
-                captured_at: now,
-            });
+            let lost = self.profile.dropout_prob > 0.0
+                && self.dropout_rng.random::<f64>() < self.profile.dropout_prob;
+            if !lost {
+                self.in_flight.push_back(MocapSample {
+                    pos: state.pos + noise,
+                    psi,
+                    captured_at: now,
+                });
+            }
             self.next_capture += self.period;
         }
         let mut delivered = None;
@@ -114,7 +122,8 @@ pub struct ImuReading {
     pub attitude: AttitudeState,
 }
 
-/// IMU: the true body rate and specific force plus white noise (`None` profile: exact).
+/// IMU: the true body rate and specific force plus white noise and a constant bias (`None`
+/// profile: exact).
 #[derive(Debug)]
 pub struct Imu {
     profile: Option<ImuProfile>,
@@ -142,11 +151,11 @@ impl Imu {
         let mut accel: [f64; 3] = (*specific_force).into();
         if let Some(p) = self.profile {
             let r = &mut self.rng;
-            for g in &mut gyro {
-                *g += gauss(r, p.gyro_noise_rad_s);
+            for (g, b) in gyro.iter_mut().zip(p.gyro_bias_rad_s) {
+                *g += gauss(r, p.gyro_noise_rad_s) + b;
             }
-            for a in &mut accel {
-                *a += gauss(r, p.accel_noise_m_s2);
+            for (a, b) in accel.iter_mut().zip(p.accel_bias_m_s2) {
+                *a += gauss(r, p.accel_noise_m_s2) + b;
             }
         }
         ImuReading {
@@ -229,5 +238,50 @@ mod tests {
         }
         assert!(((g2 / f64::from(n)).sqrt() / p.gyro_noise_rad_s - 1.0).abs() < 0.03);
         assert!(((a2 / f64::from(n)).sqrt() / p.accel_noise_m_s2 - 1.0).abs() < 0.03);
+    }
+
+    #[test]
+    fn mocap_dropouts_lose_that_fraction_of_captures_and_keep_the_noise_draws() {
+        let s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        let lossy = MocapProfile {
+            dropout_prob: 0.2,
+            ..Profile::LAB.mocap
+        };
+        let run = |profile| {
+            let mut mocap = Mocap::new(profile, 5);
+            (0..100_000u64)
+                .filter_map(|k| mocap.update(ms(k), &s))
+                .map(|m| (m.captured_at, m.pos.y))
+                .collect::<Vec<_>>()
+        };
+        let all = run(Profile::LAB.mocap);
+        let kept = run(lossy);
+        assert_eq!(
+            all.len(),
+            9_999,
+            "100 Hz for 100 s, the last one still in flight"
+        );
+        let frac = 1.0 - kept.len() as f64 / all.len() as f64;
+        assert!((frac - 0.2).abs() < 0.015, "lost {frac}");
+        // Every delivered capture is the one the lossless mocap delivered at that instant.
+        for (t, y) in &kept {
+            let i = (t.as_millis() / 10) as usize;
+            assert_eq!(all[i], (*t, *y));
+        }
+    }
+
+    #[test]
+    fn imu_bias_adds_to_every_sample() {
+        let s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        let f = Vector3::new(0.0, 0.0, -9.81);
+        let e = s.euler();
+        let p = ImuProfile {
+            gyro_bias_rad_s: [0.01, -0.02, 0.03],
+            accel_bias_m_s2: [0.1, 0.0, -0.2],
+            ..ImuProfile::default()
+        };
+        let r = Imu::new(Some(p), 1).read(&s, &e, &f);
+        assert_eq!(r.gyro, [0.01, -0.02, 0.03]);
+        assert_eq!(r.accel, [0.1, 0.0, -9.81 - 0.2]);
     }
 }

@@ -71,6 +71,11 @@ pub struct Observed {
     /// The vehicle's failsafe stage: the node's own in the lockstep, the latest telemetry's in
     /// real time (counted per tick into `failsafe_hold_s`, `failsafe_level_s`).
     pub failsafe: FailsafeState,
+    /// The vehicle is not flying the scenario's reference, on purpose or as far as the runner can
+    /// tell: the ground is landing (its own descent from wherever the vehicle was), or, in real
+    /// time, no telemetry has come for longer than the failsafe needs to level. Outcome crashes
+    /// that begin or pass through such a stretch are not judged (see [`crate::metrics`]).
+    pub off_reference: bool,
 }
 
 /// Where the mission is, as the runner knows it.
@@ -136,6 +141,13 @@ pub struct SimVehicle<'a> {
     last_t_in_window: Option<f64>,
     /// The Euler attitude of the current state, extracted once per tick by `sense` for `step`.
     euler: Option<AttitudeState>,
+    /// Thrust of each rotor against what the airframe promises (the profile's
+    /// `motors.thrust_scale`) [1].
+    rotor_scale: [f64; 4],
+    /// Linear drag per world axis [N·s/m] (the profile's `plant.drag_n_s_m`); all zero: none.
+    drag: Vector3<f64>,
+    /// The profile's constant wind [m/s], to which the scenario's wind signals add.
+    wind_const: Vector3<f64>,
 }
 
 impl<'a> SimVehicle<'a> {
@@ -170,6 +182,25 @@ impl<'a> SimVehicle<'a> {
             next_sample: 0,
             last_t_in_window: None,
             euler: None,
+            rotor_scale: cfg.profile.motors.thrust_scale,
+            drag: Vector3::from(cfg.profile.plant.drag_n_s_m),
+            wind_const: Vector3::from(cfg.profile.plant.wind_m_s),
+        }
+    }
+
+    /// Wind at mission time `t` [s] (`None`: before the mission; the profile's constant alone).
+    fn wind(&self, t: Option<f64>) -> Vector3<f64> {
+        let w = &self.scenario.wind;
+        match t {
+            Some(t) => {
+                self.wind_const
+                    + Vector3::new(
+                        signal_value(&w.x, t),
+                        signal_value(&w.y, t),
+                        signal_value(&w.z, t),
+                    )
+            }
+            None => self.wind_const,
         }
     }
 
@@ -226,7 +257,15 @@ impl<'a> SimVehicle<'a> {
 
         let dist = wrench(&delta, euler.phi, euler.theta, self.body.params());
         let dt_plant = TICK_S / f64::from(PLANT_SUBSTEPS);
-        let command = duty.map(|d| self.airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
+        let mut command = duty.map(|d| self.airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
+        for (c, k) in command.iter_mut().zip(self.rotor_scale) {
+            *c *= k;
+        }
+        if self.drag != Vector3::zeros() {
+            // The wind is held over the millisecond, like the perturbation.
+            let wind = self.wind(mission.t);
+            self.body.set_drag(self.drag, wind);
+        }
         match &mut self.lag {
             Some(lag) => {
                 for _ in 0..PLANT_SUBSTEPS {
@@ -261,6 +300,7 @@ impl<'a> SimVehicle<'a> {
             ref_airborne,
             on_floor: self.body.on_floor(),
             failsafe: obs.failsafe,
+            off_reference: obs.off_reference,
         });
         // Sample k is taken on the first tick at or after k·10 ms of mission time; a runner that
         // skipped ticks (a stalled machine) resumes on the next boundary instead of catching up.

@@ -5,12 +5,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use ground::scenario::Scenario;
-use onboard::vehicle::VehicleParams;
 
 use crate::cli::fault_args::FaultArgs;
+use crate::cli::knob_args::KnobArgs;
 use crate::lockstep::{self, FlightConfig, FlightResult};
 use crate::metrics::{BETA_NAMES, LinkCounts, Metrics};
-use crate::profile::Profile;
 
 /// Arguments of `sim-link fly`.
 #[derive(clap::Args, Debug, Clone)]
@@ -18,7 +17,7 @@ pub struct Args {
     /// Scenario name ("paper-15", "paper-18", "hover") or a path to a scenario TOML file.
     #[arg(long, default_value = "paper-15")]
     pub scenario: String,
-    /// Realism profile: ideal, lab or harsh.
+    /// Realism profile: ideal, lab, harsh, or a profile TOML file (see --print-profile).
     #[arg(long, default_value = "ideal")]
     pub profile: String,
     /// Seed for every random source (sensor noise, frame loss, bit errors).
@@ -32,19 +31,19 @@ pub struct Args {
     pub json: bool,
     /// Vehicle description (TOML, `onboard::vehicle::VehicleParams`; missing keys keep the paper's
     /// vehicle: m = 0.616 kg, J = diag(3.605, 3.721, 7.031)e-3 kg m², + frame). Flown by the plant and
-    /// the onboard software alike; the profile still decides the motor lag.
+    /// the onboard software alike (the plant's own: --plant); the profile decides the motor lag,
+    /// and a `motor_time_constant_s` in the file that disagrees with it is an error.
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
     /// Scheduled link and IMU outages.
     #[command(flatten)]
     pub faults: FaultArgs,
-}
-
-/// Reads and validates a vehicle file.
-fn load_vehicle(path: &Path) -> anyhow::Result<VehicleParams> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read vehicle file {}", path.display()))?;
-    VehicleParams::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    /// Profile overrides and the plant's vehicle file.
+    #[command(flatten)]
+    pub knobs: KnobArgs,
+    /// Print the resolved profile (after every --set) as a profile TOML file and exit.
+    #[arg(long)]
+    pub print_profile: bool,
 }
 
 /// Fails early, before a long flight, if `dir` cannot hold the report.
@@ -60,15 +59,21 @@ fn check_writable(dir: &Path) -> anyhow::Result<()> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let profile: Profile = args.profile.parse()?;
+    let knobs = args.knobs.resolve(&args.profile, args.vehicle.as_deref())?;
+    if args.print_profile {
+        write!(std::io::stdout().lock(), "{}", knobs.profile.to_toml())
+            .context("cannot write to stdout")?;
+        return Ok(());
+    }
     let scenario = Scenario::load(&args.scenario)?;
     if let Some(dir) = &args.out {
         check_writable(dir)?;
     }
-    let mut cfg = FlightConfig::paper(scenario, profile, args.seed, args.out.is_some())
-        .with_faults(args.faults.plan());
-    if let Some(path) = &args.vehicle {
-        cfg = cfg.with_vehicle(load_vehicle(path)?);
+    let mut cfg = FlightConfig::paper(scenario, knobs.profile, args.seed, args.out.is_some())
+        .with_faults(args.faults.plan())
+        .with_vehicle(knobs.vehicle);
+    if let Some(plant) = knobs.plant {
+        cfg = cfg.with_plant(plant);
     }
     let result = lockstep::fly_paper(&cfg);
     let mut written = Vec::new();

@@ -14,6 +14,7 @@ use ground::scenario::Scenario;
 use onboard::vehicle::VehicleParams;
 
 use crate::cli::fault_args::FaultArgs;
+use crate::cli::knob_args::KnobArgs;
 use crate::faults::Window;
 use crate::profile::Profile;
 use crate::realtime::onboard_config::onboard_sim_toml;
@@ -37,7 +38,7 @@ pub struct RtArgs {
     /// Scenario: paper-15, paper-18, hover, or a scenario TOML path (its perturbation is applied).
     #[arg(long, default_value = "paper-18")]
     pub scenario: String,
-    /// Realism profile: ideal, lab or harsh.
+    /// Realism profile: ideal, lab, harsh, or a profile TOML file.
     #[arg(long, default_value = "lab")]
     pub profile: String,
     /// Seed of every random source.
@@ -61,9 +62,14 @@ pub struct RtArgs {
     /// Rigid-body streaming id in NatNet frames.
     #[arg(long, default_value_t = 1)]
     pub rigid_body_id: i32,
-    /// Vehicle parameters TOML (the onboard crate's format; default: the paper's vehicle).
+    /// Vehicle parameters TOML (the onboard crate's format; default: the paper's vehicle) of the
+    /// simulated airframe; the daemons read their own (give them the same file). A
+    /// `motor_time_constant_s` that disagrees with the profile's motor lag is an error.
     #[arg(long, value_name = "FILE")]
     pub vehicle: Option<PathBuf>,
+    /// Profile overrides (`--set`) and the plant's vehicle file (`--plant`, instead of --vehicle).
+    #[command(flatten)]
+    pub knobs: KnobArgs,
     /// Give the ground's serial device this stable name (a symlink to the PTY), like a udev name.
     #[arg(long, value_name = "PATH")]
     pub ground_link: Option<PathBuf>,
@@ -78,25 +84,11 @@ impl RtArgs {
     pub fn resolve(&self) -> Result<(Scenario, Profile, VehicleParams, NatNetVersion)> {
         let scenario = Scenario::load(&self.scenario)
             .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", self.scenario))?;
-        let profile = Profile::ALL
-            .iter()
-            .find(|p| p.name == self.profile)
-            .copied()
-            .ok_or_else(|| {
-                anyhow::anyhow!(
-                    "unknown profile {:?} (expected one of: ideal, lab, harsh)",
-                    self.profile
-                )
-            })?;
-        let vehicle = match &self.vehicle {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading vehicle file {}", p.display()))?;
-                VehicleParams::from_toml_str(&text)
-                    .map_err(|e| anyhow::anyhow!("vehicle file {}: {e}", p.display()))?
-            }
-            None => VehicleParams::paper(),
-        };
+        let knobs = self.knobs.resolve(&self.profile, self.vehicle.as_deref())?;
+        let profile = knobs.profile;
+        // The simulated airframe: the plant's file if given, else the vehicle's (the profile's
+        // `plant` scales are applied by the plant loop).
+        let vehicle = knobs.plant.unwrap_or(knobs.vehicle);
         let version = match self.natnet_version.as_str() {
             "4.1" | "4" => NatNetVersion::V41,
             "3" | "3.0" => NatNetVersion::V3,
@@ -192,12 +184,12 @@ pub fn run(args: Args) -> Result<()> {
         ),
     };
     let ground_cmd = format!(
-        "ground --serial {} --baud {baud} {pose_flag} --scenario {}",
+        "ground --serial {} --baud {baud} {pose_flag} --scenario {} --insecure",
         session.ground_tty().display(),
         args.rt.scenario
     );
     let onboard_cmd = format!(
-        "onboard --config {} --serial {} --baud {baud} --imu sim --motors sim --sim-addr {}",
+        "onboard --config {} --serial {} --baud {baud} --imu sim --motors sim --sim-addr {} --insecure",
         onboard_cfg.display(),
         session.vehicle_tty().display(),
         session.motor_addr()

@@ -62,7 +62,9 @@ fn a_set_changes_exactly_its_field() {
     // Integers where floats are expected, arrays, optional keys.
     assert_eq!(set(&Profile::LAB, "motor_lag_s=0").motor_lag_s, 0.0);
     assert_eq!(
-        set(&Profile::LAB, "motors.thrust_scale=[1,1,0.8,1]").motors.thrust_scale,
+        set(&Profile::LAB, "motors.thrust_scale=[1,1,0.8,1]")
+            .motors
+            .thrust_scale,
         [1.0, 1.0, 0.8, 1.0]
     );
     assert_eq!(set(&Profile::LAB, "link.baud=none").link.baud, None);
@@ -74,7 +76,10 @@ fn a_set_changes_exactly_its_field() {
     assert_eq!(i.gyro_bias_rad_s, [0.001, 0.0, 0.0]);
     assert_eq!(i.gyro_noise_rad_s, 0.0);
     assert_eq!(set(&Profile::LAB, "name=\"windy\"").name, "windy");
-    assert_eq!(set(&Profile::LAB, "plant.mass_scale=1.3").plant.mass_scale, 1.3);
+    assert_eq!(
+        set(&Profile::LAB, "plant.mass_scale=1.3").plant.mass_scale,
+        1.3
+    );
     // The name survives a set.
     assert_eq!(set(&Profile::HARSH, "link.latency_s=0.1").name, "harsh");
 }
@@ -82,11 +87,17 @@ fn a_set_changes_exactly_its_field() {
 #[test]
 fn unknown_keys_type_errors_and_ranges_are_errors_naming_the_key() {
     let e = err(&Profile::LAB, "mocap.latncy_s=0.04");
-    assert!(e.contains("`mocap.latncy_s`") && e.contains("mocap.latency_s"), "{e}");
+    assert!(
+        e.contains("`mocap.latncy_s`") && e.contains("mocap.latency_s"),
+        "{e}"
+    );
     let e = err(&Profile::LAB, "wings=2");
     assert!(e.contains("`wings`"), "{e}");
     let e = err(&Profile::LAB, "link.baud=fast");
-    assert!(e.contains("link.baud=fast") && e.contains("invalid type"), "{e}");
+    assert!(
+        e.contains("link.baud=fast") && e.contains("invalid type"),
+        "{e}"
+    );
     let e = err(&Profile::LAB, "link.baud=57600.5");
     assert!(e.contains("link.baud"), "{e}");
     let e = err(&Profile::LAB, "motors.thrust_scale=[1,1,1]");
@@ -114,13 +125,22 @@ fn unknown_keys_type_errors_and_ranges_are_errors_naming_the_key() {
 fn loss_conveniences_set_the_gilbert_elliott_parameters() {
     let p = set(&Profile::LAB, "link.loss.burst_len=8");
     let l = p.link.loss;
-    assert_eq!((l.loss_good, l.loss_bad, l.p_bad_to_good), (0.0, 1.0, 0.125));
+    assert_eq!(
+        (l.loss_good, l.loss_bad, l.p_bad_to_good),
+        (0.0, 1.0, 0.125)
+    );
     assert!((l.mean_loss() - 0.01).abs() < 1e-15, "{l:?}");
     // Order does not matter.
-    let a = resolve("lab", &["link.loss.mean=0.1".into(), "link.loss.burst_len=16".into()])
-        .expect("a");
-    let b = resolve("lab", &["link.loss.burst_len=16".into(), "link.loss.mean=0.1".into()])
-        .expect("b");
+    let a = resolve(
+        "lab",
+        &["link.loss.mean=0.1".into(), "link.loss.burst_len=16".into()],
+    )
+    .expect("a");
+    let b = resolve(
+        "lab",
+        &["link.loss.burst_len=16".into(), "link.loss.mean=0.1".into()],
+    )
+    .expect("b");
     assert_eq!(a, b);
     assert!((a.link.loss.mean_loss() - 0.1).abs() < 1e-15);
     assert_eq!(a.link.loss.p_bad_to_good, 1.0 / 16.0);
@@ -143,7 +163,10 @@ fn loss_conveniences_set_the_gilbert_elliott_parameters() {
 fn names_files_and_unknown_profiles() {
     assert_eq!(load("harsh").expect("named"), Profile::HARSH);
     let e = format!("{:#}", load("windy").expect_err("unknown"));
-    assert!(e.contains("windy") && e.contains("ideal, lab, harsh"), "{e}");
+    assert!(
+        e.contains("windy") && e.contains("ideal, lab, harsh"),
+        "{e}"
+    );
     let e = format!("{:#}", load("/nonexistent/p.toml").expect_err("missing"));
     assert!(e.contains("/nonexistent/p.toml"), "{e}");
     let dir = std::env::temp_dir().join(format!("knobs-test-{}", std::process::id()));
@@ -155,7 +178,13 @@ fn names_files_and_unknown_profiles() {
     assert_eq!(p.name, "bench-radio");
     assert_eq!(Profile { name: "harsh", ..p }, Profile::HARSH);
     std::fs::write(&path, "name = \"x\"\n[mocap]\nrate_hz = 100\n").expect("write");
-    let e = format!("{:#}", load(path.to_str().expect("utf-8")).expect_err("incomplete"));
-    assert!(e.contains("bench-radio.toml") && e.contains("missing field"), "{e}");
+    let e = format!(
+        "{:#}",
+        load(path.to_str().expect("utf-8")).expect_err("incomplete")
+    );
+    assert!(
+        e.contains("bench-radio.toml") && e.contains("missing field"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

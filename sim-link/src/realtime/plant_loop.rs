@@ -38,6 +38,10 @@ use crate::sim_vehicle::{MissionView, Observed, SimVehicle, SimVehicleConfig, mi
 pub const MAX_CATCH_UP: u64 = 50;
 /// Motor commands older than this stop the motors, like an ESC's signal-loss cut-off [s].
 pub const MOTOR_TIMEOUT: Duration = Duration::from_millis(50);
+/// With no telemetry for longer than this the plant thread cannot see the vehicle's failsafe (a
+/// link outage cuts telemetry too) and, the onboard failsafe levelling after 0.5 s without
+/// setpoints, marks the vehicle off the reference: outcome crashes are not judged (metrics).
+pub const TELEMETRY_BLIND: Duration = Duration::from_millis(500);
 
 /// Where pose goes.
 #[derive(Debug, Clone)]
@@ -69,7 +73,7 @@ pub struct PlantLoopConfig {
     pub profile: Profile,
     /// Seed of the sensor noise.
     pub seed: u64,
-    /// The simulated airframe.
+    /// The simulated airframe, before the profile's `plant` scales.
     pub vehicle: VehicleParams,
     /// Scheduled IMU outages (link outages are the link thread's).
     pub faults: FaultPlan,
@@ -231,6 +235,10 @@ impl<'a> PlantNode<'a> {
             beta12: self.status.map(|s| s.beta12).unwrap_or_default(),
             beta3: link.beta3,
             failsafe: link.failsafe,
+            off_reference: self.phase() == Some(MissionPhase::Landing)
+                || link
+                    .telemetry_at
+                    .is_some_and(|at| now.saturating_sub(at) > TELEMETRY_BLIND),
         };
         let mission = MissionView {
             t: self.mission_t(now),
@@ -269,12 +277,14 @@ pub fn run(
         .status
         .set_nonblocking(true)
         .context("status socket nonblocking")?;
-    let airframe = VehicleAirframe::new(&cfg.vehicle);
+    // The plant: the airframe with the profile's `plant` scales (bit-identical at scale 1).
+    let plant = cfg.profile.plant.plant_of(&cfg.vehicle);
+    let airframe = VehicleAirframe::new(&plant);
     let vehicle = SimVehicle::new(SimVehicleConfig {
         scenario: &cfg.scenario,
         profile: &cfg.profile,
         seed: cfg.seed,
-        body: RigidBodyParams::from_vehicle(&cfg.vehicle),
+        body: RigidBodyParams::from_vehicle(&plant),
         airframe: &airframe,
         faults: &cfg.faults,
         record: cfg.record,

@@ -248,6 +248,7 @@ pub fn fly(
             beta12: status.beta12,
             beta3: down_tap.beta3(),
             failsafe: node.failsafe_state(),
+            off_reference: station.phase() == MissionPhase::Landing,
         };
         let mission = MissionView {
             t: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),

@@ -12,9 +12,13 @@
 //! contact while the reference is airborne held for longer than [`FLOOR_CRASH_HOLD_S`]. The
 //! runners stop only on terminal ones, so MAE/AME of a flight with an outcome crash still cover the
 //! whole window; `crashed` is true for either kind and `crash` names the first met. An outcome
-//! condition that begins in, or passes through, failsafe level-descend is the failsafe's doing
-//! (it levels and descends without position on purpose, and lands if the link stays out): it
-//! shows in `max_excursion_m`, `floor_contact_s` and `failsafe_level_s`, not in `crashed`.
+//! condition that begins in, or passes through, failsafe level-descend (or begins less than
+//! [`FAILSAFE_RECOVERY_S`] after it, while the vehicle flies back) is the failsafe's doing
+//! (it levels and descends without position on purpose, and lands if the link stays out), and one
+//! that begins in or passes through a stretch off the reference (`Observed::off_reference`: the
+//! ground landing from wherever the vehicle was, or a real-time runner blind to the failsafe) is
+//! not the scenario's to judge: they show in `max_excursion_m`, `floor_contact_s` and
+//! `failsafe_level_s`, not in `crashed`.
 //!
 //! Take-off: the vehicle counts as airborne while the reference is at least
 //! [`AIRBORNE_Z_M`] above the floor (z_d ≤ −0.05 m, NED); PWM statistics cover only
@@ -48,6 +52,11 @@ pub const EXCURSION_CRASH_HOLD_S: f64 = 0.5;
 /// reference (motor lag is swept up to ~0.1 s); the ideal, lab and harsh paper flights (seed 1)
 /// measure no contact at all.
 pub const FLOOR_CRASH_HOLD_S: f64 = 0.1;
+/// An outcome condition that begins within this long after the failsafe left level-descend, or
+/// after the vehicle came back on the reference, is still the failsafe's doing [s]: the vehicle
+/// flies back from wherever it was left (in the real-time outage test it is back within 0.05 m
+/// 1.5 s after a 1.5 s outage, after a peak of 0.5–0.7 m).
+pub const FAILSAFE_RECOVERY_S: f64 = 2.0;
 /// A perturbation channel counts as "on" while its gate exceeds this (dimensionless).
 pub const BETA_GATE_ON: f64 = 0.99;
 
@@ -302,8 +311,11 @@ pub struct MetricsAccumulator {
     floor: Option<Episode>,
     /// The current excursion beyond [`EXCURSION_CRASH_M`], if in one.
     excursion: Option<Episode>,
-    /// The failsafe is in level-descend on the latest tick.
-    leveling: bool,
+    /// On the latest tick the failsafe is in level-descend or the vehicle is off the reference,
+    /// or was less than [`FAILSAFE_RECOVERY_S`] ago.
+    excused_now: bool,
+    /// Mission time until which a new episode is excused [s].
+    excused_until: f64,
     max_excursion: f64,
     /// First terminal crash (the runners stop).
     terminal: Option<Crash>,
@@ -316,19 +328,19 @@ pub struct MetricsAccumulator {
 struct Episode {
     /// When it began [s].
     since: f64,
-    /// It began in, or passed through, failsafe level-descend: the failsafe's doing (it
-    /// abandons the reference on purpose), not a crash.
+    /// It began in, or passed through, failsafe level-descend or a stretch off the reference:
+    /// the failsafe's or the ground's doing (they abandon the reference on purpose), not a crash.
     excused: bool,
 }
 
 impl Episode {
-    /// The episode in `slot` at `t` (started now if there was none), excused if `leveling`.
-    fn update(slot: &mut Option<Episode>, t: f64, leveling: bool) -> Episode {
+    /// The episode in `slot` at `t` (started now if there was none), excused if `excused_now`.
+    fn update(slot: &mut Option<Episode>, t: f64, excused_now: bool) -> Episode {
         let e = slot.get_or_insert(Episode {
             since: t,
             excused: false,
         });
-        e.excused |= leveling;
+        e.excused |= excused_now;
         *e
     }
 }
@@ -346,6 +358,8 @@ pub struct TickObservation {
     pub on_floor: bool,
     /// The vehicle's failsafe stage.
     pub failsafe: FailsafeState,
+    /// The vehicle is not flying the scenario's reference (`Observed::off_reference`).
+    pub off_reference: bool,
 }
 
 impl MetricsAccumulator {
@@ -374,7 +388,8 @@ impl MetricsAccumulator {
             level_ticks: 0,
             floor: None,
             excursion: None,
-            leveling: false,
+            excused_now: false,
+            excused_until: f64::NEG_INFINITY,
             max_excursion: 0.0,
             terminal: None,
             outcome: None,
@@ -402,7 +417,10 @@ impl MetricsAccumulator {
             FailsafeState::Hold => self.hold_ticks += 1,
             FailsafeState::LevelDescend => self.level_ticks += 1,
         }
-        self.leveling = o.failsafe == FailsafeState::LevelDescend;
+        if o.failsafe == FailsafeState::LevelDescend || o.off_reference {
+            self.excused_until = o.t + FAILSAFE_RECOVERY_S;
+        }
+        self.excused_now = o.t <= self.excused_until;
         if !o.ref_airborne {
             self.floor = None;
             return;
@@ -415,7 +433,7 @@ impl MetricsAccumulator {
         }
         if o.on_floor {
             self.floor_ticks += 1;
-            let e = Episode::update(&mut self.floor, o.t, self.leveling);
+            let e = Episode::update(&mut self.floor, o.t, self.excused_now);
             if !e.excused && o.t - e.since > FLOOR_CRASH_HOLD_S + 1e-9 {
                 self.outcome_crash(e.since, "on the floor while the reference is airborne");
             }
@@ -444,7 +462,7 @@ impl MetricsAccumulator {
             self.max_excursion = excursion;
         }
         if excursion > EXCURSION_CRASH_M {
-            let e = Episode::update(&mut self.excursion, s.t, self.leveling);
+            let e = Episode::update(&mut self.excursion, s.t, self.excused_now);
             if !e.excused && s.t - e.since > EXCURSION_CRASH_HOLD_S + 1e-9 {
                 self.outcome_crash(e.since, "sustained excursion from the reference");
             }
@@ -681,6 +699,7 @@ mod tests {
             ref_airborne,
             on_floor,
             failsafe: FailsafeState::Nominal,
+            off_reference: false,
         }
     }
 
@@ -825,9 +844,29 @@ mod tests {
         assert!(!m.crashed, "{m:?}");
         assert!((m.floor_contact_s - 2.0).abs() < 1e-9, "{m:?}");
         assert!((m.failsafe_level_s - 0.011).abs() < 1e-9, "{m:?}");
-        // The next excursion, begun in nominal flight, is one.
-        excursion(&mut a, 6.0, 6.6, 2.0 * EXCURSION_CRASH_M);
+        // Within FAILSAFE_RECOVERY_S of the last level-descend tick (4.009 s): flying back.
+        a.observe_tick(&tick(5.9, 40.0, true, false));
+        excursion(&mut a, 5.9, 6.6, 2.0 * EXCURSION_CRASH_M);
+        excursion(&mut a, 6.6, 6.7, 0.01);
+        assert!(
+            !a.finish("s", "p", 1, 7.0, 0.0, LinkCounts::default())
+                .crashed
+        );
+        // After it, in nominal flight: a crash.
+        a.observe_tick(&tick(6.1, 40.0, true, false));
+        excursion(&mut a, 6.1, 6.7, 2.0 * EXCURSION_CRASH_M);
         let m = a.finish("s", "p", 1, 7.0, 0.0, LinkCounts::default());
-        assert_eq!(m.crash.map(|c| c.t), Some(6.0), "{m:?}");
+        assert_eq!(m.crash.map(|c| c.t), Some(6.1), "{m:?}");
+        // Off the reference (the ground landing) excuses the same way.
+        let mut b = MetricsAccumulator::new([false; 6]);
+        b.observe_tick(&TickObservation {
+            off_reference: true,
+            ..tick(1.0, 40.0, true, false)
+        });
+        excursion(&mut b, 1.0, 2.0, 2.0 * EXCURSION_CRASH_M);
+        assert!(
+            !b.finish("s", "p", 1, 2.0, 0.0, LinkCounts::default())
+                .crashed
+        );
     }
 }

@@ -36,6 +36,8 @@ pub struct TapLatest {
     pub arm: ArmState,
     /// Failsafe stage from that telemetry.
     pub failsafe: FailsafeState,
+    /// When that telemetry was delivered, on the runner's clock (`None` before any).
+    pub telemetry_at: Option<Duration>,
 }
 
 /// One change of the vehicle's reported state.
@@ -382,6 +384,7 @@ pub fn run(
                 l.beta3 = t.beta3;
                 l.arm = t.arm;
                 l.failsafe = t.failsafe;
+                l.telemetry_at = Some(now);
             }
             if last_state != Some((t.arm, t.failsafe)) {
                 last_state = Some((t.arm, t.failsafe));

@@ -80,6 +80,7 @@ fn the_plant_node_and_a_directly_stepped_vehicle_record_identical_samples() {
         beta12: status.beta12,
         beta3: link.beta3,
         failsafe: link.failsafe,
+        off_reference: false,
     };
     let mut ls_imu = Vec::new();
     for k in 0..1200u64 {

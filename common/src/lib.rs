@@ -9,10 +9,12 @@
 //! | [`realtime`] | SCHED_FIFO, mlockall, CPU pinning, best effort with a logged fallback | no |
 //! | [`process`] | `vm_rss_kib(pid)`, `wait_timeout(child, limit)` | no |
 //! | [`fd`] | `set_cloexec(fd)`, `set_cloexec_raw(raw_fd)` | no |
+//! | [`link_auth`] | key files (keygen, permission check) and persisted link counters (`LinkAuth`) | no |
 
 pub mod angle;
 pub mod backoff;
 pub mod fd;
+pub mod link_auth;
 pub mod process;
 pub mod realtime;
 pub mod signals;

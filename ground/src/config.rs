@@ -280,6 +280,10 @@ pub struct Config {
     pub telemetry: TelemetryConfig,
     /// `[realtime]`.
     pub realtime: RealtimeConfig,
+    /// `auth = "off"` or `[auth] key_file = "…"` (and `state_file`): the radio link's
+    /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
+    /// `--insecure`.
+    pub auth: common::link_auth::AuthConfig,
 }
 
 impl Config {
@@ -298,6 +302,48 @@ impl Config {
             source,
         })?;
         Self::from_toml(&text, path)
+    }
+
+    /// The up-link's periodic streams (setpoints and heartbeats) against the line rate, for a keyed
+    /// (`authenticated`) or insecure link; an error above 90 % that says what to change.
+    pub fn check_link_budget(
+        &self,
+        authenticated: bool,
+    ) -> Result<protocol::budget::Budget, String> {
+        use protocol::MessageType::{Heartbeat, Setpoint};
+        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes};
+        let hb_hz = 1000.0 / self.link.heartbeat_ms.max(1) as f64;
+        let b = Budget::of(
+            &[(Setpoint, self.link.setpoint_hz), (Heartbeat, hb_hz)],
+            authenticated,
+            self.serial.baud,
+        );
+        if b.fits() {
+            return Ok(b);
+        }
+        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64;
+        let max_hz = Budget::max_rate(Setpoint, authenticated, self.serial.baud, hb).floor();
+        let need_baud = (b.bytes_per_s * 10.0 / MAX_LINK_LOAD).ceil();
+        Err(format!(
+            "link budget: {} setpoint frames ({} B) at {} Hz + heartbeats ({} B) every {} ms need \
+             {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
+             link.setpoint_hz to {max_hz} or less, or raise serial.baud / --baud to at least {need_baud:.0} \
+             (57600 is the next standard rate that fits: docs/protocol.md §8)",
+            if authenticated {
+                "authenticated"
+            } else {
+                "unauthenticated"
+            },
+            frame_bytes(Setpoint, authenticated),
+            self.link.setpoint_hz,
+            frame_bytes(Heartbeat, authenticated),
+            self.link.heartbeat_ms,
+            b.bytes_per_s,
+            b.load() * 100.0,
+            self.serial.baud,
+            b.line_bytes_per_s,
+            MAX_LINK_LOAD * 100.0,
+        ))
     }
 
     /// Checks ranges that the types cannot express.

@@ -3,7 +3,11 @@
 //! mission (arm, fly, land, disarm) and logs the vehicle's telemetry to CSV.
 //!
 //! Exit codes: 0 mission finished or interrupted and disarmed; 1 runtime failure or mission aborted;
-//! 2 bad configuration or command line.
+//! 2 bad configuration or command line (including a missing, unreadable or too widely readable key
+//! file, and a link budget above 90 % of the line rate).
+//!
+//! The radio link is authenticated with `--key PATH` (or `[auth] key_file`); `ground keygen PATH`
+//! writes a new key. Unauthenticated operation needs `--insecure` (or `auth = "off"`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -11,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use common::link_auth::{self, AuthMode, InsecureWarning, LinkAuth};
 use common::realtime::{RealtimeRequest, enter_realtime};
 use common::signals::Shutdown;
 use serde::Serialize;
@@ -23,11 +28,27 @@ use ground::scenario::Scenario;
 use ground::serial_link::{SerialLink, SerialStats};
 use ground::station::{MissionPhase, Station, StationEvent, StationStats};
 use ground::telemetry_log::TelemetryLog;
+use protocol::{Direction, LinkDecoder, LinkSender};
 
 /// Ground-station daemon: pose in, setpoint frames out over a serial radio.
 #[derive(Debug, Parser)]
-#[command(name = "ground", version)]
+#[command(
+    name = "ground",
+    version,
+    after_help = "Authentication: --key PATH (make one with `ground keygen PATH`, copy it to the vehicle, \
+                  mode 0600), or --insecure for an unauthenticated link. docs/deploy.md."
+)]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    /// Key file of the authenticated link (overrides auth.key_file); every frame is then
+    /// authenticated and every unauthenticated frame refused.
+    #[arg(long, value_name = "PATH")]
+    key: Option<PathBuf>,
+    /// Run the link unauthenticated (same as auth = "off"): anyone on the channel can command the
+    /// vehicle. Logged as a warning at start and every minute.
+    #[arg(long)]
+    insecure: bool,
     /// TOML configuration file (every setting has a default; see docs/deploy.md).
     #[arg(long, short)]
     config: Option<PathBuf>,
@@ -58,6 +79,17 @@ struct Cli {
     /// JSON summary written at exit (overrides telemetry.summary_json).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Cmd {
+    /// Write a new 256-bit link key (from the OS random number generator) to PATH, mode 0600.
+    /// Never overwrites. Copy it to the vehicle over a trusted channel (scp, a USB stick), never
+    /// over the radio.
+    Keygen {
+        /// Where to write the key.
+        path: PathBuf,
+    },
 }
 
 fn configure(cli: &Cli) -> Result<Config> {
@@ -125,10 +157,37 @@ fn main() -> ExitCode {
         )
         .init();
     let cli = Cli::parse();
-    let (cfg, scenario) = match configure(&cli).and_then(|c| {
+    if let Some(Cmd::Keygen { path }) = &cli.command {
+        return match link_auth::generate_key_file(path) {
+            Ok(()) => {
+                println!(
+                    "ground: wrote a new 256-bit key to {} (mode 0600); copy it to the vehicle over \
+                     a trusted channel and start both daemons with --key",
+                    path.display()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("ground: error: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
+    let (cfg, scenario, auth) = match configure(&cli).and_then(|c| {
         let s = Scenario::load(&c.mission.scenario)
             .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", c.mission.scenario))?;
-        Ok((c, s))
+        let mode = link_auth::resolve_auth(&c.auth, cli.key.as_deref(), cli.insecure, "ground")
+            .map_err(anyhow::Error::msg)?;
+        c.check_link_budget(matches!(mode, AuthMode::Keyed { .. }))
+            .map_err(anyhow::Error::msg)?;
+        let auth = match &mode {
+            AuthMode::Insecure => None,
+            AuthMode::Keyed {
+                key_file,
+                state_file,
+            } => Some(LinkAuth::open(key_file, state_file)?),
+        };
+        Ok((c, s, auth))
     }) {
         Ok(v) => v,
         Err(e) => {
@@ -136,7 +195,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(cfg, scenario) {
+    match run(cfg, scenario, auth) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("ground: error: {e:#}");
@@ -145,10 +204,10 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cfg: Config, scenario: Scenario) -> Result<ExitCode> {
+fn run(cfg: Config, scenario: Scenario, auth: Option<LinkAuth>) -> Result<ExitCode> {
     raise_priority(cfg.realtime.fifo_priority);
     let shutdown = Shutdown::install().context("installing the signal handlers")?;
-    let mut d = Daemon::open(&cfg, scenario, shutdown)?;
+    let mut d = Daemon::open(&cfg, scenario, shutdown, auth)?;
     while !d.station.phase().is_finished() {
         d.step()?;
     }
@@ -210,11 +269,20 @@ struct Daemon {
     next_progress: Duration,
     rx: [u8; 512],
     tx: [u8; protocol::MAX_FRAME_LEN],
+    /// The keyed link's counters on disk (None: insecure).
+    auth: Option<LinkAuth>,
+    insecure: Option<InsecureWarning>,
+    auth_write_failed: bool,
 }
 
 impl Daemon {
     /// Opens the serial port, the pose source and the telemetry CSV; builds the station.
-    fn open(cfg: &Config, scenario: Scenario, signals: Shutdown) -> Result<Self> {
+    fn open(
+        cfg: &Config,
+        scenario: Scenario,
+        signals: Shutdown,
+        auth: Option<LinkAuth>,
+    ) -> Result<Self> {
         let device = cfg.serial.device.clone().context(
             "no serial device: set serial.device in the config or pass --serial /dev/ttyUSB0",
         )?;
@@ -245,12 +313,39 @@ impl Daemon {
             cfg.serial.baud,
             source.describe()
         );
-        let station = Station::new(
+        let mut station = Station::new(
             cfg.station(),
             scenario,
             GroundLaw::new(cfg.gains),
             PoseFilter::new(cfg.filter),
         );
+        let budget = cfg
+            .check_link_budget(auth.is_some())
+            .map_err(anyhow::Error::msg)?;
+        let mut insecure = None;
+        if let Some(a) = &auth {
+            station = station.with_link(
+                LinkSender::Auth(a.sender(Direction::GroundToVehicle)),
+                LinkDecoder::Auth(a.decoder(Direction::VehicleToGround)),
+            );
+            tracing::info!(
+                "ground: link authenticated (HMAC-SHA256, 64-bit tag); counters from {}{}; up-link \
+                 {:.0} B/s = {:.0} % of the line",
+                a.state_path().display(),
+                if a.fresh { " (new)" } else { "" },
+                budget.bytes_per_s,
+                budget.load() * 100.0
+            );
+        } else {
+            let mut w = InsecureWarning::default();
+            w.poll(Duration::ZERO, "ground");
+            insecure = Some(w);
+            tracing::info!(
+                "ground: up-link {:.0} B/s = {:.0} % of the line",
+                budget.bytes_per_s,
+                budget.load() * 100.0
+            );
+        }
         Ok(Self {
             station,
             serial,
@@ -266,6 +361,9 @@ impl Daemon {
             next_progress: Duration::from_secs(5),
             rx: [0; 512],
             tx: [0; protocol::MAX_FRAME_LEN],
+            auth,
+            insecure,
+            auth_write_failed: false,
         })
     }
 
@@ -282,8 +380,31 @@ impl Daemon {
         self.pump_serial();
         let now = self.clock();
         drain_events(&mut self.station, &mut self.out, now);
+        self.maintain_auth(now, false);
+        if let Some(w) = self.insecure.as_mut() {
+            w.poll(now, "ground");
+        }
         self.log_progress();
         Ok(())
+    }
+
+    /// Persists the keyed link's counters (reservation ahead of the sender, highest accepted).
+    fn maintain_auth(&mut self, now: Duration, force: bool) {
+        let Some(a) = self.auth.as_mut() else {
+            return;
+        };
+        let rx = self.station.rx_highest_counter();
+        let tx = self.station.link_sender_mut().auth_mut();
+        if let Err(e) = a.maintain(tx, rx, now, force) {
+            if !self.auth_write_failed {
+                tracing::error!(
+                    "cannot write the link counter state {}: {e}; the up-link stops when its \
+                     counter reservation is used up rather than reuse a counter",
+                    a.state_path().display()
+                );
+            }
+            self.auth_write_failed = true;
+        }
     }
 
     fn receive_pose(&mut self, now: Duration) -> Result<()> {
@@ -332,8 +453,10 @@ impl Daemon {
         self.next_progress = now + Duration::from_secs(5);
         let st = &self.station;
         let (e, r) = (st.estimate(), st.reference());
+        let l = st.link_stats();
         tracing::info!(
-            "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={}",
+            "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={} \
+             rx_malformed={} rx_replays={} rx_mac_failures={} rx_downgrades={} rx_reorders={} rx_lost={}",
             st.mission_time(now).unwrap_or(0.0),
             st.phase().name(),
             e.pos.x,
@@ -343,7 +466,13 @@ impl Daemon {
                 .sqrt(),
             st.stats().setpoints_sent,
             st.stats().telemetry_received,
-            st.link_stats().crc_errors,
+            l.crc_errors,
+            l.malformed,
+            l.replays,
+            l.mac_failures,
+            l.downgrades,
+            l.reorders,
+            l.lost,
         );
     }
 
@@ -357,6 +486,7 @@ impl Daemon {
         std::thread::sleep(Duration::from_millis(50));
         let now = self.clock();
         drain_events(&mut self.station, &mut self.out, now);
+        self.maintain_auth(now, true);
         if let Some(csv) = self.out.csv.as_mut() {
             csv.flush().context("flushing telemetry CSV")?;
         }
@@ -370,12 +500,26 @@ impl Daemon {
             );
             write_summary(p, &summary)?;
         }
+        let l = *self.station.link_stats();
         tracing::info!(
-            "ground: finished in phase {} (setpoints sent {}, telemetry {}, downlink crc errors {})",
+            "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: frames {} \
+             lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} reorders {})",
             phase.name(),
             self.station.stats().setpoints_sent,
             self.station.stats().telemetry_received,
-            self.station.link_stats().crc_errors
+            if self.auth.is_some() {
+                "authenticated"
+            } else {
+                "UNAUTHENTICATED"
+            },
+            l.frames,
+            l.lost,
+            l.crc_errors,
+            l.malformed,
+            l.replays,
+            l.mac_failures,
+            l.downgrades,
+            l.reorders,
         );
         Ok(if phase == MissionPhase::Done {
             ExitCode::SUCCESS

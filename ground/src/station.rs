@@ -17,8 +17,8 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 use protocol::{
-    ArmState, Command, CommandKind, Decoder, FailsafeState, Heartbeat, LinkStats, Message, Role,
-    Sender, Setpoint, Telemetry,
+    ArmState, Command, CommandKind, Decoder, FailsafeState, Heartbeat, LinkDecoder, LinkSender,
+    LinkStats, Message, Role, Sender, Setpoint, Telemetry,
 };
 
 use crate::law::{GroundLaw, GroundOutput, PoseEstimate};
@@ -211,8 +211,8 @@ pub struct Station {
     scenario: Scenario,
     filter: PoseFilter,
     law: GroundLaw,
-    sender: Sender,
-    decoder: Decoder,
+    sender: LinkSender,
+    decoder: LinkDecoder,
     phase: MissionPhase,
     phase_since: Duration,
     mission_start: Option<Duration>,
@@ -247,8 +247,8 @@ impl Station {
             scenario,
             filter,
             law,
-            sender: Sender::new(),
-            decoder: Decoder::new(),
+            sender: LinkSender::Plain(Sender::new()),
+            decoder: LinkDecoder::Plain(Decoder::new()),
             phase: MissionPhase::WaitPose,
             phase_since: Duration::ZERO,
             mission_start: None,
@@ -316,6 +316,29 @@ impl Station {
     /// Counters.
     pub fn stats(&self) -> StationStats {
         self.stats
+    }
+
+    /// Replaces the link's two ends: a keyed link is `LinkSender::Auth` (direction ground → vehicle)
+    /// and `LinkDecoder::Auth` (vehicle → ground); [`Station::new`] builds an unauthenticated one.
+    pub fn with_link(mut self, sender: LinkSender, decoder: LinkDecoder) -> Self {
+        self.sender = sender;
+        self.decoder = decoder;
+        self
+    }
+
+    /// Whether the link is authenticated.
+    pub fn is_authenticated(&self) -> bool {
+        self.decoder.is_authenticated()
+    }
+
+    /// The transmit side (a keyed daemon extends its counter reservation through it).
+    pub fn link_sender_mut(&mut self) -> &mut LinkSender {
+        &mut self.sender
+    }
+
+    /// The highest counter accepted on a keyed downlink (to persist).
+    pub fn rx_highest_counter(&self) -> Option<u64> {
+        self.decoder.highest_counter()
     }
 
     /// What the decoder saw on the downlink.

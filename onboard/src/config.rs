@@ -39,6 +39,10 @@ pub struct Config {
     pub vehicle: VehicleConfig,
     /// `\[gains\]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
     pub gains: AirGains,
+    /// `auth = "off"` or `\[auth\] key_file = "…"` (and `state_file`): the radio link's
+    /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
+    /// `--insecure`.
+    pub auth: common::link_auth::AuthConfig,
 }
 
 /// `\[serial\]`: the radio.
@@ -283,10 +287,53 @@ impl Config {
     }
 
     /// Serial bytes per second the telemetry stream needs against what the baud rate gives
-    /// (8N1 = 10 bits per byte), for a start-up warning.
+    /// (8N1 = 10 bits per byte), unauthenticated frames.
     pub fn telemetry_link_load(&self) -> f64 {
         let frame = protocol::MessageType::Telemetry.frame_len() as f64;
         frame * f64::from(self.telemetry.rate_hz) / (f64::from(self.serial.baud) / 10.0)
+    }
+
+    /// The down-link's periodic streams (telemetry and heartbeats) against the line rate, for a
+    /// keyed (`authenticated`) or insecure link; an error above 90 % that says what to change.
+    pub fn check_link_budget(
+        &self,
+        authenticated: bool,
+    ) -> Result<protocol::budget::Budget, String> {
+        use protocol::MessageType::{Heartbeat, Telemetry};
+        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes};
+        let (tel_hz, hb_hz) = (
+            f64::from(self.telemetry.rate_hz),
+            f64::from(self.telemetry.heartbeat_hz),
+        );
+        let b = Budget::of(
+            &[(Telemetry, tel_hz), (Heartbeat, hb_hz)],
+            authenticated,
+            self.serial.baud,
+        );
+        if b.fits() {
+            return Ok(b);
+        }
+        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64;
+        let max_hz = Budget::max_rate(Telemetry, authenticated, self.serial.baud, hb).floor();
+        let need_baud = (b.bytes_per_s * 10.0 / MAX_LINK_LOAD).ceil();
+        Err(format!(
+            "link budget: {} telemetry frames ({} B) at {tel_hz} Hz + heartbeats ({} B) at {hb_hz} Hz \
+             need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
+             telemetry.rate_hz / --telemetry-hz to {max_hz} or less (it must divide the loop rate), or \
+             raise serial.baud / --baud to at least {need_baud:.0} (docs/protocol.md §8)",
+            if authenticated {
+                "authenticated"
+            } else {
+                "unauthenticated"
+            },
+            frame_bytes(Telemetry, authenticated),
+            frame_bytes(Heartbeat, authenticated),
+            b.bytes_per_s,
+            b.load() * 100.0,
+            self.serial.baud,
+            b.line_bytes_per_s,
+            MAX_LINK_LOAD * 100.0,
+        ))
     }
 }
 

@@ -8,12 +8,14 @@
 
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
 use std::time::Duration;
 
+use common::link_auth::{InsecureWarning, LinkAuth};
 use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use common::signals::Shutdown;
+use protocol::{Direction, LinkDecoder, LinkSender};
 
 use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
 use crate::backend::{Imu, Motors, sim};
@@ -53,10 +55,26 @@ pub struct RunOptions {
 
 /// What the loop thread reports to the main thread.
 #[derive(Debug, Clone, Copy)]
+// Not boxed: the loop thread must not allocate; 224 bytes through a bounded channel is cheap.
+#[allow(clippy::large_enum_variant)]
 enum Report {
     Realtime(RealtimeStatus),
     Event(NodeEvent),
-    Stats(LoopSummary, BackendFaults),
+    Stats(LoopSummary, BackendFaults, protocol::LinkStats),
+}
+
+/// The keyed link's counters, shared between the loop thread (which owns the sender and the
+/// decoder and must not do file I/O) and the main thread (which persists them).
+#[derive(Debug, Default)]
+struct AuthCounters {
+    /// The sender's next counter (written by the loop every tick).
+    tx_next: AtomicU64,
+    /// The sender's reservation as the loop knows it.
+    tx_limit: AtomicU64,
+    /// A new reservation persisted by the main thread, for the loop to apply (0: none).
+    tx_extend: AtomicU64,
+    /// Highest accepted up-link counter + 1 (0: none yet).
+    rx_highest_plus1: AtomicU64,
 }
 
 /// Backend fault counters, reported with the loop statistics.
@@ -137,19 +155,15 @@ fn load_vehicle(path: Option<&Path>) -> Result<VehicleParams, DaemonError> {
 }
 
 /// Runs the daemon until SIGINT/SIGTERM/SIGHUP; returns after the motors were stopped.
-pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
+/// Runs the daemon until a signal. `auth`: the keyed link's key and counter state (None: the
+/// operator chose `--insecure`).
+pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result<(), DaemonError> {
     cfg.validate()
         .map_err(|e| DaemonError::Setup(e.to_string()))?;
     let vehicle = load_vehicle(cfg.vehicle.params_file.as_deref())?;
-    let load = cfg.telemetry_link_load();
-    if load > 0.8 {
-        tracing::warn!(
-            "telemetry at {} Hz needs {:.0} % of {} baud; setpoints share the radio: lower telemetry.rate_hz",
-            cfg.telemetry.rate_hz,
-            load * 100.0,
-            cfg.serial.baud
-        );
-    }
+    let budget = cfg
+        .check_link_budget(auth.is_some())
+        .map_err(DaemonError::Setup)?;
     let shutdown = Shutdown::install()
         .map_err(|e| DaemonError::Runtime(format!("cannot install signal handlers: {e}")))?;
     let (imu, motors) = build_backends(cfg)?;
@@ -177,6 +191,27 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
         cfg.rt_loop.rate_hz,
         cfg.telemetry.rate_hz
     );
+    let mut insecure = None;
+    match &auth {
+        Some(a) => tracing::info!(
+            "onboard: link authenticated (HMAC-SHA256, 64-bit tag), unauthenticated frames refused; \
+             counters from {}{}; down-link {:.0} B/s = {:.0} % of the line",
+            a.state_path().display(),
+            if a.fresh { " (new)" } else { "" },
+            budget.bytes_per_s,
+            budget.load() * 100.0
+        ),
+        None => {
+            let mut w = InsecureWarning::default();
+            w.poll(Duration::ZERO, "onboard");
+            insecure = Some(w);
+            tracing::info!(
+                "onboard: down-link {:.0} B/s = {:.0} % of the line",
+                budget.bytes_per_s,
+                budget.load() * 100.0
+            );
+        }
+    }
 
     let node_cfg = NodeConfig {
         vehicle,
@@ -208,13 +243,58 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
         reports: report_tx,
         shutdown,
     };
+    let mut node = VehicleNode::new(&node_cfg);
+    let counters = Arc::new(AuthCounters::default());
+    if let Some(a) = &auth {
+        let tx = a.sender(Direction::VehicleToGround);
+        counters.tx_next.store(tx.next_counter(), Ordering::Relaxed);
+        counters
+            .tx_limit
+            .store(tx.reserved_until(), Ordering::Relaxed);
+        let rx = a.decoder(Direction::GroundToVehicle);
+        node = node.with_link(LinkSender::Auth(tx), LinkDecoder::Auth(rx));
+    }
+    let loop_counters = counters.clone();
     let loop_thread = std::thread::Builder::new()
         .name("rt-loop".into())
-        .spawn(move || rt_thread(VehicleNode::new(&node_cfg), io, timing))
+        .spawn(move || rt_thread(node, io, timing, &loop_counters))
         .map_err(|e| DaemonError::Runtime(format!("cannot start loop thread: {e}")))?;
+    let epoch = std::time::Instant::now();
+    let mut auth_write_failed = false;
+    let mut persist = |auth: &mut Option<LinkAuth>, force: bool| {
+        let Some(a) = auth.as_mut() else {
+            return;
+        };
+        let tx = (
+            counters.tx_next.load(Ordering::Relaxed),
+            counters.tx_limit.load(Ordering::Relaxed),
+        );
+        let rx = counters
+            .rx_highest_plus1
+            .load(Ordering::Relaxed)
+            .checked_sub(1);
+        let (extend, r) = a.maintain_counters(Some(tx), rx, epoch.elapsed(), force);
+        if let Some(limit) = extend {
+            counters.tx_extend.store(limit, Ordering::Relaxed);
+        }
+        if let Err(e) = r
+            && !auth_write_failed
+        {
+            auth_write_failed = true;
+            tracing::error!(
+                "cannot write the link counter state {}: {e}; the down-link stops when its counter \
+                 reservation is used up rather than reuse a counter",
+                a.state_path().display()
+            );
+        }
+    };
 
-    // Main thread: log what the loop reports until it ends.
+    // Main thread: log what the loop reports until it ends; persist the link counters.
     loop {
+        persist(&mut auth, false);
+        if let Some(w) = insecure.as_mut() {
+            w.poll(epoch.elapsed(), "onboard");
+        }
         match report_rx.recv_timeout(Duration::from_millis(200)) {
             Ok(Report::Realtime(s)) => {
                 tracing::info!(
@@ -225,8 +305,25 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
                 )
             }
             Ok(Report::Event(ev)) => log_event(&ev),
-            Ok(Report::Stats(s, f)) => {
+            Ok(Report::Stats(s, f, l)) => {
                 tracing::info!("rt-loop: {s}");
+                tracing::info!(
+                    "link: frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} \
+                     downgrades {} reorders {} ({})",
+                    l.frames,
+                    l.lost,
+                    l.crc_errors,
+                    l.malformed,
+                    l.replays,
+                    l.mac_failures,
+                    l.downgrades,
+                    l.reorders,
+                    if auth.is_some() {
+                        "authenticated"
+                    } else {
+                        "UNAUTHENTICATED"
+                    }
+                );
                 if f.imu + f.motors > 0 {
                     tracing::warn!("backend faults so far: imu {} motors {}", f.imu, f.motors);
                 }
@@ -242,15 +339,26 @@ pub fn run(cfg: &Config, opts: RunOptions) -> Result<(), DaemonError> {
     std::thread::sleep(Duration::from_millis(50));
     serial_stop.store(true, Ordering::Relaxed);
     let _ = serial_thread.join();
+    persist(&mut auth, true);
 
     let rss = common::process::vm_rss_kib(std::process::id())
         .map_or("?".to_string(), |k| format!("{k} KiB"));
     tracing::info!("onboard: stopped, motors off. {}", result.summary);
     tracing::info!(
-        "onboard: link frames {} lost {} crc_errors {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
+        "onboard: link ({}) frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} reorders {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
+        if auth.is_some() {
+            "authenticated"
+        } else {
+            "UNAUTHENTICATED"
+        },
         result.link.frames,
         result.link.lost,
         result.link.crc_errors,
+        result.link.malformed,
+        result.link.replays,
+        result.link.mac_failures,
+        result.link.downgrades,
+        result.link.reorders,
         result.link.resyncs,
         result.counters.setpoints,
         result.counters.commands,
@@ -304,7 +412,27 @@ struct LoopIo {
     shutdown: Shutdown,
 }
 
-fn rt_thread(mut node: VehicleNode, io: LoopIo, timing: LoopTiming) -> LoopResult {
+/// Publishes the keyed link's counters for the main thread and applies a reservation it persisted.
+fn sync_auth(node: &mut VehicleNode, c: &AuthCounters) {
+    let highest = node.rx_highest_counter();
+    if let Some(tx) = node.link_sender_mut().auth_mut() {
+        let ext = c.tx_extend.load(Ordering::Relaxed);
+        if ext > tx.reserved_until() {
+            tx.extend_reservation(ext);
+        }
+        c.tx_next.store(tx.next_counter(), Ordering::Relaxed);
+        c.tx_limit.store(tx.reserved_until(), Ordering::Relaxed);
+        c.rx_highest_plus1
+            .store(highest.map_or(0, |h| h + 1), Ordering::Relaxed);
+    }
+}
+
+fn rt_thread(
+    mut node: VehicleNode,
+    io: LoopIo,
+    timing: LoopTiming,
+    auth: &AuthCounters,
+) -> LoopResult {
     let LoopIo {
         mut imu,
         mut motors,
@@ -340,12 +468,13 @@ fn rt_thread(mut node: VehicleNode, io: LoopIo, timing: LoopTiming) -> LoopResul
         while let Some(ev) = node.poll_event() {
             let _ = reports.try_send(Report::Event(ev));
         }
+        sync_auth(&mut node, auth);
         if tick.index > 0 && tick.index.is_multiple_of(stats_every_ticks) {
             let faults = BackendFaults {
                 imu: imu.faults(),
                 motors: motors.faults(),
             };
-            let _ = reports.try_send(Report::Stats(stats.summary(), faults));
+            let _ = reports.try_send(Report::Stats(stats.summary(), faults, *node.link_stats()));
         }
         !shutdown.requested()
     });
@@ -364,6 +493,7 @@ fn rt_thread(mut node: VehicleNode, io: LoopIo, timing: LoopTiming) -> LoopResul
     while let Some(ev) = node.poll_event() {
         let _ = reports.try_send(Report::Event(ev));
     }
+    sync_auth(&mut node, auth);
     LoopResult {
         summary: stats.summary(),
         faults: BackendFaults {

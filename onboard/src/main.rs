@@ -1,6 +1,9 @@
 //! `onboard`: the vehicle-side daemon. Reads setpoints and commands from the serial radio, runs
 //! the 1 kHz attitude loop against an IMU and motors (`sim` = sim-link over UDP, `linux` = IIO +
 //! sysfs PWM), sends telemetry back. SIGINT/SIGTERM: disarm, stop motors, exit 0.
+//!
+//! The radio link is authenticated with `--key PATH` (or `[auth] key_file`; the key comes from
+//! `ground keygen`); unauthenticated operation needs `--insecure` (or `auth = "off"`).
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -8,6 +11,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::Parser;
+use common::link_auth::{self, AuthMode, LinkAuth};
 use onboard::config::{BackendKind, Config};
 use onboard::daemon::{self, RunOptions};
 
@@ -17,7 +21,8 @@ use onboard::daemon::{self, RunOptions};
     version,
     about = "Quadrotor onboard daemon: serial setpoints in, 1 kHz attitude loop, motors out, telemetry down",
     after_help = "Config keys and defaults: docs/deploy.md (\"Onboard config reference\"). Flags override the file.\n\
-                  Exit codes: 0 after SIGINT/SIGTERM (motors stopped), 2 bad config or device, 1 runtime failure.\n\
+                  Authentication: --key PATH (the key file `ground keygen` wrote, mode 0600), or --insecure.\n\
+                  Exit codes: 0 after SIGINT/SIGTERM (motors stopped), 2 bad config, device, key file or link budget, 1 runtime failure.\n\
                   Logs: RUST_LOG=debug|info|warn (default info), to stderr."
 )]
 struct Cli {
@@ -45,12 +50,20 @@ struct Cli {
     /// Do not ask for SCHED_FIFO or mlockall (same as loop.fifo_priority = 0, loop.lock_memory = false).
     #[arg(long)]
     no_realtime: bool,
+    /// Key file of the authenticated link (overrides auth.key_file): only authenticated frames are
+    /// accepted, every unauthenticated one is refused and counted.
+    #[arg(long, value_name = "PATH")]
+    key: Option<PathBuf>,
+    /// Run the link unauthenticated (same as auth = "off"): anyone on the channel can command the
+    /// vehicle. Logged as a warning at start and every minute.
+    #[arg(long)]
+    insecure: bool,
     /// Period of the loop-timing log line, in seconds.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     stats_every: f64,
 }
 
-fn build_config(cli: &Cli) -> Result<Config, String> {
+fn build_config(cli: &Cli) -> Result<(Config, AuthMode), String> {
     let mut cfg = match &cli.config {
         Some(path) => Config::load(path).map_err(|e| e.to_string())?,
         None => Config::default(),
@@ -78,7 +91,9 @@ fn build_config(cli: &Cli) -> Result<Config, String> {
         cfg.rt_loop.lock_memory = false;
     }
     cfg.validate().map_err(|e| e.to_string())?;
-    Ok(cfg)
+    let mode = link_auth::resolve_auth(&cfg.auth, cli.key.as_deref(), cli.insecure, "onboard")?;
+    cfg.check_link_budget(matches!(mode, AuthMode::Keyed { .. }))?;
+    Ok((cfg, mode))
 }
 
 fn main() -> ExitCode {
@@ -90,7 +105,7 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cfg = match build_config(&cli) {
+    let (cfg, mode) = match build_config(&cli) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("onboard: error: {e}");
@@ -101,10 +116,23 @@ fn main() -> ExitCode {
         eprintln!("onboard: error: --stats-every must be a positive number of seconds");
         return ExitCode::from(2);
     }
+    let auth = match &mode {
+        AuthMode::Insecure => None,
+        AuthMode::Keyed {
+            key_file,
+            state_file,
+        } => match LinkAuth::open(key_file, state_file) {
+            Ok(a) => Some(a),
+            Err(e) => {
+                eprintln!("onboard: error: {e}");
+                return ExitCode::from(2);
+            }
+        },
+    };
     let opts = RunOptions {
         stats_every: Duration::from_secs_f64(cli.stats_every),
     };
-    match daemon::run(&cfg, opts) {
+    match daemon::run(&cfg, opts, auth) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("onboard: error: {e}");

@@ -15,7 +15,7 @@ use core::time::Duration;
 
 use protocol::{
     ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame, Heartbeat,
-    LinkMonitor, Message, ParamValue, Role, Sender, Telemetry,
+    LinkDecoder, LinkMonitor, LinkSender, Message, ParamValue, Role, Sender, Telemetry,
 };
 
 use crate::backend::ImuSample;
@@ -148,14 +148,14 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
 /// The vehicle pipeline.
 #[derive(Debug, Clone)]
 pub struct VehicleNode {
-    decoder: Decoder,
+    decoder: LinkDecoder,
     monitor: LinkMonitor,
     hold: SetpointHold,
     supervisor: Supervisor,
     controller: AttitudeController,
     estimator: Estimator,
     tunables: Tunables,
-    sender: Sender,
+    sender: LinkSender,
     outbox: Ring<Message, 16>,
     events: Ring<NodeEvent, 32>,
     /// Newest sample the estimator accepted.
@@ -180,7 +180,7 @@ impl VehicleNode {
     pub fn new(cfg: &NodeConfig) -> Self {
         let every = |hz: u32| u64::from((cfg.loop_hz / hz.max(1)).max(1));
         Self {
-            decoder: Decoder::new(),
+            decoder: LinkDecoder::Plain(Decoder::new()),
             monitor: LinkMonitor::new(FailsafeConfig::dur(cfg.failsafe.stale_after_s)),
             hold: SetpointHold::new(cfg.failsafe.hold_horizon(), cfg.vehicle.gravity),
             supervisor: Supervisor::new(cfg.failsafe),
@@ -190,7 +190,7 @@ impl VehicleNode {
                 gains: cfg.gains,
                 failsafe: cfg.failsafe,
             },
-            sender: Sender::new(),
+            sender: LinkSender::Plain(Sender::new()),
             outbox: Ring::default(),
             events: Ring::default(),
             last_imu: None,
@@ -216,6 +216,30 @@ impl VehicleNode {
         hold.set_max_extrapolation(self.tunables.failsafe.hold_horizon());
         self.hold = hold;
         self
+    }
+
+    /// Replaces the link's two ends: a keyed link is `LinkSender::Auth` (direction vehicle → ground)
+    /// and `LinkDecoder::Auth` (ground → vehicle), which refuses every unauthenticated frame;
+    /// [`VehicleNode::new`] builds an unauthenticated one.
+    pub fn with_link(mut self, sender: LinkSender, decoder: LinkDecoder) -> Self {
+        self.sender = sender;
+        self.decoder = decoder;
+        self
+    }
+
+    /// Whether the link is authenticated.
+    pub fn is_authenticated(&self) -> bool {
+        self.decoder.is_authenticated()
+    }
+
+    /// The transmit side (a keyed daemon extends its counter reservation through it).
+    pub fn link_sender_mut(&mut self) -> &mut LinkSender {
+        &mut self.sender
+    }
+
+    /// The highest counter accepted on a keyed uplink (to persist).
+    pub fn rx_highest_counter(&self) -> Option<u64> {
+        self.decoder.highest_counter()
     }
 
     /// Serial bytes received at `now`, in any chunking.

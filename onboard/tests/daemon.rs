@@ -126,7 +126,15 @@ impl Daemon {
     fn spawn(serial: &str, sim: &FakeSim) -> Self {
         let mut child = Command::new(BIN)
             .args([
-                "--serial", serial, "--baud", "57600", "--imu", "sim", "--motors", "sim",
+                "--serial",
+                serial,
+                "--baud",
+                "57600",
+                "--imu",
+                "sim",
+                "--motors",
+                "sim",
+                "--insecure",
             ])
             .args([
                 "--sim-addr",
@@ -500,7 +508,7 @@ fn run_expect_exit2(args: &[&str]) -> String {
 
 #[test]
 fn bad_input_exits_2_with_a_clear_message() {
-    let e = run_expect_exit2(&["--serial", "/dev/ttyNOPE", "--no-realtime"]);
+    let e = run_expect_exit2(&["--serial", "/dev/ttyNOPE", "--no-realtime", "--insecure"]);
     assert!(e.contains("cannot open /dev/ttyNOPE"), "{e}");
 
     let dir = std::env::temp_dir().join(format!("onboard-cfg-{}", std::process::id()));

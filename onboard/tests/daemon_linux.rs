@@ -159,6 +159,7 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             config.to_str().expect("utf8"),
             "--serial",
             &name,
+            "--insecure",
         ])
         .env("NO_COLOR", "1")
         .stderr(Stdio::piped())

@@ -482,3 +482,149 @@ fn hold_horizon_is_stale_after_at_start_on_param_set_and_with_a_replaced_hold() 
     let node = VehicleNode::new(&cfg).with_hold(SetpointHold::default());
     assert_eq!(node.hold().max_extrapolation(), Duration::from_millis(60));
 }
+
+/// The same node keyed: an authenticated ground (its own sender), frames captured as they were sent.
+struct KeyedRig {
+    rig: Rig,
+    tx: protocol::AuthSender,
+    rx: protocol::AuthDecoder,
+    captured: Vec<(Message, Vec<u8>)>,
+}
+
+impl KeyedRig {
+    fn new() -> Self {
+        use protocol::{AuthDecoder, AuthSender, Direction, Key, LinkDecoder, LinkSender};
+        let key = Key::from_bytes([0x42; 32]);
+        let mut rig = Rig::new();
+        rig.node = VehicleNode::new(&NodeConfig::paper()).with_link(
+            LinkSender::Auth(AuthSender::new(
+                &key,
+                Direction::VehicleToGround,
+                0,
+                u64::MAX,
+            )),
+            LinkDecoder::Auth(AuthDecoder::new(&key, Direction::GroundToVehicle, None)),
+        );
+        KeyedRig {
+            rig,
+            tx: AuthSender::new(&key, Direction::GroundToVehicle, 0, u64::MAX),
+            rx: AuthDecoder::new(&key, Direction::VehicleToGround, None),
+            captured: Vec::new(),
+        }
+    }
+    fn send(&mut self, m: Message) {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let n = self.tx.encode_next(&m, &mut buf).expect("encodes");
+        self.captured.push((m, buf[..n].to_vec()));
+        self.inject(&buf[..n]);
+    }
+    fn inject(&mut self, bytes: &[u8]) {
+        self.rig.node.handle_bytes(bytes, self.rig.now);
+    }
+    /// Vehicle's frames since the last call, decoded by the keyed ground.
+    fn drain(&mut self) -> Vec<Message> {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut got = Vec::new();
+        while let Some(n) = self.rig.node.poll_transmit(self.rig.now, &mut buf) {
+            assert_eq!(
+                buf[0] >> 4,
+                0xB,
+                "a keyed vehicle sends only authenticated frames"
+            );
+            self.rx.feed(&buf[..n], |f| got.push(f.message));
+        }
+        got
+    }
+    fn run(&mut self, ms: u64) -> Actuation {
+        let mut a = Actuation {
+            duty: [0.0; 4],
+            armed: false,
+        };
+        for _ in 0..ms {
+            if self.rig.now.as_millis().is_multiple_of(20) {
+                self.send(Message::Setpoint(self.rig.setpoint));
+            }
+            let imu = self.rig.imu();
+            a = self.rig.node.tick(Some(&imu), self.rig.now);
+            self.drain();
+            self.rig.now += Duration::from_millis(1);
+        }
+        a
+    }
+    fn command(&mut self, kind: CommandKind) -> Option<bool> {
+        self.send(Message::Command(Command { kind }));
+        self.drain().iter().find_map(|m| match m {
+            Message::CommandAck(a) if a.kind == kind => Some(a.accepted),
+            _ => None,
+        })
+    }
+}
+
+#[test]
+fn keyed_vehicle_refuses_unauthenticated_and_replayed_frames_and_counts_them() {
+    let mut k = KeyedRig::new();
+    // Downgrade: unauthenticated setpoints for 200 ms, then an unauthenticated arm and kill.
+    for i in 0..10u8 {
+        k.inject(&frame(&Message::Setpoint(k.rig.setpoint), i));
+    }
+    for (i, kind) in [CommandKind::Arm, CommandKind::Kill]
+        .into_iter()
+        .enumerate()
+    {
+        k.inject(&frame(&Message::Command(Command { kind }), 10 + i as u8));
+    }
+    assert!(
+        k.drain().is_empty(),
+        "no ack for an unauthenticated command"
+    );
+    assert_eq!(k.rig.node.arm_state(), ArmState::Disarmed);
+    let s = *k.rig.node.link_stats();
+    assert_eq!((s.downgrades, s.frames, s.crc_errors), (12, 0, 0));
+    assert_eq!(k.rig.node.counters().setpoints, 0);
+
+    // Authenticated: setpoints, arm, hover.
+    k.run(100);
+    assert_eq!(k.command(CommandKind::Arm), Some(true));
+    let arm_frame = k.captured.last().expect("sent").1.clone();
+    assert!(hovering(&k.run(200)));
+    // A manoeuvre, captured.
+    let manoeuvre_from = k.captured.len();
+    k.rig.setpoint.theta_d = 0.3;
+    k.run(200);
+    let manoeuvre: Vec<Vec<u8>> = k.captured[manoeuvre_from..]
+        .iter()
+        .map(|(_, b)| b.clone())
+        .collect();
+    assert!(manoeuvre.len() >= 10);
+    k.rig.setpoint.theta_d = 0.05;
+    k.run(100);
+    assert_eq!(k.command(CommandKind::Land), Some(true));
+    assert_eq!(k.command(CommandKind::Disarm), Some(true));
+    assert_eq!(k.rig.node.arm_state(), ArmState::Disarmed);
+
+    // Replays: the captured arm after the disarm, and the manoeuvre: refused, counted, not lost.
+    let before = *k.rig.node.link_stats();
+    let setpoints = k.rig.node.counters().setpoints;
+    k.inject(&arm_frame);
+    assert!(k.drain().is_empty(), "a replayed arm is not acked");
+    assert_eq!(k.rig.node.arm_state(), ArmState::Disarmed);
+    for f in &manoeuvre {
+        k.inject(f);
+    }
+    let after = *k.rig.node.link_stats();
+    assert_eq!(after.replays - before.replays, 1 + manoeuvre.len() as u64);
+    assert_eq!(after.frames, before.frames);
+    assert_eq!(after.lost, before.lost);
+    assert_eq!(after.mac_failures, 0);
+    assert_eq!(k.rig.node.counters().setpoints, setpoints);
+    // The telemetry the ground decoded came authenticated, none refused.
+    assert!(k.rx.stats().frames > 10);
+    assert_eq!(
+        (
+            k.rx.stats().mac_failures,
+            k.rx.stats().replays,
+            k.rx.stats().downgrades
+        ),
+        (0, 0, 0)
+    );
+}

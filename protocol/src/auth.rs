@@ -487,10 +487,40 @@ impl AuthDecoder {
         self.scan()
     }
 
-    /// Takes a chunk, calling `on_frame` for every accepted frame.
-    pub fn feed(&mut self, bytes: &[u8], mut on_frame: impl FnMut(Frame)) {
-        for &b in bytes {
-            let mut next = self.push(b);
+    /// Takes a chunk, calling `on_frame` for every accepted frame. Same result as pushing the bytes
+    /// one by one, but frames that lie whole inside the chunk are checked in place.
+    pub fn feed(&mut self, mut bytes: &[u8], mut on_frame: impl FnMut(Frame)) {
+        while let Some((&first, rest)) = bytes.split_first() {
+            if self.len == 0 {
+                match any_frame_len(first) {
+                    None => {
+                        self.note_discard();
+                        bytes = rest;
+                        continue;
+                    }
+                    Some(need) if bytes.len() >= need => {
+                        match self.judge(&bytes[..need]) {
+                            Verdict::Accept(f) => {
+                                on_frame(f);
+                                bytes = &bytes[need..];
+                            }
+                            Verdict::ConsumeAll => {
+                                self.stats.bytes_discarded += need as u64;
+                                self.in_sync = false;
+                                bytes = &bytes[need..];
+                            }
+                            Verdict::DropOne => {
+                                self.note_discard();
+                                bytes = rest;
+                            }
+                        }
+                        continue;
+                    }
+                    Some(_) => {}
+                }
+            }
+            bytes = rest;
+            let mut next = self.push(first);
             while let Some(f) = next {
                 on_frame(f);
                 next = self.poll();
@@ -514,6 +544,63 @@ impl AuthDecoder {
         self.in_sync = false;
     }
 
+    /// Checks one complete candidate (its first byte is a header byte of either version, its
+    /// length that header's frame length), updating the statistics.
+    #[inline]
+    fn judge(&mut self, cand: &[u8]) -> Verdict {
+        let Some(ty) = MessageType::from_auth_header(cand[0]) else {
+            // Version 1: a valid one is a downgrade attempt, consumed whole; else noise.
+            return match decode_frame(cand) {
+                Ok(_) => {
+                    self.stats.downgrades += 1;
+                    Verdict::ConsumeAll
+                }
+                Err(DecodeError::Malformed) => {
+                    self.stats.malformed += 1;
+                    Verdict::DropOne
+                }
+                Err(_) => {
+                    self.stats.crc_errors += 1;
+                    Verdict::DropOne
+                }
+            };
+        };
+        if !fcs_ok(ty, cand) {
+            self.stats.crc_errors += 1;
+            return Verdict::DropOne;
+        }
+        match self.rx.check(cand) {
+            Ok((frame, acc)) => {
+                let s = &mut self.stats;
+                s.frames += 1;
+                s.lost += acc.skipped;
+                if acc.reordered {
+                    s.reorders += 1;
+                    // It had been counted lost when the higher counter arrived.
+                    s.lost = s.lost.saturating_sub(1);
+                }
+                if !self.in_sync {
+                    s.resyncs += 1;
+                    self.in_sync = true;
+                }
+                self.last = Some(acc);
+                Verdict::Accept(frame)
+            }
+            Err(AuthError::Replay) => {
+                self.stats.replays += 1;
+                Verdict::ConsumeAll
+            }
+            Err(AuthError::BadMac) => {
+                self.stats.mac_failures += 1;
+                Verdict::DropOne
+            }
+            Err(AuthError::Malformed) => {
+                self.stats.malformed += 1;
+                Verdict::DropOne
+            }
+        }
+    }
+
     fn scan(&mut self) -> Option<Frame> {
         while self.len > 0 {
             let Some(need) = any_frame_len(self.buf[0]) else {
@@ -523,63 +610,27 @@ impl AuthDecoder {
             if self.len < need {
                 return None;
             }
-            let Some(ty) = MessageType::from_auth_header(self.buf[0]) else {
-                // Version 1: a valid one is a downgrade attempt, consumed whole; else noise.
-                match decode_frame(&self.buf[..need]) {
-                    Ok(_) => {
-                        self.stats.downgrades += 1;
-                        self.discard(need);
-                    }
-                    Err(DecodeError::Malformed) => {
-                        self.stats.malformed += 1;
-                        self.discard(1);
-                    }
-                    Err(_) => {
-                        self.stats.crc_errors += 1;
-                        self.discard(1);
-                    }
-                }
-                continue;
-            };
-            if !fcs_ok(ty, &self.buf[..need]) {
-                self.stats.crc_errors += 1;
-                self.discard(1);
-                continue;
-            }
-            match self.rx.check(&self.buf[..need]) {
-                Ok((frame, acc)) => {
+            let mut cand = [0u8; MAX_FRAME_LEN];
+            cand[..need].copy_from_slice(&self.buf[..need]);
+            match self.judge(&cand[..need]) {
+                Verdict::Accept(f) => {
                     self.consume(need);
-                    let s = &mut self.stats;
-                    s.frames += 1;
-                    s.lost += acc.skipped;
-                    if acc.reordered {
-                        s.reorders += 1;
-                        // It had been counted lost when the higher counter arrived.
-                        s.lost = s.lost.saturating_sub(1);
-                    }
-                    if !self.in_sync {
-                        s.resyncs += 1;
-                        self.in_sync = true;
-                    }
-                    self.last = Some(acc);
-                    return Some(frame);
+                    return Some(f);
                 }
-                Err(AuthError::Replay) => {
-                    self.stats.replays += 1;
-                    self.discard(need);
-                }
-                Err(AuthError::BadMac) => {
-                    self.stats.mac_failures += 1;
-                    self.discard(1);
-                }
-                Err(AuthError::Malformed) => {
-                    self.stats.malformed += 1;
-                    self.discard(1);
-                }
+                Verdict::ConsumeAll => self.discard(need),
+                Verdict::DropOne => self.discard(1),
             }
         }
         None
     }
+}
+
+enum Verdict {
+    Accept(Frame),
+    /// A genuine frame refused whole (replay, downgrade).
+    ConsumeAll,
+    /// Not a frame: drop its first byte and rescan.
+    DropOne,
 }
 
 /// The receive side of a link, keyed or not (the daemons hold one of these).

@@ -102,6 +102,7 @@ fn start(name: &str, serve_extra: &[&str], ground_extra: &[&str], natnet: bool) 
             s("sim"),
             s("--sim-addr"),
             field("motor_addr"),
+            s("--insecure"),
         ],
         &out,
         "onboard",
@@ -122,6 +123,7 @@ fn start(name: &str, serve_extra: &[&str], ground_extra: &[&str], natnet: bool) 
         out.join("telemetry.csv").display().to_string(),
         s("--summary-json"),
         out.join("ground.json").display().to_string(),
+        s("--insecure"),
     ];
     if natnet {
         gargs.extend([
@@ -526,25 +528,31 @@ fn bad_input_is_a_clear_error_not_a_panic_or_a_hang() {
 
     bad_input(
         &ground,
-        &["--serial", "/dev/no-such-radio"],
+        &["--serial", "/dev/no-such-radio", "--insecure"],
         "/dev/no-such-radio",
     );
     bad_input(
         &ground,
-        &["--config", &bad, "--serial", "/dev/null"],
+        &["--config", &bad, "--serial", "/dev/null", "--insecure"],
         "malformed config",
     );
     bad_input(
         &ground,
-        &["--serial", "/dev/null", "--scenario", "no-such-scenario"],
+        &[
+            "--serial",
+            "/dev/null",
+            "--scenario",
+            "no-such-scenario",
+            "--insecure",
+        ],
         "no-such-scenario",
     );
     bad_input(
         &ground,
-        &["--config", "/no/such/ground.toml"],
+        &["--config", "/no/such/ground.toml", "--insecure"],
         "/no/such/ground.toml",
     );
-    bad_input(&ground, &[], "no serial device");
+    bad_input(&ground, &["--insecure"], "no serial device");
     bad_input(
         &onboard,
         &[
@@ -554,10 +562,11 @@ fn bad_input_is_a_clear_error_not_a_panic_or_a_hang() {
             "sim",
             "--motors",
             "sim",
+            "--insecure",
         ],
         "/dev/no-such-radio",
     );
-    bad_input(&onboard, &["--config", &bad], "bad.toml");
+    bad_input(&onboard, &["--config", &bad, "--insecure"], "bad.toml");
     bad_input(
         &sim,
         &["demo", "--scenario", "no-such-scenario"],

@@ -194,7 +194,8 @@ impl DaemonCommands {
                 "--motors",
                 "sim",
             ])
-            .args(["--sim-addr", &session.motor_addr().to_string()]);
+            .args(["--sim-addr", &session.motor_addr().to_string()])
+            .arg("--insecure");
         let mut ground = Command::new(ground_bin);
         ground
             .arg("--serial")
@@ -204,7 +205,8 @@ impl DaemonCommands {
             .arg("--telemetry-csv")
             .arg(args.out.join("telemetry.csv"))
             .arg("--summary-json")
-            .arg(args.out.join("ground-summary.json"));
+            .arg(args.out.join("ground-summary.json"))
+            .arg("--insecure");
         match args.rt.pose {
             PoseMode::Sim => {
                 ground.args(["--pose", "sim"]);

@@ -16,7 +16,10 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use onboard::backend::sim_imu_wire::{ImuPacket, MotorPacket};
-use protocol::{ArmState, CommandKind, Decoder, FailsafeState, Message, Setpoint, Telemetry};
+use protocol::{
+    ArmState, AuthDecoder, AuthSender, CommandKind, Decoder, Direction, FailsafeState, Key,
+    LinkDecoder, LinkSender, Message, Sender, Setpoint, Telemetry,
+};
 use serialport::{SerialPort, TTYPort};
 
 static PTY_LOCK: Mutex<()> = Mutex::new(());
@@ -124,18 +127,16 @@ struct Daemon {
 
 impl Daemon {
     fn spawn(serial: &str, sim: &FakeSim) -> Self {
+        Self::spawn_with(serial, sim, &["--insecure"])
+    }
+
+    /// With `auth`: `--insecure` or `--key PATH`.
+    fn spawn_with(serial: &str, sim: &FakeSim, auth: &[&str]) -> Self {
         let mut child = Command::new(BIN)
             .args([
-                "--serial",
-                serial,
-                "--baud",
-                "57600",
-                "--imu",
-                "sim",
-                "--motors",
-                "sim",
-                "--insecure",
+                "--serial", serial, "--baud", "57600", "--imu", "sim", "--motors", "sim",
             ])
+            .args(auth)
             .args([
                 "--sim-addr",
                 &sim.addr.to_string(),
@@ -253,9 +254,11 @@ fn read_lines(stderr: ChildStderr, log: &(Mutex<(String, bool)>, Condvar)) {
 /// The ground end of the PTY: sends frames, decodes what comes back.
 struct Ground {
     port: TTYPort,
-    seq: u8,
-    decoder: Decoder,
+    sender: LinkSender,
+    decoder: LinkDecoder,
     received: Vec<Message>,
+    /// Every frame sent, as bytes (to replay).
+    sent: Vec<Vec<u8>>,
 }
 
 /// The setpoint period of a ground station (50 Hz).
@@ -265,19 +268,38 @@ impl Ground {
     fn new(port: TTYPort) -> Self {
         Self {
             port,
-            seq: 0,
-            decoder: Decoder::new(),
+            sender: LinkSender::Plain(Sender::new()),
+            decoder: LinkDecoder::Plain(Decoder::new()),
             received: Vec::new(),
+            sent: Vec::new(),
+        }
+    }
+
+    /// An authenticated ground station with `key`.
+    fn keyed(port: TTYPort, key: &Key) -> Self {
+        Self {
+            sender: LinkSender::Auth(AuthSender::new(
+                key,
+                Direction::GroundToVehicle,
+                0,
+                u64::MAX,
+            )),
+            decoder: LinkDecoder::Auth(AuthDecoder::new(key, Direction::VehicleToGround, None)),
+            ..Self::new(port)
         }
     }
 
     fn send(&mut self, m: &Message) {
         let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-        let n = protocol::encode(m, self.seq, &mut buf).expect("encode");
-        self.seq = self.seq.wrapping_add(1);
+        let n = self.sender.encode_next(m, &mut buf).expect("encode");
+        self.sent.push(buf[..n].to_vec());
+        self.send_raw(&buf[..n]);
+    }
+
+    fn send_raw(&mut self, bytes: &[u8]) {
         // Before onboard opened its end (or after it closed it) the PTY refuses writes: a radio
         // would just lose the frame too.
-        let _ = self.port.write_all(&buf[..n]);
+        let _ = self.port.write_all(bytes);
     }
 
     fn command(&mut self, kind: CommandKind) {
@@ -571,4 +593,93 @@ fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
         stderr.matches("LevelDescend -> Nominal").count() >= 2,
         "{stderr}"
     );
+}
+
+#[test]
+fn a_keyed_daemon_refuses_unauthenticated_and_replayed_commands_and_counts_them() {
+    let _guard = PTY_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let sim = FakeSim::start();
+    let dir = std::env::temp_dir().join(format!("onboard-keyed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let key_path = dir.join("link.key");
+    common::link_auth::generate_key_file(&key_path).expect("keygen");
+    let key = common::link_auth::load_key(&key_path).expect("key");
+    let hex = std::fs::read_to_string(&key_path).expect("read");
+    let (master, name) = pty_pair();
+    let daemon = Daemon::spawn_with(&name, &sim, &["--key", key_path.to_str().expect("utf8")]);
+    let mut ground = Ground::keyed(master, &key);
+    ground.wait_for_vehicle();
+
+    // Downgrade: five unauthenticated setpoints and five unauthenticated arms, between keyed
+    // setpoints. None is acted on: no ack, the motors stay off.
+    let mut plain = Sender::new();
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    for _ in 0..5 {
+        let n = plain
+            .encode_next(&Message::Setpoint(Setpoint::default()), &mut buf)
+            .expect("encode");
+        ground.send_raw(&buf[..n]);
+        let arm = Message::Command(protocol::Command {
+            kind: CommandKind::Arm,
+        });
+        let n = plain.encode_next(&arm, &mut buf).expect("encode");
+        ground.send_raw(&buf[..n]);
+    }
+    let before = ground.telemetry().count();
+    ground.until("five telemetry frames after the downgrade", true, |g| {
+        (g.telemetry().count() >= before + 5).then_some(())
+    });
+    assert_eq!(ground.acks(CommandKind::Arm), 0);
+    assert!(!sim.armed());
+
+    // Authenticated: arm, then disarm; capture the arm frame.
+    arm(&mut ground, &sim);
+    let arm_frame = ground
+        .sent
+        .iter()
+        .rev()
+        .find(|f| f[0] == 0xB2)
+        .expect("the keyed arm frame")
+        .clone();
+    ground.command(CommandKind::Disarm);
+    ground.until("motors off after Disarm", true, |g| {
+        (g.acked(CommandKind::Disarm) == Some(true) && !sim.armed()).then_some(())
+    });
+    // Replay the captured arm three times: refused, not acked, the motors stay off.
+    let acks = ground.acks(CommandKind::Arm);
+    for _ in 0..3 {
+        ground.send_raw(&arm_frame);
+    }
+    let before = ground.telemetry().count();
+    ground.until("ten telemetry frames after the replays", true, |g| {
+        (g.telemetry().count() >= before + 10).then_some(())
+    });
+    assert_eq!(
+        ground.acks(CommandKind::Arm),
+        acks,
+        "a replayed arm was acked"
+    );
+    assert!(!sim.armed());
+    assert_eq!(
+        ground.last_telemetry().map(|t| t.arm),
+        Some(ArmState::Disarmed)
+    );
+
+    let (status, stderr) = daemon.sigint_and_wait(Some(&mut ground));
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert!(stderr.contains("link (authenticated)"), "{stderr}");
+    assert!(stderr.contains("replays 3 "), "{stderr}");
+    assert!(stderr.contains("downgrades 10 "), "{stderr}");
+    assert!(stderr.contains("mac_failures 0 "), "{stderr}");
+    assert!(!stderr.contains("UNAUTHENTICATED"), "{stderr}");
+    assert!(
+        !stderr.contains(hex.trim()) && !stderr.contains(&hex[..16]),
+        "{stderr}"
+    );
+    // The ground's decoder refused nothing: every vehicle frame came authenticated.
+    let s = ground.decoder.stats();
+    assert_eq!((s.mac_failures, s.downgrades, s.replays), (0, 0, 0));
+    assert!(dir.join("link.key.onboard.state").exists());
+    let _ = std::fs::remove_dir_all(&dir);
 }

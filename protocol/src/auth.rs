@@ -663,6 +663,14 @@ impl LinkDecoder {
         }
     }
 
+    /// Takes a chunk, calling `on_frame` for every frame accepted.
+    pub fn feed(&mut self, bytes: &[u8], on_frame: impl FnMut(Frame)) {
+        match self {
+            LinkDecoder::Plain(d) => d.feed(bytes, on_frame),
+            LinkDecoder::Auth(d) => d.feed(bytes, on_frame),
+        }
+    }
+
     /// Statistics.
     pub fn stats(&self) -> &LinkStats {
         match self {

@@ -9,8 +9,8 @@ use ground::scenario::Scenario;
 use ground::station::{MissionPhase, Station, StationConfig};
 use nalgebra::Vector3;
 use protocol::{
-    ArmState, CommandAck, CommandKind, FailsafeState, LinkCounters, Message, Telemetry,
-    decode_frame, encode,
+    ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
+    Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry, decode_frame, encode,
 };
 
 /// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
@@ -23,7 +23,9 @@ struct Rig {
     pos: Vector3<f64>,
     follow: bool,
     sent: Vec<(Duration, Message)>,
-    seq: u8,
+    /// The vehicle's ends of the link (keyed or not, as the station's).
+    vehicle_tx: LinkSender,
+    vehicle_rx: LinkDecoder,
     pose_every: Duration,
     next_pose: Duration,
     poses_on: bool,
@@ -46,17 +48,39 @@ impl Rig {
             pos: Vector3::zeros(),
             follow: true,
             sent: Vec::new(),
-            seq: 0,
+            vehicle_tx: LinkSender::Plain(Sender::new()),
+            vehicle_rx: LinkDecoder::Plain(Decoder::new()),
             pose_every: Duration::from_millis(10),
             next_pose: Duration::from_millis(10),
             poses_on: true,
         }
     }
 
+    /// The same rig with both ends keyed with `key`.
+    fn keyed(cfg: StationConfig, scenario: &str, key: &Key) -> Self {
+        let mut rig = Self::new(cfg, scenario);
+        rig.st = rig.st.with_link(
+            LinkSender::Auth(AuthSender::new(
+                key,
+                Direction::GroundToVehicle,
+                0,
+                u64::MAX,
+            )),
+            LinkDecoder::Auth(AuthDecoder::new(key, Direction::VehicleToGround, None)),
+        );
+        rig.vehicle_tx = LinkSender::Auth(AuthSender::new(
+            key,
+            Direction::VehicleToGround,
+            0,
+            u64::MAX,
+        ));
+        rig.vehicle_rx = LinkDecoder::Auth(AuthDecoder::new(key, Direction::GroundToVehicle, None));
+        rig
+    }
+
     fn reply(&mut self, msg: Message) {
         let mut b = [0u8; protocol::MAX_FRAME_LEN];
-        let n = encode(&msg, self.seq, &mut b).expect("encode");
-        self.seq = self.seq.wrapping_add(1);
+        let n = self.vehicle_tx.encode_next(&msg, &mut b).expect("encode");
         self.st.handle_bytes(&b[..n], self.now);
     }
 
@@ -93,8 +117,10 @@ impl Rig {
                 );
             }
             while let Some(n) = self.st.poll_transmit(self.now, &mut buf) {
-                let (f, used) = decode_frame(&buf[..n]).expect("station emits valid frames");
-                assert_eq!(used, n);
+                let mut got = Vec::new();
+                self.vehicle_rx.feed(&buf[..n], |f| got.push(f));
+                assert_eq!(got.len(), 1, "station emits valid frames");
+                let f = got[0];
                 self.sent.push((self.now, f.message));
                 if let Message::Command(c) = f.message {
                     match c.kind {
@@ -374,4 +400,52 @@ fn status_reports_mission_clock_and_reference() {
     assert_eq!(s.phase, MissionPhase::Flying.code());
     assert!(s.mission_t > 2.0 && s.mission_t < 3.0);
     assert_eq!(s.frames_sent, rig.st.stats().setpoints_sent);
+}
+
+#[test]
+fn a_keyed_station_flies_authenticated_and_refuses_unauthenticated_telemetry() {
+    let key = Key::from_bytes([7; 32]);
+    let cfg = StationConfig {
+        duration: Some(3.0),
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::keyed(cfg, "hover", &key);
+    rig.run_until(ms(2000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert!(rig.st.is_authenticated());
+    // Forged, unauthenticated telemetry saying the vehicle disarmed itself: refused and counted,
+    // the mission goes on (a v1 frame would otherwise abort it).
+    let forged = Message::Telemetry(Telemetry {
+        attitude_rad: [0.0; 3],
+        rates_rad_s: [0.0; 3],
+        beta3: [0.0; 2],
+        pwm_duty: [0.0; 4],
+        arm: ArmState::Disarmed,
+        failsafe: FailsafeState::Nominal,
+        link: LinkCounters::default(),
+    });
+    let mut b = [0u8; protocol::MAX_FRAME_LEN];
+    for seq in 0..5 {
+        let n = encode(&forged, seq, &mut b).expect("encode");
+        rig.st.handle_bytes(&b[..n], rig.now);
+    }
+    rig.run_until(ms(2500));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert_eq!(rig.st.link_stats().downgrades, 5);
+    rig.run_until(ms(9000));
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+    let s = *rig.st.link_stats();
+    assert!(s.frames > 100, "{s:?}");
+    assert_eq!(
+        (s.mac_failures, s.replays, s.crc_errors, s.lost),
+        (0, 0, 0, 0)
+    );
+    // The vehicle side accepted every station frame as authenticated.
+    let v = *rig.vehicle_rx.stats();
+    assert_eq!(v.frames as usize, rig.sent.len());
+    assert_eq!(
+        (v.downgrades, v.mac_failures, v.replays, v.lost),
+        (0, 0, 0, 0)
+    );
+    assert_eq!(rig.st.rx_highest_counter(), Some(s.frames - 1));
 }

@@ -128,10 +128,10 @@ fn lab_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.730_2e-3,
-            ame_xi_m: 21.877e-3,
-            mae_psi_rad: 4.047_6e-3,
-            pwm_pct: (31.97, 68.74),
+            mae_xi_m: 4.726_8e-3,
+            ame_xi_m: 21.872e-3,
+            mae_psi_rad: 4.048_4e-3,
+            pwm_pct: (31.90, 68.74),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -143,41 +143,38 @@ fn lab_paper_18() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.525_0e-3,
-            ame_xi_m: 23.228e-3,
-            mae_psi_rad: 4.310_9e-3,
-            pwm_pct: (33.81, 61.75),
+            mae_xi_m: 4.522_4e-3,
+            ame_xi_m: 23.252e-3,
+            mae_psi_rad: 4.311_0e-3,
+            pwm_pct: (33.78, 61.76),
         },
     );
 }
 
 /// `harsh` is not good yet (metre-scale AME on paper-15: the envelope issue's work); held here so
-/// that it is known, and so that it can only change on purpose. Under the honest crash definition
-/// paper-15 crashes (more than 0.5 m from the reference for more than 0.5 s, the run goes on so the
-/// figures cover the window); paper-18 does not (its largest excursion is 0.47 m).
+/// that it is known, and so that it can only change on purpose. Seed 1 of both stays within the
+/// honest crash definition (0.5 m for 0.5 s) since the 8-byte command frame changed the 9 600-baud
+/// link's byte timing; over seeds 1–10 paper-15 crashes 4 times (docs/simulator.md, "Sweeps").
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
-    let crash = m.crash.expect("harsh paper-15 crashes");
-    assert_eq!(crash.reason, "sustained excursion from the reference");
-    assert!(m.max_excursion_m > 1.0, "{}", m.max_excursion_m);
-    assert_figures(
+    assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 17.500e-3,
-            ame_xi_m: 1.012_1,
-            mae_psi_rad: 28.439e-3,
-            pwm_pct: (0.0, 88.60),
+            mae_xi_m: 10.955e-3,
+            ame_xi_m: 0.380_07,
+            mae_psi_rad: 18.970e-3,
+            pwm_pct: (0.0, 82.39),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 10.046e-3,
-            ame_xi_m: 0.394_44,
-            mae_psi_rad: 25.756e-3,
-            pwm_pct: (0.0, 74.25),
+            mae_xi_m: 7.375_3e-3,
+            ame_xi_m: 0.106_69,
+            mae_psi_rad: 16.761e-3,
+            pwm_pct: (0.0, 73.04),
         },
     );
 }

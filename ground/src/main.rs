@@ -502,8 +502,7 @@ impl Daemon {
         }
         let l = *self.station.link_stats();
         tracing::info!(
-            "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: frames {} \
-             lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} reorders {})",
+            "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: {l})",
             phase.name(),
             self.station.stats().setpoints_sent,
             self.station.stats().telemetry_received,
@@ -512,14 +511,6 @@ impl Daemon {
             } else {
                 "UNAUTHENTICATED"
             },
-            l.frames,
-            l.lost,
-            l.crc_errors,
-            l.malformed,
-            l.replays,
-            l.mac_failures,
-            l.downgrades,
-            l.reorders,
         );
         Ok(if phase == MissionPhase::Done {
             ExitCode::SUCCESS

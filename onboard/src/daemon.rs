@@ -307,23 +307,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
             Ok(Report::Event(ev)) => log_event(&ev),
             Ok(Report::Stats(s, f, l)) => {
                 tracing::info!("rt-loop: {s}");
-                tracing::info!(
-                    "link: frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} \
-                     downgrades {} reorders {} ({})",
-                    l.frames,
-                    l.lost,
-                    l.crc_errors,
-                    l.malformed,
-                    l.replays,
-                    l.mac_failures,
-                    l.downgrades,
-                    l.reorders,
-                    if auth.is_some() {
-                        "authenticated"
-                    } else {
-                        "UNAUTHENTICATED"
-                    }
-                );
+                tracing::info!("link: {l} ({})", link_kind(auth.is_some()));
                 if f.imu + f.motors > 0 {
                     tracing::warn!("backend faults so far: imu {} motors {}", f.imu, f.motors);
                 }
@@ -345,21 +329,9 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         .map_or("?".to_string(), |k| format!("{k} KiB"));
     tracing::info!("onboard: stopped, motors off. {}", result.summary);
     tracing::info!(
-        "onboard: link ({}) frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} reorders {} resyncs {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
-        if auth.is_some() {
-            "authenticated"
-        } else {
-            "UNAUTHENTICATED"
-        },
-        result.link.frames,
-        result.link.lost,
-        result.link.crc_errors,
-        result.link.malformed,
-        result.link.replays,
-        result.link.mac_failures,
-        result.link.downgrades,
-        result.link.reorders,
-        result.link.resyncs,
+        "onboard: link ({}) {} | setpoints {} commands {} | serial reopens {} rx_dropped {} tx_dropped {} | backend faults imu {} motors {} | VmRSS {rss}",
+        link_kind(auth.is_some()),
+        result.link,
         result.counters.setpoints,
         result.counters.commands,
         serial_status.reopens.load(Ordering::Relaxed),
@@ -502,5 +474,14 @@ fn rt_thread(
         },
         counters: node.counters(),
         link: *node.link_stats(),
+    }
+}
+
+/// How the logs name the link's mode.
+pub fn link_kind(authenticated: bool) -> &'static str {
+    if authenticated {
+        "authenticated"
+    } else {
+        "UNAUTHENTICATED"
     }
 }

@@ -31,6 +31,27 @@ pub struct LinkStats {
     pub reorders: u64,
 }
 
+/// The counts as the daemons log them: `frames N lost N crc_errors N malformed N replays N
+/// mac_failures N downgrades N reorders N resyncs N`.
+impl core::fmt::Display for LinkStats {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} \
+             reorders {} resyncs {}",
+            self.frames,
+            self.lost,
+            self.crc_errors,
+            self.malformed,
+            self.replays,
+            self.mac_failures,
+            self.downgrades,
+            self.reorders,
+            self.resyncs
+        )
+    }
+}
+
 impl LinkStats {
     /// The 16-bit wrapping counters sent in telemetry.
     pub fn counters(&self) -> LinkCounters {

@@ -32,6 +32,9 @@ use ground::station::{MissionPhase, Station, StationConfig};
 use onboard::backend::ImuSample as OnboardImu;
 use onboard::estimator::EstimatorConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
+use protocol::auth::{
+    AuthDecoder, AuthSender, Direction as AuthDirection, Key, LinkDecoder, LinkSender,
+};
 use protocol::{ArmState, FailsafeState, MAX_FRAME_LEN};
 
 pub use crate::disturbance::{beta_order, gate_of, is_zero};
@@ -70,6 +73,8 @@ pub struct FlightConfig {
     pub record: bool,
     /// Scheduled link and IMU outages.
     pub faults: FaultPlan,
+    /// The link key, if the flight is authenticated (both nodes and the simulator's taps use it).
+    pub auth: Option<Key>,
 }
 
 /// How far the ground's mission got.
@@ -168,7 +173,13 @@ pub fn fly(
     let outages = &cfg.faults.link_outages;
     let mut uplink = LinkModel::new(profile.link, Direction::Uplink, outages, cfg.seed);
     let mut downlink = LinkModel::new(profile.link, Direction::Downlink, outages, cfg.seed);
-    let (mut up_tap, mut down_tap) = (Tap::new(), Tap::new());
+    let (mut up_tap, mut down_tap) = match &cfg.auth {
+        Some(k) => (
+            Tap::keyed(k, AuthDirection::GroundToVehicle),
+            Tap::keyed(k, AuthDirection::VehicleToGround),
+        ),
+        None => (Tap::new(), Tap::new()),
+    };
     let mut tx = [0u8; MAX_FRAME_LEN];
     let mut takeoff_tick: Option<u64> = None;
     let (mut hold_ticks, mut level_ticks) = (0u64, 0u64);
@@ -303,7 +314,14 @@ impl FlightConfig {
             plant: None,
             record,
             faults: FaultPlan::default(),
+            auth: None,
         }
+    }
+
+    /// The same flight over an authenticated link keyed with `key`.
+    pub fn with_auth(mut self, key: Key) -> Self {
+        self.auth = Some(key);
+        self
     }
 
     /// The same flight with another vehicle (e.g. from `--vehicle FILE.toml`), for the software
@@ -376,5 +394,30 @@ pub fn fly_paper(cfg: &FlightConfig) -> FlightResult {
     let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
     let mut node = VehicleNode::new(&cfg.node_config());
     let mut station = cfg.station();
+    if let Some(key) = &cfg.auth {
+        // Fresh counters on both sides, as two daemons with a new key start.
+        let (up, down) = (
+            AuthDirection::GroundToVehicle,
+            AuthDirection::VehicleToGround,
+        );
+        node = node.with_link(
+            LinkSender::Auth(AuthSender::new(key, down, 0, u64::MAX)),
+            LinkDecoder::Auth(AuthDecoder::new(key, up, None)),
+        );
+        station = station.with_link(
+            LinkSender::Auth(AuthSender::new(key, up, 0, u64::MAX)),
+            LinkDecoder::Auth(AuthDecoder::new(key, down, None)),
+        );
+    }
     fly(cfg, &airframe, &mut node, &mut station)
+}
+
+/// A key derived from `seed`, for reproducible authenticated lockstep flights (not for a radio).
+pub fn test_key(seed: u64) -> Key {
+    let mut bytes = [0u8; protocol::auth::KEY_LEN];
+    for (i, chunk) in bytes.chunks_mut(8).enumerate() {
+        let v = (seed ^ 0x6B65_795F_6C6F_636B).wrapping_mul(0x9E37_79B9_7F4A_7C15 ^ i as u64);
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+    Key::from_bytes(bytes)
 }

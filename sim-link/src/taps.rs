@@ -3,12 +3,13 @@
 //! sample columns that come from the link (the setpoint the vehicle flies, β3 from telemetry) and
 //! the receive-side decode counts are built by the same code in `fly` and `demo`.
 
+use protocol::auth::{AuthDecoder, Direction, Key, LinkDecoder};
 use protocol::{Decoder, LinkStats, Message, Setpoint, Telemetry};
 
 /// A decoder on one direction's delivered bytes, keeping the newest setpoint and telemetry.
 #[derive(Debug)]
 pub struct Tap {
-    decoder: Decoder,
+    decoder: LinkDecoder,
     setpoint: Option<Setpoint>,
     telemetry: Option<Telemetry>,
 }
@@ -22,8 +23,18 @@ impl Default for Tap {
 impl Tap {
     /// A tap that has seen nothing.
     pub fn new() -> Self {
+        Self::with_decoder(LinkDecoder::Plain(Decoder::new()))
+    }
+
+    /// A tap on a keyed link: it verifies the tags of the frames travelling `dir` with `key`, as
+    /// the receiving daemon does (the simulator is given the run's key, like a lab's own monitor).
+    pub fn keyed(key: &Key, dir: Direction) -> Self {
+        Self::with_decoder(LinkDecoder::Auth(AuthDecoder::new(key, dir, None)))
+    }
+
+    fn with_decoder(decoder: LinkDecoder) -> Self {
         Self {
-            decoder: Decoder::new(),
+            decoder,
             setpoint: None,
             telemetry: None,
         }

@@ -45,6 +45,32 @@ pub struct Args {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Fly the radio link unauthenticated. By default the demo writes a fresh 256-bit key for the
+    /// run (`<out>/link.key`, mode 0600) and both daemons fly with `--key`.
+    #[arg(long)]
+    pub insecure: bool,
+}
+
+/// A fresh key for this run in `<out>/link.key` (the previous run's key and counter files are
+/// removed first: a new key starts fresh counters), loaded back for the simulator's taps.
+fn fresh_run_key(out: &Path) -> Result<(PathBuf, protocol::auth::Key)> {
+    let path = out.join("link.key");
+    for p in [
+        path.clone(),
+        common::link_auth::default_state_file(&path, "ground"),
+        common::link_auth::default_state_file(&path, "onboard"),
+    ] {
+        match std::fs::remove_file(&p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing {}", p.display())),
+        }
+    }
+    common::link_auth::generate_key_file(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let key = common::link_auth::load_key(&path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    Ok((path, key))
 }
 
 /// Peak resident memory seen per process [kB].
@@ -178,6 +204,7 @@ impl DaemonCommands {
         bins: [&Path; 2],
         baud: u32,
         ground_pose: SocketAddr,
+        key_file: Option<&Path>,
     ) -> Self {
         let [onboard_bin, ground_bin] = bins;
         let mut onboard = Command::new(onboard_bin);
@@ -194,8 +221,7 @@ impl DaemonCommands {
                 "--motors",
                 "sim",
             ])
-            .args(["--sim-addr", &session.motor_addr().to_string()])
-            .arg("--insecure");
+            .args(["--sim-addr", &session.motor_addr().to_string()]);
         let mut ground = Command::new(ground_bin);
         ground
             .arg("--serial")
@@ -205,8 +231,13 @@ impl DaemonCommands {
             .arg("--telemetry-csv")
             .arg(args.out.join("telemetry.csv"))
             .arg("--summary-json")
-            .arg(args.out.join("ground-summary.json"))
-            .arg("--insecure");
+            .arg(args.out.join("ground-summary.json"));
+        for c in [&mut onboard, &mut ground] {
+            match key_file {
+                Some(k) => c.arg("--key").arg(k),
+                None => c.arg("--insecure"),
+            };
+        }
         match args.rt.pose {
             PoseMode::Sim => {
                 ground.args(["--pose", "sim"]);
@@ -472,7 +503,7 @@ pub fn run(args: Args) -> Result<()> {
     let bin_dir = bin_dir(&args)?;
     // Bad arguments fail before anything is built or started.
     let ground_pose = SocketAddr::from(([127, 0, 0, 1], free_udp_port()?));
-    let cfg = args
+    let mut cfg = args
         .rt
         .session(ground_pose, SocketAddr::from(([127, 0, 0, 1], 0)))?;
     if args.bin_dir.is_none() {
@@ -487,6 +518,13 @@ pub fn run(args: Args) -> Result<()> {
     let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating output directory {}", args.out.display()))?;
+    let key_file = if args.insecure {
+        None
+    } else {
+        let (path, key) = fresh_run_key(&args.out)?;
+        cfg.auth = Some(key);
+        Some(path)
+    };
     let shutdown = Shutdown::install().context("installing the signal handlers")?;
     let session = Session::start(cfg)?;
     let onboard_cfg = args.out.join("onboard-sim.toml");
@@ -498,6 +536,7 @@ pub fn run(args: Args) -> Result<()> {
         [&onboard_bin, &ground_bin],
         baud,
         ground_pose,
+        key_file.as_deref(),
     );
     let (onboard_line, ground_line) = (
         DaemonCommands::describe(&cmds.onboard),

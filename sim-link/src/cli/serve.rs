@@ -132,6 +132,7 @@ impl RtArgs {
             record: true,
             ground_link: self.ground_link.clone(),
             vanish_ground_port: self.vanish_ground_port,
+            auth: None,
         })
     }
 }

@@ -14,6 +14,7 @@ use std::time::Instant;
 use anyhow::Result;
 use ground::station::MissionPhase;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use protocol::auth::{AuthDecoder, Direction as AuthDirection, Key, LinkDecoder};
 use protocol::{ArmState, Decoder, FailsafeState, LinkStats, Message, Setpoint};
 use serde::Serialize;
 
@@ -119,6 +120,8 @@ pub struct LinkLoopConfig {
     pub outages: Vec<Outage>,
     /// Unplug the ground's port for a while.
     pub vanish: Option<Vanish>,
+    /// The run's link key, when the daemons fly authenticated: the taps verify with it.
+    pub auth: Option<Key>,
 }
 
 fn arm_name(a: ArmState) -> &'static str {
@@ -201,16 +204,27 @@ impl GroundPort {
 /// One direction of the radio with its two taps: what the sender wrote, what the receiver got.
 struct Radio {
     model: LinkModel,
-    sent: Decoder,
+    sent: LinkDecoder,
     received: Tap,
 }
 
 impl Radio {
     fn new(cfg: &LinkLoopConfig, direction: Direction) -> Self {
+        let dir = match direction {
+            Direction::Downlink => AuthDirection::VehicleToGround,
+            _ => AuthDirection::GroundToVehicle,
+        };
+        let (sent, received) = match &cfg.auth {
+            Some(k) => (
+                LinkDecoder::Auth(AuthDecoder::new(k, dir, None)),
+                Tap::keyed(k, dir),
+            ),
+            None => (LinkDecoder::Plain(Decoder::new()), Tap::new()),
+        };
         Self {
             model: LinkModel::new(cfg.link, direction, &cfg.outages, cfg.seed),
-            sent: Decoder::new(),
-            received: Tap::new(),
+            sent,
+            received,
         }
     }
 
@@ -450,6 +464,7 @@ mod tests {
             seed: 1,
             outages: vec![],
             vanish: None,
+            auth: None,
         };
         let report = std::thread::scope(|s| {
             let h = s.spawn(|| run(cfg, ground, &vehicle, Instant::now(), &shared, &latest));

@@ -48,6 +48,8 @@ pub struct SessionConfig {
     pub ground_link: Option<PathBuf>,
     /// Unplug the ground's port during this window of mission time (and plug it back in).
     pub vanish_ground_port: Option<Window>,
+    /// The link key when the daemons fly authenticated (the simulator's taps verify with it).
+    pub auth: Option<protocol::auth::Key>,
 }
 
 /// The radio of a profile with the session's overrides: another baud rate, or the random faults
@@ -201,6 +203,7 @@ impl Session {
             seed: cfg.seed,
             outages: cfg.faults.link_outages.clone(),
             vanish,
+            auth: cfg.auth.clone(),
         };
         let (s, l) = (Arc::clone(&shared), Arc::clone(&latest));
         let v = Arc::clone(&vehicle_pty);

@@ -46,8 +46,8 @@ pub struct Args {
     pub print_profile: bool,
 }
 
-/// Fails early, before a long flight, if `dir` cannot hold the report.
-fn check_writable(dir: &Path) -> anyhow::Result<()> {
+/// Fails early, before a long flight, if `dir` cannot hold the report (also `sweep`'s check).
+pub fn check_writable(dir: &Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create output directory {}", dir.display()))?;
     let probe = dir.join(".sim-link-write-test");

@@ -17,7 +17,7 @@
 //! else stderr), with `--out` also `summary.json` and the figures of [`crate::report::sweep_plots`].
 
 use std::io::{IsTerminal as _, Write as _};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -453,17 +453,6 @@ fn progress_printer(total: usize, quiet: bool) -> impl Fn(usize, usize) + Sync {
     }
 }
 
-/// Fails early if `dir` cannot hold the results.
-fn create_out(dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
-    let probe = dir.join(".sim-link-write-test");
-    std::fs::write(&probe, b"")
-        .with_context(|| format!("output directory {} is not writable", dir.display()))?;
-    std::fs::remove_file(&probe).ok();
-    Ok(())
-}
-
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let seeds = parse_seeds(&args.seeds)?;
@@ -486,7 +475,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.faults.plan(),
     )?;
     if let Some(dir) = &args.out {
-        create_out(dir)?;
+        crate::cli::fly::check_writable(dir)?;
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0))

@@ -12,6 +12,8 @@
 //! it compiles what is missing. Cargo releases its build lock before it runs test executables, so the
 //! nested `cargo build` does not deadlock (checked with both invocations; see docs/demo.md).
 
+pub mod python;
+
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};

@@ -37,6 +37,7 @@ fn main() {
                 vel: Vector3::new(r.x[1], r.y[1], r.z[1]),
                 psi: 0.01,
                 psi_rate: 0.0,
+                ..Default::default()
             };
             let out = law.update(black_box(&est), black_box(&r), black_box(0.01));
             sink += out.theta_rate_d;

@@ -44,6 +44,27 @@ pub struct GroundGains {
     /// Default −2g: with the default PWM map (4 × 6.04 N) level flight can do about −29 m/s², so this
     /// leaves room for tilt.
     pub u_tilde_min: f64,
+    /// Where the desired-angle rates θ̇d, φ̇d (and the rate of ũ) come from; see [`DesiredRates`].
+    pub desired_rates: DesiredRates,
+}
+
+/// How the ground obtains θ̇d, φ̇d. The chain rule through (9) needs the accelerations ẋ2, ẋ4, which
+/// mocap does not measure; the candidates differ in what stands in for them (docs/paper-to-code.md,
+/// "Desired-angle rates", compares them across the envelope).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "method", deny_unknown_fields)]
+pub enum DesiredRates {
+    /// The closed-loop model's accelerations, ẋ2 = u1 − β1 and ẋ4 = G v4 − β2: exact only when β has
+    /// converged to δ and the attitude already follows x5d.
+    Model,
+    /// The pose filter's acceleration estimate in the chain rule (what the vehicle actually does).
+    Measured,
+    /// A filtered numeric derivative of θd, φd: (x − x_f)/τ with x_f following x at time constant
+    /// `tau_s` \[s\] (a "dirty derivative"; no model at all, τ of lag).
+    Differenced {
+        /// Time constant of the derivative filter \[s\], > 0.
+        tau_s: f64,
+    },
 }
 
 impl Default for GroundGains {
@@ -72,6 +93,7 @@ impl GroundGains {
             tilt_limit_rad: protocol::TILT_LIMIT_RAD,
             u_tilde_max: PAPER_GRAVITY - 2.0,
             u_tilde_min: -2.0 * PAPER_GRAVITY,
+            desired_rates: DesiredRates::Model,
         }
     }
 
@@ -123,6 +145,11 @@ impl GroundGains {
                 "need u_tilde_min ({}) < u_tilde_max ({}) < gravity ({}) [m/s²] (Remark 2)",
                 self.u_tilde_min, self.u_tilde_max, self.gravity_mps2
             ));
+        }
+        if let DesiredRates::Differenced { tau_s } = self.desired_rates
+            && !(tau_s > 0.0 && tau_s <= 1.0)
+        {
+            return Err(format!("desired_rates.tau_s = {tau_s} must be in (0, 1] s"));
         }
         Ok(())
     }

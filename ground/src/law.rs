@@ -20,7 +20,7 @@
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 
-use crate::gains::GroundGains;
+use crate::gains::{DesiredRates, GroundGains};
 use crate::trajectory::RefSample;
 
 /// Pose and velocity of the vehicle as the control law sees it (filtered, predicted to now).
@@ -30,10 +30,15 @@ pub struct PoseEstimate {
     pub pos: Vector3<f64>,
     /// Velocity ẋ, ẏ, ż [m/s], NED.
     pub vel: Vector3<f64>,
+    /// Acceleration ẍ, ÿ, z̈ [m/s²], NED (the pose filter's estimate; used by
+    /// [`DesiredRates::Measured`](crate::gains::DesiredRates::Measured)).
+    pub acc: Vector3<f64>,
     /// Yaw ψ \[rad\].
     pub psi: f64,
     /// Yaw rate ψ̇ [rad/s] (Euler-angle rate).
     pub psi_rate: f64,
+    /// Yaw acceleration ψ̈ [rad/s²].
+    pub psi_acc: f64,
 }
 
 /// Everything one step of the ground law produces (outputs for the vehicle plus internals for logs).
@@ -120,6 +125,9 @@ pub struct GroundLaw {
     beta1: Vector2<f64>,
     beta2: Vector2<f64>,
     integrating: bool,
+    /// [`DesiredRates::Differenced`]: θd, φd after the derivative filter \[rad\] (`None` until the
+    /// first step).
+    angle_filter: Option<[f64; 2]>,
 }
 
 impl GroundLaw {
@@ -130,6 +138,7 @@ impl GroundLaw {
             beta1: Vector2::zeros(),
             beta2: Vector2::zeros(),
             integrating: true,
+            angle_filter: None,
         }
     }
 
@@ -157,6 +166,7 @@ impl GroundLaw {
     pub fn reset(&mut self) {
         self.beta1 = Vector2::zeros();
         self.beta2 = Vector2::zeros();
+        self.angle_filter = None;
     }
 
     /// Freezes (false) or resumes (true) the β integration, e.g. while on the ground or the link is down.
@@ -191,9 +201,13 @@ impl GroundLaw {
         let dv1 = ddx1d + h1.dh.component_mul(&de1);
         let h2 = bounded(g.a21, g.a22, e2);
         let u1 = dv1 + h2.h + self.beta1;
-        // Model values: ẋ2 ≈ u1 − β1 ⇒ ė2 ≈ −h2(e2), ë1 = ẍ1d − ẋ2 ≈ −h1'(e1) ė1 − h2(e2).
-        let de2 = -h2.h;
-        let dde1 = -h1.dh.component_mul(&de1) - h2.h;
+        // ẋ2: the model's u1 − β1 (then ė2 = −h2(e2)), or the pose filter's estimate.
+        let a2 = match g.desired_rates {
+            DesiredRates::Measured => Vector2::new(est.acc.z, est.psi_acc),
+            _ => dv1 + h2.h,
+        };
+        let de2 = dv1 - a2;
+        let dde1 = ddx1d - a2;
         let ddv1 =
             d3x1d + h1.ddh.component_mul(&de1).component_mul(&de1) + h1.dh.component_mul(&dde1);
         let dbeta1 = v2(g.k1).component_mul(&e2);
@@ -224,9 +238,13 @@ impl GroundLaw {
         let dv3 = ddx3d + h3.dh.component_mul(&de3);
         let h4 = bounded(g.a41, g.a42, e4);
         let w = dv3 + h4.h + self.beta2;
-        // Model values: ẋ4 ≈ G v4 − β2 = w − β2 ⇒ ė4 ≈ −h4(e4), ë3 ≈ −h3'(e3) ė3 − h4(e4).
-        let de4 = -h4.h;
-        let dde3 = -h3.dh.component_mul(&de3) - h4.h;
+        // ẋ4: the model's G v4 − β2 = w − β2 (then ė4 = −h4(e4)), or the pose filter's estimate.
+        let a4 = match g.desired_rates {
+            DesiredRates::Measured => Vector2::new(est.acc.x, est.acc.y),
+            _ => dv3 + h4.h,
+        };
+        let de4 = dv3 - a4;
+        let dde3 = ddx3d - a4;
         let ddv3 =
             d3x3d + h3.ddh.component_mul(&de3).component_mul(&de3) + h3.dh.component_mul(&dde3);
         let dbeta2 = v2(g.k2).component_mul(&e4);
@@ -251,7 +269,23 @@ impl GroundLaw {
         let q = b / sq;
         let dq = db / sq - b * a * da / (one_a2 * sq);
         let phi_d = q.atan();
-        let phi_rate_d = dq / (1.0 + q * q);
+        let mut phi_rate_d = dq / (1.0 + q * q);
+        let mut theta_rate_d = theta_rate_d;
+        if let DesiredRates::Differenced { tau_s } = g.desired_rates {
+            // Dirty derivative of the unclipped angles: x_f follows x with time constant τ, and
+            // (x − x_f)/τ is the rate, lagged by τ. Exact-discretised so any dt is stable.
+            let f = self.angle_filter.get_or_insert([theta_d, phi_d]);
+            theta_rate_d = (theta_d - f[0]) / tau_s;
+            phi_rate_d = (phi_d - f[1]) / tau_s;
+            if dt.is_finite() && dt > 0.0 {
+                let k = 1.0 - (-dt / tau_s).exp();
+                f[0] += k * (theta_d - f[0]);
+                f[1] += k * (phi_d - f[1]);
+            }
+            if !(f[0].is_finite() && f[1].is_finite()) {
+                self.angle_filter = None;
+            }
+        }
 
         let lim = g.tilt_limit_rad;
         let (theta_d, theta_rate_d, t_lim) = clip_angle(theta_d, theta_rate_d, lim);

@@ -111,10 +111,12 @@ impl Axis {
         self.p = (self.p + self.p.transpose()) * 0.5;
     }
 
-    fn extrapolate(&self, dt: f64) -> (f64, f64) {
+    /// Position, rate and acceleration predicted `dt` \[s\] ahead (constant acceleration).
+    fn extrapolate(&self, dt: f64) -> (f64, f64, f64) {
         (
             self.x[0] + self.x[1] * dt + 0.5 * self.x[2] * dt * dt,
             self.x[1] + self.x[2] * dt,
+            self.x[2],
         )
     }
 }
@@ -217,15 +219,17 @@ impl PoseFilter {
         };
         // A `now` before the last capture (clock skew) is treated as "no extrapolation".
         let dt = now.saturating_sub(*t_last).as_secs_f64();
-        let (x, vx) = axes[0].extrapolate(dt);
-        let (y, vy) = axes[1].extrapolate(dt);
-        let (z, vz) = axes[2].extrapolate(dt);
-        let (psi, psi_rate) = axes[3].extrapolate(dt);
+        let (x, vx, ax) = axes[0].extrapolate(dt);
+        let (y, vy, ay) = axes[1].extrapolate(dt);
+        let (z, vz, az) = axes[2].extrapolate(dt);
+        let (psi, psi_rate, psi_acc) = axes[3].extrapolate(dt);
         PoseEstimate {
             pos: Vector3::new(x, y, z),
             vel: Vector3::new(vx, vy, vz),
+            acc: Vector3::new(ax, ay, az),
             psi: wrap_pi(psi),
             psi_rate,
+            psi_acc,
         }
     }
 }

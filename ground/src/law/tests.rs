@@ -16,6 +16,7 @@ fn at(x: f64, y: f64, z: f64, psi: f64) -> PoseEstimate {
         vel: Vector3::zeros(),
         psi,
         psi_rate: 0.0,
+        ..Default::default()
     }
 }
 
@@ -177,7 +178,28 @@ fn closed_loop_rate_gap(
     t1: f64,
     check_from: f64,
 ) -> (f64, f64) {
-    let g = GroundGains::paper();
+    closed_loop_rate_gap_with(
+        GroundGains::paper(),
+        delta,
+        integrating,
+        dt,
+        t0,
+        t1,
+        check_from,
+    )
+}
+
+/// [`closed_loop_rate_gap`] with chosen gains; the estimate carries the plant's acceleration of the
+/// previous step (what a perfect acceleration sensor one step late would give).
+fn closed_loop_rate_gap_with(
+    g: GroundGains,
+    delta: [f64; 4],
+    integrating: bool,
+    dt: f64,
+    t0: f64,
+    t1: f64,
+    check_from: f64,
+) -> (f64, f64) {
     let mut law = GroundLaw::new(g);
     law.set_integrating(integrating);
     let reference = Reference::paper15();
@@ -186,6 +208,7 @@ fn closed_loop_rate_gap(
     let mut pos = Vector3::new(r0.x[0] + 0.05, r0.y[0] - 0.04, r0.z[0] + 0.03);
     let mut vel = Vector3::new(r0.x[1], r0.y[1], r0.z[1]);
     let (mut psi, mut psi_rate) = (0.2, 0.0);
+    let (mut last_acc, mut last_psi_acc) = (Vector3::zeros(), 0.0);
     let n = ((t1 - t0) / dt).round() as usize;
     let mut outs = Vec::with_capacity(n);
     for k in 0..n {
@@ -195,6 +218,8 @@ fn closed_loop_rate_gap(
             vel,
             psi,
             psi_rate,
+            acc: last_acc,
+            psi_acc: last_psi_acc,
         };
         let o = law.update(&est, &reference.sample(t), dt);
         outs.push((t, o));
@@ -208,6 +233,7 @@ fn closed_loop_rate_gap(
             o.u_tilde - delta[2],
         );
         let psi_acc = o.tau_psi_tilde - delta[3];
+        (last_acc, last_psi_acc) = (acc, psi_acc);
         // Exact integration of a constant acceleration over the step.
         pos += vel * dt + acc * (0.5 * dt * dt);
         vel += acc * dt;
@@ -260,4 +286,60 @@ fn analytic_angle_rates_stay_close_with_perturbation_and_integration() {
     eprintln!("with δ and β: peak {peak:.4} rad/s, gap {gap:.2e} rad/s (dt 1 ms)");
     assert!(peak > 0.1, "peak {peak}");
     assert!(gap < 0.05 * peak, "gap {gap} rad/s vs peak {peak} rad/s");
+}
+
+#[test]
+fn measured_accelerations_give_the_true_rates_while_beta_is_still_converging() {
+    // Early in the flight β is far from δ, so the model's accelerations are wrong; the measured
+    // ones (here exact, one step late) keep the chain-rule rates on the finite difference.
+    let delta = [0.25, 0.2, 0.5, 3.0];
+    let measured = GroundGains {
+        desired_rates: DesiredRates::Measured,
+        ..GroundGains::paper()
+    };
+    let (gap_model, peak) = closed_loop_rate_gap(delta, true, 1e-3, 15.0, 20.0, 15.5);
+    let (gap_meas, _) = closed_loop_rate_gap_with(measured, delta, true, 1e-3, 15.0, 20.0, 15.5);
+    eprintln!(
+        "β converging: model gap {gap_model:.2e}, measured gap {gap_meas:.2e} (peak {peak:.3})"
+    );
+    assert!(
+        gap_meas < 0.2 * gap_model,
+        "model {gap_model}, measured {gap_meas}"
+    );
+}
+
+#[test]
+fn differenced_rates_follow_a_ramp_after_the_filter_settles() {
+    // A reference that drifts at constant speed gives a slowly moving θd; the dirty derivative must
+    // converge to the chain-rule rate within a few τ.
+    let tau_s = 0.05;
+    let (gap, peak) = closed_loop_rate_gap_with(
+        GroundGains {
+            desired_rates: DesiredRates::Differenced { tau_s },
+            ..GroundGains::paper()
+        },
+        [0.0; 4],
+        false,
+        1e-3,
+        20.0,
+        26.0,
+        20.5,
+    );
+    // The derivative lags by τ, so the gap is about τ·θ̈d: bounded by the peak rate, not by zero.
+    eprintln!("differenced τ = {tau_s} s: gap {gap:.3e}, peak {peak:.3}");
+    assert!(peak > 0.1 && gap < 0.16 * peak, "gap {gap}, peak {peak}");
+}
+
+#[test]
+fn desired_rates_are_read_from_the_gains_file_and_checked() {
+    let g =
+        GroundGains::from_toml_str("desired_rates = { method = \"differenced\", tau_s = 0.05 }")
+            .unwrap();
+    assert_eq!(g.desired_rates, DesiredRates::Differenced { tau_s: 0.05 });
+    let g = GroundGains::from_toml_str("desired_rates = { method = \"measured\" }").unwrap();
+    assert_eq!(g.desired_rates, DesiredRates::Measured);
+    let e = GroundGains::from_toml_str("desired_rates = { method = \"differenced\", tau_s = 0 }")
+        .unwrap_err();
+    assert!(e.contains("tau_s"), "{e}");
+    assert!(GroundGains::from_toml_str("desired_rates = { method = \"guess\" }").is_err());
 }

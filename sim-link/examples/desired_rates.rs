@@ -1,0 +1,216 @@
+//! The desired-angle-rate study of docs/paper-to-code.md ("Desired-angle rates"): each candidate
+//! source of θ̇d, φ̇d (`ground::gains::DesiredRates`) flown in the lockstep over the paper scenarios,
+//! the realism profiles and points of the envelope, side by side, on the same seeds.
+//!
+//! `cargo run --release -p sim-link --example desired_rates` prints one markdown table (medians over
+//! the seeds; "x/N" counts crashes under the honest definition) and, per candidate, the θd noise at
+//! hover in `lab` (RMS about the mean, t > 5 s).
+
+use ground::gains::{DesiredRates, GroundGains};
+use ground::law::GroundLaw;
+use ground::scenario::Scenario;
+use ground::station::{Station, StationConfig};
+use onboard::vehicle_node::VehicleNode;
+use rayon::prelude::*;
+use sim_link::lockstep::{FlightConfig, fly, pose_filter_for};
+use sim_link::plant::VehicleAirframe;
+
+struct Case {
+    name: &'static str,
+    scenario: &'static str,
+    profile: &'static str,
+    sets: &'static [&'static str],
+    seeds: std::ops::RangeInclusive<u64>,
+}
+
+const CASES: &[Case] = &[
+    Case {
+        name: "paper-15 ideal",
+        scenario: "paper-15",
+        profile: "ideal",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-18 ideal",
+        scenario: "paper-18",
+        profile: "ideal",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-15 lab",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &[],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "paper-18 lab",
+        scenario: "paper-18",
+        profile: "lab",
+        sets: &[],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "paper-15 harsh",
+        scenario: "paper-15",
+        profile: "harsh",
+        sets: &[],
+        seeds: 1..=10,
+    },
+    Case {
+        name: "paper-18 harsh",
+        scenario: "paper-18",
+        profile: "harsh",
+        sets: &[],
+        seeds: 1..=10,
+    },
+    Case {
+        name: "lab, uplink latency 100 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["link.latency_s=0.1"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, uplink latency 150 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["link.latency_s=0.15"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mass ×0.7",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["plant.mass_scale=0.7"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mass ×1.3",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["plant.mass_scale=1.3"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, motor lag 80 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["motor_lag_s=0.08"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mocap noise 5 mm",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["mocap.pos_noise_m=0.005"],
+        seeds: 1..=5,
+    },
+];
+
+fn candidates() -> Vec<(&'static str, DesiredRates)> {
+    let mut v = vec![
+        ("model", DesiredRates::Model),
+        ("measured", DesiredRates::Measured),
+    ];
+    for (name, tau_s) in [("diff 20 ms", 0.02), ("diff 50 ms", 0.05)] {
+        v.push((name, DesiredRates::Differenced { tau_s }));
+    }
+    v
+}
+
+struct Outcome {
+    mae_mm: f64,
+    ame_mm: f64,
+    crashed: bool,
+}
+
+fn flight(
+    scenario: &str,
+    profile: &str,
+    sets: &[&str],
+    seed: u64,
+    rates: DesiredRates,
+    record: bool,
+) -> sim_link::lockstep::FlightResult {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let profile = sim_link::knobs::resolve(profile, &sets).expect("profile");
+    let scenario = Scenario::builtin(scenario).expect("scenario");
+    let cfg = FlightConfig::paper(scenario, profile, seed, record);
+    let gains = GroundGains {
+        desired_rates: rates,
+        ..GroundGains::paper()
+    };
+    let mut station = Station::new(
+        StationConfig::default(),
+        cfg.scenario.clone(),
+        GroundLaw::new(gains),
+        pose_filter_for(&cfg.profile),
+    );
+    let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
+    let mut node = VehicleNode::new(&cfg.node_config());
+    fly(&cfg, &airframe, &mut node, &mut station)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn main() {
+    let cands = candidates();
+    let mut header = String::from("| case | N |");
+    let mut rule = String::from("| --- | --- |");
+    for (name, _) in &cands {
+        header += &format!(" {name}: MAE / AME ξ [mm], crashed |");
+        rule += " --- |";
+    }
+    println!("{header}\n{rule}");
+    for case in CASES {
+        let mut row = format!("| {} | {} |", case.name, case.seeds.clone().count());
+        for (_, rates) in &cands {
+            let outs: Vec<Outcome> = case
+                .seeds
+                .clone()
+                .into_par_iter()
+                .map(|seed| {
+                    let r = flight(case.scenario, case.profile, case.sets, seed, *rates, false);
+                    Outcome {
+                        mae_mm: r.metrics.mae_xi_m * 1e3,
+                        ame_mm: r.metrics.ame_xi_m * 1e3,
+                        crashed: r.metrics.crashed,
+                    }
+                })
+                .collect();
+            let n = outs.len();
+            let crashed = outs.iter().filter(|o| o.crashed).count();
+            let mae = median(outs.iter().map(|o| o.mae_mm).collect());
+            let ame = median(outs.iter().map(|o| o.ame_mm).collect());
+            row += &format!(" {mae:.2} / {ame:.0}, {crashed}/{n} |");
+        }
+        println!("{row}");
+    }
+    println!();
+    println!("| candidate | θd RMS at hover, lab [mrad] | θ̇d RMS at hover, lab [mrad/s] |");
+    println!("| --- | --- | --- |");
+    for (name, rates) in &cands {
+        let r = flight("hover", "lab", &[], 1, *rates, true);
+        let tail: Vec<_> = r.samples.iter().filter(|s| s.t > 5.0).collect();
+        let rms = |f: &dyn Fn(&sim_link::metrics::Sample) -> f64| {
+            let mean = tail.iter().map(|s| f(s)).sum::<f64>() / tail.len() as f64;
+            (tail.iter().map(|s| (f(s) - mean).powi(2)).sum::<f64>() / tail.len() as f64).sqrt()
+        };
+        println!(
+            "| {name} | {:.2} | {:.1} |",
+            rms(&|s| s.theta_d) * 1e3,
+            rms(&|s| s.theta_rate_d) * 1e3
+        );
+    }
+}

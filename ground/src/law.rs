@@ -202,12 +202,13 @@ impl GroundLaw {
         let h2 = bounded(g.a21, g.a22, e2);
         let u1 = dv1 + h2.h + self.beta1;
         // ẋ2: the model's u1 − β1 (then ė2 = −h2(e2)), or the pose filter's estimate.
-        let a2 = match g.desired_rates {
-            DesiredRates::Measured => Vector2::new(est.acc.z, est.psi_acc),
-            _ => dv1 + h2.h,
+        let (de2, dde1) = match g.desired_rates {
+            DesiredRates::Measured => {
+                let a2 = Vector2::new(est.acc.z, est.psi_acc);
+                (dv1 - a2, ddx1d - a2)
+            }
+            _ => (-h2.h, -h1.dh.component_mul(&de1) - h2.h),
         };
-        let de2 = dv1 - a2;
-        let dde1 = ddx1d - a2;
         let ddv1 =
             d3x1d + h1.ddh.component_mul(&de1).component_mul(&de1) + h1.dh.component_mul(&dde1);
         let dbeta1 = v2(g.k1).component_mul(&e2);
@@ -239,12 +240,13 @@ impl GroundLaw {
         let h4 = bounded(g.a41, g.a42, e4);
         let w = dv3 + h4.h + self.beta2;
         // ẋ4: the model's G v4 − β2 = w − β2 (then ė4 = −h4(e4)), or the pose filter's estimate.
-        let a4 = match g.desired_rates {
-            DesiredRates::Measured => Vector2::new(est.acc.x, est.acc.y),
-            _ => dv3 + h4.h,
+        let (de4, dde3) = match g.desired_rates {
+            DesiredRates::Measured => {
+                let a4 = Vector2::new(est.acc.x, est.acc.y);
+                (dv3 - a4, ddx3d - a4)
+            }
+            _ => (-h4.h, -h3.dh.component_mul(&de3) - h4.h),
         };
-        let de4 = dv3 - a4;
-        let dde3 = ddx3d - a4;
         let ddv3 =
             d3x3d + h3.ddh.component_mul(&de3).component_mul(&de3) + h3.dh.component_mul(&dde3);
         let dbeta2 = v2(g.k2).component_mul(&e4);

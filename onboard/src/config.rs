@@ -423,7 +423,7 @@ mod tests {
         assert_eq!(c.failsafe.level_after_s, 0.8);
         assert_eq!(c.failsafe.stale_after_s, 0.1);
         assert_eq!(c.gains.k3, [40.0, 45.0]);
-        assert_eq!(c.gains.a51, AirGains::paper().a51);
+        assert_eq!(c.gains.a51, AirGains::flight().a51);
         assert_eq!(
             c.estimator,
             EstimatorConfig {

@@ -35,12 +35,38 @@ pub struct AirGains {
 
 impl Default for AirGains {
     fn default() -> Self {
-        Self::paper()
+        Self::flight()
     }
 }
 
+/// The bound A51 the vehicle flies \[rad/s\] ([`AirGains::flight`]).
+pub const FLIGHT_A51: f64 = 6.0;
+
 impl AirGains {
-    /// A51 = 50 rad/s, A52 = 0.6, A61 = 50 rad/s², A62 = 0.6, K3 = 50 (section 4.2).
+    /// What the daemons and the simulator fly: the paper's gains with the rate correction of v5
+    /// actually bounded, A51 = [`FLIGHT_A51`] = 6 rad/s, and A52 = 5 /rad so that A51·A52 = 30 /s is
+    /// the paper's small-signal slope (near the setpoint the law is the paper's: the `ideal` and
+    /// `lab` figures move by < 1 %).
+    ///
+    /// Why: the paper's A51 = 50 rad/s is far above any rate the airframe reaches, so the tanh never
+    /// bounds and v5 ≈ 30·e5. After a jump of the attitude setpoint (frames returning after a loss
+    /// burst, a mass the model does not know, delay) e5 is large, v̇5 = A51A52 sech²(A52e5)ė5 is large
+    /// too and cancels the bounded feedback A61 tanh(A62e6) in u2: the vehicle closes a 0.6 rad gap
+    /// at only ≈ 2 rad/s while the ground, seeing the position error grow, asks for more tilt. With
+    /// the bound at 6 rad/s, v5 saturates, v̇5 vanishes and the full A61 turns the vehicle. Measured
+    /// (docs/paper-to-code.md, "Bounding the attitude-rate correction"): `harsh` paper-15 crashes
+    /// 1/10 instead of 4/10, a plant 30 % lighter than the model flies (AME ξ 152 mm) instead of
+    /// crashing 5/5.
+    pub fn flight() -> Self {
+        AirGains {
+            a51: [FLIGHT_A51, FLIGHT_A51],
+            a52: [30.0 / FLIGHT_A51, 30.0 / FLIGHT_A51],
+            ..Self::paper()
+        }
+    }
+
+    /// The values printed in section 4.2: A51 = 50 rad/s, A52 = 0.6, A61 = 50 rad/s², A62 = 0.6,
+    /// K3 = 50, plus the anti-windup limit (not in the paper).
     pub fn paper() -> Self {
         AirGains {
             a51: [50.0, 50.0],

@@ -52,12 +52,12 @@ pub struct NodeConfig {
 }
 
 impl NodeConfig {
-    /// Paper vehicle and gains, default failsafe, the `ideal` estimator (the paper's simulations
+    /// Paper vehicle, the flight gains ([`AirGains::flight`]: the paper's with A51 bounded), default failsafe, the `ideal` estimator (the paper's simulations
     /// feed the law the exact attitude), 1 kHz, telemetry 10 Hz, heartbeat 2 Hz.
     pub fn paper() -> Self {
         Self {
             vehicle: VehicleParams::paper(),
-            gains: AirGains::paper(),
+            gains: AirGains::flight(),
             failsafe: FailsafeConfig::default(),
             estimator: EstimatorConfig::ideal(),
             loop_hz: 1000,

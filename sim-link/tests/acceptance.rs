@@ -151,30 +151,30 @@ fn lab_paper_18() {
     );
 }
 
-/// `harsh` is not good yet (metre-scale AME on paper-15: the envelope issue's work); held here so
-/// that it is known, and so that it can only change on purpose. Seed 1 of both stays within the
-/// honest crash definition (0.5 m for 0.5 s) since the 8-byte command frame changed the 9 600-baud
-/// link's byte timing; over seeds 1–10 paper-15 crashes 4 times (docs/simulator.md, "Sweeps").
+/// `harsh` is not good enough yet (AME ξ 0.25 m on paper-15 seed 1, 1 crash in 10 seeds: the
+/// envelope issue's work); held here so that it is known, and so that it can only change on purpose.
+/// Since the air law's rate correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no
+/// longer turn into metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md).
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 10.955e-3,
-            ame_xi_m: 0.380_07,
-            mae_psi_rad: 18.970e-3,
-            pwm_pct: (0.0, 82.39),
+            mae_xi_m: 9.876_7e-3,
+            ame_xi_m: 0.247_09,
+            mae_psi_rad: 18.952e-3,
+            pwm_pct: (0.0, 77.77),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 7.375_3e-3,
-            ame_xi_m: 0.106_69,
-            mae_psi_rad: 16.761e-3,
-            pwm_pct: (0.0, 73.04),
+            mae_xi_m: 7.263_4e-3,
+            ame_xi_m: 0.087_83,
+            mae_psi_rad: 16.705e-3,
+            pwm_pct: (0.0, 73.01),
         },
     );
 }
@@ -190,4 +190,33 @@ fn lockstep_is_deterministic_per_seed() {
     };
     assert_eq!(strip(&a), strip(&b));
     assert_ne!(strip(&a), strip(&c));
+}
+
+/// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
+/// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
+/// than the software believes (crashed 5/5 seeds before), and a 100 ms uplink latency (crashed 1/5,
+/// AME ξ 0.60 m median). Held to their measured figures like the rows above.
+#[test]
+fn envelope_points_held_by_the_bounded_rate_correction() {
+    let lab_with = |set: &str| {
+        let profile = sim_link::knobs::resolve("lab", &[set.to_string()]).expect("knob");
+        fly("paper-15", profile, 1)
+    };
+    for (set, mae_xi_m, ame_xi_m) in [
+        ("plant.mass_scale=0.7", 27.889e-3, 0.161_43),
+        ("link.latency_s=0.1", 45.535e-3, 0.337_40),
+    ] {
+        let m = lab_with(set);
+        let ctx = serde_json::to_string(&m).unwrap_or_default();
+        assert!(!m.crashed, "{set} crashed: {ctx}");
+        for (name, got, want) in [
+            ("MAE xi", m.mae_xi_m, mae_xi_m),
+            ("AME xi", m.ame_xi_m, ame_xi_m),
+        ] {
+            assert!(
+                (got / want - 1.0).abs() <= REL,
+                "{set}: {name} {got} is not within {REL} of {want}"
+            );
+        }
+    }
 }

@@ -1,15 +1,21 @@
-//! The desired-angle-rate study of docs/paper-to-code.md ("Desired-angle rates"): each candidate
-//! source of θ̇d, φ̇d (`ground::gains::DesiredRates`) flown in the lockstep over the paper scenarios,
-//! the realism profiles and points of the envelope, side by side, on the same seeds.
+//! Two studies of docs/paper-to-code.md, flown in the lockstep over the paper scenarios, the realism
+//! profiles and points of the envelope, side by side on the same seeds:
 //!
-//! `cargo run --release -p sim-link --example desired_rates` prints one markdown table (medians over
-//! the seeds; "x/N" counts crashes under the honest definition) and, per candidate, the θd noise at
-//! hover in `lab` (RMS about the mean, t > 5 s).
+//! - `cargo run --release -p sim-link --example law_study -- rates` ("Desired-angle rates"): each
+//!   candidate source of θ̇d, φ̇d (`ground::gains::DesiredRates`), then per candidate the θd noise at
+//!   hover in `lab` (RMS about the mean, t > 5 s);
+//! - `cargo run --release -p sim-link --example law_study -- a51` ("Bounding the attitude-rate
+//!   correction"): the air law's A51 from the paper's 50 rad/s down to 2 rad/s, A52 scaled so that
+//!   A51·A52 stays 30 /s.
+//!
+//! Each prints one markdown table: medians over the seeds; "x/N" counts crashes under the honest
+//! definition (docs/simulator.md, "Outcome metrics").
 
 use ground::gains::{DesiredRates, GroundGains};
 use ground::law::GroundLaw;
 use ground::scenario::Scenario;
 use ground::station::{Station, StationConfig};
+use onboard::law::AirGains;
 use onboard::vehicle_node::VehicleNode;
 use rayon::prelude::*;
 use sim_link::lockstep::{FlightConfig, fly, pose_filter_for};
@@ -110,6 +116,54 @@ const CASES: &[Case] = &[
     },
 ];
 
+/// One way of flying: the ground's rate source and the air law's gains.
+#[derive(Clone, Copy)]
+struct Variant {
+    rates: DesiredRates,
+    air: AirGains,
+}
+
+fn rate_candidates() -> Vec<(String, Variant)> {
+    candidates()
+        .into_iter()
+        .map(|(n, rates)| {
+            (
+                n.to_string(),
+                Variant {
+                    rates,
+                    air: AirGains::flight(),
+                },
+            )
+        })
+        .collect()
+}
+
+fn a51_candidates() -> Vec<(String, Variant)> {
+    let mut v = vec![(
+        "paper (50)".to_string(),
+        Variant {
+            rates: DesiredRates::Model,
+            air: AirGains::paper(),
+        },
+    )];
+    for a51 in [15.0, 8.0, 6.0, 4.0, 3.0, 2.0] {
+        let slope = AirGains::paper().a51[0] * AirGains::paper().a52[0];
+        let air = AirGains {
+            a51: [a51, a51],
+            a52: [slope / a51, slope / a51],
+            ..AirGains::paper()
+        };
+        v.push((
+            format!("A51 = {a51}"),
+            Variant {
+                rates: DesiredRates::Model,
+                air,
+            },
+        ));
+    }
+    v
+}
+
 fn candidates() -> Vec<(&'static str, DesiredRates)> {
     let mut v = vec![
         ("model", DesiredRates::Model),
@@ -132,7 +186,7 @@ fn flight(
     profile: &str,
     sets: &[&str],
     seed: u64,
-    rates: DesiredRates,
+    v: Variant,
     record: bool,
 ) -> sim_link::lockstep::FlightResult {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -140,7 +194,7 @@ fn flight(
     let scenario = Scenario::builtin(scenario).expect("scenario");
     let cfg = FlightConfig::paper(scenario, profile, seed, record);
     let gains = GroundGains {
-        desired_rates: rates,
+        desired_rates: v.rates,
         ..GroundGains::paper()
     };
     let mut station = Station::new(
@@ -150,7 +204,9 @@ fn flight(
         pose_filter_for(&cfg.profile),
     );
     let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
-    let mut node = VehicleNode::new(&cfg.node_config());
+    let mut nc = cfg.node_config();
+    nc.gains = v.air;
+    let mut node = VehicleNode::new(&nc);
     fly(&cfg, &airframe, &mut node, &mut station)
 }
 
@@ -165,7 +221,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let cands = candidates();
+    let study = std::env::args().nth(1).unwrap_or_default();
+    let cands = match study.as_str() {
+        "rates" => rate_candidates(),
+        "a51" => a51_candidates(),
+        _ => {
+            eprintln!("usage: law_study rates|a51");
+            std::process::exit(2);
+        }
+    };
     let mut header = String::from("| case | N |");
     let mut rule = String::from("| --- | --- |");
     for (name, _) in &cands {
@@ -175,13 +239,20 @@ fn main() {
     println!("{header}\n{rule}");
     for case in CASES {
         let mut row = format!("| {} | {} |", case.name, case.seeds.clone().count());
-        for (_, rates) in &cands {
+        for (_, variant) in &cands {
             let outs: Vec<Outcome> = case
                 .seeds
                 .clone()
                 .into_par_iter()
                 .map(|seed| {
-                    let r = flight(case.scenario, case.profile, case.sets, seed, *rates, false);
+                    let r = flight(
+                        case.scenario,
+                        case.profile,
+                        case.sets,
+                        seed,
+                        *variant,
+                        false,
+                    );
                     Outcome {
                         mae_mm: r.metrics.mae_xi_m * 1e3,
                         ame_mm: r.metrics.ame_xi_m * 1e3,
@@ -197,11 +268,14 @@ fn main() {
         }
         println!("{row}");
     }
+    if study != "rates" {
+        return;
+    }
     println!();
     println!("| candidate | θd RMS at hover, lab [mrad] | θ̇d RMS at hover, lab [mrad/s] |");
     println!("| --- | --- | --- |");
-    for (name, rates) in &cands {
-        let r = flight("hover", "lab", &[], 1, *rates, true);
+    for (name, variant) in &cands {
+        let r = flight("hover", "lab", &[], 1, *variant, true);
         let tail: Vec<_> = r.samples.iter().filter(|s| s.t > 5.0).collect();
         let rms = |f: &dyn Fn(&sim_link::metrics::Sample) -> f64| {
             let mean = tail.iter().map(|s| f(s)).sum::<f64>() / tail.len() as f64;

@@ -456,7 +456,8 @@ impl Daemon {
         let l = st.link_stats();
         tracing::info!(
             "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={} \
-             rx_malformed={} rx_replays={} rx_mac_failures={} rx_downgrades={} rx_reorders={} rx_lost={}",
+             rx_malformed={} rx_replays={} rx_mac_failures={} rx_downgrades={} rx_reorders={} rx_lost={} \
+             vehicle_link: {}",
             st.mission_time(now).unwrap_or(0.0),
             st.phase().name(),
             e.pos.x,
@@ -473,6 +474,7 @@ impl Daemon {
             l.downgrades,
             l.reorders,
             l.lost,
+            vehicle_link_text(st.vehicle_link()),
         );
     }
 
@@ -502,7 +504,8 @@ impl Daemon {
         }
         let l = *self.station.link_stats();
         tracing::info!(
-            "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: {l})",
+            "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: {l}; \
+             vehicle_link: {})",
             phase.name(),
             self.station.stats().setpoints_sent,
             self.station.stats().telemetry_received,
@@ -511,6 +514,7 @@ impl Daemon {
             } else {
                 "UNAUTHENTICATED"
             },
+            vehicle_link_text(self.station.vehicle_link()),
         );
         Ok(if phase == MissionPhase::Done {
             ExitCode::SUCCESS
@@ -573,6 +577,8 @@ struct Summary {
     telemetry_received: u64,
     /// The station's decoder of the downlink.
     downlink: protocol::LinkStats,
+    /// The vehicle's decoder of the uplink, from its latest LinkStatus (null before any).
+    vehicle_link: Option<protocol::LinkStatus>,
     serial: SerialStats,
 }
 
@@ -600,8 +606,28 @@ impl Summary {
             poses,
             telemetry_received,
             downlink: *station.link_stats(),
+            vehicle_link: station.vehicle_link().copied(),
             serial,
         }
+    }
+}
+
+/// The vehicle's counters for the log line.
+fn vehicle_link_text(s: Option<&protocol::LinkStatus>) -> String {
+    match s {
+        None => "none yet".into(),
+        Some(s) => format!(
+            "frames {} lost {} crc_errors {} malformed {} replays {} mac_failures {} downgrades {} \
+             reorders {}",
+            s.frames,
+            s.lost,
+            s.crc_errors,
+            s.malformed,
+            s.replays,
+            s.mac_failures,
+            s.downgrades,
+            s.reorders
+        ),
     }
 }
 
@@ -652,9 +678,11 @@ mod tests {
                 "setpoints_sent",
                 "setpoints_withheld",
                 "telemetry_received",
-                "uptime_s"
+                "uptime_s",
+                "vehicle_link"
             ]
         );
+        assert!(v["vehicle_link"].is_null(), "no LinkStatus received yet");
         let mut down = keys(&v["downlink"]);
         down.sort();
         assert_eq!(

@@ -230,6 +230,8 @@ pub struct Station {
     next_heartbeat: Duration,
     started_at: Option<Duration>,
     telemetry: Option<(Duration, Telemetry)>,
+    /// The vehicle decoder's counters, from its latest LinkStatus frame.
+    vehicle_link: Option<protocol::LinkStatus>,
     vehicle_heartbeat: Option<(Duration, Heartbeat)>,
     events: VecDeque<StationEvent>,
     stats: StationStats,
@@ -266,6 +268,7 @@ impl Station {
             next_heartbeat: Duration::ZERO,
             started_at: None,
             telemetry: None,
+            vehicle_link: None,
             vehicle_heartbeat: None,
             events: VecDeque::new(),
             stats: StationStats::default(),
@@ -306,6 +309,12 @@ impl Station {
     /// The latest telemetry and when it arrived.
     pub fn telemetry(&self) -> Option<&(Duration, Telemetry)> {
         self.telemetry.as_ref()
+    }
+
+    /// The vehicle's link counters (replays, MAC failures, downgrades … it refused), from its
+    /// latest LinkStatus frame (1 Hz); None before the first.
+    pub fn vehicle_link(&self) -> Option<&protocol::LinkStatus> {
+        self.vehicle_link.as_ref()
     }
 
     /// Whether the law's integrators (β1, β2) are running.
@@ -616,6 +625,7 @@ impl Station {
                 self.vehicle_heartbeat = Some((now, hb));
             }
             Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
+            Message::LinkStatus(s) => self.vehicle_link = Some(s),
             _ => {}
         }
     }

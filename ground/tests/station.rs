@@ -449,3 +449,32 @@ fn a_keyed_station_flies_authenticated_and_refuses_unauthenticated_telemetry() {
     );
     assert_eq!(rig.st.rx_highest_counter(), Some(s.frames - 1));
 }
+
+#[test]
+fn the_vehicles_link_counters_arrive_in_link_status_frames() {
+    let key = Key::from_bytes([9; 32]);
+    let mut rig = Rig::keyed(StationConfig::default(), "hover", &key);
+    rig.run_until(ms(500));
+    assert_eq!(rig.st.vehicle_link(), None);
+    let status = protocol::LinkStatus {
+        frames: 120,
+        replays: 50,
+        downgrades: 3,
+        mac_failures: 2,
+        ..protocol::LinkStatus::default()
+    };
+    rig.reply(Message::LinkStatus(status));
+    assert_eq!(rig.st.vehicle_link(), Some(&status));
+    // A forged (unauthenticated) LinkStatus claiming a clean link is refused: the last genuine
+    // counts stay.
+    let mut b = [0u8; protocol::MAX_FRAME_LEN];
+    let n = encode(
+        &Message::LinkStatus(protocol::LinkStatus::default()),
+        0,
+        &mut b,
+    )
+    .expect("encode");
+    rig.st.handle_bytes(&b[..n], rig.now);
+    assert_eq!(rig.st.vehicle_link(), Some(&status));
+    assert_eq!(rig.st.link_stats().downgrades, 1);
+}

@@ -299,26 +299,28 @@ impl Config {
         &self,
         authenticated: bool,
     ) -> Result<protocol::budget::Budget, String> {
-        use protocol::MessageType::{Heartbeat, Telemetry};
+        use protocol::MessageType::{Heartbeat, LinkStatus, Telemetry};
         use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes};
         let (tel_hz, hb_hz) = (
             f64::from(self.telemetry.rate_hz),
             f64::from(self.telemetry.heartbeat_hz),
         );
+        let ls_hz = f64::from(protocol::wire::link_status::LINK_STATUS_HZ);
         let b = Budget::of(
-            &[(Telemetry, tel_hz), (Heartbeat, hb_hz)],
+            &[(Telemetry, tel_hz), (Heartbeat, hb_hz), (LinkStatus, ls_hz)],
             authenticated,
             self.serial.baud,
         );
         if b.fits() {
             return Ok(b);
         }
-        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64;
+        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64
+            + ls_hz * frame_bytes(LinkStatus, authenticated) as f64;
         let max_hz = Budget::max_rate(Telemetry, authenticated, self.serial.baud, hb).floor();
         let need_baud = (b.bytes_per_s * 10.0 / MAX_LINK_LOAD).ceil();
         Err(format!(
             "link budget: {} telemetry frames ({} B) at {tel_hz} Hz + heartbeats ({} B) at {hb_hz} Hz \
-             need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
+             + link status ({} B) at {ls_hz} Hz need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
              telemetry.rate_hz / --telemetry-hz to {max_hz} or less (it must divide the loop rate), or \
              raise serial.baud / --baud to at least {need_baud:.0} (docs/protocol.md §8)",
             if authenticated {
@@ -328,6 +330,7 @@ impl Config {
             },
             frame_bytes(Telemetry, authenticated),
             frame_bytes(Heartbeat, authenticated),
+            frame_bytes(LinkStatus, authenticated),
             b.bytes_per_s,
             b.load() * 100.0,
             self.serial.baud,

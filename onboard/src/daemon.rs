@@ -221,6 +221,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         loop_hz: cfg.rt_loop.rate_hz,
         telemetry_hz: cfg.telemetry.rate_hz,
         heartbeat_hz: cfg.telemetry.heartbeat_hz,
+        link_status_hz: protocol::wire::link_status::LINK_STATUS_HZ,
     };
     let rt_req = RealtimeRequest {
         fifo_priority: (cfg.rt_loop.fifo_priority > 0).then_some(cfg.rt_loop.fifo_priority),

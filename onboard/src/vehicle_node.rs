@@ -15,7 +15,7 @@ use core::time::Duration;
 
 use protocol::{
     ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame, Heartbeat,
-    LinkDecoder, LinkMonitor, LinkSender, Message, ParamValue, Role, Sender, Telemetry,
+    LinkDecoder, LinkMonitor, LinkSender, LinkStatus, Message, ParamValue, Role, Sender, Telemetry,
 };
 
 use crate::backend::ImuSample;
@@ -49,6 +49,8 @@ pub struct NodeConfig {
     pub telemetry_hz: u32,
     /// Heartbeat rate \[Hz\]; must divide `loop_hz`.
     pub heartbeat_hz: u32,
+    /// LinkStatus rate \[Hz\] (the decoder's security counters for the ground); 0: not sent.
+    pub link_status_hz: u32,
 }
 
 impl NodeConfig {
@@ -63,6 +65,9 @@ impl NodeConfig {
             loop_hz: 1000,
             telemetry_hz: 10,
             heartbeat_hz: 2,
+            // Off in the paper configuration, so the lockstep's downlink (and its loss
+            // realisations) stays as measured; the daemon sends it at 1 Hz.
+            link_status_hz: 0,
         }
     }
 }
@@ -169,6 +174,8 @@ pub struct VehicleNode {
     ticks: u64,
     telemetry_every: u64,
     heartbeat_every: u64,
+    /// Ticks between LinkStatus frames (None: not sent).
+    link_status_every: Option<u64>,
     last: Actuation,
     last_out: Option<SupervisorOutput>,
     counters: NodeCounters,
@@ -201,6 +208,7 @@ impl VehicleNode {
             ticks: 0,
             telemetry_every: every(cfg.telemetry_hz),
             heartbeat_every: every(cfg.heartbeat_hz),
+            link_status_every: (cfg.link_status_hz > 0).then(|| every(cfg.link_status_hz)),
             last: Actuation {
                 duty: [0.0; 4],
                 armed: false,
@@ -297,9 +305,10 @@ impl VehicleNode {
             }
             // The ground's heartbeat carries nothing the vehicle acts on; liveness is the setpoints.
             Message::Heartbeat(_) => {}
-            Message::CommandAck(_) | Message::Telemetry(_) | Message::ParamValue(_) => {
-                self.counters.unexpected += 1
-            }
+            Message::CommandAck(_)
+            | Message::Telemetry(_)
+            | Message::ParamValue(_)
+            | Message::LinkStatus(_) => self.counters.unexpected += 1,
         }
     }
 
@@ -421,6 +430,12 @@ impl VehicleNode {
         }
         if self.ticks.is_multiple_of(self.telemetry_every) {
             self.queue_telemetry();
+        }
+        // Half a telemetry period after a telemetry frame, so the two never leave together.
+        if let Some(every) = self.link_status_every
+            && self.ticks % every == (self.telemetry_every / 2) % every
+        {
+            self.queue(Message::LinkStatus(LinkStatus::from(self.decoder.stats())));
         }
         self.ticks += 1;
         self.last

@@ -346,6 +346,22 @@ impl AuthReceiver {
         h + i64::from(low.wrapping_sub(h as u32) as i32)
     }
 
+    /// The full counter of a complete authenticated frame if its tag is valid for it (extended from
+    /// this receiver's highest), whatever the replay window says; changes nothing. For tools that
+    /// tell a replay (genuine tag, old counter) from a forgery.
+    pub fn verify(&self, frame: &[u8]) -> Option<u64> {
+        let ty = MessageType::from_auth_header(*frame.first()?)?;
+        if frame.len() != ty.auth_frame_len() {
+            return None;
+        }
+        let counter = self.extend(u32::from_le_bytes([frame[1], frame[2], frame[3], frame[4]]))?;
+        let signed = AUTH_HEADER_LEN + ty.payload_len();
+        mac_over(&self.keyed, self.dir, counter, &frame[..signed])
+            .verify_truncated_left(&frame[signed..signed + TAG_LEN])
+            .ok()
+            .map(|()| counter)
+    }
+
     /// Checks one complete authenticated frame whose CRC has been verified: counter, then tag,
     /// then payload. Only an accepted frame changes the receiver's state.
     pub fn check(&mut self, frame: &[u8]) -> Result<(Frame, Accepted), AuthError> {
@@ -379,20 +395,11 @@ impl AuthReceiver {
         let m = mac_over(&self.keyed, self.dir, counter, &frame[..signed]);
         m.verify_truncated_left(&frame[signed..signed + TAG_LEN])
             .map_err(|_| AuthError::BadMac)?;
-        // Parse with the version-1 parser: rebuild a v1 frame around the payload.
-        let mut v1 = [0u8; MAX_FRAME_LEN];
-        v1[0] = MAGIC << 4 | ty.code();
-        v1[2..2 + n].copy_from_slice(&frame[AUTH_HEADER_LEN..signed]);
-        let body = 2 + n;
-        if ty.fcs_len() == 2 {
-            let c = crc16(&v1[..body]);
-            v1[body..body + 2].copy_from_slice(&c.to_be_bytes());
-        } else {
-            let c = crc32c(&v1[..body]);
-            v1[body..body + 4].copy_from_slice(&c.to_le_bytes());
-        }
-        let (mut f, _) = decode_frame(&v1[..ty.frame_len()]).map_err(|_| AuthError::Malformed)?;
-        f.seq = counter as u8;
+        let message = parse_auth_payload(ty, frame).map_err(|_| AuthError::Malformed)?;
+        let f = Frame {
+            seq: counter as u8,
+            message,
+        };
         match self.highest {
             Some(h) if counter <= h => self.seen |= 1 << (h - counter),
             Some(h) => {
@@ -415,6 +422,65 @@ impl AuthReceiver {
             },
         ))
     }
+}
+
+/// The message of an authenticated frame of type `ty` (length checked), through the version-1
+/// parser: a version-1 frame is rebuilt around the payload.
+fn parse_auth_payload(ty: MessageType, frame: &[u8]) -> Result<Message, DecodeError> {
+    let n = ty.payload_len();
+    let mut v1 = [0u8; MAX_FRAME_LEN];
+    v1[0] = MAGIC << 4 | ty.code();
+    v1[2..2 + n].copy_from_slice(&frame[AUTH_HEADER_LEN..AUTH_HEADER_LEN + n]);
+    let body = 2 + n;
+    if ty.fcs_len() == 2 {
+        let c = crc16(&v1[..body]);
+        v1[body..body + 2].copy_from_slice(&c.to_be_bytes());
+    } else {
+        let c = crc32c(&v1[..body]);
+        v1[body..body + 4].copy_from_slice(&c.to_le_bytes());
+    }
+    decode_frame(&v1[..ty.frame_len()]).map(|(f, _)| f.message)
+}
+
+/// An authenticated frame whose CRC and payload were checked but whose tag was not (no key): what a
+/// capture tool shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unverified {
+    /// The message type.
+    pub ty: MessageType,
+    /// The low 32 bits of the sender's counter, as on the wire.
+    pub counter_low: u32,
+    /// The 64-bit tag, as on the wire.
+    pub tag: [u8; TAG_LEN],
+    /// The payload, parsed.
+    pub message: Message,
+}
+
+/// Parses one authenticated frame starting at `bytes[0]` without a key: header, CRC, payload.
+/// Returns it and its length; the tag is not verified (use [`AuthReceiver::verify`]).
+pub fn inspect(bytes: &[u8]) -> Result<(Unverified, usize), DecodeError> {
+    let &first = bytes.first().ok_or(DecodeError::Truncated)?;
+    if first >> 4 != AUTH_MAGIC {
+        return Err(DecodeError::BadMagic);
+    }
+    let ty = MessageType::from_auth_header(first).ok_or(DecodeError::UnknownType)?;
+    let len = ty.auth_frame_len();
+    let frame = bytes.get(..len).ok_or(DecodeError::Truncated)?;
+    if !fcs_ok(ty, frame) {
+        return Err(DecodeError::BadCrc);
+    }
+    let signed = AUTH_HEADER_LEN + ty.payload_len();
+    let mut tag = [0u8; TAG_LEN];
+    tag.copy_from_slice(&frame[signed..signed + TAG_LEN]);
+    Ok((
+        Unverified {
+            ty,
+            counter_low: u32::from_le_bytes([frame[1], frame[2], frame[3], frame[4]]),
+            tag,
+            message: parse_auth_payload(ty, frame)?,
+        },
+        len,
+    ))
 }
 
 /// Stream decoder of a keyed link: frames of both versions are found (same resynchronisation as
@@ -690,6 +756,14 @@ impl LinkDecoder {
     /// Whether the link is keyed.
     pub fn is_authenticated(&self) -> bool {
         matches!(self, LinkDecoder::Auth(_))
+    }
+
+    /// Bytes held waiting for the rest of a candidate frame (0: the stream is between frames).
+    pub fn buffered(&self) -> usize {
+        match self {
+            LinkDecoder::Plain(d) => d.buffered(),
+            LinkDecoder::Auth(d) => d.buffered(),
+        }
     }
 }
 

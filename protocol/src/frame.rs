@@ -1,7 +1,7 @@
 //! Whole frames: header, payload, CRC.
 //!
 //! ```text
-//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=7)
+//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=8)
 //! byte 1      : sequence number        (one wrapping counter per sender, all types)
 //! bytes 2..2+n: payload                (n fixed by the type)
 //! last 2 bytes: CRC-16/M17 of bytes 0..2+n, most significant byte first
@@ -17,6 +17,7 @@
 use crate::checksum::{crc16, crc32c};
 use crate::wire::command::{Command, CommandAck};
 use crate::wire::heartbeat::Heartbeat;
+use crate::wire::link_status::LinkStatus;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
 use crate::wire::setpoint::Setpoint;
 use crate::wire::telemetry::Telemetry;
@@ -61,11 +62,13 @@ pub enum MessageType {
     ParamSet,
     /// 7: [`ParamValue`], 7 bytes.
     ParamValue,
+    /// 8: [`LinkStatus`], 32 bytes (vehicle → ground, 1 Hz).
+    LinkStatus,
 }
 
 impl MessageType {
     /// Every type, in code order.
-    pub const ALL: [MessageType; 8] = [
+    pub const ALL: [MessageType; 9] = [
         MessageType::Setpoint,
         MessageType::Heartbeat,
         MessageType::Command,
@@ -74,9 +77,10 @@ impl MessageType {
         MessageType::ParamGet,
         MessageType::ParamSet,
         MessageType::ParamValue,
+        MessageType::LinkStatus,
     ];
 
-    /// Type code (0..=7).
+    /// Type code (0..=8).
     pub fn code(self) -> u8 {
         self as u8
     }
@@ -102,6 +106,7 @@ impl MessageType {
             MessageType::ParamGet => ParamGet::WIRE_LEN,
             MessageType::ParamSet => ParamSet::WIRE_LEN,
             MessageType::ParamValue => ParamValue::WIRE_LEN,
+            MessageType::LinkStatus => LinkStatus::WIRE_LEN,
         }
     }
 
@@ -141,6 +146,7 @@ pub enum Message {
     ParamGet(ParamGet),
     ParamSet(ParamSet),
     ParamValue(ParamValue),
+    LinkStatus(LinkStatus),
 }
 
 impl Message {
@@ -155,6 +161,7 @@ impl Message {
             Message::ParamGet(_) => MessageType::ParamGet,
             Message::ParamSet(_) => MessageType::ParamSet,
             Message::ParamValue(_) => MessageType::ParamValue,
+            Message::LinkStatus(_) => MessageType::LinkStatus,
         }
     }
 }
@@ -200,6 +207,7 @@ pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, Encod
         Message::ParamGet(m) => m.emit(sub_mut(out, p)),
         Message::ParamSet(m) => m.emit(sub_mut(out, p))?,
         Message::ParamValue(m) => m.emit(sub_mut(out, p))?,
+        Message::LinkStatus(m) => m.emit(sub_mut(out, p)),
     }
     out[field::TYPE] = MAGIC << 4 | ty.code();
     out[field::SEQ] = seq;
@@ -226,6 +234,7 @@ fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError
         MessageType::ParamGet => Message::ParamGet(ParamGet::parse(sub(payload, 0))?),
         MessageType::ParamSet => Message::ParamSet(ParamSet::parse(sub(payload, 0))?),
         MessageType::ParamValue => Message::ParamValue(ParamValue::parse(sub(payload, 0))?),
+        MessageType::LinkStatus => Message::LinkStatus(LinkStatus::parse(sub(payload, 0))),
     })
 }
 

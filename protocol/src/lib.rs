@@ -60,6 +60,7 @@ pub use stats::LinkStats;
 pub use view::FrameView;
 pub use wire::command::{Command, CommandAck, CommandKind};
 pub use wire::heartbeat::{Heartbeat, Role};
+pub use wire::link_status::LinkStatus;
 pub use wire::param::{ParamGet, ParamSet, ParamValue};
 pub use wire::setpoint::{Setpoint, TILT_LIMIT_RAD};
 pub use wire::state::{ArmState, FailsafeState};

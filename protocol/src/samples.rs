@@ -7,6 +7,7 @@
 use crate::frame::Message;
 use crate::wire::command::{Command, CommandAck, CommandKind};
 use crate::wire::heartbeat::{Heartbeat, Role};
+use crate::wire::link_status::LinkStatus;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
 use crate::wire::setpoint::Setpoint;
 use crate::wire::state::{ArmState, FailsafeState};
@@ -38,9 +39,21 @@ pub const TELEMETRY: Telemetry = Telemetry {
     },
 };
 
+/// A LinkStatus with every counter distinct.
+pub const LINK_STATUS: LinkStatus = LinkStatus {
+    frames: 1000,
+    lost: 3,
+    crc_errors: 2,
+    malformed: 1,
+    replays: 76,
+    mac_failures: 5,
+    downgrades: 3,
+    reorders: 4,
+};
+
 /// One message of each type, in type-code order; `SAMPLE_FRAMES[i]` is `MESSAGES[i]` encoded with
 /// sequence number `SAMPLE_SEQ0 + i`.
-pub const MESSAGES: [Message; 8] = [
+pub const MESSAGES: [Message; 9] = [
     Message::Setpoint(SETPOINT),
     Message::Heartbeat(Heartbeat {
         role: Role::Vehicle,
@@ -63,13 +76,14 @@ pub const MESSAGES: [Message; 8] = [
         value: 2.5,
         ok: true,
     }),
+    Message::LinkStatus(LINK_STATUS),
 ];
 
 /// Sequence number of `SAMPLE_FRAMES[0]`.
 pub const SAMPLE_SEQ0: u8 = 0x10;
 
 /// Known-good frames.
-pub const SAMPLE_FRAMES: [&[u8]; 8] = [
+pub const SAMPLE_FRAMES: [&[u8]; 9] = [
     &[
         0xA0, 0x10, 0x66, 0x06, 0xCD, 0xFC, 0x00, 0x04, 0x00, 0xF6, 0x3D, 0x27, 0x00, 0x00, 0x01,
         0x1B,
@@ -87,6 +101,11 @@ pub const SAMPLE_FRAMES: [&[u8]; 8] = [
     &[
         0xA7, 0x17, 0x07, 0x00, 0x00, 0x00, 0x20, 0x40, 0x01, 0xD4, 0x4A,
     ],
+    &[
+        0xA8, 0x18, 0xE8, 0x03, 0x00, 0x00, 0x03, 0x00, 0x00, 0x00, 0x02, 0x00, 0x00, 0x00, 0x01,
+        0x00, 0x00, 0x00, 0x4C, 0x00, 0x00, 0x00, 0x05, 0x00, 0x00, 0x00, 0x03, 0x00, 0x00, 0x00,
+        0x04, 0x00, 0x00, 0x00, 0x6C, 0x4E, 0x39, 0xC7,
+    ],
 ];
 
 /// Key of the authenticated examples: bytes 0x00, 0x01, …, 0x1F. Never use it on a real link.
@@ -99,10 +118,10 @@ pub const AUTH_KEY: [u8; 32] = [
 pub const AUTH_COUNTER0: u64 = 0x1_0000_0010;
 
 /// `MESSAGES[i]` as authenticated frames under [`AUTH_KEY`] with counter `AUTH_COUNTER0 + i`;
-/// direction vehicle → ground for the Heartbeat, CommandAck, Telemetry and ParamValue, ground →
+/// direction vehicle → ground for the Heartbeat, CommandAck, Telemetry, ParamValue and LinkStatus, ground →
 /// vehicle for the rest. Computed by an independent Python implementation (hmac, hashlib and
 /// bitwise CRCs written from docs/protocol.md) and checked against the crate by the tests.
-pub const AUTH_SAMPLE_FRAMES: [&[u8]; 8] = [
+pub const AUTH_SAMPLE_FRAMES: [&[u8]; 9] = [
     &[
         0xB0, 0x10, 0x00, 0x00, 0x00, 0x66, 0x06, 0xCD, 0xFC, 0x00, 0x04, 0x00, 0xF6, 0x3D, 0x27,
         0x00, 0x00, 0xCE, 0xD6, 0x13, 0xA2, 0x28, 0x79, 0x79, 0x3F, 0x60, 0x21,
@@ -136,5 +155,11 @@ pub const AUTH_SAMPLE_FRAMES: [&[u8]; 8] = [
     &[
         0xB7, 0x17, 0x00, 0x00, 0x00, 0x07, 0x00, 0x00, 0x00, 0x20, 0x40, 0x01, 0x5F, 0x8B, 0xE3,
         0xFA, 0x43, 0x11, 0x01, 0xB3, 0x8D, 0x5C,
+    ],
+    &[
+        0xB8, 0x18, 0x00, 0x00, 0x00, 0xE8, 0x03, 0x00, 0x00, 0x03, 0x00, 0x00, 0x00, 0x02, 0x00,
+        0x00, 0x00, 0x01, 0x00, 0x00, 0x00, 0x4C, 0x00, 0x00, 0x00, 0x05, 0x00, 0x00, 0x00, 0x03,
+        0x00, 0x00, 0x00, 0x04, 0x00, 0x00, 0x00, 0xF2, 0xC0, 0xC0, 0xC3, 0xE0, 0xD8, 0x69, 0x20,
+        0x16, 0x3F, 0x11, 0x74,
     ],
 ];

@@ -43,7 +43,7 @@ fn decodes_a_raw_capture_file() {
     let (code, out, _) = linkdump(&["--quiet", path.to_str().expect("utf-8 path")]);
     std::fs::remove_file(&path).ok();
     assert_eq!(code, 0);
-    assert!(out.contains("frames 8, lost (sequence gaps) 0"), "{out}");
+    assert!(out.contains("frames 9, lost (sequence gaps) 0"), "{out}");
 }
 
 #[test]
@@ -66,4 +66,87 @@ fn bad_input_is_a_clear_error() {
     let (code, _, err) = linkdump(&["--frobnicate"]);
     assert_eq!(code, 2);
     assert!(err.contains("unknown option --frobnicate"), "{err}");
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("linkdump-{}-{name}", std::process::id()))
+}
+
+/// The spec's authenticated examples (counters above 2^32: the tool finds the high bits), one
+/// replayed, one forged with a valid CRC, decoded with and without the key.
+#[test]
+fn authenticated_frames_show_counter_and_tag_and_verify_with_the_key() {
+    use protocol::samples::{AUTH_KEY, AUTH_SAMPLE_FRAMES};
+    use std::os::unix::fs::PermissionsExt;
+    let mut bytes = Vec::new();
+    for f in AUTH_SAMPLE_FRAMES {
+        bytes.extend_from_slice(f);
+    }
+    // A replay of the first (ground -> vehicle) frame.
+    bytes.extend_from_slice(AUTH_SAMPLE_FRAMES[0]);
+    // A forgery: the setpoint with a new counter and a guessed tag, its CRC-16 made valid.
+    let mut forged = AUTH_SAMPLE_FRAMES[0].to_vec();
+    forged[1] = 0x40;
+    let body = forged.len() - 2;
+    let crc = protocol::checksum::crc16(&forged[..body]);
+    forged[body..].copy_from_slice(&crc.to_be_bytes());
+    bytes.extend_from_slice(&forged);
+    let cap = temp("auth.bin");
+    std::fs::write(&cap, &bytes).expect("capture");
+    let cap_s = cap.to_str().expect("utf-8");
+
+    let (code, out, _) = linkdump(&[cap_s]);
+    assert_eq!(code, 0);
+    assert!(
+        out.contains(
+            "@0        v2 ctr 0x00000010 tag ced613a22879793f not verified (no --key)  Setpoint"
+        ),
+        "{out}"
+    );
+    assert!(
+        out.contains("authenticated frames 11: tags not verified"),
+        "{out}"
+    );
+
+    let key = temp("link.key");
+    let hex: String = AUTH_KEY.iter().map(|b| format!("{b:02x}")).collect();
+    std::fs::write(&key, format!("{hex}\n")).expect("key");
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).expect("chmod");
+    let key_s = key.to_str().expect("utf-8");
+    let (code, out, _) = linkdump(&["--key", key_s, cap_s]);
+    assert_eq!(code, 0, "{out}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(
+        lines[0].contains("ok ground->vehicle counter 4294967312"),
+        "{out}"
+    );
+    assert!(
+        lines[4].contains("ok vehicle->ground counter 4294967316")
+            && lines[4].contains("Telemetry"),
+        "{out}"
+    );
+    assert!(
+        lines[8].contains("ok vehicle->ground counter 4294967320")
+            && lines[8].contains("LinkStatus"),
+        "{out}"
+    );
+    assert!(
+        lines[9].contains("replay ground->vehicle counter 4294967312"),
+        "{out}"
+    );
+    assert!(lines[10].contains("BAD TAG"), "{out}");
+    assert!(
+        out.contains("authenticated frames 11: tag verified 10, of them replays 1, bad tags 1"),
+        "{out}"
+    );
+    assert!(!out.contains(&hex), "the key was printed");
+
+    // A key others can read is refused, without showing it.
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).expect("chmod");
+    let (code, out, err) = linkdump(&["--key", key_s, cap_s]);
+    assert_eq!(code, 2);
+    assert!(err.contains("chmod 600"), "{err}");
+    assert!(!err.contains(&hex) && !out.contains(&hex));
+    std::fs::remove_file(&key).ok();
+    std::fs::remove_file(&cap).ok();
 }

@@ -70,6 +70,11 @@ impl Tap {
         self.telemetry.map(|t| t.beta3).unwrap_or_default()
     }
 
+    /// Bytes the tap holds of a frame not yet complete (0: the receiver is between frames).
+    pub fn buffered(&self) -> usize {
+        self.decoder.buffered()
+    }
+
     /// What the tap's decoder counted.
     pub fn stats(&self) -> &LinkStats {
         self.decoder.stats()

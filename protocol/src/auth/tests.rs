@@ -87,9 +87,10 @@ fn spec_examples_encode_and_verify() {
 
 fn direction_of(ty: MessageType) -> Direction {
     match ty {
-        MessageType::Telemetry | MessageType::CommandAck | MessageType::ParamValue => {
-            Direction::VehicleToGround
-        }
+        MessageType::Telemetry
+        | MessageType::CommandAck
+        | MessageType::ParamValue
+        | MessageType::LinkStatus => Direction::VehicleToGround,
         MessageType::Heartbeat => Direction::VehicleToGround, // the sample heartbeat is the vehicle's
         _ => Direction::GroundToVehicle,
     }
@@ -101,7 +102,7 @@ fn frame_sizes() {
         .iter()
         .map(|t| t.auth_frame_len())
         .collect();
-    assert_eq!(sizes, [27, 21, 19, 17, 50, 17, 21, 22]);
+    assert_eq!(sizes, [27, 21, 19, 17, 50, 17, 21, 22, 49]);
     assert_eq!(MessageType::Setpoint.auth_fcs_len(), 2);
     assert_eq!(MessageType::Command.auth_fcs_len(), 4);
     assert_eq!(MessageType::Telemetry.auth_fcs_len(), 4);
@@ -273,7 +274,7 @@ fn every_unauthenticated_frame_is_a_downgrade_and_refused() {
     let frames: Vec<Vec<u8>> = SAMPLE_FRAMES.iter().map(|f| f.to_vec()).collect();
     assert_eq!(feed_all(&mut d, &frames), 0);
     let s = d.stats();
-    assert_eq!((s.downgrades, s.frames, s.crc_errors), (8, 0, 0));
+    assert_eq!((s.downgrades, s.frames, s.crc_errors), (9, 0, 0));
 }
 
 #[test]
@@ -306,7 +307,7 @@ fn random_forgeries(n: usize, seed: u64) -> u64 {
     let mut accepted = 0;
     let mut buf = [0u8; MAX_FRAME_LEN];
     for _ in 0..n {
-        let ty = MessageType::ALL[rng.random_range(0..8)];
+        let ty = MessageType::ALL[rng.random_range(0..MessageType::ALL.len())];
         let len = ty.auth_frame_len();
         rng.fill(&mut buf[..len]);
         buf[0] = AUTH_MAGIC << 4 | ty.code();

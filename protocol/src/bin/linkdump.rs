@@ -5,15 +5,23 @@
 //! linkdump --hex-file capture.txt    a text file of hex
 //! linkdump capture.bin               a raw byte capture ("-" reads standard input)
 //! options: --quiet (statistics only)
+//!          --key FILE (verify the tags of authenticated frames with this key file)
 //! ```
-//! Exit status: 0 on success (even if no frame was found), 2 on bad usage or unreadable input.
+//! Both protocol versions are decoded. An authenticated (version-2) frame shows its counter (the
+//! low 32 bits on the wire and, with `--key`, the full 48-bit value it verified at) and its tag;
+//! with `--key` each one is judged as a receiver in each direction would: `ok` (new counter),
+//! `replay` (genuine tag, counter already seen or too old) or `BAD TAG` (valid in neither
+//! direction). The key is never printed. Exit status: 0 on success (even if no frame was found),
+//! 2 on bad usage, an unreadable input or an unusable key file.
 
 use std::io::Read;
 use std::process::ExitCode;
 
-use protocol::{Decoder, Frame, Message};
+use protocol::auth::{self, AuthError, AuthReceiver, Direction, KEY_LEN, Key};
+use protocol::{DecodeError, Frame, Message, MessageType, decode_frame};
 
-const USAGE: &str = "usage: linkdump [--quiet] (--hex HEX | --hex-file FILE | FILE | -)";
+const USAGE: &str =
+    "usage: linkdump [--quiet] [--key FILE] (--hex HEX | --hex-file FILE | FILE | -)";
 
 enum Source {
     Hex(String),
@@ -21,14 +29,25 @@ enum Source {
     Raw(String),
 }
 
-fn parse_args(args: &[String]) -> Result<(Source, bool), String> {
+struct Opts {
+    source: Source,
+    quiet: bool,
+    key: Option<String>,
+}
+
+fn parse_args(args: &[String]) -> Result<Opts, String> {
     let mut quiet = false;
+    let mut key = None;
     let mut source = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let next = match a.as_str() {
             "--quiet" | "-q" => {
                 quiet = true;
+                continue;
+            }
+            "--key" => {
+                key = Some(it.next().ok_or("--key needs a key file")?.clone());
                 continue;
             }
             "--help" | "-h" => return Err(String::new()),
@@ -43,7 +62,44 @@ fn parse_args(args: &[String]) -> Result<(Source, bool), String> {
             return Err("give exactly one input".into());
         }
     }
-    Ok((source.ok_or("no input given")?, quiet))
+    Ok(Opts {
+        source: source.ok_or("no input given")?,
+        quiet,
+        key,
+    })
+}
+
+/// Reads a key file as the daemons do (64 hex digits and a newline, no group/other access); errors
+/// name the file, never its contents.
+fn load_key(path: &str) -> Result<Key, String> {
+    use std::os::unix::fs::PermissionsExt;
+    let meta = std::fs::metadata(path).map_err(|e| format!("key file {path}: {e}"))?;
+    let mode = meta.permissions().mode() & 0o7777;
+    if mode & 0o077 != 0 {
+        return Err(format!(
+            "key file {path} has mode {mode:04o}: group or others can access it; run `chmod 600 {path}`"
+        ));
+    }
+    let text = std::fs::read(path).map_err(|e| format!("key file {path}: {e}"))?;
+    let hex = text.strip_suffix(b"\n").unwrap_or(&text);
+    let digit = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    let mut key = [0u8; KEY_LEN];
+    if hex.len() != 2 * KEY_LEN {
+        return Err(format!(
+            "key file {path} is not a key: expected 64 hexadecimal digits"
+        ));
+    }
+    for (k, pair) in key.iter_mut().zip(hex.chunks(2)) {
+        *k = match (digit(pair[0]), digit(pair[1])) {
+            (Some(a), Some(b)) => a << 4 | b,
+            _ => {
+                return Err(format!(
+                    "key file {path} is not a key: expected 64 hexadecimal digits"
+                ));
+            }
+        };
+    }
+    Ok(Key::from_bytes(key))
 }
 
 /// Parses hex text: pairs of hex digits, optionally separated by whitespace, ':', ',' or '-',
@@ -119,7 +175,7 @@ fn describe(m: &Message) -> String {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (source, quiet) = match parse_args(&args) {
+    let opts = match parse_args(&args) {
         Ok(v) => v,
         Err(e) if e.is_empty() => {
             println!("{USAGE}");
@@ -130,46 +186,234 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let bytes = match read_input(&source) {
+    let bytes = match read_input(&opts.source) {
         Ok(b) => b,
         Err(e) => {
             eprintln!("linkdump: {e}");
             return ExitCode::from(2);
         }
     };
-    let mut d = Decoder::new();
-    let mut read = 0usize;
-    let show = |f: Frame, end: usize| {
-        if !quiet {
-            let len = f.message.message_type().frame_len();
-            println!(
-                "@{:<8} seq {:>3}  {}",
-                end.saturating_sub(len),
-                f.seq,
-                describe(&f.message)
-            );
+    let key = match opts.key.as_deref().map(load_key).transpose() {
+        Ok(k) => k,
+        Err(e) => {
+            eprintln!("linkdump: {e}");
+            return ExitCode::from(2);
         }
     };
-    for &b in &bytes {
-        read += 1;
-        let mut next = d.push(b);
-        while let Some(f) = next {
-            show(f, read);
-            next = d.poll();
+    let mut dump = Dump::new(key.as_ref(), opts.quiet);
+    dump.run(&bytes);
+    dump.summary(bytes.len());
+    ExitCode::SUCCESS
+}
+
+/// Searches per direction for the high 16 bits of the counter (not on the wire) while no frame of
+/// that direction has verified yet: a capture that starts mid-session (counters above 2³²) is
+/// verified from its first frame on. 65 536 tags per search (about 15 ms), at most
+/// [`MAX_SEARCHES`] per direction so that a capture of forgeries stays quick.
+fn find_epoch(
+    key: &Key,
+    rx: &mut [AuthReceiver; 2],
+    searches: &mut [u32; 2],
+    cand: &[u8],
+) -> Option<(usize, u64)> {
+    let dirs = [Direction::GroundToVehicle, Direction::VehicleToGround];
+    for i in 0..2 {
+        if rx[i].highest().is_some() || searches[i] >= MAX_SEARCHES {
+            continue;
+        }
+        searches[i] += 1;
+        for hi in 0..1u64 << 16 {
+            let probe = AuthReceiver::new(key, dirs[i], Some(hi << 32));
+            if let Some(c) = probe.verify(cand) {
+                // A receiver just below it, so that this frame is judged new.
+                rx[i] = AuthReceiver::new(key, dirs[i], c.checked_sub(1));
+                return Some((i, c));
+            }
         }
     }
-    let s = d.stats();
-    println!(
-        "{} bytes: frames {}, lost (sequence gaps) {}, crc_errors {}, malformed {}, resyncs {}, \
-         bytes_discarded {}, incomplete at end {}",
-        bytes.len(),
-        s.frames,
-        s.lost,
-        s.crc_errors,
-        s.malformed,
-        s.resyncs,
-        s.bytes_discarded,
-        d.buffered()
-    );
-    ExitCode::SUCCESS
+    None
+}
+
+/// Counter searches per direction (see [`find_epoch`]).
+const MAX_SEARCHES: u32 = 8;
+
+/// Counts of a dump.
+#[derive(Default)]
+struct Counts {
+    frames: u64,
+    lost: u64,
+    crc_errors: u64,
+    malformed: u64,
+    resyncs: u64,
+    discarded: u64,
+    incomplete: usize,
+    v2: u64,
+    verified: u64,
+    replays: u64,
+    bad_tags: u64,
+}
+
+/// A capture scanned at every byte offset, as the daemons' decoders do.
+struct Dump {
+    /// One receiver per direction (ground → vehicle, vehicle → ground), with `--key`.
+    rx: Option<[AuthReceiver; 2]>,
+    key: Option<Key>,
+    /// Searches of the counter's high 16 bits made per direction (before a frame verified).
+    searches: [u32; 2],
+    quiet: bool,
+    last_seq: Option<u8>,
+    in_sync: bool,
+    c: Counts,
+}
+
+impl Dump {
+    fn new(key: Option<&Key>, quiet: bool) -> Self {
+        Self {
+            rx: key.map(|k| {
+                [
+                    AuthReceiver::new(k, Direction::GroundToVehicle, None),
+                    AuthReceiver::new(k, Direction::VehicleToGround, None),
+                ]
+            }),
+            key: key.cloned(),
+            searches: [0; 2],
+            quiet,
+            last_seq: None,
+            in_sync: true,
+            c: Counts::default(),
+        }
+    }
+
+    fn run(&mut self, bytes: &[u8]) {
+        let mut at = 0;
+        while at < bytes.len() {
+            let Some(need) = auth::any_frame_len(bytes[at]) else {
+                self.skip(&mut at);
+                continue;
+            };
+            let Some(cand) = bytes.get(at..at + need) else {
+                self.c.incomplete = bytes.len() - at;
+                return;
+            };
+            let ok = if MessageType::from_header(cand[0]).is_some() {
+                self.v1(at, cand)
+            } else {
+                self.v2(at, cand)
+            };
+            if ok {
+                if !self.in_sync {
+                    self.c.resyncs += 1;
+                    self.in_sync = true;
+                }
+                at += need;
+            } else {
+                self.skip(&mut at);
+            }
+        }
+    }
+
+    fn skip(&mut self, at: &mut usize) {
+        self.c.discarded += 1;
+        self.in_sync = false;
+        *at += 1;
+    }
+
+    fn fail(&mut self, e: DecodeError) -> bool {
+        match e {
+            DecodeError::Malformed => self.c.malformed += 1,
+            _ => self.c.crc_errors += 1,
+        }
+        false
+    }
+
+    fn v1(&mut self, at: usize, cand: &[u8]) -> bool {
+        match decode_frame(cand) {
+            Ok((f, _)) => {
+                self.c.frames += 1;
+                if let Some(prev) = self.last_seq {
+                    let d = f.seq.wrapping_sub(prev);
+                    if (1..=128).contains(&d) {
+                        self.c.lost += u64::from(d - 1);
+                    }
+                }
+                self.last_seq = Some(f.seq);
+                self.show_v1(at, f);
+                true
+            }
+            Err(e) => self.fail(e),
+        }
+    }
+
+    fn show_v1(&self, at: usize, f: Frame) {
+        if !self.quiet {
+            println!("@{at:<8} seq {:>3}  {}", f.seq, describe(&f.message));
+        }
+    }
+
+    fn v2(&mut self, at: usize, cand: &[u8]) -> bool {
+        let u = match auth::inspect(cand) {
+            Ok((u, _)) => u,
+            Err(e) => return self.fail(e),
+        };
+        self.c.frames += 1;
+        self.c.v2 += 1;
+        let tag: String = u.tag.iter().map(|b| format!("{b:02x}")).collect();
+        let verdict = match &mut self.rx {
+            None => "not verified (no --key)".to_owned(),
+            Some(rx) => {
+                let mut found = (0..2).find_map(|i| rx[i].verify(cand).map(|c| (i, c)));
+                if found.is_none()
+                    && let Some(k) = &self.key
+                {
+                    found = find_epoch(k, rx, &mut self.searches, cand);
+                }
+                match found {
+                    None => {
+                        self.c.bad_tags += 1;
+                        "BAD TAG".to_owned()
+                    }
+                    Some((i, counter)) => {
+                        let dir = ["ground->vehicle", "vehicle->ground"][i];
+                        self.c.verified += 1;
+                        match rx[i].check(cand) {
+                            Ok(_) => format!("ok {dir} counter {counter}"),
+                            Err(AuthError::Replay) => {
+                                self.c.replays += 1;
+                                format!("replay {dir} counter {counter}")
+                            }
+                            Err(e) => format!("{e:?} {dir} counter {counter}"),
+                        }
+                    }
+                }
+            }
+        };
+        if !self.quiet {
+            println!(
+                "@{at:<8} v2 ctr {:#010x} tag {tag} {verdict}  {}",
+                u.counter_low,
+                describe(&u.message)
+            );
+        }
+        true
+    }
+
+    fn summary(&self, n: usize) {
+        let c = &self.c;
+        println!(
+            "{n} bytes: frames {}, lost (sequence gaps) {}, crc_errors {}, malformed {}, resyncs {}, \
+             bytes_discarded {}, incomplete at end {}",
+            c.frames, c.lost, c.crc_errors, c.malformed, c.resyncs, c.discarded, c.incomplete
+        );
+        if c.v2 > 0 || self.rx.is_some() {
+            let how = if self.rx.is_some() {
+                format!(
+                    "tag verified {}, of them replays {}, bad tags {}",
+                    c.verified, c.replays, c.bad_tags
+                )
+            } else {
+                "tags not verified (no --key)".to_owned()
+            };
+            println!("authenticated frames {}: {how}", c.v2);
+        }
+    }
 }

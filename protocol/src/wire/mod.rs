@@ -12,6 +12,7 @@
 pub mod command;
 pub(crate) mod fixed;
 pub mod heartbeat;
+pub mod link_status;
 pub mod param;
 pub mod setpoint;
 pub mod state;

@@ -13,6 +13,7 @@ use ground::pose::natnet::{AxisMap, NatNetVersion};
 use ground::scenario::Scenario;
 use onboard::vehicle::VehicleParams;
 
+use crate::cli::attack_args::AttackArgs;
 use crate::cli::fault_args::FaultArgs;
 use crate::cli::knob_args::KnobArgs;
 use crate::faults::Window;
@@ -77,6 +78,9 @@ pub struct RtArgs {
     /// behind --ground-link (tests the ground's reopen with backoff).
     #[arg(long, value_name = "START:DURATION", requires = "ground_link")]
     pub vanish_ground_port: Option<Window>,
+    /// Capture and injection by an attacker on the channel.
+    #[command(flatten)]
+    pub attack: AttackArgs,
 }
 
 impl RtArgs {
@@ -133,6 +137,7 @@ impl RtArgs {
             ground_link: self.ground_link.clone(),
             vanish_ground_port: self.vanish_ground_port,
             auth: None,
+            attack: self.attack.config(),
         })
     }
 }
@@ -163,11 +168,22 @@ pub struct Args {
     /// Stop by itself 1 s after the ground reports its mission finished.
     #[arg(long)]
     pub exit_when_done: bool,
+    /// The link key the daemons are started with (`ground keygen`): the simulator's taps verify
+    /// with it and the printed command lines pass `--key` instead of `--insecure`.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
-    let cfg = args.rt.session(args.ground_pose, args.motor_bind)?;
+    let mut cfg = args.rt.session(args.ground_pose, args.motor_bind)?;
+    if let Some(k) = &args.key {
+        cfg.auth = Some(common::link_auth::load_key(k)?);
+    }
+    let link_flag = match &args.key {
+        Some(k) => format!("--key {}", k.display()),
+        None => "--insecure".to_owned(),
+    };
     let baud = daemon_baud(&link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults));
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -185,12 +201,12 @@ pub fn run(args: Args) -> Result<()> {
         ),
     };
     let ground_cmd = format!(
-        "ground --serial {} --baud {baud} {pose_flag} --scenario {} --insecure",
+        "ground --serial {} --baud {baud} {pose_flag} --scenario {} {link_flag}",
         session.ground_tty().display(),
         args.rt.scenario
     );
     let onboard_cmd = format!(
-        "onboard --config {} --serial {} --baud {baud} --imu sim --motors sim --sim-addr {} --insecure",
+        "onboard --config {} --serial {} --baud {baud} --imu sim --motors sim --sim-addr {} {link_flag}",
         onboard_cfg.display(),
         session.vehicle_tty().display(),
         session.motor_addr()
@@ -209,6 +225,8 @@ pub fn run(args: Args) -> Result<()> {
             "ground_cmd": ground_cmd,
             "onboard_cmd": onboard_cmd,
             "onboard_config": onboard_cfg,
+            "inject_socket": args.rt.attack.inject,
+            "capture_dir": args.rt.attack.capture,
         });
         let tmp = p.with_extension("tmp");
         std::fs::write(&tmp, serde_json::to_string_pretty(&info)? + "\n")

@@ -19,6 +19,7 @@ use protocol::{ArmState, Decoder, FailsafeState, LinkStats, Message, Setpoint};
 use serde::Serialize;
 
 use super::Shared;
+use super::attack::{AttackIo, Capture, MAX_INJECT_LEN, Target};
 use crate::faults::{Direction, Outage, Window};
 use crate::link_model::{LinkModel, LinkModelStats};
 use crate::profile::LinkProfile;
@@ -65,6 +66,10 @@ pub struct DirectionReport {
     pub received: LinkStats,
     /// Bytes the receiver's PTY did not take (it was not reading) [bytes].
     pub bytes_not_taken: u64,
+    /// Bytes an attacker injected towards this direction's receiver (`--inject`) [bytes].
+    pub injected_bytes: u64,
+    /// Bursts (datagrams) injected, each delivered whole between two legitimate frames.
+    pub injected_bursts: u64,
 }
 
 /// Everything the link thread measured.
@@ -90,6 +95,8 @@ pub struct LinkReport {
     pub ground_port_vanished: Option<(f64, f64)>,
     /// Bytes for the ground dropped while its port was gone [bytes].
     pub bytes_to_vanished_port: u64,
+    /// Injection datagrams refused (empty, or no `U`/`D` direction byte).
+    pub injections_refused: u64,
 }
 
 /// Unplugging the ground's radio: the ground PTY pair is closed (the daemon's port hangs up and the
@@ -206,10 +213,16 @@ struct Radio {
     model: LinkModel,
     sent: LinkDecoder,
     received: Tap,
+    /// What the sender wrote, recorded for the attacker (`--capture`).
+    capture: Option<Capture>,
+    /// Injected bytes waiting for the receiver to be between frames.
+    pending: Vec<u8>,
+    /// Injected bursts waiting in `pending`.
+    pending_bursts: u64,
 }
 
 impl Radio {
-    fn new(cfg: &LinkLoopConfig, direction: Direction) -> Self {
+    fn new(cfg: &LinkLoopConfig, direction: Direction, capture: Option<Capture>) -> Self {
         let dir = match direction {
             Direction::Downlink => AuthDirection::VehicleToGround,
             _ => AuthDirection::GroundToVehicle,
@@ -225,7 +238,16 @@ impl Radio {
             model: LinkModel::new(cfg.link, direction, &cfg.outages, cfg.seed),
             sent,
             received,
+            capture,
+            pending: Vec::new(),
+            pending_bursts: 0,
         }
+    }
+
+    /// Queues an attacker's burst for this direction's receiver.
+    fn inject(&mut self, bytes: &[u8]) {
+        self.pending.extend_from_slice(bytes);
+        self.pending_bursts += 1;
     }
 
     /// Moves everything `from` has written into the radio; `on_frame` sees each frame the sender
@@ -243,12 +265,16 @@ impl Radio {
                 return Ok(());
             }
             self.sent.feed(&buf[..n], &mut on_frame);
+            if let Some(c) = &mut self.capture {
+                c.record(&buf[..n])?;
+            }
             self.model.push(now, &buf[..n]);
         }
     }
 
     /// Writes every byte due by `now` to `to` (dropped if the port is unplugged) and feeds what it
-    /// took to the receive tap; returns the newest telemetry among them.
+    /// took to the receive tap, then any injected bytes if the receiver is between frames; returns
+    /// the newest telemetry among them.
     fn deliver_to(
         &mut self,
         to: Option<&PtyPair>,
@@ -258,18 +284,32 @@ impl Radio {
         unplugged: &mut u64,
     ) -> Result<Option<protocol::Telemetry>> {
         out.clear();
-        if self.model.poll(now, |b| out.extend_from_slice(b)) == 0 {
-            return Ok(None);
+        let mut newest = None;
+        if self.model.poll(now, |b| out.extend_from_slice(b)) > 0 {
+            let took = match to {
+                Some(p) => p.write(out)?,
+                None => {
+                    *unplugged += out.len() as u64;
+                    0
+                }
+            };
+            report.bytes_not_taken += (out.len() - took) as u64;
+            newest = self.received.feed(&out[..took]);
         }
-        let took = match to {
-            Some(p) => p.write(out)?,
-            None => {
-                *unplugged += out.len() as u64;
-                0
-            }
-        };
-        report.bytes_not_taken += (out.len() - took) as u64;
-        Ok(self.received.feed(&out[..took]))
+        // The tap holds exactly what the receiver's decoder holds: nothing means between frames.
+        if let Some(p) = to
+            && !self.pending.is_empty()
+            && self.received.buffered() == 0
+        {
+            let took = p.write(&self.pending)?;
+            report.bytes_not_taken += (self.pending.len() - took) as u64;
+            report.injected_bytes += self.pending.len() as u64;
+            report.injected_bursts += std::mem::take(&mut self.pending_bursts);
+            let t = self.received.feed(&self.pending[..took]);
+            self.pending.clear();
+            newest = t.or(newest);
+        }
+        Ok(newest)
     }
 
     fn report(&self, into: &mut DirectionReport) {
@@ -323,14 +363,17 @@ fn setpoint_timing(times_us: &[u64], report: &mut LinkReport) {
 /// Runs until `shared.stopping()`; returns what it measured.
 pub fn run(
     cfg: LinkLoopConfig,
+    attack: AttackIo,
     ground: PtyPair,
     vehicle: &PtyPair,
     epoch: Instant,
     shared: &Shared,
     latest: &Arc<Mutex<TapLatest>>,
 ) -> Result<LinkReport> {
-    let mut up = Radio::new(&cfg, Direction::Uplink);
-    let mut down = Radio::new(&cfg, Direction::Downlink);
+    let mut up = Radio::new(&cfg, Direction::Uplink, attack.uplink);
+    let mut down = Radio::new(&cfg, Direction::Downlink, attack.downlink);
+    let injector = attack.injector;
+    let mut inject_buf = vec![0u8; MAX_INJECT_LEN];
     let mut report = LinkReport::default();
     let mut setpoint_times_us: Vec<u64> = Vec::with_capacity(8192);
     let mut mission_start: Option<Duration> = None;
@@ -371,6 +414,12 @@ pub fn run(
             })?;
         }
         down.take_from(vehicle, &mut buf, now, |_| {})?;
+        if let Some(inj) = &injector {
+            report.injections_refused += inj.drain(&mut inject_buf, |to, bytes| match to {
+                Target::Vehicle => up.inject(bytes),
+                Target::Ground => down.inject(bytes),
+            });
+        }
 
         // Radio → both masters.
         let mut unplugged = 0;
@@ -467,7 +516,17 @@ mod tests {
             auth: None,
         };
         let report = std::thread::scope(|s| {
-            let h = s.spawn(|| run(cfg, ground, &vehicle, Instant::now(), &shared, &latest));
+            let h = s.spawn(|| {
+                run(
+                    cfg,
+                    AttackIo::default(),
+                    ground,
+                    &vehicle,
+                    Instant::now(),
+                    &shared,
+                    &latest,
+                )
+            });
             g.write_all(&frame[..n]).expect("ground writes");
             let mut got = vec![0u8; n];
             v.read_exact(&mut got).expect("vehicle reads");

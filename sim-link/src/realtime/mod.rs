@@ -13,6 +13,7 @@
 //! [`Session`] starts both and collects the [`SessionReport`]; `sim-link serve` and `sim-link demo` are
 //! thin shells around it.
 
+pub mod attack;
 pub mod link_loop;
 pub mod onboard_config;
 pub mod plant_loop;

@@ -50,6 +50,8 @@ pub struct SessionConfig {
     pub vanish_ground_port: Option<Window>,
     /// The link key when the daemons fly authenticated (the simulator's taps verify with it).
     pub auth: Option<protocol::auth::Key>,
+    /// An attacker on the channel: capture files and an injection socket (`--capture`, `--inject`).
+    pub attack: super::attack::AttackConfig,
 }
 
 /// The radio of a profile with the session's overrides: another baud rate, or the random faults
@@ -176,6 +178,8 @@ impl Session {
         let latest = Arc::new(Mutex::new(TapLatest::default()));
         let epoch = Instant::now();
         let link_cfg = link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults);
+        // Before any thread starts: a bad capture or socket path is a start-up error.
+        let attack = super::attack::AttackIo::open(&cfg.attack)?;
 
         let plant_cfg = PlantLoopConfig {
             scenario: cfg.scenario.clone(),
@@ -211,7 +215,7 @@ impl Session {
             .name("link".into())
             .spawn(move || {
                 raise_priority(&s);
-                let r = link_loop::run(link_loop_cfg, ground_pty, &v, epoch, &s, &l);
+                let r = link_loop::run(link_loop_cfg, attack, ground_pty, &v, epoch, &s, &l);
                 if r.is_err() {
                     s.request_stop();
                 }

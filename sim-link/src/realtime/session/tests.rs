@@ -40,6 +40,7 @@ fn serves_imu_and_pose_applies_duties_and_follows_the_mission_clock() {
         ground_link: None,
         vanish_ground_port: None,
         auth: None,
+        attack: Default::default(),
     };
     let session = Session::start(cfg).expect("session");
     assert!(session.ground_tty().starts_with("/dev/pts"));

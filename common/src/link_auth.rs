@@ -21,6 +21,10 @@ use protocol::{AuthDecoder, AuthSender, Direction, Key};
 pub const TX_BLOCK: u64 = 1 << 20;
 /// How often the receiver's highest accepted counter is written while it changes.
 pub const RX_PERSIST_EVERY: Duration = Duration::from_secs(1);
+/// Least margin \[frames\] added to the receiver's mark in the periodic writes (see
+/// [`LinkAuth::maintain_counters`]).
+/// 128: 2.5 s of the up-link's 50 Hz setpoints, 2 Hz heartbeats and 10 Hz command retries.
+pub const RX_CRASH_MARGIN_MIN: u64 = 128;
 
 /// Why the link could not be keyed. Messages name the file, never the key.
 #[derive(Debug, thiserror::Error)]
@@ -361,6 +365,8 @@ pub struct LinkAuth {
     /// True if the state file did not exist or belonged to another key.
     pub fresh: bool,
     last_rx_persist: Option<Duration>,
+    /// The receiver's highest accepted counter at the last periodic write.
+    rx_at_last_persist: Option<u64>,
 }
 
 impl fmt::Debug for LinkAuth {
@@ -428,6 +434,7 @@ impl LinkAuth {
             tx_start,
             fresh,
             last_rx_persist: None,
+            rx_at_last_persist: None,
         };
         me.state.tx_reserved = tx_start + TX_BLOCK;
         me.save().map_err(|e| state_err(e.to_string()))?;
@@ -464,6 +471,14 @@ impl LinkAuth {
     /// is used, and persists the receiver's highest counter every [`RX_PERSIST_EVERY`] while it
     /// changes. On a write error the reservation is not extended: the sender stops at its limit
     /// rather than reuse a counter.
+    ///
+    /// The periodic writes persist the highest counter **plus a margin**: twice the frames accepted
+    /// between the two previous writes, at least [`RX_CRASH_MARGIN_MIN`]. A daemon killed between
+    /// two writes (no exit write) has accepted fewer frames than that since the last one, so after
+    /// its restart every frame it had accepted is still refused as a replay. The cost: the
+    /// restarted daemon also refuses (as replays) the next genuine frames up to the mark, about
+    /// 2.5 s of the up-link, while the restarted vehicle is disarmed anyway. The exit write
+    /// (`force`) persists the exact value, so a clean restart refuses nothing genuine.
     pub fn maintain(
         &mut self,
         sender: Option<&mut AuthSender>,
@@ -508,10 +523,24 @@ impl LinkAuth {
             || self
                 .last_rx_persist
                 .is_none_or(|t| now.saturating_sub(t) >= RX_PERSIST_EVERY);
-        if rx_highest != self.state.rx_highest && rx_highest.is_some() && due {
-            self.state.rx_highest = rx_highest;
+        if let Some(h) = rx_highest
+            && due
+            && (force || rx_highest != self.rx_at_last_persist)
+        {
+            let mark = if force {
+                // Exact: nothing above it was accepted.
+                h
+            } else {
+                let since = h.saturating_sub(self.rx_at_last_persist.unwrap_or(h));
+                let m = (h + (2 * since).max(RX_CRASH_MARGIN_MIN)).min(COUNTER_LIMIT - 1);
+                m.max(self.state.rx_highest.unwrap_or(0))
+            };
+            let old = self.state.rx_highest;
+            self.state.rx_highest = Some(mark);
             self.last_rx_persist = Some(now);
+            self.rx_at_last_persist = rx_highest;
             if let Err(e) = self.save() {
+                self.state.rx_highest = old;
                 return (new_limit, Err(e));
             }
         }
@@ -662,6 +691,146 @@ mod tests {
             })
         );
         assert!(resolve_auth(&AuthConfig::Unset, Some(Path::new("k")), true, "x").is_err());
+    }
+
+    /// A session recorded ground → vehicle: `n` frames from `tx`.
+    fn record(tx: &mut AuthSender, n: usize) -> Vec<Vec<u8>> {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        (0..n)
+            .map(|i| {
+                let k = tx
+                    .encode_next(&MESSAGES[i % MESSAGES.len()], &mut buf)
+                    .expect("encode");
+                buf[..k].to_vec()
+            })
+            .collect()
+    }
+
+    /// Every frame of a session re-sent after a restart of either side, in order and shuffled:
+    /// 0 accepted, all counted as replays; the vehicle killed (no exit write) between two periodic
+    /// writes included.
+    #[test]
+    fn replays_after_a_restart_of_either_daemon_or_a_crash_are_all_refused() {
+        let d = dir("crash");
+        let key = d.join("link.key");
+        generate_key_file(&key).expect("keygen");
+        let (gst, vst) = (
+            default_state_file(&key, "ground"),
+            default_state_file(&key, "onboard"),
+        );
+        let dirn = Direction::GroundToVehicle;
+        let g = LinkAuth::open(&key, &gst).expect("open");
+        let mut tx = g.sender(dirn);
+        let mut v = LinkAuth::open(&key, &vst).expect("open");
+        let mut rx = v.decoder(dirn);
+        let mut flight = record(&mut tx, 100);
+        for f in &flight {
+            rx.feed(f, |_| {});
+        }
+        // The periodic write at 100 frames, then 60 more, then the vehicle is killed (no exit write).
+        v.maintain(None, rx.receiver().highest(), Duration::from_secs(1), false)
+            .expect("persist");
+        assert_eq!(v.state().rx_highest, Some(99 + RX_CRASH_MARGIN_MIN));
+        let more = record(&mut tx, 60);
+        for f in &more {
+            rx.feed(f, |_| {});
+        }
+        assert_eq!(rx.stats().frames, 160);
+        flight.extend(more);
+        drop((v, rx));
+        // Shuffled: the permutation i -> 37 i mod 160 (37 is prime to 160).
+        let shuffled: Vec<Vec<u8>> = (0..flight.len())
+            .map(|i| flight[i * 37 % flight.len()].clone())
+            .collect();
+
+        // Vehicle restarted: the whole flight, in order and shuffled, refused.
+        let v = LinkAuth::open(&key, &vst).expect("reopen");
+        let mut rx = v.decoder(dirn);
+        for f in flight.iter().chain(&shuffled) {
+            rx.feed(f, |_| {
+                panic!("a frame of the flight was accepted after the crash")
+            });
+        }
+        assert_eq!((rx.stats().frames, rx.stats().replays), (0, 320));
+        // The ground, still running, goes on: frames up to the margin are refused, then accepted.
+        let live = record(&mut tx, 80);
+        let mut got = 0;
+        for f in &live {
+            rx.feed(f, |_| got += 1);
+        }
+        assert_eq!(got, 160 + 80 - (100 + RX_CRASH_MARGIN_MIN) as usize);
+
+        // Ground restarted too: it starts past its reservation, the old flight stays refused and
+        // its new frames are accepted.
+        drop(g);
+        let g = LinkAuth::open(&key, &gst).expect("reopen");
+        let mut tx = g.sender(dirn);
+        assert_eq!(tx.next_counter(), TX_BLOCK);
+        let before = rx.stats().frames;
+        for f in &shuffled {
+            rx.feed(f, |_| panic!("replay accepted after the ground restarted"));
+        }
+        for f in record(&mut tx, 10) {
+            rx.feed(&f, |_| {});
+        }
+        assert_eq!(rx.stats().frames, before + 10);
+        // A clean exit writes the exact mark: a clean restart refuses nothing genuine.
+        let mut v = v;
+        v.maintain(None, rx.receiver().highest(), Duration::from_secs(9), true)
+            .expect("exit write");
+        assert_eq!(v.state().rx_highest, rx.receiver().highest());
+    }
+
+    /// A state file that cannot be written: at start the daemon refuses to run (the error names
+    /// the file); in flight the reservation is not extended, so the sender stops at the end of the
+    /// block already on disk (never reusing a counter), and resumes once a write succeeds.
+    #[test]
+    fn a_failing_state_write_stops_the_sender_at_its_reservation() {
+        let d = dir("wfail");
+        let key = d.join("link.key");
+        generate_key_file(&key).expect("keygen");
+        // At start: the state path is a directory (fails even for root).
+        let bad = d.join("state-is-a-dir");
+        std::fs::create_dir_all(&bad).expect("dir");
+        let e = LinkAuth::open(&key, &bad).expect_err("refused").to_string();
+        assert!(
+            e.contains("counter state file") && e.contains("state-is-a-dir"),
+            "{e}"
+        );
+
+        // In flight: the state directory disappears (a lost mount).
+        let sd = d.join("state");
+        std::fs::create_dir_all(&sd).expect("dir");
+        let st = sd.join("onboard.state");
+        let mut a = LinkAuth::open(&key, &st).expect("open");
+        let k = load_key(&key).expect("key");
+        let mut tx = AuthSender::new(&k, Direction::VehicleToGround, TX_BLOCK - 3, TX_BLOCK);
+        std::fs::remove_dir_all(&sd).expect("rm");
+        let err = a
+            .maintain(Some(&mut tx), None, Duration::ZERO, false)
+            .expect_err("the write fails");
+        assert_eq!(err.kind(), std::io::ErrorKind::NotFound);
+        assert_eq!(tx.reserved_until(), TX_BLOCK, "not extended");
+        assert_eq!(a.state().tx_reserved, TX_BLOCK, "memory matches the disk");
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        for _ in 0..3 {
+            tx.encode_next(&MESSAGES[1], &mut buf)
+                .expect("within the reservation");
+        }
+        assert_eq!(
+            tx.encode_next(&MESSAGES[1], &mut buf),
+            Err(protocol::EncodeError::CounterExhausted)
+        );
+        assert_eq!(tx.next_counter(), TX_BLOCK);
+        // The receiver's mark is not advanced in memory either.
+        assert!(a.maintain(None, Some(5), Duration::ZERO, true).is_err());
+        assert_eq!(a.state().rx_highest, None);
+        // The directory is back: the next write extends and the sender goes on.
+        std::fs::create_dir_all(&sd).expect("dir");
+        a.maintain(Some(&mut tx), None, Duration::ZERO, false)
+            .expect("write");
+        assert_eq!(tx.reserved_until(), 2 * TX_BLOCK);
+        tx.encode_next(&MESSAGES[1], &mut buf).expect("sends again");
     }
 
     #[test]

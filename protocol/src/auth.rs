@@ -1,7 +1,7 @@
 //! Authenticated frames (protocol version 2, `docs/protocol.md` §11).
 //!
 //! ```text
-//! byte 0        : AUTH_MAGIC << 4 | type   (0xB0 .. 0xB7; the type codes and payloads of version 1)
+//! byte 0        : AUTH_MAGIC << 4 | type   (0xB0 .. 0xB8; the type codes and payloads of version 1)
 //! bytes 1..5    : low 32 bits of the sender's 48-bit counter, little-endian
 //! bytes 5..5+n  : payload (as version 1)
 //! 8 bytes       : tag = HMAC-SHA256(key, dir || counter as u64 LE || bytes 0..5+n)[0..8]

@@ -64,13 +64,13 @@ impl Budget {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use MessageType::{Heartbeat, Setpoint, Telemetry};
+    use MessageType::{Heartbeat, LinkStatus, Setpoint, Telemetry};
 
     /// The numbers of docs/protocol.md §8.
     #[test]
     fn the_spec_table() {
         let up = [(Setpoint, 50.0), (Heartbeat, 2.0)];
-        let down = [(Telemetry, 20.0), (Heartbeat, 2.0)];
+        let down = [(Telemetry, 20.0), (Heartbeat, 2.0), (LinkStatus, 1.0)];
         let pct = |s: &[(MessageType, f64)], auth, baud| {
             (Budget::of(s, auth, baud).load() * 1000.0).round() / 10.0
         };
@@ -86,11 +86,11 @@ mod tests {
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&down, false, b)),
-            [83.3, 13.9, 6.9]
+            [87.3, 14.5, 7.3]
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&down, true, b)),
-            [108.5, 18.1, 9.0]
+            [113.6, 18.9, 9.5]
         );
         assert!(!Budget::of(&up, true, 9600).fits());
         assert!(Budget::of(&up, false, 9600).fits());
@@ -99,7 +99,14 @@ mod tests {
         let max = Budget::max_rate(Setpoint, true, 9600, hb);
         assert!((30.0..31.0).contains(&max), "{max}");
         assert!(Budget::of(&[(Setpoint, 25.0), (Heartbeat, 2.0)], true, 9600).fits());
-        let max_tel = Budget::max_rate(Telemetry, true, 9600, hb);
-        assert!((16.0..17.0).contains(&max_tel), "{max_tel}");
+        let ls = frame_bytes(LinkStatus, true) as f64;
+        let max_tel = Budget::max_rate(Telemetry, true, 9600, hb + ls);
+        assert!((15.0..16.0).contains(&max_tel), "{max_tel}");
+        assert_eq!(Budget::of(&down, true, 9600).bytes_per_s, 1091.0);
+        let fifty = [(Telemetry, 50.0), (Heartbeat, 2.0), (LinkStatus, 1.0)];
+        assert_eq!(
+            [57_600, 115_200].map(|b| pct(&fifty, true, b)),
+            [45.0, 22.5]
+        );
     }
 }

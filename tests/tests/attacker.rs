@@ -450,3 +450,28 @@ fn replayed_and_unauthenticated_frames_are_refused_and_counted_in_a_real_flight(
         during * 1e3
     );
 }
+
+#[test]
+fn an_injection_path_that_is_not_a_socket_is_refused_at_start() {
+    let out = out_dir("attacker-bad");
+    let file = out.join("not-a-socket");
+    std::fs::write(&file, "keep me\n").expect("file");
+    let (st, text) = run_to_end(
+        &binaries().join("sim-link"),
+        &[
+            "serve",
+            "--inject",
+            &file.display().to_string(),
+            "--out",
+            &out.join("report").display().to_string(),
+        ],
+        Duration::from_secs(20),
+    );
+    assert!(!st.success(), "{text}");
+    assert!(text.contains("not a socket"), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+    assert_eq!(
+        std::fs::read_to_string(&file).expect("still there"),
+        "keep me\n"
+    );
+}

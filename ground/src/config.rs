@@ -119,13 +119,21 @@ pub struct PoseConfig {
     pub multicast: Option<Ipv4Addr>,
     /// Local interface address for the multicast join.
     pub interface: Ipv4Addr,
-    /// NatNet layout: "4.1" (Motive 3.x) or "3" (NatNet 3.0–4.0).
-    pub natnet_version: NatNetVersion,
+    /// NatNet Motive server: its address, `"192.168.1.10"` (command port 1510) or `"host:port"`. Set,
+    /// the ground connects on the command channel and takes the version, clock and unicast/multicast
+    /// from Motive (docs/natnet.md); unset, it only listens.
+    pub server: Option<String>,
+    /// NatNet bitstream version ("3.0", "4.0", "4.1", ...; Motive 2.x streams 3.x, Motive 3.0 4.0 with
+    /// the 3.x layout, Motive 3.1+ 4.1+). Unset: the server's, or 4.1 when only listening.
+    pub natnet_version: Option<NatNetVersion>,
     /// Motive streaming id of the vehicle's rigid body.
     pub rigid_body_id: i32,
+    /// Or the rigid body's name in Motive (needs `server`; overrides `rigid_body_id`).
+    pub rigid_body_name: Option<String>,
     /// Motive axis feeding north, east, down (default Motive Y-up: `["+x", "+z", "-y"]`).
     pub axis_map: Vec<String>,
-    /// Capture-to-receive latency assumed for NatNet [ms] (sim sends its own).
+    /// NatNet latency to assume when a frame carries no usable stamps (no server clock) [ms] (sim
+    /// sends its own).
     pub latency_ms: f64,
     /// Where to send mission status datagrams when the source is NatNet (sim-link's status port).
     pub status_to: Option<SocketAddr>,
@@ -138,8 +146,10 @@ impl Default for PoseConfig {
             bind: None,
             multicast: None,
             interface: Ipv4Addr::UNSPECIFIED,
-            natnet_version: NatNetVersion::V41,
+            server: None,
+            natnet_version: None,
             rigid_body_id: 1,
+            rigid_body_name: None,
             axis_map: vec!["+x".into(), "+z".into(), "-y".into()],
             latency_ms: 5.0,
             status_to: None,
@@ -158,17 +168,40 @@ impl PoseConfig {
 
     /// NatNet receiver settings.
     pub fn natnet(&self) -> Result<NatNetSettings, ConfigError> {
+        let server = self.server.as_deref().map(parse_server).transpose()?;
+        if self.rigid_body_name.is_some() && server.is_none() {
+            return Err(ConfigError::Invalid(
+                "pose.rigid_body_name needs pose.server (the name is looked up in Motive's model list)"
+                    .into(),
+            ));
+        }
         Ok(NatNetSettings {
             bind: self.bind_addr(),
             multicast: self.multicast,
             interface: self.interface,
+            server,
             version: self.natnet_version,
             rigid_body_id: self.rigid_body_id,
+            rigid_body_name: self.rigid_body_name.clone(),
             axis_map: AxisMap::parse(&self.axis_map).map_err(ConfigError::Invalid)?,
             latency: Duration::from_secs_f64(self.latency_ms.max(0.0) / 1000.0),
             status_to: self.status_to,
         })
     }
+}
+
+/// A NatNet server address: `host:port`, or an IPv4 address with Motive's command port 1510.
+fn parse_server(s: &str) -> Result<SocketAddr, ConfigError> {
+    s.parse::<SocketAddr>()
+        .or_else(|_| {
+            s.parse::<Ipv4Addr>()
+                .map(|ip| SocketAddr::from((ip, crate::pose::natnet::command::COMMAND_PORT)))
+        })
+        .map_err(|_| {
+            ConfigError::Invalid(format!(
+                "pose.server = {s:?} is not an address like 192.168.1.10 or 192.168.1.10:1510"
+            ))
+        })
 }
 
 /// `[mission]`: what to fly.
@@ -376,6 +409,9 @@ impl Config {
             ));
         }
         AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
+        if self.pose.source == PoseKind::Natnet {
+            self.pose.natnet()?;
+        }
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
@@ -464,7 +500,27 @@ mod tests {
         assert_eq!(c.pose.bind_addr(), "0.0.0.0:1511".parse().expect("addr"));
         let n = c.pose.natnet().expect("natnet");
         assert_eq!(n.rigid_body_id, 4);
-        assert_eq!(n.version, NatNetVersion::V3);
+        assert_eq!(n.version, Some(NatNetVersion::V3));
+        assert_eq!(n.server, None);
+        let c2 = Config::from_toml(
+            "[pose]\nsource = \"natnet\"\nserver = \"10.0.0.2\"\nnatnet_version = 4.0\nrigid_body_name = \"quad\"\n",
+            Path::new("y.toml"),
+        )
+        .expect("parses");
+        c2.validate().expect("valid");
+        let n = c2.pose.natnet().expect("natnet");
+        assert_eq!(n.server, Some("10.0.0.2:1510".parse().expect("addr")));
+        assert_eq!(n.version, Some(NatNetVersion::V40));
+        for bad in [
+            "[pose]\nsource = \"natnet\"\nserver = \"motive.local:x\"\n",
+            "[pose]\nsource = \"natnet\"\nrigid_body_name = \"quad\"\n",
+        ] {
+            let c3 = Config::from_toml(bad, Path::new("z.toml")).expect("parses");
+            assert!(c3.validate().is_err(), "{bad}");
+        }
+        assert!(
+            Config::from_toml("[pose]\nnatnet_version = \"2.5\"\n", Path::new("v.toml")).is_err()
+        );
         assert_eq!(c.gains.a41, [2.5, 2.5]);
         assert_eq!(c.station().setpoint_period, Duration::from_millis(40));
     }

@@ -70,6 +70,9 @@ struct Cli {
     /// Address to receive pose on (overrides pose.bind).
     #[arg(long, value_name = "ADDR")]
     pose_bind: Option<std::net::SocketAddr>,
+    /// NatNet server (Motive) to connect to, `IP` or `IP:PORT` (overrides pose.server).
+    #[arg(long, value_name = "ADDR")]
+    natnet_server: Option<String>,
     /// Where to send mission status with a NatNet source (overrides pose.status_to).
     #[arg(long, value_name = "ADDR")]
     status_to: Option<std::net::SocketAddr>,
@@ -114,6 +117,9 @@ fn configure(cli: &Cli) -> Result<Config> {
     }
     if let Some(a) = cli.pose_bind {
         cfg.pose.bind = Some(a);
+    }
+    if let Some(a) = &cli.natnet_server {
+        cfg.pose.server = Some(a.clone());
     }
     if let Some(a) = cli.status_to {
         cfg.pose.status_to = Some(a);
@@ -492,12 +498,13 @@ impl Daemon {
         }
         let phase = self.station.phase();
         if let Some(p) = summary_json {
-            let summary = Summary::new(
+            let mut summary = Summary::new(
                 &self.station,
                 self.serial.stats(),
                 self.shutdown.seen > 0,
                 self.clock(),
             );
+            summary.natnet = self.source.natnet_stats();
             write_summary(p, &summary)?;
         }
         let l = *self.station.link_stats();
@@ -574,6 +581,9 @@ struct Summary {
     /// The station's decoder of the downlink.
     downlink: protocol::LinkStats,
     serial: SerialStats,
+    /// The NatNet source's counters (absent with a sim pose source).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    natnet: Option<ground::pose::NatNetStats>,
 }
 
 impl Summary {
@@ -601,6 +611,7 @@ impl Summary {
             telemetry_received,
             downlink: *station.link_stats(),
             serial,
+            natnet: None,
         }
     }
 }

@@ -1,15 +1,44 @@
-//! sim-link as a Motive stand-in: the simulated pose as NatNet frame-of-data packets (message id 7), so the
-//! ground daemon's NatNet path runs end to end without a motion-capture system.
+//! sim-link as a Motive stand-in: the simulated pose as NatNet frames of data, and Motive's command
+//! channel (NAT_CONNECT → NAT_SERVERINFO, NAT_KEEPALIVE, NAT_REQUEST_MODELDEF → NAT_MODELDEF), so the
+//! ground daemon's NatNet path, and any third-party NatNet client, runs end to end without a
+//! motion-capture system.
 //!
-//! The encoder here is written from the NatNet layout independently of the ground's parser (it only shares
-//! the version enum and the axis map), so a round trip through both is a real check of each. It emits a
-//! complete frame the way Motive does: one marker set, no legacy markers, the rigid body, no skeletons,
-//! (4.1+: no assets), no labeled markers, no force plates, no devices, and the frame suffix.
+//! The encoders here are written from the NatNet layout independently of the ground's parser (they
+//! share only the version type and the axis map), so a round trip through both is a real check of
+//! each. A frame is complete the way Motive sends it: one marker set, no legacy markers, the rigid
+//! body, no skeletons, (4.1+: no assets), no labeled markers, no force plates, no devices, the frame
+//! suffix with the three high-resolution stamps, and the 4-byte end-of-data tag the header length
+//! counts.
+//!
+//! Like Motive, it streams either unicast, to every client that connected on the command port and
+//! keeps the connection alive (to the address it connected from), or multicast to a group, which is
+//! sent out of an explicit interface (loopback by default, so a test never multicasts onto a LAN).
 
-use std::net::{SocketAddr, UdpSocket};
+use core::time::Duration;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 
 use ground::pose::natnet::{AxisMap, MESSAGE_FRAME_OF_DATA, NatNetVersion};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+
+/// The stand-in host's high-resolution clock [ticks/s] (Windows' QueryPerformanceFrequency, which
+/// Motive reports, is 10 MHz on current PCs).
+pub const CLOCK_HZ: u64 = 10_000_000;
+/// A unicast client that sent nothing (no keep-alive) for this long stops getting frames [s].
+pub const CLIENT_TIMEOUT: Duration = Duration::from_secs(5);
+/// Application version reported in NAT_SERVERINFO (a Motive 3.1 look-alike).
+pub const APP_VERSION: [u8; 4] = [3, 1, 0, 0];
+/// Application name reported in NAT_SERVERINFO.
+pub const APP_NAME: &str = "sim-link";
+
+const NAT_CONNECT: u16 = 0;
+const NAT_SERVERINFO: u16 = 1;
+const NAT_REQUEST: u16 = 2;
+const NAT_RESPONSE: u16 = 3;
+const NAT_REQUEST_MODELDEF: u16 = 4;
+const NAT_MODELDEF: u16 = 5;
+const NAT_DISCONNECT: u16 = 9;
+const NAT_KEEPALIVE: u16 = 10;
+const NAT_UNRECOGNIZED_REQUEST: u16 = 100;
 
 /// One rigid body to put in a frame, already in Motive's frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,9 +53,30 @@ pub struct TxBody {
     pub tracked: bool,
 }
 
+/// When a frame was exposed and sent, on the host clock since its start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TxTimes {
+    /// Camera mid-exposure (the simulated capture instant).
+    pub capture: Duration,
+    /// Frame handed to the network.
+    pub transmit: Duration,
+}
+
+fn ticks(d: Duration) -> u64 {
+    (d.as_nanos() * u128::from(CLOCK_HZ) / 1_000_000_000) as u64
+}
+
+fn packet(id: u16, payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(4 + payload.len());
+    out.extend_from_slice(&id.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u16).to_le_bytes());
+    out.extend_from_slice(payload);
+    out
+}
+
 fn section(out: &mut Vec<u8>, version: NatNetVersion, count: i32, body: &[u8]) {
     out.extend_from_slice(&count.to_le_bytes());
-    if version == NatNetVersion::V41 {
+    if version.has_section_sizes() {
         out.extend_from_slice(&(body.len() as i32).to_le_bytes());
     }
     out.extend_from_slice(body);
@@ -35,11 +85,11 @@ fn section(out: &mut Vec<u8>, version: NatNetVersion, count: i32, body: &[u8]) {
 /// Encodes a whole frame-of-data packet (header included).
 pub fn encode_frame(
     frame_number: i32,
-    timestamp_s: f64,
+    times: TxTimes,
     bodies: &[TxBody],
     version: NatNetVersion,
 ) -> Vec<u8> {
-    let mut p = Vec::with_capacity(128 + 38 * bodies.len());
+    let mut p = Vec::with_capacity(160 + 38 * bodies.len());
     p.extend_from_slice(&frame_number.to_le_bytes());
     // One marker set named after the vehicle, holding its centroid as the only marker.
     let mut ms = b"sim-link\0".to_vec();
@@ -62,29 +112,81 @@ pub fn encode_frame(
     }
     section(&mut p, version, bodies.len() as i32, &rb);
     section(&mut p, version, 0, &[]); // skeletons
-    if version == NatNetVersion::V41 {
-        section(&mut p, version, 0, &[]); // assets
+    if version.has_assets() {
+        section(&mut p, version, 0, &[]);
     }
     section(&mut p, version, 0, &[]); // labeled markers
     section(&mut p, version, 0, &[]); // force plates
     section(&mut p, version, 0, &[]); // devices
     p.extend_from_slice(&0u32.to_le_bytes()); // timecode
     p.extend_from_slice(&0u32.to_le_bytes()); // timecode sub-frame
-    p.extend_from_slice(&timestamp_s.to_le_bytes());
-    let ticks = (timestamp_s * 1e7) as u64;
-    for t in [ticks, ticks, ticks] {
-        p.extend_from_slice(&t.to_le_bytes()); // mid-exposure, received, transmit
+    p.extend_from_slice(&times.capture.as_secs_f64().to_le_bytes());
+    let mid = ticks(times.capture);
+    let sent = ticks(times.transmit).max(mid);
+    // The cameras' data reach the host half-way: exposure readout, then the solver.
+    let received = mid + (sent - mid) / 2;
+    for t in [mid, received, sent] {
+        p.extend_from_slice(&t.to_le_bytes());
     }
-    if version == NatNetVersion::V41 {
-        p.extend_from_slice(&(timestamp_s as u32).to_le_bytes());
-        p.extend_from_slice(&((timestamp_s.fract() * 4_294_967_296.0) as u32).to_le_bytes());
+    if version.has_precision_timestamp() {
+        p.extend_from_slice(&(times.capture.as_secs() as u32).to_le_bytes());
+        let frac = (u64::from(times.capture.subsec_nanos()) << 32) / 1_000_000_000;
+        p.extend_from_slice(&(frac as u32).to_le_bytes());
     }
     p.extend_from_slice(&0i16.to_le_bytes()); // params
-    let mut out = Vec::with_capacity(4 + p.len());
-    out.extend_from_slice(&MESSAGE_FRAME_OF_DATA.to_le_bytes());
-    out.extend_from_slice(&(p.len() as u16).to_le_bytes());
-    out.extend_from_slice(&p);
-    out
+    p.extend_from_slice(&0i32.to_le_bytes()); // end-of-data tag
+    packet(MESSAGE_FRAME_OF_DATA, &p)
+}
+
+/// How the stand-in streams, as NAT_SERVERINFO reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Streaming {
+    /// Bitstream version.
+    pub version: NatNetVersion,
+    /// Data port.
+    pub data_port: u16,
+    /// Multicast group, `None` for unicast.
+    pub multicast: Option<Ipv4Addr>,
+}
+
+/// `NAT_SERVERINFO` (NatNet 3.0+: with the clock frequency and the streaming settings).
+pub fn encode_server_info(s: &Streaming) -> Vec<u8> {
+    let mut p = vec![0u8; 256];
+    p[..APP_NAME.len()].copy_from_slice(APP_NAME.as_bytes());
+    p.extend_from_slice(&APP_VERSION);
+    p.extend_from_slice(&[s.version.major, s.version.minor, 0, 0]);
+    p.extend_from_slice(&CLOCK_HZ.to_le_bytes());
+    p.extend_from_slice(&s.data_port.to_le_bytes());
+    p.push(u8::from(s.multicast.is_some()));
+    p.extend_from_slice(&s.multicast.unwrap_or(Ipv4Addr::UNSPECIFIED).octets());
+    packet(NAT_SERVERINFO, &p)
+}
+
+/// `NAT_MODELDEF`: one marker set and one rigid body named `name` with streaming id `id`, no markers.
+pub fn encode_modeldef(name: &str, id: i32, version: NatNetVersion) -> Vec<u8> {
+    let mut p = 2i32.to_le_bytes().to_vec();
+    let mut dataset = |kind: i32, body: Vec<u8>| {
+        p.extend_from_slice(&kind.to_le_bytes());
+        if version.has_section_sizes() {
+            p.extend_from_slice(&(body.len() as i32).to_le_bytes());
+        }
+        p.extend_from_slice(&body);
+    };
+    let mut ms = name.as_bytes().to_vec();
+    ms.push(0);
+    ms.extend_from_slice(&0i32.to_le_bytes()); // no marker names
+    dataset(0, ms);
+    let mut rb = name.as_bytes().to_vec();
+    rb.push(0);
+    rb.extend_from_slice(&id.to_le_bytes());
+    rb.extend_from_slice(&(-1i32).to_le_bytes()); // no parent
+    rb.extend_from_slice(&[0u8; 12]); // pivot offset
+    if version >= NatNetVersion::new(4, 2) {
+        rb.extend_from_slice(&[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x80, 0x3f]); // identity
+    }
+    rb.extend_from_slice(&0i32.to_le_bytes()); // no markers
+    dataset(1, rb);
+    packet(NAT_MODELDEF, &p)
 }
 
 /// A NED pose as Motive would report it: `v_motive = Cᵀ v_ned`, `R_motive = Cᵀ R_ned C`.
@@ -107,76 +209,253 @@ pub fn ned_to_motive(
     }
 }
 
-/// Sends frames for one rigid body to one address (unicast; a multicast group address works too).
+/// The stand-in's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NatNetTxConfig {
+    /// The command socket's address (Motive: port 1510; port 0 picks one).
+    pub command: SocketAddr,
+    /// Multicast destination (group and data port); `None` streams unicast to connected clients.
+    pub multicast: Option<SocketAddrV4>,
+    /// The interface multicast leaves through (127.0.0.1 keeps it on this machine).
+    pub interface: Ipv4Addr,
+    /// Bitstream version.
+    pub version: NatNetVersion,
+    /// The rigid body's streaming id.
+    pub body_id: i32,
+    /// The rigid body's name in the model definitions.
+    pub body_name: String,
+    /// NED → Motive mapping (the inverse of the ground's).
+    pub map: AxisMap,
+}
+
+/// What the stand-in counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TxCounts {
+    /// NAT_CONNECT requests answered.
+    pub connects: u64,
+    /// NAT_KEEPALIVE messages.
+    pub keep_alives: u64,
+    /// NAT_MODELDEF replies.
+    pub modeldefs: u64,
+    /// Frames sent (one per destination).
+    pub frames_sent: u64,
+}
+
+/// The Motive stand-in: a command socket and the frames.
 #[derive(Debug)]
 pub struct NatNetTx {
-    sock: UdpSocket,
-    to: SocketAddr,
-    version: NatNetVersion,
-    body_id: i32,
-    map: AxisMap,
+    cmd: UdpSocket,
+    mc: Option<(UdpSocket, SocketAddrV4)>,
+    clients: Vec<(SocketAddr, Duration)>,
+    cfg: NatNetTxConfig,
     frame: i32,
+    counts: TxCounts,
 }
 
 impl NatNetTx {
-    /// A sender from an ephemeral local port to `to`.
-    pub fn new(
-        to: SocketAddr,
-        version: NatNetVersion,
-        body_id: i32,
-        map: AxisMap,
-    ) -> std::io::Result<Self> {
-        let sock = UdpSocket::bind("0.0.0.0:0")?;
+    /// Binds the command socket and, for multicast, a sender on the interface.
+    pub fn new(cfg: NatNetTxConfig) -> std::io::Result<Self> {
+        let cmd = UdpSocket::bind(cfg.command)?;
+        cmd.set_nonblocking(true)?;
+        let mc = match cfg.multicast {
+            Some(to) => {
+                use socket2::{Domain, Protocol, Socket, Type};
+                let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
+                s.set_multicast_if_v4(&cfg.interface)?;
+                s.set_multicast_loop_v4(true)?;
+                // One hop: never past the first router even on a real interface.
+                s.set_multicast_ttl_v4(1)?;
+                s.bind(&SocketAddrV4::new(cfg.interface, 0).into())?;
+                Some((s.into(), to))
+            }
+            None => None,
+        };
         Ok(Self {
-            sock,
-            to,
-            version,
-            body_id,
-            map,
+            cmd,
+            mc,
+            clients: Vec::new(),
+            cfg,
             frame: 0,
+            counts: TxCounts::default(),
         })
     }
 
-    /// The socket, for receiving the ground's status datagrams on the same port.
-    pub fn socket(&self) -> &UdpSocket {
-        &self.sock
+    /// Where clients connect (the ground's `--natnet-server`).
+    pub fn command_addr(&self) -> std::io::Result<SocketAddr> {
+        self.cmd.local_addr()
     }
 
-    /// Sends one frame with the vehicle at `pos_ned` [m] with attitude `att_ned`.
+    /// The counters.
+    pub fn counts(&self) -> TxCounts {
+        self.counts
+    }
+
+    /// The unicast clients currently streamed to.
+    pub fn clients(&self) -> Vec<SocketAddr> {
+        self.clients.iter().map(|c| c.0).collect()
+    }
+
+    fn streaming(&self) -> Streaming {
+        Streaming {
+            version: self.cfg.version,
+            data_port: self.cfg.multicast.map(|m| m.port()).unwrap_or(1511),
+            multicast: self.cfg.multicast.map(|m| *m.ip()),
+        }
+    }
+
+    fn touch(&mut self, from: SocketAddr, now: Duration) {
+        match self.clients.iter_mut().find(|c| c.0 == from) {
+            Some(c) => c.1 = now,
+            None => self.clients.push((from, now)),
+        }
+    }
+
+    /// Answers every waiting command at `now` and forgets silent unicast clients.
+    pub fn poll_commands(&mut self, now: Duration) {
+        let mut buf = [0u8; 1024];
+        while let Ok((n, from)) = self.cmd.recv_from(&mut buf) {
+            if n < 4 {
+                continue;
+            }
+            let id = u16::from_le_bytes([buf[0], buf[1]]);
+            let reply = match id {
+                NAT_CONNECT => {
+                    self.counts.connects += 1;
+                    self.touch(from, now);
+                    Some(encode_server_info(&self.streaming()))
+                }
+                NAT_KEEPALIVE => {
+                    self.counts.keep_alives += 1;
+                    self.touch(from, now);
+                    None
+                }
+                NAT_REQUEST_MODELDEF => {
+                    self.counts.modeldefs += 1;
+                    self.touch(from, now);
+                    Some(encode_modeldef(
+                        &self.cfg.body_name,
+                        self.cfg.body_id,
+                        self.cfg.version,
+                    ))
+                }
+                NAT_DISCONNECT => {
+                    self.clients.retain(|c| c.0 != from);
+                    None
+                }
+                NAT_REQUEST => {
+                    // The one query clients make on connect; every other command is Motive's own.
+                    let cmd = &buf[4..n];
+                    if cmd.starts_with(b"Bitstream") && !cmd.contains(&b',') {
+                        let v = format!("Bitstream,{}\0", self.cfg.version);
+                        Some(packet(NAT_RESPONSE, v.as_bytes()))
+                    } else {
+                        Some(packet(NAT_UNRECOGNIZED_REQUEST, &[]))
+                    }
+                }
+                _ => Some(packet(NAT_UNRECOGNIZED_REQUEST, &[])),
+            };
+            if let Some(r) = reply {
+                let _ = self.cmd.send_to(&r, from);
+            }
+        }
+        self.clients
+            .retain(|c| now.saturating_sub(c.1) <= CLIENT_TIMEOUT);
+    }
+
+    /// Sends one frame with the vehicle at `pos_ned` [m] with attitude `att_ned`, captured at
+    /// `times.capture` and sent at `times.transmit`; returns the number of destinations.
     pub fn send(
         &mut self,
-        timestamp_s: f64,
+        times: TxTimes,
         pos_ned: &Vector3<f64>,
         att_ned: &UnitQuaternion<f64>,
-    ) -> std::io::Result<()> {
+    ) -> std::io::Result<usize> {
         self.frame = self.frame.wrapping_add(1);
-        let body = ned_to_motive(&self.map, self.body_id, pos_ned, att_ned);
-        let pkt = encode_frame(self.frame, timestamp_s, &[body], self.version);
-        self.sock.send_to(&pkt, self.to).map(|_| ())
+        let body = ned_to_motive(&self.cfg.map, self.cfg.body_id, pos_ned, att_ned);
+        let pkt = encode_frame(self.frame, times, &[body], self.cfg.version);
+        let mut sent = 0;
+        if let Some((s, to)) = &self.mc {
+            s.send_to(&pkt, to)?;
+            sent += 1;
+        } else {
+            for (c, _) in &self.clients {
+                // A client that went away is its problem, not the stream's.
+                if self.cmd.send_to(&pkt, c).is_ok() {
+                    sent += 1;
+                }
+            }
+        }
+        self.counts.frames_sent += sent as u64;
+        Ok(sent)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ground::pose::natnet::command::{parse_modeldef, parse_server_info, split};
     use ground::pose::natnet::parse_frame;
 
+    fn times() -> TxTimes {
+        TxTimes {
+            capture: Duration::from_millis(12_500),
+            transmit: Duration::from_micros(12_505_500),
+        }
+    }
+
     #[test]
-    fn the_ground_parser_reads_back_what_we_emit_in_both_layouts() {
+    fn the_ground_parser_reads_back_what_we_emit_in_every_layout() {
         let map = AxisMap::default();
         let pos = Vector3::new(0.3, -0.7, -1.1);
         let att = UnitQuaternion::from_euler_angles(0.05, -0.1, 1.3);
-        for version in [NatNetVersion::V3, NatNetVersion::V41] {
+        for version in [NatNetVersion::V3, NatNetVersion::V40, NatNetVersion::V41] {
             let body = ned_to_motive(&map, 5, &pos, &att);
-            let pkt = encode_frame(42, 12.5, &[body], version);
+            let pkt = encode_frame(42, times(), &[body], version);
+            // The header counts the whole payload, end-of-data tag included.
+            assert_eq!(
+                usize::from(u16::from_le_bytes([pkt[2], pkt[3]])),
+                pkt.len() - 4
+            );
+            assert_eq!(&pkt[pkt.len() - 4..], &[0, 0, 0, 0]);
             let f = parse_frame(&pkt, version).expect("parses");
+            assert!(f.has_eod);
             assert_eq!(f.frame_number, 42);
             let b = f.body(5).expect("body 5");
             assert!(b.tracking_valid);
             let (p, psi) = map.to_ned(b);
             assert!((p - pos).norm() < 1e-6, "{p} vs {pos}");
             assert!((psi - 1.3).abs() < 1e-5, "psi {psi}");
+            let l = f.stamps.system_latency(CLOCK_HZ).expect("stamped");
+            assert!((l - 0.0055).abs() < 1e-9, "latency {l}");
+            assert_eq!(f.stamps.timestamp, 12.5);
         }
+    }
+
+    #[test]
+    fn server_info_and_modeldef_read_back() {
+        let s = Streaming {
+            version: NatNetVersion::V41,
+            data_port: 1511,
+            multicast: Some(Ipv4Addr::new(239, 255, 42, 99)),
+        };
+        let (id, payload) = split_owned(&encode_server_info(&s));
+        assert_eq!(id, 1);
+        let i = parse_server_info(&payload).expect("server info");
+        assert_eq!(i.natnet_version, NatNetVersion::V41);
+        assert_eq!(i.clock_hz, Some(CLOCK_HZ));
+        assert_eq!(i.multicast, s.multicast);
+        for v in [NatNetVersion::V3, NatNetVersion::V41, NatNetVersion::new(4, 2)] {
+            let (id, payload) = split_owned(&encode_modeldef("quad", 7, v));
+            assert_eq!(id, 5);
+            let bodies = parse_modeldef(&payload, v).expect("modeldef");
+            assert_eq!(bodies.len(), 1);
+            assert_eq!((bodies[0].name.as_str(), bodies[0].id), ("quad", 7));
+        }
+    }
+
+    fn split_owned(p: &[u8]) -> (u16, Vec<u8>) {
+        let (id, payload) = split(p).expect("whole message");
+        (id, payload.to_vec())
     }
 
     #[test]
@@ -191,27 +470,48 @@ mod tests {
     }
 
     #[test]
-    fn frames_go_out_over_udp() {
-        let rx = UdpSocket::bind("127.0.0.1:0").expect("bind");
-        rx.set_read_timeout(Some(std::time::Duration::from_secs(1)))
-            .expect("timeout");
-        let mut tx = NatNetTx::new(
-            rx.local_addr().expect("addr"),
-            NatNetVersion::V41,
-            3,
-            AxisMap::default(),
-        )
+    fn unicast_goes_to_connected_clients_until_they_fall_silent() {
+        let mut tx = NatNetTx::new(NatNetTxConfig {
+            command: "127.0.0.1:0".parse().expect("addr"),
+            multicast: None,
+            interface: Ipv4Addr::LOCALHOST,
+            version: NatNetVersion::V41,
+            body_id: 3,
+            body_name: "quad".into(),
+            map: AxisMap::default(),
+        })
         .expect("tx");
-        tx.send(
-            0.01,
-            &Vector3::new(0.0, 0.0, -1.0),
-            &UnitQuaternion::identity(),
-        )
-        .expect("send");
+        let client = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        client
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .expect("timeout");
+        let pos = Vector3::new(0.0, 0.0, -1.0);
+        let att = UnitQuaternion::identity();
+        assert_eq!(tx.send(times(), &pos, &att).expect("send"), 0);
+        client
+            .send_to(b"\x00\x00\x05\x00Ping\0", tx.command_addr().expect("addr"))
+            .expect("connect");
         let mut buf = [0u8; 2048];
-        let n = rx.recv(&mut buf).expect("recv");
+        // The reply needs the stand-in to poll; poll until it is there.
+        let n = loop {
+            tx.poll_commands(Duration::from_secs(1));
+            client.set_nonblocking(true).expect("nb");
+            if let Ok(n) = client.recv(&mut buf) {
+                break n;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        client.set_nonblocking(false).expect("blocking");
+        assert_eq!(u16::from_le_bytes([buf[0], buf[1]]), 1, "NAT_SERVERINFO");
+        assert_eq!(n, 4 + 279);
+        assert_eq!(tx.send(times(), &pos, &att).expect("send"), 1);
+        let n = client.recv(&mut buf).expect("frame");
         let f = parse_frame(&buf[..n], NatNetVersion::V41).expect("parse");
-        assert_eq!(f.frame_number, 1);
+        assert_eq!(f.frame_number, 2);
         assert_eq!(f.body(3).expect("body").pos, [0.0, 1.0, 0.0]);
+        // No keep-alive for longer than the timeout: dropped.
+        tx.poll_commands(Duration::from_secs(1) + CLIENT_TIMEOUT + Duration::from_millis(1));
+        assert!(tx.clients().is_empty());
+        assert_eq!(tx.counts().connects, 1);
     }
 }

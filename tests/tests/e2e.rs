@@ -129,6 +129,8 @@ fn start(name: &str, serve_extra: &[&str], ground_extra: &[&str], natnet: bool) 
         gargs.extend([
             s("--pose"),
             s("natnet"),
+            s("--natnet-server"),
+            field("natnet_server"),
             s("--status-to"),
             field("status_addr"),
         ]);

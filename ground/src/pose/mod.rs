@@ -8,11 +8,12 @@ pub mod sim_pose_wire;
 
 use core::time::Duration;
 use std::io::ErrorKind;
-use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
+use std::net::{SocketAddr, UdpSocket};
 
 use nalgebra::Vector3;
 
-use natnet::{AxisMap, NatNetVersion};
+pub use natnet::session::NatNetStats;
+pub use natnet::source::{NatNetSettings, NatNetSource};
 use sim_pose_wire::{PoseDatagram, StatusDatagram};
 
 /// One pose measurement as a source delivers it.
@@ -46,9 +47,13 @@ pub trait PoseSource: Send {
     fn rejected(&self) -> u64;
     /// A human description for logs.
     fn describe(&self) -> String;
+    /// The NatNet counters for the summary (NatNet sources only).
+    fn natnet_stats(&self) -> Option<NatNetStats> {
+        None
+    }
 }
 
-fn recv_with_timeout(
+pub(crate) fn recv_with_timeout(
     sock: &UdpSocket,
     buf: &mut [u8],
     timeout: Duration,
@@ -133,117 +138,6 @@ impl PoseSource for SimPoseSource {
             Ok(a) => format!("sim pose on udp {a}"),
             Err(_) => "sim pose".into(),
         }
-    }
-}
-
-/// How to receive NatNet frames.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NatNetSettings {
-    /// Local address to bind: port 1511 is Motive's default data port.
-    pub bind: SocketAddr,
-    /// Multicast group to join (Motive's default 239.255.42.99); `None` for unicast.
-    pub multicast: Option<Ipv4Addr>,
-    /// Local interface for the multicast join (0.0.0.0 lets the OS pick).
-    pub interface: Ipv4Addr,
-    /// Frame layout the server sends.
-    pub version: NatNetVersion,
-    /// Streaming id of the vehicle's rigid body in Motive.
-    pub rigid_body_id: i32,
-    /// Motive → NED axis mapping.
-    pub axis_map: AxisMap,
-    /// Capture-to-receive latency to assume [s]: Motive's pipeline plus the network.
-    pub latency: Duration,
-    /// Where to send [`StatusDatagram`]s (a sim-link emitting NatNet listens there); `None` to not send.
-    pub status_to: Option<SocketAddr>,
-}
-
-/// Pose from OptiTrack Motive over NatNet (unicast or multicast UDP).
-#[derive(Debug)]
-pub struct NatNetSource {
-    sock: UdpSocket,
-    cfg: NatNetSettings,
-    rejected: u64,
-    untracked: u64,
-    buf: Vec<u8>,
-}
-
-impl NatNetSource {
-    /// Binds the data socket and joins the multicast group if one is configured.
-    pub fn open(cfg: NatNetSettings) -> Result<Self, PoseError> {
-        let sock = UdpSocket::bind(cfg.bind)?;
-        if let Some(group) = cfg.multicast {
-            sock.join_multicast_v4(&group, &cfg.interface)?;
-        }
-        Ok(Self {
-            sock,
-            cfg,
-            rejected: 0,
-            untracked: 0,
-            // NatNet frames are capped by the UDP datagram size.
-            buf: vec![0; 65_536],
-        })
-    }
-
-    /// Frames in which the rigid body was missing or flagged untracked.
-    pub fn untracked(&self) -> u64 {
-        self.untracked
-    }
-}
-
-impl PoseSource for NatNetSource {
-    fn recv(&mut self, timeout: Duration) -> Result<Option<PoseSample>, PoseError> {
-        let Some((n, from)) = recv_with_timeout(&self.sock, &mut self.buf, timeout)? else {
-            return Ok(None);
-        };
-        let frame = match natnet::parse_frame(&self.buf[..n], self.cfg.version) {
-            Ok(f) => f,
-            Err(natnet::NatNetError::NotFrame(_)) => return Ok(None),
-            Err(e) => {
-                self.rejected += 1;
-                tracing::debug!("NatNet packet from {from} rejected: {e}");
-                return Ok(None);
-            }
-        };
-        let Some(body) = frame
-            .body(self.cfg.rigid_body_id)
-            .filter(|b| b.tracking_valid)
-        else {
-            self.untracked += 1;
-            return Ok(None);
-        };
-        let (pos, psi) = self.cfg.axis_map.to_ned(body);
-        if !pos.iter().all(|v| v.is_finite()) || !psi.is_finite() {
-            self.rejected += 1;
-            return Ok(None);
-        }
-        Ok(Some(PoseSample {
-            pos,
-            psi,
-            age: self.cfg.latency,
-            frame: u64::from(frame.frame_number.unsigned_abs()),
-        }))
-    }
-
-    fn report_status(&mut self, status: &StatusDatagram) {
-        if let Some(to) = self.cfg.status_to {
-            let _ = self.sock.send_to(&status.encode(), to);
-        }
-    }
-
-    fn rejected(&self) -> u64 {
-        self.rejected
-    }
-
-    fn describe(&self) -> String {
-        format!(
-            "NatNet rigid body {} on udp {}{}",
-            self.cfg.rigid_body_id,
-            self.cfg.bind,
-            match self.cfg.multicast {
-                Some(g) => format!(" (multicast {g})"),
-                None => " (unicast)".into(),
-            }
-        )
     }
 }
 

@@ -246,6 +246,9 @@ impl DaemonCommands {
                 ground
                     .args(["--pose", "natnet", "--status-to"])
                     .arg(session.status_addr().to_string());
+                if let Some(a) = session.natnet_server() {
+                    ground.arg("--natnet-server").arg(a.to_string());
+                }
             }
         }
         if let Some(d) = args.duration {

@@ -16,6 +16,7 @@ use onboard::vehicle::VehicleParams;
 use crate::cli::fault_args::FaultArgs;
 use crate::cli::knob_args::KnobArgs;
 use crate::faults::Window;
+use crate::natnet_tx::NatNetTxConfig;
 use crate::profile::Profile;
 use crate::realtime::onboard_config::onboard_sim_toml;
 use crate::realtime::plant_loop::PoseOut;
@@ -56,12 +57,26 @@ pub struct RtArgs {
     /// Pose path to the ground: sim datagrams or NatNet frames.
     #[arg(long, value_enum, default_value = "sim")]
     pub pose: PoseMode,
-    /// NatNet layout to emit: "4.1" or "3".
+    /// NatNet bitstream to emit: 3.0, 3.1, 4.0 (the 3.x layout, Motive 3.0), 4.1, 4.2 (the same
+    /// spellings as the ground's pose.natnet_version).
     #[arg(long, default_value = "4.1")]
     pub natnet_version: String,
     /// Rigid-body streaming id in NatNet frames.
     #[arg(long, default_value_t = 1)]
     pub rigid_body_id: i32,
+    /// Rigid-body name in the NatNet model definitions.
+    #[arg(long, default_value = "quad")]
+    pub rigid_body_name: String,
+    /// NatNet command address of the Motive stand-in (port 0: a free one); the ground connects here.
+    #[arg(long, default_value = "127.0.0.1:0")]
+    pub natnet_command: SocketAddr,
+    /// Stream NatNet multicast to GROUP:PORT (Motive: 239.255.42.99:1511) instead of unicast to the
+    /// connected clients.
+    #[arg(long, value_name = "GROUP:PORT")]
+    pub natnet_multicast: Option<std::net::SocketAddrV4>,
+    /// Interface NatNet multicast leaves through (loopback keeps it on this machine).
+    #[arg(long, default_value = "127.0.0.1")]
+    pub natnet_interface: std::net::Ipv4Addr,
     /// Vehicle parameters TOML (the onboard crate's format; default: the paper's vehicle) of the
     /// simulated airframe; the daemons read their own (give them the same file). A
     /// `motor_time_constant_s` that disagrees with the profile's motor lag is an error.
@@ -89,11 +104,13 @@ impl RtArgs {
         // The simulated airframe: the plant's file if given, else the vehicle's (the profile's
         // `plant` scales are applied by the plant loop).
         let vehicle = knobs.plant.unwrap_or(knobs.vehicle);
-        let version = match self.natnet_version.as_str() {
-            "4.1" | "4" => NatNetVersion::V41,
-            "3" | "3.0" => NatNetVersion::V3,
-            v => bail!("unknown NatNet version {v:?} (expected 4.1 or 3)"),
-        };
+        let version = NatNetVersion::parse(&self.natnet_version)
+            .map_err(|e| anyhow::anyhow!("--natnet-version: {e}"))?;
+        if let Some(m) = self.natnet_multicast
+            && !m.ip().is_multicast()
+        {
+            bail!("--natnet-multicast {m}: {} is not a multicast group", m.ip());
+        }
         if self.baud == Some(0) {
             bail!("--baud must be positive");
         }
@@ -111,12 +128,24 @@ impl RtArgs {
             PoseMode::Sim => PoseOut::Sim {
                 ground: ground_pose,
             },
-            PoseMode::Natnet => PoseOut::NatNet {
-                to: ground_pose,
-                version,
-                body_id: self.rigid_body_id,
-                map: AxisMap::default(),
-            },
+            PoseMode::Natnet => {
+                let mut command = self.natnet_command;
+                if command.port() == 0 {
+                    // Known before the plant thread binds it, so the ground's command line can say it.
+                    command.set_port(free_udp_port()?);
+                }
+                PoseOut::NatNet {
+                    tx: NatNetTxConfig {
+                        command,
+                        multicast: self.natnet_multicast,
+                        interface: self.natnet_interface,
+                        version,
+                        body_id: self.rigid_body_id,
+                        body_name: self.rigid_body_name.clone(),
+                        map: AxisMap::default(),
+                    },
+                }
+            }
         };
         Ok(SessionConfig {
             scenario,
@@ -179,8 +208,8 @@ pub fn run(args: Args) -> Result<()> {
     let pose_flag = match args.rt.pose {
         PoseMode::Sim => format!("--pose sim --pose-bind {}", args.ground_pose),
         PoseMode::Natnet => format!(
-            "--pose natnet --pose-bind {} --status-to {}",
-            args.ground_pose,
+            "--pose natnet --natnet-server {} --status-to {}",
+            session.natnet_server().map(|a| a.to_string()).unwrap_or_default(),
             session.status_addr()
         ),
     };
@@ -204,6 +233,7 @@ pub fn run(args: Args) -> Result<()> {
             "vehicle_tty": session.vehicle_tty(),
             "motor_addr": session.motor_addr().to_string(),
             "status_addr": session.status_addr().to_string(),
+            "natnet_server": session.natnet_server().map(|a| a.to_string()),
             "ground_pose": args.ground_pose.to_string(),
             "baud": baud,
             "ground_cmd": ground_cmd,

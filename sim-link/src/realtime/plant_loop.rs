@@ -16,7 +16,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use ground::pose::natnet::{AxisMap, NatNetVersion};
 use ground::pose::sim_pose_wire::{PoseDatagram, StatusDatagram};
 use ground::scenario::Scenario;
 use ground::station::MissionPhase;
@@ -28,7 +27,7 @@ use super::Shared;
 use super::link_loop::TapLatest;
 use crate::faults::FaultPlan;
 use crate::metrics::{Metrics, Sample};
-use crate::natnet_tx::NatNetTx;
+use crate::natnet_tx::{NatNetTx, NatNetTxConfig, TxTimes};
 use crate::plant::{RigidBodyParams, VehicleAirframe};
 use crate::profile::Profile;
 use crate::sensors::{ImuReading, MocapSample};
@@ -51,17 +50,21 @@ pub enum PoseOut {
         /// The ground's pose address.
         ground: SocketAddr,
     },
-    /// NatNet frames, as Motive would send them.
+    /// NatNet frames and Motive's command channel, as Motive would serve them.
     NatNet {
-        /// Destination (unicast address or multicast group with port).
-        to: SocketAddr,
-        /// Layout.
-        version: NatNetVersion,
-        /// Streaming id.
-        body_id: i32,
-        /// NED → Motive mapping (the inverse of the ground's).
-        map: AxisMap,
+        /// The stand-in's sockets, version and rigid body.
+        tx: NatNetTxConfig,
     },
+}
+
+impl PoseOut {
+    /// The NatNet stand-in's command address (the ground's `--natnet-server`).
+    pub fn natnet_server(&self) -> Option<SocketAddr> {
+        match self {
+            PoseOut::NatNet { tx } => Some(tx.command),
+            PoseOut::Sim { .. } => None,
+        }
+    }
 }
 
 /// Settings of the plant thread.
@@ -291,12 +294,10 @@ pub fn run(
     });
     let mut node = PlantNode::new(vehicle);
     let mut natnet = match &cfg.pose_out {
-        PoseOut::NatNet {
-            to,
-            version,
-            body_id,
-            map,
-        } => Some(NatNetTx::new(*to, *version, *body_id, *map).context("NatNet sender")?),
+        PoseOut::NatNet { tx } => Some(
+            NatNetTx::new(tx.clone())
+                .with_context(|| format!("NatNet stand-in on {}", tx.command))?,
+        ),
         PoseOut::Sim { .. } => None,
     };
     let mut onboard_addr: Option<SocketAddr> = None;
@@ -346,7 +347,11 @@ pub fn run(
             }
         }
 
-        // 3. Sensors out: IMU to the onboard daemon, mocap to the ground.
+        // 3. Sensors out: IMU to the onboard daemon, mocap to the ground (NatNet: to the clients
+        //    connected on the command channel, or the group).
+        if let Some(tx) = natnet.as_mut() {
+            tx.poll_commands(now);
+        }
         let out = node.sense(now);
         if let (Some(addr), Some(pkt)) = (onboard_addr, out.imu)
             && sockets.motor.send_to(&pkt.encode(), addr).is_ok()
@@ -367,7 +372,13 @@ pub fn run(
                 (PoseOut::NatNet { .. }, Some(tx)) => {
                     let e = node.vehicle().state().euler();
                     let att = UnitQuaternion::from_euler_angles(e.phi, e.theta, m.psi);
-                    tx.send(m.captured_at.as_secs_f64(), &m.pos, &att).is_ok()
+                    // Stamped like Motive: mid-exposure at capture, transmit now, so the
+                    // ground's stamp latency is the simulated mocap latency.
+                    let times = TxTimes {
+                        capture: m.captured_at,
+                        transmit: now,
+                    };
+                    tx.send(times, &m.pos, &att).is_ok_and(|n| n > 0)
                 }
                 (PoseOut::NatNet { .. }, None) => false,
             };

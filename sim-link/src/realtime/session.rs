@@ -96,6 +96,7 @@ pub struct Session {
     vehicle_tty: PathBuf,
     motor_addr: SocketAddr,
     status_addr: SocketAddr,
+    natnet_server: Option<SocketAddr>,
     epoch: Instant,
     plant: Option<JoinHandle<Result<PlantReport>>>,
     link: Option<JoinHandle<Result<LinkReport>>>,
@@ -224,6 +225,7 @@ impl Session {
             vehicle_tty: vehicle_pty.slave_path().to_path_buf(),
             motor_addr,
             status_addr,
+            natnet_server: cfg.pose_out.natnet_server(),
             epoch,
             plant: Some(plant),
             link: Some(link),
@@ -246,6 +248,11 @@ impl Session {
     /// Where the onboard daemon's sim backend sends motor packets (`--sim-addr`).
     pub fn motor_addr(&self) -> SocketAddr {
         self.motor_addr
+    }
+
+    /// The NatNet stand-in's command address (the ground's `--natnet-server`), with a NatNet pose.
+    pub fn natnet_server(&self) -> Option<SocketAddr> {
+        self.natnet_server
     }
 
     /// Where the ground sends status with a NatNet pose source (`--status-to`).

@@ -521,3 +521,217 @@ fn list_bodies(bodies: &[BodyDescription]) -> String {
     }
     join(bodies.iter().map(|b| format!("{:?} (id {})", b.name, b.id)))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hex(text: &str) -> Vec<u8> {
+        text.lines()
+            .map(|l| l.split('#').next().unwrap_or(""))
+            .flat_map(str::split_whitespace)
+            .map(|h| u8::from_str_radix(h, 16).expect("hex"))
+            .collect()
+    }
+
+    /// Frame 48213: body 1 untracked, body 3 tracked; stamps 2 ms apart on a 10 MHz clock.
+    fn frame_4_1() -> Vec<u8> {
+        hex(include_str!("../../../tests/fixtures/natnet_4_1_frame.hex"))
+    }
+
+    fn frame_3_0() -> Vec<u8> {
+        hex(include_str!("../../../tests/fixtures/natnet_3_0_frame.hex"))
+    }
+
+    fn server_info(version: [u8; 4], multicast: Option<Ipv4Addr>) -> Vec<u8> {
+        let mut p = vec![0u8; 256];
+        p[..6].copy_from_slice(b"Motive");
+        p.extend_from_slice(&[2, 1, 0, 0]);
+        p.extend_from_slice(&version);
+        p.extend_from_slice(&10_000_000u64.to_le_bytes());
+        p.extend_from_slice(&1511u16.to_le_bytes());
+        p.push(u8::from(multicast.is_some()));
+        p.extend_from_slice(&multicast.unwrap_or(Ipv4Addr::UNSPECIFIED).octets());
+        let mut m = vec![1, 0];
+        m.extend_from_slice(&(p.len() as u16).to_le_bytes());
+        m.extend_from_slice(&p);
+        m
+    }
+
+    fn cfg(server: Option<&str>, version: Option<NatNetVersion>, id: i32) -> SessionConfig {
+        SessionConfig {
+            server: server.map(|s| s.parse().expect("addr")),
+            version,
+            rigid_body_id: id,
+            rigid_body_name: None,
+            axis_map: AxisMap::default(),
+            fallback_latency: Duration::from_millis(5),
+        }
+    }
+
+    const MOTIVE: &str = "10.0.0.2:1510";
+
+    fn at(ms: u64) -> Duration {
+        Duration::from_millis(ms)
+    }
+
+    fn from(s: &str) -> SocketAddr {
+        s.parse().expect("addr")
+    }
+
+    #[test]
+    fn connects_then_keeps_unicast_alive_and_reconnects_after_silence() {
+        let mut s = Session::new(cfg(Some(MOTIVE), None, 3));
+        assert_eq!(s.poll_transmit(at(0)), Some(command::connect()));
+        assert_eq!(s.poll_transmit(at(500)), None);
+        assert_eq!(s.poll_transmit(at(1000)), Some(command::connect()));
+        // A frame before the server said its version is not guessed at.
+        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1100)).is_none());
+        assert_eq!(s.stats().before_server_info, 1);
+        s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(1200));
+        assert_eq!(s.version(), Some(NatNetVersion::V41));
+        assert_eq!(s.poll_transmit(at(2000)), Some(command::keep_alive()));
+        let p = s
+            .handle_datagram(&frame_4_1(), from(MOTIVE), at(2100))
+            .expect("a pose");
+        assert_eq!(p.frame, 48213);
+        // The age is the frame's own system latency, not the 5 ms fallback.
+        assert_eq!(p.age, Duration::from_millis(2));
+        assert_eq!(s.stats().latency_from_stamps, 1);
+        assert_eq!(s.stats().latency_ms_mean, Some(2.0));
+        // Motive gone quiet for over 3 s: connect again.
+        assert_eq!(s.poll_transmit(at(5200)), Some(command::connect()));
+    }
+
+    #[test]
+    fn multicast_needs_no_keep_alive_and_names_the_group() {
+        let g = Ipv4Addr::new(239, 255, 42, 99);
+        let mut s = Session::new(cfg(Some(MOTIVE), None, 3));
+        s.poll_transmit(at(0));
+        s.handle_datagram(&server_info([3, 1, 0, 0], Some(g)), from(MOTIVE), at(10));
+        assert_eq!(s.multicast(), Some((g, Some(1511))));
+        assert_eq!(s.poll_transmit(at(1500)), None);
+        assert_eq!(s.version(), Some(NatNetVersion::new(3, 1)));
+        assert!(s.handle_datagram(&frame_3_0(), from("10.0.0.2:1511"), at(20)).is_some());
+    }
+
+    #[test]
+    fn only_the_server_is_believed() {
+        let mut s = Session::new(cfg(Some(MOTIVE), Some(NatNetVersion::V41), 3));
+        s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(0));
+        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.66:1511"), at(10)).is_none());
+        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:50000"), at(20)).is_some());
+        assert_eq!(s.stats().foreign, 1);
+        assert_eq!(s.diagnose(at(5000), "x"), None, "a pose came in this period");
+        for t in 0..10 {
+            s.handle_datagram(&frame_4_1(), from("10.0.0.66:1511"), at(5100 + t));
+        }
+        let w = s.diagnose(at(10_000), "x").expect("a warning");
+        assert!(
+            w.contains("10 NatNet datagrams in 5 s from 10.0.0.66 ignored: only 10.0.0.2"),
+            "{w}"
+        );
+    }
+
+    #[test]
+    fn listening_only_pins_the_first_sender() {
+        let mut s = Session::new(cfg(None, None, 3));
+        assert_eq!(s.poll_transmit(at(0)), None);
+        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0)).is_some());
+        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.9:1511"), at(1)).is_none());
+        // No clock without the server: the configured latency.
+        let p = s
+            .handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(2))
+            .expect("pose");
+        assert_eq!(p.age, Duration::from_millis(5));
+        assert_eq!(s.stats().latency_fallback, 2);
+        assert_eq!(s.stats().foreign, 1);
+    }
+
+    #[test]
+    fn a_wrong_rigid_body_id_is_named_with_the_bodies_seen() {
+        let mut s = Session::new(cfg(None, Some(NatNetVersion::V41), 7));
+        for t in 0..50 {
+            assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(t)).is_none());
+        }
+        assert_eq!(s.diagnose(at(1000), "x"), None, "not before the period");
+        let w = s.diagnose(at(5001), "x").expect("a warning");
+        assert!(
+            w.starts_with("frames arrive but none for rigid body 7; bodies seen: 1, 3"),
+            "{w}"
+        );
+        let st = s.stats();
+        assert_eq!((st.frames, st.unknown_id, st.untracked), (50, 50, 0));
+        assert_eq!(st.bodies_seen, [1, 3]);
+        assert_eq!(st.frames_with_eod, 50);
+        // Nothing in the next period: say so, with where it listens.
+        let w = s.diagnose(at(10_002), "udp 0.0.0.0:1511").expect("a warning");
+        assert_eq!(w, "no NatNet frames in 5 s on udp 0.0.0.0:1511");
+    }
+
+    #[test]
+    fn an_untracked_body_and_a_wrong_version_are_told_apart() {
+        let mut s = Session::new(cfg(None, Some(NatNetVersion::V41), 1));
+        s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0));
+        let w = s.diagnose(at(5000), "x").expect("warning");
+        assert!(w.contains("rigid body 1 is in 1 of 1 frames in 5 s but never tracked"), "{w}");
+        let mut s = Session::new(cfg(None, Some(NatNetVersion::V3), 3));
+        s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0));
+        let w = s.diagnose(at(5000), "x").expect("warning");
+        assert!(
+            w.contains("do not parse as NatNet 3.0 but do as 4.1: set pose.natnet_version = \"4.1\""),
+            "{w}"
+        );
+        assert_eq!(s.stats().rejected, 1);
+        // Poses flowing: no warning.
+        let mut s = Session::new(cfg(None, Some(NatNetVersion::V41), 3));
+        s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0));
+        assert_eq!(s.diagnose(at(5000), "x"), None);
+    }
+
+    #[test]
+    fn a_silent_server_is_reported() {
+        let mut s = Session::new(cfg(Some(MOTIVE), None, 1));
+        for t in 0..6 {
+            s.poll_transmit(at(t * 1000));
+        }
+        // The period starts at the first datagram or diagnosis.
+        assert_eq!(s.diagnose(at(100), "x"), None);
+        let w = s.diagnose(at(5100), "x").expect("warning");
+        assert!(
+            w.starts_with("no NAT_SERVERINFO from the NatNet server 10.0.0.2:1510 (6 NAT_CONNECT sent)"),
+            "{w}"
+        );
+    }
+
+    #[test]
+    fn a_rigid_body_is_chosen_by_name() {
+        let mut c = cfg(Some(MOTIVE), None, 1);
+        c.rigid_body_name = Some("quad".into());
+        let mut s = Session::new(c);
+        assert_eq!(s.poll_transmit(at(0)), Some(command::connect()));
+        s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(5));
+        assert_eq!(s.poll_transmit(at(1000)), Some(command::request_modeldef()));
+        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1001)).is_none());
+        assert_eq!(s.stats().unresolved_name, 1);
+        // NAT_MODELDEF, 4.1: two rigid bodies, "prop" (1) and "quad" (3), each with its byte count.
+        let mut p = 2i32.to_le_bytes().to_vec();
+        for (name, id) in [("prop", 1i32), ("quad", 3)] {
+            let mut d = format!("{name}\0").into_bytes();
+            d.extend_from_slice(&id.to_le_bytes());
+            d.extend_from_slice(&(-1i32).to_le_bytes());
+            d.extend_from_slice(&[0; 12]);
+            d.extend_from_slice(&0i32.to_le_bytes());
+            p.extend_from_slice(&1i32.to_le_bytes());
+            p.extend_from_slice(&(d.len() as i32).to_le_bytes());
+            p.extend_from_slice(&d);
+        }
+        let mut m = vec![5, 0];
+        m.extend_from_slice(&(p.len() as u16).to_le_bytes());
+        m.extend_from_slice(&p);
+        s.handle_datagram(&m, from(MOTIVE), at(1002));
+        assert_eq!(s.body_id(), Some(3));
+        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1003)).is_some());
+        assert_eq!(s.stats().rigid_body_id, Some(3));
+    }
+}

@@ -455,6 +455,15 @@ fn natnet_pose_path_flies_end_to_end() {
     assert!(mae < 0.012, "MAE {:.1} mm > 12 mm: {m}", mae * 1e3);
     // Motive's 100 Hz (sim-link's lab mocap rate) all along the flight (measured 734 in 7.0 s).
     assert!(poses >= 95.0 * sim_s, "{poses} poses in {sim_s} s: {g}");
+    // Connected on the command channel, every pose aged by its frame's own stamps: the lab
+    // profile's 10 ms mocap latency, not the 5 ms latency_ms fallback.
+    let n = &g["natnet"];
+    assert_eq!(n["natnet_version"], "4.1", "{n}");
+    assert_eq!(n["clock_hz"], 10_000_000, "{n}");
+    assert_eq!(n["latency_fallback"], 0, "{n}");
+    assert_eq!(n["foreign"], 0, "{n}");
+    assert!(f(n, &["latency_from_stamps"]) >= poses, "{n}");
+    assert!((f(n, &["latency_ms_mean"]) - 10.0).abs() < 1e-6, "{n}");
 }
 
 #[test]

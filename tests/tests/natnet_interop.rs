@@ -3,7 +3,7 @@
 //! client, published on PyPI as natnetsdk), in NatNet 4.1 and 3.0, each connecting on the command
 //! channel in unicast (NAT_CONNECT, NAT_SERVERINFO, keep-alive) and, for `natnet`, reading the model
 //! definitions. Every frame must parse with the right values: the frame numbers consecutive, the rigid
-//! body with its id at the simulated vehicle's pose, tracking valid, the stamps 5.5 ms apart on the
+//! body with its id at the simulated vehicle's pose, tracking valid, the stamps 6 ms apart on the
 //! 10 MHz clock the server reports (the simulated mocap latency), and — the bug this guards — nothing
 //! left over or missing: the 4-byte end-of-data tag is in every frame and counted by its header.
 //!
@@ -44,8 +44,9 @@ with contextlib.redirect_stdout(captured):
         c.on_data_frame_received_event.handlers.append(on_frame)
         c.on_data_description_received_event.handlers.append(descs.append)
         c.connect(timeout=10)
+        pv = c.server_info.nat_net_protocol_version
         out["server"] = {"app": c.server_info.application_name,
-                         "version": str(c.server_info.nat_net_protocol_version)}
+                         "version": "%d.%d" % (pv.major, pv.minor)}
         c.request_modeldef()
         while (len(out["frames"]) < n or not descs) and time.time() < deadline:
             c.update_sync()
@@ -77,9 +78,12 @@ with contextlib.redirect_stdout(captured):
             time.sleep(0.01)
         v = c.get_nat_net_version_server()
         out["server"] = {"app": c.get_application_name(), "version": "%d.%d" % (v[0], v[1])}
-        c.shutdown()
+        # natnetsdk's shutdown() joins a data thread blocked for ever in recvfrom on its unused
+        # unicast data socket: print and leave instead.
 out["stdout"] = captured.getvalue()
-print(json.dumps(out))
+print(json.dumps(out), flush=True)
+import os
+os._exit(0)
 "#;
 
 /// Runs `client` against a fresh sim-link streaming `version`; returns the client's JSON.
@@ -93,7 +97,7 @@ fn run_client(client: &str, version: &str) -> (serde_json::Value, std::path::Pat
         "--profile",
         "ideal",
         "--set",
-        "mocap.latency_s=0.0055",
+        "mocap.latency_s=0.006",
         "--pose",
         "natnet",
         "--natnet-version",
@@ -180,15 +184,16 @@ fn check(v: &serde_json::Value, version: &str, dir: &Path) {
             q[0].abs() < 1e-6 && q[1].abs() < 1e-6 && q[2].abs() < 1e-6 && (q[3] - 1.0).abs() < 1e-6,
             "{ctx}: frame {n} quat {q:?}"
         );
-        // The stamps: 5.5 ms of a 10 MHz clock from mid-exposure to transmit, received half-way,
-        // and the software timestamp is the mid-exposure in seconds.
+        // The stamps: the simulated 6 ms mocap latency on the 10 MHz clock from mid-exposure to
+        // transmit, received half-way, and the software timestamp is the mid-exposure in seconds. (A
+        // latency off the plant's 1 ms tick, 5.5 ms, is delivered and stamped at 6 ms.)
         let (mid, rx, tx) = (
             f["mid"].as_i64().expect("mid"),
             f["received"].as_i64().expect("received"),
             f["transmit"].as_i64().expect("transmit"),
         );
-        assert_eq!(tx - mid, 55_000, "{ctx}: frame {n} stamps {mid} {tx}");
-        assert_eq!(rx - mid, 27_500, "{ctx}: frame {n}");
+        assert_eq!(tx - mid, 60_000, "{ctx}: frame {n} stamps {mid} {tx}");
+        assert_eq!(rx - mid, 30_000, "{ctx}: frame {n}");
         let ts = f["timestamp"].as_f64().expect("timestamp");
         assert!((ts - mid as f64 / 1e7).abs() < 1e-9, "{ctx}: {ts} vs {mid}");
         if client == "natnetsdk" {
@@ -200,12 +205,17 @@ fn check(v: &serde_json::Value, version: &str, dir: &Path) {
                 f["datagram"].as_i64().expect("datagram"),
             );
             assert_eq!(len - parsed, 4, "{ctx}: frame {n}");
-            assert_eq!(dgram, len + 8, "{ctx}: the datagram is the header, the payload, nothing else");
+            assert_eq!(dgram, len + 4, "{ctx}: the datagram is the header, the payload, nothing else");
         }
     }
     let stdout = v["stdout"].as_str().unwrap_or_default();
-    // natnet prints "Warning: actual packet size ... not consistent with packet size in the header".
-    assert!(!stdout.contains("Warning"), "{ctx}: {stdout}");
+    // natnet prints "Warning: actual packet size ... not consistent with packet size in the header",
+    // natnetsdk "WARNING: Early return ..." or "ERROR: ..." when a frame runs short.
+    let lower = stdout.to_lowercase();
+    assert!(
+        !lower.contains("warning") && !lower.contains("error"),
+        "{ctx}: {stdout}"
+    );
     if client == "natnet" {
         assert_eq!(
             v["rigid_bodies"],
@@ -216,6 +226,9 @@ fn check(v: &serde_json::Value, version: &str, dir: &Path) {
 }
 
 fn interop(client: &str, version: &str) {
+    // One sim-link at a time: four real-time plants at once on a loaded 2-core machine would only
+    // test the scheduler.
+    let _one = e2e_tests::flight_lock();
     let (v, dir) = run_client(client, version);
     check(&v, version, &dir);
 }

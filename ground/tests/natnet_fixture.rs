@@ -21,7 +21,11 @@ fn natnet_4_1_fixture_gives_the_vehicle_pose_in_ned() {
     assert!(frame.has_eod);
     assert_eq!(frame.stamps.timestamp, 402.13);
     assert_eq!(
-        (frame.stamps.mid_exposure, frame.stamps.data_received, frame.stamps.transmit),
+        (
+            frame.stamps.mid_exposure,
+            frame.stamps.data_received,
+            frame.stamps.transmit
+        ),
         (4_021_300_000, 4_021_310_000, 4_021_320_000)
     );
     // 20 000 ticks of a 10 MHz clock.

@@ -204,7 +204,9 @@ fn receive_until(
 fn assert_genuine(p: &PoseSample) {
     // Motive (0.5, 1.2, -0.3), Y up -> N 0.5, E -0.3, D -1.2.
     assert!(
-        (p.pos.x - 0.5).abs() < 1e-6 && (p.pos.y + 0.3).abs() < 1e-6 && (p.pos.z + 1.2).abs() < 1e-6,
+        (p.pos.x - 0.5).abs() < 1e-6
+            && (p.pos.y + 0.3).abs() < 1e-6
+            && (p.pos.z + 1.2).abs() < 1e-6,
         "{:?}",
         p.pos
     );
@@ -243,7 +245,10 @@ fn unicast_needs_connect_and_keep_alive_and_ignores_other_senders() {
         poses.len()
     );
     assert_eq!(motive.connects.load(Ordering::Relaxed), 1);
-    assert!(src.describe().contains(&format!("from server {}", motive.addr)));
+    assert!(
+        src.describe()
+            .contains(&format!("from server {}", motive.addr))
+    );
 }
 
 #[test]
@@ -269,7 +274,10 @@ fn multicast_from_server_info_on_loopback_shares_the_port() {
     });
     poses.iter().for_each(assert_genuine);
     assert_eq!(src.session().multicast(), Some((group, Some(port))));
-    assert!(src.describe().contains(&format!("multicast {group}:{port} on 127.0.0.1")));
+    assert!(
+        src.describe()
+            .contains(&format!("multicast {group}:{port} on 127.0.0.1"))
+    );
     // Motive's multicast needs no keep-alive.
     assert_eq!(motive.keep_alives.load(Ordering::Relaxed), 0);
     let other = other.expect("a second listener binds the same group and port");
@@ -277,7 +285,9 @@ fn multicast_from_server_info_on_loopback_shares_the_port() {
         .set_read_timeout(Some(Duration::from_secs(2)))
         .expect("timeout");
     let mut buf = [0u8; 2048];
-    let n = other.recv(&mut buf).expect("the other listener gets frames too");
+    let n = other
+        .recv(&mut buf)
+        .expect("the other listener gets frames too");
     assert_eq!(n, fixture().len());
 }
 
@@ -285,7 +295,8 @@ fn multicast_from_server_info_on_loopback_shares_the_port() {
 fn a_server_that_never_answers_gives_no_pose_and_no_error() {
     // A bound socket that never replies stands for a Motive with streaming off.
     let silent = UdpSocket::bind("127.0.0.1:0").expect("bind");
-    let mut src = NatNetSource::open(settings(silent.local_addr().expect("addr"), None)).expect("open");
+    let mut src =
+        NatNetSource::open(settings(silent.local_addr().expect("addr"), None)).expect("open");
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_millis(1200) {
         assert!(src.recv(Duration::from_millis(50)).expect("recv").is_none());

@@ -444,7 +444,11 @@ mod tests {
         assert_eq!(i.natnet_version, NatNetVersion::V41);
         assert_eq!(i.clock_hz, Some(CLOCK_HZ));
         assert_eq!(i.multicast, s.multicast);
-        for v in [NatNetVersion::V3, NatNetVersion::V41, NatNetVersion::new(4, 2)] {
+        for v in [
+            NatNetVersion::V3,
+            NatNetVersion::V41,
+            NatNetVersion::new(4, 2),
+        ] {
             let (id, payload) = split_owned(&encode_modeldef("quad", 7, v));
             assert_eq!(id, 5);
             let bodies = parse_modeldef(&payload, v).expect("modeldef");

@@ -120,7 +120,9 @@ fn run_client(client: &str, version: &str) -> (serde_json::Value, std::path::Pat
     .collect();
     let mut serve = Proc::spawn(&binaries().join("sim-link"), &args, &out, "sim-link");
     let info = wait_json(&out.join("info.json"), &mut serve, Duration::from_secs(30));
-    let server = info["natnet_server"].as_str().expect("natnet_server in info.json");
+    let server = info["natnet_server"]
+        .as_str()
+        .expect("natnet_server in info.json");
     let port = server.rsplit(':').next().expect("port");
     let script = out.join("client.py");
     std::fs::write(&script, CLIENT).expect("write the client script");
@@ -176,12 +178,19 @@ fn check(v: &serde_json::Value, version: &str, dir: &Path) {
         // At rest on the ideal profile: the same pose in every frame, level (identity quaternion),
         // on the floor (Motive's Y is height).
         for i in 0..3 {
-            assert_eq!(b[i + 1].as_f64(), Some(first_pos[i]), "{ctx}: frame {n} pos");
+            assert_eq!(
+                b[i + 1].as_f64(),
+                Some(first_pos[i]),
+                "{ctx}: frame {n} pos"
+            );
         }
         assert!(first_pos[1].abs() < 1e-6, "{ctx}: height {}", first_pos[1]);
         let q: Vec<f64> = (4..8).map(|i| b[i].as_f64().expect("quat")).collect();
         assert!(
-            q[0].abs() < 1e-6 && q[1].abs() < 1e-6 && q[2].abs() < 1e-6 && (q[3] - 1.0).abs() < 1e-6,
+            q[0].abs() < 1e-6
+                && q[1].abs() < 1e-6
+                && q[2].abs() < 1e-6
+                && (q[3] - 1.0).abs() < 1e-6,
             "{ctx}: frame {n} quat {q:?}"
         );
         // The stamps: the simulated 6 ms mocap latency on the 10 MHz clock from mid-exposure to
@@ -205,7 +214,11 @@ fn check(v: &serde_json::Value, version: &str, dir: &Path) {
                 f["datagram"].as_i64().expect("datagram"),
             );
             assert_eq!(len - parsed, 4, "{ctx}: frame {n}");
-            assert_eq!(dgram, len + 4, "{ctx}: the datagram is the header, the payload, nothing else");
+            assert_eq!(
+                dgram,
+                len + 4,
+                "{ctx}: the datagram is the header, the payload, nothing else"
+            );
         }
     }
     let stdout = v["stdout"].as_str().unwrap_or_default();
@@ -251,4 +264,74 @@ fn naturalpoints_natnetsdk_reads_sim_link_4_1() {
 #[test]
 fn naturalpoints_natnetsdk_reads_sim_link_3_0() {
     interop("natnetsdk", "3.0");
+}
+
+/// The ground daemon, told the wrong rigid body, says so at the default log level and counts it.
+#[test]
+fn a_wrong_rigid_body_id_is_named_in_a_warning_and_the_summary() {
+    let _one = e2e_tests::flight_lock();
+    let out = out_dir("natnet-wrong-body");
+    let s = |v: &str| v.to_string();
+    let mut serve = Proc::spawn(
+        &binaries().join("sim-link"),
+        &[
+            s("serve"),
+            s("--scenario"),
+            s("hover"),
+            s("--pose"),
+            s("natnet"),
+            s("--rigid-body-id"),
+            s("2"),
+            s("--motor-bind"),
+            s("127.0.0.1:0"),
+            s("--info-json"),
+            out.join("info.json").display().to_string(),
+            s("--out"),
+            out.join("report").display().to_string(),
+        ],
+        &out,
+        "sim-link",
+    );
+    let info = wait_json(&out.join("info.json"), &mut serve, Duration::from_secs(30));
+    let cfg = out.join("ground.toml");
+    std::fs::write(&cfg, "[pose]\nrigid_body_id = 1\n").expect("config");
+    let summary = out.join("ground.json");
+    let mut ground = Proc::spawn(
+        &binaries().join("ground"),
+        &[
+            s("--config"),
+            cfg.display().to_string(),
+            s("--serial"),
+            info["ground_tty"].as_str().expect("tty").to_owned(),
+            s("--baud"),
+            info["baud"].to_string(),
+            s("--pose"),
+            s("natnet"),
+            s("--natnet-server"),
+            info["natnet_server"].as_str().expect("server").to_owned(),
+            s("--summary-json"),
+            summary.display().to_string(),
+            s("--insecure"),
+        ],
+        &out,
+        "ground",
+    );
+    let line = ground.wait_line(
+        "frames arrive but none for rigid body 1",
+        Duration::from_secs(30),
+    );
+    assert!(line.contains("WARN"), "{line}");
+    assert!(line.contains("bodies seen: 2"), "{line}");
+    ground.signal(Signal::SIGINT);
+    ground
+        .wait_for(Duration::from_secs(30))
+        .expect("ground exits");
+    serve.signal(Signal::SIGINT);
+    serve.wait_for(Duration::from_secs(30));
+    let g = e2e_tests::read_json(&summary);
+    let n = &g["natnet"];
+    assert!(n["unknown_id"].as_u64().unwrap_or(0) > 100, "{n}");
+    assert_eq!(n["frames"], n["unknown_id"], "{n}");
+    assert_eq!(n["bodies_seen"], serde_json::json!([2]), "{n}");
+    assert_eq!(g["poses"], 0, "{g}");
 }

@@ -109,7 +109,10 @@ impl RtArgs {
         if let Some(m) = self.natnet_multicast
             && !m.ip().is_multicast()
         {
-            bail!("--natnet-multicast {m}: {} is not a multicast group", m.ip());
+            bail!(
+                "--natnet-multicast {m}: {} is not a multicast group",
+                m.ip()
+            );
         }
         if self.baud == Some(0) {
             bail!("--baud must be positive");
@@ -209,7 +212,10 @@ pub fn run(args: Args) -> Result<()> {
         PoseMode::Sim => format!("--pose sim --pose-bind {}", args.ground_pose),
         PoseMode::Natnet => format!(
             "--pose natnet --natnet-server {} --status-to {}",
-            session.natnet_server().map(|a| a.to_string()).unwrap_or_default(),
+            session
+                .natnet_server()
+                .map(|a| a.to_string())
+                .unwrap_or_default(),
             session.status_addr()
         ),
     };

@@ -316,9 +316,7 @@ pub fn parse_frame(datagram: &[u8], version: NatNetVersion) -> Result<Frame, Nat
         let size = size.unwrap_or(0);
         r.take(usize::try_from(size).map_err(|_| NatNetError::Count(size))?)?;
     }
-    skip_section(&mut r, v, |r, n| {
-        r.take(n * LABELED_MARKER_LEN).map(|_| ())
-    })?;
+    skip_section(&mut r, v, |r, n| r.take(n * LABELED_MARKER_LEN).map(|_| ()))?;
     skip_section(&mut r, v, channels)?; // force plates
     skip_section(&mut r, v, channels)?; // devices
     r.take(8)?; // timecode, sub-frame
@@ -378,10 +376,7 @@ mod tests {
         assert!((l - 0.0055).abs() < 1e-12, "{l}");
         assert_eq!(s.system_latency(0), None);
         assert_eq!(FrameStamps::default().system_latency(10_000_000), None);
-        let backwards = FrameStamps {
-            transmit: 1,
-            ..s
-        };
+        let backwards = FrameStamps { transmit: 1, ..s };
         assert_eq!(backwards.system_latency(10_000_000), None);
         let stale = FrameStamps {
             transmit: s.mid_exposure + 20_000_000,

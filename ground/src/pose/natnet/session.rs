@@ -7,13 +7,13 @@ use core::time::Duration;
 use std::collections::BTreeSet;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 
+use super::AxisMap;
 use super::command::{
     self, BodyDescription, NAT_MODELDEF, NAT_SERVERINFO, ServerInfo, parse_modeldef,
     parse_server_info,
 };
 use super::frame::{MESSAGE_FRAME_OF_DATA, NatNetError, parse_frame};
 use super::version::NatNetVersion;
-use super::AxisMap;
 use crate::pose::PoseSample;
 
 /// How often `NAT_CONNECT` is repeated until Motive answers, and how often a unicast client sends
@@ -295,7 +295,10 @@ impl Session {
                 .map(|f| format!("{f} Hz"))
                 .unwrap_or_else(|| "unknown (latency_ms is used)".into()),
             match info.multicast {
-                Some(g) => format!("multicast {g}:{}", info.data_port.unwrap_or(command::DATA_PORT)),
+                Some(g) => format!(
+                    "multicast {g}:{}",
+                    info.data_port.unwrap_or(command::DATA_PORT)
+                ),
                 None => "unicast (keep-alive every 1 s)".into(),
             }
         );
@@ -321,9 +324,9 @@ impl Session {
                 let found = bodies.iter().find(|b| b.name == name).map(|b| b.id);
                 if found != self.body_id {
                     match found {
-                        Some(id) => tracing::info!(
-                            "NatNet: rigid body {name:?} has streaming id {id}"
-                        ),
+                        Some(id) => {
+                            tracing::info!("NatNet: rigid body {name:?} has streaming id {id}")
+                        }
                         None => tracing::warn!(
                             "NatNet: Motive has no rigid body named {name:?}; it has {}",
                             list_bodies(&bodies)
@@ -350,13 +353,10 @@ impl Session {
                 self.stats.rejected += 1;
                 self.window.rejected += 1;
                 if self.window.parses_as.is_none() {
-                    self.window.parses_as = [
-                        NatNetVersion::V3,
-                        NatNetVersion::V41,
-                    ]
-                    .into_iter()
-                    .filter(|&alt| alt.has_section_sizes() != v.has_section_sizes())
-                    .find(|&alt| parse_frame(bytes, alt).is_ok());
+                    self.window.parses_as = [NatNetVersion::V3, NatNetVersion::V41]
+                        .into_iter()
+                        .filter(|&alt| alt.has_section_sizes() != v.has_section_sizes())
+                        .find(|&alt| parse_frame(bytes, alt).is_ok());
                 }
                 tracing::debug!("NatNet frame from {from} rejected: {e}");
                 self.window.last_error = Some(e);
@@ -449,65 +449,67 @@ impl Session {
             .map(|a| a.to_string())
             .unwrap_or_else(|| "the first sender".into());
         let id = self.body_id.unwrap_or(self.cfg.rigid_body_id);
-        Some(if let (Some(server), None) = (self.cfg.server, &self.info) {
-            format!(
-                "no NAT_SERVERINFO from the NatNet server {server} ({} NAT_CONNECT sent): is Motive \
+        Some(
+            if let (Some(server), None) = (self.cfg.server, &self.info) {
+                format!(
+                    "no NAT_SERVERINFO from the NatNet server {server} ({} NAT_CONNECT sent): is Motive \
                  running with streaming on, and is {} its Local Interface?",
-                self.connects_sent,
-                server.ip()
-            )
-        } else if w.frames == 0 && w.foreign > 0 {
-            format!(
-                "{} NatNet datagrams in {secs} s from {} ignored: only {accepted} is accepted (if \
+                    self.connects_sent,
+                    server.ip()
+                )
+            } else if w.frames == 0 && w.foreign > 0 {
+                format!(
+                    "{} NatNet datagrams in {secs} s from {} ignored: only {accepted} is accepted (if \
                  Motive streams from that address, set pose.server to it)",
-                w.foreign,
-                join(w.foreign_senders.iter())
-            )
-        } else if w.frames == 0 && w.rejected > 0 {
-            let v = self.version.map(|v| v.to_string()).unwrap_or_default();
-            match w.parses_as {
-                Some(alt) => format!(
-                    "{} NatNet frames in {secs} s do not parse as NatNet {v} but do as {alt}: set \
+                    w.foreign,
+                    join(w.foreign_senders.iter())
+                )
+            } else if w.frames == 0 && w.rejected > 0 {
+                let v = self.version.map(|v| v.to_string()).unwrap_or_default();
+                match w.parses_as {
+                    Some(alt) => format!(
+                        "{} NatNet frames in {secs} s do not parse as NatNet {v} but do as {alt}: set \
                      pose.natnet_version = \"{alt}\" (Motive 2.x and 3.0 stream the 3.x layout, 3.1+ \
                      4.1), or set pose.server to learn it from Motive",
-                    w.rejected
-                ),
-                None => format!(
-                    "{} NatNet frames in {secs} s do not parse as NatNet {v} ({})",
-                    w.rejected,
-                    w.last_error.map(|e| e.to_string()).unwrap_or_default()
-                ),
-            }
-        } else if w.unresolved > 0 {
-            format!(
-                "frames arrive but Motive has no rigid body named {:?}; it has {}",
-                self.cfg.rigid_body_name.as_deref().unwrap_or(""),
-                list_bodies(&self.described)
-            )
-        } else if w.unknown_id > 0 && w.untracked == 0 {
-            format!(
-                "frames arrive but none for rigid body {id}; bodies seen: {} (set pose.rigid_body_id \
-                 to the Streaming ID in the rigid body's properties)",
-                if w.bodies.is_empty() {
-                    "none".into()
-                } else {
-                    join(w.bodies.iter())
+                        w.rejected
+                    ),
+                    None => format!(
+                        "{} NatNet frames in {secs} s do not parse as NatNet {v} ({})",
+                        w.rejected,
+                        w.last_error.map(|e| e.to_string()).unwrap_or_default()
+                    ),
                 }
-            )
-        } else if w.untracked > 0 {
-            format!(
-                "rigid body {id} is in {} of {} frames in {secs} s but never tracked: are its markers \
+            } else if w.unresolved > 0 {
+                format!(
+                    "frames arrive but Motive has no rigid body named {:?}; it has {}",
+                    self.cfg.rigid_body_name.as_deref().unwrap_or(""),
+                    list_bodies(&self.described)
+                )
+            } else if w.unknown_id > 0 && w.untracked == 0 {
+                format!(
+                    "frames arrive but none for rigid body {id}; bodies seen: {} (set pose.rigid_body_id \
+                 to the Streaming ID in the rigid body's properties)",
+                    if w.bodies.is_empty() {
+                        "none".into()
+                    } else {
+                        join(w.bodies.iter())
+                    }
+                )
+            } else if w.untracked > 0 {
+                format!(
+                    "rigid body {id} is in {} of {} frames in {secs} s but never tracked: are its markers \
                  in the cameras' view?",
-                w.untracked, w.frames
-            )
-        } else if w.early > 0 {
-            format!(
-                "{} NatNet frames in {secs} s came before the server's version was known",
-                w.early
-            )
-        } else {
-            format!("no NatNet frames in {secs} s on {where_}")
-        })
+                    w.untracked, w.frames
+                )
+            } else if w.early > 0 {
+                format!(
+                    "{} NatNet frames in {secs} s came before the server's version was known",
+                    w.early
+                )
+            } else {
+                format!("no NatNet frames in {secs} s on {where_}")
+            },
+        )
     }
 }
 
@@ -586,7 +588,10 @@ mod tests {
         assert_eq!(s.poll_transmit(at(500)), None);
         assert_eq!(s.poll_transmit(at(1000)), Some(command::connect()));
         // A frame before the server said its version is not guessed at.
-        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1100)).is_none());
+        assert!(
+            s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1100))
+                .is_none()
+        );
         assert_eq!(s.stats().before_server_info, 1);
         s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(1200));
         assert_eq!(s.version(), Some(NatNetVersion::V41));
@@ -612,17 +617,30 @@ mod tests {
         assert_eq!(s.multicast(), Some((g, Some(1511))));
         assert_eq!(s.poll_transmit(at(1500)), None);
         assert_eq!(s.version(), Some(NatNetVersion::new(3, 1)));
-        assert!(s.handle_datagram(&frame_3_0(), from("10.0.0.2:1511"), at(20)).is_some());
+        assert!(
+            s.handle_datagram(&frame_3_0(), from("10.0.0.2:1511"), at(20))
+                .is_some()
+        );
     }
 
     #[test]
     fn only_the_server_is_believed() {
         let mut s = Session::new(cfg(Some(MOTIVE), Some(NatNetVersion::V41), 3));
         s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(0));
-        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.66:1511"), at(10)).is_none());
-        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:50000"), at(20)).is_some());
+        assert!(
+            s.handle_datagram(&frame_4_1(), from("10.0.0.66:1511"), at(10))
+                .is_none()
+        );
+        assert!(
+            s.handle_datagram(&frame_4_1(), from("10.0.0.2:50000"), at(20))
+                .is_some()
+        );
         assert_eq!(s.stats().foreign, 1);
-        assert_eq!(s.diagnose(at(5000), "x"), None, "a pose came in this period");
+        assert_eq!(
+            s.diagnose(at(5000), "x"),
+            None,
+            "a pose came in this period"
+        );
         for t in 0..10 {
             s.handle_datagram(&frame_4_1(), from("10.0.0.66:1511"), at(5100 + t));
         }
@@ -637,8 +655,14 @@ mod tests {
     fn listening_only_pins_the_first_sender() {
         let mut s = Session::new(cfg(None, None, 3));
         assert_eq!(s.poll_transmit(at(0)), None);
-        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0)).is_some());
-        assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.9:1511"), at(1)).is_none());
+        assert!(
+            s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0))
+                .is_some()
+        );
+        assert!(
+            s.handle_datagram(&frame_4_1(), from("10.0.0.9:1511"), at(1))
+                .is_none()
+        );
         // No clock without the server: the configured latency.
         let p = s
             .handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(2))
@@ -652,7 +676,10 @@ mod tests {
     fn a_wrong_rigid_body_id_is_named_with_the_bodies_seen() {
         let mut s = Session::new(cfg(None, Some(NatNetVersion::V41), 7));
         for t in 0..50 {
-            assert!(s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(t)).is_none());
+            assert!(
+                s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(t))
+                    .is_none()
+            );
         }
         assert_eq!(s.diagnose(at(1000), "x"), None, "not before the period");
         let w = s.diagnose(at(5001), "x").expect("a warning");
@@ -665,7 +692,9 @@ mod tests {
         assert_eq!(st.bodies_seen, [1, 3]);
         assert_eq!(st.frames_with_eod, 50);
         // Nothing in the next period: say so, with where it listens.
-        let w = s.diagnose(at(10_002), "udp 0.0.0.0:1511").expect("a warning");
+        let w = s
+            .diagnose(at(10_002), "udp 0.0.0.0:1511")
+            .expect("a warning");
         assert_eq!(w, "no NatNet frames in 5 s on udp 0.0.0.0:1511");
     }
 
@@ -674,12 +703,17 @@ mod tests {
         let mut s = Session::new(cfg(None, Some(NatNetVersion::V41), 1));
         s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0));
         let w = s.diagnose(at(5000), "x").expect("warning");
-        assert!(w.contains("rigid body 1 is in 1 of 1 frames in 5 s but never tracked"), "{w}");
+        assert!(
+            w.contains("rigid body 1 is in 1 of 1 frames in 5 s but never tracked"),
+            "{w}"
+        );
         let mut s = Session::new(cfg(None, Some(NatNetVersion::V3), 3));
         s.handle_datagram(&frame_4_1(), from("10.0.0.2:1511"), at(0));
         let w = s.diagnose(at(5000), "x").expect("warning");
         assert!(
-            w.contains("do not parse as NatNet 3.0 but do as 4.1: set pose.natnet_version = \"4.1\""),
+            w.contains(
+                "do not parse as NatNet 3.0 but do as 4.1: set pose.natnet_version = \"4.1\""
+            ),
             "{w}"
         );
         assert_eq!(s.stats().rejected, 1);
@@ -699,7 +733,9 @@ mod tests {
         assert_eq!(s.diagnose(at(100), "x"), None);
         let w = s.diagnose(at(5100), "x").expect("warning");
         assert!(
-            w.starts_with("no NAT_SERVERINFO from the NatNet server 10.0.0.2:1510 (6 NAT_CONNECT sent)"),
+            w.starts_with(
+                "no NAT_SERVERINFO from the NatNet server 10.0.0.2:1510 (6 NAT_CONNECT sent)"
+            ),
             "{w}"
         );
     }
@@ -712,7 +748,10 @@ mod tests {
         assert_eq!(s.poll_transmit(at(0)), Some(command::connect()));
         s.handle_datagram(&server_info([4, 1, 0, 0], None), from(MOTIVE), at(5));
         assert_eq!(s.poll_transmit(at(1000)), Some(command::request_modeldef()));
-        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1001)).is_none());
+        assert!(
+            s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1001))
+                .is_none()
+        );
         assert_eq!(s.stats().unresolved_name, 1);
         // NAT_MODELDEF, 4.1: two rigid bodies, "prop" (1) and "quad" (3), each with its byte count.
         let mut p = 2i32.to_le_bytes().to_vec();
@@ -731,7 +770,10 @@ mod tests {
         m.extend_from_slice(&p);
         s.handle_datagram(&m, from(MOTIVE), at(1002));
         assert_eq!(s.body_id(), Some(3));
-        assert!(s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1003)).is_some());
+        assert!(
+            s.handle_datagram(&frame_4_1(), from(MOTIVE), at(1003))
+                .is_some()
+        );
         assert_eq!(s.stats().rigid_body_id, Some(3));
     }
 }

@@ -18,9 +18,9 @@ use std::time::Instant;
 
 use socket2::{Domain, Protocol, Socket, Type};
 
+use super::AxisMap;
 use super::session::{NatNetStats, Session, SessionConfig};
 use super::version::NatNetVersion;
-use super::AxisMap;
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose::{PoseError, PoseSample, PoseSource, recv_with_timeout};
 
@@ -265,7 +265,8 @@ impl PoseSource for NatNetSource {
     }
 
     fn report_status(&mut self, status: &StatusDatagram) {
-        if let (Some(to), Some(s)) = (self.cfg.status_to, self.data.as_ref().or(self.cmd.as_ref())) {
+        if let (Some(to), Some(s)) = (self.cfg.status_to, self.data.as_ref().or(self.cmd.as_ref()))
+        {
             let _ = s.send_to(&status.encode(), to);
         }
     }

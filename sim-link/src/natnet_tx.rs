@@ -518,4 +518,41 @@ mod tests {
         assert!(tx.clients().is_empty());
         assert_eq!(tx.counts().connects, 1);
     }
+
+    #[test]
+    fn multicast_leaves_through_loopback_and_server_info_says_so() {
+        let group = Ipv4Addr::new(239, 255, 42, 99);
+        let port = UdpSocket::bind("127.0.0.1:0")
+            .and_then(|s| s.local_addr())
+            .expect("port")
+            .port();
+        let rx = ground::pose::natnet::source::multicast_socket(group, port, Ipv4Addr::LOCALHOST)
+            .expect("join on loopback");
+        rx.set_read_timeout(Some(Duration::from_secs(2)))
+            .expect("timeout");
+        let mut tx = NatNetTx::new(NatNetTxConfig {
+            command: "127.0.0.1:0".parse().expect("addr"),
+            multicast: Some(SocketAddrV4::new(group, port)),
+            interface: Ipv4Addr::LOCALHOST,
+            version: NatNetVersion::V3,
+            body_id: 2,
+            body_name: "quad".into(),
+            map: AxisMap::default(),
+        })
+        .expect("tx");
+        let pos = Vector3::new(0.0, 0.0, -1.0);
+        assert_eq!(
+            tx.send(times(), &pos, &UnitQuaternion::identity())
+                .expect("send"),
+            1
+        );
+        let mut buf = [0u8; 2048];
+        let (n, from) = rx.recv_from(&mut buf).expect("the group gets the frame");
+        assert_eq!(from.ip(), std::net::IpAddr::V4(Ipv4Addr::LOCALHOST));
+        let f = parse_frame(&buf[..n], NatNetVersion::V3).expect("parse");
+        assert_eq!(f.body(2).expect("body").pos, [0.0, 1.0, 0.0]);
+        let info = encode_server_info(&tx.streaming());
+        let i = parse_server_info(&info[4..]).expect("info");
+        assert_eq!((i.multicast, i.data_port), (Some(group), Some(port)));
+    }
 }

@@ -284,6 +284,8 @@ pub struct Config {
     /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
     /// `--insecure`.
     pub auth: common::link_auth::AuthConfig,
+    /// `[mavlink]`: the GCS bridge (off unless `url` is set; docs/mavlink.md).
+    pub mavlink: crate::mavlink_bridge::MavlinkConfig,
 }
 
 impl Config {
@@ -376,6 +378,7 @@ impl Config {
             ));
         }
         AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
+        self.mavlink.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
@@ -402,7 +405,8 @@ impl Config {
             pose_timeout: Duration::from_millis(self.link.pose_timeout_ms.max(1)),
             land_speed: self.mission.land_speed_m_s,
             touchdown_height: self.mission.touchdown_height_m,
-            auto_start: self.mission.auto_start,
+            // With a GCS bridge that arms (docs/mavlink.md), the GCS's arm is the start.
+            auto_start: self.mission.auto_start && !self.mavlink.gcs_arms(),
             duration: self.mission.duration_s,
             ..StationConfig::default()
         }

@@ -22,6 +22,7 @@ use serde::Serialize;
 
 use ground::config::{Config, PoseKind};
 use ground::law::GroundLaw;
+use ground::mavlink_bridge::MavlinkUdp;
 use ground::pose::{NatNetSource, PoseSource, SimPoseSource};
 use ground::pose_filter::{PoseFilter, PoseMeasurement};
 use ground::scenario::Scenario;
@@ -79,6 +80,10 @@ struct Cli {
     /// JSON summary written at exit (overrides telemetry.summary_json).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+    /// MAVLink GCS bridge, e.g. udp:127.0.0.1:14550 for QGroundControl (overrides mavlink.url;
+    /// docs/mavlink.md). With it the GCS arms unless mavlink.arm = "auto".
+    #[arg(long, value_name = "URL")]
+    mavlink: Option<String>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -123,6 +128,9 @@ fn configure(cli: &Cli) -> Result<Config> {
     }
     if let Some(p) = &cli.summary_json {
         cfg.telemetry.summary_json = Some(p.clone());
+    }
+    if let Some(u) = &cli.mavlink {
+        cfg.mavlink.url = Some(u.clone());
     }
     cfg.validate()?;
     Ok(cfg)
@@ -271,6 +279,8 @@ struct Daemon {
     tx: [u8; protocol::MAX_FRAME_LEN],
     /// The keyed link's counters on disk (None: insecure).
     auth: Option<LinkAuth>,
+    /// The GCS bridge (`--mavlink`).
+    mavlink: Option<MavlinkUdp>,
     insecure: Option<InsecureWarning>,
     auth_write_failed: bool,
 }
@@ -313,6 +323,21 @@ impl Daemon {
             cfg.serial.baud,
             source.describe()
         );
+        let mavlink = match cfg.mavlink.enabled() {
+            true => Some(MavlinkUdp::open(cfg).map_err(anyhow::Error::msg)?),
+            false => None,
+        };
+        if let Some(m) = &mavlink {
+            tracing::info!(
+                "ground: {}; {}",
+                m.describe(),
+                if cfg.mavlink.gcs_arms() {
+                    "waiting for a GCS to arm"
+                } else {
+                    "the ground arms by itself"
+                }
+            );
+        }
         let mut station = Station::new(
             cfg.station(),
             scenario,
@@ -362,6 +387,7 @@ impl Daemon {
             rx: [0; 512],
             tx: [0; protocol::MAX_FRAME_LEN],
             auth,
+            mavlink,
             insecure,
             auth_write_failed: false,
         })
@@ -379,6 +405,9 @@ impl Daemon {
         self.receive_pose(now)?;
         self.pump_serial();
         let now = self.clock();
+        if let Some(m) = self.mavlink.as_mut() {
+            m.pump(&mut self.station, now);
+        }
         drain_events(&mut self.station, &mut self.out, now);
         self.maintain_auth(now, false);
         if let Some(w) = self.insecure.as_mut() {

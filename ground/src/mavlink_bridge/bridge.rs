@@ -132,6 +132,7 @@ pub struct Bridge {
     poses: u64,
     pose_at: Option<Duration>,
     seen: Option<Seen>,
+    ever_heard: bool,
     mark: Option<LinkMark>,
     /// Delivery ratios (uplink, downlink) over the last window.
     quality: (Option<f64>, Option<f64>),
@@ -158,6 +159,7 @@ impl Bridge {
             poses: 0,
             pose_at: None,
             seen: None,
+            ever_heard: false,
             mark: None,
             quality: (None, None),
             stats: BridgeStats::default(),
@@ -391,6 +393,8 @@ impl Bridge {
     }
 
     fn transitions(&mut self, view: &StationView, heard: bool) {
+        let first_contact = heard && !self.ever_heard;
+        self.ever_heard |= heard;
         let tm = view.telemetry.filter(|_| heard).map(|(_, t)| t);
         let now_seen = Seen {
             phase: view.phase,
@@ -401,9 +405,15 @@ impl Bridge {
         let Some(before) = self.seen.replace(now_seen) else {
             return;
         };
+        if before != now_seen {
+            // A new state goes out at once (the ground may exit right after the final disarm).
+            self.next_status = Duration::ZERO;
+        }
         use MavSeverity::*;
         if before.heard != heard {
-            if heard {
+            if first_contact {
+                self.text(MAV_SEVERITY_INFO, "Vehicle connected");
+            } else if heard {
                 self.text(MAV_SEVERITY_INFO, "Vehicle telemetry back");
             } else {
                 self.text(MAV_SEVERITY_CRITICAL, "Vehicle telemetry lost");
@@ -427,8 +437,11 @@ impl Bridge {
             };
             self.text(sev, text);
         }
+        // The failsafe stage means something only while the motors run (see mapping::system_status).
+        let running = now_seen.arm.is_some_and(mapping::motors_armed);
         if let (Some(a), Some(b)) = (before.failsafe, now_seen.failsafe)
             && a != b
+            && running
         {
             let (sev, text) = match b {
                 FailsafeState::Nominal => (MAV_SEVERITY_INFO, "Failsafe cleared: setpoints fresh"),
@@ -491,7 +504,8 @@ impl Bridge {
         let mocap = S::MAV_SYS_STATUS_SENSOR_VISION_POSITION;
         let present = mocap | attitude | position;
         let mut enabled = mocap;
-        if mapping::motors_armed(tm.arm) {
+        let armed = mapping::armed(view.phase, tm.arm);
+        if armed {
             enabled |= attitude;
         }
         if matches!(view.phase, MissionPhase::Flying | MissionPhase::Landing) {
@@ -504,7 +518,7 @@ impl Bridge {
         if !pose_fresh {
             health -= mocap | position;
         }
-        if tm.failsafe != FailsafeState::Nominal || tm.arm == ArmState::Killed {
+        if (armed && tm.failsafe != FailsafeState::Nominal) || tm.arm == ArmState::Killed {
             health -= attitude | position;
         }
         MavMessage::SYS_STATUS(SYS_STATUS_DATA {
@@ -553,8 +567,8 @@ fn heartbeat(phase: MissionPhase, tm: &Telemetry) -> MavMessage {
         custom_mode: mapping::custom_mode(phase, tm.failsafe),
         mavtype: MavType::MAV_TYPE_QUADROTOR,
         autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
-        base_mode: mapping::base_mode(tm.arm),
-        system_status: mapping::system_status(tm),
+        base_mode: mapping::base_mode(phase, tm.arm),
+        system_status: mapping::system_status(phase, tm),
         mavlink_version: 3,
     })
 }

@@ -45,14 +45,21 @@ pub fn motors_armed(arm: ArmState) -> bool {
     matches!(arm, ArmState::Armed | ArmState::Landing)
 }
 
+/// Whether the motors run as far as the ground knows: the vehicle's latest telemetry, except that a
+/// mission that is `Done` ended on the vehicle's acknowledgement of the disarm (or kill), which may
+/// be newer than the latest telemetry.
+pub fn armed(phase: MissionPhase, arm: ArmState) -> bool {
+    phase != MissionPhase::Done && motors_armed(arm)
+}
+
 /// HEARTBEAT `base_mode`. The ground always flies an automatic, stabilised mission (there is no
 /// manual or guided input), so AUTO and STABILIZE are set and the phase is the custom mode; ARMED
-/// follows the vehicle's own report.
-pub fn base_mode(arm: ArmState) -> MavModeFlag {
+/// is [`armed`].
+pub fn base_mode(phase: MissionPhase, arm: ArmState) -> MavModeFlag {
     let mut m = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-    if motors_armed(arm) {
+    if armed(phase, arm) {
         m |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     m
@@ -64,16 +71,22 @@ pub fn custom_mode(phase: MissionPhase, failsafe: FailsafeState) -> u32 {
     u32::from(phase.code()) | u32::from(failsafe.code()) << 8
 }
 
-/// HEARTBEAT `system_status` from the vehicle's reported state.
-pub fn system_status(tm: &Telemetry) -> MavState {
-    match (tm.arm, tm.failsafe) {
-        (ArmState::Killed, _) => MavState::MAV_STATE_FLIGHT_TERMINATION,
+/// HEARTBEAT `system_status` from the vehicle's reported state. The failsafe stage counts only while
+/// the motors run: a disarmed vehicle that has no setpoints yet reports a link-loss stage, but there
+/// is nothing for it to hold or descend from.
+pub fn system_status(phase: MissionPhase, tm: &Telemetry) -> MavState {
+    if tm.arm == ArmState::Killed {
+        return MavState::MAV_STATE_FLIGHT_TERMINATION;
+    }
+    if !armed(phase, tm.arm) {
+        return MavState::MAV_STATE_STANDBY;
+    }
+    match tm.failsafe {
         // Levelling and descending on its own: going down, not navigating.
-        (_, FailsafeState::LevelDescend) => MavState::MAV_STATE_EMERGENCY,
+        FailsafeState::LevelDescend => MavState::MAV_STATE_EMERGENCY,
         // Holding the last setpoint: non-normal, still controlled.
-        (_, FailsafeState::Hold) => MavState::MAV_STATE_CRITICAL,
-        (ArmState::Armed | ArmState::Landing, FailsafeState::Nominal) => MavState::MAV_STATE_ACTIVE,
-        (ArmState::Disarmed, FailsafeState::Nominal) => MavState::MAV_STATE_STANDBY,
+        FailsafeState::Hold => MavState::MAV_STATE_CRITICAL,
+        FailsafeState::Nominal => MavState::MAV_STATE_ACTIVE,
     }
 }
 

@@ -49,6 +49,10 @@ pub struct Args {
     /// run (`<out>/link.key`, mode 0600) and both daemons fly with `--key`.
     #[arg(long)]
     pub insecure: bool,
+    /// Pass `--mavlink URL` to the ground daemon: a MAVLink GCS (QGroundControl on
+    /// udp:127.0.0.1:14550) watches the flight and arms it (docs/mavlink.md).
+    #[arg(long, value_name = "URL")]
+    pub mavlink: Option<String>,
 }
 
 /// A fresh key for this run in `<out>/link.key` (the previous run's key and counter files are
@@ -250,6 +254,9 @@ impl DaemonCommands {
         }
         if let Some(d) = args.duration {
             ground.args(["--duration", &d.to_string()]);
+        }
+        if let Some(u) = &args.mavlink {
+            ground.args(["--mavlink", u]);
         }
         for c in [&mut onboard, &mut ground] {
             // Own process groups: a Ctrl-C at the terminal reaches only the demo, which stops the

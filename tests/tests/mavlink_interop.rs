@@ -112,8 +112,15 @@ fn phase_time(log: &str, phase: &str) -> f64 {
         .lines()
         .find(|l| l.contains(&needle))
         .unwrap_or_else(|| panic!("no {needle:?} in the ground log:\n{log}"));
-    let t = line.split("t=").nth(1).expect("t=").split('s').next().expect("s");
-    t.parse().unwrap_or_else(|e| panic!("{t:?} in {line:?}: {e}"))
+    let t = line
+        .split("t=")
+        .nth(1)
+        .expect("t=")
+        .split('s')
+        .next()
+        .expect("s");
+    t.parse()
+        .unwrap_or_else(|e| panic!("{t:?} in {line:?}: {e}"))
 }
 
 /// Messages of `kind` from the GCS's log, as JSON.
@@ -216,9 +223,13 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
     gcs.wait_line("disarmed", Duration::from_secs(60));
     gcs.wait_line("done", Duration::from_secs(60));
     let mut gcs = gcs;
-    let st = gcs.wait_for(Duration::from_secs(20)).expect("the GCS exits");
+    let st = gcs
+        .wait_for(Duration::from_secs(20))
+        .expect("the GCS exits");
     assert!(st.success(), "GCS script failed:\n{}", gcs.log_text());
-    let st = demo.wait_for(Duration::from_secs(60)).expect("the demo exits");
+    let st = demo
+        .wait_for(Duration::from_secs(60))
+        .expect("the demo exits");
     assert!(st.success(), "demo failed:\n{}", demo.log_text());
 
     // What the GCS saw first: a quadrotor of a generic autopilot, system 1 / component 1, disarmed
@@ -236,14 +247,19 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
     let dir = out.join("demo");
     let glog = std::fs::read_to_string(dir.join("ground.log")).expect("ground log");
     // The mission started on the GCS's arm and landed on its land command, not on the scenario's end.
-    let start_req = glog.find("Start requested by GCS 255").expect("start request");
+    let start_req = glog
+        .find("Start requested by GCS 255")
+        .expect("start request");
     let flying = glog.find("phase -> flying (armed)").expect("flying");
     assert!(start_req < flying, "{glog}");
     assert!(glog.contains("phase -> landing (land requested)"), "{glog}");
     assert!(glog.contains("Land requested by GCS 255"), "{glog}");
     let t_fly = phase_time(&glog, "flying");
     let t_land = phase_time(&glog, "landing") - t_fly;
-    assert!((3.5..7.0).contains(&t_land), "landed at mission time {t_land} s");
+    assert!(
+        (3.5..7.0).contains(&t_land),
+        "landed at mission time {t_land} s"
+    );
     let summary = read_json(&dir.join("ground-summary.json"));
     assert_eq!(summary["phase"], "done", "{summary}");
 
@@ -258,7 +274,10 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
     assert!(last < 0.06, "not back on the floor: {last} m");
     let link = read_json(&dir.join("link.json"));
     let states = link["link"]["vehicle_states"].as_array().expect("states");
-    assert_eq!(states.last().map(|s| &s["arm"]), Some(&Value::from("disarmed")));
+    assert_eq!(
+        states.last().map(|s| &s["arm"]),
+        Some(&Value::from("disarmed"))
+    );
 
     // What pymavlink decoded against what the plant did, on mission time (time_boot_ms is the
     // ground's clock, the same clock as its log lines).
@@ -284,7 +303,12 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
         .map(|m| (mission(m), vec![num(m, "x"), num(m, "y"), num(m, "z")]))
         .filter(|(t, _)| in_flight(*t))
         .collect();
-    assert!(att.len() >= 25 && pos.len() >= 25, "{} / {}", att.len(), pos.len());
+    assert!(
+        att.len() >= 25 && pos.len() >= 25,
+        "{} / {}",
+        att.len(),
+        pos.len()
+    );
     let tilt = att
         .iter()
         .map(|(_, v)| v[0].abs().max(v[1].abs()))
@@ -311,14 +335,29 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
     // The flight moved enough for a swapped axis or a flipped sign to show.
     assert!(tilt > 0.05, "max tilt {tilt} rad");
     assert!(travel > 0.1, "lateral travel {travel} m");
-    assert!(att_rms < 0.01 && att_worst < 0.03, "attitude rms {att_rms}, worst {att_worst}");
-    assert!(pos_rms < 0.005 && pos_worst < 0.015, "position rms {pos_rms}, worst {pos_worst}");
+    // Measured (lab profile, 2 busy cores): attitude at a 10 ms lag (the downlink), rms 2.5 mrad,
+    // worst 6.0 mrad (the onboard estimate against the plant's truth, and the wire's 0.12 mrad
+    // steps); position at 0 ms (the filter predicts over the mocap latency), rms 0.5 mm, worst 1.4 mm.
+    assert!(att_lag <= 0.03, "attitude lag {att_lag} s");
+    assert!(
+        att_rms < 0.005 && att_worst < 0.012,
+        "attitude rms {att_rms}, worst {att_worst}"
+    );
+    assert!(pos_lag <= 0.02, "position lag {pos_lag} s");
+    assert!(
+        pos_rms < 0.0015 && pos_worst < 0.004,
+        "position rms {pos_rms}, worst {pos_worst}"
+    );
     // STATUSTEXT told the operator about the mission's phases.
     let texts: Vec<String> = messages(&log, "STATUSTEXT")
         .iter()
         .map(|t| t["text"].as_str().unwrap_or("").to_owned())
         .collect();
-    for want in ["Mission: flying the scenario", "Mission: landing", "Mission done: disarmed"] {
+    for want in [
+        "Mission: flying the scenario",
+        "Mission: landing",
+        "Mission done: disarmed",
+    ] {
         assert!(texts.iter().any(|t| t == want), "{want:?} not in {texts:?}");
     }
 }

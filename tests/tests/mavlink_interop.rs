@@ -361,3 +361,22 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
         assert!(texts.iter().any(|t| t == want), "{want:?} not in {texts:?}");
     }
 }
+
+#[test]
+fn a_bad_mavlink_url_is_a_usage_error() {
+    let ground = binaries().join("ground");
+    for (args, want) in [
+        (
+            &["--mavlink", "tcp:127.0.0.1:5760"][..],
+            "unknown scheme \"tcp\"",
+        ),
+        (&["--mavlink", "udp:127.0.0.1"][..], "is not HOST:PORT"),
+    ] {
+        let mut all = vec!["--serial", "/dev/null", "--insecure"];
+        all.extend_from_slice(args);
+        let (st, text) = e2e_tests::run_to_end(&ground, &all, Duration::from_secs(20));
+        assert_eq!(st.code(), Some(2), "{all:?}: {text}");
+        assert!(text.contains(want), "{all:?}: {text}");
+        assert!(!text.contains("panicked"), "{text}");
+    }
+}

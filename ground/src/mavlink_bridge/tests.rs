@@ -144,7 +144,7 @@ impl Rig {
         let mut buf = [0u8; protocol::MAX_FRAME_LEN];
         while self.now < t {
             self.now += ms(1);
-            if self.now.as_millis() % 10 == 0 {
+            if self.now.as_millis().is_multiple_of(10) {
                 let r = self.st.reference();
                 let pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
                 let meas = PoseMeasurement {

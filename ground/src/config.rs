@@ -317,6 +317,8 @@ pub struct Config {
     /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
     /// `--insecure`.
     pub auth: common::link_auth::AuthConfig,
+    /// `[mavlink]`: the GCS bridge (off unless `url` is set; docs/mavlink.md).
+    pub mavlink: crate::mavlink_bridge::MavlinkConfig,
 }
 
 impl Config {
@@ -412,6 +414,7 @@ impl Config {
         if self.pose.source == PoseKind::Natnet {
             self.pose.natnet()?;
         }
+        self.mavlink.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
@@ -438,7 +441,8 @@ impl Config {
             pose_timeout: Duration::from_millis(self.link.pose_timeout_ms.max(1)),
             land_speed: self.mission.land_speed_m_s,
             touchdown_height: self.mission.touchdown_height_m,
-            auto_start: self.mission.auto_start,
+            // With a GCS bridge that arms (docs/mavlink.md), the GCS's arm is the start.
+            auto_start: self.mission.auto_start && !self.mavlink.gcs_arms(),
             duration: self.mission.duration_s,
             ..StationConfig::default()
         }

@@ -1,6 +1,9 @@
 //! Ground station: trajectory planner, pose filter and the ground side of the control law.
 
 pub mod config;
+pub mod daemon_log;
+#[cfg(feature = "foxglove")]
+pub mod flight_log;
 pub mod gains;
 pub mod law;
 pub mod pose;
@@ -8,6 +11,7 @@ pub mod pose_filter;
 pub mod scenario;
 pub mod serial_link;
 pub mod station;
+pub mod station_record;
 pub mod telemetry_log;
 pub mod trajectory;
 pub mod waveform;

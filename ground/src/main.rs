@@ -21,6 +21,7 @@ use common::signals::Shutdown;
 use serde::Serialize;
 
 use ground::config::{Config, PoseKind};
+use ground::daemon_log::{DaemonLog, DaemonLogArgs};
 use ground::law::GroundLaw;
 use ground::pose::{NatNetSource, PoseSource, SimPoseSource};
 use ground::pose_filter::{PoseFilter, PoseMeasurement};
@@ -79,6 +80,13 @@ struct Cli {
     /// JSON summary written at exit (overrides telemetry.summary_json).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+    /// Write the flight log to DIR/flight.mcap (MCAP, for Foxglove and PlotJuggler; docs/logs.md).
+    #[arg(long, value_name = "DIR")]
+    log: Option<PathBuf>,
+    /// Serve the flight log's channels live over the Foxglove WebSocket protocol on ADDR (e.g.
+    /// 127.0.0.1:8765; port 0 picks a free one). Off by default.
+    #[arg(long, value_name = "ADDR")]
+    foxglove: Option<std::net::SocketAddr>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -173,7 +181,7 @@ fn main() -> ExitCode {
             }
         };
     }
-    let (cfg, scenario, auth) = match configure(&cli).and_then(|c| {
+    let (cfg, scenario, auth, flight) = match configure(&cli).and_then(|c| {
         let s = Scenario::load(&c.mission.scenario)
             .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", c.mission.scenario))?;
         let mode = link_auth::resolve_auth(&c.auth, cli.key.as_deref(), cli.insecure, "ground")
@@ -187,7 +195,13 @@ fn main() -> ExitCode {
                 state_file,
             } => Some(LinkAuth::open(key_file, state_file)?),
         };
-        Ok((c, s, auth))
+        // Before `run` turns the process real-time: the live server's thread must not inherit it.
+        let logs = DaemonLogArgs {
+            dir: cli.log.clone(),
+            live: cli.foxglove,
+        };
+        let flight = DaemonLog::open(&logs, &s, c.mission.duration_s.unwrap_or(s.duration_s))?;
+        Ok((c, s, auth, flight))
     }) {
         Ok(v) => v,
         Err(e) => {
@@ -195,7 +209,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(cfg, scenario, auth) {
+    match run(cfg, scenario, auth, flight) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("ground: error: {e:#}");
@@ -204,10 +218,16 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cfg: Config, scenario: Scenario, auth: Option<LinkAuth>) -> Result<ExitCode> {
+fn run(
+    cfg: Config,
+    scenario: Scenario,
+    auth: Option<LinkAuth>,
+    flight: DaemonLog,
+) -> Result<ExitCode> {
     raise_priority(cfg.realtime.fifo_priority);
     let shutdown = Shutdown::install().context("installing the signal handlers")?;
     let mut d = Daemon::open(&cfg, scenario, shutdown, auth)?;
+    d.out.flight = flight;
     while !d.station.phase().is_finished() {
         d.step()?;
     }
@@ -217,6 +237,8 @@ fn run(cfg: Config, scenario: Scenario, auth: Option<LinkAuth>) -> Result<ExitCo
 /// Telemetry outputs; the CSV is dropped (with one warning) after a write error.
 struct Outputs {
     csv: Option<TelemetryLog>,
+    /// `--log DIR` and `--foxglove ADDR`.
+    flight: DaemonLog,
 }
 
 /// What answers the operator's signals: land on the first, kill on the second, and disarm where it is if
@@ -350,7 +372,10 @@ impl Daemon {
             station,
             serial,
             source,
-            out: Outputs { csv },
+            out: Outputs {
+                csv,
+                flight: DaemonLog::default(),
+            },
             shutdown: ShutdownPolicy {
                 signals,
                 seen: 0,
@@ -422,6 +447,7 @@ impl Daemon {
                     captured_at: now.saturating_sub(s.age),
                 };
                 self.station.handle_pose(meas, now);
+                self.out.flight.pose(&self.station, now);
                 self.source.report_status(&self.station.status(now));
                 Ok(())
             }
@@ -490,6 +516,7 @@ impl Daemon {
         if let Some(csv) = self.out.csv.as_mut() {
             csv.flush().context("flushing telemetry CSV")?;
         }
+        std::mem::take(&mut self.out.flight).finish()?;
         let phase = self.station.phase();
         if let Some(p) = summary_json {
             let summary = Summary::new(
@@ -521,6 +548,7 @@ impl Daemon {
 }
 fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
     while let Some(ev) = station.poll_event() {
+        out.flight.event(station, &ev, now);
         match ev {
             StationEvent::Telemetry { at, telemetry } => {
                 if let Some(csv) = out.csv.as_mut() {

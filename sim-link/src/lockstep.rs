@@ -29,6 +29,7 @@ use ground::law::GroundLaw;
 use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::Scenario;
 use ground::station::{MissionPhase, Station, StationConfig};
+use ground::station_record::{RecordedEvent, StationSnapshot};
 use onboard::backend::ImuSample as OnboardImu;
 use onboard::estimator::EstimatorConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
@@ -123,6 +124,9 @@ pub struct FlightResult {
     pub samples: Vec<Sample>,
     /// Every change of the vehicle's (arm, failsafe) state, the initial one first.
     pub timeline: Vec<VehicleStateChange>,
+    /// The station's events (telemetry, phase changes, acks) with its state at each (empty unless
+    /// `record`), for the flight log.
+    pub events: Vec<RecordedEvent>,
 }
 
 /// The onboard backend's view of one simulated IMU sample (the sim backend builds the same from
@@ -185,6 +189,12 @@ pub fn fly(
     let (mut hold_ticks, mut level_ticks) = (0u64, 0u64);
     let mut last_tick = 0u64;
     let mut timeline = Vec::with_capacity(TIMELINE_CAPACITY);
+    // Telemetry at up to 50 Hz plus a few phase changes and acks, reserved so the loop does not allocate.
+    let mut events = Vec::with_capacity(if cfg.record {
+        (max_ticks / 20) as usize + TIMELINE_CAPACITY
+    } else {
+        0
+    });
 
     for k in 0..=max_ticks {
         last_tick = k;
@@ -222,8 +232,13 @@ pub fn fly(
             down_tap.feed(bytes);
             station.handle_bytes(bytes, now);
         });
-        // Nobody logs in the simulator; keep the queues from growing.
-        while station.poll_event().is_some() {}
+        // Kept for the flight log when recording; otherwise only drained.
+        while let Some(event) = station.poll_event() {
+            if cfg.record {
+                let snapshot = StationSnapshot::of(station, now);
+                events.push(RecordedEvent { snapshot, event });
+            }
+        }
         while node.poll_event().is_some() {}
 
         if takeoff_tick.is_none() && station.mission_time(now).is_some() {
@@ -290,6 +305,7 @@ pub fn fly(
         },
         samples,
         timeline,
+        events,
     }
 }
 

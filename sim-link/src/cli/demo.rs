@@ -1,7 +1,8 @@
 //! `sim-link demo`: the whole system on one machine. Starts the real-time session, the `onboard` and
 //! `ground` daemons (the binaries next to this one) over its pseudo-terminals, lets the ground arm, fly the
 //! scenario, land and disarm, prints one progress line per second, stops everything cleanly and writes the
-//! report (as `fly` does, plus `link.json`, the daemons' logs, the telemetry CSV and `demo.json`).
+//! report (as `fly` does, plus `link.json`, the daemons' logs, the telemetry CSV, the ground's `flight.mcap`
+//! and `demo.json`).
 //! Run through `cargo run`, it first builds the two daemons so the README's first command just works.
 //!
 //! Ctrl-C lands: the demo forwards SIGINT to the ground daemon (which lands and disarms), then stops the
@@ -45,6 +46,10 @@ pub struct Args {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Serve the ground's flight log live over the Foxglove WebSocket protocol on ADDR (e.g.
+    /// 127.0.0.1:8765; passed to the ground daemon as --foxglove). The file is written either way.
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove: Option<SocketAddr>,
     /// Fly the radio link unauthenticated. By default the demo writes a fresh 256-bit key for the
     /// run (`<out>/link.key`, mode 0600) and both daemons fly with `--key`.
     #[arg(long)]
@@ -231,7 +236,12 @@ impl DaemonCommands {
             .arg("--telemetry-csv")
             .arg(args.out.join("telemetry.csv"))
             .arg("--summary-json")
-            .arg(args.out.join("ground-summary.json"));
+            .arg(args.out.join("ground-summary.json"))
+            .arg("--log")
+            .arg(&args.out);
+        if let Some(a) = args.foxglove {
+            ground.arg("--foxglove").arg(a.to_string());
+        }
         for c in [&mut onboard, &mut ground] {
             match key_file {
                 Some(k) => c.arg("--key").arg(k),
@@ -488,7 +498,7 @@ fn print_results(report: &SessionReport, peak: &Rss, files: usize, out: &Path) {
         peak.onboard_kb
     );
     println!(
-        "sim-link demo: wrote {files} files to {} (+ demo.json, telemetry.csv, ground.log, onboard.log)",
+        "sim-link demo: wrote {files} files to {} (+ demo.json, telemetry.csv, flight.mcap, ground.log, onboard.log)",
         out.display()
     );
 }

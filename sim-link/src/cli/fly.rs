@@ -23,7 +23,7 @@ pub struct Args {
     /// Seed for every random source (sensor noise, frame loss, bit errors).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Directory for samples.csv, metrics.json and the PNG figures (created if missing).
+    /// Directory for samples.csv, metrics.json, flight.mcap and the PNG figures (created if missing).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print exactly one JSON object with the metrics on stdout, nothing else.
@@ -79,6 +79,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut written = Vec::new();
     if let Some(dir) = &args.out {
         written = crate::report::write_all(dir, &result.samples, &result.metrics)?;
+        #[cfg(feature = "foxglove")]
+        written.push(crate::report::mcap::write(dir, &cfg, &result)?);
     }
     let mut stdout = std::io::stdout().lock();
     if args.json {

@@ -2,6 +2,8 @@
 //! sweep in [`sweep_plots`].
 
 pub mod csv;
+#[cfg(feature = "foxglove")]
+pub mod mcap;
 pub mod plots;
 pub mod sweep_plots;
 

@@ -219,21 +219,38 @@ fn a_lockstep_flight_log_opens_in_the_mcap_reader_and_its_pose_is_samples_csv() 
         (tlm as f64 - 10.0 * end).abs() <= 10.0,
         "{tlm} telemetry for {end} s"
     );
-    // The vehicle was armed, flew and was disarmed; the mission ended `done`.
+    // The failsafe channel (from telemetry) shows the node's own state changes (fly's timeline), in
+    // order; the telemetry may miss one that lasted less than a frame, or the last after the disarm.
     let fs = d["events"]["/failsafe"]
         .as_array()
         .expect("failsafe events");
-    let states: Vec<(&str, &str)> = fs
+    let state = |e: &Value| {
+        (
+            e["arm"].as_str().map(str::to_owned),
+            e["failsafe"].as_str().map(str::to_owned),
+        )
+    };
+    let logged: Vec<_> = fs.iter().map(state).collect();
+    let timeline: Vec<_> = report["timeline"]
+        .as_array()
+        .expect("timeline")
         .iter()
-        .map(|e| (e["arm"].as_str().unwrap(), e["failsafe"].as_str().unwrap()))
+        .map(state)
         .collect();
-    assert_eq!(
-        states,
-        [
-            ("Disarmed", "Nominal"),
-            ("Armed", "Nominal"),
-            ("Disarmed", "Nominal")
-        ]
+    let mut rest = timeline.iter();
+    for s in &logged {
+        assert!(
+            rest.any(|t| t == s),
+            "{logged:?} is not in order in the timeline {timeline:?}"
+        );
+    }
+    assert!(
+        logged.len() + 1 >= timeline.len(),
+        "{logged:?} misses changes of {timeline:?}"
+    );
+    assert!(
+        logged.contains(&(Some("Armed".into()), Some("Nominal".into()))),
+        "{logged:?}"
     );
     let phases: Vec<&str> = d["events"]["/phase"]
         .as_array()
@@ -262,6 +279,8 @@ fn num_text(v: &Value) -> f64 {
 #[test]
 fn a_demo_serves_its_channels_live_and_its_log_matches_the_simulated_flight() {
     let _lock = flight_lock();
+    // The venv first: installing it while the demo flies would miss the flight.
+    let py = python();
     let out = out_dir("mcap-demo");
     let args: Vec<String> = [
         "demo",
@@ -297,7 +316,7 @@ fn a_demo_serves_its_channels_live_and_its_log_matches_the_simulated_flight() {
         },
     );
     // Subscribes until the ground closes the server at the end of its mission (60 s cap).
-    let client = Command::new(python())
+    let client = Command::new(py)
         .arg(script("foxglove_ws_client.py"))
         .args([url.as_str(), "1000000", "60", "/pose", "/telemetry"])
         .output()

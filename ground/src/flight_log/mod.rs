@@ -10,13 +10,15 @@
 //!
 //! Time: every message is logged at `epoch + t`, where `t` is the writer's clock (the ground daemon's
 //! monotonic clock, or a simulation's clock) and `epoch` the Unix time it started at [ns] (0 for a
-//! simulated flight, whose clock starts at 0). Logging does no allocation-free promise: it serialises
-//! each message, as the CSV writer does.
+//! simulated flight, whose clock starts at 0). Logging allocates (each message is serialised, as the CSV
+//! writer's rows are); the ground daemon's loop already does, the onboard loop never calls it.
 
 pub mod frames;
 mod live;
 pub mod messages;
 pub mod recorder;
+#[cfg(test)]
+mod tests;
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -31,7 +33,7 @@ use foxglove::messages::{
     FrameTransform, FrameTransforms, Log, Pose, PoseInFrame, PosesInFrame, Quaternion, Timestamp,
     Vector3, log::Level,
 };
-use foxglove::{Channel, Context, McapWriteOptions, McapWriterHandle, RawChannel, Schema};
+use foxglove::{Channel, Context, McapWriterHandle, RawChannel, Schema};
 use serde::Serialize;
 
 use frames::{BODY, NED, Quat, WORLD, WORLD_FROM_NED};
@@ -134,8 +136,7 @@ impl FlightLog {
         metadata: BTreeMap<String, String>,
     ) -> anyhow::Result<Self> {
         let ctx = Context::new();
-        // Sinks first: a sink added later would miss the channels' advertisements of nothing, but the
-        // file must hold every message from the first.
+        // Sinks first, so that the file holds every message from the first one.
         let mcap = match &targets.mcap {
             Some(path) => {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -144,9 +145,8 @@ impl FlightLog {
                 }
                 let file = File::create(path)
                     .with_context(|| format!("creating flight log {}", path.display()))?;
-                let opts = McapWriteOptions::new().profile("");
                 let handle = ctx
-                    .mcap_writer_with_options(opts)
+                    .mcap_writer()
                     .create(BufWriter::new(file))
                     .with_context(|| format!("writing flight log {}", path.display()))?;
                 handle

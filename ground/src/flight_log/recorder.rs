@@ -72,9 +72,7 @@ impl StationRecorder {
     pub fn pose(&self, log: &FlightLog, station: &Station, now: Duration) {
         let e = station.estimate();
         let [phi, theta] = station.telemetry().map_or([0.0; 2], |(_, tm)| {
-            tm.attitude_rad.map(f64::from)[..2]
-                .try_into()
-                .unwrap_or([0.0; 2])
+            [f64::from(tm.attitude_rad[0]), f64::from(tm.attitude_rad[1])]
         });
         log.pose(now, e.pos.into(), [phi, theta, e.psi]);
         let r = station.reference();

@@ -43,6 +43,10 @@ pub struct Config {
     /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
     /// `--insecure`.
     pub auth: common::link_auth::AuthConfig,
+    /// `\[esc\]`: disarmed pulse, armed idle, per-channel ranges (onboard::esc::EscConfig).
+    pub esc: crate::esc::EscConfig,
+    /// `\[watchdog\]`: the separate motor-watchdog process (onboard::watchdog::WatchdogConfig).
+    pub watchdog: crate::watchdog::WatchdogConfig,
 }
 
 /// `\[serial\]`: the radio.
@@ -127,6 +131,8 @@ pub struct LinuxConfig {
     pub pwm_pulse_min_ns: u64,
     /// Pulse for duty 1 \[ns\].
     pub pwm_pulse_max_ns: u64,
+    /// Longest wait after exporting a PWM channel for udev to make its files writable \[s\].
+    pub pwm_permission_wait_s: f64,
 }
 
 impl Default for LinuxConfig {
@@ -142,6 +148,7 @@ impl Default for LinuxConfig {
             pwm_period_ns: 2_500_000,
             pwm_pulse_min_ns: 1_000_000,
             pwm_pulse_max_ns: 2_000_000,
+            pwm_permission_wait_s: 2.0,
         }
     }
 }
@@ -280,10 +287,42 @@ impl Config {
             ));
         }
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
+        self.esc_outputs().map_err(ConfigError::Invalid)?;
+        if !(self.linux.pwm_permission_wait_s >= 0.0 && self.linux.pwm_permission_wait_s <= 60.0) {
+            return bad(format!(
+                "linux.pwm_permission_wait_s = {}: expected 0..=60",
+                self.linux.pwm_permission_wait_s
+            ));
+        }
+        self.watchdog.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
         Ok(())
+    }
+
+    /// The ESC pulse table (`\[esc\]` over `linux.pwm_pulse_{min,max}_ns`), validated.
+    pub fn esc_outputs(&self) -> Result<crate::esc::EscOutputs, String> {
+        crate::esc::EscOutputs::resolve(
+            &self.esc,
+            self.linux.pwm_pulse_min_ns,
+            self.linux.pwm_pulse_max_ns,
+            self.linux.pwm_period_ns,
+        )
+    }
+
+    /// The sysfs PWM backend's settings.
+    pub fn pwm_config(&self) -> Result<crate::backend::linux::PwmConfig, String> {
+        Ok(crate::backend::linux::PwmConfig {
+            sysfs_root: self.linux.sysfs_root.clone(),
+            chip: self.linux.pwm_chip,
+            channels: self.linux.pwm_channels,
+            period_ns: self.linux.pwm_period_ns,
+            esc: self.esc_outputs()?,
+            permission_wait: std::time::Duration::from_secs_f64(
+                self.linux.pwm_permission_wait_s.clamp(0.0, 60.0),
+            ),
+        })
     }
 
     /// Serial bytes per second the telemetry stream needs against what the baud rate gives

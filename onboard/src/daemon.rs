@@ -17,13 +17,14 @@ use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use common::signals::Shutdown;
 use protocol::{Direction, LinkDecoder, LinkSender};
 
-use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
+use crate::backend::linux::{AxisMap, IioConfig, IioImu, SysfsPwmMotors};
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
 use crate::vehicle_node::{NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+use crate::watchdog::Watchdog;
 
 /// How the daemon ended badly. `Setup` errors are the operator's input (exit code 2).
 #[derive(Debug, thiserror::Error)]
@@ -90,6 +91,8 @@ struct LoopResult {
     faults: BackendFaults,
     counters: NodeCounters,
     link: protocol::LinkStats,
+    watchdog: Option<Watchdog>,
+    watchdog_lost: bool,
 }
 
 type ImuBox = Box<dyn Imu + Send>;
@@ -129,14 +132,7 @@ fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
     let motors: MotorsBox = match (cfg.motors.backend, sim_motors) {
         (BackendKind::Sim, Some(m)) => Box::new(m),
         _ => {
-            let pwm = PwmConfig {
-                sysfs_root: cfg.linux.sysfs_root.clone(),
-                chip: cfg.linux.pwm_chip,
-                channels: cfg.linux.pwm_channels,
-                period_ns: cfg.linux.pwm_period_ns,
-                pulse_min_ns: cfg.linux.pwm_pulse_min_ns,
-                pulse_max_ns: cfg.linux.pwm_pulse_max_ns,
-            };
+            let pwm = cfg.pwm_config().map_err(DaemonError::Setup)?;
             Box::new(SysfsPwmMotors::open(&pwm).map_err(|e| setup("sysfs PWM motors", &e))?)
         }
     };
@@ -167,6 +163,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     let shutdown = Shutdown::install()
         .map_err(|e| DaemonError::Runtime(format!("cannot install signal handlers: {e}")))?;
     let (imu, motors) = build_backends(cfg)?;
+    let watchdog = start_watchdog(cfg, &*motors)?;
 
     let serial_stop = Arc::new(AtomicBool::new(false));
     let serial_status = Arc::new(SerialStatus::default());
@@ -242,6 +239,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         serial_status: serial_status.clone(),
         reports: report_tx,
         shutdown,
+        watchdog,
     };
     let mut node = VehicleNode::new(&node_cfg);
     let counters = Arc::new(AuthCounters::default());
@@ -324,6 +322,14 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     serial_stop.store(true, Ordering::Relaxed);
     let _ = serial_thread.join();
     persist(&mut auth, true);
+    let watchdog_lost = result.watchdog_lost;
+    if let Some(w) = result.watchdog {
+        // Closing its pipe makes it stop the motors once more and exit.
+        match w.finish(Duration::from_secs(2)) {
+            Some(s) if s.success() => {}
+            other => tracing::warn!("motor watchdog ended with {other:?}"),
+        }
+    }
 
     let rss = common::process::vm_rss_kib(std::process::id())
         .map_or("?".to_string(), |k| format!("{k} KiB"));
@@ -340,6 +346,11 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         result.faults.imu,
         result.faults.motors,
     );
+    if watchdog_lost {
+        return Err(DaemonError::Runtime(
+            "the motor watchdog stopped the motors (loop stalled or watchdog killed)".into(),
+        ));
+    }
     Ok(())
 }
 
@@ -382,6 +393,8 @@ struct LoopIo {
     serial_status: Arc<SerialStatus>,
     reports: SyncSender<Report>,
     shutdown: Shutdown,
+    /// The motor watchdog process (sysfs PWM motors only), kicked every tick.
+    watchdog: Option<Watchdog>,
 }
 
 /// Publishes the keyed link's counters for the main thread and applies a reservation it persisted.
@@ -412,6 +425,7 @@ fn rt_thread(
         serial_status,
         reports,
         shutdown,
+        mut watchdog,
     } = io;
     let (serial_status, reports) = (&*serial_status, &reports);
     let LoopTiming {
@@ -425,6 +439,7 @@ fn rt_thread(
     let mut stats = LoopStats::default();
     let mut txbuf = [0u8; protocol::MAX_FRAME_LEN];
     let never = AtomicBool::new(false);
+    let mut watchdog_lost = false;
     let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
@@ -434,6 +449,13 @@ fn rt_thread(
         let sample = imu.read(now);
         let act = node.tick(sample.as_ref(), now);
         motors.write(&act.duty, act.armed, now);
+        if let Some(w) = watchdog.as_mut()
+            && w.kick().is_err()
+        {
+            // It tripped (or was killed): the outputs are off and must stay off.
+            watchdog_lost = true;
+            return false;
+        }
         while let Some(n) = node.poll_transmit(now, &mut txbuf) {
             serial.send(&txbuf[..n], serial_status);
         }
@@ -456,7 +478,14 @@ fn rt_thread(
     let act = node.tick(None, now);
     motors.write(&act.duty, act.armed, now);
     motors.stop();
-    tracing::info!("rt-loop: stop requested; disarmed and motors stopped");
+    if watchdog_lost {
+        tracing::error!(
+            "rt-loop: the motor watchdog process is gone (it stopped the motors after the loop \
+             stalled, or it was killed); disarmed, motors stopped, exiting"
+        );
+    } else {
+        tracing::info!("rt-loop: stop requested; disarmed and motors stopped");
+    }
     // The ground sees the disarm at once, not at the next telemetry slot.
     node.queue_status(now);
     while let Some(n) = node.poll_transmit(now, &mut txbuf) {
@@ -474,7 +503,39 @@ fn rt_thread(
         },
         counters: node.counters(),
         link: *node.link_stats(),
+        watchdog,
+        watchdog_lost,
     }
+}
+
+/// Starts the motor watchdog process for motors that have a stop plan (sysfs PWM), unless
+/// `watchdog.enabled = false`.
+fn start_watchdog(cfg: &Config, motors: &dyn Motors) -> Result<Option<Watchdog>, DaemonError> {
+    let Some(plan) = motors.stop_plan() else {
+        return Ok(None);
+    };
+    if !cfg.watchdog.enabled {
+        tracing::warn!(
+            "watchdog.enabled = false: nothing stops the motors if this process dies or stalls"
+        );
+        return Ok(None);
+    }
+    let exe = std::env::current_exe().map_err(|e| {
+        DaemonError::Runtime(format!("motor watchdog: cannot find own binary: {e}"))
+    })?;
+    let prio = (cfg.rt_loop.fifo_priority > 0).then_some(cfg.rt_loop.fifo_priority);
+    let w = Watchdog::spawn(&exe, &plan, &cfg.watchdog, prio).map_err(|e| {
+        DaemonError::Runtime(format!(
+            "cannot start the motor watchdog {}: {e}",
+            exe.display()
+        ))
+    })?;
+    tracing::info!(
+        "motor watchdog: pid {}, trips after {:.0} ms without a loop tick or when this process ends",
+        w.pid(),
+        cfg.watchdog.timeout_s * 1e3
+    );
+    Ok(Some(w))
 }
 
 /// How the logs name the link's mode.

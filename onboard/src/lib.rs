@@ -9,9 +9,11 @@
 #![deny(unsafe_code)]
 
 pub mod backend;
+pub mod bench_tools;
 pub mod config;
 pub mod controller;
 pub mod daemon;
+pub mod esc;
 pub mod estimator;
 pub mod failsafe_config;
 pub mod law;
@@ -21,9 +23,11 @@ pub mod params;
 pub mod pwm;
 pub mod ring;
 pub mod rt;
+pub mod sensors_bench;
 pub mod serial_io;
 pub mod setpoint_hold;
 pub mod supervisor;
 pub mod vehicle;
 pub mod vehicle_node;
 pub mod vertical_speed;
+pub mod watchdog;

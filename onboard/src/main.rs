@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::Parser;
+use clap::{Parser, Subcommand};
 use common::link_auth::{self, AuthMode, LinkAuth};
 use onboard::config::{BackendKind, Config};
 use onboard::daemon::{self, RunOptions};
@@ -23,9 +23,13 @@ use onboard::daemon::{self, RunOptions};
     after_help = "Config keys and defaults: docs/deploy.md (\"Onboard config reference\"). Flags override the file.\n\
                   Authentication: --key PATH (the key file `ground keygen` wrote, mode 0600), or --insecure.\n\
                   Exit codes: 0 after SIGINT/SIGTERM (motors stopped), 2 bad config, device, key file or link budget, 1 runtime failure.\n\
-                  Logs: RUST_LOG=debug|info|warn (default info), to stderr."
+                  Logs: RUST_LOG=debug|info|warn (default info), to stderr.",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
+    /// A bench tool instead of the flight daemon.
+    #[command(subcommand)]
+    tool: Option<Tool>,
     /// TOML config file (every key optional).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -63,6 +67,203 @@ struct Cli {
     stats_every: f64,
 }
 
+/// Bench tools (docs/deploy.md). Each reads the same config file as the daemon.
+#[derive(Subcommand, Debug)]
+enum Tool {
+    /// Print IMU rates, angles and sample timing so axis signs can be checked before arming.
+    Sensors {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// How long to run [s] (Ctrl-C stops earlier).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Period of the printed line [s].
+        #[arg(long, default_value_t = 0.5)]
+        every: f64,
+    },
+    /// Spin one motor (or each in turn) at low throttle to check its position and direction.
+    MotorTest {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Motor 1..=4 (mixer numbering); absent: each in turn.
+        #[arg(long)]
+        motor: Option<usize>,
+        /// Throttle, fraction 0..=0.3 of the pulse range.
+        #[arg(long, default_value_t = 0.1)]
+        throttle: f64,
+        /// Seconds per motor (at most 5).
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Stop pulse held first so the ESCs arm [s].
+        #[arg(long, default_value_t = 2.0)]
+        esc_arm_s: f64,
+        /// Required: the propellers are removed.
+        #[arg(long)]
+        props_off: bool,
+    },
+    /// Teach the ESCs the throttle range (full, then zero throttle), interactively on stdin.
+    EscCalibrate {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Required: the propellers are removed.
+        #[arg(long)]
+        props_off: bool,
+    },
+    /// Stop pulse and outputs disabled on every motor channel (systemd ExecStopPost=).
+    MotorsOff {
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
+    /// The motor watchdog process (started by the daemon; stdin is its heartbeat pipe).
+    #[command(hide = true)]
+    Watchdog {
+        #[arg(long)]
+        timeout_ms: u64,
+        #[arg(long)]
+        hold_ms: u64,
+        #[arg(long)]
+        fifo_priority: Option<i32>,
+        /// DUTY_CYCLE_PATH=NS, once per channel.
+        #[arg(long)]
+        pulse: Vec<String>,
+        /// ENABLE_PATH, once per channel.
+        #[arg(long)]
+        disable: Vec<PathBuf>,
+    },
+}
+
+fn load_tool_config(path: Option<&PathBuf>) -> Result<Config, String> {
+    let cfg = match path {
+        Some(p) => Config::load(p).map_err(|e| e.to_string())?,
+        None => Config::default(),
+    };
+    cfg.validate().map_err(|e| e.to_string())?;
+    Ok(cfg)
+}
+
+fn run_tool(tool: Tool) -> ExitCode {
+    use onboard::backend::linux::pwm_fs::RealFs;
+    use onboard::bench_tools::{self, BenchError, MotorTest};
+    let fs = || -> std::sync::Arc<dyn onboard::backend::linux::pwm_fs::PwmFs> {
+        std::sync::Arc::new(RealFs)
+    };
+    let pwm = |config: Option<&PathBuf>| {
+        let cfg = load_tool_config(config)?;
+        cfg.pwm_config()
+    };
+    let bench = |r: Result<(), BenchError>| match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("onboard: {e}");
+            ExitCode::from(match e {
+                BenchError::Refused(_) | BenchError::Device(_) => 2,
+                BenchError::Aborted(_) => 1,
+            })
+        }
+    };
+    let usage = |e: String| {
+        eprintln!("onboard: error: {e}");
+        ExitCode::from(2)
+    };
+    match tool {
+        Tool::Watchdog {
+            timeout_ms,
+            hold_ms,
+            fifo_priority,
+            pulse,
+            disable,
+        } => {
+            let pulses: Result<Vec<_>, String> = pulse
+                .iter()
+                .map(|p| onboard::watchdog::parse_pulse(p))
+                .collect();
+            let plan = match pulses {
+                Ok(pulses) => onboard::backend::StopPlan {
+                    pulses,
+                    disables: disable,
+                },
+                Err(e) => return usage(e),
+            };
+            onboard::watchdog::run_child(&plan, timeout_ms, hold_ms, fifo_priority)
+        }
+        Tool::MotorsOff { config } => match pwm(config.as_ref()) {
+            Ok(p) => bench(bench_tools::motors_off(&p, fs())),
+            Err(e) => usage(e),
+        },
+        Tool::MotorTest {
+            config,
+            motor,
+            throttle,
+            seconds,
+            esc_arm_s,
+            props_off,
+        } => {
+            let t = MotorTest {
+                motor,
+                throttle,
+                seconds,
+                esc_arm_s,
+                props_off,
+            };
+            // The interlock first: no config or device is touched without --props-off.
+            if let Err(e) = t.check() {
+                return bench(Err(e));
+            }
+            let p = match pwm(config.as_ref()) {
+                Ok(p) => p,
+                Err(e) => return usage(e),
+            };
+            let shutdown = match common::signals::Shutdown::install() {
+                Ok(s) => s,
+                Err(e) => return usage(format!("cannot install signal handlers: {e}")),
+            };
+            let stop = || shutdown.requested();
+            bench(bench_tools::motor_test(
+                &p,
+                fs(),
+                &t,
+                &stop,
+                &mut std::io::stdout(),
+            ))
+        }
+        Tool::EscCalibrate { config, props_off } => {
+            if !props_off {
+                return bench(bench_tools::esc_calibrate(
+                    &pwm(None).expect("defaults valid"),
+                    fs(),
+                    false,
+                    &mut std::io::empty(),
+                    &mut std::io::stdout(),
+                ));
+            }
+            match pwm(config.as_ref()) {
+                Ok(p) => bench(bench_tools::esc_calibrate(
+                    &p,
+                    fs(),
+                    true,
+                    &mut std::io::stdin().lock(),
+                    &mut std::io::stdout(),
+                )),
+                Err(e) => usage(e),
+            }
+        }
+        Tool::Sensors {
+            config,
+            seconds,
+            every,
+        } => {
+            let cfg = match load_tool_config(config.as_ref()) {
+                Ok(c) => c,
+                Err(e) => return usage(e),
+            };
+            match onboard::sensors_bench::run(&cfg, seconds, every, &mut std::io::stdout()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => usage(e),
+            }
+        }
+    }
+}
+
 fn build_config(cli: &Cli) -> Result<(Config, AuthMode), String> {
     let mut cfg = match &cli.config {
         Some(path) => Config::load(path).map_err(|e| e.to_string())?,
@@ -97,7 +298,7 @@ fn build_config(cli: &Cli) -> Result<(Config, AuthMode), String> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let mut cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -105,6 +306,9 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    if let Some(tool) = cli.tool.take() {
+        return run_tool(tool);
+    }
     let (cfg, mode) = match build_config(&cli) {
         Ok(c) => c,
         Err(e) => {

@@ -130,14 +130,24 @@ impl Ground {
     }
 }
 
-#[test]
-fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
+/// A running daemon on the fake tree, armed and flying (PWM inside the throttle range).
+struct Armed {
+    root: PathBuf,
+    chip: PathBuf,
+    child: std::process::Child,
+    ground: Ground,
+    stderr: std::thread::JoinHandle<String>,
+}
+
+fn start_and_arm(tag: &str) -> Armed {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
         .as_nanos();
-    let root: PathBuf =
-        std::env::temp_dir().join(format!("onboard-sysfs-{}-{nanos}", std::process::id()));
+    let root: PathBuf = std::env::temp_dir().join(format!(
+        "onboard-sysfs-{tag}-{}-{nanos}",
+        std::process::id()
+    ));
     fake_sysfs(&root);
     let config = root.join("onboard.toml");
     write(
@@ -165,21 +175,26 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn onboard");
-    // Read the log as it comes, so the daemon never blocks on a full pipe.
+    // Read the log as it comes, so the daemon never blocks on a full pipe. It ends when every
+    // writer is gone: the daemon and its motor watchdog.
     let mut err_pipe = child.stderr.take().expect("stderr piped");
-    let stderr_reader = std::thread::spawn(move || {
+    let stderr = std::thread::spawn(move || {
         let mut text = String::new();
         let _ = err_pipe.read_to_string(&mut text);
         text
     });
 
     let chip = root.join("class/pwm/pwmchip0");
-    // Opening the backends set the period and enabled the outputs at the stop pulse.
-    wait_files("PWM outputs enabled", || {
-        first_line(&chip.join("pwm3/enable")) == "1"
+    // Opening the backends configured the outputs at the stop pulse and left them disabled.
+    wait_files("PWM outputs configured", || {
+        first_line(&chip.join("pwm3/period")) == "2500000"
     });
-    assert_eq!(first_line(&chip.join("pwm0/period")), "2500000");
     assert_eq!(first_line(&chip.join("pwm0/duty_cycle")), "1000000");
+    assert_eq!(
+        first_line(&chip.join("pwm0/enable")),
+        "0",
+        "no pulses while disarmed"
+    );
 
     let mut ground = Ground {
         port: master,
@@ -196,6 +211,11 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             _ => false,
         })
     });
+    assert_eq!(
+        first_line(&chip.join("pwm0/enable")),
+        "0",
+        "radio open and the vehicle Disarmed: still no pulses"
+    );
     ground.send(&Message::Command(protocol::Command {
         kind: CommandKind::Arm,
     }));
@@ -209,15 +229,23 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
     for p in &pulses {
         assert!((1_200_000..1_800_000).contains(p), "pulses {pulses:?}");
     }
+    for ch in 0..4 {
+        assert_eq!(
+            first_line(&chip.join(format!("pwm{ch}/enable"))),
+            "1",
+            "armed"
+        );
+    }
+    Armed {
+        root,
+        chip,
+        child,
+        ground,
+        stderr,
+    }
+}
 
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
-    let status = common::process::wait_timeout(&mut child, DEADLINE)
-        .expect("wait")
-        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
-    let stderr = stderr_reader.join().expect("stderr reader");
-    drop(ground);
-    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+fn assert_stopped(chip: &Path) {
     for ch in 0..4 {
         assert_eq!(
             first_line(&chip.join(format!("pwm{ch}/duty_cycle"))),
@@ -230,6 +258,57 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             "outputs disabled"
         );
     }
+}
+
+#[test]
+fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
+    let Armed {
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+    } = start_and_arm("sigint");
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert_stopped(&chip);
     assert!(stderr.contains("imu Linux, motors Linux"), "{stderr}");
+    assert!(stderr.contains("motor watchdog: pid"), "{stderr}");
+    let _ = fs::remove_dir_all(&root);
+}
+
+/// SIGKILL leaves no chance to the daemon's own shutdown path: the motor watchdog process sees
+/// its heartbeat pipe close and writes the stop pulse, then disables the outputs.
+#[test]
+fn sigkill_of_the_armed_daemon_ends_with_the_motors_stopped_by_the_watchdog() {
+    let Armed {
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+    } = start_and_arm("sigkill");
+    child.kill().expect("SIGKILL");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .expect("SIGKILL ends it");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&status),
+        Some(9)
+    );
+    // The stderr pipe closes when the watchdog, its last writer, has done its job and exited.
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    assert_stopped(&chip);
+    assert!(
+        stderr.contains("heartbeat pipe closed; motors stopped, outputs disabled"),
+        "{stderr}"
+    );
     let _ = fs::remove_dir_all(&root);
 }

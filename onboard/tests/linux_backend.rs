@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use onboard::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
 use onboard::backend::{Imu, Motors};
+use onboard::esc::{EscConfig, EscOutputs};
 use onboard::estimator::{Estimator, EstimatorConfig};
 
 /// A fresh directory under the system temp dir, removed on drop.
@@ -171,63 +172,47 @@ fn pwm_cfg(root: &Path) -> PwmConfig {
         chip: 0,
         channels: [0, 1, 2, 3],
         period_ns: 2_500_000,
-        pulse_min_ns: 1_000_000,
-        pulse_max_ns: 2_000_000,
+        esc: EscOutputs::resolve(&EscConfig::default(), 1_000_000, 2_000_000, 2_500_000)
+            .expect("valid"),
+        permission_wait: Duration::from_millis(50),
     }
 }
 
+/// The real file operations on a plain tree (the PWM core's rules are tests/pwm_core.rs, on a
+/// model of it): files take the values, and the chip is locked against a second user.
 #[test]
-fn pwm_motors_set_period_enable_and_map_duty_to_pulse() {
+fn pwm_on_real_files_configures_then_enables_on_arming_and_locks_the_chip() {
     let tree = TempTree::new("pwm");
     let chip = fake_pwm_chip(&tree.0, &[0, 1, 2, 3]);
     {
         let mut motors = SysfsPwmMotors::open(&pwm_cfg(&tree.0)).expect("opens");
-        for ch in 0..4 {
-            assert_eq!(first_line(&chip.join(format!("pwm{ch}/period"))), "2500000");
-            assert_eq!(
-                first_line(&chip.join(format!("pwm{ch}/duty_cycle"))),
-                "1000000"
-            );
-            assert_eq!(first_line(&chip.join(format!("pwm{ch}/enable"))), "1");
-        }
+        assert_eq!(first_line(&chip.join("pwm0/period")), "2500000");
+        assert_eq!(first_line(&chip.join("pwm0/duty_cycle")), "1000000");
+        assert_eq!(
+            first_line(&chip.join("pwm0/enable")),
+            "0",
+            "disabled until armed"
+        );
+        let err = SysfsPwmMotors::open(&pwm_cfg(&tree.0)).expect_err("locked");
+        assert!(
+            err.to_string().contains("in use by another process"),
+            "{err}"
+        );
         motors.write(&[0.0, 0.5, 1.0, 1.7], true, Duration::ZERO);
         let pulses: Vec<String> = (0..4)
             .map(|ch| first_line(&chip.join(format!("pwm{ch}/duty_cycle"))))
             .collect();
-        assert_eq!(pulses, ["1000000", "1500000", "2000000", "2000000"]);
-
-        // Disarmed: stop pulse whatever the duties say. NaN saturates to stop.
-        motors.write(&[0.9; 4], false, Duration::ZERO);
-        assert_eq!(first_line(&chip.join("pwm2/duty_cycle")), "1000000");
-        motors.write(&[f64::NAN, 0.25, 0.25, 0.25], true, Duration::ZERO);
-        assert_eq!(first_line(&chip.join("pwm0/duty_cycle")), "1000000");
-        assert_eq!(first_line(&chip.join("pwm1/duty_cycle")), "1250000");
-        motors.stop();
-        assert_eq!(first_line(&chip.join("pwm1/duty_cycle")), "1000000");
+        // Duty 0 armed is the 5 % idle, not a stopped rotor.
+        assert_eq!(pulses, ["1050000", "1500000", "2000000", "2000000"]);
+        assert_eq!(first_line(&chip.join("pwm3/enable")), "1");
         assert_eq!(motors.write_errors(), 0);
     }
-    // Dropped: outputs disabled.
+    // Dropped: outputs disabled, lock released.
     assert_eq!(first_line(&chip.join("pwm3/enable")), "0");
-}
-
-#[test]
-fn pwm_unexported_channel_writes_export_and_reports_if_it_never_appears() {
-    let tree = TempTree::new("pwm-export");
-    let chip = fake_pwm_chip(&tree.0, &[0, 1, 2]);
-    // A fake tree has no kernel to create pwm3: open must say so, after asking via export.
-    let err = SysfsPwmMotors::open(&pwm_cfg(&tree.0)).expect_err("pwm3 missing");
-    assert!(
-        err.to_string().contains("pwm3") && err.to_string().contains("export"),
-        "{err}"
-    );
-    assert_eq!(first_line(&chip.join("export")), "3");
+    drop(SysfsPwmMotors::open(&pwm_cfg(&tree.0)).expect("lock released"));
 
     let mut cfg = pwm_cfg(&tree.0);
     cfg.chip = 4;
     let err = SysfsPwmMotors::open(&cfg).expect_err("no chip");
     assert!(err.to_string().contains("pwmchip4"), "{err}");
-
-    let mut cfg = pwm_cfg(&tree.0);
-    cfg.pulse_max_ns = 3_000_000;
-    assert!(SysfsPwmMotors::open(&cfg).is_err());
 }

@@ -50,6 +50,21 @@ pub trait Motors {
     fn faults(&self) -> u64 {
         0
     }
+    /// What a separate process must write to stop these motors if this one dies or stalls
+    /// ([`crate::watchdog`]); `None` when the outputs are not files (the sim backend).
+    fn stop_plan(&self) -> Option<StopPlan> {
+        None
+    }
+}
+
+/// Files that stop the motors: first each `pulses` path gets its stop pulse \[ns\], then (after a
+/// short hold so the ESCs see it) each `disables` path gets 0.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StopPlan {
+    /// `duty_cycle` files and their stop pulse \[ns\].
+    pub pulses: Vec<(std::path::PathBuf, u64)>,
+    /// `enable` files.
+    pub disables: Vec<std::path::PathBuf>,
 }
 
 pub mod linux;

@@ -4,6 +4,7 @@
 
 pub mod iio;
 pub mod pwm;
+pub mod pwm_fs;
 pub mod sysfs_file;
 
 pub use iio::{AxisMap, IioConfig, IioImu};

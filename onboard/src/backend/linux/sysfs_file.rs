@@ -21,6 +21,13 @@ pub enum SysfsError {
     /// Something required is absent (device, channel, exported PWM).
     #[error("{0}")]
     Missing(String),
+    /// A step of a bring-up failed (what was being done, with the kernel's answer).
+    #[error("{path}: {what}: {source}")]
+    Op {
+        path: PathBuf,
+        what: String,
+        source: std::io::Error,
+    },
 }
 
 /// One attribute file, opened once.

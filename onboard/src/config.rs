@@ -121,6 +121,12 @@ pub struct LinuxConfig {
     /// Body forward/right/down as chip axes, e.g. `["x", "-y", "-z"]` for a chip printed FLU.
     /// (The attitude filter's gains are in `\[estimator\]`.)
     pub imu_axes: [String; 3],
+    /// Full chip→body rotation instead of `imu_axes` (rows: body forward, right, down in chip
+    /// coordinates); must be orthonormal with determinant +1.
+    pub imu_rotation: Option<[[f64; 3]; 3]>,
+    /// Apply the driver's `in_*_mount_matrix` (from the device tree) before `imu_axes`; then
+    /// `imu_axes` describes the board's axes, not the chip's.
+    pub use_mount_matrix: bool,
     /// `pwmchipN`.
     pub pwm_chip: u32,
     /// PWM channel of motors 1..4.
@@ -142,6 +148,8 @@ impl Default for LinuxConfig {
             gyro_device: None,
             accel_device: None,
             imu_axes: ["x".into(), "-y".into(), "-z".into()],
+            imu_rotation: None,
+            use_mount_matrix: false,
             pwm_chip: 0,
             pwm_channels: [0, 1, 2, 3],
             // 400 Hz ESC framing with the standard 1000–2000 µs throttle pulse.
@@ -288,6 +296,7 @@ impl Config {
         }
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
         self.esc_outputs().map_err(ConfigError::Invalid)?;
+        self.imu_axis_map().map_err(ConfigError::Invalid)?;
         if !(self.linux.pwm_permission_wait_s >= 0.0 && self.linux.pwm_permission_wait_s <= 60.0) {
             return bad(format!(
                 "linux.pwm_permission_wait_s = {}: expected 0..=60",
@@ -299,6 +308,29 @@ impl Config {
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
         Ok(())
+    }
+
+    /// The chip→body map: `linux.imu_rotation` if given, else `linux.imu_axes`; mirrored maps
+    /// are refused.
+    pub fn imu_axis_map(&self) -> Result<crate::backend::linux::AxisMap, String> {
+        use crate::backend::linux::AxisMap;
+        match self.linux.imu_rotation {
+            Some(m) => AxisMap::from_matrix(m).map_err(|e| format!("linux.imu_rotation: {e}")),
+            None => {
+                AxisMap::parse(&self.linux.imu_axes).map_err(|e| format!("linux.imu_axes: {e}"))
+            }
+        }
+    }
+
+    /// The IIO IMU's settings.
+    pub fn iio_config(&self) -> Result<crate::backend::linux::IioConfig, String> {
+        Ok(crate::backend::linux::IioConfig {
+            sysfs_root: self.linux.sysfs_root.clone(),
+            gyro_device: self.linux.gyro_device.clone(),
+            accel_device: self.linux.accel_device.clone(),
+            axes: self.imu_axis_map()?,
+            use_mount_matrix: self.linux.use_mount_matrix,
+        })
     }
 
     /// The ESC pulse table (`\[esc\]` over `linux.pwm_pulse_{min,max}_ns`), validated.

@@ -17,7 +17,7 @@ use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use common::signals::Shutdown;
 use protocol::{Direction, LinkDecoder, LinkSender};
 
-use crate::backend::linux::{AxisMap, IioConfig, IioImu, SysfsPwmMotors};
+use crate::backend::linux::{IioImu, SysfsPwmMotors};
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
@@ -118,14 +118,7 @@ fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
     let imu: ImuBox = match (cfg.imu.backend, sim_imu) {
         (BackendKind::Sim, Some(i)) => Box::new(i),
         _ => {
-            let axes = AxisMap::parse(&cfg.linux.imu_axes)
-                .map_err(|e| DaemonError::Setup(format!("linux.imu_axes: {e}")))?;
-            let iio = IioConfig {
-                sysfs_root: cfg.linux.sysfs_root.clone(),
-                gyro_device: cfg.linux.gyro_device.clone(),
-                accel_device: cfg.linux.accel_device.clone(),
-                axes,
-            };
+            let iio = cfg.iio_config().map_err(DaemonError::Setup)?;
             Box::new(IioImu::open(&iio).map_err(|e| setup("IIO IMU", &e))?)
         }
     };

@@ -11,7 +11,7 @@ use std::io::Write;
 use std::time::{Duration, Instant};
 
 use crate::backend::Imu;
-use crate::backend::linux::{AxisMap, IioConfig, IioImu};
+use crate::backend::linux::IioImu;
 use crate::config::{BackendKind, Config};
 use crate::estimator::Estimator;
 use crate::rt::clock::monotonic_now;
@@ -26,14 +26,7 @@ pub fn run(cfg: &Config, seconds: f64, every: f64, out: &mut dyn Write) -> Resul
     if !(seconds.is_finite() && seconds > 0.0 && every.is_finite() && every > 0.0) {
         return Err("--seconds and --every must be positive".into());
     }
-    let axes = AxisMap::parse(&cfg.linux.imu_axes).map_err(|e| format!("linux.imu_axes: {e}"))?;
-    let mut imu = IioImu::open(&IioConfig {
-        sysfs_root: cfg.linux.sysfs_root.clone(),
-        gyro_device: cfg.linux.gyro_device.clone(),
-        accel_device: cfg.linux.accel_device.clone(),
-        axes,
-    })
-    .map_err(|e| format!("IIO IMU: {e}"))?;
+    let mut imu = IioImu::open(&cfg.iio_config()?).map_err(|e| format!("IIO IMU: {e}"))?;
     let shutdown = common::signals::Shutdown::install()
         .map_err(|e| format!("cannot install signal handlers: {e}"))?;
     let mut est = Estimator::new(

@@ -76,6 +76,7 @@ fn iio_cfg(root: &Path) -> IioConfig {
         gyro_device: None,
         accel_device: None,
         axes: AxisMap::default(),
+        use_mount_matrix: false,
     }
 }
 
@@ -215,4 +216,54 @@ fn pwm_on_real_files_configures_then_enables_on_arming_and_locks_the_chip() {
     cfg.chip = 4;
     let err = SysfsPwmMotors::open(&cfg).expect_err("no chip");
     assert!(err.to_string().contains("pwmchip4"), "{err}");
+}
+
+#[test]
+fn the_mount_matrix_is_composed_when_asked_and_a_mirrored_one_refused() {
+    let tree = TempTree::new("iio-mount");
+    fake_iio(&tree.0, [100, 0, 0], [10, 10, 10]);
+    let dev0 = tree.0.join("bus/iio/devices/iio:device0");
+    // 90° about z: chip x is the board's −y.
+    write(
+        &dev0.join("in_anglvel_mount_matrix"),
+        "0, 1, 0; -1, 0, 0; 0, 0, 1\n",
+    );
+    let mut cfg = iio_cfg(&tree.0);
+    let mut imu = IioImu::open(&cfg).expect("opens");
+    // Ignored by default: chip x 0.1 rad/s → body forward.
+    assert_eq!(
+        imu.read(Duration::ZERO).expect("sample").gyro,
+        [0.1, 0.0, 0.0]
+    );
+    cfg.use_mount_matrix = true;
+    let mut imu = IioImu::open(&cfg).expect("opens");
+    // chip x → board −y → (imu_axes FLU → FRD) body +y.
+    let g = imu.read(Duration::ZERO).expect("sample").gyro;
+    assert!(
+        g[0].abs() < 1e-12 && (g[1] - 0.1).abs() < 1e-12 && g[2].abs() < 1e-12,
+        "{g:?}"
+    );
+    write(
+        &dev0.join("in_anglvel_mount_matrix"),
+        "1, 0, 0; 0, 1, 0; 0, 0, -1\n",
+    );
+    let e = IioImu::open(&cfg).expect_err("mirrored mount matrix");
+    assert!(e.to_string().contains("mirrored"), "{e}");
+}
+
+#[test]
+fn the_daemon_refuses_a_mirrored_axis_map_with_exit_2() {
+    let tree = TempTree::new("mirror");
+    let config = tree.0.join("onboard.toml");
+    write(&config, "[linux]\nimu_axes = [\"x\", \"y\", \"-z\"]\n");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_onboard"))
+        .args(["--config", config.to_str().expect("utf8"), "--insecure"])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("linux.imu_axes") && err.contains("mirrored"),
+        "{err}"
+    );
 }

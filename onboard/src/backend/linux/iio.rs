@@ -14,52 +14,7 @@ use std::path::{Path, PathBuf};
 use super::sysfs_file::{SysfsAttr, SysfsError};
 use crate::backend::{Imu, ImuSample};
 
-/// How the chip's axes map onto the body FRD axes: for each body axis, the chip axis index
-/// (0 = x, 1 = y, 2 = z) and a sign.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AxisMap(pub [(usize, f64); 3]);
-
-impl AxisMap {
-    /// Parses three entries like `["x", "-y", "-z"]` (body forward, right, down).
-    pub fn parse(spec: &[String; 3]) -> Result<Self, String> {
-        let mut out = [(0usize, 1.0f64); 3];
-        let mut used = [false; 3];
-        for (slot, s) in out.iter_mut().zip(spec) {
-            let (sign, axis) = match s.trim().strip_prefix('-') {
-                Some(rest) => (-1.0, rest),
-                None => (1.0, s.trim().trim_start_matches('+')),
-            };
-            let idx = match axis {
-                "x" => 0,
-                "y" => 1,
-                "z" => 2,
-                _ => {
-                    return Err(format!(
-                        "imu axis {s:?}: expected x, y or z with an optional '-'"
-                    ));
-                }
-            };
-            if used[idx] {
-                return Err(format!("imu axes {spec:?}: chip axis {axis} used twice"));
-            }
-            used[idx] = true;
-            *slot = (idx, sign);
-        }
-        Ok(Self(out))
-    }
-
-    fn apply(&self, v: [f64; 3]) -> [f64; 3] {
-        let m = self.0;
-        [m[0].1 * v[m[0].0], m[1].1 * v[m[1].0], m[2].1 * v[m[2].0]]
-    }
-}
-
-impl Default for AxisMap {
-    /// Chip x forward, y left, z up (FLU, the usual breakout-board print) → FRD.
-    fn default() -> Self {
-        Self([(0, 1.0), (1, -1.0), (2, -1.0)])
-    }
-}
+pub use super::imu_frame::AxisMap;
 
 /// Where to find the IIO devices and how the chip is mounted.
 #[derive(Debug, Clone)]
@@ -72,6 +27,45 @@ pub struct IioConfig {
     pub accel_device: Option<String>,
     /// Chip-to-body axis map, applied to both sensors.
     pub axes: AxisMap,
+    /// Compose each device's `in_<kind>_mount_matrix` (or `mount_matrix`) before `axes`.
+    pub use_mount_matrix: bool,
+}
+
+/// The device's mount matrix for `kind`, if the driver provides one.
+fn mount_matrix(dev: &Path, kind: &str) -> Result<Option<AxisMap>, SysfsError> {
+    for name in [
+        format!("in_{kind}_mount_matrix"),
+        "mount_matrix".to_string(),
+    ] {
+        let path = dev.join(name);
+        if path.exists() {
+            let text = std::fs::read_to_string(&path).map_err(|source| SysfsError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            return AxisMap::parse_mount_matrix(&text)
+                .map(Some)
+                .map_err(|e| SysfsError::Missing(format!("{}: {e}", path.display())));
+        }
+    }
+    Ok(None)
+}
+
+/// `axes`, after the device's mount matrix when asked to; a non-identity matrix that is not
+/// used is logged, since `imu_axes` must then describe the chip, not the board.
+fn device_axes(dev: &Path, kind: &str, cfg: &IioConfig) -> Result<AxisMap, SysfsError> {
+    match mount_matrix(dev, kind)? {
+        Some(m) if cfg.use_mount_matrix => Ok(cfg.axes.after(&m)),
+        Some(m) if !m.is_identity() => {
+            tracing::warn!(
+                "{}: the driver reports a mount matrix {:?} that linux.use_mount_matrix = false ignores; linux.imu_axes must describe the chip's own axes",
+                dev.display(),
+                m.0
+            );
+            Ok(cfg.axes)
+        }
+        _ => Ok(cfg.axes),
+    }
 }
 
 /// One three-axis IIO channel group with its calibration.
@@ -161,7 +155,8 @@ fn find_device(root: &Path, wanted: Option<&str>, probe: &str) -> Result<PathBuf
 pub struct IioImu {
     gyro: Channel3,
     accel: Channel3,
-    axes: AxisMap,
+    gyro_axes: AxisMap,
+    accel_axes: AxisMap,
     read_errors: u64,
 }
 
@@ -181,7 +176,8 @@ impl IioImu {
         Ok(Self {
             gyro: Channel3::open(&gyro_dev, "anglvel")?,
             accel: Channel3::open(&accel_dev, "accel")?,
-            axes: cfg.axes,
+            gyro_axes: device_axes(&gyro_dev, "anglvel", cfg)?,
+            accel_axes: device_axes(&accel_dev, "accel", cfg)?,
             read_errors: 0,
         })
     }
@@ -199,7 +195,7 @@ impl Imu for IioImu {
 
     fn read(&mut self, now: Duration) -> Option<ImuSample> {
         let (gyro, accel) = match (self.gyro.read(), self.accel.read()) {
-            (Ok(g), Ok(a)) => (self.axes.apply(g), self.axes.apply(a)),
+            (Ok(g), Ok(a)) => (self.gyro_axes.apply(g), self.accel_axes.apply(a)),
             _ => {
                 self.read_errors += 1;
                 return None;

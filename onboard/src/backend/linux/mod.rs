@@ -3,6 +3,7 @@
 //! gyro and accelerometer samples; attitude estimation is the node's ([`crate::estimator`]).
 
 pub mod iio;
+pub mod imu_frame;
 pub mod pwm;
 pub mod pwm_fs;
 pub mod sysfs_file;

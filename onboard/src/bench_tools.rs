@@ -1,5 +1,5 @@
 //! Bench commands that drive the ESCs directly, without the flight loop: `onboard motor-test`,
-//! `onboard esc-calibrate` and `onboard motors-off` (docs/deploy.md, "ESCs").
+//! `onboard esc-calibrate` and `onboard motors-off` (docs/deploy.md, "ESCs: outputs, calibration, motor test").
 //!
 //! Safety interlocks: the spinning commands refuse to start without `--props-off` (the operator
 //! states the propellers are removed), cap the throttle at [`MAX_TEST_THROTTLE`] and the time at

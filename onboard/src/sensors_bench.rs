@@ -1,5 +1,5 @@
 //! `onboard sensors`: the IMU as the flight loop would see it, printed for a builder checking
-//! axis signs and sample timing before the first arming (docs/deploy.md, "Check the IMU").
+//! axis signs and sample timing before the first arming (docs/deploy.md, "IMU: IIO, axes and the sensors bench").
 //!
 //! Each line: samples per second, duplicates (a vector identical to the previous one: the sensor
 //! is slower than the read rate or stuck), read faults, the gap between samples (min/mean/max),

@@ -23,7 +23,7 @@
 //! hang, a dead CPU or power rail, a PWM controller (PCA9685) that keeps its last outputs through
 //! all of these. Only hardware covers those: an output-enable line driven by a GPIO that must keep
 //! toggling (a retriggerable monostable / the MCU's own watchdog), or an I/O microcontroller with
-//! its own failsafe (PX4's I/O coprocessor). docs/deploy.md, "Motor watchdog".
+//! its own failsafe (PX4's I/O coprocessor). docs/deploy.md, "Motor watchdog and hardware cut-off".
 
 use std::io::{self, Read, Write};
 use std::os::fd::AsFd;

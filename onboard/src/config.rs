@@ -74,6 +74,16 @@ impl Default for SerialConfig {
     }
 }
 
+/// How the Linux IMU is read (`linux.imu_interface`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImuInterface {
+    /// `in_*_raw` attributes.
+    Sysfs,
+    /// The IIO buffer with timestamps.
+    Buffer,
+}
+
 /// `\[imu\]` / `\[motors\]`: backend choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -124,6 +134,21 @@ pub struct LinuxConfig {
     /// Full chip→body rotation instead of `imu_axes` (rows: body forward, right, down in chip
     /// coordinates); must be orthonormal with determinant +1.
     pub imu_rotation: Option<[[f64; 3]; 3]>,
+    /// How the IMU is read: `"sysfs"` (raw attributes, one read per channel and tick) or
+    /// `"buffer"` (the IIO buffer `/dev/iio:deviceN` with the sensor's timestamps; one device with
+    /// both gyro and accelerometer, `gyro_device`).
+    pub imu_interface: ImuInterface,
+    /// Where `iio:deviceN` character devices are (buffer interface).
+    pub dev_root: PathBuf,
+    /// `sampling_frequency` to set and read back \[Hz\] (buffer interface); absent = the driver's.
+    pub imu_sample_hz: Option<f64>,
+    /// Further IIO attributes written and read back in order (buffer interface), e.g.
+    /// `[["in_accel_scale", "0.004788"]]` for ±16 g on an MPU-6050.
+    pub imu_attrs: Vec<[String; 2]>,
+    /// `trigger/current_trigger` to set (buffer interface); absent = the driver's default.
+    pub imu_trigger: Option<String>,
+    /// `buffer/length` [scans] (buffer interface): short, so a stalled loop reads fresh data.
+    pub imu_buffer_length: u32,
     /// Apply the driver's `in_*_mount_matrix` (from the device tree) before `imu_axes`; then
     /// `imu_axes` describes the board's axes, not the chip's.
     pub use_mount_matrix: bool,
@@ -149,6 +174,12 @@ impl Default for LinuxConfig {
             accel_device: None,
             imu_axes: ["x".into(), "-y".into(), "-z".into()],
             imu_rotation: None,
+            imu_interface: ImuInterface::Sysfs,
+            dev_root: PathBuf::from("/dev"),
+            imu_sample_hz: None,
+            imu_attrs: Vec::new(),
+            imu_trigger: None,
+            imu_buffer_length: 16,
             use_mount_matrix: false,
             pwm_chip: 0,
             pwm_channels: [0, 1, 2, 3],
@@ -297,6 +328,19 @@ impl Config {
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
         self.esc_outputs().map_err(ConfigError::Invalid)?;
         self.imu_axis_map().map_err(ConfigError::Invalid)?;
+        if let Some(hz) = self.linux.imu_sample_hz
+            && !(hz.is_finite() && hz > 0.0 && hz <= 32_000.0)
+        {
+            return bad(format!(
+                "linux.imu_sample_hz = {hz}: expected 0 < hz <= 32000"
+            ));
+        }
+        if !(1..=4096).contains(&self.linux.imu_buffer_length) {
+            return bad(format!(
+                "linux.imu_buffer_length = {}: expected 1..=4096 scans",
+                self.linux.imu_buffer_length
+            ));
+        }
         if !(self.linux.pwm_permission_wait_s >= 0.0 && self.linux.pwm_permission_wait_s <= 60.0) {
             return bad(format!(
                 "linux.pwm_permission_wait_s = {}: expected 0..=60",
@@ -331,6 +375,38 @@ impl Config {
             axes: self.imu_axis_map()?,
             use_mount_matrix: self.linux.use_mount_matrix,
         })
+    }
+
+    /// The Linux IMU, through the configured interface.
+    pub fn open_linux_imu(&self) -> Result<Box<dyn crate::backend::Imu + Send>, String> {
+        use crate::backend::linux::iio_buffer::{IioBufferConfig, IioBufferImu};
+        match self.linux.imu_interface {
+            ImuInterface::Sysfs => {
+                let imu = crate::backend::linux::IioImu::open(&self.iio_config()?)
+                    .map_err(|e| format!("IIO IMU: {e}"))?;
+                Ok(Box::new(imu))
+            }
+            ImuInterface::Buffer => {
+                let c = IioBufferConfig {
+                    sysfs_root: self.linux.sysfs_root.clone(),
+                    dev_root: self.linux.dev_root.clone(),
+                    device: self.linux.gyro_device.clone(),
+                    axes: self.imu_axis_map()?,
+                    use_mount_matrix: self.linux.use_mount_matrix,
+                    sample_hz: self.linux.imu_sample_hz,
+                    attrs: self
+                        .linux
+                        .imu_attrs
+                        .iter()
+                        .map(|[a, v]| (a.clone(), v.clone()))
+                        .collect(),
+                    trigger: self.linux.imu_trigger.clone(),
+                    buffer_length: self.linux.imu_buffer_length,
+                };
+                let imu = IioBufferImu::open(&c).map_err(|e| format!("IIO buffered IMU: {e}"))?;
+                Ok(Box::new(imu))
+            }
+        }
     }
 
     /// The ESC pulse table (`\[esc\]` over `linux.pwm_pulse_{min,max}_ns`), validated.

@@ -17,7 +17,7 @@ use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use common::signals::Shutdown;
 use protocol::{Direction, LinkDecoder, LinkSender};
 
-use crate::backend::linux::{IioImu, SysfsPwmMotors};
+use crate::backend::linux::SysfsPwmMotors;
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
@@ -117,10 +117,7 @@ fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
     };
     let imu: ImuBox = match (cfg.imu.backend, sim_imu) {
         (BackendKind::Sim, Some(i)) => Box::new(i),
-        _ => {
-            let iio = cfg.iio_config().map_err(DaemonError::Setup)?;
-            Box::new(IioImu::open(&iio).map_err(|e| setup("IIO IMU", &e))?)
-        }
+        _ => cfg.open_linux_imu().map_err(DaemonError::Setup)?,
     };
     let motors: MotorsBox = match (cfg.motors.backend, sim_motors) {
         (BackendKind::Sim, Some(m)) => Box::new(m),

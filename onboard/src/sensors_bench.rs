@@ -10,8 +10,6 @@
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use crate::backend::Imu;
-use crate::backend::linux::IioImu;
 use crate::config::{BackendKind, Config};
 use crate::estimator::Estimator;
 use crate::rt::clock::monotonic_now;
@@ -26,7 +24,7 @@ pub fn run(cfg: &Config, seconds: f64, every: f64, out: &mut dyn Write) -> Resul
     if !(seconds.is_finite() && seconds > 0.0 && every.is_finite() && every > 0.0) {
         return Err("--seconds and --every must be positive".into());
     }
-    let mut imu = IioImu::open(&cfg.iio_config()?).map_err(|e| format!("IIO IMU: {e}"))?;
+    let mut imu = cfg.open_linux_imu()?;
     let shutdown = common::signals::Shutdown::install()
         .map_err(|e| format!("cannot install signal handlers: {e}"))?;
     let mut est = Estimator::new(

@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 use protocol::{CommandKind, Decoder, Message, Setpoint};
 use serialport::{SerialPort, TTYPort};
 
+mod support;
+
 const BIN: &str = env!("CARGO_BIN_EXE_onboard");
 /// Failure guard for every wait: far above what any of them takes on a loaded machine.
 const DEADLINE: Duration = Duration::from_secs(10);
@@ -33,6 +35,16 @@ fn first_line(path: &Path) -> String {
         .next()
         .unwrap_or("")
         .to_string()
+}
+
+fn fake_pwm(sys: &Path) {
+    let chip = sys.join("class/pwm/pwmchip0");
+    write(&chip.join("export"), "");
+    for ch in 0..4 {
+        for attr in ["period", "duty_cycle", "enable"] {
+            write(&chip.join(format!("pwm{ch}/{attr}")), "0\n");
+        }
+    }
 }
 
 fn fake_sysfs(root: &Path) {
@@ -132,6 +144,8 @@ impl Ground {
 
 /// A running daemon on the fake tree, armed and flying (PWM inside the throttle range).
 struct Armed {
+    /// Feeds the buffered IMU's FIFO until the daemon closes it.
+    feeder: Option<std::thread::JoinHandle<u64>>,
     root: PathBuf,
     chip: PathBuf,
     child: std::process::Child,
@@ -139,7 +153,44 @@ struct Armed {
     stderr: std::thread::JoinHandle<String>,
 }
 
+/// How the fake IMU is read: `in_*_raw` files, or the IIO buffer fed at 1 kHz.
+#[derive(Clone, Copy, PartialEq)]
+enum ImuKind {
+    Sysfs,
+    Buffer,
+}
+
+/// Writes level, still scans stamped with CLOCK_MONOTONIC every millisecond into the FIFO until
+/// the reader goes away; returns the number written.
+fn feed(node: PathBuf) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        use support::fake_iio_buffer::scan;
+        // Blocks until the daemon opened its end.
+        let mut w = fs::OpenOptions::new()
+            .write(true)
+            .open(&node)
+            .expect("FIFO");
+        let mut n = 0u64;
+        loop {
+            let now = onboard::rt::clock::monotonic_now().as_nanos() as i64;
+            // ±1 LSB of gyro noise, as a real sensor has: not a frozen vector.
+            let noise = (n % 3) as i64 - 1;
+            if w.write_all(&scan(now, [0, 0, 2048], [noise, 0, 0]))
+                .is_err()
+            {
+                return n;
+            }
+            n += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    })
+}
+
 fn start_and_arm(tag: &str) -> Armed {
+    start_and_arm_with(tag, ImuKind::Sysfs)
+}
+
+fn start_and_arm_with(tag: &str, imu: ImuKind) -> Armed {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
@@ -148,13 +199,27 @@ fn start_and_arm(tag: &str) -> Armed {
         "onboard-sysfs-{tag}-{}-{nanos}",
         std::process::id()
     ));
-    fake_sysfs(&root);
+    let (sys, linux_extra, feeder) = match imu {
+        ImuKind::Sysfs => {
+            fake_sysfs(&root);
+            (root.clone(), String::new(), None)
+        }
+        ImuKind::Buffer => {
+            let fake = support::fake_iio_buffer::FakeIioBuffer::new(&root);
+            fake_pwm(&fake.sys);
+            let extra = format!(
+                "imu_interface = \"buffer\"\ndev_root = \"{}\"\nimu_sample_hz = 1000.0\n",
+                root.join("dev").display()
+            );
+            (fake.sys.clone(), extra, Some(feed(fake.node.clone())))
+        }
+    };
     let config = root.join("onboard.toml");
     write(
         &config,
         &format!(
-            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n",
-            root.display()
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n{linux_extra}",
+            sys.display()
         ),
     );
 
@@ -184,7 +249,7 @@ fn start_and_arm(tag: &str) -> Armed {
         text
     });
 
-    let chip = root.join("class/pwm/pwmchip0");
+    let chip = sys.join("class/pwm/pwmchip0");
     // Opening the backends configured the outputs at the stop pulse and left them disabled.
     wait_files("PWM outputs configured", || {
         first_line(&chip.join("pwm3/period")) == "2500000"
@@ -237,6 +302,7 @@ fn start_and_arm(tag: &str) -> Armed {
         );
     }
     Armed {
+        feeder,
         root,
         chip,
         child,
@@ -268,6 +334,7 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
         mut child,
         ground,
         stderr,
+        ..
     } = start_and_arm("sigint");
     let pid = nix::unistd::Pid::from_raw(child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
@@ -293,6 +360,7 @@ fn sigkill_of_the_armed_daemon_ends_with_the_motors_stopped_by_the_watchdog() {
         mut child,
         ground,
         stderr,
+        ..
     } = start_and_arm("sigkill");
     child.kill().expect("SIGKILL");
     let status = common::process::wait_timeout(&mut child, DEADLINE)
@@ -309,6 +377,38 @@ fn sigkill_of_the_armed_daemon_ends_with_the_motors_stopped_by_the_watchdog() {
     assert!(
         stderr.contains("heartbeat pipe closed; motors stopped, outputs disabled"),
         "{stderr}"
+    );
+    let _ = fs::remove_dir_all(&root);
+}
+
+/// The buffered IIO interface in the real daemon: scans with the sensor's CLOCK_MONOTONIC
+/// timestamps keep the IMU fresh for the arming check, and SIGINT stops it cleanly.
+#[test]
+fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
+    let Armed {
+        feeder,
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+    } = start_and_arm_with("buffer", ImuKind::Buffer);
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    let fed = feeder.expect("feeder").join().expect("feeder thread");
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert!(fed > 10, "scans written: {fed}");
+    assert_stopped(&chip);
+    assert_eq!(
+        fs::read_to_string(root.join("sys/bus/iio/devices/iio:device0/sampling_frequency"))
+            .expect("read")
+            .trim(),
+        "1000"
     );
     let _ = fs::remove_dir_all(&root);
 }

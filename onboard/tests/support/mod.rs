@@ -1,1 +1,2 @@
+pub mod fake_iio_buffer;
 pub mod fake_pwm;

@@ -105,7 +105,7 @@ impl Channel3 {
 }
 
 /// Per-axis attribute if present, else the shared one, else `None`.
-fn read_calibration(
+pub(super) fn read_calibration(
     dev: &Path,
     kind: &str,
     axis: &str,
@@ -123,7 +123,11 @@ fn read_calibration(
     Ok(None)
 }
 
-fn find_device(root: &Path, wanted: Option<&str>, probe: &str) -> Result<PathBuf, SysfsError> {
+pub(super) fn find_device(
+    root: &Path,
+    wanted: Option<&str>,
+    probe: &str,
+) -> Result<PathBuf, SysfsError> {
     let devices = root.join("bus/iio/devices");
     if let Some(name) = wanted {
         let dev = devices.join(name);

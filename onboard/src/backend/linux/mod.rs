@@ -3,6 +3,8 @@
 //! gyro and accelerometer samples; attitude estimation is the node's ([`crate::estimator`]).
 
 pub mod iio;
+pub mod iio_buffer;
+pub mod iio_scan;
 pub mod imu_frame;
 pub mod pwm;
 pub mod pwm_fs;

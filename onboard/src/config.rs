@@ -47,6 +47,8 @@ pub struct Config {
     pub esc: crate::esc::EscConfig,
     /// `\[watchdog\]`: the separate motor-watchdog process (onboard::watchdog::WatchdogConfig).
     pub watchdog: crate::watchdog::WatchdogConfig,
+    /// `\[preflight\]`: the daemon's checks at arming (onboard::preflight::PreflightConfig).
+    pub preflight: crate::preflight::PreflightConfig,
 }
 
 /// `\[serial\]`: the radio.
@@ -348,6 +350,7 @@ impl Config {
             ));
         }
         self.watchdog.validate().map_err(ConfigError::Invalid)?;
+        self.preflight.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;

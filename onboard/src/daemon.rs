@@ -20,10 +20,11 @@ use protocol::{Direction, LinkDecoder, LinkSender};
 use crate::backend::linux::SysfsPwmMotors;
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
+use crate::preflight::{Preflight, PreflightConfig, PreflightRefusal, TickHealth};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
-use crate::vehicle_node::{NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+use crate::vehicle_node::{Actuation, NodeConfig, NodeCounters, NodeEvent, VehicleNode};
 use crate::watchdog::Watchdog;
 
 /// How the daemon ended badly. `Setup` errors are the operator's input (exit code 2).
@@ -62,6 +63,8 @@ enum Report {
     Realtime(RealtimeStatus),
     Event(NodeEvent),
     Stats(LoopSummary, BackendFaults, protocol::LinkStats),
+    /// An arming the pre-flight check turned into a disarm.
+    Preflight(PreflightRefusal),
 }
 
 /// The keyed link's counters, shared between the loop thread (which owns the sender and the
@@ -217,6 +220,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     let (report_tx, report_rx) = sync_channel::<Report>(256);
     let rate = cfg.rt_loop.rate_hz;
     let timing = LoopTiming {
+        preflight: cfg.preflight,
         rate_hz: rate,
         spin: Duration::from_micros(u64::from(cfg.rt_loop.spin_us)),
         stats_every_ticks: (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64,
@@ -293,6 +297,9 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
                 )
             }
             Ok(Report::Event(ev)) => log_event(&ev),
+            Ok(Report::Preflight(r)) => {
+                tracing::warn!("arming refused by the pre-flight check: {r}; disarmed")
+            }
             Ok(Report::Stats(s, f, l)) => {
                 tracing::info!("rt-loop: {s}");
                 tracing::info!("link: {l} ({})", link_kind(auth.is_some()));
@@ -368,6 +375,7 @@ fn log_event(ev: &NodeEvent) {
 /// How the loop thread runs: rate, spin before each deadline, report period, real-time request.
 #[derive(Debug, Clone, Copy)]
 struct LoopTiming {
+    preflight: PreflightConfig,
     rate_hz: u32,
     spin: Duration,
     stats_every_ticks: u64,
@@ -419,6 +427,7 @@ fn rt_thread(
     } = io;
     let (serial_status, reports) = (&*serial_status, &reports);
     let LoopTiming {
+        preflight,
         rate_hz,
         spin,
         stats_every_ticks,
@@ -431,13 +440,41 @@ fn rt_thread(
     let never = AtomicBool::new(false);
     let mut watchdog_lost = false;
     let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
+    let mut preflight = Preflight::new(preflight, period);
+    let (mut was_armed, mut last_compute, mut seen_missed, mut seen_faults) =
+        (false, Duration::ZERO, 0u64, 0u64);
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
         while let Ok(chunk) = serial.rx.try_recv() {
             node.handle_bytes(chunk.bytes(), now);
         }
         let sample = imu.read(now);
-        let act = node.tick(sample.as_ref(), now);
+        let mut act = node.tick(sample.as_ref(), now);
+        let faults = motors.faults();
+        preflight.on_tick(
+            now,
+            &TickHealth {
+                gyro: sample.as_ref().map(|s| s.gyro),
+                missed: stats.missed - seen_missed,
+                compute: last_compute,
+                motor_faults: faults - seen_faults,
+                link_open: serial_status.connected.load(Ordering::Relaxed),
+            },
+        );
+        (seen_missed, seen_faults) = (stats.missed, faults);
+        if act.armed
+            && !was_armed
+            && let Err(r) = preflight.check(now)
+        {
+            // Before any pulse reaches the ESCs.
+            node.force_disarm(now);
+            act = Actuation {
+                duty: [0.0; 4],
+                armed: false,
+            };
+            let _ = reports.try_send(Report::Preflight(r));
+        }
+        was_armed = act.armed;
         motors.write(&act.duty, act.armed, now);
         if let Some(w) = watchdog.as_mut()
             && w.kick().is_err()
@@ -453,6 +490,7 @@ fn rt_thread(
             let _ = reports.try_send(Report::Event(ev));
         }
         sync_auth(&mut node, auth);
+        last_compute = crate::rt::clock::monotonic_now().saturating_sub(now);
         if tick.index > 0 && tick.index.is_multiple_of(stats_every_ticks) {
             let faults = BackendFaults {
                 imu: imu.faults(),

@@ -20,6 +20,7 @@ pub mod law;
 pub mod linearization;
 pub mod mixer;
 pub mod params;
+pub mod preflight;
 pub mod pwm;
 pub mod ring;
 pub mod rt;

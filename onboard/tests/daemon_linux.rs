@@ -412,3 +412,98 @@ fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
     );
     let _ = fs::remove_dir_all(&root);
 }
+
+/// The pre-flight check in the real daemon: a gyro reading 0.3 rad/s (a vehicle being carried)
+/// turns the Arm into a disarm before any pulse, and the log names the reason.
+#[test]
+fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .as_nanos();
+    let root =
+        std::env::temp_dir().join(format!("onboard-preflight-{}-{nanos}", std::process::id()));
+    fake_sysfs(&root);
+    write(
+        &root.join("bus/iio/devices/iio:device0/in_anglvel_x_raw"),
+        "300\n",
+    );
+    let config = root.join("onboard.toml");
+    write(
+        &config,
+        &format!(
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n",
+            root.display()
+        ),
+    );
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let name = slave.name().expect("name");
+    drop(slave);
+    common::fd::set_cloexec_raw(master.as_raw_fd()).expect("set FD_CLOEXEC");
+    let mut child = Command::new(BIN)
+        .args([
+            "--config",
+            config.to_str().expect("utf8"),
+            "--serial",
+            &name,
+            "--insecure",
+        ])
+        .env("NO_COLOR", "1")
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn onboard");
+    let mut err_pipe = child.stderr.take().expect("stderr piped");
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = err_pipe.read_to_string(&mut text);
+        text
+    });
+    let chip = root.join("class/pwm/pwmchip0");
+    let mut ground = Ground {
+        port: master,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    ground.until("the vehicle seeing fresh setpoints", |g| {
+        g.received.iter().any(|m| {
+            matches!(m, Message::Heartbeat(h) if h.failsafe == protocol::FailsafeState::Nominal)
+        })
+    });
+    ground.send(&Message::Command(protocol::Command {
+        kind: CommandKind::Arm,
+    }));
+    // The supervisor accepts (fresh setpoints, level); the pre-flight check then disarms: a
+    // heartbeat after the Arm's ack says Disarmed.
+    ground.until("a Disarmed heartbeat after the Arm ack", |g| {
+        let ack = g
+            .received
+            .iter()
+            .position(|m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm));
+        ack.is_some_and(|i| {
+            g.received[i..].iter().any(
+                |m| matches!(m, Message::Heartbeat(h) if h.arm == protocol::ArmState::Disarmed),
+            )
+        })
+    });
+    for ch in 0..4 {
+        assert_eq!(
+            first_line(&chip.join(format!("pwm{ch}/enable"))),
+            "0",
+            "no pulses"
+        );
+    }
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .expect("exits");
+    let stderr = stderr.join().expect("stderr");
+    drop(ground);
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("arming refused by the pre-flight check: gyro not still: 0.300 rad/s"),
+        "{stderr}"
+    );
+    let _ = fs::remove_dir_all(&root);
+}

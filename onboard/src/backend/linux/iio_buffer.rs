@@ -378,7 +378,7 @@ impl IioBufferImu {
             // A timestamp more than 1 s away from now is not on our clock.
             Some(ts) if !self.stats.clock_fallback => {
                 let t = Duration::from_nanos(ts.max(0) as u64);
-                let off = if t > now { t - now } else { now - t };
+                let off = t.abs_diff(now);
                 if off > Duration::from_secs(1) {
                     self.stats.clock_fallback = true;
                     now

@@ -1,0 +1,324 @@
+//! Pre-flight checks the daemon applies at the moment the vehicle arms, on top of the
+//! supervisor's own (fresh setpoints, fresh IMU, level, not killed): each refusal is named.
+//!
+//! * **gyro still**: every gyro sample of the last second below `gyro_still_rad_s` (a vehicle
+//!   carried or wobbling on the pad, or a gyro with a large offset, is not armed);
+//! * **loop healthy**: at most `max_missed_ticks` deadlines missed in the last second, and the
+//!   worst compute time in it below the period;
+//! * **PWM writes working**: no failed motor write in the last second;
+//! * **link present**: the serial port is open.
+//!
+//! Sans-IO and allocation-free: the loop feeds one tick at a time (ten 100 ms buckets).
+//! The daemon applies it after the node's tick: an arming that fails it is turned into a disarm
+//! before any pulse reaches the ESCs, and logged (`arming refused by the pre-flight check: …`).
+//! The ground then sees its Arm acknowledged and the vehicle Disarmed in the next heartbeat.
+
+use core::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+/// `\[preflight\]` in the config file.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PreflightConfig {
+    /// Apply the checks at arming.
+    pub enabled: bool,
+    /// Largest gyro rate on any axis in the last second to count as still \[rad/s\].
+    pub gyro_still_rad_s: f64,
+    /// Most deadlines the loop may miss in the last second.
+    pub max_missed_ticks: u64,
+}
+
+impl Default for PreflightConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            // 0.1 rad/s = 5.7 °/s: far above a still gyro's noise and offset, below a hand's wobble.
+            gyro_still_rad_s: 0.1,
+            max_missed_ticks: 10,
+        }
+    }
+}
+
+impl PreflightConfig {
+    /// Ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.gyro_still_rad_s > 0.0 && self.gyro_still_rad_s <= 1.0) {
+            return Err(format!(
+                "preflight.gyro_still_rad_s = {}: expected 0 < x <= 1",
+                self.gyro_still_rad_s
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why arming was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PreflightRefusal {
+    /// No IMU sample in the last second.
+    NoImu,
+    /// The largest gyro rate of the last second \[rad/s\] is above the limit.
+    GyroNotStill { rate: f64, limit: f64 },
+    /// Deadlines missed in the last second.
+    LoopMissedTicks { missed: u64, limit: u64 },
+    /// The worst compute time of the last second exceeded the period.
+    LoopOverrun { compute: Duration, period: Duration },
+    /// Motor writes failed in the last second.
+    PwmWritesFailing { failed: u64 },
+    /// The serial port is not open.
+    NoLink,
+}
+
+impl core::fmt::Display for PreflightRefusal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NoImu => write!(f, "no IMU sample in the last second"),
+            Self::GyroNotStill { rate, limit } => write!(
+                f,
+                "gyro not still: {rate:.3} rad/s > preflight.gyro_still_rad_s = {limit} (keep the vehicle still)"
+            ),
+            Self::LoopMissedTicks { missed, limit } => write!(
+                f,
+                "loop unhealthy: {missed} missed ticks in the last second > preflight.max_missed_ticks = {limit}"
+            ),
+            Self::LoopOverrun { compute, period } => write!(
+                f,
+                "loop unhealthy: a tick took {:.0} µs, more than the {:.0} µs period",
+                compute.as_secs_f64() * 1e6,
+                period.as_secs_f64() * 1e6
+            ),
+            Self::PwmWritesFailing { failed } => {
+                write!(f, "PWM writes failing: {failed} in the last second")
+            }
+            Self::NoLink => write!(f, "no link: the serial port is not open"),
+        }
+    }
+}
+
+/// Buckets of the one-second window.
+const BUCKETS: usize = 10;
+/// Width of a bucket.
+const BUCKET: Duration = Duration::from_millis(100);
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Bucket {
+    /// Index of the 100 ms slot this bucket holds (since the epoch).
+    slot: u64,
+    used: bool,
+    imu_samples: u64,
+    gyro_max: f64,
+    missed: u64,
+    compute_max: Duration,
+    motor_faults: u64,
+}
+
+/// One tick's observations.
+#[derive(Debug, Clone, Copy)]
+pub struct TickHealth {
+    /// The gyro of the sample this tick received, if any \[rad/s\].
+    pub gyro: Option<[f64; 3]>,
+    /// Deadlines missed since the previous tick.
+    pub missed: u64,
+    /// Compute time of the previous tick.
+    pub compute: Duration,
+    /// Motor write failures since the previous tick.
+    pub motor_faults: u64,
+    /// Serial port open.
+    pub link_open: bool,
+}
+
+/// The rolling one-second window.
+#[derive(Debug, Clone)]
+pub struct Preflight {
+    cfg: PreflightConfig,
+    period: Duration,
+    buckets: [Bucket; BUCKETS],
+    link_open: bool,
+}
+
+impl Preflight {
+    /// Checks for a loop of `period`.
+    pub fn new(cfg: PreflightConfig, period: Duration) -> Self {
+        Self {
+            cfg,
+            period,
+            buckets: [Bucket::default(); BUCKETS],
+            link_open: false,
+        }
+    }
+
+    /// Adds one tick at `now`.
+    pub fn on_tick(&mut self, now: Duration, h: &TickHealth) {
+        let slot = (now.as_nanos() / BUCKET.as_nanos()) as u64;
+        let b = &mut self.buckets[(slot % BUCKETS as u64) as usize];
+        if !b.used || b.slot != slot {
+            *b = Bucket {
+                slot,
+                used: true,
+                ..Bucket::default()
+            };
+        }
+        if let Some(g) = h.gyro {
+            b.imu_samples += 1;
+            // f64::max skips NaN: a non-finite rate counts as not still.
+            let m = if g.iter().all(|v| v.is_finite()) {
+                g.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+            } else {
+                f64::INFINITY
+            };
+            b.gyro_max = b.gyro_max.max(m);
+        }
+        b.missed += h.missed;
+        b.compute_max = b.compute_max.max(h.compute);
+        b.motor_faults += h.motor_faults;
+        self.link_open = h.link_open;
+    }
+
+    /// The checks over the last second before `now` (disabled: always Ok).
+    pub fn check(&self, now: Duration) -> Result<(), PreflightRefusal> {
+        if !self.cfg.enabled {
+            return Ok(());
+        }
+        let slot = (now.as_nanos() / BUCKET.as_nanos()) as u64;
+        let recent = self
+            .buckets
+            .iter()
+            .filter(|b| b.used && b.slot + BUCKETS as u64 > slot && b.slot <= slot);
+        let (mut samples, mut gyro, mut missed, mut compute, mut faults) =
+            (0u64, 0.0f64, 0u64, Duration::ZERO, 0u64);
+        for b in recent {
+            samples += b.imu_samples;
+            gyro = gyro.max(b.gyro_max);
+            missed += b.missed;
+            compute = compute.max(b.compute_max);
+            faults += b.motor_faults;
+        }
+        if !self.link_open {
+            return Err(PreflightRefusal::NoLink);
+        }
+        if samples == 0 {
+            return Err(PreflightRefusal::NoImu);
+        }
+        if gyro > self.cfg.gyro_still_rad_s {
+            return Err(PreflightRefusal::GyroNotStill {
+                rate: gyro,
+                limit: self.cfg.gyro_still_rad_s,
+            });
+        }
+        if missed > self.cfg.max_missed_ticks {
+            return Err(PreflightRefusal::LoopMissedTicks {
+                missed,
+                limit: self.cfg.max_missed_ticks,
+            });
+        }
+        if compute > self.period {
+            return Err(PreflightRefusal::LoopOverrun {
+                compute,
+                period: self.period,
+            });
+        }
+        if faults > 0 {
+            return Err(PreflightRefusal::PwmWritesFailing { failed: faults });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: Duration = Duration::from_millis(1);
+
+    fn healthy(gyro: [f64; 3]) -> TickHealth {
+        TickHealth {
+            gyro: Some(gyro),
+            missed: 0,
+            compute: Duration::from_micros(20),
+            motor_faults: 0,
+            link_open: true,
+        }
+    }
+
+    fn run(p: &mut Preflight, from_ms: u64, to_ms: u64, h: impl Fn(u64) -> TickHealth) {
+        for t in from_ms..to_ms {
+            p.on_tick(MS * t as u32, &h(t));
+        }
+    }
+
+    #[test]
+    fn each_refusal_is_named_and_clears_after_a_second() {
+        let mut p = Preflight::new(PreflightConfig::default(), MS);
+        assert_eq!(p.check(Duration::ZERO), Err(PreflightRefusal::NoLink));
+        run(&mut p, 0, 1000, |_| healthy([0.01, -0.02, 0.0]));
+        assert_eq!(p.check(MS * 999), Ok(()));
+
+        // A wobble at 1.5 s: refused until it is a second old.
+        run(&mut p, 1000, 1500, |t| {
+            healthy([if t == 1200 { 0.3 } else { 0.0 }, 0.0, 0.0])
+        });
+        assert!(matches!(
+            p.check(MS * 1499),
+            Err(PreflightRefusal::GyroNotStill { rate, .. }) if (rate - 0.3).abs() < 1e-12
+        ));
+        run(&mut p, 1500, 2400, |_| healthy([0.0; 3]));
+        assert_eq!(p.check(MS * 2399), Ok(()));
+
+        // Missed ticks: 11 in a second refuse, 10 do not.
+        run(&mut p, 2400, 2411, |_| TickHealth {
+            missed: 1,
+            ..healthy([0.0; 3])
+        });
+        let e = p.check(MS * 2410).expect_err("11 missed");
+        assert_eq!(
+            e,
+            PreflightRefusal::LoopMissedTicks {
+                missed: 11,
+                limit: 10
+            }
+        );
+        assert!(e.to_string().contains("max_missed_ticks"), "{e}");
+        run(&mut p, 2411, 3500, |_| healthy([0.0; 3]));
+        assert_eq!(p.check(MS * 3499), Ok(()));
+
+        run(&mut p, 3500, 3501, |_| TickHealth {
+            compute: MS * 2,
+            ..healthy([0.0; 3])
+        });
+        assert!(matches!(
+            p.check(MS * 3500),
+            Err(PreflightRefusal::LoopOverrun { .. })
+        ));
+        run(&mut p, 3501, 4600, |_| healthy([0.0; 3]));
+        run(&mut p, 4600, 4601, |_| TickHealth {
+            motor_faults: 4,
+            ..healthy([0.0; 3])
+        });
+        assert_eq!(
+            p.check(MS * 4600),
+            Err(PreflightRefusal::PwmWritesFailing { failed: 4 })
+        );
+        // No IMU for a second.
+        run(&mut p, 4601, 5700, |_| TickHealth {
+            gyro: None,
+            ..healthy([0.0; 3])
+        });
+        assert_eq!(p.check(MS * 5699), Err(PreflightRefusal::NoImu));
+        // NaN is not still.
+        run(&mut p, 5700, 5701, |_| healthy([f64::NAN, 0.0, 0.0]));
+        assert!(matches!(
+            p.check(MS * 5700),
+            Err(PreflightRefusal::GyroNotStill { .. })
+        ));
+        // Disabled: nothing refused.
+        let off = Preflight::new(
+            PreflightConfig {
+                enabled: false,
+                ..PreflightConfig::default()
+            },
+            MS,
+        );
+        assert_eq!(off.check(Duration::ZERO), Ok(()));
+    }
+}

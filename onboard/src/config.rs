@@ -43,6 +43,12 @@ pub struct Config {
     /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
     /// `--insecure`.
     pub auth: common::link_auth::AuthConfig,
+    /// `\[esc\]`: disarmed pulse, armed idle, per-channel ranges (onboard::esc::EscConfig).
+    pub esc: crate::esc::EscConfig,
+    /// `\[watchdog\]`: the separate motor-watchdog process (onboard::watchdog::WatchdogConfig).
+    pub watchdog: crate::watchdog::WatchdogConfig,
+    /// `\[preflight\]`: the daemon's checks at arming (onboard::preflight::PreflightConfig).
+    pub preflight: crate::preflight::PreflightConfig,
 }
 
 /// `\[serial\]`: the radio.
@@ -68,6 +74,16 @@ impl Default for SerialConfig {
             reopen_max_s: 2.0,
         }
     }
+}
+
+/// How the Linux IMU is read (`linux.imu_interface`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImuInterface {
+    /// `in_*_raw` attributes.
+    Sysfs,
+    /// The IIO buffer with timestamps.
+    Buffer,
 }
 
 /// `\[imu\]` / `\[motors\]`: backend choice.
@@ -117,6 +133,27 @@ pub struct LinuxConfig {
     /// Body forward/right/down as chip axes, e.g. `["x", "-y", "-z"]` for a chip printed FLU.
     /// (The attitude filter's gains are in `\[estimator\]`.)
     pub imu_axes: [String; 3],
+    /// Full chip→body rotation instead of `imu_axes` (rows: body forward, right, down in chip
+    /// coordinates); must be orthonormal with determinant +1.
+    pub imu_rotation: Option<[[f64; 3]; 3]>,
+    /// How the IMU is read: `"sysfs"` (raw attributes, one read per channel and tick) or
+    /// `"buffer"` (the IIO buffer `/dev/iio:deviceN` with the sensor's timestamps; one device with
+    /// both gyro and accelerometer, `gyro_device`).
+    pub imu_interface: ImuInterface,
+    /// Where `iio:deviceN` character devices are (buffer interface).
+    pub dev_root: PathBuf,
+    /// `sampling_frequency` to set and read back \[Hz\] (buffer interface); absent = the driver's.
+    pub imu_sample_hz: Option<f64>,
+    /// Further IIO attributes written and read back in order (buffer interface), e.g.
+    /// `[["in_accel_scale", "0.004788"]]` for ±16 g on an MPU-6050.
+    pub imu_attrs: Vec<[String; 2]>,
+    /// `trigger/current_trigger` to set (buffer interface); absent = the driver's default.
+    pub imu_trigger: Option<String>,
+    /// `buffer/length` [scans] (buffer interface): short, so a stalled loop reads fresh data.
+    pub imu_buffer_length: u32,
+    /// Apply the driver's `in_*_mount_matrix` (from the device tree) before `imu_axes`; then
+    /// `imu_axes` describes the board's axes, not the chip's.
+    pub use_mount_matrix: bool,
     /// `pwmchipN`.
     pub pwm_chip: u32,
     /// PWM channel of motors 1..4.
@@ -127,6 +164,8 @@ pub struct LinuxConfig {
     pub pwm_pulse_min_ns: u64,
     /// Pulse for duty 1 \[ns\].
     pub pwm_pulse_max_ns: u64,
+    /// Longest wait after exporting a PWM channel for udev to make its files writable \[s\].
+    pub pwm_permission_wait_s: f64,
 }
 
 impl Default for LinuxConfig {
@@ -136,12 +175,21 @@ impl Default for LinuxConfig {
             gyro_device: None,
             accel_device: None,
             imu_axes: ["x".into(), "-y".into(), "-z".into()],
+            imu_rotation: None,
+            imu_interface: ImuInterface::Sysfs,
+            dev_root: PathBuf::from("/dev"),
+            imu_sample_hz: None,
+            imu_attrs: Vec::new(),
+            imu_trigger: None,
+            imu_buffer_length: 16,
+            use_mount_matrix: false,
             pwm_chip: 0,
             pwm_channels: [0, 1, 2, 3],
             // 400 Hz ESC framing with the standard 1000–2000 µs throttle pulse.
             pwm_period_ns: 2_500_000,
             pwm_pulse_min_ns: 1_000_000,
             pwm_pulse_max_ns: 2_000_000,
+            pwm_permission_wait_s: 2.0,
         }
     }
 }
@@ -280,10 +328,112 @@ impl Config {
             ));
         }
         self.failsafe.validate().map_err(ConfigError::Invalid)?;
+        self.esc_outputs().map_err(ConfigError::Invalid)?;
+        self.imu_axis_map().map_err(ConfigError::Invalid)?;
+        if let Some(hz) = self.linux.imu_sample_hz
+            && !(hz.is_finite() && hz > 0.0 && hz <= 32_000.0)
+        {
+            return bad(format!(
+                "linux.imu_sample_hz = {hz}: expected 0 < hz <= 32000"
+            ));
+        }
+        if !(1..=4096).contains(&self.linux.imu_buffer_length) {
+            return bad(format!(
+                "linux.imu_buffer_length = {}: expected 1..=4096 scans",
+                self.linux.imu_buffer_length
+            ));
+        }
+        if !(self.linux.pwm_permission_wait_s >= 0.0 && self.linux.pwm_permission_wait_s <= 60.0) {
+            return bad(format!(
+                "linux.pwm_permission_wait_s = {}: expected 0..=60",
+                self.linux.pwm_permission_wait_s
+            ));
+        }
+        self.watchdog.validate().map_err(ConfigError::Invalid)?;
+        self.preflight.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
         Ok(())
+    }
+
+    /// The chip→body map: `linux.imu_rotation` if given, else `linux.imu_axes`; mirrored maps
+    /// are refused.
+    pub fn imu_axis_map(&self) -> Result<crate::backend::linux::AxisMap, String> {
+        use crate::backend::linux::AxisMap;
+        match self.linux.imu_rotation {
+            Some(m) => AxisMap::from_matrix(m).map_err(|e| format!("linux.imu_rotation: {e}")),
+            None => {
+                AxisMap::parse(&self.linux.imu_axes).map_err(|e| format!("linux.imu_axes: {e}"))
+            }
+        }
+    }
+
+    /// The IIO IMU's settings.
+    pub fn iio_config(&self) -> Result<crate::backend::linux::IioConfig, String> {
+        Ok(crate::backend::linux::IioConfig {
+            sysfs_root: self.linux.sysfs_root.clone(),
+            gyro_device: self.linux.gyro_device.clone(),
+            accel_device: self.linux.accel_device.clone(),
+            axes: self.imu_axis_map()?,
+            use_mount_matrix: self.linux.use_mount_matrix,
+        })
+    }
+
+    /// The Linux IMU, through the configured interface.
+    pub fn open_linux_imu(&self) -> Result<Box<dyn crate::backend::Imu + Send>, String> {
+        use crate::backend::linux::iio_buffer::{IioBufferConfig, IioBufferImu};
+        match self.linux.imu_interface {
+            ImuInterface::Sysfs => {
+                let imu = crate::backend::linux::IioImu::open(&self.iio_config()?)
+                    .map_err(|e| format!("IIO IMU: {e}"))?;
+                Ok(Box::new(imu))
+            }
+            ImuInterface::Buffer => {
+                let c = IioBufferConfig {
+                    sysfs_root: self.linux.sysfs_root.clone(),
+                    dev_root: self.linux.dev_root.clone(),
+                    device: self.linux.gyro_device.clone(),
+                    axes: self.imu_axis_map()?,
+                    use_mount_matrix: self.linux.use_mount_matrix,
+                    sample_hz: self.linux.imu_sample_hz,
+                    attrs: self
+                        .linux
+                        .imu_attrs
+                        .iter()
+                        .map(|[a, v]| (a.clone(), v.clone()))
+                        .collect(),
+                    trigger: self.linux.imu_trigger.clone(),
+                    buffer_length: self.linux.imu_buffer_length,
+                };
+                let imu = IioBufferImu::open(&c).map_err(|e| format!("IIO buffered IMU: {e}"))?;
+                Ok(Box::new(imu))
+            }
+        }
+    }
+
+    /// The ESC pulse table (`\[esc\]` over `linux.pwm_pulse_{min,max}_ns`), validated.
+    pub fn esc_outputs(&self) -> Result<crate::esc::EscOutputs, String> {
+        crate::esc::EscOutputs::resolve(
+            &self.esc,
+            self.linux.pwm_pulse_min_ns,
+            self.linux.pwm_pulse_max_ns,
+            self.linux.pwm_period_ns,
+        )
+    }
+
+    /// The sysfs PWM backend's settings.
+    pub fn pwm_config(&self) -> Result<crate::backend::linux::PwmConfig, String> {
+        Ok(crate::backend::linux::PwmConfig {
+            sysfs_root: self.linux.sysfs_root.clone(),
+            chip: self.linux.pwm_chip,
+            channels: self.linux.pwm_channels,
+            period_ns: self.linux.pwm_period_ns,
+            esc: self.esc_outputs()?,
+            permission_wait: std::time::Duration::from_secs_f64(
+                self.linux.pwm_permission_wait_s.clamp(0.0, 60.0),
+            ),
+        })
     }
 
     /// Serial bytes per second the telemetry stream needs against what the baud rate gives

@@ -17,13 +17,15 @@ use common::realtime::{RealtimeRequest, RealtimeStatus, enter_realtime};
 use common::signals::Shutdown;
 use protocol::{Direction, LinkDecoder, LinkSender};
 
-use crate::backend::linux::{AxisMap, IioConfig, IioImu, PwmConfig, SysfsPwmMotors};
+use crate::backend::linux::SysfsPwmMotors;
 use crate::backend::{Imu, Motors, sim};
 use crate::config::{BackendKind, Config};
+use crate::preflight::{Preflight, PreflightConfig, PreflightRefusal, TickHealth};
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
-use crate::vehicle_node::{NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+use crate::vehicle_node::{Actuation, NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+use crate::watchdog::Watchdog;
 
 /// How the daemon ended badly. `Setup` errors are the operator's input (exit code 2).
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +63,8 @@ enum Report {
     Realtime(RealtimeStatus),
     Event(NodeEvent),
     Stats(LoopSummary, BackendFaults, protocol::LinkStats),
+    /// An arming the pre-flight check turned into a disarm.
+    Preflight(PreflightRefusal),
 }
 
 /// The keyed link's counters, shared between the loop thread (which owns the sender and the
@@ -90,6 +94,8 @@ struct LoopResult {
     faults: BackendFaults,
     counters: NodeCounters,
     link: protocol::LinkStats,
+    watchdog: Option<Watchdog>,
+    watchdog_lost: bool,
 }
 
 type ImuBox = Box<dyn Imu + Send>;
@@ -114,29 +120,12 @@ fn build_backends(cfg: &Config) -> Result<(ImuBox, MotorsBox), DaemonError> {
     };
     let imu: ImuBox = match (cfg.imu.backend, sim_imu) {
         (BackendKind::Sim, Some(i)) => Box::new(i),
-        _ => {
-            let axes = AxisMap::parse(&cfg.linux.imu_axes)
-                .map_err(|e| DaemonError::Setup(format!("linux.imu_axes: {e}")))?;
-            let iio = IioConfig {
-                sysfs_root: cfg.linux.sysfs_root.clone(),
-                gyro_device: cfg.linux.gyro_device.clone(),
-                accel_device: cfg.linux.accel_device.clone(),
-                axes,
-            };
-            Box::new(IioImu::open(&iio).map_err(|e| setup("IIO IMU", &e))?)
-        }
+        _ => cfg.open_linux_imu().map_err(DaemonError::Setup)?,
     };
     let motors: MotorsBox = match (cfg.motors.backend, sim_motors) {
         (BackendKind::Sim, Some(m)) => Box::new(m),
         _ => {
-            let pwm = PwmConfig {
-                sysfs_root: cfg.linux.sysfs_root.clone(),
-                chip: cfg.linux.pwm_chip,
-                channels: cfg.linux.pwm_channels,
-                period_ns: cfg.linux.pwm_period_ns,
-                pulse_min_ns: cfg.linux.pwm_pulse_min_ns,
-                pulse_max_ns: cfg.linux.pwm_pulse_max_ns,
-            };
+            let pwm = cfg.pwm_config().map_err(DaemonError::Setup)?;
             Box::new(SysfsPwmMotors::open(&pwm).map_err(|e| setup("sysfs PWM motors", &e))?)
         }
     };
@@ -167,6 +156,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     let shutdown = Shutdown::install()
         .map_err(|e| DaemonError::Runtime(format!("cannot install signal handlers: {e}")))?;
     let (imu, motors) = build_backends(cfg)?;
+    let watchdog = start_watchdog(cfg, &*motors)?;
 
     let serial_stop = Arc::new(AtomicBool::new(false));
     let serial_status = Arc::new(SerialStatus::default());
@@ -231,6 +221,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     let (report_tx, report_rx) = sync_channel::<Report>(256);
     let rate = cfg.rt_loop.rate_hz;
     let timing = LoopTiming {
+        preflight: cfg.preflight,
         rate_hz: rate,
         spin: Duration::from_micros(u64::from(cfg.rt_loop.spin_us)),
         stats_every_ticks: (opts.stats_every.as_secs_f64() * f64::from(rate)).max(1.0) as u64,
@@ -243,6 +234,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         serial_status: serial_status.clone(),
         reports: report_tx,
         shutdown,
+        watchdog,
     };
     let mut node = VehicleNode::new(&node_cfg);
     let counters = Arc::new(AuthCounters::default());
@@ -306,6 +298,9 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
                 )
             }
             Ok(Report::Event(ev)) => log_event(&ev),
+            Ok(Report::Preflight(r)) => {
+                tracing::warn!("arming refused by the pre-flight check: {r}; disarmed")
+            }
             Ok(Report::Stats(s, f, l)) => {
                 tracing::info!("rt-loop: {s}");
                 tracing::info!("link: {l} ({})", link_kind(auth.is_some()));
@@ -325,6 +320,14 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     serial_stop.store(true, Ordering::Relaxed);
     let _ = serial_thread.join();
     persist(&mut auth, true);
+    let watchdog_lost = result.watchdog_lost;
+    if let Some(w) = result.watchdog {
+        // Closing its pipe makes it stop the motors once more and exit.
+        match w.finish(Duration::from_secs(2)) {
+            Some(s) if s.success() => {}
+            other => tracing::warn!("motor watchdog ended with {other:?}"),
+        }
+    }
 
     let rss = common::process::vm_rss_kib(std::process::id())
         .map_or("?".to_string(), |k| format!("{k} KiB"));
@@ -341,6 +344,11 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         result.faults.imu,
         result.faults.motors,
     );
+    if watchdog_lost {
+        return Err(DaemonError::Runtime(
+            "the motor watchdog stopped the motors (loop stalled or watchdog killed)".into(),
+        ));
+    }
     Ok(())
 }
 
@@ -368,6 +376,7 @@ fn log_event(ev: &NodeEvent) {
 /// How the loop thread runs: rate, spin before each deadline, report period, real-time request.
 #[derive(Debug, Clone, Copy)]
 struct LoopTiming {
+    preflight: PreflightConfig,
     rate_hz: u32,
     spin: Duration,
     stats_every_ticks: u64,
@@ -383,6 +392,8 @@ struct LoopIo {
     serial_status: Arc<SerialStatus>,
     reports: SyncSender<Report>,
     shutdown: Shutdown,
+    /// The motor watchdog process (sysfs PWM motors only), kicked every tick.
+    watchdog: Option<Watchdog>,
 }
 
 /// Publishes the keyed link's counters for the main thread and applies a reservation it persisted.
@@ -413,9 +424,11 @@ fn rt_thread(
         serial_status,
         reports,
         shutdown,
+        mut watchdog,
     } = io;
     let (serial_status, reports) = (&*serial_status, &reports);
     let LoopTiming {
+        preflight,
         rate_hz,
         spin,
         stats_every_ticks,
@@ -426,15 +439,51 @@ fn rt_thread(
     let mut stats = LoopStats::default();
     let mut txbuf = [0u8; protocol::MAX_FRAME_LEN];
     let never = AtomicBool::new(false);
+    let mut watchdog_lost = false;
     let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
+    let mut preflight = Preflight::new(preflight, period);
+    let (mut was_armed, mut last_compute, mut seen_missed, mut seen_faults) =
+        (false, Duration::ZERO, 0u64, 0u64);
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
         while let Ok(chunk) = serial.rx.try_recv() {
             node.handle_bytes(chunk.bytes(), now);
         }
         let sample = imu.read(now);
-        let act = node.tick(sample.as_ref(), now);
+        let mut act = node.tick(sample.as_ref(), now);
+        let faults = motors.faults();
+        preflight.on_tick(
+            now,
+            &TickHealth {
+                gyro: sample.as_ref().map(|s| s.gyro),
+                missed: stats.missed - seen_missed,
+                compute: last_compute,
+                motor_faults: faults - seen_faults,
+                link_open: serial_status.connected.load(Ordering::Relaxed),
+            },
+        );
+        (seen_missed, seen_faults) = (stats.missed, faults);
+        if act.armed
+            && !was_armed
+            && let Err(r) = preflight.check(now)
+        {
+            // Before any pulse reaches the ESCs.
+            node.force_disarm(now);
+            act = Actuation {
+                duty: [0.0; 4],
+                armed: false,
+            };
+            let _ = reports.try_send(Report::Preflight(r));
+        }
+        was_armed = act.armed;
         motors.write(&act.duty, act.armed, now);
+        if let Some(w) = watchdog.as_mut()
+            && w.kick().is_err()
+        {
+            // It tripped (or was killed): the outputs are off and must stay off.
+            watchdog_lost = true;
+            return false;
+        }
         while let Some(n) = node.poll_transmit(now, &mut txbuf) {
             serial.send(&txbuf[..n], serial_status);
         }
@@ -442,6 +491,7 @@ fn rt_thread(
             let _ = reports.try_send(Report::Event(ev));
         }
         sync_auth(&mut node, auth);
+        last_compute = crate::rt::clock::monotonic_now().saturating_sub(now);
         if tick.index > 0 && tick.index.is_multiple_of(stats_every_ticks) {
             let faults = BackendFaults {
                 imu: imu.faults(),
@@ -457,7 +507,14 @@ fn rt_thread(
     let act = node.tick(None, now);
     motors.write(&act.duty, act.armed, now);
     motors.stop();
-    tracing::info!("rt-loop: stop requested; disarmed and motors stopped");
+    if watchdog_lost {
+        tracing::error!(
+            "rt-loop: the motor watchdog process is gone (it stopped the motors after the loop \
+             stalled, or it was killed); disarmed, motors stopped, exiting"
+        );
+    } else {
+        tracing::info!("rt-loop: stop requested; disarmed and motors stopped");
+    }
     // The ground sees the disarm at once, not at the next telemetry slot.
     node.queue_status(now);
     while let Some(n) = node.poll_transmit(now, &mut txbuf) {
@@ -475,7 +532,39 @@ fn rt_thread(
         },
         counters: node.counters(),
         link: *node.link_stats(),
+        watchdog,
+        watchdog_lost,
     }
+}
+
+/// Starts the motor watchdog process for motors that have a stop plan (sysfs PWM), unless
+/// `watchdog.enabled = false`.
+fn start_watchdog(cfg: &Config, motors: &dyn Motors) -> Result<Option<Watchdog>, DaemonError> {
+    let Some(plan) = motors.stop_plan() else {
+        return Ok(None);
+    };
+    if !cfg.watchdog.enabled {
+        tracing::warn!(
+            "watchdog.enabled = false: nothing stops the motors if this process dies or stalls"
+        );
+        return Ok(None);
+    }
+    let exe = std::env::current_exe().map_err(|e| {
+        DaemonError::Runtime(format!("motor watchdog: cannot find own binary: {e}"))
+    })?;
+    let prio = (cfg.rt_loop.fifo_priority > 0).then_some(cfg.rt_loop.fifo_priority);
+    let w = Watchdog::spawn(&exe, &plan, &cfg.watchdog, prio).map_err(|e| {
+        DaemonError::Runtime(format!(
+            "cannot start the motor watchdog {}: {e}",
+            exe.display()
+        ))
+    })?;
+    tracing::info!(
+        "motor watchdog: pid {}, trips after {:.0} ms without a loop tick or when this process ends",
+        w.pid(),
+        cfg.watchdog.timeout_s * 1e3
+    );
+    Ok(Some(w))
 }
 
 /// How the logs name the link's mode.

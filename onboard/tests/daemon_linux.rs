@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 use protocol::{CommandKind, Decoder, Message, Setpoint};
 use serialport::{SerialPort, TTYPort};
 
+mod support;
+
 const BIN: &str = env!("CARGO_BIN_EXE_onboard");
 /// Failure guard for every wait: far above what any of them takes on a loaded machine.
 const DEADLINE: Duration = Duration::from_secs(10);
@@ -33,6 +35,16 @@ fn first_line(path: &Path) -> String {
         .next()
         .unwrap_or("")
         .to_string()
+}
+
+fn fake_pwm(sys: &Path) {
+    let chip = sys.join("class/pwm/pwmchip0");
+    write(&chip.join("export"), "");
+    for ch in 0..4 {
+        for attr in ["period", "duty_cycle", "enable"] {
+            write(&chip.join(format!("pwm{ch}/{attr}")), "0\n");
+        }
+    }
 }
 
 fn fake_sysfs(root: &Path) {
@@ -130,21 +142,84 @@ impl Ground {
     }
 }
 
-#[test]
-fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
+/// A running daemon on the fake tree, armed and flying (PWM inside the throttle range).
+struct Armed {
+    /// Feeds the buffered IMU's FIFO until the daemon closes it.
+    feeder: Option<std::thread::JoinHandle<u64>>,
+    root: PathBuf,
+    chip: PathBuf,
+    child: std::process::Child,
+    ground: Ground,
+    stderr: std::thread::JoinHandle<String>,
+}
+
+/// How the fake IMU is read: `in_*_raw` files, or the IIO buffer fed at 1 kHz.
+#[derive(Clone, Copy, PartialEq)]
+enum ImuKind {
+    Sysfs,
+    Buffer,
+}
+
+/// Writes level, still scans stamped with CLOCK_MONOTONIC every millisecond into the FIFO until
+/// the reader goes away; returns the number written.
+fn feed(node: PathBuf) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        use support::fake_iio_buffer::scan;
+        // Blocks until the daemon opened its end.
+        let mut w = fs::OpenOptions::new()
+            .write(true)
+            .open(&node)
+            .expect("FIFO");
+        let mut n = 0u64;
+        loop {
+            let now = onboard::rt::clock::monotonic_now().as_nanos() as i64;
+            // ±1 LSB of gyro noise, as a real sensor has: not a frozen vector.
+            let noise = (n % 3) as i64 - 1;
+            if w.write_all(&scan(now, [0, 0, 2048], [noise, 0, 0]))
+                .is_err()
+            {
+                return n;
+            }
+            n += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    })
+}
+
+fn start_and_arm(tag: &str) -> Armed {
+    start_and_arm_with(tag, ImuKind::Sysfs)
+}
+
+fn start_and_arm_with(tag: &str, imu: ImuKind) -> Armed {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
         .as_nanos();
-    let root: PathBuf =
-        std::env::temp_dir().join(format!("onboard-sysfs-{}-{nanos}", std::process::id()));
-    fake_sysfs(&root);
+    let root: PathBuf = std::env::temp_dir().join(format!(
+        "onboard-sysfs-{tag}-{}-{nanos}",
+        std::process::id()
+    ));
+    let (sys, linux_extra, feeder) = match imu {
+        ImuKind::Sysfs => {
+            fake_sysfs(&root);
+            (root.clone(), String::new(), None)
+        }
+        ImuKind::Buffer => {
+            let fake = support::fake_iio_buffer::FakeIioBuffer::new(&root);
+            fake_pwm(&fake.sys);
+            let extra = format!(
+                "imu_interface = \"buffer\"\ndev_root = \"{}\"\nimu_sample_hz = 1000.0\n",
+                root.join("dev").display()
+            );
+            (fake.sys.clone(), extra, Some(feed(fake.node.clone())))
+        }
+    };
     let config = root.join("onboard.toml");
     write(
         &config,
         &format!(
-            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n",
-            root.display()
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n{linux_extra}",
+            sys.display()
         ),
     );
 
@@ -165,21 +240,26 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn onboard");
-    // Read the log as it comes, so the daemon never blocks on a full pipe.
+    // Read the log as it comes, so the daemon never blocks on a full pipe. It ends when every
+    // writer is gone: the daemon and its motor watchdog.
     let mut err_pipe = child.stderr.take().expect("stderr piped");
-    let stderr_reader = std::thread::spawn(move || {
+    let stderr = std::thread::spawn(move || {
         let mut text = String::new();
         let _ = err_pipe.read_to_string(&mut text);
         text
     });
 
-    let chip = root.join("class/pwm/pwmchip0");
-    // Opening the backends set the period and enabled the outputs at the stop pulse.
-    wait_files("PWM outputs enabled", || {
-        first_line(&chip.join("pwm3/enable")) == "1"
+    let chip = sys.join("class/pwm/pwmchip0");
+    // Opening the backends configured the outputs at the stop pulse and left them disabled.
+    wait_files("PWM outputs configured", || {
+        first_line(&chip.join("pwm3/period")) == "2500000"
     });
-    assert_eq!(first_line(&chip.join("pwm0/period")), "2500000");
     assert_eq!(first_line(&chip.join("pwm0/duty_cycle")), "1000000");
+    assert_eq!(
+        first_line(&chip.join("pwm0/enable")),
+        "0",
+        "no pulses while disarmed"
+    );
 
     let mut ground = Ground {
         port: master,
@@ -196,6 +276,11 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             _ => false,
         })
     });
+    assert_eq!(
+        first_line(&chip.join("pwm0/enable")),
+        "0",
+        "radio open and the vehicle Disarmed: still no pulses"
+    );
     ground.send(&Message::Command(protocol::Command {
         kind: CommandKind::Arm,
     }));
@@ -209,15 +294,24 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
     for p in &pulses {
         assert!((1_200_000..1_800_000).contains(p), "pulses {pulses:?}");
     }
+    for ch in 0..4 {
+        assert_eq!(
+            first_line(&chip.join(format!("pwm{ch}/enable"))),
+            "1",
+            "armed"
+        );
+    }
+    Armed {
+        feeder,
+        root,
+        chip,
+        child,
+        ground,
+        stderr,
+    }
+}
 
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
-    let status = common::process::wait_timeout(&mut child, DEADLINE)
-        .expect("wait")
-        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
-    let stderr = stderr_reader.join().expect("stderr reader");
-    drop(ground);
-    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+fn assert_stopped(chip: &Path) {
     for ch in 0..4 {
         assert_eq!(
             first_line(&chip.join(format!("pwm{ch}/duty_cycle"))),
@@ -230,6 +324,186 @@ fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
             "outputs disabled"
         );
     }
+}
+
+#[test]
+fn linux_backends_drive_sysfs_pwm_and_stop_on_sigint() {
+    let Armed {
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+        ..
+    } = start_and_arm("sigint");
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert_stopped(&chip);
     assert!(stderr.contains("imu Linux, motors Linux"), "{stderr}");
+    assert!(stderr.contains("motor watchdog: pid"), "{stderr}");
+    let _ = fs::remove_dir_all(&root);
+}
+
+/// SIGKILL leaves no chance to the daemon's own shutdown path: the motor watchdog process sees
+/// its heartbeat pipe close and writes the stop pulse, then disables the outputs.
+#[test]
+fn sigkill_of_the_armed_daemon_ends_with_the_motors_stopped_by_the_watchdog() {
+    let Armed {
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+        ..
+    } = start_and_arm("sigkill");
+    child.kill().expect("SIGKILL");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .expect("SIGKILL ends it");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&status),
+        Some(9)
+    );
+    // The stderr pipe closes when the watchdog, its last writer, has done its job and exited.
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    assert_stopped(&chip);
+    assert!(
+        stderr.contains("heartbeat pipe closed; motors stopped, outputs disabled"),
+        "{stderr}"
+    );
+    let _ = fs::remove_dir_all(&root);
+}
+
+/// The buffered IIO interface in the real daemon: scans with the sensor's CLOCK_MONOTONIC
+/// timestamps keep the IMU fresh for the arming check, and SIGINT stops it cleanly.
+#[test]
+fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
+    let Armed {
+        feeder,
+        root,
+        chip,
+        mut child,
+        ground,
+        stderr,
+    } = start_and_arm_with("buffer", ImuKind::Buffer);
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .unwrap_or_else(|| panic!("onboard did not exit within {DEADLINE:?} of SIGINT"));
+    let stderr = stderr.join().expect("stderr reader");
+    drop(ground);
+    let fed = feeder.expect("feeder").join().expect("feeder thread");
+    assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
+    assert!(fed > 10, "scans written: {fed}");
+    assert_stopped(&chip);
+    assert_eq!(
+        fs::read_to_string(root.join("sys/bus/iio/devices/iio:device0/sampling_frequency"))
+            .expect("read")
+            .trim(),
+        "1000"
+    );
+    let _ = fs::remove_dir_all(&root);
+}
+
+/// The pre-flight check in the real daemon: a gyro reading 0.3 rad/s (a vehicle being carried)
+/// turns the Arm into a disarm before any pulse, and the log names the reason.
+#[test]
+fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .as_nanos();
+    let root =
+        std::env::temp_dir().join(format!("onboard-preflight-{}-{nanos}", std::process::id()));
+    fake_sysfs(&root);
+    write(
+        &root.join("bus/iio/devices/iio:device0/in_anglvel_x_raw"),
+        "300\n",
+    );
+    let config = root.join("onboard.toml");
+    write(
+        &config,
+        &format!(
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n",
+            root.display()
+        ),
+    );
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let name = slave.name().expect("name");
+    drop(slave);
+    common::fd::set_cloexec_raw(master.as_raw_fd()).expect("set FD_CLOEXEC");
+    let mut child = Command::new(BIN)
+        .args([
+            "--config",
+            config.to_str().expect("utf8"),
+            "--serial",
+            &name,
+            "--insecure",
+        ])
+        .env("NO_COLOR", "1")
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn onboard");
+    let mut err_pipe = child.stderr.take().expect("stderr piped");
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = err_pipe.read_to_string(&mut text);
+        text
+    });
+    let chip = root.join("class/pwm/pwmchip0");
+    let mut ground = Ground {
+        port: master,
+        seq: 0,
+        decoder: Decoder::new(),
+        received: Vec::new(),
+    };
+    ground.until("the vehicle seeing fresh setpoints", |g| {
+        g.received.iter().any(|m| {
+            matches!(m, Message::Heartbeat(h) if h.failsafe == protocol::FailsafeState::Nominal)
+        })
+    });
+    ground.send(&Message::Command(protocol::Command {
+        kind: CommandKind::Arm,
+    }));
+    // The supervisor accepts (fresh setpoints, level); the pre-flight check then disarms: a
+    // heartbeat after the Arm's ack says Disarmed.
+    ground.until("a Disarmed heartbeat after the Arm ack", |g| {
+        let ack = g
+            .received
+            .iter()
+            .position(|m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm));
+        ack.is_some_and(|i| {
+            g.received[i..].iter().any(
+                |m| matches!(m, Message::Heartbeat(h) if h.arm == protocol::ArmState::Disarmed),
+            )
+        })
+    });
+    for ch in 0..4 {
+        assert_eq!(
+            first_line(&chip.join(format!("pwm{ch}/enable"))),
+            "0",
+            "no pulses"
+        );
+    }
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).expect("signal");
+    let status = common::process::wait_timeout(&mut child, DEADLINE)
+        .expect("wait")
+        .expect("exits");
+    let stderr = stderr.join().expect("stderr");
+    drop(ground);
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("arming refused by the pre-flight check: gyro not still: 0.300 rad/s"),
+        "{stderr}"
+    );
     let _ = fs::remove_dir_all(&root);
 }

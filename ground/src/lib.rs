@@ -3,6 +3,7 @@
 pub mod config;
 pub mod gains;
 pub mod law;
+pub mod plan;
 pub mod pose;
 pub mod pose_filter;
 pub mod scenario;

@@ -1,9 +1,12 @@
 //! A mission: a reference trajectory, a duration, and (for simulation) the perturbations (17).
 
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::Deserialize;
 
+use crate::plan::check::{FlightLimits, PlanReport};
+use crate::plan::{Plan, PlanError, PlanLimits, WaypointSpec};
 use crate::trajectory::Reference;
 use crate::waveform::Signal;
 
@@ -137,6 +140,96 @@ pub struct Scenario {
     /// Wind for the simulated plant's drag (zero when absent).
     #[serde(default)]
     pub wind: Wind,
+    /// The waypoint plan the reference was made from (`[[waypoint]]` files; `None` otherwise).
+    #[serde(skip)]
+    pub plan: Option<Arc<Plan>>,
+}
+
+/// A scenario file as written: either a `[reference]` of signals, or `[[waypoint]]` entries (with
+/// optional `[plan]` limits) that the planner turns into one.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    /// Required with `[reference]`; with waypoints, the last arrival plus `plan.hold_s` by default.
+    #[serde(default)]
+    duration_s: Option<f64>,
+    #[serde(default)]
+    reference: Option<Reference>,
+    #[serde(default)]
+    perturbation: Perturbation,
+    #[serde(default)]
+    wind: Wind,
+    #[serde(default)]
+    plan: Option<PlanLimits>,
+    #[serde(default)]
+    waypoint: Vec<WaypointSpec>,
+}
+
+impl ScenarioFile {
+    /// The scenario, planning the waypoints if there are any.
+    fn build(self) -> Result<Scenario, ScenarioError> {
+        let invalid = |message: String| ScenarioError::Invalid {
+            origin: None,
+            message,
+        };
+        let (reference, duration_s, plan) = match (self.reference, self.waypoint.is_empty()) {
+            (Some(_), false) => {
+                return Err(invalid(
+                    "a scenario has either a [reference] or [[waypoint]] entries, not both".into(),
+                ));
+            }
+            (Some(r), true) => {
+                if self.plan.is_some() {
+                    return Err(invalid(
+                        "[plan] limits apply to [[waypoint]] entries; this file has none".into(),
+                    ));
+                }
+                let d = self.duration_s.ok_or_else(|| {
+                    invalid("duration_s is missing (needed with a [reference])".into())
+                })?;
+                (r, d, None)
+            }
+            (None, true) => {
+                return Err(invalid(
+                    "no trajectory: give a [reference] or at least two [[waypoint]] entries".into(),
+                ));
+            }
+            (None, false) => {
+                let plan = Plan::new(self.waypoint, self.plan.unwrap_or_default())
+                    .map_err(|error| ScenarioError::Plan {
+                        origin: None,
+                        error,
+                    })?;
+                // The law's limits hold for any vehicle: refuse here what no vehicle could fly. The
+                // thrust range needs the vehicle file ([`Scenario::check_flight`]).
+                crate::plan::check::check(&plan, &FlightLimits::law_only())
+                    .map_err(|error| ScenarioError::Plan {
+                        origin: None,
+                        error,
+                    })?;
+                let d = match self.duration_s {
+                    Some(d) if d < plan.end_time() => {
+                        return Err(invalid(format!(
+                            "duration_s = {d} ends before the last waypoint is reached at {:.2} s",
+                            plan.end_time()
+                        )));
+                    }
+                    Some(d) => d,
+                    None => plan.duration_s(),
+                };
+                (plan.reference(), d, Some(Arc::new(plan)))
+            }
+        };
+        Ok(Scenario {
+            name: self.name,
+            duration_s,
+            reference,
+            perturbation: self.perturbation,
+            wind: self.wind,
+            plan,
+        })
+    }
 }
 
 /// Why a scenario could not be loaded.
@@ -167,6 +260,14 @@ pub enum ScenarioError {
         /// The parser's message, with the position.
         message: String,
     },
+    /// The waypoints could not be planned, or the plan is refused (it names the segment and limit).
+    #[error("scenario{}: {error}", origin.as_deref().map(|p| format!(" '{p}'")).unwrap_or_default())]
+    Plan {
+        /// File the text came from, if any.
+        origin: Option<String>,
+        /// What is wrong.
+        error: PlanError,
+    },
     /// Well-formed but meaningless (non-finite parameter, non-positive duration...).
     #[error("invalid scenario{}: {message}", origin.as_deref().map(|p| format!(" '{p}'")).unwrap_or_default())]
     Invalid {
@@ -175,6 +276,22 @@ pub enum ScenarioError {
         /// What is wrong.
         message: String,
     },
+}
+
+impl ScenarioError {
+    /// The waypoints could not be planned or the plan was refused: a configuration error (exit 2).
+    pub fn is_plan(&self) -> bool {
+        matches!(self, ScenarioError::Plan { .. })
+    }
+
+    fn with_origin(self, origin: Option<&str>) -> Self {
+        let o = origin.map(str::to_string);
+        match self {
+            ScenarioError::Plan { error, .. } => ScenarioError::Plan { origin: o, error },
+            ScenarioError::Invalid { message, .. } => ScenarioError::Invalid { origin: o, message },
+            other => other,
+        }
+    }
 }
 
 impl Scenario {
@@ -193,6 +310,7 @@ impl Scenario {
             reference,
             perturbation,
             wind: Wind::default(),
+            plan: None,
         })
     }
 
@@ -202,15 +320,31 @@ impl Scenario {
     }
 
     fn parse(text: &str, origin: Option<&str>) -> Result<Scenario, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Toml {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Toml {
             origin: origin.map(str::to_string),
             message: e.to_string(),
         })?;
+        let s = file.build().map_err(|e| e.with_origin(origin))?;
         s.validate().map_err(|message| ScenarioError::Invalid {
             origin: origin.map(str::to_string),
             message,
         })?;
         Ok(s)
+    }
+
+    /// For a waypoint scenario, the full feasibility check of its plan against the law's limits and
+    /// the vehicle (`limits`), with the report (peaks, PWM headroom); `None` for other scenarios.
+    /// Call it wherever the vehicle is known, before flying.
+    pub fn check_flight(&self, limits: &FlightLimits) -> Result<Option<PlanReport>, ScenarioError> {
+        match &self.plan {
+            None => Ok(None),
+            Some(p) => crate::plan::check::check(p, limits)
+                .map(Some)
+                .map_err(|error| ScenarioError::Plan {
+                    origin: Some(self.name.clone()),
+                    error,
+                }),
+        }
     }
 
     /// A built-in name, else a path to a TOML file.

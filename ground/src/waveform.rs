@@ -145,6 +145,10 @@ pub enum Signal {
         /// The factors.
         factors: Vec<Signal>,
     },
+    /// A minimum-snap piecewise polynomial made by the planner from `[[waypoint]]` entries
+    /// (`crate::plan`); C⁴, its end values held outside its knots. Not written in TOML directly.
+    #[serde(skip)]
+    Poly(std::sync::Arc<crate::plan::poly::PiecewisePoly>),
 }
 
 impl Default for Signal {
@@ -243,6 +247,7 @@ impl Signal {
                 }
             }
             Signal::Table { points } => table_deriv(points, t),
+            Signal::Poly(p) => p.eval(t),
             Signal::Sum { terms } => terms
                 .iter()
                 .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
@@ -266,7 +271,8 @@ impl Signal {
             Signal::Const { .. }
             | Signal::Sin { .. }
             | Signal::Gate { .. }
-            | Signal::Rise { .. } => true,
+            | Signal::Rise { .. }
+            | Signal::Poly(_) => true,
             Signal::Step { rise_s, .. } => *rise_s > 0.0,
             Signal::Ramp { .. } | Signal::Table { .. } => false,
             Signal::Sum { terms: list } | Signal::Product { factors: list } => {
@@ -345,6 +351,7 @@ impl Signal {
                 }
                 Ok(())
             }
+            Signal::Poly(p) => p.validate(),
             Signal::Sum { terms: list } | Signal::Product { factors: list } => {
                 list.iter().try_for_each(Signal::validate)
             }

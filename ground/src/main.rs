@@ -64,6 +64,10 @@ struct Cli {
     /// Fly only the first S seconds of the scenario, then land (overrides mission.duration_s).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
+    /// Vehicle TOML (onboard's format; default: the paper's vehicle) against which a waypoint
+    /// scenario's plan is checked before flight (collective thrust, PWM headroom; docs/planner.md).
+    #[arg(long, value_name = "FILE")]
+    vehicle: Option<PathBuf>,
     /// Pose source (overrides pose.source).
     #[arg(long, value_enum)]
     pose: Option<PoseKind>,
@@ -176,6 +180,10 @@ fn main() -> ExitCode {
     let (cfg, scenario, auth) = match configure(&cli).and_then(|c| {
         let s = Scenario::load(&c.mission.scenario)
             .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", c.mission.scenario))?;
+        let vehicle = ground::plan::preflight::load_vehicle(cli.vehicle.as_deref())?;
+        if let Some(r) = ground::plan::preflight::preflight(&s, &c.gains, &vehicle)? {
+            tracing::info!("{}", ground::plan::preflight::summary_line(&s, &r));
+        }
         let mode = link_auth::resolve_auth(&c.auth, cli.key.as_deref(), cli.insecure, "ground")
             .map_err(anyhow::Error::msg)?;
         c.check_link_budget(matches!(mode, AuthMode::Keyed { .. }))

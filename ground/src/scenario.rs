@@ -196,18 +196,21 @@ impl ScenarioFile {
                 ));
             }
             (None, false) => {
-                let plan = Plan::new(self.waypoint, self.plan.unwrap_or_default())
-                    .map_err(|error| ScenarioError::Plan {
-                        origin: None,
-                        error,
+                let plan =
+                    Plan::new(self.waypoint, self.plan.unwrap_or_default()).map_err(|error| {
+                        ScenarioError::Plan {
+                            origin: None,
+                            error,
+                        }
                     })?;
                 // The law's limits hold for any vehicle: refuse here what no vehicle could fly. The
                 // thrust range needs the vehicle file ([`Scenario::check_flight`]).
-                crate::plan::check::check(&plan, &FlightLimits::law_only())
-                    .map_err(|error| ScenarioError::Plan {
+                crate::plan::check::check(&plan, &FlightLimits::law_only()).map_err(|error| {
+                    ScenarioError::Plan {
                         origin: None,
                         error,
-                    })?;
+                    }
+                })?;
                 let d = match self.duration_s {
                     Some(d) if d < plan.end_time() => {
                         return Err(invalid(format!(

@@ -59,10 +59,9 @@ pub fn signal_value(signal: &Signal, t: f64) -> f64 {
         } => amp * ((omega + omega_per_pi / std::f64::consts::PI) * t + phase).sin(),
         Signal::Gate { t1, t2, p1, p2 } => gate(t, *t1, *t2, *p1, *p2),
         Signal::Rise { t0, p } => 0.5 * (1.0 + tanh_exact((t - t0) * p)),
-        Signal::Step { .. }
-        | Signal::Ramp { .. }
-        | Signal::Table { .. }
-        | Signal::Poly(_) => signal.eval(t)[0],
+        Signal::Step { .. } | Signal::Ramp { .. } | Signal::Table { .. } | Signal::Poly(_) => {
+            signal.eval(t)[0]
+        }
         Signal::Sum { terms } => terms.iter().map(|s| signal_value(s, t)).sum(),
         Signal::Product { factors } => factors.iter().map(|s| signal_value(s, t)).product(),
     }

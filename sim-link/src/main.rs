@@ -30,6 +30,8 @@ enum Command {
     Serve(cli::serve::Args),
     /// Monte Carlo and grid studies in the lockstep: seeds × scenarios × profiles × knob values, in parallel.
     Sweep(cli::sweep::Args),
+    /// Plan a waypoint scenario: timing, peak speed/acceleration/tilt, feasibility, plan.png.
+    Plan(cli::plan::Args),
 }
 
 fn main() -> ExitCode {
@@ -39,12 +41,23 @@ fn main() -> ExitCode {
         Command::Demo(args) => cli::demo::run(args),
         Command::Serve(args) => cli::serve::run(args),
         Command::Sweep(args) => cli::sweep::run(args),
+        Command::Plan(args) => cli::plan::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("sim-link: error: {err:#}");
-            ExitCode::FAILURE
+            // A waypoint file that cannot be planned or whose plan is refused is a configuration
+            // error, as in the ground daemon (docs/planner.md).
+            let plan = err.chain().any(|e| {
+                e.downcast_ref::<ground::scenario::ScenarioError>()
+                    .is_some_and(ground::scenario::ScenarioError::is_plan)
+            });
+            if plan {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

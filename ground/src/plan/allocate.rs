@@ -182,10 +182,12 @@ pub(super) fn plan(waypoints: Vec<WaypointSpec>, limits: PlanLimits) -> Result<P
         waypoints.iter().map(|w| Some(w.pos[2])).collect(),
         yaw,
     ];
+    let stops: Vec<bool> = waypoints.iter().map(|w| w.stop).collect();
     let build = |dur: &[f64]| -> Result<Plan, PlanError> {
         let mut axes = Vec::with_capacity(4);
         for v in &axis_values {
-            let p = minsnap::solve(t0, dur, v).map_err(|e| PlanError::Invalid(e.to_string()))?;
+            let p = minsnap::solve_with_stops(t0, dur, v, &stops)
+                .map_err(|e| PlanError::Invalid(e.to_string()))?;
             axes.push(Arc::new(p));
         }
         let axes: [Arc<_>; 4] = axes.try_into().expect("four axes");
@@ -231,9 +233,13 @@ pub(super) fn plan(waypoints: Vec<WaypointSpec>, limits: PlanLimits) -> Result<P
         plan = build(&dur)?;
         let k = worst(&ratios(&plan));
         if k <= 1.0 + TOLERANCE && k >= 0.95 {
-            return Ok(plan);
+            return Ok(tighten(plan, dur, &free, &ratios, &build)?);
         }
-        let k = if k > 1.0 { k * (1.0 + TOLERANCE) } else { k.max(0.5) };
+        let k = if k > 1.0 {
+            k * (1.0 + TOLERANCE)
+        } else {
+            k.max(0.5)
+        };
         for i in &free {
             dur[*i] = (dur[*i] * k).max(MIN_SEGMENT_S);
         }
@@ -249,4 +255,40 @@ pub(super) fn plan(waypoints: Vec<WaypointSpec>, limits: PlanLimits) -> Result<P
     Err(PlanError::Invalid(
         "time allocation did not meet the limits in 100 rounds (please report this plan)".into(),
     ))
+}
+
+/// Phase 3: the uniform scaling left the legs whose own limits are looser than the binding one's
+/// slower than they need be; shorten each in turn while the whole plan still meets every limit
+/// (greedy, so the result stays feasible).
+fn tighten(
+    mut plan: Plan,
+    mut dur: Vec<f64>,
+    free: &[usize],
+    ratios: &dyn Fn(&Plan) -> Vec<f64>,
+    build: &dyn Fn(&[f64]) -> Result<Plan, PlanError>,
+) -> Result<Plan, PlanError> {
+    let ok = |r: &[f64]| r.iter().all(|v| *v <= 1.0 + TOLERANCE);
+    for _ in 0..30 {
+        let mut improved = false;
+        let mut r = ratios(&plan);
+        for (k, i) in free.iter().enumerate() {
+            if r[k] >= 0.97 || dur[*i] <= MIN_SEGMENT_S {
+                continue;
+            }
+            let mut trial = dur.clone();
+            trial[*i] = (dur[*i] * r[k].max(0.85)).max(MIN_SEGMENT_S);
+            let p = build(&trial)?;
+            let rt = ratios(&p);
+            if ok(&rt) {
+                dur = trial;
+                plan = p;
+                r = rt;
+                improved = true;
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    Ok(plan)
 }

@@ -162,9 +162,10 @@ fn attitude(a: [Jet; 3], psi: Jet, g: f64) -> (Jet, Jet) {
 
 /// Checks `plan` against `limits`; the first violation in time is the error.
 pub fn check(plan: &Plan, limits: &FlightLimits) -> Result<PlanReport, PlanError> {
-    let vehicle = limits.vehicle.as_ref().map(|v| {
-        (v, Linearization::new(v), Mixer::new(v))
-    });
+    let vehicle = limits
+        .vehicle
+        .as_ref()
+        .map(|v| (v, Linearization::new(v), Mixer::new(v)));
     let times = plan.times();
     let axes = plan.axes();
     let deg = f64::to_degrees;
@@ -239,9 +240,12 @@ pub fn check(plan: &Plan, limits: &FlightLimits) -> Result<PlanReport, PlanError
                 leg.duty_max.max(hi, t);
                 leg.duty_min_neg.max(-lo, t);
             }
-            leg.speed.max((x[1] * x[1] + y[1] * y[1] + z[1] * z[1]).sqrt(), t);
-            leg.accel
-                .max((acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2]).sqrt(), t);
+            leg.speed
+                .max((x[1] * x[1] + y[1] * y[1] + z[1] * z[1]).sqrt(), t);
+            leg.accel.max(
+                (acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2]).sqrt(),
+                t,
+            );
             leg.tilt.max(thrust_tilt(acc, limits.gravity), t);
             leg.angle.max(theta.v.abs().max(phi.v.abs()), t);
             leg.yaw_rate.max(psi[1].abs(), t);

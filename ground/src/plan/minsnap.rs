@@ -102,7 +102,23 @@ pub fn solve(
     durations: &[f64],
     values: &[Option<f64>],
 ) -> Result<PiecewisePoly, SolveError> {
-    solve_with(t0, durations, values, None)
+    solve_with(t0, durations, values, &[])
+}
+
+/// [`solve`] with the vehicle at rest (derivatives 1..=4 zero) at the knots where `stops` is true.
+pub fn solve_with_stops(
+    t0: f64,
+    durations: &[f64],
+    values: &[Option<f64>],
+    stops: &[bool],
+) -> Result<PiecewisePoly, SolveError> {
+    let pins: Vec<(usize, usize, f64)> = stops
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| **s)
+        .flat_map(|(j, _)| (1..D).map(move |r| (j, r, 0.0)))
+        .collect();
+    solve_with(t0, durations, values, &pins)
 }
 
 /// [`solve`] with one more derivative fixed: `(knot, order, value)` (optimality tests: any other
@@ -113,14 +129,14 @@ pub fn solve_pinned(
     values: &[Option<f64>],
     pin: (usize, usize, f64),
 ) -> Result<PiecewisePoly, SolveError> {
-    solve_with(t0, durations, values, Some(pin))
+    solve_with(t0, durations, values, &[pin])
 }
 
 fn solve_with(
     t0: f64,
     durations: &[f64],
     values: &[Option<f64>],
-    pin: Option<(usize, usize, f64)>,
+    pins: &[(usize, usize, f64)],
 ) -> Result<PiecewisePoly, SolveError> {
     let n = durations.len();
     if n == 0 || values.len() != n + 1 {
@@ -155,7 +171,7 @@ fn solve_with(
             is_free[D * j + r] = true;
         }
     }
-    if let Some((j, r, v)) = pin {
+    for &(j, r, v) in pins {
         if j > n || r >= D {
             return Err(SolveError::Shape(format!("no derivative {r} at knot {j}")));
         }
@@ -260,14 +276,20 @@ mod tests {
             let want = crate::waveform::step_deriv(t, 0.5, 2.0, 1.5);
             let got = p.eval(t);
             for k in 0..5 {
-                assert!((got[k] - want[k]).abs() < 1e-10, "t={t} k={k}: {got:?} vs {want:?}");
+                assert!(
+                    (got[k] - want[k]).abs() < 1e-10,
+                    "t={t} k={k}: {got:?} vs {want:?}"
+                );
             }
         }
     }
 
     #[test]
     fn bad_shapes_are_errors() {
-        assert!(matches!(solve(0.0, &[], &[Some(0.0)]), Err(SolveError::Shape(_))));
+        assert!(matches!(
+            solve(0.0, &[], &[Some(0.0)]),
+            Err(SolveError::Shape(_))
+        ));
         assert!(matches!(
             solve(0.0, &[1.0, -1.0], &[Some(0.0), Some(1.0), Some(2.0)]),
             Err(SolveError::Shape(_))

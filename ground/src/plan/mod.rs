@@ -14,6 +14,7 @@ pub mod check;
 pub mod jet;
 pub mod minsnap;
 pub mod poly;
+pub mod preflight;
 pub mod spec;
 
 use std::sync::Arc;

@@ -34,6 +34,11 @@ pub struct WaypointSpec {
     /// Speed limit on the leg that ends at this waypoint [m/s] (tighter than `plan.max_speed_mps`).
     #[serde(default)]
     pub max_speed_mps: Option<f64>,
+    /// Come to rest here (velocity, acceleration, jerk, snap and the yaw rate zero) instead of
+    /// flying through: e.g. after a vertical take-off, so that the path does not start sideways near
+    /// the floor. The first and the last waypoint are always stops.
+    #[serde(default)]
+    pub stop: bool,
 }
 
 /// `[plan]`: the limits the time allocation respects, and the hold after the last waypoint.
@@ -105,10 +110,17 @@ pub fn validate_waypoints(w: &[WaypointSpec]) -> Result<(), String> {
         ));
     }
     // The first waypoint is at t = 0 unless it says otherwise.
-    let mut last_t: Option<(usize, f64)> = if w[0].t.is_none() { Some((0, 0.0)) } else { None };
+    let mut last_t: Option<(usize, f64)> = if w[0].t.is_none() {
+        Some((0, 0.0))
+    } else {
+        None
+    };
     for (i, p) in w.iter().enumerate() {
         if let Some(k) = p.pos.iter().position(|v| !v.is_finite()) {
-            return Err(format!("waypoint {i}: pos[{k}] = {} is not finite", p.pos[k]));
+            return Err(format!(
+                "waypoint {i}: pos[{k}] = {} is not finite",
+                p.pos[k]
+            ));
         }
         if p.pos[2] > 0.0 {
             return Err(format!(
@@ -123,12 +135,16 @@ pub fn validate_waypoints(w: &[WaypointSpec]) -> Result<(), String> {
         }
         if let Some(v) = p.max_speed_mps {
             if i == 0 {
-                return Err("waypoint 0: max_speed_mps limits the leg that ends at a waypoint; \
+                return Err(
+                    "waypoint 0: max_speed_mps limits the leg that ends at a waypoint; \
                             the first has none"
-                    .into());
+                        .into(),
+                );
             }
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("waypoint {i}: max_speed_mps = {v} must be positive"));
+                return Err(format!(
+                    "waypoint {i}: max_speed_mps = {v} must be positive"
+                ));
             }
         }
         if let Some(t) = p.t {

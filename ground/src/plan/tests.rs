@@ -15,6 +15,7 @@ fn wp(pos: [f64; 3]) -> WaypointSpec {
         yaw_deg: None,
         t: None,
         max_speed_mps: None,
+        stop: false,
     }
 }
 
@@ -92,7 +93,15 @@ fn every_waypoint_is_passed_at_its_time() {
                 assert!((d[0] - w.pos[k]).abs() <= 1e-9, "waypoint {i} axis {k}");
             }
             if let Some(y) = w.yaw_deg {
-                assert!((s.psi[0] - y.to_radians()).abs() <= 1e-9, "waypoint {i} yaw");
+                assert!(
+                    (s.psi[0] - y.to_radians()).abs() <= 1e-9,
+                    "waypoint {i} yaw"
+                );
+            }
+            if w.stop {
+                for d in [s.x, s.y, s.z, s.psi] {
+                    assert!(d[1..].iter().all(|v| v.abs() <= 1e-9), "stop {i}: {d:?}");
+                }
             }
             if let Some(tw) = w.t {
                 assert!((t - tw).abs() <= 1e-9, "waypoint {i} time {t} vs {tw}");
@@ -104,8 +113,18 @@ fn every_waypoint_is_passed_at_its_time() {
 /// ∫ (p⁽⁴⁾)² dt of any signal by 8-point Gauss–Legendre on each of `cuts` (exact for the degree-18
 /// integrand of one polynomial piece if `cuts` holds the knots).
 fn snap_integral(s: &Signal, cuts: &[f64]) -> f64 {
-    const X: [f64; 4] = [0.183_434_642_495_649_8, 0.525_532_409_916_329, 0.796_666_477_413_626_7, 0.960_289_856_497_536_3];
-    const W: [f64; 4] = [0.362_683_783_378_362, 0.313_706_645_877_887_3, 0.222_381_034_453_374_5, 0.101_228_536_290_376_3];
+    const X: [f64; 4] = [
+        0.183_434_642_495_649_8,
+        0.525_532_409_916_329,
+        0.796_666_477_413_626_7,
+        0.960_289_856_497_536_3,
+    ];
+    const W: [f64; 4] = [
+        0.362_683_783_378_362,
+        0.313_706_645_877_887_3,
+        0.222_381_034_453_374_5,
+        0.101_228_536_290_376_3,
+    ];
     let mut sum = 0.0;
     for c in cuts.windows(2) {
         let (m, h) = (0.5 * (c[0] + c[1]), 0.5 * (c[1] - c[0]));
@@ -142,7 +161,10 @@ fn snap_cost_is_lower_than_a_chain_of_smooth_steps_through_the_same_points() {
             let minsnap = Signal::Poly(axes[a].clone());
             let (jp, jn) = (snap_integral(&minsnap, t), snap_integral(&naive, t));
             // The quadrature agrees with the exact quadratic form.
-            assert!((jp - snap_cost(&axes[a])).abs() <= 1e-9 * (1.0 + jp), "{jp}");
+            assert!(
+                (jp - snap_cost(&axes[a])).abs() <= 1e-9 * (1.0 + jp),
+                "{jp}"
+            );
             assert!(jp <= jn + 1e-12, "axis {a}: {jp} vs naive {jn}");
             total_plan += jp;
             total_naive += jn;
@@ -167,8 +189,9 @@ fn any_other_choice_of_interior_derivatives_costs_more_snap() {
         let durations: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
         // Rebuild segments j−1 and j with derivative r at knot j moved by eps through a direct
         // Hermite construction: the minimum-snap solve with that derivative pinned.
-        let nudged = minsnap::solve_pinned(t[0], &durations, &values, (j, r, axis.eval(t[j])[r] + eps))
-            .expect("solves");
+        let nudged =
+            minsnap::solve_pinned(t[0], &durations, &values, (j, r, axis.eval(t[j])[r] + eps))
+                .expect("solves");
         assert!(snap_cost(&nudged) > base, "knot {j} derivative {r}");
     }
 }
@@ -184,9 +207,16 @@ fn allocation_meets_the_limits_and_reaches_them() {
                 .max_speed_mps
                 .map_or(l.max_speed_mps, |v| v.min(l.max_speed_mps));
             assert!(p.speed <= vmax * 1.01, "leg {i}: {} m/s", p.speed);
-            assert!(p.accel <= l.max_accel_mps2 * 1.01, "leg {i}: {} m/s²", p.accel);
+            assert!(
+                p.accel <= l.max_accel_mps2 * 1.01,
+                "leg {i}: {} m/s²",
+                p.accel
+            );
             assert!(p.tilt <= l.max_tilt_deg.to_radians() * 1.01, "leg {i}");
-            assert!(p.yaw_rate <= l.max_yaw_rate_dps.to_radians() * 1.01, "leg {i}");
+            assert!(
+                p.yaw_rate <= l.max_yaw_rate_dps.to_radians() * 1.01,
+                "leg {i}"
+            );
             hit |= p.speed > 0.97 * vmax || p.accel > 0.97 * l.max_accel_mps2;
         }
         assert!(hit, "no leg is at a limit: the allocation is too slow");
@@ -206,7 +236,9 @@ fn a_plan_needing_70_degrees_of_tilt_is_refused_naming_segment_and_limit() {
     let plan = dash(0.83);
     let tilt = segment_peaks(&plan, 0, 2000).tilt.to_degrees();
     assert!((68.0..72.0).contains(&tilt), "{tilt}°");
-    let e = check(&plan, &FlightLimits::paper()).expect_err("beyond ±60°").to_string();
+    let e = check(&plan, &FlightLimits::paper())
+        .expect_err("beyond ±60°")
+        .to_string();
     assert!(
         e.contains("segment 0 (waypoint 0 → 1") && e.contains("pitch θd") && e.contains("±60.0°"),
         "{e}"
@@ -238,13 +270,19 @@ fn a_plan_beyond_the_vehicles_thrust_is_refused_and_headroom_is_reported() {
     weak.pwm.max_thrust_n = 0.616 * 9.81 / 4.0 * 1.5; // thrust-to-weight 1.5
     let limits = FlightLimits::new(&crate::gains::GroundGains::paper(), &weak);
     let e = check(&plan, &limits).expect_err("too weak").to_string();
-    assert!(e.contains("segment 0") && e.contains("collective") && e.contains("pwm.max_thrust_n"), "{e}");
+    assert!(
+        e.contains("segment 0") && e.contains("collective") && e.contains("pwm.max_thrust_n"),
+        "{e}"
+    );
 }
 
 #[test]
 fn the_shipped_example_is_feasible_with_room_to_spare() {
     let s = example();
-    let r = s.check_flight(&FlightLimits::paper()).expect("feasible").expect("a plan");
+    let r = s
+        .check_flight(&FlightLimits::paper())
+        .expect("feasible")
+        .expect("a plan");
     assert_eq!(r.legs.len(), 4);
     assert!(r.overall.angle.value.to_degrees() < 30.0, "{r:?}");
     assert!(r.pwm_headroom_pct() > 30.0, "{}", r.pwm_headroom_pct());
@@ -260,14 +298,38 @@ fn bad_waypoint_files_say_what_is_wrong() {
     let base = "name = \"w\"\n";
     let two = "[[waypoint]]\npos = [0, 0, 0]\n[[waypoint]]\npos = [1, 0, -1]\n";
     for (text, needle) in [
-        (format!("{base}[[waypoint]]\npos = [0, 0, 0]\n"), "at least two"),
-        (format!("{base}{two}[[waypoint]]\npos = [1, 0, 0.5]\n"), "below the floor"),
-        (format!("{base}{two}[[waypoint]]\npos = [0, 0, -1]\nt = 0\n"), "is not after"),
-        (format!("{base}[plan]\nmax_tilt_deg = 65\n{two}"), "tilt limit"),
-        (format!("{base}[plan]\nmax_speed_mps = 0\n{two}"), "max_speed_mps"),
-        (format!("{base}duration_s = 1.0\n{two}"), "ends before the last waypoint"),
-        (format!("{base}duration_s = 5\n[reference]\n{two}"), "not both"),
-        (format!("{base}{two}[[waypoint]]\npos = [0, 0, -1]\nspeed = 3\n"), "unknown field"),
+        (
+            format!("{base}[[waypoint]]\npos = [0, 0, 0]\n"),
+            "at least two",
+        ),
+        (
+            format!("{base}{two}[[waypoint]]\npos = [1, 0, 0.5]\n"),
+            "below the floor",
+        ),
+        (
+            format!("{base}{two}[[waypoint]]\npos = [0, 0, -1]\nt = 0\n"),
+            "is not after",
+        ),
+        (
+            format!("{base}[plan]\nmax_tilt_deg = 65\n{two}"),
+            "tilt limit",
+        ),
+        (
+            format!("{base}[plan]\nmax_speed_mps = 0\n{two}"),
+            "max_speed_mps",
+        ),
+        (
+            format!("{base}duration_s = 1.0\n{two}"),
+            "ends before the last waypoint",
+        ),
+        (
+            format!("{base}duration_s = 5\n[reference]\n{two}"),
+            "not both",
+        ),
+        (
+            format!("{base}{two}[[waypoint]]\npos = [0, 0, -1]\nspeed = 3\n"),
+            "unknown field",
+        ),
         (format!("{base}[plan]\nhold_s = 1\n"), "no trajectory"),
     ] {
         let e = Scenario::from_toml_str(&text).expect_err(&text).to_string();

@@ -251,6 +251,10 @@ impl DaemonCommands {
         if let Some(d) = args.duration {
             ground.args(["--duration", &d.to_string()]);
         }
+        if let Some(v) = &args.rt.vehicle {
+            // The ground checks a waypoint plan against the same vehicle as the simulator.
+            ground.arg("--vehicle").arg(v);
+        }
         for c in [&mut onboard, &mut ground] {
             // Own process groups: a Ctrl-C at the terminal reaches only the demo, which stops the
             // daemons in the safe order (ground lands and disarms first).

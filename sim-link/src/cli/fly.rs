@@ -4,6 +4,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use ground::gains::GroundGains;
 use ground::scenario::Scenario;
 
 use crate::cli::fault_args::FaultArgs;
@@ -66,6 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let scenario = Scenario::load(&args.scenario)?;
+    // A waypoint plan is checked against the vehicle the software flies before anything is flown.
+    ground::plan::preflight::preflight(&scenario, &GroundGains::paper(), &knobs.vehicle)?;
     if let Some(dir) = &args.out {
         check_writable(dir)?;
     }

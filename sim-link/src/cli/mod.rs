@@ -4,5 +4,6 @@ pub mod demo;
 pub mod fault_args;
 pub mod fly;
 pub mod knob_args;
+pub mod plan;
 pub mod serve;
 pub mod sweep;

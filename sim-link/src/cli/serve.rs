@@ -83,8 +83,16 @@ impl RtArgs {
     /// Loads and checks everything, so bad input fails before anything starts.
     pub fn resolve(&self) -> Result<(Scenario, Profile, VehicleParams, NatNetVersion)> {
         let scenario = Scenario::load(&self.scenario)
-            .map_err(|e| anyhow::anyhow!("scenario {:?}: {e}", self.scenario))?;
+            .with_context(|| format!("scenario {:?}", self.scenario))?;
         let knobs = self.knobs.resolve(&self.profile, self.vehicle.as_deref())?;
+        // A waypoint plan is checked against the vehicle before the session starts (the ground
+        // daemon checks it again with its own --vehicle).
+        ground::plan::preflight::preflight(
+            &scenario,
+            &ground::gains::GroundGains::paper(),
+            &knobs.vehicle,
+        )
+        .with_context(|| format!("scenario {:?}", self.scenario))?;
         let profile = knobs.profile;
         // The simulated airframe: the plant's file if given, else the vehicle's (the profile's
         // `plant` scales are applied by the plant loop).

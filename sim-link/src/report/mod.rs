@@ -2,6 +2,7 @@
 //! sweep in [`sweep_plots`].
 
 pub mod csv;
+pub mod plan_plots;
 pub mod plots;
 pub mod sweep_plots;
 

@@ -32,21 +32,21 @@ pub(crate) fn register_font() -> anyhow::Result<()> {
 }
 
 /// One line on a panel.
-struct Series {
-    label: String,
-    color: RGBColor,
-    points: Vec<(f64, f64)>,
+pub(crate) struct Series {
+    pub(crate) label: String,
+    pub(crate) color: RGBColor,
+    pub(crate) points: Vec<(f64, f64)>,
 }
 
 /// One chart of a figure.
-struct Panel {
-    title: String,
-    x_desc: &'static str,
-    y_desc: String,
-    series: Vec<Series>,
+pub(crate) struct Panel {
+    pub(crate) title: String,
+    pub(crate) x_desc: &'static str,
+    pub(crate) y_desc: String,
+    pub(crate) series: Vec<Series>,
 }
 
-fn series(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Series {
+pub(crate) fn series(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Series {
     Series {
         label: label.into(),
         color,
@@ -54,7 +54,11 @@ fn series(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) ->
     }
 }
 
-fn time_panel(title: impl Into<String>, y_desc: impl Into<String>, series: Vec<Series>) -> Panel {
+pub(crate) fn time_panel(
+    title: impl Into<String>,
+    y_desc: impl Into<String>,
+    series: Vec<Series>,
+) -> Panel {
     Panel {
         title: title.into(),
         x_desc: "t [s]",
@@ -96,7 +100,7 @@ fn tick_label(v: f64, span: f64) -> String {
     }
 }
 
-fn draw_figure(
+pub(crate) fn draw_figure(
     path: &Path,
     title: &str,
     grid: (usize, usize),

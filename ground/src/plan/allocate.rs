@@ -232,8 +232,8 @@ pub(super) fn plan(waypoints: Vec<WaypointSpec>, limits: PlanLimits) -> Result<P
     for _ in 0..100 {
         plan = build(&dur)?;
         let k = worst(&ratios(&plan));
-        if k <= 1.0 + TOLERANCE && k >= 0.95 {
-            return Ok(tighten(plan, dur, &free, &ratios, &build)?);
+        if (0.95..=1.0 + TOLERANCE).contains(&k) {
+            return tighten(plan, dur, &free, &ratios, &build);
         }
         let k = if k > 1.0 {
             k * (1.0 + TOLERANCE)

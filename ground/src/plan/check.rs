@@ -209,7 +209,7 @@ pub fn check(plan: &Plan, limits: &FlightLimits) -> Result<PlanReport, PlanError
             let jets = [x, y, z].map(|d| Jet::new(d[2], d[3], d[4]));
             let (theta, phi) = attitude(jets, Jet::new(psi[0], psi[1], psi[2]), limits.gravity);
             for (name, a) in [("pitch θd", theta.v), ("roll φd", phi.v)] {
-                if !(a.abs() <= limits.tilt_limit_rad) {
+                if a.is_nan() || a.abs() > limits.tilt_limit_rad {
                     return refuse(format!(
                         "needs {name} = {:.1}° at t = {t:.2} s, beyond the law's tilt limit ±{:.1}° \
                          (gains.tilt_limit_rad, at most protocol::TILT_LIMIT_RAD = π/3)",

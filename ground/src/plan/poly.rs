@@ -92,7 +92,10 @@ impl PiecewisePoly {
 
     /// Checks the knots are finite and strictly increasing and the coefficients finite.
     pub fn validate(&self) -> Result<(), String> {
-        if self.knots.windows(2).any(|w| !(w[1] > w[0]))
+        if self
+            .knots
+            .windows(2)
+            .any(|w| w[1].partial_cmp(&w[0]) != Some(core::cmp::Ordering::Greater))
             || self.knots.iter().any(|k| !k.is_finite())
         {
             return Err("piecewise polynomial: knots must be finite and increase strictly".into());

@@ -1,6 +1,9 @@
 //! The planner's acceptance tests: C⁴ joints, waypoints passed, optimality against the hand-made
 //! alternative, limits met by the allocation, refusals that name the segment and the limit.
 
+// Knot and axis indices are the subject of these tests.
+#![allow(clippy::needless_range_loop)]
+
 use super::allocate::segment_peaks;
 use super::check::{FlightLimits, check};
 use super::minsnap::snap_cost;

@@ -7,6 +7,7 @@ pub mod flight_log;
 pub mod gains;
 pub mod law;
 pub mod mavlink_bridge;
+pub mod plan;
 pub mod pose;
 pub mod pose_filter;
 pub mod scenario;

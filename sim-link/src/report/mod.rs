@@ -4,6 +4,7 @@
 pub mod csv;
 #[cfg(feature = "foxglove")]
 pub mod mcap;
+pub mod plan_plots;
 pub mod plots;
 pub mod sweep_plots;
 

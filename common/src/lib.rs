@@ -4,6 +4,7 @@
 //! | module | what | sans-IO |
 //! | --- | --- | --- |
 //! | [`angle`] | `wrap_pi` | yes (no dependencies) |
+//! | [`controller_kind`] | `ControllerKind` (backstepping or pid) and the vehicle's read-only controller parameter id | yes |
 //! | [`backoff`] | the reconnect policy of a serial port (`Backoff`), the open error (`OpenError`) | yes |
 //! | [`signals`] | SIGINT/SIGTERM/SIGHUP as a shutdown counter (`Shutdown`, via `signal-hook`) | no |
 //! | [`realtime`] | SCHED_FIFO, mlockall, CPU pinning, best effort with a logged fallback | no |
@@ -13,6 +14,7 @@
 
 pub mod angle;
 pub mod backoff;
+pub mod controller_kind;
 pub mod fd;
 pub mod link_auth;
 pub mod process;

@@ -274,6 +274,11 @@ pub struct Config {
     pub link: LinkConfig,
     /// `[gains]`: ground-side gains, paper values by default.
     pub gains: GroundGains,
+    /// `controller = "backstepping" | "pid"`: the law to fly (default backstepping); the vehicle
+    /// must be configured the same (checked before arming, docs/baseline.md).
+    pub controller: common::controller_kind::ControllerKind,
+    /// `[pid]`: the PID cascade's ground gains (ground::pid::PidGroundGains), tuned values by default.
+    pub pid: crate::pid::PidGroundGains,
     /// `[filter]`: the pose filter's noise model.
     pub filter: PoseFilterParams,
     /// `[telemetry]`.
@@ -376,6 +381,15 @@ impl Config {
             ));
         }
         AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
+        self.pid
+            .validate()
+            .map_err(|e| ConfigError::Invalid(format!("pid: {e}")))?;
+        if self.pid.tilt_limit_rad > protocol::TILT_LIMIT_RAD {
+            return bad(format!(
+                "pid.tilt_limit_rad = {} is above the vehicle's limit (π/3)",
+                self.pid.tilt_limit_rad
+            ));
+        }
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;

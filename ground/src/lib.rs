@@ -3,6 +3,7 @@
 pub mod config;
 pub mod gains;
 pub mod law;
+pub mod pid;
 pub mod pose;
 pub mod pose_filter;
 pub mod scenario;

@@ -21,7 +21,6 @@ use common::signals::Shutdown;
 use serde::Serialize;
 
 use ground::config::{Config, PoseKind};
-use ground::law::GroundLaw;
 use ground::pose::{NatNetSource, PoseSource, SimPoseSource};
 use ground::pose_filter::{PoseFilter, PoseMeasurement};
 use ground::scenario::Scenario;
@@ -79,6 +78,10 @@ struct Cli {
     /// JSON summary written at exit (overrides telemetry.summary_json).
     #[arg(long, value_name = "PATH")]
     summary_json: Option<PathBuf>,
+    /// Control law: backstepping (the paper's) or pid (the PX4-style baseline, docs/baseline.md);
+    /// overrides `controller`. The vehicle must run the same one.
+    #[arg(long, value_name = "KIND")]
+    controller: Option<common::controller_kind::ControllerKind>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -123,6 +126,9 @@ fn configure(cli: &Cli) -> Result<Config> {
     }
     if let Some(p) = &cli.summary_json {
         cfg.telemetry.summary_json = Some(p.clone());
+    }
+    if let Some(c) = cli.controller {
+        cfg.controller = c;
     }
     cfg.validate()?;
     Ok(cfg)
@@ -305,8 +311,9 @@ impl Daemon {
             None => None,
         };
         tracing::info!(
-            "ground: vehicle {:?}, scenario {} ({:.0} s), serial {} at {} baud, {}",
+            "ground: vehicle {:?}, controller {}, scenario {} ({:.0} s), serial {} at {} baud, {}",
             cfg.vehicle.name,
+            cfg.controller,
             scenario.name,
             cfg.mission.duration_s.unwrap_or(scenario.duration_s),
             device,
@@ -316,7 +323,7 @@ impl Daemon {
         let mut station = Station::new(
             cfg.station(),
             scenario,
-            GroundLaw::new(cfg.gains),
+            ground::pid::GroundController::new(cfg.controller, cfg.gains, cfg.pid),
             PoseFilter::new(cfg.filter),
         );
         let budget = cfg
@@ -623,7 +630,7 @@ mod tests {
         let station = Station::new(
             cfg.station(),
             Scenario::load("hover").expect("built-in scenario"),
-            GroundLaw::new(cfg.gains),
+            ground::law::GroundLaw::new(cfg.gains),
             PoseFilter::new(cfg.filter),
         );
         let serial = SerialStats {

@@ -21,7 +21,9 @@ use protocol::{
     LinkStats, Message, Role, Sender, Setpoint, Telemetry,
 };
 
-use crate::law::{GroundLaw, GroundOutput, PoseEstimate};
+use crate::law::{GroundOutput, PoseEstimate};
+use crate::pid::GroundController;
+use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, ControllerKind};
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseMeasurement};
 use crate::scenario::Scenario;
@@ -210,7 +212,8 @@ pub struct Station {
     cfg: StationConfig,
     scenario: Scenario,
     filter: PoseFilter,
-    law: GroundLaw,
+    law: GroundController,
+    handshake: ControllerHandshake,
     sender: LinkSender,
     decoder: LinkDecoder,
     phase: MissionPhase,
@@ -240,12 +243,20 @@ fn constant(v: f64) -> Deriv {
 }
 
 impl Station {
-    /// A station flying `scenario` with the given law and pose filter.
-    pub fn new(cfg: StationConfig, scenario: Scenario, law: GroundLaw, filter: PoseFilter) -> Self {
+    /// A station flying `scenario` with the given law (a `GroundLaw`, a `PidGroundLaw` or a
+    /// [`GroundController`]) and pose filter.
+    pub fn new(
+        cfg: StationConfig,
+        scenario: Scenario,
+        law: impl Into<GroundController>,
+        filter: PoseFilter,
+    ) -> Self {
+        let law = law.into();
         Self {
             cfg,
             scenario,
             filter,
+            handshake: ControllerHandshake::new(law.kind()),
             law,
             sender: LinkSender::Plain(Sender::new()),
             decoder: LinkDecoder::Plain(Decoder::new()),
@@ -311,6 +322,11 @@ impl Station {
     /// Whether the law's integrators (β1, β2) are running.
     pub fn integrating(&self) -> bool {
         self.law.is_integrating()
+    }
+
+    /// The controller this station runs (the vehicle must run the same: [`ControllerHandshake`]).
+    pub fn controller(&self) -> ControllerKind {
+        self.law.kind()
     }
 
     /// Counters.
@@ -536,9 +552,15 @@ impl Station {
     fn advance(&mut self, now: Duration) {
         match self.phase {
             MissionPhase::Arming => {
+                if let Some(reason) = self.handshake.failure() {
+                    tracing::warn!("not arming: {reason}");
+                    self.set_phase(MissionPhase::Aborted, now, reason);
+                    return;
+                }
                 if let Some(at) = self.arm_at
                     && now >= at
                     && self.pending.is_none()
+                    && self.handshake.confirmed()
                 {
                     self.arm_at = None;
                     self.queue(CommandKind::Arm, now);
@@ -616,6 +638,7 @@ impl Station {
                 self.vehicle_heartbeat = Some((now, hb));
             }
             Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
+            Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
             _ => {}
         }
     }
@@ -679,6 +702,16 @@ impl Station {
                 let msg = Message::Command(Command { kind: p.kind });
                 return self.sender.encode_next(&msg, buf).ok();
             }
+        }
+        if self.phase == MissionPhase::Arming
+            && self
+                .handshake
+                .poll_query(now, self.cfg.command_retry, self.cfg.command_attempts)
+        {
+            let msg = Message::ParamGet(protocol::ParamGet {
+                id: CONTROLLER_PARAM_ID,
+            });
+            return self.sender.encode_next(&msg, buf).ok();
         }
         if let Some(due) = self.next_setpoint
             && now >= due

@@ -39,6 +39,11 @@ pub struct Config {
     pub vehicle: VehicleConfig,
     /// `\[gains\]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
     pub gains: AirGains,
+    /// `controller = "backstepping" | "pid"`: the air law (default backstepping). The ground must
+    /// run the same; a `pid` vehicle arms only for a ground that asked (docs/baseline.md).
+    pub controller: common::controller_kind::ControllerKind,
+    /// `\[pid\]`: the PID cascade's air gains (onboard::pid::PidAirGains), tuned values by default.
+    pub pid: crate::pid::PidAirGains,
     /// `auth = "off"` or `\[auth\] key_file = "…"` (and `state_file`): the radio link's
     /// authentication (docs/deploy.md). Neither: the daemon refuses to start without `--key` or
     /// `--insecure`.
@@ -283,6 +288,9 @@ impl Config {
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;
+        self.pid
+            .validate()
+            .map_err(|e| ConfigError::Invalid(format!("pid: {e}")))?;
         Ok(())
     }
 

@@ -45,6 +45,8 @@ pub struct MotorOutput {
 #[derive(Debug, Clone)]
 pub struct AttitudeController {
     air: AirLaw,
+    /// The PID cascade's air loops instead of `air` (docs/baseline.md); `None`: backstepping.
+    pid: Option<crate::pid::PidAirLaw>,
     lin: Linearization,
     mixer: Mixer,
     pwm: PwmMap,
@@ -62,6 +64,7 @@ impl AttitudeController {
     pub fn new(params: &VehicleParams, gains: AirGains) -> Self {
         AttitudeController {
             air: AirLaw::new(gains),
+            pid: None,
             lin: Linearization::new(params),
             mixer: Mixer::new(params),
             pwm: params.pwm,
@@ -77,6 +80,42 @@ impl AttitudeController {
     /// Mutable access to the air law.
     pub fn air_law_mut(&mut self) -> &mut AirLaw {
         &mut self.air
+    }
+
+    /// The same pipeline with the PID cascade's attitude/rate loops in place of the backstepping air
+    /// law; (14), the mixer and the PWM map stay.
+    pub fn with_pid(mut self, gains: crate::pid::PidAirGains) -> Self {
+        self.pid = Some(crate::pid::PidAirLaw::new(gains));
+        self
+    }
+
+    /// Which air law runs.
+    pub fn kind(&self) -> common::controller_kind::ControllerKind {
+        match self.pid {
+            Some(_) => common::controller_kind::ControllerKind::Pid,
+            None => common::controller_kind::ControllerKind::Backstepping,
+        }
+    }
+
+    /// The running law's integrator: β3, or the PID's rate integrator [rad/s²].
+    pub fn beta3(&self) -> [f64; 2] {
+        self.pid.as_ref().map_or(self.air.beta3(), |p| p.integral())
+    }
+
+    /// Freezes or resumes the running law's integrator.
+    pub fn set_integrating(&mut self, on: bool) {
+        self.air.set_integrating(on);
+        if let Some(p) = &mut self.pid {
+            p.set_integrating(on);
+        }
+    }
+
+    /// The running law's integrator to zero.
+    pub fn reset(&mut self) {
+        self.air.reset();
+        if let Some(p) = &mut self.pid {
+            p.reset();
+        }
     }
 
     /// The mixer in use.
@@ -107,7 +146,10 @@ impl AttitudeController {
         let inputs_ok = sp_ok && finite_att(att);
 
         let (air, mut thrust, mut torque) = if inputs_ok {
-            let air = self.air.update(a, att, dt);
+            let air = match &mut self.pid {
+                Some(p) => p.update(a, att, dt),
+                None => self.air.update(a, att, dt),
+            };
             let tau_tilde = Vector3::new(air.tau_phi_tilde, air.tau_theta_tilde, sp.tau_psi_tilde);
             let (u, tau) = self
                 .lin
@@ -116,7 +158,7 @@ impl AttitudeController {
         } else {
             (
                 AirOutput {
-                    beta3: self.air.beta3(),
+                    beta3: self.beta3(),
                     ..AirOutput::default()
                 },
                 f64::NAN,

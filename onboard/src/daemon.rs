@@ -183,13 +183,14 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
     )
     .map_err(|e| DaemonError::Setup(e.to_string()))?;
     tracing::info!(
-        "onboard: serial {} at {} baud, imu {:?}, motors {:?}, loop {} Hz, telemetry {} Hz",
+        "onboard: serial {} at {} baud, imu {:?}, motors {:?}, loop {} Hz, telemetry {} Hz, controller {}",
         cfg.serial.device.display(),
         cfg.serial.baud,
         cfg.imu.backend,
         cfg.motors.backend,
         cfg.rt_loop.rate_hz,
-        cfg.telemetry.rate_hz
+        cfg.telemetry.rate_hz,
+        cfg.controller
     );
     let mut insecure = None;
     match &auth {
@@ -244,6 +245,9 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         shutdown,
     };
     let mut node = VehicleNode::new(&node_cfg);
+    if cfg.controller == common::controller_kind::ControllerKind::Pid {
+        node = node.with_pid(cfg.pid);
+    }
     let counters = Arc::new(AuthCounters::default());
     if let Some(a) = &auth {
         let tx = a.sender(Direction::VehicleToGround);

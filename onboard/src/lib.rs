@@ -18,6 +18,7 @@ pub mod law;
 pub mod linearization;
 pub mod mixer;
 pub mod params;
+pub mod pid;
 pub mod pwm;
 pub mod ring;
 pub mod rt;

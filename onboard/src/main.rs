@@ -58,6 +58,10 @@ struct Cli {
     /// vehicle. Logged as a warning at start and every minute.
     #[arg(long)]
     insecure: bool,
+    /// Air law: backstepping (the paper's) or pid (the baseline, docs/baseline.md); overrides
+    /// `controller`. The ground must run the same one.
+    #[arg(long, value_name = "KIND")]
+    controller: Option<common::controller_kind::ControllerKind>,
     /// Period of the loop-timing log line, in seconds.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     stats_every: f64,
@@ -85,6 +89,9 @@ fn build_config(cli: &Cli) -> Result<(Config, AuthMode), String> {
     }
     if let Some(hz) = cli.telemetry_hz {
         cfg.telemetry.rate_hz = hz;
+    }
+    if let Some(c) = cli.controller {
+        cfg.controller = c;
     }
     if cli.no_realtime {
         cfg.rt_loop.fifo_priority = 0;

@@ -86,6 +86,9 @@ pub enum Refusal {
     NotLevel,
     /// Land while disarmed.
     NotFlying,
+    /// Arm on a vehicle running the PID cascade before the ground asked which controller it runs
+    /// (a backstepping ground never asks: docs/baseline.md, "Selecting the controller").
+    ControllerUnconfirmed,
 }
 
 /// One tick's decision.

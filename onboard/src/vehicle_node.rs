@@ -172,6 +172,9 @@ pub struct VehicleNode {
     last: Actuation,
     last_out: Option<SupervisorOutput>,
     counters: NodeCounters,
+    /// A ground asked for the controller parameter since the last arm (the PID vehicle's arming
+    /// condition, [`common::controller_kind::CONTROLLER_PARAM_ID`]).
+    controller_asked: bool,
 }
 
 impl VehicleNode {
@@ -207,7 +210,20 @@ impl VehicleNode {
             },
             last_out: None,
             counters: NodeCounters::default(),
+            controller_asked: false,
         }
+    }
+
+    /// The same node flying the PID cascade's attitude/rate loops (docs/baseline.md); it then arms
+    /// only for a ground that asked which controller it runs.
+    pub fn with_pid(mut self, gains: crate::pid::PidAirGains) -> Self {
+        self.controller = self.controller.with_pid(gains);
+        self
+    }
+
+    /// Which air law the node runs.
+    pub fn controller_kind(&self) -> common::controller_kind::ControllerKind {
+        self.controller.kind()
     }
 
     /// Replaces the setpoint hold (the simulator's tests compare hold variants on the real node).
@@ -265,6 +281,15 @@ impl VehicleNode {
                 }
             }
             Message::Command(Command { kind }) => self.handle_command(kind, now),
+            Message::ParamGet(get) if get.id == common::controller_kind::CONTROLLER_PARAM_ID => {
+                self.counters.param_requests += 1;
+                self.controller_asked = true;
+                self.queue(Message::ParamValue(ParamValue {
+                    id: get.id,
+                    value: f32::from(self.controller.kind().code()),
+                    ok: true,
+                }));
+            }
             Message::ParamGet(get) => {
                 self.counters.param_requests += 1;
                 let value = params::get(&self.tunables, get.id);
@@ -307,11 +332,20 @@ impl VehicleNode {
         self.counters.commands += 1;
         let before = self.supervisor.arm_state();
         let inputs = self.supervisor_inputs(now, &self.hold.at(now));
-        let result = self.supervisor.command(kind, now, &inputs);
+        let unconfirmed = kind == CommandKind::Arm
+            && before != ArmState::Armed
+            && self.controller.kind() == common::controller_kind::ControllerKind::Pid
+            && !self.controller_asked;
+        let result = if unconfirmed {
+            Err(Refusal::ControllerUnconfirmed)
+        } else {
+            self.supervisor.command(kind, now, &inputs)
+        };
         let after = self.supervisor.arm_state();
         if before != ArmState::Armed && after == ArmState::Armed {
-            // Fresh start: no β3 carried over from a previous flight.
-            self.controller.air_law_mut().reset();
+            // Fresh start: no β3 carried over from a previous flight; the next arm needs a new ask.
+            self.controller.reset();
+            self.controller_asked = false;
         }
         self.note_arm(before, after);
         self.events.push(NodeEvent::Command {
@@ -392,7 +426,7 @@ impl VehicleNode {
         };
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
-                self.controller.air_law_mut().set_integrating(true);
+                self.controller.set_integrating(true);
                 let m = self.controller.tick(&held, &att, dt);
                 if m.nonfinite {
                     self.counters.nonfinite_ticks += 1;
@@ -408,7 +442,7 @@ impl VehicleNode {
                 Actuation { duty, armed: true }
             }
             _ => {
-                self.controller.air_law_mut().set_integrating(false);
+                self.controller.set_integrating(false);
                 Actuation {
                     duty: [0.0; 4],
                     armed: false,
@@ -482,7 +516,7 @@ impl VehicleNode {
     pub fn telemetry(&self) -> Telemetry {
         let a = self.attitude.unwrap_or_default();
         let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
-        let beta3 = self.controller.air_law().beta3();
+        let beta3 = self.controller.beta3();
         Telemetry {
             attitude_rad: [a.phi, a.theta, a.psi].map(f),
             rates_rad_s: [a.phi_rate, a.theta_rate, a.psi_rate].map(f),

@@ -13,6 +13,7 @@ pub mod link_model;
 pub mod lockstep;
 pub mod metrics;
 pub mod natnet_tx;
+pub mod pid_gains;
 pub mod plant;
 pub mod profile;
 pub mod pty;

@@ -25,7 +25,8 @@
 use std::time::{Duration, Instant};
 
 use ground::gains::GroundGains;
-use ground::law::GroundLaw;
+use common::controller_kind::ControllerKind;
+use ground::pid::GroundController;
 use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::Scenario;
 use ground::station::{MissionPhase, Station, StationConfig};
@@ -41,6 +42,7 @@ pub use crate::disturbance::{beta_order, gate_of, is_zero};
 use crate::faults::{Direction, FaultPlan};
 use crate::link_model::LinkModel;
 use crate::metrics::{LinkCounts, Metrics, Sample};
+use crate::pid_gains::PidGains;
 use crate::plant::{Airframe, RigidBodyParams, VehicleAirframe};
 use crate::profile::Profile;
 use crate::sensors::ImuReading;
@@ -75,6 +77,10 @@ pub struct FlightConfig {
     pub faults: FaultPlan,
     /// The link key, if the flight is authenticated (both nodes and the simulator's taps use it).
     pub auth: Option<Key>,
+    /// Control law of both nodes (docs/baseline.md); `pid` flies [`FlightConfig::pid`].
+    pub controller: ControllerKind,
+    /// The PID cascade's gains (used when `controller` is `pid`).
+    pub pid: PidGains,
 }
 
 /// How far the ground's mission got.
@@ -315,7 +321,16 @@ impl FlightConfig {
             record,
             faults: FaultPlan::default(),
             auth: None,
+            controller: ControllerKind::Backstepping,
+            pid: PidGains::tuned(),
         }
+    }
+
+    /// The same flight with the `kind` controller (the PID one with `pid`'s gains).
+    pub fn with_controller(mut self, kind: ControllerKind, pid: PidGains) -> Self {
+        self.controller = kind;
+        self.pid = pid;
+        self
     }
 
     /// The same flight over an authenticated link keyed with `key`.
@@ -383,7 +398,7 @@ impl FlightConfig {
         Station::new(
             StationConfig::default(),
             self.scenario.clone(),
-            GroundLaw::new(GroundGains::paper()),
+            GroundController::new(self.controller, GroundGains::paper(), self.pid.ground),
             pose_filter_for(&self.profile),
         )
     }
@@ -393,6 +408,9 @@ impl FlightConfig {
 pub fn fly_paper(cfg: &FlightConfig) -> FlightResult {
     let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
     let mut node = VehicleNode::new(&cfg.node_config());
+    if cfg.controller == ControllerKind::Pid {
+        node = node.with_pid(cfg.pid.air);
+    }
     let mut station = cfg.station();
     if let Some(key) = &cfg.auth {
         // Fresh counters on both sides, as two daemons with a new key start.

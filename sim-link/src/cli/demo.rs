@@ -49,6 +49,10 @@ pub struct Args {
     /// run (`<out>/link.key`, mode 0600) and both daemons fly with `--key`.
     #[arg(long)]
     pub insecure: bool,
+    /// Control law both daemons fly (backstepping or pid, docs/baseline.md), with their built-in
+    /// gains.
+    #[arg(long, value_name = "KIND", default_value = "backstepping")]
+    pub controller: common::controller_kind::ControllerKind,
 }
 
 /// A fresh key for this run in `<out>/link.key` (the previous run's key and counter files are
@@ -233,6 +237,7 @@ impl DaemonCommands {
             .arg("--summary-json")
             .arg(args.out.join("ground-summary.json"));
         for c in [&mut onboard, &mut ground] {
+            c.args(["--controller", args.controller.name()]);
             match key_file {
                 Some(k) => c.arg("--key").arg(k),
                 None => c.arg("--insecure"),

@@ -41,6 +41,9 @@ pub struct Args {
     /// Profile overrides and the plant's vehicle file.
     #[command(flatten)]
     pub knobs: KnobArgs,
+    /// Control law (backstepping or pid) and the PID gains file.
+    #[command(flatten)]
+    pub controller: crate::cli::controller_args::ControllerArgs,
     /// Print the resolved profile (after every --set) as a profile TOML file and exit.
     #[arg(long)]
     pub print_profile: bool,
@@ -72,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut cfg = FlightConfig::paper(scenario, knobs.profile, args.seed, args.out.is_some())
         .with_faults(args.faults.plan())
         .with_vehicle(knobs.vehicle);
+    cfg = args.controller.apply(cfg)?;
     if let Some(plant) = knobs.plant {
         cfg = cfg.with_plant(plant);
     }

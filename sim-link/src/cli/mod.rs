@@ -1,5 +1,6 @@
 //! Subcommands of the `sim-link` binary, one module each.
 
+pub mod controller_args;
 pub mod demo;
 pub mod fault_args;
 pub mod fly;

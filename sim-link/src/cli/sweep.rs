@@ -67,6 +67,9 @@ pub struct Args {
     /// No progress on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Control law of every flight (backstepping or pid) and the PID gains file.
+    #[command(flatten)]
+    pub controller: crate::cli::controller_args::ControllerArgs,
 }
 
 /// One grid axis: a profile key and the values it takes, in the order given.
@@ -158,6 +161,8 @@ pub struct Sweep {
     pub seeds: Vec<u64>,
     /// Faults of every flight.
     pub faults: FaultPlan,
+    /// Control law of every flight and the PID gains ([`Sweep::with_controller`]).
+    pub controller: (common::controller_kind::ControllerKind, crate::pid_gains::PidGains),
 }
 
 /// One grid point: what a flight needs except the seed.
@@ -227,7 +232,18 @@ impl Sweep {
             axes,
             seeds,
             faults,
+            controller: Default::default(),
         })
+    }
+
+    /// Every flight with the `kind` controller (the PID one with `pid`'s gains).
+    pub fn with_controller(
+        mut self,
+        kind: common::controller_kind::ControllerKind,
+        pid: crate::pid_gains::PidGains,
+    ) -> Self {
+        self.controller = (kind, pid);
+        self
     }
 
     /// Number of flights.
@@ -252,7 +268,8 @@ impl Sweep {
                 let point = &self.points[i / n_seeds];
                 let seed = self.seeds[i % n_seeds];
                 let cfg = FlightConfig::paper(point.scenario.clone(), point.profile, seed, false)
-                    .with_faults(self.faults.clone());
+                    .with_faults(self.faults.clone())
+                    .with_controller(self.controller.0, self.controller.1);
                 let r = fly_paper(&cfg);
                 let flight = Flight {
                     point: point.index,
@@ -474,6 +491,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seeds,
         args.faults.plan(),
     )?;
+    let (kind, pid) = args.controller.resolve()?;
+    let sweep = sweep.with_controller(kind, pid);
     if let Some(dir) = &args.out {
         crate::cli::fly::check_writable(dir)?;
     }

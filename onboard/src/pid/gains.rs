@@ -45,10 +45,10 @@ impl PidAirGains {
     /// `tuning/pid-gains.toml`, `[air]`).
     pub fn tuned() -> Self {
         PidAirGains {
-            att_p: [8.0, 8.0],
-            rate_p: [30.0, 30.0],
-            rate_i: [40.0, 40.0],
-            rate_d: [0.0, 0.0],
+            att_p: [20.0, 20.0],
+            rate_p: [36.0, 36.0],
+            rate_i: [402.0, 402.0],
+            rate_d: [0.1, 0.1],
             rate_d_cutoff_hz: 30.0,
             rate_i_limit: [20.0, 20.0],
             rate_max: [3.84, 3.84],

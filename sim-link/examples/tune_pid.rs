@@ -6,8 +6,9 @@
 //! cargo run --release -p sim-link --example tune_pid -- --write # also writes tuning/pid-gains.toml
 //! ```
 //!
-//! - Flights: `tuning/circle-gust.toml` and `ground/scenarios/figure-eight-wind.toml` under the `lab`
-//!   profile, seeds 101–103 (the comparison uses seeds 1–10): 6 flights per candidate.
+//! - Flights: `tuning/circle-gust.toml`, `tuning/fast-eight.toml` and
+//!   `ground/scenarios/figure-eight-wind.toml` under the `lab` profile, seeds 101–102 (the
+//!   comparison uses seeds 1–10): 6 flights per candidate.
 //! - Constraint (PWM headroom): every flight completes (mission `done`), does not crash, and keeps
 //!   every rotor within [10 %, 90 %] duty while airborne; a candidate that breaks it in any flight
 //!   is discarded.
@@ -25,9 +26,10 @@ use rayon::prelude::*;
 use sim_link::lockstep::{FlightConfig, fly_paper};
 use sim_link::pid_gains::PidGains;
 
-const SEEDS: [u64; 3] = [101, 102, 103];
-const SCENARIOS: [&str; 2] = [
+const SEEDS: [u64; 2] = [101, 102];
+const SCENARIOS: [&str; 3] = [
     "tuning/circle-gust.toml",
+    "tuning/fast-eight.toml",
     "ground/scenarios/figure-eight-wind.toml",
 ];
 const PWM_MIN_PCT: f64 = 10.0;

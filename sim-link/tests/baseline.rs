@@ -61,3 +61,34 @@ fn mismatched_controllers_never_arm() {
         assert!(!r.metrics.crashed, "{kind}: {:?}", r.metrics.crash);
     }
 }
+
+/// Mean MAE ξ [m] over seeds 1–10 of `scenario` under `profile`, asserting no crash.
+fn mean_mae(scenario: &str, profile: Profile, kind: ControllerKind) -> f64 {
+    let mut sum = 0.0;
+    for seed in 1..=10 {
+        let r = flight(scenario, profile.clone(), seed, kind);
+        assert!(!r.metrics.crashed, "{kind} seed {seed}: {:?}", r.metrics.crash);
+        assert_eq!(r.mission.phase.name(), "done", "{kind} seed {seed}");
+        sum += r.metrics.mae_xi_m;
+    }
+    sum / 10.0
+}
+
+/// The headline row of docs/baseline.md: paper-18 under (17), `lab`, seeds 1–10. The target
+/// "backstepping MAE ξ ≤ half the PID's" does not hold here: the tuned cascade is about 5× better.
+#[test]
+fn headline_row_paper18_under_17_lab() {
+    let bs = mean_mae("paper-18", Profile::LAB, ControllerKind::Backstepping);
+    let pid = mean_mae("paper-18", Profile::LAB, ControllerKind::Pid);
+    println!(
+        "paper-18 (17), lab, seeds 1–10: MAE ξ backstepping {:.3} mm, pid {:.3} mm",
+        bs * 1e3,
+        pid * 1e3
+    );
+    assert!((4.40e-3..4.60e-3).contains(&bs), "backstepping {bs}");
+    assert!((0.85e-3..0.95e-3).contains(&pid), "pid {pid}");
+    assert!(
+        bs > 0.5 * pid,
+        "the paper's claim would hold: backstepping {bs} ≤ half of pid {pid}; update docs/baseline.md"
+    );
+}

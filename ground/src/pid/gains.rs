@@ -68,9 +68,9 @@ impl PidGroundGains {
     /// `tuning/pid-gains.toml`, `[ground]`).
     pub fn tuned() -> Self {
         PidGroundGains {
-            pos_p: [9.0, 9.0, 6.55],
+            pos_p: [5.76, 5.76, 8.19],
             vel_p: [6.4, 6.4, 9.6],
-            vel_i: [12.8, 12.8, 20.4],
+            vel_i: [10.2, 10.2, 12.8],
             vel_d: [0.05, 0.05, 0.0],
             vel_d_cutoff_hz: 5.0,
             vel_i_limit: [4.0, 4.0, 6.0],
@@ -78,9 +78,9 @@ impl PidGroundGains {
             vel_max_z: 3.0,
             acc_ff: 1.0,
             tilt_rate_ff: 1.0,
-            yaw_p: 3.67,
+            yaw_p: 11.2,
             yaw_rate_p: 7.5,
-            yaw_rate_i: 31.2,
+            yaw_rate_i: 6.4,
             yaw_rate_i_limit: 6.0,
             yaw_acc_max: 12.0,
             gravity_mps2: PAPER_GRAVITY,

@@ -45,9 +45,9 @@ impl PidAirGains {
     /// `tuning/pid-gains.toml`, `[air]`).
     pub fn tuned() -> Self {
         PidAirGains {
-            att_p: [20.0, 20.0],
-            rate_p: [36.0, 36.0],
-            rate_i: [402.0, 402.0],
+            att_p: [12.8, 12.8],
+            rate_p: [45.0, 45.0],
+            rate_i: [76.8, 76.8],
             rate_d: [0.1, 0.1],
             rate_d_cutoff_hz: 30.0,
             rate_i_limit: [20.0, 20.0],

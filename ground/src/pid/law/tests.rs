@@ -120,11 +120,16 @@ fn integrators_converge_to_a_constant_perturbation() {
 #[test]
 fn feed_forward_rates_are_the_derivative_of_the_tilt_on_the_reference() {
     // Started exactly on trajectory (15) with the exact model, the errors stay near zero, so the
-    // feed-forward rates must equal the tilt's time derivative.
+    // feed-forward rates must equal the tilt's time derivative. Without the D term: PX4's D acts on
+    // the measured acceleration, so it pulls a_sp off the reference's acceleration on purpose.
     let dt = 1e-3;
     let reference = Reference::paper15();
-    let mut law = PidGroundLaw::new(PidGroundGains::tuned());
-    let r0 = reference.sample(5.0);
+    let gains = PidGroundGains {
+        vel_d: [0.0; 3],
+        ..PidGroundGains::tuned()
+    };
+    let mut law = PidGroundLaw::new(gains);
+    let r0 = reference.sample(40.0);
     let mut m = Model {
         pos: Vector3::new(r0.x[0], r0.y[0], r0.z[0]),
         vel: Vector3::new(r0.x[1], r0.y[1], r0.z[1]),
@@ -133,7 +138,7 @@ fn feed_forward_rates_are_the_derivative_of_the_tilt_on_the_reference() {
     };
     let mut outs = Vec::new();
     for k in 0..4000 {
-        let o = law.update(&m.est(), &reference.sample(5.0 + k as f64 * dt), dt);
+        let o = law.update(&m.est(), &reference.sample(40.0 + k as f64 * dt), dt);
         m.step(&o, [0.0; 4], dt);
         outs.push(o);
     }
@@ -154,7 +159,7 @@ fn feed_forward_rates_are_the_derivative_of_the_tilt_on_the_reference() {
         tilt_rate_ff: 0.0,
         ..PidGroundGains::tuned()
     });
-    let o = off.update(&m.est(), &reference.sample(9.0), dt);
+    let o = off.update(&m.est(), &reference.sample(44.0), dt);
     assert_eq!([o.theta_rate_d, o.phi_rate_d], [0.0, 0.0]);
 }
 

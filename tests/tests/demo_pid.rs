@@ -1,0 +1,44 @@
+//! The PID baseline through the real daemons (docs/baseline.md): `sim-link demo --controller pid`
+//! starts both with `--controller pid`, the ground confirms the vehicle's controller before arming
+//! (parameter 0x0300), and the mission flies to the end and lands.
+
+use std::time::Duration;
+
+use e2e_tests::{binaries, flight_lock, out_dir, run_to_end};
+
+#[test]
+fn the_demo_flies_the_pid_cascade_through_both_daemons() {
+    let _lock = flight_lock();
+    let out = out_dir("demo-pid");
+    let out_s = out.display().to_string();
+    let (status, output) = run_to_end(
+        &binaries().join("sim-link"),
+        &[
+            "demo",
+            "--controller",
+            "pid",
+            "--scenario",
+            "hover",
+            "--profile",
+            "lab",
+            "--duration",
+            "3",
+            "--out",
+            &out_s,
+            "--bin-dir",
+            &binaries().display().to_string(),
+            "--quiet",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(status.success(), "demo failed: {output}");
+    let ground = std::fs::read_to_string(out.join("ground.log")).expect("ground log");
+    let onboard = std::fs::read_to_string(out.join("onboard.log")).expect("onboard log");
+    assert!(ground.contains("controller pid"), "{ground}");
+    assert!(onboard.contains("controller pid"), "{onboard}");
+    // Armed only after the handshake, then flew the scenario, landed and disarmed.
+    for phase in ["phase -> flying", "phase -> landing", "phase -> done"] {
+        assert!(ground.contains(phase), "no {phase:?} in {ground}");
+    }
+    assert!(!ground.contains("not arming"), "{ground}");
+}

@@ -63,7 +63,9 @@ impl FromStr for ControllerKind {
         Self::ALL
             .into_iter()
             .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown controller {s:?}: expected \"backstepping\" or \"pid\""))
+            .ok_or_else(|| {
+                format!("unknown controller {s:?}: expected \"backstepping\" or \"pid\"")
+            })
     }
 }
 

@@ -24,8 +24,16 @@ const CASES: [(&str, &str, &[&str]); 5] = [
     ("paper-15", "paper-15", &[]),
     ("paper-18 (17)", "paper-18", &[]),
     ("step-gust", "ground/scenarios/step-gust.toml", &[]),
-    ("lissajous-fast", "ground/scenarios/lissajous-fast.toml", &[]),
-    ("mass ×1.25 (paper-15)", "paper-15", &["plant.mass_scale=1.25"]),
+    (
+        "lissajous-fast",
+        "ground/scenarios/lissajous-fast.toml",
+        &[],
+    ),
+    (
+        "mass ×1.25 (paper-15)",
+        "paper-15",
+        &["plant.mass_scale=1.25"],
+    ),
 ];
 const PROFILES: [&str; 3] = ["ideal", "lab", "harsh"];
 const SEEDS: std::ops::RangeInclusive<u64> = 1..=10;
@@ -54,10 +62,15 @@ fn row(case: &str, profile: &str, kind: ControllerKind, flights: &[FlightResult]
             .iter()
             .filter_map(|(name, f)| {
                 let v: Vec<f64> = flights.iter().filter_map(f).collect();
-                (!v.is_empty()).then(|| format!("{name} {:.3}", v.iter().sum::<f64>() / v.len() as f64))
+                (!v.is_empty())
+                    .then(|| format!("{name} {:.3}", v.iter().sum::<f64>() / v.len() as f64))
             })
             .collect();
-        if parts.is_empty() { "–".to_string() } else { parts.join(", ") }
+        if parts.is_empty() {
+            "–".to_string()
+        } else {
+            parts.join(", ")
+        }
     };
     let crashes = flights.iter().filter(|r| r.metrics.crashed).count();
     format!(
@@ -101,8 +114,9 @@ fn main() -> anyhow::Result<()> {
                 let flights: Vec<FlightResult> = SEEDS
                     .into_par_iter()
                     .map(|seed| {
-                        let cfg = FlightConfig::paper(scenario.clone(), profile.clone(), seed, false)
-                            .with_controller(kind, PidGains::tuned());
+                        let cfg =
+                            FlightConfig::paper(scenario.clone(), profile.clone(), seed, false)
+                                .with_controller(kind, PidGains::tuned());
                         fly_paper(&cfg)
                     })
                     .collect();

@@ -66,29 +66,130 @@ macro_rules! group {
 
 fn groups() -> Vec<Group> {
     vec![
-        group!("air.att_p", false, |g| g.air.att_p[0], |g, v| g.air.att_p = [v; 2], None),
-        group!("air.rate_p", false, |g| g.air.rate_p[0], |g, v| g.air.rate_p = [v; 2], None),
-        group!("air.rate_i", false, |g| g.air.rate_i[0], |g, v| g.air.rate_i = [v; 2], None),
-        group!("air.rate_d", false, |g| g.air.rate_d[0], |g, v| g.air.rate_d = [v; 2],
-            Some(&[0.0, 0.02, 0.05, 0.1])),
-        group!("air.rate_ff", false, |g| g.air.rate_ff, |g, v| g.air.rate_ff = v,
-            Some(&[0.0, 0.5, 1.0])),
-        group!("ground.pos_p[xy]", false, |g| g.ground.pos_p[0],
-            |g, v| { g.ground.pos_p[0] = v; g.ground.pos_p[1] = v; }, None),
-        group!("ground.pos_p[z]", false, |g| g.ground.pos_p[2], |g, v| g.ground.pos_p[2] = v, None),
-        group!("ground.vel_p[xy]", false, |g| g.ground.vel_p[0],
-            |g, v| { g.ground.vel_p[0] = v; g.ground.vel_p[1] = v; }, None),
-        group!("ground.vel_p[z]", false, |g| g.ground.vel_p[2], |g, v| g.ground.vel_p[2] = v, None),
-        group!("ground.vel_i[xy]", false, |g| g.ground.vel_i[0],
-            |g, v| { g.ground.vel_i[0] = v; g.ground.vel_i[1] = v; }, None),
-        group!("ground.vel_i[z]", false, |g| g.ground.vel_i[2], |g, v| g.ground.vel_i[2] = v, None),
-        group!("ground.vel_d[xy]", false, |g| g.ground.vel_d[0],
-            |g, v| { g.ground.vel_d[0] = v; g.ground.vel_d[1] = v; }, Some(&[0.0, 0.05, 0.1, 0.2])),
-        group!("ground.tilt_rate_ff", false, |g| g.ground.tilt_rate_ff,
-            |g, v| g.ground.tilt_rate_ff = v, Some(&[0.0, 0.5, 1.0])),
-        group!("ground.yaw_p", true, |g| g.ground.yaw_p, |g, v| g.ground.yaw_p = v, None),
-        group!("ground.yaw_rate_p", true, |g| g.ground.yaw_rate_p, |g, v| g.ground.yaw_rate_p = v, None),
-        group!("ground.yaw_rate_i", true, |g| g.ground.yaw_rate_i, |g, v| g.ground.yaw_rate_i = v, None),
+        group!(
+            "air.att_p",
+            false,
+            |g| g.air.att_p[0],
+            |g, v| g.air.att_p = [v; 2],
+            None
+        ),
+        group!(
+            "air.rate_p",
+            false,
+            |g| g.air.rate_p[0],
+            |g, v| g.air.rate_p = [v; 2],
+            None
+        ),
+        group!(
+            "air.rate_i",
+            false,
+            |g| g.air.rate_i[0],
+            |g, v| g.air.rate_i = [v; 2],
+            None
+        ),
+        group!(
+            "air.rate_d",
+            false,
+            |g| g.air.rate_d[0],
+            |g, v| g.air.rate_d = [v; 2],
+            Some(&[0.0, 0.02, 0.05, 0.1])
+        ),
+        group!(
+            "air.rate_ff",
+            false,
+            |g| g.air.rate_ff,
+            |g, v| g.air.rate_ff = v,
+            Some(&[0.0, 0.5, 1.0])
+        ),
+        group!(
+            "ground.pos_p[xy]",
+            false,
+            |g| g.ground.pos_p[0],
+            |g, v| {
+                g.ground.pos_p[0] = v;
+                g.ground.pos_p[1] = v;
+            },
+            None
+        ),
+        group!(
+            "ground.pos_p[z]",
+            false,
+            |g| g.ground.pos_p[2],
+            |g, v| g.ground.pos_p[2] = v,
+            None
+        ),
+        group!(
+            "ground.vel_p[xy]",
+            false,
+            |g| g.ground.vel_p[0],
+            |g, v| {
+                g.ground.vel_p[0] = v;
+                g.ground.vel_p[1] = v;
+            },
+            None
+        ),
+        group!(
+            "ground.vel_p[z]",
+            false,
+            |g| g.ground.vel_p[2],
+            |g, v| g.ground.vel_p[2] = v,
+            None
+        ),
+        group!(
+            "ground.vel_i[xy]",
+            false,
+            |g| g.ground.vel_i[0],
+            |g, v| {
+                g.ground.vel_i[0] = v;
+                g.ground.vel_i[1] = v;
+            },
+            None
+        ),
+        group!(
+            "ground.vel_i[z]",
+            false,
+            |g| g.ground.vel_i[2],
+            |g, v| g.ground.vel_i[2] = v,
+            None
+        ),
+        group!(
+            "ground.vel_d[xy]",
+            false,
+            |g| g.ground.vel_d[0],
+            |g, v| {
+                g.ground.vel_d[0] = v;
+                g.ground.vel_d[1] = v;
+            },
+            Some(&[0.0, 0.05, 0.1, 0.2])
+        ),
+        group!(
+            "ground.tilt_rate_ff",
+            false,
+            |g| g.ground.tilt_rate_ff,
+            |g, v| g.ground.tilt_rate_ff = v,
+            Some(&[0.0, 0.5, 1.0])
+        ),
+        group!(
+            "ground.yaw_p",
+            true,
+            |g| g.ground.yaw_p,
+            |g, v| g.ground.yaw_p = v,
+            None
+        ),
+        group!(
+            "ground.yaw_rate_p",
+            true,
+            |g| g.ground.yaw_rate_p,
+            |g, v| g.ground.yaw_rate_p = v,
+            None
+        ),
+        group!(
+            "ground.yaw_rate_i",
+            true,
+            |g| g.ground.yaw_rate_i,
+            |g, v| g.ground.yaw_rate_i = v,
+            None
+        ),
     ]
 }
 
@@ -116,7 +217,11 @@ fn start() -> PidGains {
 }
 
 /// (objective ξ [m], objective ψ [rad]) or `None` if a flight breaks the constraint.
-fn evaluate(gains: &PidGains, scenarios: &[Scenario], profile: &sim_link::profile::Profile) -> Option<(f64, f64)> {
+fn evaluate(
+    gains: &PidGains,
+    scenarios: &[Scenario],
+    profile: &sim_link::profile::Profile,
+) -> Option<(f64, f64)> {
     let jobs: Vec<(usize, u64)> = (0..scenarios.len())
         .flat_map(|s| SEEDS.iter().map(move |&seed| (s, seed)))
         .collect();
@@ -195,9 +300,17 @@ fn main() -> anyhow::Result<()> {
                 (grp.set)(&mut g, v);
                 match evaluate(&g, &scenarios, &profile) {
                     Some(s) => {
-                        let (obj, cur) = if grp.yaw { (s.1, score.1) } else { (s.0, score.0) };
+                        let (obj, cur) = if grp.yaw {
+                            (s.1, score.1)
+                        } else {
+                            (s.0, score.0)
+                        };
                         // A ξ group must not worsen ψ by more than 5 % and vice versa.
-                        let other_ok = if grp.yaw { s.0 <= score.0 * 1.05 } else { s.1 <= score.1 * 1.05 };
+                        let other_ok = if grp.yaw {
+                            s.0 <= score.0 * 1.05
+                        } else {
+                            s.1 <= score.1 * 1.05
+                        };
                         line += &format!(" {v:.3}:{:.3}", obj * 1e3);
                         if obj < cur && other_ok {
                             best = g;
@@ -215,12 +328,19 @@ fn main() -> anyhow::Result<()> {
             );
         }
         if score.0 > before.0 * (1.0 - MIN_GAIN) && score.1 > before.1 * (1.0 - MIN_GAIN) {
-            println!("round {round} improved both objectives by less than {:.0} %: stop", MIN_GAIN * 100.0);
+            println!(
+                "round {round} improved both objectives by less than {:.0} %: stop",
+                MIN_GAIN * 100.0
+            );
             break;
         }
     }
     let toml = best.to_toml();
-    println!("\nresult: MAE ξ {:.3} mm, MAE ψ {:.2} mrad\n{toml}", score.0 * 1e3, score.1 * 1e3);
+    println!(
+        "\nresult: MAE ξ {:.3} mm, MAE ψ {:.2} mrad\n{toml}",
+        score.0 * 1e3,
+        score.1 * 1e3
+    );
     if write {
         let path = root.join("tuning/pid-gains.toml");
         let header: String = sim_link::pid_gains::TUNED_TOML

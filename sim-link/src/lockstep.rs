@@ -24,8 +24,8 @@
 
 use std::time::{Duration, Instant};
 
-use ground::gains::GroundGains;
 use common::controller_kind::ControllerKind;
+use ground::gains::GroundGains;
 use ground::pid::GroundController;
 use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::Scenario;

@@ -11,8 +11,13 @@ use sim_link::plant::VehicleAirframe;
 use sim_link::profile::Profile;
 
 fn flight(scenario: &str, profile: Profile, seed: u64, kind: ControllerKind) -> FlightResult {
-    let cfg = FlightConfig::paper(Scenario::load(scenario).expect("scenario"), profile, seed, false)
-        .with_controller(kind, PidGains::tuned());
+    let cfg = FlightConfig::paper(
+        Scenario::load(scenario).expect("scenario"),
+        profile,
+        seed,
+        false,
+    )
+    .with_controller(kind, PidGains::tuned());
     fly_paper(&cfg)
 }
 
@@ -26,8 +31,13 @@ fn gains_file_equals_the_built_in_tuned_gains() {
 
 /// Flies `cfg` with the ground running `ground` and the vehicle `vehicle`.
 fn mixed(ground: ControllerKind, vehicle: ControllerKind) -> FlightResult {
-    let cfg = FlightConfig::paper(Scenario::load("hover").expect("hover"), Profile::IDEAL, 1, false)
-        .with_controller(ground, PidGains::tuned());
+    let cfg = FlightConfig::paper(
+        Scenario::load("hover").expect("hover"),
+        Profile::IDEAL,
+        1,
+        false,
+    )
+    .with_controller(ground, PidGains::tuned());
     let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
     let mut node = onboard::vehicle_node::VehicleNode::new(&cfg.node_config());
     if vehicle == ControllerKind::Pid {
@@ -67,7 +77,11 @@ fn mean_mae(scenario: &str, profile: Profile, kind: ControllerKind) -> f64 {
     let mut sum = 0.0;
     for seed in 1..=10 {
         let r = flight(scenario, profile.clone(), seed, kind);
-        assert!(!r.metrics.crashed, "{kind} seed {seed}: {:?}", r.metrics.crash);
+        assert!(
+            !r.metrics.crashed,
+            "{kind} seed {seed}: {:?}",
+            r.metrics.crash
+        );
         assert_eq!(r.mission.phase.name(), "done", "{kind} seed {seed}");
         sum += r.metrics.mae_xi_m;
     }

@@ -114,7 +114,9 @@ impl PidGroundGains {
         ];
         for (name, v) in positive {
             if !v.iter().all(|x| x.is_finite() && *x > 0.0) {
-                return Err(format!("PID gain {name} = {v:?} must be positive and finite"));
+                return Err(format!(
+                    "PID gain {name} = {v:?} must be positive and finite"
+                ));
             }
         }
         let non_negative: [(&str, &[f64]); 4] = [

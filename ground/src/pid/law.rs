@@ -116,7 +116,11 @@ impl PidGroundLaw {
         let u_raw = a_sp.z;
         let u_clamped = u_raw.max(g.u_tilde_min).min(g.u_tilde_max);
         let thrust_limited = u_clamped != u_raw || !u_raw.is_finite();
-        let u_tilde = if u_clamped.is_finite() { u_clamped } else { 0.0 };
+        let u_tilde = if u_clamped.is_finite() {
+            u_clamped
+        } else {
+            0.0
+        };
 
         // Tilt: v4 = G⁻¹ w with G = (ũ − g) R(ψ), R = R⁻¹ (as in the backstepping law).
         let w = Vector2::new(a_sp.x, a_sp.y);
@@ -141,8 +145,7 @@ impl PidGroundLaw {
         let sq = one_a2.sqrt();
         let q = b / sq;
         let dq = db / sq - b * a * da / (one_a2 * sq);
-        let (theta_d, theta_rate_d, t_lim) =
-            clip_angle(a.atan(), da / one_a2, g.tilt_limit_rad);
+        let (theta_d, theta_rate_d, t_lim) = clip_angle(a.atan(), da / one_a2, g.tilt_limit_rad);
         let (phi_d, phi_rate_d, p_lim) = clip_angle(q.atan(), dq / (1.0 + q * q), g.tilt_limit_rad);
         let tilt_limited = t_lim || p_lim;
 

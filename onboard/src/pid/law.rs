@@ -81,7 +81,8 @@ impl PidAirLaw {
         let mut bounded = [false; 2];
         for i in 0..2 {
             let e_att = x5d[i] - x5[i];
-            let w_sp = (g.att_p[i] * e_att + g.rate_ff * dx5d[i]).clamp(-g.rate_max[i], g.rate_max[i]);
+            let w_sp =
+                (g.att_p[i] * e_att + g.rate_ff * dx5d[i]).clamp(-g.rate_max[i], g.rate_max[i]);
             let e_w = w_sp - x6[i];
             let raw = g.rate_p[i] * e_w + self.int[i] - g.rate_d[i] * self.acc_filt[i];
             tau[i] = raw.clamp(-g.acc_max[i], g.acc_max[i]);
@@ -122,7 +123,12 @@ mod tests {
     use super::*;
 
     /// ẍ5 = τ̃ − δ with a constant δ [rad/s²], exact integration over 1 ms steps.
-    fn fly(gains: PidAirGains, delta: [f64; 2], target: [f64; 2], secs: f64) -> (PidAirLaw, AttitudeState) {
+    fn fly(
+        gains: PidAirGains,
+        delta: [f64; 2],
+        target: [f64; 2],
+        secs: f64,
+    ) -> (PidAirLaw, AttitudeState) {
         let mut law = PidAirLaw::new(gains);
         let mut att = AttitudeState::default();
         let dt = 1e-3;
@@ -146,9 +152,15 @@ mod tests {
     fn converges_on_a_double_integrator_and_the_integral_finds_delta() {
         let delta = [3.0, -2.0];
         let (law, att) = fly(PidAirGains::tuned(), delta, [0.2, -0.1], 5.0);
-        assert!((att.theta - 0.2).abs() < 1e-6 && (att.phi + 0.1).abs() < 1e-6, "{att:?}");
+        assert!(
+            (att.theta - 0.2).abs() < 1e-6 && (att.phi + 0.1).abs() < 1e-6,
+            "{att:?}"
+        );
         let i = law.integral();
-        assert!((i[0] - delta[0]).abs() < 1e-4 && (i[1] - delta[1]).abs() < 1e-4, "{i:?}");
+        assert!(
+            (i[0] - delta[0]).abs() < 1e-4 && (i[1] - delta[1]).abs() < 1e-4,
+            "{i:?}"
+        );
     }
 
     #[test]

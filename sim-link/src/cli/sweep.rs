@@ -162,7 +162,10 @@ pub struct Sweep {
     /// Faults of every flight.
     pub faults: FaultPlan,
     /// Control law of every flight and the PID gains ([`Sweep::with_controller`]).
-    pub controller: (common::controller_kind::ControllerKind, crate::pid_gains::PidGains),
+    pub controller: (
+        common::controller_kind::ControllerKind,
+        crate::pid_gains::PidGains,
+    ),
 }
 
 /// One grid point: what a flight needs except the seed.

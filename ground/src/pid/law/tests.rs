@@ -58,7 +58,14 @@ fn on_the_reference_at_hover_everything_is_zero() {
     };
     let o = law.update(&est, &hover_ref(-1.0, 0.0), 0.01);
     assert_eq!(
-        [o.theta_d, o.phi_d, o.theta_rate_d, o.phi_rate_d, o.u_tilde, o.tau_psi_tilde],
+        [
+            o.theta_d,
+            o.phi_d,
+            o.theta_rate_d,
+            o.phi_rate_d,
+            o.u_tilde,
+            o.tau_psi_tilde
+        ],
         [0.0; 6]
     );
     assert!(!o.tilt_limited && !o.thrust_limited);
@@ -78,10 +85,7 @@ fn signs_follow_ned_and_the_tilt_map() {
     assert!(o.theta_d < 0.0 && o.phi_d.abs() < 1e-12, "{o:?}");
     // Yaw error +0.2 rad → positive yaw acceleration.
     let o = law.update(
-        &PoseEstimate {
-            psi: -0.2,
-            ..est
-        },
+        &PoseEstimate { psi: -0.2, ..est },
         &hover_ref(-1.0, 0.0),
         0.01,
     );
@@ -176,7 +180,10 @@ fn integrators_are_bounded_and_freeze_when_told() {
         law.update(&est, &hover_ref(-1.0, 0.0), 0.01);
     }
     let i = law.velocity_integral();
-    assert_eq!([i[0].abs(), i[1].abs()], [g.vel_i_limit[0], g.vel_i_limit[1]]);
+    assert_eq!(
+        [i[0].abs(), i[1].abs()],
+        [g.vel_i_limit[0], g.vel_i_limit[1]]
+    );
     law.reset();
     law.set_integrating(false);
     law.update(&est, &hover_ref(-1.0, 0.0), 0.01);

@@ -8,6 +8,7 @@ pub mod gains;
 pub mod law;
 pub mod mavlink_bridge;
 pub mod plan;
+pub mod pid;
 pub mod pose;
 pub mod pose_filter;
 pub mod scenario;

@@ -22,7 +22,6 @@ use serde::Serialize;
 
 use ground::config::{Config, PoseKind};
 use ground::daemon_log::{DaemonLog, DaemonLogArgs};
-use ground::law::GroundLaw;
 use ground::mavlink_bridge::MavlinkUdp;
 use ground::pose::{NatNetSource, PoseSource, SimPoseSource};
 use ground::pose_filter::{PoseFilter, PoseMeasurement};
@@ -99,6 +98,10 @@ struct Cli {
     /// 127.0.0.1:8765; port 0 picks a free one). Off by default.
     #[arg(long, value_name = "ADDR")]
     foxglove: Option<std::net::SocketAddr>,
+    /// Control law: backstepping (the paper's) or pid (the PX4-style baseline, docs/baseline.md);
+    /// overrides `controller`. The vehicle must run the same one.
+    #[arg(long, value_name = "KIND")]
+    controller: Option<common::controller_kind::ControllerKind>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -149,6 +152,9 @@ fn configure(cli: &Cli) -> Result<Config> {
     }
     if let Some(u) = &cli.mavlink {
         cfg.mavlink.url = Some(u.clone());
+    }
+    if let Some(c) = cli.controller {
+        cfg.controller = c;
     }
     cfg.validate()?;
     Ok(cfg)
@@ -351,8 +357,9 @@ impl Daemon {
             None => None,
         };
         tracing::info!(
-            "ground: vehicle {:?}, scenario {} ({:.0} s), serial {} at {} baud, {}",
+            "ground: vehicle {:?}, controller {}, scenario {} ({:.0} s), serial {} at {} baud, {}",
             cfg.vehicle.name,
+            cfg.controller,
             scenario.name,
             cfg.mission.duration_s.unwrap_or(scenario.duration_s),
             device,
@@ -377,7 +384,7 @@ impl Daemon {
         let mut station = Station::new(
             cfg.station(),
             scenario,
-            GroundLaw::new(cfg.gains),
+            ground::pid::GroundController::new(cfg.controller, cfg.gains, cfg.pid),
             PoseFilter::new(cfg.filter),
         );
         let budget = cfg
@@ -725,7 +732,7 @@ mod tests {
         let station = Station::new(
             cfg.station(),
             Scenario::load("hover").expect("built-in scenario"),
-            GroundLaw::new(cfg.gains),
+            ground::law::GroundLaw::new(cfg.gains),
             PoseFilter::new(cfg.filter),
         );
         let serial = SerialStats {

@@ -21,6 +21,7 @@ pub mod linearization;
 pub mod mixer;
 pub mod params;
 pub mod preflight;
+pub mod pid;
 pub mod pwm;
 pub mod ring;
 pub mod rt;

@@ -58,6 +58,10 @@ pub struct Args {
     /// udp:127.0.0.1:14550) watches the flight and arms it (docs/mavlink.md).
     #[arg(long, value_name = "URL")]
     pub mavlink: Option<String>,
+    /// Control law both daemons fly (backstepping or pid, docs/baseline.md), with their built-in
+    /// gains.
+    #[arg(long, value_name = "KIND", default_value = "backstepping")]
+    pub controller: common::controller_kind::ControllerKind,
 }
 
 /// A fresh key for this run in `<out>/link.key` (the previous run's key and counter files are
@@ -247,6 +251,7 @@ impl DaemonCommands {
             ground.arg("--foxglove").arg(a.to_string());
         }
         for c in [&mut onboard, &mut ground] {
+            c.args(["--controller", args.controller.name()]);
             match key_file {
                 Some(k) => c.arg("--key").arg(k),
                 None => c.arg("--insecure"),

@@ -413,8 +413,14 @@ fn replayed_and_unauthenticated_frames_are_refused_and_counted_in_a_real_flight(
     assert_eq!(num(l, &["uplink", "received", "downgrades"]), 3, "{l}");
     assert_eq!(num(l, &["downlink", "received", "replays"]), 10, "{l}");
     let states = l["vehicle_states"].as_array().expect("states");
-    let armed = states.iter().filter(|s| s["arm"] == "armed").count();
-    assert_eq!(armed, 1, "{states:?}");
+    // Arming events, not armed records: a failsafe stage change while armed (a scheduling stall of
+    // the link on a loaded machine) adds a record with arm = "armed" but is not a second arming.
+    let armings = states
+        .windows(2)
+        .filter(|w| w[0]["arm"] != "armed" && w[1]["arm"] == "armed")
+        .count()
+        + usize::from(states.first().is_some_and(|s| s["arm"] == "armed"));
+    assert_eq!(armings, 1, "{states:?}");
     assert_eq!(
         states.last().map(|s| &s["arm"]),
         Some(&Value::from("disarmed"))

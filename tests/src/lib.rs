@@ -318,6 +318,17 @@ pub fn run_to_end(bin: &Path, args: &[&str], limit: Duration) -> (ExitStatus, St
     (status, p.log_text())
 }
 
+/// Runs `sim-link demo ARGS --out OUT --bin-dir <the built binaries> --quiet` to completion (at most
+/// 120 s) and returns (exit status, stdout + stderr): the real daemons over PTYs, one flight.
+pub fn run_demo(out: &Path, args: &[&str]) -> (ExitStatus, String) {
+    let out = out.display().to_string();
+    let bins = binaries().display().to_string();
+    let mut all = vec!["demo"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", &out, "--bin-dir", &bins, "--quiet"]);
+    run_to_end(&binaries().join("sim-link"), &all, Duration::from_secs(120))
+}
+
 /// Waits for something `owner` produces to appear on disk: re-reads `path` (a short, growing nap
 /// between reads; the file appearing or growing is the event) until `check` returns `Some`. Panics at
 /// the deadline or if `owner` exits first, with its output.

@@ -3,9 +3,8 @@
 //! cases, and in base64).
 
 use std::path::Path;
-use std::time::Duration;
 
-use e2e_tests::{binaries, flight_lock, out_dir, run_to_end};
+use e2e_tests::{flight_lock, out_dir, run_demo};
 
 /// Standard base64 (RFC 4648, with padding): to look for the key in that form too.
 fn base64(bytes: &[u8]) -> String {
@@ -37,24 +36,9 @@ fn files(dir: &Path) -> Vec<std::path::PathBuf> {
 fn the_demo_flies_authenticated_and_never_shows_its_key() {
     let _lock = flight_lock();
     let out = out_dir("demo-auth");
-    let out_s = out.display().to_string();
-    let (status, output) = run_to_end(
-        &binaries().join("sim-link"),
-        &[
-            "demo",
-            "--scenario",
-            "hover",
-            "--profile",
-            "lab",
-            "--duration",
-            "2",
-            "--out",
-            &out_s,
-            "--bin-dir",
-            &binaries().display().to_string(),
-            "--quiet",
-        ],
-        Duration::from_secs(120),
+    let (status, output) = run_demo(
+        &out,
+        &["--scenario", "hover", "--profile", "lab", "--duration", "2"],
     );
     assert!(status.success(), "demo failed: {output}");
     let key_file = out.join("link.key");

@@ -2,19 +2,15 @@
 //! starts both with `--controller pid`, the ground confirms the vehicle's controller before arming
 //! (parameter 0x0300), and the mission flies to the end and lands.
 
-use std::time::Duration;
-
-use e2e_tests::{binaries, flight_lock, out_dir, run_to_end};
+use e2e_tests::{flight_lock, out_dir, run_demo};
 
 #[test]
 fn the_demo_flies_the_pid_cascade_through_both_daemons() {
     let _lock = flight_lock();
     let out = out_dir("demo-pid");
-    let out_s = out.display().to_string();
-    let (status, output) = run_to_end(
-        &binaries().join("sim-link"),
+    let (status, output) = run_demo(
+        &out,
         &[
-            "demo",
             "--controller",
             "pid",
             "--scenario",
@@ -23,13 +19,7 @@ fn the_demo_flies_the_pid_cascade_through_both_daemons() {
             "lab",
             "--duration",
             "3",
-            "--out",
-            &out_s,
-            "--bin-dir",
-            &binaries().display().to_string(),
-            "--quiet",
         ],
-        Duration::from_secs(120),
     );
     assert!(status.success(), "demo failed: {output}");
     let ground = std::fs::read_to_string(out.join("ground.log")).expect("ground log");

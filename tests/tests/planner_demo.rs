@@ -6,28 +6,21 @@
 
 use std::time::Duration;
 
-use e2e_tests::{binaries, flight_lock, out_dir, read_json, run_to_end, workspace_root};
+use e2e_tests::{binaries, flight_lock, out_dir, read_json, run_demo, run_to_end, workspace_root};
 
 #[test]
 fn a_five_waypoint_file_flies_through_the_real_daemons_with_one_command() {
     let _lock = flight_lock();
     let out = out_dir("planner-demo");
     let example = workspace_root().join("ground/scenarios/waypoints-five.toml");
-    let (status, output) = run_to_end(
-        &binaries().join("sim-link"),
+    let (status, output) = run_demo(
+        &out,
         &[
-            "demo",
             "--scenario",
             &example.display().to_string(),
             "--profile",
             "lab",
-            "--out",
-            &out.display().to_string(),
-            "--bin-dir",
-            &binaries().display().to_string(),
-            "--quiet",
         ],
-        Duration::from_secs(120),
     );
     assert!(status.success(), "demo failed: {output}");
     let ground = std::fs::read_to_string(out.join("ground.log")).expect("ground log");

@@ -373,6 +373,9 @@ fn log_event(ev: &NodeEvent) {
         NodeEvent::Arm { from, to } => tracing::info!("arm state {from:?} -> {to:?}"),
         NodeEvent::Failsafe { from, to } => tracing::warn!("failsafe {from:?} -> {to:?}"),
         NodeEvent::AutoDisarm(reason) => tracing::warn!("supervisor disarmed: {reason:?}"),
+        NodeEvent::DescentOverdue => {
+            tracing::warn!("failsafe descent past failsafe.descent_timeout_s, still descending")
+        }
         NodeEvent::Estimator(e) => tracing::error!("IMU sample refused: {e}"),
     }
 }

@@ -29,30 +29,73 @@ pub struct FailsafeConfig {
     /// short enough that the held attitude cannot carry the vehicle far (PX4 gives up offboard
     /// control after 1 s).
     pub level_after_s: f64,
-    /// Longest descent (LevelDescend or Landing) before the motors are cut whatever the
-    /// touchdown detector says \[s\]. Default 20 s: at `descent_speed` 0.12 m/s that covers 2.4 m,
-    /// above the lab's flight envelope. Crazyflie cuts after 2 s, but it falls from its
-    /// setpoint timeout on purpose; we descend instead, which takes longer.
+    /// A descent (LevelDescend or Landing) still going after this long is reported once
+    /// (`DescentOverdue`) \[s\]. It does not cut the motors: cutting an airborne vehicle drops it
+    /// (issue 10 measured a cut at ~3 m), so only a touchdown, Kill or a tilt beyond `cut_tilt`
+    /// stop them. Default 20 s: at `descent_speed` 0.12 m/s that covers 2.4 m, above the lab's
+    /// flight envelope.
     pub descent_timeout_s: f64,
-    /// Target descent speed in LevelDescend and Landing [m/s]. Default 0.12 m/s: slow enough to
-    /// touch down without bouncing, and over a 3 s outage (2.5 s of descent) the vehicle loses
-    /// only ~0.25 m, so it can still recover from 0.5 m.
+    /// Target descent speed in LevelDescend and Landing [m/s]. Default 0.2 m/s: touches down
+    /// well below 0.5 m/s even with the estimate's few cm/s of error, and halves the time
+    /// (against 0.12 m/s) in which the unobservable drift of the onboard velocity estimates
+    /// grows: on the paper-18 campaign drift 1.5 m worst against 3.3 m at 0.12 m/s.
     pub descent_speed: f64,
     /// Gain of the onboard vertical-speed loop ũ = ũ_trim + k·(v_d − v̂) [1/s]. Default 2 1/s:
     /// reaches the descent speed in ~0.5 s without reacting to accelerometer noise.
     pub descent_gain: f64,
-    /// Limit of |ũ − ũ_trim| during the descent [m/s²]. Default 1.96 m/s², the paper's vertical
-    /// acceleration bound A21.
+    /// Integral gain of the vertical-speed loop, İ = k_i·(v_d − v̂) [1/s²]. Default 1 1/s²: an
+    /// unknown vertical push of 0.5 m/s² is absorbed in ≈ 2 s instead of leaving a speed error
+    /// of δ/k_p (a climb). Range 0..=10.
+    pub descent_integral_gain: f64,
+    /// Limit of |ũ − ũ_trim| and of the integral during the descent [m/s²]. Default 1.96 m/s²,
+    /// the paper's vertical acceleration bound A21: the authority to descend against an upward
+    /// push of up to that size.
     pub descent_accel_limit: f64,
-    /// Touchdown: |v̂| below this [m/s] ... Default 0.04 m/s (a third of the descent speed).
+    /// Touchdown: |v̂| below this [m/s] ... Default 0.1 m/s (half the descent speed: after a
+    /// descent the speed estimate can be 0.05 m/s off and keep drifting by 0.01 m/s per second,
+    /// while the floor has stopped the vehicle).
     pub touchdown_speed: f64,
-    /// ... and |a_z| below this [m/s²] ... Default 1.5 m/s² (the impact itself is far above).
+    /// ... and |a_z| (low-passed, 50 ms) below this [m/s²] ... Default 0.5 m/s²: in mid-air the
+    /// thrust drop below accelerates the vehicle down at 1.5 m/s² less any unknown push.
     pub touchdown_accel: f64,
+    /// ... at a thrust at least this far below the trim, as a correction of ũ [m/s²] ...
+    /// Default 1.5 m/s² (15 % of hover thrust): a vehicle hovering in mid-air with that much less
+    /// thrust than hover would have to be held up by an unknown force that large (three times
+    /// the updraft the tests fly), so a mid-air hover is never a touchdown. At most
+    /// `descent_accel_limit`.
+    pub touchdown_thrust_drop: f64,
+    /// ... reached by ramping the thrust down at this rate while the vehicle is still [m/s³] ...
+    /// Default 2 m/s³: on the floor the drop is reached ≈ 0.7 s after contact; in mid-air the
+    /// ramp makes the vehicle move again within ≈ 0.2 s, which ends it.
+    pub touchdown_ramp: f64,
     /// ... continuously for this long \[s\]. Default 0.5 s.
     pub touchdown_time_s: f64,
     /// Touchdown is not checked in the first part of a descent \[s\]: the speed estimate is still
     /// ramping from hover to the descent speed. Default 1 s.
     pub touchdown_arm_delay_s: f64,
+    /// In Hold, the held θd, φd decay towards level with this time constant \[s\] (from the moment
+    /// the hold stops extrapolating). Default 0.2 s: by LevelDescend (0.4 s later) 14 % is left, so
+    /// the vehicle does not keep accelerating on the last frame's tilt; a 0.2 s glitch on
+    /// paper-18 costs 40 mm of tracking (13 mm with the tilt held, 50 mm at 0.15 s). Range 0.01..=5.
+    pub hold_decay_s: f64,
+    /// Bound of the held θd, φd in Hold \[rad\]. Default 0.26 rad (15°): a frame sent at the
+    /// ground law's π/3 limit is not flown blind. Range 0.02..=1.05.
+    pub hold_max_tilt: f64,
+    /// Horizontal damping in LevelDescend: the tilt asks for a = −k·v̂ [1/s] (v̂ the onboard
+    /// horizontal velocity estimate). Default 2.5 1/s: 1.3 m/s (paper-18's fastest) is stopped in
+    /// ≈ 1 s at the acceleration bound. 0 turns damping off (plain level). Range 0..=5.
+    pub level_damping: f64,
+    /// Integral gain of that damping [1/s²]: a = −k·v̂ − k_i·∫v̂, so a steady push (the
+    /// perturbation, wind) is cancelled instead of leaving a drift speed of push/k. Default
+    /// 1 1/s². Range 0..=5.
+    pub level_damping_integral: f64,
+    /// Bound of that horizontal acceleration [m/s²]. Default 2 m/s² (≈ 11.5° of tilt).
+    /// Range 0.1..=5.
+    pub level_max_accel: f64,
+    /// Tilt beyond recovery: armed with max(|φ|, |θ|) above this \[rad\], the motors are cut
+    /// (Crazyflie's tumble check). Default 1.3 rad (74°), above the ground law's π/3 limit.
+    /// Range 1.1..=3.0.
+    pub cut_tilt: f64,
     /// Arming is refused above this tilt max(|φ|, |θ|) \[rad\]. Default 0.35 rad (20°).
     pub arm_max_tilt: f64,
     /// IMU samples older than this are stale \[s\]: arming refused, and an armed vehicle cuts its
@@ -66,13 +109,22 @@ impl Default for FailsafeConfig {
             stale_after_s: DEFAULT_STALE_AFTER.as_secs_f64(),
             level_after_s: 0.5,
             descent_timeout_s: 20.0,
-            descent_speed: 0.12,
+            descent_speed: 0.2,
             descent_gain: 2.0,
+            descent_integral_gain: 1.0,
             descent_accel_limit: 1.96,
-            touchdown_speed: 0.04,
-            touchdown_accel: 1.5,
+            touchdown_speed: 0.1,
+            touchdown_accel: 0.5,
+            touchdown_thrust_drop: 1.5,
+            touchdown_ramp: 2.0,
             touchdown_time_s: 0.5,
             touchdown_arm_delay_s: 1.0,
+            hold_decay_s: 0.2,
+            hold_max_tilt: 0.26,
+            level_damping: 2.5,
+            level_damping_integral: 1.0,
+            level_max_accel: 2.0,
+            cut_tilt: 1.3,
             arm_max_tilt: 0.35,
             imu_timeout_s: 0.05,
         }
@@ -82,28 +134,64 @@ impl Default for FailsafeConfig {
 impl FailsafeConfig {
     /// Checks ranges and ordering; the message names the offending key.
     pub fn validate(&self) -> Result<(), String> {
-        let positive = [
-            ("stale_after_s", self.stale_after_s),
-            ("level_after_s", self.level_after_s),
-            ("descent_timeout_s", self.descent_timeout_s),
-            ("descent_speed", self.descent_speed),
-            ("descent_gain", self.descent_gain),
-            ("descent_accel_limit", self.descent_accel_limit),
-            ("touchdown_speed", self.touchdown_speed),
-            ("touchdown_accel", self.touchdown_accel),
-            ("touchdown_time_s", self.touchdown_time_s),
-            ("arm_max_tilt", self.arm_max_tilt),
-            ("imu_timeout_s", self.imu_timeout_s),
+        // The same ranges as the parameter protocol (onboard/src/params.rs) for the keys it
+        // exposes; the keys only the config file sets have their range in their doc comment.
+        let ranges = [
+            ("stale_after_s", self.stale_after_s, 0.02, 5.0),
+            ("level_after_s", self.level_after_s, 0.02, 10.0),
+            ("descent_timeout_s", self.descent_timeout_s, 1.0, 300.0),
+            ("descent_speed", self.descent_speed, 0.02, 1.0),
+            ("descent_gain", self.descent_gain, 0.1, 20.0),
+            (
+                "descent_integral_gain",
+                self.descent_integral_gain,
+                0.0,
+                10.0,
+            ),
+            ("descent_accel_limit", self.descent_accel_limit, 0.1, 5.0),
+            ("touchdown_speed", self.touchdown_speed, 0.005, 0.5),
+            ("touchdown_accel", self.touchdown_accel, 0.1, 10.0),
+            (
+                "touchdown_thrust_drop",
+                self.touchdown_thrust_drop,
+                0.1,
+                5.0,
+            ),
+            ("touchdown_ramp", self.touchdown_ramp, 0.1, 20.0),
+            ("touchdown_time_s", self.touchdown_time_s, 0.05, 5.0),
+            (
+                "touchdown_arm_delay_s",
+                self.touchdown_arm_delay_s,
+                0.0,
+                10.0,
+            ),
+            ("hold_decay_s", self.hold_decay_s, 0.01, 5.0),
+            ("hold_max_tilt", self.hold_max_tilt, 0.02, 1.05),
+            ("level_damping", self.level_damping, 0.0, 5.0),
+            (
+                "level_damping_integral",
+                self.level_damping_integral,
+                0.0,
+                5.0,
+            ),
+            ("level_max_accel", self.level_max_accel, 0.1, 5.0),
+            ("cut_tilt", self.cut_tilt, 1.1, 3.0),
+            ("arm_max_tilt", self.arm_max_tilt, 0.02, 1.0),
+            ("imu_timeout_s", self.imu_timeout_s, 0.002, 1.0),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
+        for (name, v, lo, hi) in ranges {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(format!(
-                    "failsafe.{name} must be a positive number, got {v}"
+                    "failsafe.{name} must be a number in {lo}..={hi}, got {v}"
                 ));
             }
         }
-        if !(self.touchdown_arm_delay_s.is_finite() && self.touchdown_arm_delay_s >= 0.0) {
-            return Err("failsafe.touchdown_arm_delay_s must be >= 0".into());
+        if self.touchdown_thrust_drop > self.descent_accel_limit {
+            return Err(format!(
+                "failsafe.touchdown_thrust_drop ({}) must be <= descent_accel_limit ({}): the \
+                 descent could never reach it and would never touch down",
+                self.touchdown_thrust_drop, self.descent_accel_limit
+            ));
         }
         if self.stale_after_s > MAX_STALE_AFTER_S {
             return Err(format!(
@@ -154,6 +242,27 @@ mod tests {
             ..Default::default()
         };
         assert!(bad.validate().unwrap_err().contains("descent_speed"));
+        // Issue 10's accepted-but-unsafe values are refused now.
+        for bad in [
+            FailsafeConfig {
+                imu_timeout_s: 1000.0,
+                ..Default::default()
+            },
+            FailsafeConfig {
+                arm_max_tilt: 3.0,
+                ..Default::default()
+            },
+            FailsafeConfig {
+                touchdown_speed: 10.0,
+                ..Default::default()
+            },
+            FailsafeConfig {
+                touchdown_thrust_drop: 2.5,
+                ..Default::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
     }
 
     #[test]

@@ -15,11 +15,13 @@
 //!    fresh setpoints in Hold or LevelDescend: back to Nominal.
 //! ```
 //!
-//! The descent needs a vertical thrust command without position: ũ = ũ_trim + k·(v_d − v̂),
-//! clamped to ±`descent_accel_limit`, where ũ_trim is a 1 s low-pass of the ground's ũ learned
-//! while Nominal (it carries the ground's disturbance compensation, i.e. what hover costs) and
-//! v̂ comes from [`VerticalSpeed`]. Touchdown = after `touchdown_arm_delay`, |v̂| and |a_z|
-//! small for `touchdown_time` while descending is commanded: the floor stopped the vehicle.
+//! The descent ([`descent`]) is a PI loop on the accelerometer's vertical speed around ũ_trim, a
+//! 1 s low-pass of the ground's ũ learned while Nominal (what hover costs, the ground's
+//! disturbance compensation included); touchdown is stillness at a thrust well below the trim.
+//! While levelling, the tilt damps the onboard horizontal velocity estimate ([`horizontal`]); in
+//! Hold the held tilt decays towards level. Nothing but Kill, a touchdown or a tilt beyond
+//! `cut_tilt` stops the motors of an armed vehicle with a live IMU.
+//! When disarmed or killed the failsafe is not active and the stage reads Nominal.
 
 use core::time::Duration;
 
@@ -28,11 +30,29 @@ use protocol::{ArmState, CommandKind, FailsafeState};
 use crate::failsafe_config::FailsafeConfig;
 use crate::vertical_speed::VerticalSpeed;
 
+pub mod descent;
+pub mod horizontal;
+
+use descent::DescentLoop;
+use horizontal::{Damping, HorizontalVelocity};
+
 /// Time constant of the ũ trim low-pass \[s\].
 const TRIM_TAU_S: f64 = 1.0;
 /// Leak and bias time constants of the vertical-speed estimate \[s\] (see `vertical_speed`).
-const VZ_LEAK_TAU_S: f64 = 2.0;
-const VZ_BIAS_TAU_S: f64 = 10.0;
+/// Long, because whatever the leak and the bias learning take out of a climb in progress is
+/// missing from v̂ when the link goes: with 2 s / 10 s a take-off climb read as "still" and the
+/// descent loop held the climb (issue 10). With 20 s / 30 s a 0.5 m take-off leaves ≈ 0.03 m/s.
+const VZ_LEAK_TAU_S: f64 = 20.0;
+const VZ_BIAS_TAU_S: f64 = 30.0;
+/// The same for the horizontal velocity estimate \[s\]: paper-18 moves at up to 1.3 m/s with
+/// periods of 2.5–5 s, which a 5 s leak passes with ≈ 10 % error; the 15 s bias low-pass removes
+/// the offset the complementary filter's tilt error leaves (≈ 0.04 m/s², 0.2 m/s through the
+/// leak alone). Chosen on the paper-18 landing campaign (sim-link/tests/failsafe.rs) among
+/// 2–20 s / 5–30 s.
+const VH_LEAK_TAU_S: f64 = 5.0;
+const VH_BIAS_TAU_S: f64 = 15.0;
+/// Standard gravity [m/s²] for the damping tilt.
+const G: f64 = 9.81;
 
 /// What the supervisor is told each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -47,6 +67,8 @@ pub struct SupervisorInputs {
     pub accel: [f64; 3],
     /// ũ of the newest received setpoint [m/s²] (NED, positive down), if any.
     pub setpoint_u_tilde: Option<f64>,
+    /// θd, φd the setpoint hold gives now \[rad\] (frozen once it stops extrapolating), if any.
+    pub held_tilt: Option<[f64; 2]>,
 }
 
 /// What the control pipeline should do this tick.
@@ -56,10 +78,18 @@ pub enum Control {
     Off,
     /// Follow the held ground setpoint.
     Follow,
+    /// Hold: the held setpoint with θd, φd \[rad\] replaced (decaying towards level, bounded),
+    /// their rates and accelerations zero.
+    Hold { theta_d: f64, phi_d: f64 },
     /// Ground's attitude setpoint with the onboard descent ũ [m/s²] (Landing with a live link).
     FollowDescend { u_tilde: f64 },
-    /// θd = φd = 0, rates 0, τ̃ψ = 0, onboard descent ũ [m/s²].
-    Level { u_tilde: f64 },
+    /// θd, φd \[rad\] from the horizontal damping (0 without it), rates 0, yaw-rate damping,
+    /// onboard descent ũ [m/s²].
+    Level {
+        u_tilde: f64,
+        theta_d: f64,
+        phi_d: f64,
+    },
 }
 
 /// Why the supervisor stopped the motors on its own.
@@ -67,8 +97,8 @@ pub enum Control {
 pub enum AutoDisarm {
     /// Descent stopped by the floor.
     Touchdown,
-    /// Descent lasted `descent_timeout`.
-    DescentTimeout,
+    /// Tilted beyond `cut_tilt`: not recoverable.
+    Tumbled,
     /// No IMU sample for `imu_timeout`.
     ImuLost,
 }
@@ -89,6 +119,8 @@ pub enum Refusal {
     /// Arm on a vehicle running the PID cascade before the ground asked which controller it runs
     /// (a backstepping ground never asks: docs/baseline.md, "Selecting the controller").
     ControllerUnconfirmed,
+    /// Arm while armed (or landing).
+    AlreadyArmed,
 }
 
 /// One tick's decision.
@@ -102,6 +134,8 @@ pub struct SupervisorOutput {
     pub control: Control,
     /// Set on the tick the supervisor disarmed by itself.
     pub auto_disarm: Option<AutoDisarm>,
+    /// Set on the one tick a descent passes `descent_timeout_s` (reported, not acted on).
+    pub descent_overdue: bool,
 }
 
 /// The state machine.
@@ -112,10 +146,13 @@ pub struct Supervisor {
     limits: Limits,
     arm: ArmState,
     stage: FailsafeState,
+    descent: DescentLoop,
+    damping: Damping,
     descent_start: Option<Duration>,
-    quiet_since: Option<Duration>,
+    overdue_reported: bool,
     trim: f64,
     vz: VerticalSpeed,
+    vh: HorizontalVelocity,
     last_update: Option<Duration>,
 }
 
@@ -144,11 +181,14 @@ impl Supervisor {
             limits: Limits::of(&cfg),
             cfg,
             arm: ArmState::Disarmed,
-            stage: FailsafeState::LevelDescend,
+            stage: FailsafeState::Nominal,
+            descent: DescentLoop::default(),
+            damping: Damping::default(),
             descent_start: None,
-            quiet_since: None,
+            overdue_reported: false,
             trim: 0.0,
             vz: VerticalSpeed::new(VZ_LEAK_TAU_S, VZ_BIAS_TAU_S),
+            vh: HorizontalVelocity::new(VH_LEAK_TAU_S, VH_BIAS_TAU_S),
             last_update: None,
         }
     }
@@ -179,6 +219,16 @@ impl Supervisor {
         self.vz.speed()
     }
 
+    /// Onboard horizontal velocity estimate [m/s], NED x, y.
+    pub fn horizontal_velocity(&self) -> [f64; 2] {
+        self.vh.velocity()
+    }
+
+    /// The descent loop's integral [m/s²].
+    pub fn descent_integral(&self) -> f64 {
+        self.descent.integral()
+    }
+
     /// Learned ũ trim [m/s²].
     pub fn trim(&self) -> f64 {
         self.trim
@@ -194,24 +244,28 @@ impl Supervisor {
         match kind {
             CommandKind::Kill => {
                 self.arm = ArmState::Killed;
-                self.descent_start = None;
+                self.end_descent();
+                self.stage = FailsafeState::Nominal;
                 Ok(())
             }
             CommandKind::Disarm => {
                 self.arm = ArmState::Disarmed;
-                self.descent_start = None;
+                self.end_descent();
+                self.stage = FailsafeState::Nominal;
                 Ok(())
             }
             CommandKind::Arm => match self.arm {
-                ArmState::Armed | ArmState::Landing => Ok(()),
+                // Already flying: an Arm is not a take-off (a new ground must not think it
+                // started one), so it is refused as such.
+                ArmState::Armed | ArmState::Landing => Err(Refusal::AlreadyArmed),
                 ArmState::Killed => Err(Refusal::Killed),
                 ArmState::Disarmed => {
                     self.arm_checks(inputs)?;
                     self.arm = ArmState::Armed;
                     self.vz.reset_speed();
+                    self.vh.reset();
                     self.trim = inputs.setpoint_u_tilde.unwrap_or(0.0);
-                    self.descent_start = None;
-                    self.quiet_since = None;
+                    self.end_descent();
                     Ok(())
                 }
             },
@@ -219,7 +273,6 @@ impl Supervisor {
                 ArmState::Armed => {
                     self.arm = ArmState::Landing;
                     self.descent_start.get_or_insert(now);
-                    self.quiet_since = None;
                     Ok(())
                 }
                 ArmState::Landing => Ok(()),
@@ -248,13 +301,22 @@ impl Supervisor {
         Ok(())
     }
 
+    fn end_descent(&mut self) {
+        self.descent.reset();
+        self.damping.reset();
+        self.descent_start = None;
+        self.overdue_reported = false;
+    }
+
     /// One tick. Never allocates.
     pub fn update(&mut self, now: Duration, inputs: &SupervisorInputs) -> SupervisorOutput {
         let dt = self
             .last_update
             .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
         self.last_update = Some(now);
+        let flying = matches!(self.arm, ArmState::Armed | ArmState::Landing);
         self.stage = match inputs.link_age {
+            _ if !flying => FailsafeState::Nominal,
             Some(a) if a < self.limits.stale_after => FailsafeState::Nominal,
             Some(a) if a < self.limits.level_after => FailsafeState::Hold,
             _ => FailsafeState::LevelDescend,
@@ -262,77 +324,113 @@ impl Supervisor {
         let nominal_flight = self.arm == ArmState::Armed && self.stage == FailsafeState::Nominal;
         self.vz
             .update(inputs.euler, inputs.accel, dt, nominal_flight);
+        self.vh
+            .update(inputs.euler, inputs.accel, dt, nominal_flight);
         if nominal_flight && let Some(u) = inputs.setpoint_u_tilde.filter(|u| u.is_finite()) {
             self.trim += (u - self.trim) * (dt / (TRIM_TAU_S + dt));
         }
 
         let mut auto_disarm = None;
-        let control = match self.arm {
-            ArmState::Disarmed | ArmState::Killed => Control::Off,
-            ArmState::Armed | ArmState::Landing => {
-                let imu_ok = inputs.imu_age.is_some_and(|a| a < self.limits.imu_timeout);
-                let descending =
-                    self.arm == ArmState::Landing || self.stage == FailsafeState::LevelDescend;
-                if !descending {
-                    // Recovery from LevelDescend (or never left Nominal/Hold).
-                    self.descent_start = None;
-                    self.quiet_since = None;
+        let mut descent_overdue = false;
+        let control = if !flying {
+            Control::Off
+        } else {
+            let imu_ok = inputs.imu_age.is_some_and(|a| a < self.limits.imu_timeout);
+            let tilt = inputs.euler[0].abs().max(inputs.euler[1].abs());
+            let descending =
+                self.arm == ArmState::Landing || self.stage == FailsafeState::LevelDescend;
+            if !descending {
+                // Recovery from LevelDescend (or never left Nominal/Hold).
+                self.end_descent();
+            }
+            if !imu_ok {
+                auto_disarm = Some(AutoDisarm::ImuLost);
+                Control::Off
+            } else if tilt > self.cfg.cut_tilt {
+                auto_disarm = Some(AutoDisarm::Tumbled);
+                Control::Off
+            } else if descending {
+                let start = *self.descent_start.get_or_insert(now);
+                if !self.overdue_reported
+                    && now.saturating_sub(start) >= FailsafeConfig::dur(self.cfg.descent_timeout_s)
+                {
+                    self.overdue_reported = true;
+                    descent_overdue = true;
                 }
-                if !imu_ok {
-                    auto_disarm = Some(AutoDisarm::ImuLost);
+                let cmd = self.descent.update(
+                    &self.cfg,
+                    now,
+                    dt,
+                    self.vz.speed(),
+                    self.vz.accel(),
+                    self.trim,
+                );
+                let u_tilde = cmd.u_tilde;
+                if cmd.touchdown {
+                    auto_disarm = Some(AutoDisarm::Touchdown);
                     Control::Off
-                } else if descending {
-                    let start = *self.descent_start.get_or_insert(now);
-                    auto_disarm = self.descent_end(now, start);
-                    let u_tilde = self.descent_u_tilde();
-                    match (auto_disarm, self.arm, self.stage) {
-                        (Some(_), _, _) => Control::Off,
-                        (None, ArmState::Landing, FailsafeState::Nominal | FailsafeState::Hold) => {
-                            Control::FollowDescend { u_tilde }
-                        }
-                        _ => Control::Level { u_tilde },
+                } else if self.arm == ArmState::Landing && self.stage != FailsafeState::LevelDescend
+                {
+                    Control::FollowDescend { u_tilde }
+                } else if self.descent.still() {
+                    // On the floor (or about to find out): no tilt, or it would slide.
+                    Control::Level {
+                        u_tilde,
+                        theta_d: 0.0,
+                        phi_d: 0.0,
                     }
                 } else {
-                    Control::Follow
+                    let c = &self.cfg;
+                    let (theta_d, phi_d) = self.damping.tilt(
+                        self.vh.velocity(),
+                        dt,
+                        c.level_damping,
+                        c.level_damping_integral,
+                        c.level_max_accel,
+                        inputs.euler[2],
+                        u_tilde,
+                        G,
+                    );
+                    Control::Level {
+                        u_tilde,
+                        theta_d,
+                        phi_d,
+                    }
                 }
+            } else if self.stage == FailsafeState::Hold {
+                let [theta, phi] = inputs.held_tilt.unwrap_or_default();
+                let since = inputs.link_age.map_or(0.0, |a| {
+                    a.saturating_sub(self.limits.stale_after).as_secs_f64()
+                });
+                let k = (-since / self.cfg.hold_decay_s).exp();
+                let lim = self.cfg.hold_max_tilt;
+                let bound = |v: f64| {
+                    if v.is_finite() {
+                        (v * k).clamp(-lim, lim)
+                    } else {
+                        0.0
+                    }
+                };
+                Control::Hold {
+                    theta_d: bound(theta),
+                    phi_d: bound(phi),
+                }
+            } else {
+                Control::Follow
             }
         };
         if auto_disarm.is_some() {
             self.arm = ArmState::Disarmed;
-            self.descent_start = None;
-            self.quiet_since = None;
+            self.stage = FailsafeState::Nominal;
+            self.end_descent();
         }
         SupervisorOutput {
             arm: self.arm,
             failsafe: self.stage,
             control,
             auto_disarm,
+            descent_overdue,
         }
-    }
-
-    fn descent_u_tilde(&self) -> f64 {
-        let c = &self.cfg;
-        let correction = (c.descent_gain * (c.descent_speed - self.vz.speed()))
-            .clamp(-c.descent_accel_limit, c.descent_accel_limit);
-        self.trim + correction
-    }
-
-    /// Touchdown or timeout, if either happened by `now` in a descent started at `start`.
-    fn descent_end(&mut self, now: Duration, start: Duration) -> Option<AutoDisarm> {
-        let c = self.cfg;
-        let in_descent = now.saturating_sub(start);
-        if in_descent >= FailsafeConfig::dur(c.descent_timeout_s) {
-            return Some(AutoDisarm::DescentTimeout);
-        }
-        let quiet =
-            self.vz.speed().abs() < c.touchdown_speed && self.vz.accel().abs() < c.touchdown_accel;
-        if in_descent < FailsafeConfig::dur(c.touchdown_arm_delay_s) || !quiet {
-            self.quiet_since = None;
-            return None;
-        }
-        let since = *self.quiet_since.get_or_insert(now);
-        (now.saturating_sub(since) >= FailsafeConfig::dur(c.touchdown_time_s))
-            .then_some(AutoDisarm::Touchdown)
     }
 }
 

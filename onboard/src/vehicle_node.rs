@@ -91,6 +91,8 @@ pub enum NodeEvent {
     },
     /// The supervisor disarmed by itself.
     AutoDisarm(AutoDisarm),
+    /// A descent has lasted `failsafe.descent_timeout_s` and goes on (no cut in the air).
+    DescentOverdue,
     /// The estimator refused an IMU sample (pushed at the first of a run of refusals; the
     /// samples are not used, so the IMU looks lost to the supervisor).
     Estimator(EstimatorError),
@@ -382,6 +384,10 @@ impl VehicleNode {
             euler: [att.phi, att.theta, att.psi],
             accel: imu.accel,
             setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
+            held_tilt: self
+                .hold
+                .has_setpoint()
+                .then_some([held.attitude.theta_d, held.attitude.phi_d]),
         }
     }
 
@@ -404,7 +410,7 @@ impl VehicleNode {
         let inputs = self.supervisor_inputs(now, &held_now);
         let before = self
             .last_out
-            .map_or((ArmState::Disarmed, FailsafeState::LevelDescend), |o| {
+            .map_or((ArmState::Disarmed, FailsafeState::Nominal), |o| {
                 (o.arm, o.failsafe)
             });
         let before_arm = self.supervisor.arm_state();
@@ -419,6 +425,9 @@ impl VehicleNode {
         if let Some(reason) = out.auto_disarm {
             self.events.push(NodeEvent::AutoDisarm(reason));
         }
+        if out.descent_overdue {
+            self.events.push(NodeEvent::DescentOverdue);
+        }
         self.last_out = Some(out);
 
         let held = match out.control {
@@ -428,9 +437,24 @@ impl VehicleNode {
                 u_tilde,
                 ..held_now
             }),
-            Control::Level { u_tilde } => {
+            Control::Hold { theta_d, phi_d } => Some(HeldSetpoint {
+                attitude: AttitudeSetpoint {
+                    theta_d,
+                    phi_d,
+                    ..AttitudeSetpoint::default()
+                },
+                ..held_now
+            }),
+            Control::Level {
+                u_tilde,
+                theta_d,
+                phi_d,
+            } => {
                 let psi_rate = self.attitude.map_or(0.0, |a| a.psi_rate);
-                Some(level_setpoint(u_tilde, psi_rate, held_now.age))
+                let mut s = level_setpoint(u_tilde, psi_rate, held_now.age);
+                s.attitude.theta_d = theta_d;
+                s.attitude.phi_d = phi_d;
+                Some(s)
             }
         };
         self.last = match (held, self.attitude) {

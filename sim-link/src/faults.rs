@@ -1,8 +1,11 @@
 //! Faults scheduled in mission time, the same for the lockstep and the real-time runner: link
-//! outages (both directions or one) and IMU outages (the sensor stops delivering).
+//! outages (both directions or one), IMU outages (the sensor stops delivering), a frozen IMU (it
+//! keeps delivering, on time, the last sample before the fault, bit for bit: a hung driver
+//! re-reading a stale register), and an updraft (a vertical push on the airframe).
 //!
 //! Written on the command line as `START:DURATION` in seconds, with a direction suffix for the link
-//! (`8:3` both ways, `8:3:up` ground → vehicle only, `8:3:down` vehicle → ground only).
+//! (`8:3` both ways, `8:3:up` ground → vehicle only, `8:3:down` vehicle → ground only) and the
+//! acceleration for the updraft (`10:60:0.5`: 0.5 m/s² upwards from 10 s to 70 s).
 
 use std::str::FromStr;
 use std::time::Duration;
@@ -136,6 +139,43 @@ impl FromStr for Outage {
     }
 }
 
+/// A vertical push on the airframe during `window`: `up_m_s2` [m/s²] upwards (negative: down),
+/// added to the scenario's δz (model (4): a positive δz pushes up).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Updraft {
+    /// When, in mission time.
+    #[serde(flatten)]
+    pub window: Window,
+    /// Upward acceleration [m/s²].
+    pub up_m_s2: f64,
+}
+
+impl FromStr for Updraft {
+    type Err = String;
+
+    /// `START:DURATION:ACCEL`, seconds and m/s² upwards.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (w, a) = s
+            .rsplit_once(':')
+            .filter(|(w, _)| w.contains(':'))
+            .ok_or_else(|| format!("updraft {s:?} is not START:DURATION:ACCEL, e.g. 10:60:0.5"))?;
+        let up_m_s2: f64 = a
+            .trim()
+            .parse()
+            .map_err(|_| format!("updraft {s:?}: acceleration {a:?} is not a number (m/s²)"))?;
+        // Beyond ±g the airframe is thrown around, not pushed: not a fault this models.
+        if !(up_m_s2.is_finite() && up_m_s2.abs() <= 9.81) {
+            return Err(format!(
+                "updraft {s:?}: acceleration must be within ±9.81 m/s²"
+            ));
+        }
+        Ok(Self {
+            window: w.parse().map_err(|e| format!("updraft {e}"))?,
+            up_m_s2,
+        })
+    }
+}
+
 /// Every scheduled fault of one flight.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FaultPlan {
@@ -143,12 +183,30 @@ pub struct FaultPlan {
     pub link_outages: Vec<Outage>,
     /// Windows in which the IMU delivers nothing.
     pub imu_outages: Vec<Window>,
+    /// Windows in which the IMU repeats the last sample before the window, bit-identical.
+    pub imu_frozen: Vec<Window>,
+    /// Vertical pushes.
+    pub updrafts: Vec<Updraft>,
 }
 
 impl FaultPlan {
     /// Whether the IMU is out at mission time `t` [s] (`None`: the mission has not started).
     pub fn imu_out(&self, t: Option<f64>) -> bool {
         t.is_some_and(|t| self.imu_outages.iter().any(|w| w.contains(t)))
+    }
+
+    /// Whether the IMU is frozen at mission time `t` [s].
+    pub fn imu_frozen(&self, t: Option<f64>) -> bool {
+        t.is_some_and(|t| self.imu_frozen.iter().any(|w| w.contains(t)))
+    }
+
+    /// Sum of the updrafts in force at mission time `t` [s], upwards [m/s²].
+    pub fn updraft(&self, t: f64) -> f64 {
+        self.updrafts
+            .iter()
+            .filter(|u| u.window.contains(t))
+            .map(|u| u.up_m_s2)
+            .sum()
     }
 }
 
@@ -185,5 +243,35 @@ mod tests {
             ..FaultPlan::default()
         };
         assert!(plan.imu_out(Some(10.2)) && !plan.imu_out(Some(10.5)) && !plan.imu_out(None));
+    }
+
+    #[test]
+    fn updrafts_parse_and_add_up_inside_their_windows() {
+        let u: Updraft = "10:60:0.5".parse().expect("updraft");
+        assert_eq!(
+            (u.window.start_s, u.window.duration_s, u.up_m_s2),
+            (10.0, 60.0, 0.5)
+        );
+        let d: Updraft = "1:2:-0.25".parse().expect("downdraft");
+        assert_eq!(d.up_m_s2, -0.25);
+        for bad in [
+            "10:60",
+            "10:60:x",
+            "10:60:20",
+            "10:60:nan",
+            "a:1:0.5",
+            "1:0:0.5",
+        ] {
+            assert!(bad.parse::<Updraft>().is_err(), "{bad:?} parsed");
+        }
+        let plan = FaultPlan {
+            updrafts: vec![u, "20:5:0.25".parse().expect("updraft")],
+            imu_frozen: vec!["3:0.5".parse().expect("window")],
+            ..FaultPlan::default()
+        };
+        assert_eq!(plan.updraft(5.0), 0.0);
+        assert_eq!(plan.updraft(12.0), 0.5);
+        assert_eq!(plan.updraft(22.0), 0.75);
+        assert!(plan.imu_frozen(Some(3.2)) && !plan.imu_frozen(Some(3.5)));
     }
 }

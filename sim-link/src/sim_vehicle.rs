@@ -148,6 +148,8 @@ pub struct SimVehicle<'a> {
     drag: Vector3<f64>,
     /// The profile's constant wind [m/s], to which the scenario's wind signals add.
     wind_const: Vector3<f64>,
+    /// The last IMU reading delivered, repeated while the fault plan freezes the IMU.
+    last_imu: Option<ImuReading>,
 }
 
 impl<'a> SimVehicle<'a> {
@@ -185,6 +187,7 @@ impl<'a> SimVehicle<'a> {
             rotor_scale: cfg.profile.motors.thrust_scale,
             drag: Vector3::from(cfg.profile.plant.drag_n_s_m),
             wind_const: Vector3::from(cfg.profile.plant.wind_m_s),
+            last_imu: None,
         }
     }
 
@@ -225,8 +228,16 @@ impl<'a> SimVehicle<'a> {
         let specific = state.attitude().inverse() * (accel_world - self.gravity);
         let euler = state.euler();
         self.euler = Some(euler);
-        let imu =
-            (!self.faults.imu_out(mission_t)).then(|| self.imu.read(&state, &euler, &specific));
+        let imu = if self.faults.imu_out(mission_t) {
+            None
+        } else if self.faults.imu_frozen(mission_t) && self.last_imu.is_some() {
+            self.last_imu
+        } else {
+            Some(self.imu.read(&state, &euler, &specific))
+        };
+        if imu.is_some() {
+            self.last_imu = imu;
+        }
         Sensed {
             imu,
             pose: self.mocap.update(now, &state),
@@ -242,7 +253,11 @@ impl<'a> SimVehicle<'a> {
             .t
             .filter(|t| !mission.finished && (0.0..=duration + 1e-9).contains(t));
         let delta = match in_window {
-            Some(t) => self.perturbation.at(t),
+            Some(t) => {
+                let mut d = self.perturbation.at(t);
+                d.z += self.faults.updraft(t);
+                d
+            }
             None => Delta::default(),
         };
         if let Some(t) = in_window {

@@ -11,7 +11,7 @@
 use ground::scenario::Scenario;
 use ground::station::MissionPhase;
 use protocol::{ArmState, FailsafeState};
-use sim_link::faults::{Direction, FaultPlan, Outage, Window};
+use sim_link::faults::{Direction, FaultPlan, Outage, Updraft, Window};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly_paper};
 use sim_link::metrics::Sample;
 use sim_link::profile::Profile;
@@ -102,9 +102,11 @@ fn a_0_2_s_outage_holds_and_never_levels() {
         first(&r, ArmState::Armed, FailsafeState::LevelDescend, 0.0),
         None
     );
-    // Extrapolating the last setpoint for 0.1 s costs millimetres (measured 13 mm worst).
+    // Extrapolating the last setpoint for 0.1 s, then 0.1 s of Hold decaying the tilt towards
+    // level (measured 38 mm worst; 13 mm when Hold kept the last tilt, which issue 10 measured
+    // at up to 17° after a stall).
     let (_, worst) = tracking(&r, 30.0, 31.0);
-    assert!(worst < 0.02, "worst error around the outage {worst} m");
+    assert!(worst < 0.045, "worst error around the outage {worst} m");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }
@@ -118,11 +120,14 @@ fn a_1_s_outage_levels_descends_and_recovers_within_2_s() {
     assert_within("level-descend at", level, 30.49, 30.50);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, level).expect("recovers");
     assert_within("nominal again at", back, 31.0, 31.02);
-    // Levelled: from 0.2 s into the stage the tilt is within 0.05 rad (measured 0.029).
-    assert!(max_tilt(&r, level + 0.2, back) < 0.05);
-    // Tracking again 2 s after the link returns (measured mean 37 mm, worst 57 mm over 33–35 s).
+    // Levelling with horizontal damping: the tilt stays within what `level_max_accel` = 2 m/s²
+    // asks for, atan(2/9.81) = 0.2 rad, plus the attitude loop's error (measured 0.126 rad).
+    let tilt = max_tilt(&r, level + 0.2, back);
+    assert!(tilt < 0.14, "tilt {tilt}");
+    // Tracking again 2 s after the link returns (measured mean 74 mm, worst 103 mm over 33–35 s;
+    // 37 / 57 mm when the descent was 0.12 m/s and the level stage did not tilt to damp).
     let (mean, worst) = tracking(&r, 33.0, 35.0);
-    assert!(mean < 0.045 && worst < 0.07, "mean {mean} worst {worst}");
+    assert!(mean < 0.085 && worst < 0.115, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
 }
 
@@ -133,15 +138,18 @@ fn a_3_s_outage_descends_and_recovers_within_6_s() {
     assert_within("level-descend at", level, 30.49, 30.50);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, level).expect("recovers");
     assert_within("nominal again at", back, 33.0, 33.02);
-    // 2.5 s at 0.12 m/s: 0.30 m of descent (measured 0.32 m, NED z up is negative).
+    // 2.5 s at 0.2 m/s: 0.5 m less the ramp (measured 0.476 m, NED z up is negative).
     let climb = sample_at(&r, 33.0).pos[2] - sample_at(&r, 30.0).pos[2];
-    assert_within("descent", climb, 0.28, 0.36);
-    assert!(max_tilt(&r, level + 0.2, back) < 0.05);
-    // Nothing on board knows position: the perturbation's 0.25 m/s² push drifts it metres while
-    // levelled (measured 4.4 m mean over 33–35 s). 6–8 s after the link returns it tracks again
-    // (measured mean 19 mm, worst 29 mm).
+    assert_within("descent", climb, 0.45, 0.50);
+    let tilt = max_tilt(&r, level + 0.2, back);
+    assert!(tilt < 0.14, "tilt {tilt}");
+    // Nothing on board knows position, but the damping on the accelerometer's velocity stops
+    // the drift: measured 1.67 m from the (moving) reference at 33 s (4.4 m without damping).
+    let off = err(sample_at(&r, 33.0));
+    assert!(off < 1.85, "off {off}");
+    // 6–8 s after the link returns it tracks again (measured mean 13 mm, worst 30 mm).
     let (mean, worst) = tracking(&r, 39.0, 41.0);
-    assert!(mean < 0.025 && worst < 0.04, "mean {mean} worst {worst}");
+    assert!(mean < 0.016 && worst < 0.035, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }
@@ -151,14 +159,14 @@ fn an_8_s_outage_lands_and_disarms_on_the_floor() {
     let r = link_outage("hover", Outage::both(10.0, 8.0));
     let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 9.0).expect("level");
     assert_within("level-descend at", level, 10.49, 10.50);
-    // 0.5 m at 0.12 m/s plus the touchdown test (0.5 s still, armed after 1 s of descent):
-    // disarmed at 15.44 s.
+    // 0.5 m at 0.2 m/s, then the touchdown test (thrust ramped down at 2 m/s³ to 1.5 m/s²
+    // below the trim while still, then 0.5 s): disarmed at 14.516 s.
     let disarm = transitions(&r)
         .into_iter()
         .find(|&(t, a, _)| t > level && a == ArmState::Disarmed)
         .map(|(t, ..)| t)
         .expect("disarms");
-    assert_within("disarmed at", disarm, 15.3, 15.6);
+    assert_within("disarmed at", disarm, 14.45, 14.6);
     // On the floor when the motors stop, not in mid-air.
     let z = sample_at(&r, disarm).pos[2];
     assert!(z > -0.01, "disarmed at height {} m", -z);
@@ -255,6 +263,7 @@ fn a_flight_with_faults_is_bit_reproducible() {
             start_s: 60.0,
             duration_s: 0.02,
         }],
+        ..FaultPlan::default()
     };
     let a = fly("paper-18", plan.clone());
     let b = fly("paper-18", plan);
@@ -266,12 +275,139 @@ fn a_flight_with_faults_is_bit_reproducible() {
 /// height (hover scenario, 6 s) gives a level-descend that climbs 8.5 cm over 2.5 s instead of
 /// descending 0.30 m. The accelerometer speed estimate leaks towards zero while flying nominal, so
 /// the climb in progress at the outage reads as "still"; the descent loop then holds the climb.
-/// The failsafe rework (issue 10: a vertical-speed loop that lands) must make this pass.
+/// Fixed by the failsafe rework (issue 10): leak and bias time constants of 20 s / 30 s and a PI
+/// speed loop (measured 0.39 m).
 #[test]
-#[ignore = "known defect: the failsafe descent right after take-off (issue 10)"]
 fn an_outage_right_after_take_off_descends() {
     let r = link_outage("hover", Outage::both(6.0, 3.0));
     let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 5.0).expect("level");
     let drop = sample_at(&r, 9.0).pos[2] - sample_at(&r, level).pos[2];
-    assert!(drop > 0.2, "descended {drop} m in the level-descend stage");
+    assert!(drop > 0.35, "descended {drop} m in the level-descend stage");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The landing campaign of issue 10: link cut for good at t = 10, 30, 40 s on paper-18, seeds 1–10.
+
+/// How a failsafe landing ended, from the 100 Hz samples and the vehicle's timeline.
+#[derive(Debug, Clone, Copy)]
+struct Landing {
+    /// Mission time of the first sample on the floor [s].
+    touchdown_s: f64,
+    /// Vertical and horizontal speed over the 10 ms before it [m/s].
+    v_vert: f64,
+    v_horiz: f64,
+    /// Horizontal distance from the position at the cut to the touchdown point [m].
+    drift_m: f64,
+    /// Height when the motors stopped [m] (`None`: still armed when the run ended).
+    cut_height_m: Option<f64>,
+}
+
+/// Floor contact: within 2 mm of the floor (the plant's floor is z = 0, NED).
+const ON_FLOOR_M: f64 = 0.002;
+
+fn landing(r: &FlightResult, cut_s: f64) -> Option<Landing> {
+    let s = &r.samples;
+    let at_cut = sample_at(r, cut_s);
+    let k = s
+        .iter()
+        .position(|x| x.t > cut_s && -x.pos[2] <= ON_FLOOR_M)?;
+    let (a, b) = (&s[k - 1], &s[k]);
+    let dt = b.t - a.t;
+    let d = |i: usize| (b.pos[i] - a.pos[i]) / dt;
+    let cut_height_m = transitions(r)
+        .into_iter()
+        .find(|&(t, a, _)| t > cut_s && a == ArmState::Disarmed)
+        .map(|(t, ..)| -sample_at(r, t).pos[2]);
+    Some(Landing {
+        touchdown_s: b.t,
+        v_vert: d(2),
+        v_horiz: d(0).hypot(d(1)),
+        drift_m: (b.pos[0] - at_cut.pos[0]).hypot(b.pos[1] - at_cut.pos[1]),
+        cut_height_m,
+    })
+}
+
+type Row = (f64, u64, Option<Landing>, Option<&'static str>);
+
+/// The 30 flights: cut at 10, 30, 40 s, seeds 1–10, `lab`, paper-18, with `faults(cut)`.
+fn campaign(faults: impl Fn(f64) -> FaultPlan) -> Vec<Row> {
+    let s = Scenario::load("paper-18").expect("built-in scenario");
+    let mut out = Vec::new();
+    for cut in [10.0, 30.0, 40.0] {
+        for seed in 1..=10 {
+            let cfg =
+                FlightConfig::paper(s.clone(), Profile::LAB, seed, true).with_faults(faults(cut));
+            let r = fly_paper(&cfg);
+            out.push((
+                cut,
+                seed,
+                landing(&r, cut),
+                r.metrics.crash.map(|c| c.reason),
+            ));
+        }
+    }
+    out
+}
+
+/// Worst touchdown over a campaign: (vertical, horizontal speed [m/s], drift [m], highest cut
+/// [m]); panics naming the flight if one did not land or was cut in the air.
+fn worst(name: &str, rows: &[Row]) -> [f64; 4] {
+    println!("{name}: cut seed touchdown_s v_vert v_horiz drift cut_height");
+    let mut w = [0.0f64; 4];
+    for &(cut, seed, l, crashed) in rows {
+        let l = l.unwrap_or_else(|| panic!("{name}: cut {cut} seed {seed}: no touchdown"));
+        let h = l
+            .cut_height_m
+            .unwrap_or_else(|| panic!("{name}: cut {cut} seed {seed}: never disarmed"));
+        println!(
+            "{cut:4} {seed:2} {:6.2} {:5.3} {:5.3} {:5.2} {h:5.3}",
+            l.touchdown_s, l.v_vert, l.v_horiz, l.drift_m
+        );
+        assert_eq!(crashed, None, "{name}: cut {cut} seed {seed}");
+        for (w, v) in w.iter_mut().zip([l.v_vert, l.v_horiz, l.drift_m, h]) {
+            *w = w.max(v);
+        }
+    }
+    println!("{name}: worst {w:.3?}");
+    w
+}
+
+fn cut_for_good(cut: f64) -> FaultPlan {
+    FaultPlan {
+        link_outages: vec![Outage::both(cut, 200.0)],
+        ..FaultPlan::default()
+    }
+}
+
+/// Issue 10's targets: touchdown ≤ 0.5 m/s vertical and horizontal, drift ≤ 3 m, no motor cut
+/// above 5 cm. Measured worst: 0.230 m/s, 0.495 m/s, 1.27 m, cut on the floor (table in
+/// docs/failsafe.md).
+#[test]
+fn a_link_cut_for_good_lands_gently_near_where_it_was() {
+    let [v, h, drift, cut] = worst("link cut", &campaign(cut_for_good));
+    assert!(v < 0.25, "vertical {v} m/s");
+    assert!(h < 0.5, "horizontal {h} m/s");
+    assert!(drift < 1.4, "drift {drift} m");
+    assert!(cut < 0.01, "cut at {cut} m");
+}
+
+/// The same with an upward push of 0.5 m/s² for the whole outage, unknown to the trim: the
+/// speed loop's integral descends through it. Measured worst: 0.282 m/s, 0.588 m/s, 1.94 m.
+#[test]
+fn a_link_cut_for_good_lands_against_an_updraft() {
+    let rows = campaign(|cut| FaultPlan {
+        updrafts: vec![Updraft {
+            window: Window {
+                start_s: cut,
+                duration_s: 200.0,
+            },
+            up_m_s2: 0.5,
+        }],
+        ..cut_for_good(cut)
+    });
+    let [v, h, drift, cut] = worst("link cut + updraft 0.5 m/s²", &rows);
+    assert!(v < 0.3, "vertical {v} m/s");
+    assert!(h < 0.62, "horizontal {h} m/s");
+    assert!(drift < 2.1, "drift {drift} m");
+    assert!(cut < 0.01, "cut at {cut} m");
 }

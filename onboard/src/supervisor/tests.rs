@@ -59,6 +59,10 @@ struct Rig {
     last_setpoint: Option<Duration>,
     link_up: bool,
     out: Option<SupervisorOutput>,
+    /// θd, φd of the setpoint the hold gives [rad].
+    held_tilt: [f64; 2],
+    /// The ground's ũ [m/s²]: what hover costs as the ground knows it (δz before any push).
+    ground_u: f64,
 }
 
 impl Rig {
@@ -70,6 +74,8 @@ impl Rig {
             last_setpoint: None,
             link_up: true,
             out: None,
+            held_tilt: [0.0; 2],
+            ground_u: 0.3,
         }
     }
     fn inputs(&self) -> SupervisorInputs {
@@ -79,7 +85,8 @@ impl Rig {
             euler: [0.0; 3],
             accel: self.plant.accel_reading(),
             // The ground's hover ũ compensates δz (its β estimate).
-            setpoint_u_tilde: Some(self.plant.delta_z),
+            setpoint_u_tilde: Some(self.ground_u),
+            held_tilt: Some(self.held_tilt),
         }
     }
     fn command(&mut self, kind: CommandKind) -> Result<(), Refusal> {
@@ -94,8 +101,9 @@ impl Rig {
         let out = self.sup.update(self.now, &self.inputs());
         let u = match out.control {
             Control::Off => None,
-            Control::Follow => Some(self.plant.delta_z),
-            Control::FollowDescend { u_tilde } | Control::Level { u_tilde } => Some(u_tilde),
+            // The ground flies hover: its ũ is what it knows hover costs.
+            Control::Follow | Control::Hold { .. } => Some(self.ground_u),
+            Control::FollowDescend { u_tilde } | Control::Level { u_tilde, .. } => Some(u_tilde),
         };
         self.plant.step(u, DT.as_secs_f64());
         self.now += DT;
@@ -206,7 +214,7 @@ fn trim_learns_the_grounds_hover_u_tilde() {
 
 #[test]
 fn link_loss_holds_then_levels_and_descends_then_recovers() {
-    let mut rig = Rig::armed_hovering(0.5);
+    let mut rig = Rig::armed_hovering(2.0);
     let h0 = rig.plant.altitude();
     rig.link_up = false;
     let loss = rig.last_setpoint.expect("had link");
@@ -219,20 +227,18 @@ fn link_loss_holds_then_levels_and_descends_then_recovers() {
     // 0.1 .. 0.5 s: Hold, still following the (held) setpoint.
     while rig.now < loss + Duration::from_millis(499) {
         let out = rig.step();
-        assert_eq!(
-            (out.failsafe, out.control),
-            (FailsafeState::Hold, Control::Follow)
-        );
+        assert_eq!(out.failsafe, FailsafeState::Hold);
+        assert!(matches!(out.control, Control::Hold { .. }), "{out:?}");
     }
     rig.run(Duration::from_millis(2));
     let out = rig.step();
     assert_eq!(out.failsafe, FailsafeState::LevelDescend);
     assert!(matches!(out.control, Control::Level { .. }));
 
-    // 2.5 s of LevelDescend: descending at about the configured 0.12 m/s, not disarmed.
+    // 2.5 s of LevelDescend: descending at about the configured 0.2 m/s, not disarmed.
     let out = rig.run(Duration::from_millis(2500));
     assert_eq!(out.arm, ArmState::Armed);
-    let Control::Level { u_tilde } = out.control else {
+    let Control::Level { u_tilde, .. } = out.control else {
         panic!("expected Level, got {out:?}")
     };
     assert!(
@@ -240,17 +246,20 @@ fn link_loss_holds_then_levels_and_descends_then_recovers() {
         "steady descent needs ũ ≈ trim, got {u_tilde}"
     );
     assert!(
-        (rig.sup.vertical_speed() - 0.12).abs() < 0.02,
+        // Measured 0.225 m/s: the PI loop (ζ = 1) still settling from the integral the
+        // hover-to-descent ramp built up.
+        (rig.sup.vertical_speed() - 0.2).abs() < 0.035,
         "v̂ {}",
         rig.sup.vertical_speed()
     );
     assert!(
-        (rig.plant.v - 0.12).abs() < 0.02,
+        (rig.plant.v - 0.2).abs() < 0.035,
         "true speed {}",
         rig.plant.v
     );
     let lost = h0 - rig.plant.altitude();
-    assert!((0.15..0.35).contains(&lost), "lost {lost} m of altitude");
+    // Measured 0.45 m: ≈ 0.2 m/s for 2.5 s less the ramp from hover.
+    assert!((0.38..0.5).contains(&lost), "lost {lost} m of altitude");
 
     // Frames return: Nominal and Follow on the very next tick after a setpoint.
     rig.link_up = true;
@@ -296,21 +305,23 @@ fn link_loss_ends_in_touchdown_disarm() {
 }
 
 #[test]
-fn descent_timeout_is_a_backstop() {
+fn an_overdue_descent_is_reported_once_and_not_cut() {
     let mut rig = Rig::armed_hovering(50.0);
     rig.link_up = false;
     let loss = rig.now;
-    let mut disarm = None;
+    let mut overdue = Vec::new();
     for _ in 0..25_000 {
-        if let Some(r) = rig.step().auto_disarm {
-            disarm = Some((r, rig.now));
-            break;
+        let out = rig.step();
+        assert_eq!(out.auto_disarm, None, "cut in the air at {:?}", rig.now);
+        if out.descent_overdue {
+            overdue.push(rig.now);
         }
     }
-    let (reason, at) = disarm.expect("disarmed");
-    assert_eq!(reason, AutoDisarm::DescentTimeout);
-    let after = (at - loss).as_secs_f64();
+    assert_eq!(overdue.len(), 1, "{overdue:?}");
+    // 0.5 s to LevelDescend, then `descent_timeout_s` = 20 s.
+    let after = (overdue[0] - loss).as_secs_f64();
     assert!((20.4..20.7).contains(&after), "{after}");
+    assert_eq!(rig.sup.arm_state(), ArmState::Armed);
 }
 
 #[test]
@@ -342,4 +353,125 @@ fn imu_loss_cuts_motors() {
         (Control::Off, Some(AutoDisarm::ImuLost))
     );
     assert_eq!(out.arm, ArmState::Disarmed);
+}
+
+#[test]
+fn arm_while_armed_or_landing_is_refused_as_such() {
+    let mut rig = Rig::armed_hovering(0.5);
+    assert_eq!(rig.command(CommandKind::Arm), Err(Refusal::AlreadyArmed));
+    assert_eq!(rig.step().arm, ArmState::Armed);
+    assert_eq!(rig.command(CommandKind::Land), Ok(()));
+    assert_eq!(rig.command(CommandKind::Arm), Err(Refusal::AlreadyArmed));
+    assert_eq!(rig.step().arm, ArmState::Landing);
+}
+
+#[test]
+fn the_stage_reads_nominal_while_disarmed_at_boot_and_after_touchdown() {
+    let mut rig = Rig::new(0.0);
+    rig.link_up = false;
+    // Boot, no setpoint ever: disarmed, and not "LevelDescend".
+    let out = rig.run(Duration::from_secs(1));
+    assert_eq!(
+        (out.arm, out.failsafe),
+        (ArmState::Disarmed, FailsafeState::Nominal)
+    );
+    let mut rig = Rig::armed_hovering(0.3);
+    rig.link_up = false;
+    let mut landed = false;
+    for _ in 0..10_000 {
+        let out = rig.step();
+        if out.auto_disarm == Some(AutoDisarm::Touchdown) {
+            landed = true;
+            assert_eq!(out.failsafe, FailsafeState::Nominal);
+        }
+    }
+    assert!(landed);
+    assert_eq!(rig.sup.failsafe_state(), FailsafeState::Nominal);
+}
+
+#[test]
+fn hold_decays_the_held_tilt_towards_level_and_bounds_it() {
+    let mut rig = Rig::armed_hovering(2.0);
+    // The last frame asked for 17°, beyond the 15° bound.
+    rig.held_tilt = [0.3, -0.1];
+    rig.link_up = false;
+    let loss = rig.last_setpoint.expect("had link");
+    let mut seen = Vec::new();
+    while rig.now < loss + Duration::from_millis(499) {
+        if let Control::Hold { theta_d, phi_d } = rig.step().control {
+            seen.push((rig.now - loss, theta_d, phi_d));
+        }
+    }
+    let (_, t0, p0) = seen[0];
+    assert!(
+        (t0 - 0.26).abs() < 1e-9 && (p0 + 0.1).abs() < 0.01,
+        "{:?}",
+        seen[0]
+    );
+    let (at, t1, p1) = *seen.last().expect("held");
+    // exp(−0.4 s / 0.2 s) = 0.135 of 0.3 rad after 0.4 s of Hold.
+    assert!(at >= Duration::from_millis(498), "{at:?}");
+    assert!(
+        (t1 - 0.3 * (-2.0f64).exp()).abs() < 0.005,
+        "θd {t1} at {at:?}"
+    );
+    assert!(p1.abs() < 0.015, "φd {p1}");
+    assert!(seen.windows(2).all(|w| w[1].1 <= w[0].1), "θd not decaying");
+}
+
+#[test]
+fn a_3_s_outage_at_0_56_m_descends_without_a_mid_air_touchdown() {
+    // Issue 10: "pose lost 3 s" hovered at 0.56 m, touchdown was declared in mid-air and the
+    // motors cut. With the PI loop the vehicle keeps descending and the link comes back.
+    let mut rig = Rig::armed_hovering(0.56);
+    rig.link_up = false;
+    for _ in 0..3000 {
+        assert_eq!(
+            rig.step().auto_disarm,
+            None,
+            "cut at {:.3} m",
+            rig.plant.altitude()
+        );
+    }
+    // Measured 0.08 m above the floor after 3 s (≈ 0.2 m/s for 2.5 s).
+    let h = rig.plant.altitude();
+    assert!((0.02..0.2).contains(&h), "at {h} m");
+    rig.link_up = true;
+    let out = rig.run(Duration::from_millis(100));
+    assert_eq!(
+        (out.arm, out.failsafe),
+        (ArmState::Armed, FailsafeState::Nominal)
+    );
+}
+
+#[test]
+fn a_mid_air_hover_is_never_a_touchdown_and_an_updraft_is_descended_through() {
+    // An unknown upward push of 0.5 m/s² that the trim never saw: the P term alone would leave
+    // a climb; the integral takes it out and the vehicle lands. No touchdown above the floor.
+    let mut rig = Rig::armed_hovering(1.5);
+    rig.plant.delta_z = 0.3 + 0.5;
+    rig.link_up = false;
+    let mut touchdown = None;
+    for _ in 0..30_000 {
+        let out = rig.step();
+        if out.auto_disarm.is_some() {
+            touchdown = Some((out.auto_disarm, rig.plant.altitude()));
+            break;
+        }
+    }
+    assert_eq!(touchdown, Some((Some(AutoDisarm::Touchdown), 0.0)));
+}
+
+#[test]
+fn a_tilt_beyond_cut_tilt_cuts_and_anything_less_keeps_flying() {
+    let mut rig = Rig::armed_hovering(1.0);
+    let mut inputs = rig.inputs();
+    inputs.euler = [1.2, 0.0, 0.0];
+    assert_eq!(rig.sup.update(rig.now, &inputs).auto_disarm, None);
+    inputs.euler = [0.0, -1.35, 0.0];
+    let out = rig.sup.update(rig.now + DT, &inputs);
+    assert_eq!(
+        (out.auto_disarm, out.control),
+        (Some(AutoDisarm::Tumbled), Control::Off)
+    );
 }

@@ -1,6 +1,6 @@
 //! The fault options `fly`, `serve` and `demo` share: one spelling, one [`FaultPlan`].
 
-use crate::faults::{FaultPlan, Outage, Window};
+use crate::faults::{FaultPlan, Outage, Updraft, Window};
 
 /// Scheduled faults, in mission time.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -13,6 +13,14 @@ pub struct FaultArgs {
     /// nothing, as if its bus hung.
     #[arg(long, value_name = "START:DURATION")]
     pub imu_outage: Vec<Window>,
+    /// Frozen IMU START:DURATION in seconds of mission time (repeatable): the sensor keeps
+    /// delivering, on time, the last sample before the window, bit for bit.
+    #[arg(long, value_name = "START:DURATION")]
+    pub imu_frozen: Vec<Window>,
+    /// Vertical push START:DURATION:ACCEL (seconds, m/s² upwards; repeatable), e.g.
+    /// --updraft 10:60:0.5, added to the scenario's perturbation.
+    #[arg(long, value_name = "START:DURATION:ACCEL", allow_hyphen_values = true)]
+    pub updraft: Vec<Updraft>,
 }
 
 impl FaultArgs {
@@ -21,6 +29,8 @@ impl FaultArgs {
         FaultPlan {
             link_outages: self.outage.clone(),
             imu_outages: self.imu_outage.clone(),
+            imu_frozen: self.imu_frozen.clone(),
+            updrafts: self.updraft.clone(),
         }
     }
 }

@@ -62,7 +62,12 @@ pub struct RunOptions {
 enum Report {
     Realtime(RealtimeStatus),
     Event(NodeEvent),
-    Stats(LoopSummary, BackendFaults, protocol::LinkStats),
+    Stats(
+        LoopSummary,
+        BackendFaults,
+        protocol::LinkStats,
+        NodeCounters,
+    ),
     /// An arming the pre-flight check turned into a disarm.
     Preflight(PreflightRefusal),
 }
@@ -305,9 +310,10 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
             Ok(Report::Preflight(r)) => {
                 tracing::warn!("arming refused by the pre-flight check: {r}; disarmed")
             }
-            Ok(Report::Stats(s, f, l)) => {
+            Ok(Report::Stats(s, f, l, c)) => {
                 tracing::info!("rt-loop: {s}");
                 tracing::info!("link: {l} ({})", link_kind(auth.is_some()));
+                tracing::info!("{}", SafetyCounters(&c));
                 if f.imu + f.motors > 0 {
                     tracing::warn!("backend faults so far: imu {} motors {}", f.imu, f.motors);
                 }
@@ -348,6 +354,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         result.faults.imu,
         result.faults.motors,
     );
+    tracing::info!("onboard: {}", SafetyCounters(&result.counters));
     if watchdog_lost {
         return Err(DaemonError::Runtime(
             "the motor watchdog stopped the motors (loop stalled or watchdog killed)".into(),
@@ -377,6 +384,38 @@ fn log_event(ev: &NodeEvent) {
             tracing::warn!("failsafe descent past failsafe.descent_timeout_s, still descending")
         }
         NodeEvent::Estimator(e) => tracing::error!("IMU sample refused: {e}"),
+        NodeEvent::ImuFault(f) => tracing::warn!("IMU sample implausible ({f:?}): refused"),
+        NodeEvent::ImuCoasting => tracing::warn!(
+            "IMU: no plausible sample, coasting the attitude on the gyro model \
+             (motors cut after failsafe.imu_lost_s)"
+        ),
+        NodeEvent::ImuResumed { ticks } => {
+            tracing::warn!("IMU: plausible samples again after {ticks} ticks of coasting")
+        }
+    }
+}
+
+/// The failsafe's and the IMU guard's counters, for the periodic line and the exit summary.
+struct SafetyCounters<'a>(&'a NodeCounters);
+
+impl std::fmt::Display for SafetyCounters<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = self.0;
+        let i = &c.imu;
+        write!(
+            f,
+            "failsafe: transitions {} auto-disarms {} | imu faults: spikes {} stale {} frozen {} \
+             ({} samples) gaps coasted {} ({} ticks) estimator refused {}",
+            c.failsafe_transitions,
+            c.auto_disarms,
+            i.spikes,
+            i.stale,
+            i.freezes,
+            i.frozen_samples,
+            i.gaps,
+            i.coast_ticks,
+            c.estimator_refused
+        )
     }
 }
 
@@ -504,7 +543,12 @@ fn rt_thread(
                 imu: imu.faults(),
                 motors: motors.faults(),
             };
-            let _ = reports.try_send(Report::Stats(stats.summary(), faults, *node.link_stats()));
+            let _ = reports.try_send(Report::Stats(
+                stats.summary(),
+                faults,
+                *node.link_stats(),
+                node.counters(),
+            ));
         }
         !shutdown.requested()
     });

@@ -98,9 +98,23 @@ pub struct FailsafeConfig {
     pub cut_tilt: f64,
     /// Arming is refused above this tilt max(|φ|, |θ|) \[rad\]. Default 0.35 rad (20°).
     pub arm_max_tilt: f64,
-    /// IMU samples older than this are stale \[s\]: arming refused, and an armed vehicle cuts its
-    /// motors (it cannot stabilise without attitude). Default 0.05 s = 50 loop ticks.
+    /// IMU samples older than this are stale \[s\]: arming is refused. Default 0.05 s = 50 loop
+    /// ticks. Range 0.002..=1. In flight a gap is coasted instead (`imu_lost_s`).
     pub imu_timeout_s: f64,
+    /// In flight, no plausible IMU sample for this long \[s\] cuts the motors: until then the
+    /// attitude is coasted on the gyro model (`supervisor/imu_guard.rs`). Default 0.6 s: a
+    /// 100 ms gap or a 0.5 s freeze is flown through in the lockstep (sim-link/tests/failsafe.rs),
+    /// while the open-loop attitude error grows with the gap's square, so a sensor gone for good
+    /// is not flown blind for seconds. Range `imu_timeout_s`..=2.
+    pub imu_lost_s: f64,
+    /// In flight, more than this many consecutive bit-identical IMU samples are a frozen sensor
+    /// (refused, coasted, logged) \[samples\]. Default 10 (10 ms at 1 kHz): a live sensor's noise
+    /// makes even two in a row rare. Range 2..=1000.
+    pub imu_frozen_samples: u32,
+    /// In flight, a gyro step larger than this from the last accepted sample is a spike
+    /// [rad/s]. Default 5 rad/s: at 1 kHz that is 5000 rad/s², some fifty times what the
+    /// paper's airframe can do (A21). Range 0.5..=35.
+    pub imu_gyro_jump: f64,
 }
 
 impl Default for FailsafeConfig {
@@ -127,6 +141,9 @@ impl Default for FailsafeConfig {
             cut_tilt: 1.3,
             arm_max_tilt: 0.35,
             imu_timeout_s: 0.05,
+            imu_lost_s: 0.6,
+            imu_frozen_samples: 10,
+            imu_gyro_jump: 5.0,
         }
     }
 }
@@ -178,6 +195,14 @@ impl FailsafeConfig {
             ("cut_tilt", self.cut_tilt, 1.1, 3.0),
             ("arm_max_tilt", self.arm_max_tilt, 0.02, 1.0),
             ("imu_timeout_s", self.imu_timeout_s, 0.002, 1.0),
+            ("imu_lost_s", self.imu_lost_s, self.imu_timeout_s, 2.0),
+            (
+                "imu_frozen_samples",
+                f64::from(self.imu_frozen_samples),
+                2.0,
+                1000.0,
+            ),
+            ("imu_gyro_jump", self.imu_gyro_jump, 0.5, 35.0),
         ];
         for (name, v, lo, hi) in ranges {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {

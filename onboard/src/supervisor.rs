@@ -20,7 +20,8 @@
 //! disturbance compensation included); touchdown is stillness at a thrust well below the trim.
 //! While levelling, the tilt damps the onboard horizontal velocity estimate ([`horizontal`]); in
 //! Hold the held tilt decays towards level. Nothing but Kill, a touchdown or a tilt beyond
-//! `cut_tilt` stops the motors of an armed vehicle with a live IMU.
+//! `cut_tilt` stops the motors of an armed vehicle with a live IMU; an IMU gap is coasted
+//! ([`imu_guard`]) and cuts only after `imu_lost_s`.
 //! When disarmed or killed the failsafe is not active and the stage reads Nominal.
 
 use core::time::Duration;
@@ -32,6 +33,7 @@ use crate::vertical_speed::VerticalSpeed;
 
 pub mod descent;
 pub mod horizontal;
+pub mod imu_guard;
 
 use descent::DescentLoop;
 use horizontal::{Damping, HorizontalVelocity};
@@ -99,7 +101,7 @@ pub enum AutoDisarm {
     Touchdown,
     /// Tilted beyond `cut_tilt`: not recoverable.
     Tumbled,
-    /// No IMU sample for `imu_timeout`.
+    /// No plausible IMU sample for `imu_lost_s`.
     ImuLost,
 }
 
@@ -162,6 +164,7 @@ struct Limits {
     stale_after: Duration,
     level_after: Duration,
     imu_timeout: Duration,
+    imu_lost: Duration,
 }
 
 impl Limits {
@@ -170,6 +173,7 @@ impl Limits {
             stale_after: FailsafeConfig::dur(cfg.stale_after_s),
             level_after: FailsafeConfig::dur(cfg.level_after_s),
             imu_timeout: FailsafeConfig::dur(cfg.imu_timeout_s),
+            imu_lost: FailsafeConfig::dur(cfg.imu_lost_s),
         }
     }
 }
@@ -283,16 +287,10 @@ impl Supervisor {
     }
 
     fn arm_checks(&self, inputs: &SupervisorInputs) -> Result<(), Refusal> {
-        if inputs
-            .link_age
-            .is_none_or(|a| a >= FailsafeConfig::dur(self.cfg.stale_after_s))
-        {
+        if inputs.link_age.is_none_or(|a| a >= self.limits.stale_after) {
             return Err(Refusal::StaleSetpoints);
         }
-        if inputs
-            .imu_age
-            .is_none_or(|a| a >= FailsafeConfig::dur(self.cfg.imu_timeout_s))
-        {
+        if inputs.imu_age.is_none_or(|a| a >= self.limits.imu_timeout) {
             return Err(Refusal::StaleImu);
         }
         if inputs.euler[0].abs().max(inputs.euler[1].abs()) > self.cfg.arm_max_tilt {
@@ -335,7 +333,8 @@ impl Supervisor {
         let control = if !flying {
             Control::Off
         } else {
-            let imu_ok = inputs.imu_age.is_some_and(|a| a < self.limits.imu_timeout);
+            // In flight a gap is coasted (imu_guard) until `imu_lost_s`.
+            let imu_ok = inputs.imu_age.is_some_and(|a| a < self.limits.imu_lost);
             let tilt = inputs.euler[0].abs().max(inputs.euler[1].abs());
             let descending =
                 self.arm == ArmState::Landing || self.stage == FailsafeState::LevelDescend;

@@ -26,6 +26,7 @@ use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
 use crate::ring::Ring;
 use crate::setpoint_hold::{HeldSetpoint, SetpointHold};
+use crate::supervisor::imu_guard::{COAST_AFTER, Coast, ImuFault, ImuFaultCounts, ImuGuard};
 use crate::supervisor::{
     AutoDisarm, Control, Refusal, Supervisor, SupervisorInputs, SupervisorOutput,
 };
@@ -96,6 +97,13 @@ pub enum NodeEvent {
     /// The estimator refused an IMU sample (pushed at the first of a run of refusals; the
     /// samples are not used, so the IMU looks lost to the supervisor).
     Estimator(EstimatorError),
+    /// The IMU guard refused a sample as implausible (pushed at the first of a run).
+    ImuFault(ImuFault),
+    /// No plausible IMU sample for [`COAST_AFTER`] in flight: the attitude is coasted on the
+    /// gyro model until one arrives (or `failsafe.imu_lost_s` cuts the motors).
+    ImuCoasting,
+    /// A plausible sample arrived again after coasting for `ticks` ticks.
+    ImuResumed { ticks: u32 },
 }
 
 /// What one tick commands.
@@ -128,6 +136,12 @@ pub struct NodeCounters {
     pub telemetry_sent: u64,
     /// IMU samples the estimator refused.
     pub estimator_refused: u64,
+    /// IMU samples the guard refused, by kind, and gaps coasted.
+    pub imu: ImuFaultCounts,
+    /// Link-stage changes (Nominal ↔ Hold ↔ LevelDescend).
+    pub failsafe_transitions: u64,
+    /// Motor stops the supervisor decided on its own (touchdown, tumble, IMU lost).
+    pub auto_disarms: u64,
 }
 
 /// Yaw-rate damping of the level failsafe [1/s]: τ̃ψ = −k·ψ̇. Without mocap the ground's yaw
@@ -171,6 +185,14 @@ pub struct VehicleNode {
     attitude: Option<AttitudeState>,
     /// The estimator refused the last sample (events are pushed on the transition only).
     estimator_failing: bool,
+    /// Plausibility checks on the raw samples.
+    imu_guard: ImuGuard,
+    /// Dead reckoning while no plausible sample arrives in flight, and its length in ticks.
+    coast: Option<(Coast, u32)>,
+    /// Body torque the motors were last commanded [N·m] (what the coast integrates).
+    last_torque: [f64; 3],
+    /// Inertia diagonal [kg·m²].
+    inertia: [f64; 3],
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -208,6 +230,10 @@ impl VehicleNode {
             last_imu: None,
             attitude: None,
             estimator_failing: false,
+            imu_guard: ImuGuard::default(),
+            coast: None,
+            last_torque: [0.0; 3],
+            inertia: cfg.vehicle.inertia_kgm2,
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -396,13 +422,22 @@ impl VehicleNode {
     /// through the estimator exactly once, so pass a sample to one tick only.
     pub fn tick(&mut self, imu: Option<&ImuSample>, now: Duration) -> Actuation {
         self.epoch.get_or_insert(now);
-        if let Some(s) = imu {
-            self.estimate(s, now);
-        }
         let dt = self.last_tick.map_or(crate::controller::NOMINAL_DT_S, |t| {
             now.saturating_sub(t).as_secs_f64()
         });
         self.last_tick = Some(now);
+        let flying = matches!(self.arm_state(), ArmState::Armed | ArmState::Landing);
+        let plausible = imu.filter(|s| self.imu_plausible(s, flying));
+        let estimated = plausible.is_some_and(|s| self.estimate(s, now));
+        if estimated {
+            if let Some((_, ticks)) = self.coast.take() {
+                self.events.push(NodeEvent::ImuResumed { ticks });
+            }
+        } else if flying {
+            self.coast_tick(now, dt);
+        } else {
+            self.coast = None;
+        }
 
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
@@ -417,12 +452,14 @@ impl VehicleNode {
         let out = self.supervisor.update(now, &inputs);
         self.note_arm(before_arm, out.arm);
         if before.1 != out.failsafe && self.last_out.is_some() {
+            self.counters.failsafe_transitions += 1;
             self.events.push(NodeEvent::Failsafe {
                 from: before.1,
                 to: out.failsafe,
             });
         }
         if let Some(reason) = out.auto_disarm {
+            self.counters.auto_disarms += 1;
             self.events.push(NodeEvent::AutoDisarm(reason));
         }
         if out.descent_overdue {
@@ -464,6 +501,12 @@ impl VehicleNode {
                 if m.nonfinite {
                     self.counters.nonfinite_ticks += 1;
                 }
+                let tau = [m.torque_nm.x, m.torque_nm.y, m.torque_nm.z];
+                self.last_torque = if tau.iter().all(|t| t.is_finite()) {
+                    tau
+                } else {
+                    [0.0; 3]
+                };
                 // Last line of defence before a motor: finite and within 0..=1.
                 let duty = m.duty.map(|d| {
                     if d.is_finite() {
@@ -499,9 +542,56 @@ impl VehicleNode {
         self.last
     }
 
+    /// The guard stage: whether `s` is plausible (an event at the first of a run of refusals).
+    fn imu_plausible(&mut self, s: &ImuSample, flying: bool) -> bool {
+        let c = &self.tunables.failsafe;
+        let r = self
+            .imu_guard
+            .check(s, flying, c.imu_frozen_samples, c.imu_gyro_jump);
+        self.counters.imu = self.imu_guard.counts();
+        match r {
+            Ok(()) => true,
+            Err((fault, first)) => {
+                if first {
+                    self.events.push(NodeEvent::ImuFault(fault));
+                }
+                false
+            }
+        }
+    }
+
+    /// In flight without a plausible sample: once the last one is [`COAST_AFTER`] old, the
+    /// estimator is fed the coast's synthetic sample (the supervisor still sees the real
+    /// sample's age, and cuts at `imu_lost_s`).
+    fn coast_tick(&mut self, now: Duration, dt: f64) {
+        let (Some(last), Some(att)) = (self.last_imu, self.attitude) else {
+            return;
+        };
+        if now.saturating_sub(last.at) < COAST_AFTER {
+            return;
+        }
+        let first = self.coast.is_none();
+        let (coast, ticks) = self
+            .coast
+            .get_or_insert_with(|| (Coast::start(&last, att), 0));
+        *ticks = ticks.saturating_add(1);
+        let synthetic = coast.step(now, dt, self.last_torque, self.inertia);
+        self.imu_guard.note_coast(first);
+        self.counters.imu = self.imu_guard.counts();
+        if first {
+            self.events.push(NodeEvent::ImuCoasting);
+        }
+        let flying = matches!(self.arm_state(), ArmState::Armed | ArmState::Landing);
+        self.estimator.set_flying(flying);
+        if let Ok(a) = self.estimator.update(&synthetic, now) {
+            self.attitude = Some(a);
+        }
+    }
+
     /// The estimate stage: an accepted sample becomes the attitude and the IMU reading the
-    /// supervisor sees; a refused one is dropped (its age then runs into `imu_timeout`).
-    fn estimate(&mut self, s: &ImuSample, now: Duration) {
+    /// supervisor sees (`true`); a refused one is dropped and coasted like a gap in flight (its
+    /// age then runs into `imu_lost_s`).
+    fn estimate(&mut self, s: &ImuSample, now: Duration) -> bool {
         let flying = matches!(self.arm_state(), ArmState::Armed | ArmState::Landing);
         self.estimator.set_flying(flying);
         match self.estimator.update(s, now) {
@@ -509,6 +599,7 @@ impl VehicleNode {
                 self.last_imu = Some(*s);
                 self.attitude = Some(att);
                 self.estimator_failing = false;
+                true
             }
             Err(e) => {
                 self.counters.estimator_refused += 1;
@@ -516,6 +607,7 @@ impl VehicleNode {
                     self.events.push(NodeEvent::Estimator(e));
                 }
                 self.estimator_failing = true;
+                false
             }
         }
     }

@@ -86,9 +86,12 @@ impl Rig {
     }
     fn imu(&self) -> ImuSample {
         let [phi, theta, psi] = self.imu_euler;
+        // A live sensor is never bit-constant: without this 1e-9 rad/s yaw-rate dither the
+        // node's frozen detection would (rightly) refuse this fake IMU in flight.
+        let r = 1e-9 * (self.now.as_millis() % 2) as f64;
         ImuSample {
             at: self.now,
-            gyro: [0.0; 3],
+            gyro: [0.0, 0.0, r],
             accel: gravity_reading(phi, theta),
             exact_attitude: self.imu_exact.then_some(AttitudeState {
                 phi,
@@ -417,15 +420,16 @@ fn ideal_estimator_refuses_samples_without_exact_attitude_and_never_flies_them()
         "one event per run of refusals"
     );
 
-    // Flying on exact samples, then they lose the exact attitude: the IMU looks lost and the
-    // supervisor cuts the motors after imu_timeout (50 ms).
+    // Flying on exact samples, then they lose the exact attitude: the IMU looks lost, the
+    // attitude is coasted and the supervisor cuts the motors after imu_lost_s (0.6 s).
     rig.imu_exact = true;
     rig.run(10);
     assert!(rig.command(CommandKind::Arm));
     assert!(hovering(&rig.run(100)));
     rig.imu_exact = false;
-    assert!(rig.run(49).armed);
+    assert!(rig.run(599).armed);
     assert!(!rig.run(3).armed);
+    assert_eq!(rig.node.counters().imu.gaps, 1);
     assert_eq!(rig.node.arm_state(), ArmState::Disarmed);
     assert!(
         std::iter::from_fn(|| rig.node.poll_event())

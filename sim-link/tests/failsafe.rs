@@ -3,8 +3,9 @@
 //!
 //! The onboard defaults under test (docs/failsafe.md): a setpoint older than `stale_after_s` =
 //! 0.1 s → Hold (the last setpoint, extrapolated); older than `level_after_s` = 0.5 s →
-//! LevelDescend (level, descend at 0.12 m/s); touchdown → Disarmed; frames back → Nominal. No IMU
-//! sample for `imu_timeout_s` = 50 ms → motors cut. Outages start at mission time 30 s on paper-18
+//! LevelDescend (level with horizontal damping, descend at 0.2 m/s); touchdown → Disarmed; frames
+//! back → Nominal. An IMU gap is coasted on the gyro model; no plausible IMU sample for
+//! `imu_lost_s` = 0.6 s → motors cut. Outages start at mission time 30 s on paper-18
 //! (moving, under the perturbation (17)) or 10 s on the hover scenario, `lab` profile, seed 1.
 //! Bounds sit close to the values measured when they were written (in the comments).
 
@@ -229,26 +230,84 @@ fn an_imu_gap_shorter_than_the_timeout_is_flown_through() {
     assert_within("MAE xi", r.metrics.mae_xi_m, 0.0044, 0.0047);
 }
 
-#[test]
-fn imu_loss_longer_than_the_timeout_cuts_the_motors_after_50_ms() {
-    let r = fly(
-        "paper-18",
+fn imu_fault(scenario: &str, outage: Option<Window>, frozen: Option<Window>) -> FlightResult {
+    fly(
+        scenario,
         FaultPlan {
-            imu_outages: vec![Window {
-                start_s: 30.0,
-                duration_s: 0.1,
-            }],
+            imu_outages: outage.into_iter().collect(),
+            imu_frozen: frozen.into_iter().collect(),
             ..FaultPlan::default()
         },
+    )
+}
+
+fn window(start_s: f64, duration_s: f64) -> Window {
+    Window {
+        start_s,
+        duration_s,
+    }
+}
+
+/// Issue 10: a 100 ms IMU gap cut the motors at 50 ms (3 m/s impact). Now the attitude is coasted
+/// on the gyro model and the mission goes on.
+#[test]
+fn a_100_ms_imu_gap_is_coasted_and_the_mission_goes_on() {
+    let r = imu_fault("paper-18", Some(window(30.0, 0.1)), None);
+    let after: Vec<_> = transitions(&r)
+        .into_iter()
+        .map(|(_, a, f)| (a, f))
+        .collect();
+    assert_eq!(
+        after,
+        [(ArmState::Disarmed, FailsafeState::Nominal)],
+        "only the final disarm"
     );
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    assert!(!r.metrics.crashed);
+    // Against the same flight without the fault, over 30–31 s: measured worst tilt 0.317 rad
+    // (0.323 without), worst tracking error 14.1 mm (14.9 mm without): the gap is invisible.
+    let base = fly("paper-18", FaultPlan::default());
+    let (tilt, tilt0) = (max_tilt(&r, 30.0, 31.0), max_tilt(&base, 30.0, 31.0));
+    let (worst, worst0) = (tracking(&r, 30.0, 31.0).1, tracking(&base, 30.0, 31.0).1);
+    assert!(
+        tilt < 0.33 && worst < 0.017,
+        "tilt {tilt} ({tilt0}) worst {worst} ({worst0})"
+    );
+}
+
+/// Issue 10: an IMU frozen for 0.5 s (the same sample, bit for bit, on time) flipped the vehicle
+/// past 90° within 0.55 s. Now the frozen samples are refused after 10 and the attitude coasted.
+#[test]
+fn a_0_5_s_frozen_imu_is_detected_coasted_and_survived() {
+    let r = imu_fault("paper-18", None, Some(window(30.0, 0.5)));
+    assert!(!r.metrics.crashed, "{:?}", r.metrics.crash);
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    // Against the same flight without the fault, over 30–32 s: measured worst tilt 0.360 rad
+    // (0.363 without), worst tracking error 23.9 mm (17.0 mm without).
+    let base = fly("paper-18", FaultPlan::default());
+    let (tilt, tilt0) = (max_tilt(&r, 30.0, 32.0), max_tilt(&base, 30.0, 32.0));
+    let (worst, worst0) = (tracking(&r, 30.0, 32.0).1, tracking(&base, 30.0, 32.0).1);
+    assert!(
+        tilt < 0.375 && worst < 0.027,
+        "tilt {tilt} ({tilt0}) worst {worst} ({worst0})"
+    );
+}
+
+/// A sensor gone for good: cut once no plausible sample came for `imu_lost_s` = 0.6 s.
+#[test]
+fn imu_loss_longer_than_imu_lost_s_cuts_the_motors() {
+    let r = imu_fault("paper-18", Some(window(30.0, 5.0)), None);
     let cut = transitions(&r)
         .into_iter()
         .find(|&(t, a, _)| t > 29.0 && a == ArmState::Disarmed)
         .map(|(t, ..)| t)
         .expect("motors cut");
-    // The last sample came at 29.999 s; the cut comes at the 50 ms timeout (measured 30.049 s).
-    assert_within("cut at", cut, 30.048, 30.051);
-    // Today this is a fall from 0.5 m (issue 10 coasts on the gyro instead).
+    // The last sample came at 29.999 s; the cut comes 0.6 s later (measured 30.599 s).
+    assert_within("cut at", cut, 30.598, 30.601);
+    // The coast flies on until then: worst tracking error until the cut measured 14.1 mm (the
+    // simulated airframe is the coast's own model: rigid body, the mixer's torque, known J).
+    let (_, worst) = tracking(&r, 30.0, cut);
+    assert!(worst < 0.017, "worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Aborted);
 }
 

@@ -343,10 +343,13 @@ fn land_follows_ground_attitude_descends_and_disarms() {
 }
 
 #[test]
-fn imu_loss_cuts_motors() {
+fn imu_loss_cuts_motors_only_after_imu_lost_s() {
     let mut rig = Rig::armed_hovering(0.5);
     let mut inputs = rig.inputs();
-    inputs.imu_age = Some(Duration::from_millis(60));
+    // Beyond `imu_timeout_s` (arming) but within `imu_lost_s` = 0.6 s: coasted, still flying.
+    inputs.imu_age = Some(Duration::from_millis(599));
+    assert_eq!(rig.sup.update(rig.now, &inputs).control, Control::Follow);
+    inputs.imu_age = Some(Duration::from_millis(600));
     let out = rig.sup.update(rig.now, &inputs);
     assert_eq!(
         (out.control, out.auto_disarm),

@@ -86,7 +86,33 @@ impl SerialEnds {
     }
 }
 
+/// Opens the port and discards whatever is already waiting in its input queue: a restarted (or
+/// reconnected) daemon must not take the frames queued while it was not reading for current
+/// ones (issue 10: a restarted onboard flew 102 stale setpoints from the port buffer).
 fn open_port(path: &Path, baud: u32) -> Result<Box<dyn serialport::SerialPort>, OpenError> {
+    let port = open_raw(path, baud)?;
+    match flush_input(port.as_ref()) {
+        Ok(0) => {}
+        Ok(n) => tracing::warn!(
+            "serial: discarded {n} stale bytes waiting in {} at open",
+            path.display()
+        ),
+        Err(e) => tracing::warn!(
+            "serial: could not flush the input of {}: {e}; stale frames may follow",
+            path.display()
+        ),
+    }
+    Ok(port)
+}
+
+/// Empties the input queue (tcflush TCIFLUSH); returns how many bytes were waiting.
+fn flush_input(port: &dyn serialport::SerialPort) -> serialport::Result<u32> {
+    let waiting = port.bytes_to_read()?;
+    port.clear(serialport::ClearBuffer::Input)?;
+    Ok(waiting)
+}
+
+fn open_raw(path: &Path, baud: u32) -> Result<Box<dyn serialport::SerialPort>, OpenError> {
     serialport::new(path.to_string_lossy(), baud)
         .data_bits(serialport::DataBits::Eight)
         .parity(serialport::Parity::None)
@@ -259,6 +285,51 @@ mod tests {
         assert_eq!(c.bytes(), &[1, 2, 3]);
         let long = [7u8; 100];
         assert_eq!(Chunk::new(&long).bytes().len(), CHUNK_LEN);
+    }
+
+    #[test]
+    fn opening_discards_bytes_already_waiting() {
+        use serialport::SerialPort as _;
+        use std::io::{Read, Write};
+        let (mut master, slave) = serialport::TTYPort::pair().expect("pty pair");
+        let name = slave.name().expect("slave has a name");
+        // A previous daemon left the line raw (a fresh pty is canonical and holds bytes back).
+        drop(open_raw(Path::new(&name), 57_600).expect("open"));
+        // Frames a ground wrote while no daemon read the port.
+        master.write_all(&[0xAA; 102]).expect("write");
+        master.flush().expect("flush");
+        // The pty hands bytes to the slave's queue asynchronously: wait until they are there.
+        let queued = |p: &dyn serialport::SerialPort, n: u32| {
+            let t0 = std::time::Instant::now();
+            while p.bytes_to_read().expect("queue") < n && t0.elapsed() < Duration::from_secs(5) {
+                std::thread::yield_now();
+            }
+            p.bytes_to_read().expect("queue")
+        };
+        let raw = open_raw(Path::new(&name), 57_600).expect("open");
+        assert_eq!(queued(raw.as_ref(), 102), 102);
+        assert_eq!(flush_input(raw.as_ref()).expect("flush"), 102);
+        drop(raw);
+        // Again, watched through the pair's own slave fd: the daemon's open empties the queue
+        // they share.
+        master.write_all(&[0xBB; 7]).expect("write");
+        master.flush().expect("flush");
+        assert_eq!(queued(&slave, 7), 7);
+        let port = open_port(Path::new(&name), 57_600).expect("open");
+        assert_eq!(
+            port.bytes_to_read().expect("queue"),
+            0,
+            "stale bytes survived the open"
+        );
+        assert_eq!(slave.bytes_to_read().expect("queue"), 0);
+        // Bytes written after the open are read as usual.
+        master.write_all(&[1, 2, 3]).expect("write");
+        master.flush().expect("flush");
+        let mut port = port;
+        let mut buf = [0u8; 8];
+        let n = port.read(&mut buf).expect("read");
+        assert_eq!(&buf[..n], &[1, 2, 3]);
+        drop(slave);
     }
 
     #[test]

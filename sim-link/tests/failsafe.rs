@@ -470,3 +470,36 @@ fn a_link_cut_for_good_lands_against_an_updraft() {
     assert!(drift < 2.1, "drift {drift} m");
     assert!(cut < 0.01, "cut at {cut} m");
 }
+
+/// Issue 10's "pose lost 3 s": the ground stops sending for 3 s at hover height, then resumes.
+/// The old descent hovered at 0.56 m, declared touchdown in mid-air and cut (3 m/s impact). Now
+/// the vehicle is either still flying when the frames return or disarms on the floor.
+#[test]
+fn a_3_s_outage_in_hover_never_cuts_in_mid_air() {
+    let r = link_outage("hover", Outage::both(10.0, 3.0));
+    // Hold, LevelDescend, Nominal again when the frames return; the only disarm is the mission's
+    // own landing at its end (measured 30.508 s).
+    let states: Vec<_> = transitions(&r)
+        .into_iter()
+        .map(|(_, a, f)| (a, f))
+        .collect();
+    assert_eq!(
+        states,
+        [
+            (ArmState::Armed, FailsafeState::Hold),
+            (ArmState::Armed, FailsafeState::LevelDescend),
+            (ArmState::Armed, FailsafeState::Nominal),
+            (ArmState::Disarmed, FailsafeState::Nominal),
+        ]
+    );
+    // 2.5 s at 0.2 m/s from 0.5 m: measured lowest 56 mm, still in the air and armed.
+    let low = r
+        .samples
+        .iter()
+        .filter(|s| (10.0..13.5).contains(&s.t))
+        .map(|s| -s.pos[2])
+        .fold(f64::INFINITY, f64::min);
+    assert_within("lowest height", low, 0.04, 0.075);
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    assert!(!r.metrics.crashed);
+}

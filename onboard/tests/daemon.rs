@@ -61,8 +61,11 @@ impl FakeSim {
                     peer = Some(from);
                 }
                 if let Some(p) = peer {
+                    // A live sensor is never bit-constant: the 1e-6 rad/s yaw-rate dither keeps
+                    // the vehicle's frozen-IMU detection from (rightly) refusing this one.
                     let imu = ImuPacket {
                         seq,
+                        gyro: [0.0, 0.0, 1e-6 * (seq % 2) as f32],
                         accel: [0.0, 0.0, -9.81],
                         ..Default::default()
                     };
@@ -392,26 +395,22 @@ impl Ground {
     }
 }
 
-/// Sends setpoints until the vehicle reports them fresh (telemetry or heartbeat says Nominal: Arm is
-/// refused on stale setpoints), then Arm, and keeps sending setpoints until the vehicle acknowledged
-/// it and the motors report armed.
+/// Sends setpoints and Arm until the vehicle accepts it (a disarmed vehicle reports the stage
+/// Nominal whether or not it has heard setpoints yet, so the only sign that they arrived is that
+/// Arm is no longer refused as `StaleSetpoints`), then keeps sending setpoints until the motors
+/// report armed. At most 50 refusals: each answer is an event, no sleeping.
 fn arm(ground: &mut Ground, sim: &FakeSim) {
-    ground.until("the vehicle seeing fresh setpoints", true, |g| {
-        g.received
-            .iter()
-            .rev()
-            .find_map(|m| match m {
-                Message::Telemetry(t) => Some(t.failsafe),
-                Message::Heartbeat(h) => Some(h.failsafe),
-                _ => None,
-            })
-            .filter(|f| *f == FailsafeState::Nominal)
-    });
-    let acks = ground.acks(CommandKind::Arm);
-    ground.command(CommandKind::Arm);
-    let accepted = ground.until("an answer to Arm", true, |g| {
-        (g.acks(CommandKind::Arm) > acks).then(|| g.acked(CommandKind::Arm))
-    });
+    let mut accepted = None;
+    for _ in 0..50 {
+        let acks = ground.acks(CommandKind::Arm);
+        ground.command(CommandKind::Arm);
+        accepted = ground.until("an answer to Arm", true, |g| {
+            (g.acks(CommandKind::Arm) > acks).then(|| g.acked(CommandKind::Arm))
+        });
+        if accepted == Some(true) {
+            break;
+        }
+    }
     assert_eq!(accepted, Some(true), "Arm refused");
     ground.until("armed motors after the Arm ack", true, |_| {
         sim.armed().then_some(())
@@ -588,9 +587,11 @@ fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
     assert!(stderr.contains("serial: lost"), "{stderr}");
     assert!(stderr.contains("serial: reopened"), "{stderr}");
-    // Once when the first setpoint arrives, once more on recovery.
-    assert!(
-        stderr.matches("LevelDescend -> Nominal").count() >= 2,
+    // On recovery (a disarmed vehicle reads Nominal from boot: no transition when the first
+    // setpoint arrives).
+    assert_eq!(
+        stderr.matches("LevelDescend -> Nominal").count(),
+        1,
         "{stderr}"
     );
 }

@@ -109,7 +109,9 @@ pub struct FailsafeConfig {
     pub imu_lost_s: f64,
     /// In flight, more than this many consecutive bit-identical IMU samples are a frozen sensor
     /// (refused, coasted, logged) \[samples\]. Default 10 (10 ms at 1 kHz): a live sensor's noise
-    /// makes even two in a row rare. Range 2..=1000.
+    /// makes even two in a row rare. 0 turns the test off, for a noise-free simulated sensor that
+    /// is legitimately constant in a steady hover (sim-link's profiles without an IMU model).
+    /// Range 0 or 2..=1000.
     pub imu_frozen_samples: u32,
     /// In flight, a gyro step larger than this from the last accepted sample is a spike
     /// [rad/s]. Default 5 rad/s: at 1 kHz that is 5000 rad/s², some fifty times what the
@@ -196,12 +198,6 @@ impl FailsafeConfig {
             ("arm_max_tilt", self.arm_max_tilt, 0.02, 1.0),
             ("imu_timeout_s", self.imu_timeout_s, 0.002, 1.0),
             ("imu_lost_s", self.imu_lost_s, self.imu_timeout_s, 2.0),
-            (
-                "imu_frozen_samples",
-                f64::from(self.imu_frozen_samples),
-                2.0,
-                1000.0,
-            ),
             ("imu_gyro_jump", self.imu_gyro_jump, 0.5, 35.0),
         ];
         for (name, v, lo, hi) in ranges {
@@ -210,6 +206,12 @@ impl FailsafeConfig {
                     "failsafe.{name} must be a number in {lo}..={hi}, got {v}"
                 ));
             }
+        }
+        if self.imu_frozen_samples == 1 || self.imu_frozen_samples > 1000 {
+            return Err(format!(
+                "failsafe.imu_frozen_samples must be 0 (off) or in 2..=1000, got {}",
+                self.imu_frozen_samples
+            ));
         }
         if self.touchdown_thrust_drop > self.descent_accel_limit {
             return Err(format!(

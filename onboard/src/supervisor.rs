@@ -4,14 +4,14 @@
 //!            Arm (fresh setpoints, fresh IMU, level)        Land
 //!  Disarmed ─────────────────────────────────────▶ Armed ─────────▶ Landing
 //!     ▲  ▲                                          │  ▲               │
-//!     │  └──── touchdown / descent timeout / IMU lost ◀──────────────────┘
+//!     │  └──── touchdown / tumble / IMU lost ◀───────────────────────────┘
 //!     │                                             │  │
 //!     │ Disarm            Kill (any state, latched) ▼  │
 //!     └──────────────────────────────────────── Killed
 //!
 //!  link stage while Armed (setpoint age a):
-//!    a < stale_after: Nominal ─▶ a ≥ stale_after: Hold (held setpoint, extrapolated)
-//!    ─▶ a ≥ level_after: LevelDescend (θd = φd = 0, onboard descent) ─▶ touchdown: Disarmed
+//!    a < stale_after: Nominal ─▶ a ≥ stale_after: Hold (held setpoint, tilt decaying to level)
+//!    ─▶ a ≥ level_after: LevelDescend (damping tilt, onboard descent) ─▶ touchdown: Disarmed
 //!    fresh setpoints in Hold or LevelDescend: back to Nominal.
 //! ```
 //!
@@ -53,6 +53,10 @@ const VZ_BIAS_TAU_S: f64 = 30.0;
 /// 2–20 s / 5–30 s.
 const VH_LEAK_TAU_S: f64 = 5.0;
 const VH_BIAS_TAU_S: f64 = 15.0;
+/// An Arm this soon after the vehicle armed is a retransmission whose ack was lost (the ground
+/// resends every 100 ms, 30 times: ground `link.command_retry_ms`, `command_attempts`), accepted
+/// again without effect \[s\]. Later, Arm while armed is refused as `AlreadyArmed`.
+const ARM_REPEAT_WINDOW: Duration = Duration::from_secs(3);
 /// Standard gravity [m/s²] for the damping tilt.
 const G: f64 = 9.81;
 
@@ -152,6 +156,8 @@ pub struct Supervisor {
     damping: Damping,
     descent_start: Option<Duration>,
     overdue_reported: bool,
+    /// When the current arming happened.
+    armed_at: Option<Duration>,
     trim: f64,
     vz: VerticalSpeed,
     vh: HorizontalVelocity,
@@ -190,6 +196,7 @@ impl Supervisor {
             damping: Damping::default(),
             descent_start: None,
             overdue_reported: false,
+            armed_at: None,
             trim: 0.0,
             vz: VerticalSpeed::new(VZ_LEAK_TAU_S, VZ_BIAS_TAU_S),
             vh: HorizontalVelocity::new(VH_LEAK_TAU_S, VH_BIAS_TAU_S),
@@ -259,6 +266,14 @@ impl Supervisor {
                 Ok(())
             }
             CommandKind::Arm => match self.arm {
+                // The same Arm again, its ack lost: accepted, nothing changes.
+                ArmState::Armed
+                    if self
+                        .armed_at
+                        .is_some_and(|t| now.saturating_sub(t) < ARM_REPEAT_WINDOW) =>
+                {
+                    Ok(())
+                }
                 // Already flying: an Arm is not a take-off (a new ground must not think it
                 // started one), so it is refused as such.
                 ArmState::Armed | ArmState::Landing => Err(Refusal::AlreadyArmed),
@@ -266,6 +281,7 @@ impl Supervisor {
                 ArmState::Disarmed => {
                     self.arm_checks(inputs)?;
                     self.arm = ArmState::Armed;
+                    self.armed_at = Some(now);
                     self.vz.reset_speed();
                     self.vh.reset();
                     self.trim = inputs.setpoint_u_tilde.unwrap_or(0.0);

@@ -75,11 +75,16 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     motors.write(&[0.0; 4], false, now);
     let mut buf = [0u8; 64];
     let (_, onboard_addr) = sim_link.recv_from(&mut buf).expect("motor packet");
-    let imu_bytes = ImuPacket {
-        accel: [0.0, 0.0, -9.81],
-        ..Default::default()
-    }
-    .encode();
+    // Two samples alternating: a live sensor is never bit-constant, and the node's frozen-IMU
+    // detection would (rightly) refuse a constant one in flight.
+    let imu_bytes = [0.0f32, 1e-6].map(|r| {
+        ImuPacket {
+            gyro: [0.0, 0.0, r],
+            accel: [0.0, 0.0, -9.81],
+            ..Default::default()
+        }
+        .encode()
+    });
 
     COUNTING.store(true, Ordering::SeqCst);
     let mut seq = 0u8;
@@ -112,10 +117,10 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
             node.handle_bytes(&frame[..n], now);
             seq = seq.wrapping_add(1);
         }
-        let _ = sim_link.send_to(&imu_bytes, onboard_addr);
+        let _ = sim_link.send_to(&imu_bytes[(tick % 2) as usize], onboard_addr);
         let sample = imu.read(now).or(Some(ImuSample {
             at: now,
-            gyro: [0.0; 3],
+            gyro: [0.0, 0.0, 1e-6 * (tick % 2) as f64],
             accel: [0.0, 0.0, -9.81],
             exact_attitude: None,
         }));

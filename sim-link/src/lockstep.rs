@@ -401,9 +401,15 @@ impl FlightConfig {
     /// The onboard node as the daemon builds it for the paper's vehicle, with the estimator the
     /// profile calls for.
     pub fn node_config(&self) -> NodeConfig {
+        let mut failsafe = NodeConfig::paper().failsafe;
+        if self.profile.imu.is_none() {
+            // Exact, noise-free samples are bit-identical in a steady hover: not a frozen sensor.
+            failsafe.imu_frozen_samples = 0;
+        }
         NodeConfig {
             vehicle: self.vehicle(),
             estimator: estimator_for(&self.profile),
+            failsafe,
             ..NodeConfig::paper()
         }
     }

@@ -161,20 +161,20 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 9.876_7e-3,
-            ame_xi_m: 0.247_09,
-            mae_psi_rad: 18.952e-3,
-            pwm_pct: (0.0, 77.77),
+            mae_xi_m: 9.902_0e-3,
+            ame_xi_m: 0.204_11,
+            mae_psi_rad: 19.216e-3,
+            pwm_pct: (0.0, 79.03),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 7.263_4e-3,
-            ame_xi_m: 0.087_83,
-            mae_psi_rad: 16.705e-3,
-            pwm_pct: (0.0, 73.01),
+            mae_xi_m: 7.273_1e-3,
+            ame_xi_m: 0.092_50,
+            mae_psi_rad: 17.091e-3,
+            pwm_pct: (0.0, 73.02),
         },
     );
 }

@@ -11,7 +11,9 @@
 //! - **frozen**, in flight only: more than `imu_frozen_samples` samples in a row bit-identical in
 //!   all six axes. A live sensor's noise (and a flying airframe's vibration) makes even two in a
 //!   row rare; a hung driver re-reading a stale register delivers them on time for ever. On the
-//!   ground a noise-free (simulated) sensor at rest is legitimately constant, hence in flight only.
+//!   ground a sensor at rest may be constant, hence in flight only; a noise-free simulated sensor
+//!   is constant in a steady hover too, so `imu_frozen_samples = 0` turns the test off (sim-link
+//!   does that for profiles without an IMU model).
 //!
 //! A refused sample is treated as a missing one. While flying, the node coasts across the gap
 //! ([`Coast`]): from the last accepted sample it integrates the body rates with the torque the
@@ -100,7 +102,13 @@ impl ImuGuard {
             .prev
             .is_some_and(|(g, a)| bits(&g) == bits(&s.gyro) && bits(&a) == bits(&s.accel));
         self.prev = Some((s.gyro, s.accel));
-        let was_frozen = self.same_run > frozen_samples;
+        // 0 turns the test off (a noise-free simulated sensor).
+        let frozen_after = if frozen_samples == 0 {
+            u32::MAX
+        } else {
+            frozen_samples
+        };
+        let was_frozen = self.same_run > frozen_after;
         self.same_run = if identical {
             self.same_run.saturating_add(1)
         } else {
@@ -119,7 +127,7 @@ impl ImuGuard {
             self.counts.stale += 1;
             return Err((ImuFault::Stale, true));
         }
-        if flying && self.same_run > frozen_samples {
+        if flying && self.same_run > frozen_after {
             self.counts.frozen_samples += 1;
             if !was_frozen {
                 self.counts.freezes += 1;
@@ -250,6 +258,11 @@ mod tests {
         );
         let c = g.counts();
         assert_eq!((c.freezes, c.frozen_samples), (1, 2));
+        // 0: off.
+        let mut g = ImuGuard::default();
+        for ms in 0..100 {
+            assert_eq!(g.check(&s(ms), true, 0, 5.0), Ok(()), "{ms}");
+        }
     }
 
     #[test]

@@ -360,7 +360,15 @@ fn imu_loss_cuts_motors_only_after_imu_lost_s() {
 
 #[test]
 fn arm_while_armed_or_landing_is_refused_as_such() {
-    let mut rig = Rig::armed_hovering(0.5);
+    let mut rig = Rig::new(0.5);
+    rig.run(Duration::from_millis(100));
+    assert_eq!(rig.command(CommandKind::Arm), Ok(()));
+    // The ground's resend of the same Arm (its ack lost) within 3 s: accepted, no change.
+    rig.run(Duration::from_millis(2_900));
+    assert_eq!(rig.command(CommandKind::Arm), Ok(()));
+    assert_eq!(rig.step().arm, ArmState::Armed);
+    // Later: a new ground's Arm on a flying vehicle.
+    rig.run(Duration::from_millis(200));
     assert_eq!(rig.command(CommandKind::Arm), Err(Refusal::AlreadyArmed));
     assert_eq!(rig.step().arm, ArmState::Armed);
     assert_eq!(rig.command(CommandKind::Land), Ok(()));

@@ -43,16 +43,17 @@ impl HorizontalVelocity {
         if !a.iter().all(|v| v.is_finite()) {
             return;
         }
-        for i in 0..2 {
-            if nominal && self.bias_tau > 0.0 {
-                self.bias[i] += (a[i] - self.bias[i]) * (dt / (self.bias_tau + dt));
+        let (bias_tau, leak_tau) = (self.bias_tau, self.leak_tau);
+        for ((v, b), a) in self.v.iter_mut().zip(self.bias.iter_mut()).zip(a) {
+            if nominal && bias_tau > 0.0 {
+                *b += (a - *b) * (dt / (bias_tau + dt));
             }
-            let leak = if nominal && self.leak_tau > 0.0 {
-                self.v[i] / self.leak_tau
+            let leak = if nominal && leak_tau > 0.0 {
+                *v / leak_tau
             } else {
                 0.0
             };
-            self.v[i] += (a[i] - self.bias[i] - leak) * dt;
+            *v += (a - *b - leak) * dt;
         }
     }
 

@@ -751,4 +751,82 @@ mod tests {
             0.0
         );
     }
+
+    /// Hovering on the ideal estimator with a live (alternating) IMU, then the IMU freezes for
+    /// 300 ms: refused after 10 identical samples, coasted, logged once each way and counted;
+    /// the motors keep running and the vehicle stays armed.
+    #[test]
+    fn a_frozen_imu_is_refused_coasted_logged_and_counted() {
+        let mut node = VehicleNode::new(&NodeConfig::paper());
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut now = Duration::from_secs(1);
+        let mut seq = 0u8;
+        let mut send = |node: &mut VehicleNode, m: Message, now: Duration| {
+            let n = protocol::encode(&m, seq, &mut buf).expect("encodes");
+            seq = seq.wrapping_add(1);
+            node.handle_bytes(&buf[..n], now);
+        };
+        let sample = |now: Duration, k: u64| ImuSample {
+            at: now,
+            gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+            accel: [0.0, 0.0, -9.81],
+            exact_attitude: Some(AttitudeState::default()),
+        };
+        let mut frozen = None;
+        let mut events = Vec::new();
+        for k in 0..1000u64 {
+            if k % 20 == 0 {
+                send(
+                    &mut node,
+                    Message::Setpoint(protocol::Setpoint::default()),
+                    now,
+                );
+            }
+            if k == 50 {
+                send(
+                    &mut node,
+                    Message::Command(Command {
+                        kind: CommandKind::Arm,
+                    }),
+                    now,
+                );
+            }
+            let s = if (400..700).contains(&k) {
+                *frozen.get_or_insert(sample(now, k))
+            } else {
+                sample(now, k)
+            };
+            let s = ImuSample { at: now, ..s };
+            let act = node.tick(Some(&s), now);
+            if k > 60 {
+                assert!(act.armed, "cut at tick {k}");
+            }
+            while let Some(e) = node.poll_event() {
+                if matches!(
+                    e,
+                    NodeEvent::ImuFault(_) | NodeEvent::ImuCoasting | NodeEvent::ImuResumed { .. }
+                ) {
+                    events.push((k, e));
+                }
+            }
+            now += Duration::from_millis(1);
+        }
+        // Ticks 400..=410 are the sample and 10 identical repeats, all taken; 411 is refused;
+        // coasting starts 2 ms after the last accepted one; tick 700's live sample happens to
+        // equal the frozen one (same parity), so 701 ends it.
+        assert_eq!(
+            events,
+            [
+                (411, NodeEvent::ImuFault(ImuFault::Frozen)),
+                (412, NodeEvent::ImuCoasting),
+                (701, NodeEvent::ImuResumed { ticks: 289 }),
+            ]
+        );
+        let c = node.counters().imu;
+        assert_eq!(
+            (c.freezes, c.frozen_samples, c.gaps, c.coast_ticks),
+            (1, 290, 1, 289)
+        );
+        assert_eq!(node.arm_state(), ArmState::Armed);
+    }
 }

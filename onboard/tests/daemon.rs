@@ -594,6 +594,11 @@ fn the_port_is_reopened_when_it_comes_back_and_the_vehicle_recovers() {
         1,
         "{stderr}"
     );
+    // The exit summary counts them: Nominal -> Hold -> LevelDescend -> Nominal.
+    assert!(
+        stderr.contains("onboard: failsafe: transitions 3 auto-disarms 0 | imu faults: spikes 0"),
+        "{stderr}"
+    );
 }
 
 #[test]

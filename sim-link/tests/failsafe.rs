@@ -3,15 +3,16 @@
 //!
 //! The onboard defaults under test (docs/failsafe.md): a setpoint older than `stale_after_s` =
 //! 0.1 s → Hold (the last setpoint, extrapolated); older than `level_after_s` = 0.5 s →
-//! LevelDescend (level, descend at 0.12 m/s); touchdown → Disarmed; frames back → Nominal. No IMU
-//! sample for `imu_timeout_s` = 50 ms → motors cut. Outages start at mission time 30 s on paper-18
+//! LevelDescend (level with horizontal damping, descend at 0.2 m/s); touchdown → Disarmed; frames
+//! back → Nominal. An IMU gap is coasted on the gyro model; no plausible IMU sample for
+//! `imu_lost_s` = 0.6 s → motors cut. Outages start at mission time 30 s on paper-18
 //! (moving, under the perturbation (17)) or 10 s on the hover scenario, `lab` profile, seed 1.
 //! Bounds sit close to the values measured when they were written (in the comments).
 
 use ground::scenario::Scenario;
 use ground::station::MissionPhase;
 use protocol::{ArmState, FailsafeState};
-use sim_link::faults::{Direction, FaultPlan, Outage, Window};
+use sim_link::faults::{Direction, FaultPlan, Outage, Updraft, Window};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly_paper};
 use sim_link::metrics::Sample;
 use sim_link::profile::Profile;
@@ -102,9 +103,11 @@ fn a_0_2_s_outage_holds_and_never_levels() {
         first(&r, ArmState::Armed, FailsafeState::LevelDescend, 0.0),
         None
     );
-    // Extrapolating the last setpoint for 0.1 s costs millimetres (measured 13 mm worst).
+    // Extrapolating the last setpoint for 0.1 s, then 0.1 s of Hold decaying the tilt towards
+    // level (measured 38 mm worst; 13 mm when Hold kept the last tilt, which issue 10 measured
+    // at up to 17° after a stall).
     let (_, worst) = tracking(&r, 30.0, 31.0);
-    assert!(worst < 0.02, "worst error around the outage {worst} m");
+    assert!(worst < 0.045, "worst error around the outage {worst} m");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }
@@ -118,11 +121,14 @@ fn a_1_s_outage_levels_descends_and_recovers_within_2_s() {
     assert_within("level-descend at", level, 30.49, 30.50);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, level).expect("recovers");
     assert_within("nominal again at", back, 31.0, 31.02);
-    // Levelled: from 0.2 s into the stage the tilt is within 0.05 rad (measured 0.029).
-    assert!(max_tilt(&r, level + 0.2, back) < 0.05);
-    // Tracking again 2 s after the link returns (measured mean 37 mm, worst 57 mm over 33–35 s).
+    // Levelling with horizontal damping: the tilt stays within what `level_max_accel` = 2 m/s²
+    // asks for, atan(2/9.81) = 0.2 rad, plus the attitude loop's error (measured 0.126 rad).
+    let tilt = max_tilt(&r, level + 0.2, back);
+    assert!(tilt < 0.14, "tilt {tilt}");
+    // Tracking again 2 s after the link returns (measured mean 74 mm, worst 103 mm over 33–35 s;
+    // 37 / 57 mm when the descent was 0.12 m/s and the level stage did not tilt to damp).
     let (mean, worst) = tracking(&r, 33.0, 35.0);
-    assert!(mean < 0.045 && worst < 0.07, "mean {mean} worst {worst}");
+    assert!(mean < 0.085 && worst < 0.115, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
 }
 
@@ -133,15 +139,18 @@ fn a_3_s_outage_descends_and_recovers_within_6_s() {
     assert_within("level-descend at", level, 30.49, 30.50);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, level).expect("recovers");
     assert_within("nominal again at", back, 33.0, 33.02);
-    // 2.5 s at 0.12 m/s: 0.30 m of descent (measured 0.32 m, NED z up is negative).
+    // 2.5 s at 0.2 m/s: 0.5 m less the ramp (measured 0.476 m, NED z up is negative).
     let climb = sample_at(&r, 33.0).pos[2] - sample_at(&r, 30.0).pos[2];
-    assert_within("descent", climb, 0.28, 0.36);
-    assert!(max_tilt(&r, level + 0.2, back) < 0.05);
-    // Nothing on board knows position: the perturbation's 0.25 m/s² push drifts it metres while
-    // levelled (measured 4.4 m mean over 33–35 s). 6–8 s after the link returns it tracks again
-    // (measured mean 19 mm, worst 29 mm).
+    assert_within("descent", climb, 0.45, 0.50);
+    let tilt = max_tilt(&r, level + 0.2, back);
+    assert!(tilt < 0.14, "tilt {tilt}");
+    // Nothing on board knows position, but the damping on the accelerometer's velocity stops
+    // the drift: measured 1.67 m from the (moving) reference at 33 s (4.4 m without damping).
+    let off = err(sample_at(&r, 33.0));
+    assert!(off < 1.85, "off {off}");
+    // 6–8 s after the link returns it tracks again (measured mean 13 mm, worst 30 mm).
     let (mean, worst) = tracking(&r, 39.0, 41.0);
-    assert!(mean < 0.025 && worst < 0.04, "mean {mean} worst {worst}");
+    assert!(mean < 0.016 && worst < 0.035, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }
@@ -151,14 +160,14 @@ fn an_8_s_outage_lands_and_disarms_on_the_floor() {
     let r = link_outage("hover", Outage::both(10.0, 8.0));
     let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 9.0).expect("level");
     assert_within("level-descend at", level, 10.49, 10.50);
-    // 0.5 m at 0.12 m/s plus the touchdown test (0.5 s still, armed after 1 s of descent):
-    // disarmed at 15.44 s.
+    // 0.5 m at 0.2 m/s, then the touchdown test (thrust ramped down at 2 m/s³ to 1.5 m/s²
+    // below the trim while still, then 0.5 s): disarmed at 14.516 s.
     let disarm = transitions(&r)
         .into_iter()
         .find(|&(t, a, _)| t > level && a == ArmState::Disarmed)
         .map(|(t, ..)| t)
         .expect("disarms");
-    assert_within("disarmed at", disarm, 15.3, 15.6);
+    assert_within("disarmed at", disarm, 14.45, 14.6);
     // On the floor when the motors stop, not in mid-air.
     let z = sample_at(&r, disarm).pos[2];
     assert!(z > -0.01, "disarmed at height {} m", -z);
@@ -221,26 +230,84 @@ fn an_imu_gap_shorter_than_the_timeout_is_flown_through() {
     assert_within("MAE xi", r.metrics.mae_xi_m, 0.0044, 0.0047);
 }
 
-#[test]
-fn imu_loss_longer_than_the_timeout_cuts_the_motors_after_50_ms() {
-    let r = fly(
-        "paper-18",
+fn imu_fault(scenario: &str, outage: Option<Window>, frozen: Option<Window>) -> FlightResult {
+    fly(
+        scenario,
         FaultPlan {
-            imu_outages: vec![Window {
-                start_s: 30.0,
-                duration_s: 0.1,
-            }],
+            imu_outages: outage.into_iter().collect(),
+            imu_frozen: frozen.into_iter().collect(),
             ..FaultPlan::default()
         },
+    )
+}
+
+fn window(start_s: f64, duration_s: f64) -> Window {
+    Window {
+        start_s,
+        duration_s,
+    }
+}
+
+/// Issue 10: a 100 ms IMU gap cut the motors at 50 ms (3 m/s impact). Now the attitude is coasted
+/// on the gyro model and the mission goes on.
+#[test]
+fn a_100_ms_imu_gap_is_coasted_and_the_mission_goes_on() {
+    let r = imu_fault("paper-18", Some(window(30.0, 0.1)), None);
+    let after: Vec<_> = transitions(&r)
+        .into_iter()
+        .map(|(_, a, f)| (a, f))
+        .collect();
+    assert_eq!(
+        after,
+        [(ArmState::Disarmed, FailsafeState::Nominal)],
+        "only the final disarm"
     );
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    assert!(!r.metrics.crashed);
+    // Against the same flight without the fault, over 30–31 s: measured worst tilt 0.317 rad
+    // (0.323 without), worst tracking error 14.1 mm (14.9 mm without): the gap is invisible.
+    let base = fly("paper-18", FaultPlan::default());
+    let (tilt, tilt0) = (max_tilt(&r, 30.0, 31.0), max_tilt(&base, 30.0, 31.0));
+    let (worst, worst0) = (tracking(&r, 30.0, 31.0).1, tracking(&base, 30.0, 31.0).1);
+    assert!(
+        tilt < 0.33 && worst < 0.017,
+        "tilt {tilt} ({tilt0}) worst {worst} ({worst0})"
+    );
+}
+
+/// Issue 10: an IMU frozen for 0.5 s (the same sample, bit for bit, on time) flipped the vehicle
+/// past 90° within 0.55 s. Now the frozen samples are refused after 10 and the attitude coasted.
+#[test]
+fn a_0_5_s_frozen_imu_is_detected_coasted_and_survived() {
+    let r = imu_fault("paper-18", None, Some(window(30.0, 0.5)));
+    assert!(!r.metrics.crashed, "{:?}", r.metrics.crash);
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    // Against the same flight without the fault, over 30–32 s: measured worst tilt 0.360 rad
+    // (0.363 without), worst tracking error 23.9 mm (17.0 mm without).
+    let base = fly("paper-18", FaultPlan::default());
+    let (tilt, tilt0) = (max_tilt(&r, 30.0, 32.0), max_tilt(&base, 30.0, 32.0));
+    let (worst, worst0) = (tracking(&r, 30.0, 32.0).1, tracking(&base, 30.0, 32.0).1);
+    assert!(
+        tilt < 0.375 && worst < 0.027,
+        "tilt {tilt} ({tilt0}) worst {worst} ({worst0})"
+    );
+}
+
+/// A sensor gone for good: cut once no plausible sample came for `imu_lost_s` = 0.6 s.
+#[test]
+fn imu_loss_longer_than_imu_lost_s_cuts_the_motors() {
+    let r = imu_fault("paper-18", Some(window(30.0, 5.0)), None);
     let cut = transitions(&r)
         .into_iter()
         .find(|&(t, a, _)| t > 29.0 && a == ArmState::Disarmed)
         .map(|(t, ..)| t)
         .expect("motors cut");
-    // The last sample came at 29.999 s; the cut comes at the 50 ms timeout (measured 30.049 s).
-    assert_within("cut at", cut, 30.048, 30.051);
-    // Today this is a fall from 0.5 m (issue 10 coasts on the gyro instead).
+    // The last sample came at 29.999 s; the cut comes 0.6 s later (measured 30.599 s).
+    assert_within("cut at", cut, 30.598, 30.601);
+    // The coast flies on until then: worst tracking error until the cut measured 14.1 mm (the
+    // simulated airframe is the coast's own model: rigid body, the mixer's torque, known J).
+    let (_, worst) = tracking(&r, 30.0, cut);
+    assert!(worst < 0.017, "worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Aborted);
 }
 
@@ -255,6 +322,7 @@ fn a_flight_with_faults_is_bit_reproducible() {
             start_s: 60.0,
             duration_s: 0.02,
         }],
+        ..FaultPlan::default()
     };
     let a = fly("paper-18", plan.clone());
     let b = fly("paper-18", plan);
@@ -266,12 +334,172 @@ fn a_flight_with_faults_is_bit_reproducible() {
 /// height (hover scenario, 6 s) gives a level-descend that climbs 8.5 cm over 2.5 s instead of
 /// descending 0.30 m. The accelerometer speed estimate leaks towards zero while flying nominal, so
 /// the climb in progress at the outage reads as "still"; the descent loop then holds the climb.
-/// The failsafe rework (issue 10: a vertical-speed loop that lands) must make this pass.
+/// Fixed by the failsafe rework (issue 10): leak and bias time constants of 20 s / 30 s and a PI
+/// speed loop (measured 0.39 m).
 #[test]
-#[ignore = "known defect: the failsafe descent right after take-off (issue 10)"]
 fn an_outage_right_after_take_off_descends() {
     let r = link_outage("hover", Outage::both(6.0, 3.0));
     let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 5.0).expect("level");
     let drop = sample_at(&r, 9.0).pos[2] - sample_at(&r, level).pos[2];
-    assert!(drop > 0.2, "descended {drop} m in the level-descend stage");
+    assert!(drop > 0.35, "descended {drop} m in the level-descend stage");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The landing campaign of issue 10: link cut for good at t = 10, 30, 40 s on paper-18, seeds 1–10.
+
+/// How a failsafe landing ended, from the 100 Hz samples and the vehicle's timeline.
+#[derive(Debug, Clone, Copy)]
+struct Landing {
+    /// Mission time of the first sample on the floor [s].
+    touchdown_s: f64,
+    /// Vertical and horizontal speed over the 10 ms before it [m/s].
+    v_vert: f64,
+    v_horiz: f64,
+    /// Horizontal distance from the position at the cut to the touchdown point [m].
+    drift_m: f64,
+    /// Height when the motors stopped [m] (`None`: still armed when the run ended).
+    cut_height_m: Option<f64>,
+}
+
+/// Floor contact: within 2 mm of the floor (the plant's floor is z = 0, NED).
+const ON_FLOOR_M: f64 = 0.002;
+
+fn landing(r: &FlightResult, cut_s: f64) -> Option<Landing> {
+    let s = &r.samples;
+    let at_cut = sample_at(r, cut_s);
+    let k = s
+        .iter()
+        .position(|x| x.t > cut_s && -x.pos[2] <= ON_FLOOR_M)?;
+    let (a, b) = (&s[k - 1], &s[k]);
+    let dt = b.t - a.t;
+    let d = |i: usize| (b.pos[i] - a.pos[i]) / dt;
+    let cut_height_m = transitions(r)
+        .into_iter()
+        .find(|&(t, a, _)| t > cut_s && a == ArmState::Disarmed)
+        .map(|(t, ..)| -sample_at(r, t).pos[2]);
+    Some(Landing {
+        touchdown_s: b.t,
+        v_vert: d(2),
+        v_horiz: d(0).hypot(d(1)),
+        drift_m: (b.pos[0] - at_cut.pos[0]).hypot(b.pos[1] - at_cut.pos[1]),
+        cut_height_m,
+    })
+}
+
+type Row = (f64, u64, Option<Landing>, Option<&'static str>);
+
+/// The 30 flights: cut at 10, 30, 40 s, seeds 1–10, `lab`, paper-18, with `faults(cut)`.
+fn campaign(faults: impl Fn(f64) -> FaultPlan) -> Vec<Row> {
+    let s = Scenario::load("paper-18").expect("built-in scenario");
+    let mut out = Vec::new();
+    for cut in [10.0, 30.0, 40.0] {
+        for seed in 1..=10 {
+            let cfg =
+                FlightConfig::paper(s.clone(), Profile::LAB, seed, true).with_faults(faults(cut));
+            let r = fly_paper(&cfg);
+            out.push((
+                cut,
+                seed,
+                landing(&r, cut),
+                r.metrics.crash.map(|c| c.reason),
+            ));
+        }
+    }
+    out
+}
+
+/// Worst touchdown over a campaign: (vertical, horizontal speed [m/s], drift [m], highest cut
+/// [m]); panics naming the flight if one did not land or was cut in the air.
+fn worst(name: &str, rows: &[Row]) -> [f64; 4] {
+    println!("{name}: cut seed touchdown_s v_vert v_horiz drift cut_height");
+    let mut w = [0.0f64; 4];
+    for &(cut, seed, l, crashed) in rows {
+        let l = l.unwrap_or_else(|| panic!("{name}: cut {cut} seed {seed}: no touchdown"));
+        let h = l
+            .cut_height_m
+            .unwrap_or_else(|| panic!("{name}: cut {cut} seed {seed}: never disarmed"));
+        println!(
+            "{cut:4} {seed:2} {:6.2} {:5.3} {:5.3} {:5.2} {h:5.3}",
+            l.touchdown_s, l.v_vert, l.v_horiz, l.drift_m
+        );
+        assert_eq!(crashed, None, "{name}: cut {cut} seed {seed}");
+        for (w, v) in w.iter_mut().zip([l.v_vert, l.v_horiz, l.drift_m, h]) {
+            *w = w.max(v);
+        }
+    }
+    println!("{name}: worst {w:.3?}");
+    w
+}
+
+fn cut_for_good(cut: f64) -> FaultPlan {
+    FaultPlan {
+        link_outages: vec![Outage::both(cut, 200.0)],
+        ..FaultPlan::default()
+    }
+}
+
+/// Issue 10's targets: touchdown ≤ 0.5 m/s vertical and horizontal, drift ≤ 3 m, no motor cut
+/// above 5 cm. Measured worst: 0.230 m/s, 0.495 m/s, 1.27 m, cut on the floor (table in
+/// docs/failsafe.md).
+#[test]
+fn a_link_cut_for_good_lands_gently_near_where_it_was() {
+    let [v, h, drift, cut] = worst("link cut", &campaign(cut_for_good));
+    assert!(v < 0.25, "vertical {v} m/s");
+    assert!(h < 0.5, "horizontal {h} m/s");
+    assert!(drift < 1.4, "drift {drift} m");
+    assert!(cut < 0.01, "cut at {cut} m");
+}
+
+/// The same with an upward push of 0.5 m/s² for the whole outage, unknown to the trim: the
+/// speed loop's integral descends through it. Measured worst: 0.282 m/s, 0.588 m/s, 1.94 m.
+#[test]
+fn a_link_cut_for_good_lands_against_an_updraft() {
+    let rows = campaign(|cut| FaultPlan {
+        updrafts: vec![Updraft {
+            window: Window {
+                start_s: cut,
+                duration_s: 200.0,
+            },
+            up_m_s2: 0.5,
+        }],
+        ..cut_for_good(cut)
+    });
+    let [v, h, drift, cut] = worst("link cut + updraft 0.5 m/s²", &rows);
+    assert!(v < 0.3, "vertical {v} m/s");
+    assert!(h < 0.62, "horizontal {h} m/s");
+    assert!(drift < 2.1, "drift {drift} m");
+    assert!(cut < 0.01, "cut at {cut} m");
+}
+
+/// Issue 10's "pose lost 3 s": the ground stops sending for 3 s at hover height, then resumes.
+/// The old descent hovered at 0.56 m, declared touchdown in mid-air and cut (3 m/s impact). Now
+/// the vehicle is either still flying when the frames return or disarms on the floor.
+#[test]
+fn a_3_s_outage_in_hover_never_cuts_in_mid_air() {
+    let r = link_outage("hover", Outage::both(10.0, 3.0));
+    // Hold, LevelDescend, Nominal again when the frames return; the only disarm is the mission's
+    // own landing at its end (measured 30.508 s).
+    let states: Vec<_> = transitions(&r)
+        .into_iter()
+        .map(|(_, a, f)| (a, f))
+        .collect();
+    assert_eq!(
+        states,
+        [
+            (ArmState::Armed, FailsafeState::Hold),
+            (ArmState::Armed, FailsafeState::LevelDescend),
+            (ArmState::Armed, FailsafeState::Nominal),
+            (ArmState::Disarmed, FailsafeState::Nominal),
+        ]
+    );
+    // 2.5 s at 0.2 m/s from 0.5 m: measured lowest 56 mm, still in the air and armed.
+    let low = r
+        .samples
+        .iter()
+        .filter(|s| (10.0..13.5).contains(&s.t))
+        .map(|s| -s.pos[2])
+        .fold(f64::INFINITY, f64::min);
+    assert_within("lowest height", low, 0.04, 0.075);
+    assert_eq!(r.mission.phase, MissionPhase::Done);
+    assert!(!r.metrics.crashed);
 }

@@ -46,13 +46,16 @@ fn short(case: &str) -> &str {
     }
 }
 
+/// One β channel: its name and how to read its |β − δ| from a flight.
+type BetaChannel = (&'static str, fn(&FlightResult) -> Option<f64>);
+
 fn row(case: &str, profile: &str, kind: ControllerKind, flights: &[FlightResult]) -> String {
     let n = flights.len() as f64;
     let m = |f: fn(&FlightResult) -> f64| flights.iter().map(f).sum::<f64>() / n;
     let mx = |f: fn(&FlightResult) -> f64| flights.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
     let mn = |f: fn(&FlightResult) -> f64| flights.iter().map(f).fold(f64::INFINITY, f64::min);
     let beta = {
-        let chans: [(&str, fn(&FlightResult) -> Option<f64>); 4] = [
+        let chans: [BetaChannel; 4] = [
             ("z", |r| r.metrics.beta_error.z),
             ("ψ", |r| r.metrics.beta_error.psi),
             ("x", |r| r.metrics.beta_error.x),
@@ -115,7 +118,7 @@ fn main() -> anyhow::Result<()> {
                     .into_par_iter()
                     .map(|seed| {
                         let cfg =
-                            FlightConfig::paper(scenario.clone(), profile.clone(), seed, false)
+                            FlightConfig::paper(scenario.clone(), profile, seed, false)
                                 .with_controller(kind, PidGains::tuned());
                         fly_paper(&cfg)
                     })

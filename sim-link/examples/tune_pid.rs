@@ -228,7 +228,7 @@ fn evaluate(
     let results: Vec<Option<(f64, f64)>> = jobs
         .par_iter()
         .map(|&(s, seed)| {
-            let cfg = FlightConfig::paper(scenarios[s].clone(), profile.clone(), seed, false)
+            let cfg = FlightConfig::paper(scenarios[s].clone(), *profile, seed, false)
                 .with_controller(ControllerKind::Pid, *gains);
             let r = fly_paper(&cfg);
             let m = &r.metrics;

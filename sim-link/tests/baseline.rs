@@ -76,7 +76,7 @@ fn mismatched_controllers_never_arm() {
 fn mean_mae(scenario: &str, profile: Profile, kind: ControllerKind) -> f64 {
     let mut sum = 0.0;
     for seed in 1..=10 {
-        let r = flight(scenario, profile.clone(), seed, kind);
+        let r = flight(scenario, profile, seed, kind);
         assert!(
             !r.metrics.crashed,
             "{kind} seed {seed}: {:?}",

@@ -250,7 +250,7 @@ impl FlightLog {
             &PoseInFrame {
                 timestamp: ts,
                 frame_id: NED.into(),
-                pose: Some(pose.clone()),
+                pose: Some(pose),
             },
             ns,
         );

@@ -107,10 +107,10 @@ impl PidAirLaw {
             }
         }
         if self.integrating && step_ok {
-            for i in 0..2 {
-                let next = self.int[i] + g.rate_i[i] * out.e6[i] * dt;
+            for (i, int) in self.int.iter_mut().enumerate() {
+                let next = *int + g.rate_i[i] * out.e6[i] * dt;
                 if !bounded[i] && next.is_finite() {
-                    self.int[i] = next.clamp(-g.rate_i_limit[i], g.rate_i_limit[i]);
+                    *int = next.clamp(-g.rate_i_limit[i], g.rate_i_limit[i]);
                 }
             }
         }

@@ -4,6 +4,7 @@
 //!
 //! - [`gains`]: every gain and limit with its unit; the tuned values (`tuning/pid-gains.toml`).
 //! - [`law`]: `PidAirLaw::update`, producing a [`crate::law::AirOutput`].
+//!
 //! Selected by [`crate::controller::AttitudeController::with_pid`] (the vehicle's `controller` config key).
 
 pub mod gains;

@@ -161,19 +161,27 @@ mod tests {
         let stop = AtomicBool::new(false);
         let mut stats = LoopStats::default();
         let mut indices = Vec::with_capacity(64);
+        // The stall goes on the first tick at or after index 5, not on index 5 itself: on a loaded
+        // machine the scheduler may skip deadline 5, and a stall that never happens would leave
+        // 6, 7, 8 in place. Every bound below is one the scheduler can only help.
+        let mut stalled_at = None;
         let t0 = monotonic_now();
         run_periodic(Duration::from_millis(1), &stop, &mut stats, |tick, _| {
             assert!(tick.now >= tick.deadline);
             indices.push(tick.index);
-            if tick.index == 5 {
-                // A stall of 3.5 periods: deadlines 6, 7 and 8 are gone.
+            if stalled_at.is_none() && tick.index >= 5 {
+                // A stall of 3.5 periods: the next three deadlines are gone.
+                stalled_at = Some(tick.index);
                 std::thread::sleep(Duration::from_micros(3_500));
             }
             tick.index < 20
         });
         let elapsed = monotonic_now() - t0;
+        let s = stalled_at.expect("stalled once");
         assert!(stats.missed >= 3, "missed {}", stats.missed);
-        assert!(!indices.contains(&7));
+        for gone in s + 1..=s + 3 {
+            assert!(!indices.contains(&gone), "{gone} ran: {indices:?}");
+        }
         assert!(*indices.last().expect("ran") >= 20);
         assert!(elapsed >= Duration::from_millis(20));
         assert_eq!(stats.ticks as usize, indices.len());

@@ -5,6 +5,8 @@
 //!
 //! - [`complementary`]: gyro integration corrected by accelerometer tilt; what a real vehicle
 //!   (and the simulator's realistic profiles) fly.
+//! - [`mahony`]: quaternion filter with gyro-bias estimation and a thrust-aware accelerometer
+//!   gate (docs/estimator.md compares the two under the simulator's realistic IMU model).
 //! - [`ideal`]: passes through the exact attitude that only a simulator can provide
 //!   ([`ImuSample::exact_attitude`]); the paper-comparison profile.
 //!
@@ -19,9 +21,11 @@ use crate::law::AttitudeState;
 
 pub mod complementary;
 pub mod ideal;
+pub mod mahony;
 
 pub use complementary::ComplementaryFilter;
 pub use ideal::IdealEstimator;
+pub use mahony::{MahonyFilter, MahonyGains};
 
 /// Standard gravity [m/s²], the bound the accelerometer rejection is checked against.
 const STANDARD_GRAVITY: f64 = 9.81;
@@ -33,6 +37,8 @@ pub enum EstimatorKind {
     /// [`ComplementaryFilter`] on gyro and accelerometer (the default: it needs only a real IMU).
     #[default]
     Complementary,
+    /// [`MahonyFilter`]: gyro + accelerometer with bias estimation and the thrust-aware gate.
+    Mahony,
     /// [`IdealEstimator`]: the simulator's exact attitude; refused by backends without one.
     Ideal,
 }
@@ -60,6 +66,8 @@ pub struct EstimatorConfig {
     /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
     /// Range (0, 9.81): at g or above a free-fall reading (‖f‖ = 0) would pass as gravity.
     pub accel_reject: f64,
+    /// The Mahony filter's gains (`[estimator.mahony]`; used when `kind = "mahony"`).
+    pub mahony: MahonyGains,
 }
 
 impl Default for EstimatorConfig {
@@ -69,6 +77,7 @@ impl Default for EstimatorConfig {
             tau_s: 10.0,
             tau_ground_s: 0.5,
             accel_reject: 2.0,
+            mahony: MahonyGains::default(),
         }
     }
 }
@@ -99,7 +108,7 @@ impl EstimatorConfig {
                 self.accel_reject
             ));
         }
-        Ok(())
+        self.mahony.validate()
     }
 }
 
@@ -118,6 +127,8 @@ pub enum EstimatorError {
 pub enum Estimator {
     /// Gyro + accelerometer.
     Complementary(ComplementaryFilter),
+    /// Mahony quaternion filter.
+    Mahony(MahonyFilter),
     /// Exact attitude pass-through.
     Ideal(IdealEstimator),
 }
@@ -130,6 +141,9 @@ impl Estimator {
                 ComplementaryFilter::new(cfg.tau_s, cfg.accel_reject, gravity)
                     .with_ground_tau(cfg.tau_ground_s),
             ),
+            EstimatorKind::Mahony => {
+                Estimator::Mahony(MahonyFilter::new(cfg.mahony, cfg.accel_reject, gravity))
+            }
             EstimatorKind::Ideal => Estimator::Ideal(IdealEstimator),
         }
     }
@@ -138,6 +152,7 @@ impl Estimator {
     pub fn kind(&self) -> EstimatorKind {
         match self {
             Estimator::Complementary(_) => EstimatorKind::Complementary,
+            Estimator::Mahony(_) => EstimatorKind::Mahony,
             Estimator::Ideal(_) => EstimatorKind::Ideal,
         }
     }
@@ -145,8 +160,10 @@ impl Estimator {
     /// Tells the estimator whether the motors are running: a complementary filter trusts the
     /// accelerometer more on the ground, where it reads gravity, than in flight.
     pub fn set_flying(&mut self, flying: bool) {
-        if let Estimator::Complementary(f) = self {
-            f.set_flying(flying);
+        match self {
+            Estimator::Complementary(f) => f.set_flying(flying),
+            Estimator::Mahony(f) => f.set_flying(flying),
+            Estimator::Ideal(_) => {}
         }
     }
 
@@ -158,6 +175,7 @@ impl Estimator {
     ) -> Result<AttitudeState, EstimatorError> {
         match self {
             Estimator::Complementary(f) => Ok(f.update(imu, now)),
+            Estimator::Mahony(f) => Ok(f.update(imu, now)),
             Estimator::Ideal(i) => i.update(imu),
         }
     }
@@ -240,6 +258,21 @@ mod tests {
         assert_eq!(c.accel_reject, 2.0);
         assert!(toml::from_str::<EstimatorConfig>("tau = 1.0").is_err());
         assert!(toml::from_str::<EstimatorConfig>("kind = \"ekf\"").is_err());
+        let m: EstimatorConfig =
+            toml::from_str("kind = \"mahony\"\n[mahony]\nki = 0.05").expect("parses");
+        assert_eq!(
+            (m.kind, m.mahony.ki, m.mahony.kp),
+            (EstimatorKind::Mahony, 0.05, 0.2)
+        );
+        assert!(toml::from_str::<EstimatorConfig>("[mahony]\nkd = 1.0").is_err());
+        let bad = EstimatorConfig {
+            mahony: MahonyGains {
+                kp: 30.0,
+                ..MahonyGains::default()
+            },
+            ..EstimatorConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("estimator.mahony.kp"));
     }
 
     #[test]
@@ -253,5 +286,10 @@ mod tests {
             Estimator::new(&EstimatorConfig::ideal(), g).kind(),
             EstimatorKind::Ideal
         );
+        let m = EstimatorConfig {
+            kind: EstimatorKind::Mahony,
+            ..EstimatorConfig::default()
+        };
+        assert_eq!(Estimator::new(&m, g).kind(), EstimatorKind::Mahony);
     }
 }

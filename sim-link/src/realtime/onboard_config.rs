@@ -21,6 +21,7 @@ pub fn onboard_sim_toml(profile: &Profile) -> String {
     let kind = match estimator_for(profile).kind {
         EstimatorKind::Ideal => "ideal",
         EstimatorKind::Complementary => "complementary",
+        EstimatorKind::Mahony => "mahony",
     };
     format!(
         "# Written by sim-link for the `{}` profile (sim-link/src/realtime/onboard_config.rs).\n\

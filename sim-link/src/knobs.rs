@@ -49,6 +49,26 @@ pub const KEYS: &[(&str, &str)] = &[
         "[m/s²] constant accelerometer bias, array of 3 (body x, y, z)",
     ),
     (
+        "imu.gyro_bias_walk_rad_s_sqrt_s",
+        "[rad/s/√s] gyro bias random walk (in-run drift), per axis, from `imu.gyro_bias_rad_s`",
+    ),
+    (
+        "imu.gyro_scale_error",
+        "[1] gyro scale-factor error, array of 3 (p, q, r): reading (1 + e)·ω",
+    ),
+    (
+        "imu.accel_scale_error",
+        "[1] accelerometer scale-factor error, array of 3 (x, y, z): reading (1 + e)·f",
+    ),
+    (
+        "imu.vibration_gyro_rad_s",
+        "[rad/s] σ of vibration noise per gyro axis at hover, × total thrust / weight (0 motors off)",
+    ),
+    (
+        "imu.vibration_accel_m_s2",
+        "[m/s²] σ of vibration noise per accelerometer axis at hover, × total thrust / weight",
+    ),
+    (
         "motor_lag_s",
         "[s] first-order motor time constant τm of the plant (0: none)",
     ),

@@ -39,6 +39,55 @@ pub struct ImuProfile {
     pub gyro_bias_rad_s: [f64; 3],
     /// Constant accelerometer bias per body axis (x, y, z) [m/s²]; 0 in every named profile.
     pub accel_bias_m_s2: [f64; 3],
+    /// Gyro bias random walk (in-run drift) per axis [rad/s/√s]: the bias takes an independent
+    /// Gaussian step of σ = this·√dt every sample, starting from `gyro_bias_rad_s`. 0 in every
+    /// named profile; a consumer MEMS gyro is ~1e-4.
+    pub gyro_bias_walk_rad_s_sqrt_s: f64,
+    /// Gyro scale-factor error per axis (p, q, r) [1]: the reading is (1 + e)·ω (0.01: +1 %).
+    /// 0 in every named profile.
+    pub gyro_scale_error: [f64; 3],
+    /// Accelerometer scale-factor error per axis (x, y, z) [1]: the reading is (1 + e)·f.
+    /// 0 in every named profile.
+    pub accel_scale_error: [f64; 3],
+    /// Vibration on the gyro at hover [rad/s]: σ of extra white noise per axis, scaled by the
+    /// rotors' load (total thrust / weight, i.e. rotor speed²; 0 with the motors off). 0 in
+    /// every named profile.
+    pub vibration_gyro_rad_s: f64,
+    /// Vibration on the accelerometer at hover [m/s²]: as `vibration_gyro_rad_s`. 0 in every
+    /// named profile; a soft-mounted flight controller sees ~0.5–2, a hard-mounted one more.
+    pub vibration_accel_m_s2: f64,
+}
+
+impl ImuProfile {
+    /// No noise, bias, drift, scale error or vibration (every field 0).
+    pub const EXACT: Self = Self {
+        gyro_noise_rad_s: 0.0,
+        accel_noise_m_s2: 0.0,
+        gyro_bias_rad_s: [0.0; 3],
+        accel_bias_m_s2: [0.0; 3],
+        gyro_bias_walk_rad_s_sqrt_s: 0.0,
+        gyro_scale_error: [0.0; 3],
+        accel_scale_error: [0.0; 3],
+        vibration_gyro_rad_s: 0.0,
+        vibration_accel_m_s2: 0.0,
+    };
+
+    /// A consumer MEMS IMU on a quadrotor, after a start-up calibration: the `lab` noise plus a
+    /// residual gyro bias of (3, −2, 1) mrad/s (0.2 °/s), a bias walk of 1e-4 rad/s/√s, ±1 % gyro
+    /// and ±2 % accelerometer scale errors, and vibration of 0.02 rad/s / 0.5 m/s² σ at hover.
+    /// Not a named profile (their figures stay as pinned); the estimator comparison flies it
+    /// (docs/estimator.md), and `--set` reaches every field.
+    pub const REALISTIC: Self = Self {
+        gyro_noise_rad_s: 0.01,
+        accel_noise_m_s2: 0.05,
+        gyro_bias_rad_s: [0.003, -0.002, 0.001],
+        accel_bias_m_s2: [0.05, -0.03, 0.08],
+        gyro_bias_walk_rad_s_sqrt_s: 1.0e-4,
+        gyro_scale_error: [0.01, -0.01, 0.005],
+        accel_scale_error: [0.02, -0.01, 0.02],
+        vibration_gyro_rad_s: 0.02,
+        vibration_accel_m_s2: 0.5,
+    };
 }
 
 /// Gilbert–Elliott two-state loss model: bursts of loss while "bad". Stepped once per frame by the
@@ -281,6 +330,7 @@ impl Profile {
             accel_noise_m_s2: 0.05,
             gyro_bias_rad_s: [0.0; 3],
             accel_bias_m_s2: [0.0; 3],
+            ..ImuProfile::EXACT
         }),
         motor_lag_s: 0.020,
         link: LinkProfile {
@@ -311,6 +361,7 @@ impl Profile {
             accel_noise_m_s2: 0.15,
             gyro_bias_rad_s: [0.0; 3],
             accel_bias_m_s2: [0.0; 3],
+            ..ImuProfile::EXACT
         }),
         motor_lag_s: 0.030,
         link: LinkProfile {
@@ -389,6 +440,20 @@ impl Profile {
             for (k, b) in i.accel_bias_m_s2.iter().enumerate() {
                 finite(&format!("imu.accel_bias_m_s2[{k}]"), *b)?;
             }
+            nonneg(
+                "imu.gyro_bias_walk_rad_s_sqrt_s",
+                i.gyro_bias_walk_rad_s_sqrt_s,
+            )?;
+            for (key, scale) in [
+                ("imu.gyro_scale_error", i.gyro_scale_error),
+                ("imu.accel_scale_error", i.accel_scale_error),
+            ] {
+                for (k, e) in scale.iter().enumerate() {
+                    check(&format!("{key}[{k}]"), *e, e.abs() < 0.5, "in (−0.5, 0.5)")?;
+                }
+            }
+            nonneg("imu.vibration_gyro_rad_s", i.vibration_gyro_rad_s)?;
+            nonneg("imu.vibration_accel_m_s2", i.vibration_accel_m_s2)?;
         }
         nonneg("motor_lag_s", self.motor_lag_s)?;
         let l = &self.link;

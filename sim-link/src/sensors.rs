@@ -122,40 +122,83 @@ pub struct ImuReading {
     pub attitude: AttitudeState,
 }
 
-/// IMU: the true body rate and specific force plus white noise and a constant bias (`None`
-/// profile: exact).
+/// IMU: the true body rate and specific force, scaled by (1 + scale error), plus white noise,
+/// a bias that starts at the profile's and random-walks, and vibration noise that grows with
+/// the rotors' load (`None` profile: exact).
+///
+/// The order of operations is a real sensor's: the MEMS element's scale error multiplies the
+/// true quantity, bias and noise add after. The walk and the vibration draw from streams of
+/// their own, so switching them on leaves the white-noise draws (and the named profiles'
+/// figures) unchanged.
 #[derive(Debug)]
 pub struct Imu {
     profile: Option<ImuProfile>,
     rng: Pcg64Mcg,
+    walk_rng: Pcg64Mcg,
+    vibration_rng: Pcg64Mcg,
+    /// The gyro bias now (p, q, r) [rad/s]: the profile's plus the walk so far.
+    gyro_bias: [f64; 3],
 }
+
+/// The IMU's sample period [s] (one sample per 1 kHz tick), the bias walk's step.
+const SAMPLE_PERIOD_S: f64 = 0.001;
 
 impl Imu {
     /// An IMU with the given noise profile.
     pub fn new(profile: Option<ImuProfile>, seed: u64) -> Self {
         Self {
+            gyro_bias: profile.map_or([0.0; 3], |p| p.gyro_bias_rad_s),
             profile,
             rng: rng_for(seed, 2),
+            walk_rng: rng_for(seed, 6),
+            vibration_rng: rng_for(seed, 7),
         }
     }
 
-    /// Reads the sensor at the true state, given its Euler attitude (extracted once per tick by the
-    /// caller) and the true specific force (body frame) [m/s²].
+    /// The gyro bias at the last sample (p, q, r) [rad/s].
+    pub fn gyro_bias(&self) -> [f64; 3] {
+        self.gyro_bias
+    }
+
+    /// Reads the sensor at the true state, given its Euler attitude (extracted once per tick by
+    /// the caller), the true specific force (body frame) [m/s²] and the rotors' load
+    /// `rotor_load` [1] (total thrust / weight: ~1 in hover, 0 with the motors off), which
+    /// scales the vibration.
     pub fn read(
         &mut self,
         state: &RigidState,
         attitude: &AttitudeState,
         specific_force: &Vector3<f64>,
+        rotor_load: f64,
     ) -> ImuReading {
         let mut gyro: [f64; 3] = state.omega.into();
         let mut accel: [f64; 3] = (*specific_force).into();
         if let Some(p) = self.profile {
-            let r = &mut self.rng;
-            for (g, b) in gyro.iter_mut().zip(p.gyro_bias_rad_s) {
-                *g += gauss(r, p.gyro_noise_rad_s) + b;
+            if p.gyro_bias_walk_rad_s_sqrt_s > 0.0 {
+                let step = p.gyro_bias_walk_rad_s_sqrt_s * SAMPLE_PERIOD_S.sqrt();
+                for b in &mut self.gyro_bias {
+                    *b += gauss(&mut self.walk_rng, step);
+                }
             }
-            for (a, b) in accel.iter_mut().zip(p.accel_bias_m_s2) {
-                *a += gauss(r, p.accel_noise_m_s2) + b;
+            let r = &mut self.rng;
+            for ((g, b), e) in gyro.iter_mut().zip(self.gyro_bias).zip(p.gyro_scale_error) {
+                *g = *g * (1.0 + e) + (gauss(r, p.gyro_noise_rad_s) + b);
+            }
+            for ((a, b), e) in accel
+                .iter_mut()
+                .zip(p.accel_bias_m_s2)
+                .zip(p.accel_scale_error)
+            {
+                *a = *a * (1.0 + e) + (gauss(r, p.accel_noise_m_s2) + b);
+            }
+            let load = rotor_load.max(0.0);
+            let v = &mut self.vibration_rng;
+            let (vg, va) = (p.vibration_gyro_rad_s * load, p.vibration_accel_m_s2 * load);
+            if vg > 0.0 {
+                gyro.iter_mut().for_each(|g| *g += gauss(v, vg));
+            }
+            if va > 0.0 {
+                accel.iter_mut().for_each(|a| *a += gauss(v, va));
             }
         }
         ImuReading {
@@ -222,7 +265,7 @@ mod tests {
         s.omega = Vector3::new(0.1, 0.2, 0.3);
         let f = Vector3::new(0.0, 0.0, -9.81);
         let e = s.euler();
-        let exact = Imu::new(None, 1).read(&s, &e, &f);
+        let exact = Imu::new(None, 1).read(&s, &e, &f, 1.0);
         assert_eq!(exact.gyro, [0.1, 0.2, 0.3]);
         assert_eq!(exact.accel, [0.0, 0.0, -9.81]);
         assert_eq!(exact.attitude, s.euler());
@@ -231,7 +274,7 @@ mod tests {
         let n = 20_000;
         let (mut g2, mut a2) = (0.0, 0.0);
         for _ in 0..n {
-            let r = imu.read(&s, &e, &f);
+            let r = imu.read(&s, &e, &f, 1.0);
             g2 += (r.gyro[0] - 0.1).powi(2);
             a2 += (r.accel[2] + 9.81).powi(2);
             assert_eq!(r.attitude, exact.attitude);
@@ -280,8 +323,97 @@ mod tests {
             accel_bias_m_s2: [0.1, 0.0, -0.2],
             ..ImuProfile::default()
         };
-        let r = Imu::new(Some(p), 1).read(&s, &e, &f);
+        let r = Imu::new(Some(p), 1).read(&s, &e, &f, 1.0);
         assert_eq!(r.gyro, [0.01, -0.02, 0.03]);
         assert_eq!(r.accel, [0.1, 0.0, -9.81 - 0.2]);
+    }
+
+    #[test]
+    fn scale_error_multiplies_the_true_value_before_the_bias_adds() {
+        let mut s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        s.omega = Vector3::new(1.0, -2.0, 0.5);
+        let f = Vector3::new(0.0, 0.0, -10.0);
+        let e = s.euler();
+        let p = ImuProfile {
+            gyro_scale_error: [0.01, -0.02, 0.0],
+            accel_scale_error: [0.0, 0.0, 0.03],
+            gyro_bias_rad_s: [0.1, 0.0, 0.0],
+            ..ImuProfile::EXACT
+        };
+        let r = Imu::new(Some(p), 1).read(&s, &e, &f, 1.0);
+        assert_eq!(r.gyro, [1.01 + 0.1, -1.96, 0.5]);
+        assert_eq!(r.accel, [0.0, 0.0, -10.3]);
+    }
+
+    #[test]
+    fn the_gyro_bias_walks_with_the_profile_sigma_per_root_second() {
+        let s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        let f = Vector3::new(0.0, 0.0, -9.81);
+        let e = s.euler();
+        let walk = 1.0e-3;
+        let p = ImuProfile {
+            gyro_bias_walk_rad_s_sqrt_s: walk,
+            ..ImuProfile::EXACT
+        };
+        // 400 independent IMUs for 10 s each: the bias after T has σ = walk·√T per axis.
+        let mut sq = 0.0;
+        let n = 400;
+        for seed in 0..n {
+            let mut imu = Imu::new(Some(p), seed);
+            let mut last = [0.0; 3];
+            for _ in 0..10_000 {
+                last = imu.read(&s, &e, &f, 0.0).gyro;
+            }
+            assert_eq!(last, imu.gyro_bias(), "at rest the reading is the bias");
+            sq += last.iter().map(|b| b * b).sum::<f64>();
+        }
+        let sigma = (sq / (3 * n) as f64).sqrt();
+        let want = walk * 10f64.sqrt();
+        // 1200 samples: the σ estimate is within ±4 % (2σ of its spread); measured 0.99.
+        assert!(
+            (sigma / want - 1.0).abs() < 0.04,
+            "sigma {sigma}, want {want}"
+        );
+    }
+
+    #[test]
+    fn vibration_grows_with_the_rotor_load_and_leaves_the_white_noise_draws_alone() {
+        let s = RigidState::at_rest(Vector3::zeros(), 0.0);
+        let f = Vector3::new(0.0, 0.0, -9.81);
+        let e = s.euler();
+        let lab = Profile::LAB.imu.expect("lab has an IMU model");
+        let shaky = ImuProfile {
+            vibration_gyro_rad_s: 0.05,
+            vibration_accel_m_s2: 1.0,
+            ..lab
+        };
+        let rms = |p: ImuProfile, load: f64| {
+            let mut imu = Imu::new(Some(p), 9);
+            let n = 20_000;
+            let (mut g2, mut a2) = (0.0, 0.0);
+            for _ in 0..n {
+                let r = imu.read(&s, &e, &f, load);
+                g2 += r.gyro[1].powi(2);
+                a2 += (r.accel[0]).powi(2);
+            }
+            ((g2 / f64::from(n)).sqrt(), (a2 / f64::from(n)).sqrt())
+        };
+        // Motors off: exactly the lab IMU's draws.
+        let mut a = Imu::new(Some(lab), 9);
+        let mut b = Imu::new(Some(shaky), 9);
+        for _ in 0..100 {
+            assert_eq!(a.read(&s, &e, &f, 0.0), b.read(&s, &e, &f, 0.0));
+        }
+        // Hover (load 1) and full throttle (load 2): σ² adds, vibration σ × load.
+        for load in [1.0, 2.0] {
+            let (g, acc) = rms(shaky, load);
+            let want_g = (lab.gyro_noise_rad_s.powi(2) + (0.05 * load).powi(2)).sqrt();
+            let want_a = (lab.accel_noise_m_s2.powi(2) + (1.0 * load).powi(2)).sqrt();
+            assert!((g / want_g - 1.0).abs() < 0.03, "gyro {g} want {want_g}");
+            assert!(
+                (acc / want_a - 1.0).abs() < 0.03,
+                "accel {acc} want {want_a}"
+            );
+        }
     }
 }

@@ -148,6 +148,8 @@ pub struct SimVehicle<'a> {
     drag: Vector3<f64>,
     /// The profile's constant wind [m/s], to which the scenario's wind signals add.
     wind_const: Vector3<f64>,
+    /// Total commanded thrust / weight of the last step [1]: the IMU's vibration scale.
+    rotor_load: f64,
 }
 
 impl<'a> SimVehicle<'a> {
@@ -185,6 +187,7 @@ impl<'a> SimVehicle<'a> {
             rotor_scale: cfg.profile.motors.thrust_scale,
             drag: Vector3::from(cfg.profile.plant.drag_n_s_m),
             wind_const: Vector3::from(cfg.profile.plant.wind_m_s),
+            rotor_load: 0.0,
         }
     }
 
@@ -225,8 +228,8 @@ impl<'a> SimVehicle<'a> {
         let specific = state.attitude().inverse() * (accel_world - self.gravity);
         let euler = state.euler();
         self.euler = Some(euler);
-        let imu =
-            (!self.faults.imu_out(mission_t)).then(|| self.imu.read(&state, &euler, &specific));
+        let imu = (!self.faults.imu_out(mission_t))
+            .then(|| self.imu.read(&state, &euler, &specific, self.rotor_load));
         Sensed {
             imu,
             pose: self.mocap.update(now, &state),
@@ -261,6 +264,8 @@ impl<'a> SimVehicle<'a> {
         for (c, k) in command.iter_mut().zip(self.rotor_scale) {
             *c *= k;
         }
+        let body = self.body.params();
+        self.rotor_load = command.iter().sum::<f64>() / (body.mass * body.gravity);
         if self.drag != Vector3::zeros() {
             // The wind is held over the millisecond, like the perturbation.
             let wind = self.wind(mission.t);

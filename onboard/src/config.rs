@@ -503,10 +503,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn estimator_section_defaults_to_complementary_and_is_validated() {
+    fn estimator_section_defaults_to_mahony_and_is_validated() {
         let c = Config::parse("").expect("parses");
         assert_eq!(c.estimator, EstimatorConfig::default());
-        assert_eq!(c.estimator.kind, EstimatorKind::Complementary);
+        assert_eq!(c.estimator.kind, EstimatorKind::Mahony);
 
         let e = Config::parse("[estimator]\nkind = \"kalman\"").expect_err("unknown kind");
         assert!(e.contains("kalman"), "{e}");

@@ -106,7 +106,7 @@ fn iio_imu_returns_raw_scaled_mapped_samples_the_estimator_levels() {
     let mut est = Estimator::new(&EstimatorConfig::default(), g);
     let a = est
         .update(&s, s.at)
-        .expect("complementary takes raw samples");
+        .expect("the default estimator takes raw samples");
     assert!((a.phi - phi).abs() < 2e-3, "phi {}", a.phi);
     assert!(a.theta.abs() < 2e-3);
     assert!((a.phi_rate - 0.1).abs() < 1e-3, "{a:?}");

@@ -56,7 +56,7 @@ fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usiz
 #[test]
 fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     // Everything the loop owns is built first.
-    // The complementary estimator (the default): the one with state and arithmetic per sample.
+    // The Mahony estimator (the default): the one with the most state and arithmetic per sample.
     let mut node = VehicleNode::new(&NodeConfig {
         estimator: EstimatorConfig::default(),
         ..NodeConfig::paper()

@@ -118,7 +118,13 @@ fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
     let t0 = monotonic_now();
     // Scans written outside the counted window (the writer is the test, not the loop).
     let scans: Vec<[u8; 24]> = (0..40)
-        .map(|i| scan(t0.as_nanos() as i64 + i * 1_000_000, [i, 1, 2048], [1, i, 0]))
+        .map(|i| {
+            scan(
+                t0.as_nanos() as i64 + i * 1_000_000,
+                [i, 1, 2048],
+                [1, i, 0],
+            )
+        })
         .collect();
     for (i, s) in scans.iter().enumerate() {
         if i % 10 == 9 {
@@ -158,7 +164,10 @@ fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
     assert!(imu.stats().samples >= 35, "{:?}", imu.stats());
     assert_eq!(imu.stats().partial, 4);
     assert_eq!(motors.write_errors(), 0);
-    assert!(wd.finish(Duration::from_secs(5)).is_some_and(|s| s.success()));
+    assert!(
+        wd.finish(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    );
     drop(motors);
     let _ = fs::remove_dir_all(&root);
 }

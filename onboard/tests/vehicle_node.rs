@@ -351,7 +351,7 @@ fn garbage_between_frames_is_survived() {
 
 fn complementary() -> NodeConfig {
     NodeConfig {
-        estimator: EstimatorConfig::default(),
+        estimator: EstimatorConfig::complementary(),
         ..NodeConfig::paper()
     }
 }

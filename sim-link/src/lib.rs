@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod disturbance;
+pub mod estimator_compare;
 pub mod faults;
 pub mod knobs;
 pub mod link_model;

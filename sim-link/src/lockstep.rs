@@ -147,11 +147,13 @@ pub fn onboard_imu(at: Duration, r: &ImuReading) -> OnboardImu {
 }
 
 /// The estimator a profile flies: `ideal` (exact attitude, the paper's simulation) when the profile
-/// has no IMU model, the complementary filter on the raw samples otherwise.
+/// has no IMU model, the complementary filter on the raw samples otherwise. Not the onboard
+/// default (Mahony, docs/estimator.md): the `lab`/`harsh` figures pinned across the tests and
+/// docs were measured with the complementary filter; switching them re-pins every one.
 pub fn estimator_for(profile: &Profile) -> EstimatorConfig {
     match profile.imu {
         None => EstimatorConfig::ideal(),
-        Some(_) => EstimatorConfig::default(),
+        Some(_) => EstimatorConfig::complementary(),
     }
 }
 

@@ -7,20 +7,21 @@
 //! - **gyro-bias estimation**: the integral term learns the roll/pitch-axis bias the
 //!   accelerometer makes observable (yaw is not: no magnetometer; the ground closes ψ from
 //!   motion capture), so a bias no longer leaves a standing tilt error b·τ;
-//! - **a thrust-aware accelerometer gate** (see [`MahonyGains::tilt_gate_rad`]).
+//! - **a thrust-aware accelerometer fade** (see [`MahonyGains::tilt_gate_rad`]).
 //!
-//! Why a gate on the innovation angle and not a subtraction of the commanded collective: with
+//! Why a fade with the estimated tilt and not a subtraction of the commanded collective: with
 //! the rotors' thrust along body −z, in flight the accelerometer reads f ≈ (0, 0, −T/m) + drag
 //! whatever the tilt; removing the thrust's known contribution leaves only rotor/body drag, no
 //! gravity to level with. What the thrust does tell is that a tilted vehicle under thrust
 //! accelerates horizontally, so a reading along body −z at an estimated tilt α is explained
-//! by that acceleration, not by an attitude error of α. In flight the correction is therefore
-//! faded linearly to zero as the angle between the measured specific force and the estimated
-//! vertical grows to `tilt_gate_rad`, and the gyro (bias-corrected) carries the attitude
-//! through a sustained tilt. Near hover, where the reading is gravity, the accelerometer
-//! corrects drift and learns the bias. On the ground the gate is off (the reading is gravity)
-//! and a faster gain levels the estimate before arming. The |‖f‖ − g| gate of the
-//! complementary filter stays: it catches vertical acceleration and shocks.
+//! by that acceleration, not by an attitude error of α (under thrust the innovation angle is
+//! the estimated tilt). In flight the correction is therefore faded linearly to zero as the
+//! estimated tilt grows to `tilt_gate_rad`, with a slow `kp` (the reading is gravity only on
+//! average over a position-held flight) and the bias-corrected gyro carrying the attitude
+//! through a manoeuvre. On the ground the fade is off (the reading is gravity) and faster gains
+//! level the estimate and learn the bias before arming. The |‖f‖ − g| gate of the
+//! complementary filter stays: it catches vertical acceleration and shocks. The measurements
+//! behind the defaults are in docs/estimator.md.
 
 use core::time::Duration;
 
@@ -37,33 +38,42 @@ use crate::law::AttitudeState;
 #[serde(default, deny_unknown_fields)]
 pub struct MahonyGains {
     /// Proportional gain in flight [rad/s per unit error] (1/kp is the levelling time constant
-    /// near hover). Default 0.2 (5 s). Range 0..=20.
+    /// near hover). Default 0.05 (20 s: in flight the accelerometer is right only on
+    /// average; 0.1 and 0.2 flew the paper scenarios 20 % / 3× worse, docs/estimator.md).
+    /// Range 0..=20.
     pub kp: f64,
     /// Proportional gain with the motors off [rad/s]: the accelerometer reads gravity, so the
     /// estimate levels fast before arming. Default 2 (0.5 s). Range 0..=20.
     pub kp_ground: f64,
-    /// Integral (bias) gain [rad/s² per unit error]: the bias estimate's bandwidth; 0 disables
-    /// bias learning. Default 0.02. Range 0..=10.
+    /// Integral (bias) gain in flight [rad/s² per unit error]; 0 freezes the bias learnt on the
+    /// ground. Default 0.02 (with kp 0.05: ωn 0.14 rad/s, a 44 s period, slower than any
+    /// manoeuvre). Range 0..=10.
     pub ki: f64,
+    /// Integral (bias) gain with the motors off [rad/s²]: with `kp_ground` it sets how fast the
+    /// roll/pitch bias is learnt before arming (ωn = √ki_ground). Default 1 (critically damped
+    /// with kp_ground 2: settled in ~5 s). Range 0..=10.
+    pub ki_ground: f64,
     /// Largest learnt bias per axis [rad/s]: bounds the integral against wind-up during long
     /// manoeuvres. Default 0.1 rad/s (5.7 °/s; a MEMS gyro's uncalibrated bias is ~1 °/s).
     /// Range 0..=1.
     pub bias_max_rad_s: f64,
-    /// In-flight innovation gate [rad]: the accelerometer's correction falls linearly from full
-    /// weight at 0 to none at this angle between the measured specific force and the estimated
-    /// vertical (under thrust that angle is the estimated tilt, see the module doc). Default
-    /// 0.1 rad (5.7°). Range (0, π/2].
+    /// In-flight tilt fade [rad]: the accelerometer's correction falls linearly from full
+    /// weight with the estimate level to none at this estimated tilt. Default π/2 (a 20° tilt
+    /// keeps 78 % of the weight): in the lockstep a tight gate (0.25–0.4 rad) held a 20° tilt
+    /// better open loop but flew the paper scenarios worse and seed-dependent (2–11 mm MAE ξ
+    /// against 3.7–4.2 mm, docs/estimator.md). Range (0, π/2].
     pub tilt_gate_rad: f64,
 }
 
 impl Default for MahonyGains {
     fn default() -> Self {
         Self {
-            kp: 0.2,
+            kp: 0.05,
             kp_ground: 2.0,
             ki: 0.02,
+            ki_ground: 1.0,
             bias_max_rad_s: 0.1,
-            tilt_gate_rad: 0.1,
+            tilt_gate_rad: core::f64::consts::FRAC_PI_2,
         }
     }
 }
@@ -83,6 +93,7 @@ impl MahonyGains {
         check("kp", self.kp, 0.0, 20.0, "rad/s")?;
         check("kp_ground", self.kp_ground, 0.0, 20.0, "rad/s")?;
         check("ki", self.ki, 0.0, 10.0, "rad/s²")?;
+        check("ki_ground", self.ki_ground, 0.0, 10.0, "rad/s²")?;
         check("bias_max_rad_s", self.bias_max_rad_s, 0.0, 1.0, "rad/s")?;
         if !(self.tilt_gate_rad.is_finite()
             && self.tilt_gate_rad > 0.0
@@ -185,17 +196,20 @@ impl MahonyFilter {
             // the world's vertical.
             let predicted = self.q.inverse_transform_vector(&-Vector3::z());
             let err = measured.cross(&predicted);
-            let (kp, weight) = if self.flying {
-                let angle = err.norm().atan2(measured.dot(&predicted));
-                let w = (1.0 - angle / self.gains.tilt_gate_rad).max(0.0);
-                (self.gains.kp, w)
+            let g = &self.gains;
+            let (kp, ki, weight) = if self.flying {
+                // The estimated tilt: the angle between body −z and the estimated vertical.
+                // Under thrust it is the innovation angle without the accelerometer's noise
+                // (weighting by the noisy angle itself would weight samples by their noise).
+                let tilt = (-predicted.z).clamp(-1.0, 1.0).acos();
+                (g.kp, g.ki, (1.0 - tilt / g.tilt_gate_rad).max(0.0))
             } else {
-                (self.gains.kp_ground, 1.0)
+                (g.kp_ground, g.ki_ground, 1.0)
             };
             if weight > 0.0 {
                 let e = err * weight;
-                let max = self.gains.bias_max_rad_s;
-                self.bias = (self.bias - e * (self.gains.ki * dt)).map(|b| b.clamp(-max, max));
+                let max = g.bias_max_rad_s;
+                self.bias = (self.bias - e * (ki * dt)).map(|b| b.clamp(-max, max));
                 correction = e * kp;
             }
         }
@@ -245,14 +259,22 @@ mod tests {
 
     #[test]
     fn levels_on_the_ground_at_kp_ground() {
-        let mut f = filter();
+        // Without the integral the ground loop is first order at kp_ground = 2 /s.
+        let mut f = MahonyFilter::new(
+            MahonyGains {
+                ki_ground: 0.0,
+                ..MahonyGains::default()
+            },
+            2.0,
+            G,
+        );
         f.reset_to([0.3, -0.2, 0.0]);
         let mut est = AttitudeState::default();
         for _ in 0..500 {
             est = f.step([0.0; 3], gravity_reading(0.0, 0.0), DT);
         }
-        // kp_ground = 2 /s for 0.5 s: about e^-1 of the 0.36 rad error left (sin-shaped
-        // error, so slightly less than linear): measured φ 0.111, θ −0.074.
+        // 0.5 s: about e^-1 of the 0.36 rad error left (the error is sin-shaped, so slightly
+        // less than e^-1): measured φ 0.111, θ −0.074.
         assert!((est.phi - 0.111).abs() < 0.005, "phi {}", est.phi);
         assert!((est.theta + 0.074).abs() < 0.005, "theta {}", est.theta);
     }
@@ -263,17 +285,22 @@ mod tests {
         let _ = f.step([0.0; 3], gravity_reading(0.1, 0.0), DT);
         let bias = [0.01, -0.02, 0.0];
         let mut est = AttitudeState::default();
-        for _ in 0..300_000 {
+        for _ in 0..10_000 {
             est = f.step(bias, gravity_reading(0.1, 0.0), DT);
         }
-        // On the ground (kp 2, ki 0.02) the bias loop's slow pole is ki/kp = 0.01 /s: after
-        // 300 s e^-3 = 5 % of the bias is left, and with it 5 % of the standing tilt error b/kp
-        // (5 mrad for 0.01 rad/s without the integral). Yaw is observable only through the tilt.
+        // On the ground kp 2, ki 1: critically damped at ωn = 1 rad/s, so after 10 s
+        // (1 + 10)·e^-10 = 0.05 % of the error is left. What is learnt is the bias's part
+        // perpendicular to gravity (the accelerometer cannot see a rotation about the vertical):
+        // with d the body-frame vertical, b − (b·d)d = (0.01, −0.0198, 0.0020).
+        let d = [0.0, -(0.1f64).sin(), -(0.1f64).cos()];
+        let along: f64 = bias.iter().zip(d).map(|(b, d)| b * d).sum();
         let b = f.bias();
-        assert!((b[0] / 0.01 - 0.95).abs() < 0.01, "{b:?}");
-        assert!((b[1] / -0.02 - 0.95).abs() < 0.01, "{b:?}");
-        assert!((est.phi - 0.1).abs() < 3e-4, "phi {}", est.phi);
-        assert!(est.theta.abs() < 6e-4, "theta {}", est.theta);
+        for k in 0..3 {
+            let want = bias[k] - along * d[k];
+            assert!((b[k] - want).abs() < 2e-5, "{b:?}");
+        }
+        assert!((est.phi - 0.1).abs() < 2e-5, "phi {}", est.phi);
+        assert!(est.theta.abs() < 2e-5, "theta {}", est.theta);
     }
 
     #[test]
@@ -282,22 +309,46 @@ mod tests {
         // (0, 0, −g/cos 20°), 0.63 m/s² above g, inside the 2 m/s² magnitude gate.
         let tilt = 20f64.to_radians();
         let thrust = [0.0, 0.0, -G / tilt.cos()];
-        let mut f = filter();
-        f.set_flying(true);
-        f.reset_to([tilt, 0.0, 0.0]);
-        let mut est = AttitudeState::default();
-        for _ in 0..1000 {
-            est = f.step([0.0; 3], thrust, DT);
-        }
-        // The innovation (20°) is past the 5.7° gate: nothing pulls it level.
-        assert!((est.phi - tilt).abs() < 1e-12, "phi {}", est.phi);
-        // The complementary filter at τ = 0.5 s (the figure) would be at 2.7°.
+        let run = |gate: f64| {
+            let mut f = MahonyFilter::new(
+                MahonyGains {
+                    tilt_gate_rad: gate,
+                    ..MahonyGains::default()
+                },
+                2.0,
+                G,
+            );
+            f.set_flying(true);
+            f.reset_to([tilt, 0.0, 0.0]);
+            (0..1000)
+                .map(|_| f.step([0.0; 3], thrust, DT))
+                .last()
+                .expect("stepped")
+                .phi
+        };
+        // A 0.4 rad gate: 13 % weight at 20°, so kp 0.05 pulls ~0.15° in 1 s (measured
+        // 19.85°, the integral adding a little); the default π/2 (78 % weight) 19.10°; past a
+        // 0.3 rad gate nothing pulls. The complementary filter at the τ = 0.5 s
+        // is at 2.7° by then.
+        let deg = |r: f64| r.to_degrees();
+        assert!((deg(run(0.4)) - 19.85).abs() < 0.03, "{}", deg(run(0.4)));
+        let ungated = deg(run(core::f64::consts::FRAC_PI_2));
+        assert!((ungated - 19.10).abs() < 0.03, "{ungated}");
+        assert!((run(0.3) - tilt).abs() < 1e-12);
     }
 
     #[test]
     fn corrects_near_hover_in_flight_with_a_weight_that_falls_with_the_angle() {
         let settle = |err: f64| {
-            let mut f = filter();
+            let mut f = MahonyFilter::new(
+                MahonyGains {
+                    ki: 0.0,
+                    tilt_gate_rad: 0.1,
+                    ..MahonyGains::default()
+                },
+                2.0,
+                G,
+            );
             f.set_flying(true);
             f.reset_to([err, 0.0, 0.0]);
             (0..1000)
@@ -306,9 +357,10 @@ mod tests {
                 .expect("stepped")
                 .phi
         };
-        // 0.02 rad error (weight 0.8 falling to 1): kp 0.2 for 1 s leaves ~84 %: 0.0168.
+        // 0.02 rad error, gate 0.1 (weight 0.8 rising towards 1): kp 0.05 for 1 s leaves 96 %
+        // (measured 0.01921).
         let small = settle(0.02);
-        assert!((small - 0.0168).abs() < 5e-4, "{small}");
+        assert!((small - 0.01921).abs() < 1e-4, "{small}");
         // At the gate nothing happens.
         assert!((settle(0.1) - 0.1).abs() < 1e-12);
     }

@@ -34,10 +34,13 @@ const STANDARD_GRAVITY: f64 = 9.81;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum EstimatorKind {
-    /// [`ComplementaryFilter`] on gyro and accelerometer (the default: it needs only a real IMU).
-    #[default]
+    /// [`ComplementaryFilter`] on gyro and accelerometer: no bias estimate; what the
+    /// simulator's named `lab`/`harsh` profiles fly (their pinned figures).
     Complementary,
     /// [`MahonyFilter`]: gyro + accelerometer with bias estimation and the thrust-aware gate.
+    /// The default: under the realistic IMU model it halves the complementary filter's MAE ξ
+    /// and cuts its tilt RMS threefold (docs/estimator.md).
+    #[default]
     Mahony,
     /// [`IdealEstimator`]: the simulator's exact attitude; refused by backends without one.
     Ideal,
@@ -73,7 +76,7 @@ pub struct EstimatorConfig {
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
-            kind: EstimatorKind::Complementary,
+            kind: EstimatorKind::Mahony,
             tau_s: 10.0,
             tau_ground_s: 0.5,
             accel_reject: 2.0,
@@ -83,6 +86,14 @@ impl Default for EstimatorConfig {
 }
 
 impl EstimatorConfig {
+    /// The complementary filter with the default gains.
+    pub fn complementary() -> Self {
+        Self {
+            kind: EstimatorKind::Complementary,
+            ..Self::default()
+        }
+    }
+
     /// The paper-comparison choice: the simulator's exact attitude, default gains kept.
     pub fn ideal() -> Self {
         Self {
@@ -230,9 +241,13 @@ mod tests {
     }
 
     #[test]
-    fn config_defaults_are_complementary_and_valid_and_bad_gains_are_named() {
+    fn config_defaults_are_mahony_and_valid_and_bad_gains_are_named() {
         let c = EstimatorConfig::default();
-        assert_eq!(c.kind, EstimatorKind::Complementary);
+        assert_eq!(c.kind, EstimatorKind::Mahony);
+        assert_eq!(
+            EstimatorConfig::complementary().kind,
+            EstimatorKind::Complementary
+        );
         assert_eq!(c.validate(), Ok(()));
         assert_eq!(EstimatorConfig::ideal().validate(), Ok(()));
         for bad in [0.0, 0.005, 61.0, f64::NAN] {
@@ -259,10 +274,10 @@ mod tests {
         assert!(toml::from_str::<EstimatorConfig>("tau = 1.0").is_err());
         assert!(toml::from_str::<EstimatorConfig>("kind = \"ekf\"").is_err());
         let m: EstimatorConfig =
-            toml::from_str("kind = \"mahony\"\n[mahony]\nki = 0.05").expect("parses");
+            toml::from_str("kind = \"mahony\"\n[mahony]\nki = 0.04").expect("parses");
         assert_eq!(
             (m.kind, m.mahony.ki, m.mahony.kp),
-            (EstimatorKind::Mahony, 0.05, 0.2)
+            (EstimatorKind::Mahony, 0.04, 0.05)
         );
         assert!(toml::from_str::<EstimatorConfig>("[mahony]\nkd = 1.0").is_err());
         let bad = EstimatorConfig {
@@ -279,17 +294,16 @@ mod tests {
     fn new_builds_the_configured_kind() {
         let g = 9.81;
         assert_eq!(
-            Estimator::new(&EstimatorConfig::default(), g).kind(),
+            Estimator::new(&EstimatorConfig::complementary(), g).kind(),
             EstimatorKind::Complementary
         );
         assert_eq!(
             Estimator::new(&EstimatorConfig::ideal(), g).kind(),
             EstimatorKind::Ideal
         );
-        let m = EstimatorConfig {
-            kind: EstimatorKind::Mahony,
-            ..EstimatorConfig::default()
-        };
-        assert_eq!(Estimator::new(&m, g).kind(), EstimatorKind::Mahony);
+        assert_eq!(
+            Estimator::new(&EstimatorConfig::default(), g).kind(),
+            EstimatorKind::Mahony
+        );
     }
 }

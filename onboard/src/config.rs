@@ -33,8 +33,8 @@ pub struct Config {
     #[serde(rename = "loop")]
     pub rt_loop: LoopConfig,
     pub failsafe: FailsafeConfig,
-    /// `\[estimator\]`: `kind = "complementary" | "ideal"` and the complementary gains
-    /// (onboard::estimator::EstimatorConfig). Default complementary.
+    /// `\[estimator\]`: `kind = "mahony" | "complementary" | "ideal"` and the gains
+    /// (onboard::estimator::EstimatorConfig). Default mahony.
     pub estimator: EstimatorConfig,
     pub vehicle: VehicleConfig,
     /// `\[gains\]`: air-side gains (onboard::law::AirGains: a51, a52, a61, a62, k3 as [θ, φ]).
@@ -54,6 +54,9 @@ pub struct Config {
     pub watchdog: crate::watchdog::WatchdogConfig,
     /// `\[preflight\]`: the daemon's checks at arming (onboard::preflight::PreflightConfig).
     pub preflight: crate::preflight::PreflightConfig,
+    /// `\[battery\]`: voltage input, sag compensation, low-voltage thresholds
+    /// (onboard::battery::BatteryConfig). Default: no input.
+    pub battery: crate::battery::BatteryConfig,
 }
 
 /// `\[serial\]`: the radio.
@@ -356,6 +359,7 @@ impl Config {
         }
         self.watchdog.validate().map_err(ConfigError::Invalid)?;
         self.preflight.validate().map_err(ConfigError::Invalid)?;
+        self.battery.validate().map_err(ConfigError::Invalid)?;
         self.gains
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("gains: {e}")))?;

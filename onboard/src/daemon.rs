@@ -65,6 +65,8 @@ enum Report {
     Stats(LoopSummary, BackendFaults, protocol::LinkStats),
     /// An arming the pre-flight check turned into a disarm.
     Preflight(PreflightRefusal),
+    /// The battery monitor latched a level (with the voltage [V]).
+    Battery(crate::battery::BatteryLevel, Option<f64>),
 }
 
 /// The keyed link's counters, shared between the loop thread (which owns the sender and the
@@ -236,6 +238,11 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         reports: report_tx,
         shutdown,
         watchdog,
+        battery: crate::backend::linux::battery::BatteryLink::open(
+            &cfg.battery,
+            &cfg.linux.sysfs_root,
+        )
+        .map_err(DaemonError::Runtime)?,
     };
     let mut node = VehicleNode::new(&node_cfg);
     if cfg.controller == common::controller_kind::ControllerKind::Pid {
@@ -304,6 +311,11 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
             Ok(Report::Event(ev)) => log_event(&ev),
             Ok(Report::Preflight(r)) => {
                 tracing::warn!("arming refused by the pre-flight check: {r}; disarmed")
+            }
+            Ok(Report::Battery(level, v)) => {
+                tracing::warn!(
+                    "battery {level:?} at {v:.2?} V (a Critical pack requests a landing)"
+                )
             }
             Ok(Report::Stats(s, f, l)) => {
                 tracing::info!("rt-loop: {s}");
@@ -398,6 +410,8 @@ struct LoopIo {
     shutdown: Shutdown,
     /// The motor watchdog process (sysfs PWM motors only), kicked every tick.
     watchdog: Option<Watchdog>,
+    /// The battery monitor and its reader (`[battery]` with a source).
+    battery: Option<crate::backend::linux::battery::BatteryLink>,
 }
 
 /// Publishes the keyed link's counters for the main thread and applies a reservation it persisted.
@@ -429,6 +443,7 @@ fn rt_thread(
         reports,
         shutdown,
         mut watchdog,
+        mut battery,
     } = io;
     let (serial_status, reports) = (&*serial_status, &reports);
     let LoopTiming {
@@ -446,6 +461,9 @@ fn rt_thread(
     let mut watchdog_lost = false;
     let period = Duration::from_nanos(1_000_000_000 / u64::from(rate_hz));
     let mut preflight = Preflight::new(preflight, period);
+    if let Some(b) = &battery {
+        preflight = preflight.with_battery_min(b.monitor().arm_min_v());
+    }
     let (mut was_armed, mut last_compute, mut seen_missed, mut seen_faults) =
         (false, Duration::ZERO, 0u64, 0u64);
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
@@ -455,6 +473,16 @@ fn rt_thread(
         }
         let sample = imu.read(now);
         let mut act = node.tick(sample.as_ref(), now);
+        let battery_status = battery.as_mut().map(|b| {
+            if let Some(level) = b.tick(now) {
+                let _ = reports.try_send(Report::Battery(level, b.monitor().status(now).voltage));
+            }
+            if act.armed {
+                act.duty = crate::battery::compensate(act.duty, b.monitor().duty_scale(now));
+            }
+            b.monitor().status(now)
+        });
+        node.set_battery(battery_status);
         let faults = motors.faults();
         preflight.on_tick(
             now,
@@ -464,6 +492,7 @@ fn rt_thread(
                 compute: last_compute,
                 motor_faults: faults - seen_faults,
                 link_open: serial_status.connected.load(Ordering::Relaxed),
+                battery_v: battery_status.and_then(|b| b.voltage),
             },
         );
         (seen_missed, seen_faults) = (stats.missed, faults);

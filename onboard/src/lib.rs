@@ -9,6 +9,7 @@
 #![deny(unsafe_code)]
 
 pub mod backend;
+pub mod battery;
 pub mod bench_tools;
 pub mod config;
 pub mod controller;

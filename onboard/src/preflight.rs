@@ -6,7 +6,9 @@
 //! * **loop healthy**: at most `max_missed_ticks` deadlines missed in the last second, and the
 //!   worst compute time in it below the period;
 //! * **PWM writes working**: no failed motor write in the last second;
-//! * **link present**: the serial port is open.
+//! * **link present**: the serial port is open;
+//! * **battery above threshold** (with a `[battery]` source): a fresh pack voltage at or above
+//!   `battery.cells × battery.arm_min_cell_v` ([`Preflight::with_battery_min`]).
 //!
 //! Sans-IO and allocation-free: the loop feeds one tick at a time (ten 100 ms buckets).
 //! The daemon applies it after the node's tick: an arming that fails it is turned into a disarm
@@ -68,6 +70,10 @@ pub enum PreflightRefusal {
     PwmWritesFailing { failed: u64 },
     /// The serial port is not open.
     NoLink,
+    /// A battery input is configured but gives no fresh reading.
+    NoBatteryReading,
+    /// The pack voltage \[V\] is below the pre-flight minimum \[V\].
+    BatteryLow { volts: f64, min: f64 },
 }
 
 impl core::fmt::Display for PreflightRefusal {
@@ -92,6 +98,14 @@ impl core::fmt::Display for PreflightRefusal {
                 write!(f, "PWM writes failing: {failed} in the last second")
             }
             Self::NoLink => write!(f, "no link: the serial port is not open"),
+            Self::NoBatteryReading => write!(
+                f,
+                "no battery reading: battery.source is set but gives no fresh voltage"
+            ),
+            Self::BatteryLow { volts, min } => write!(
+                f,
+                "battery low: {volts:.2} V < {min:.2} V (battery.cells × battery.arm_min_cell_v; charge or swap the pack)"
+            ),
         }
     }
 }
@@ -126,6 +140,8 @@ pub struct TickHealth {
     pub motor_faults: u64,
     /// Serial port open.
     pub link_open: bool,
+    /// Fresh filtered pack voltage \[V\] (`None`: no battery input, or stale).
+    pub battery_v: Option<f64>,
 }
 
 /// The rolling one-second window.
@@ -135,6 +151,8 @@ pub struct Preflight {
     period: Duration,
     buckets: [Bucket; BUCKETS],
     link_open: bool,
+    battery_v: Option<f64>,
+    battery_min_v: Option<f64>,
 }
 
 impl Preflight {
@@ -145,7 +163,15 @@ impl Preflight {
             period,
             buckets: [Bucket::default(); BUCKETS],
             link_open: false,
+            battery_v: None,
+            battery_min_v: None,
         }
+    }
+
+    /// The same checks plus "battery at or above `min_v` \[V\]" (for a configured battery input).
+    pub fn with_battery_min(mut self, min_v: f64) -> Self {
+        self.battery_min_v = Some(min_v);
+        self
     }
 
     /// Adds one tick at `now`.
@@ -173,6 +199,7 @@ impl Preflight {
         b.compute_max = b.compute_max.max(h.compute);
         b.motor_faults += h.motor_faults;
         self.link_open = h.link_open;
+        self.battery_v = h.battery_v;
     }
 
     /// The checks over the last second before `now` (disabled: always Ok).
@@ -221,6 +248,15 @@ impl Preflight {
         if faults > 0 {
             return Err(PreflightRefusal::PwmWritesFailing { failed: faults });
         }
+        if let Some(min) = self.battery_min_v {
+            match self.battery_v {
+                None => return Err(PreflightRefusal::NoBatteryReading),
+                Some(volts) if volts < min => {
+                    return Err(PreflightRefusal::BatteryLow { volts, min });
+                }
+                Some(_) => {}
+            }
+        }
         Ok(())
     }
 }
@@ -238,6 +274,7 @@ mod tests {
             compute: Duration::from_micros(20),
             motor_faults: 0,
             link_open: true,
+            battery_v: None,
         }
     }
 
@@ -320,5 +357,35 @@ mod tests {
             MS,
         );
         assert_eq!(off.check(Duration::ZERO), Ok(()));
+    }
+
+    #[test]
+    fn a_configured_battery_must_read_and_be_above_the_minimum() {
+        // 3S at 3.7 V/cell: 11.1 V.
+        let mut p = Preflight::new(PreflightConfig::default(), MS).with_battery_min(11.1);
+        run(&mut p, 0, 1000, |_| healthy([0.0; 3]));
+        assert_eq!(p.check(MS * 999), Err(PreflightRefusal::NoBatteryReading));
+        run(&mut p, 1000, 1001, |_| TickHealth {
+            battery_v: Some(10.9),
+            ..healthy([0.0; 3])
+        });
+        let e = p.check(MS * 1000).expect_err("low");
+        assert_eq!(
+            e,
+            PreflightRefusal::BatteryLow {
+                volts: 10.9,
+                min: 11.1
+            }
+        );
+        assert!(e.to_string().contains("arm_min_cell_v"), "{e}");
+        run(&mut p, 1001, 1002, |_| TickHealth {
+            battery_v: Some(11.1),
+            ..healthy([0.0; 3])
+        });
+        assert_eq!(p.check(MS * 1001), Ok(()));
+        // Without a battery input the check does not apply.
+        let mut q = Preflight::new(PreflightConfig::default(), MS);
+        run(&mut q, 0, 1000, |_| healthy([0.0; 3]));
+        assert_eq!(q.check(MS * 999), Ok(()));
     }
 }

@@ -169,6 +169,8 @@ pub struct VehicleNode {
     attitude: Option<AttitudeState>,
     /// The estimator refused the last sample (events are pushed on the transition only).
     estimator_failing: bool,
+    /// The battery monitor's output (set by the daemon).
+    battery: Option<crate::battery::BatteryStatus>,
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -206,6 +208,7 @@ impl VehicleNode {
             last_imu: None,
             attitude: None,
             estimator_failing: false,
+            battery: None,
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -593,6 +596,17 @@ impl VehicleNode {
     /// The estimator.
     pub fn estimator(&self) -> &Estimator {
         &self.estimator
+    }
+
+    /// The daemon's battery monitor output, set every tick (`None`: no battery input). The hook
+    /// for a low-voltage landing: `land_requested` (docs/deploy.md "Battery").
+    pub fn set_battery(&mut self, status: Option<crate::battery::BatteryStatus>) {
+        self.battery = status;
+    }
+
+    /// The last [`VehicleNode::set_battery`].
+    pub fn battery(&self) -> Option<crate::battery::BatteryStatus> {
+        self.battery
     }
 
     /// The setpoint hold (its horizon follows `failsafe.stale_after_s`).

@@ -148,6 +148,7 @@ fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
                     compute: Duration::from_micros(30),
                     motor_faults: motors.faults(),
                     link_open: true,
+                    battery_v: Some(12.0),
                 },
             );
             let _ = pre.check(now);

@@ -2,6 +2,7 @@
 //! configurable so tests run against a fake tree in a temporary directory. The IMU returns raw
 //! gyro and accelerometer samples; attitude estimation is the node's ([`crate::estimator`]).
 
+pub mod battery;
 pub mod iio;
 pub mod iio_buffer;
 pub mod iio_scan;

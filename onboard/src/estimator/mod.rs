@@ -20,6 +20,7 @@ use crate::backend::ImuSample;
 use crate::law::AttitudeState;
 
 pub mod complementary;
+pub mod gyro_filter;
 pub mod ideal;
 pub mod mahony;
 

@@ -174,6 +174,36 @@ pub struct LinuxConfig {
     pub pwm_pulse_max_ns: u64,
     /// Longest wait after exporting a PWM channel for udev to make its files writable \[s\].
     pub pwm_permission_wait_s: f64,
+    /// `in_accel_scale` to set and read back [m/s² per LSB] (buffer interface): the range, e.g.
+    /// 0.004788 for ±16 g on an MPU-6050 (its ±2 g default clips under vibration); absent =
+    /// the driver's. Range (0, 1].
+    pub imu_accel_scale: Option<f64>,
+    /// `in_anglvel_scale` to set and read back [rad/s per LSB] (buffer interface), e.g.
+    /// 0.001064724 for ±2000 °/s; absent = the driver's. Range (0, 0.1].
+    pub imu_gyro_scale: Option<f64>,
+    /// The chip's digital low-pass \[Hz\] (buffer interface): written to and read back from every
+    /// `filter_low_pass_3db_frequency`, `in_anglvel_filter_low_pass_3db_frequency` and
+    /// `in_accel_filter_low_pass_3db_frequency` the driver has (an error if it has none);
+    /// absent = the driver's. Range (0, 10000].
+    pub imu_filter_hz: Option<f64>,
+    /// Software gyro low-pass cut-off \[Hz\] (2nd-order Butterworth at the loop rate); absent =
+    /// none. Range (0, loop.rate_hz/2). Each pole adds lag: 80 Hz costs ~2.8 ms at low frequency.
+    pub gyro_lpf_hz: Option<f64>,
+    /// Software gyro notch centre \[Hz\] (a frame resonance, the rotors' frequency at hover);
+    /// absent = none. Range (0, loop.rate_hz/2).
+    pub gyro_notch_hz: Option<f64>,
+    /// The notch's −3 dB bandwidth \[Hz\]. Default 20. Range (0, gyro_notch_hz].
+    pub gyro_notch_bw_hz: f64,
+    /// Gyro-bias calibration window at start \[s\]: the mean gyro over this much still time is
+    /// subtracted from every sample; arming is refused until it is done. 0 = none. Default 2.
+    /// Range 0..=30.
+    pub gyro_cal_s: f64,
+    /// Stillness during the calibration: largest |ω − mean| on any axis [rad/s]; a larger
+    /// wobble restarts the window. Default 0.05 (3 °/s). Range (0, 1].
+    pub gyro_cal_still_rad_s: f64,
+    /// Largest accepted gyro bias per axis [rad/s]; a larger mean restarts the window (a turning
+    /// vehicle, a broken gyro). Default 0.2 (11 °/s). Range (0, 1].
+    pub gyro_cal_max_bias_rad_s: f64,
 }
 
 impl Default for LinuxConfig {
@@ -198,6 +228,15 @@ impl Default for LinuxConfig {
             pwm_pulse_min_ns: 1_000_000,
             pwm_pulse_max_ns: 2_000_000,
             pwm_permission_wait_s: 2.0,
+            imu_accel_scale: None,
+            imu_gyro_scale: None,
+            imu_filter_hz: None,
+            gyro_lpf_hz: None,
+            gyro_notch_hz: None,
+            gyro_notch_bw_hz: 20.0,
+            gyro_cal_s: 2.0,
+            gyro_cal_still_rad_s: 0.05,
+            gyro_cal_max_bias_rad_s: 0.2,
         }
     }
 }
@@ -357,6 +396,8 @@ impl Config {
                 self.linux.pwm_permission_wait_s
             ));
         }
+        self.validate_imu_conditioning()
+            .map_err(ConfigError::Invalid)?;
         self.watchdog.validate().map_err(ConfigError::Invalid)?;
         self.preflight.validate().map_err(ConfigError::Invalid)?;
         self.battery.validate().map_err(ConfigError::Invalid)?;
@@ -367,6 +408,73 @@ impl Config {
             .validate()
             .map_err(|e| ConfigError::Invalid(format!("pid: {e}")))?;
         Ok(())
+    }
+
+    /// Ranges of the IMU range/filter and gyro-conditioning keys.
+    fn validate_imu_conditioning(&self) -> Result<(), String> {
+        let l = &self.linux;
+        let nyquist = f64::from(self.rt_loop.rate_hz) / 2.0;
+        let opt = |key: &str, v: Option<f64>, hi: f64, strict: bool| match v {
+            Some(x) if !(x.is_finite() && x > 0.0 && (x < hi || (!strict && x == hi))) => {
+                Err(format!(
+                    "linux.{key} = {x}: expected 0 < value {} {hi}",
+                    if strict { "<" } else { "<=" }
+                ))
+            }
+            _ => Ok(()),
+        };
+        opt("imu_accel_scale", l.imu_accel_scale, 1.0, false)?;
+        opt("imu_gyro_scale", l.imu_gyro_scale, 0.1, false)?;
+        opt("imu_filter_hz", l.imu_filter_hz, 10_000.0, false)?;
+        opt("gyro_lpf_hz", l.gyro_lpf_hz, nyquist, true)?;
+        opt("gyro_notch_hz", l.gyro_notch_hz, nyquist, true)?;
+        if let Some(f0) = l.gyro_notch_hz
+            && !(l.gyro_notch_bw_hz > 0.0 && l.gyro_notch_bw_hz <= f0)
+        {
+            return Err(format!(
+                "linux.gyro_notch_bw_hz = {}: expected 0 < value <= gyro_notch_hz = {f0}",
+                l.gyro_notch_bw_hz
+            ));
+        }
+        if !(l.gyro_cal_s.is_finite() && (0.0..=30.0).contains(&l.gyro_cal_s)) {
+            return Err(format!(
+                "linux.gyro_cal_s = {}: expected 0..=30 s",
+                l.gyro_cal_s
+            ));
+        }
+        for (key, v) in [
+            ("gyro_cal_still_rad_s", l.gyro_cal_still_rad_s),
+            ("gyro_cal_max_bias_rad_s", l.gyro_cal_max_bias_rad_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+                return Err(format!("linux.{key} = {v}: expected 0 < value <= 1 rad/s"));
+            }
+        }
+        if self.linux.imu_interface == ImuInterface::Sysfs
+            && (l.imu_accel_scale.is_some()
+                || l.imu_gyro_scale.is_some()
+                || l.imu_filter_hz.is_some())
+        {
+            return Err(
+                "linux.imu_accel_scale / imu_gyro_scale / imu_filter_hz need imu_interface = \"buffer\""
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// The gyro conditioner the Linux IMU's samples go through.
+    pub fn gyro_filter_config(&self) -> crate::estimator::gyro_filter::GyroFilterConfig {
+        let l = &self.linux;
+        crate::estimator::gyro_filter::GyroFilterConfig {
+            sample_hz: f64::from(self.rt_loop.rate_hz),
+            lpf_hz: l.gyro_lpf_hz,
+            notch_hz: l.gyro_notch_hz,
+            notch_bw_hz: l.gyro_notch_bw_hz,
+            cal_s: l.gyro_cal_s,
+            cal_still_rad_s: l.gyro_cal_still_rad_s,
+            cal_max_bias_rad_s: l.gyro_cal_max_bias_rad_s,
+        }
     }
 
     /// The chip→body map: `linux.imu_rotation` if given, else `linux.imu_axes`; mirrored maps
@@ -392,8 +500,20 @@ impl Config {
         })
     }
 
-    /// The Linux IMU, through the configured interface.
+    /// The Linux IMU, through the configured interface, its gyro conditioned
+    /// ([`Config::gyro_filter_config`]).
     pub fn open_linux_imu(&self) -> Result<Box<dyn crate::backend::Imu + Send>, String> {
+        use crate::backend::linux::conditioned::ConditionedImu;
+        use crate::estimator::gyro_filter::GyroConditioner;
+        let raw = self.open_linux_imu_raw()?;
+        Ok(Box::new(ConditionedImu::new(
+            raw,
+            GyroConditioner::new(self.gyro_filter_config()),
+        )))
+    }
+
+    /// The Linux IMU without the gyro conditioning (the `sensors` bench command shows raw rates).
+    pub fn open_linux_imu_raw(&self) -> Result<Box<dyn crate::backend::Imu + Send>, String> {
         use crate::backend::linux::iio_buffer::{IioBufferConfig, IioBufferImu};
         match self.linux.imu_interface {
             ImuInterface::Sysfs => {
@@ -409,12 +529,20 @@ impl Config {
                     axes: self.imu_axis_map()?,
                     use_mount_matrix: self.linux.use_mount_matrix,
                     sample_hz: self.linux.imu_sample_hz,
-                    attrs: self
-                        .linux
-                        .imu_attrs
-                        .iter()
-                        .map(|[a, v]| (a.clone(), v.clone()))
-                        .collect(),
+                    attrs: [
+                        ("in_accel_scale", self.linux.imu_accel_scale),
+                        ("in_anglvel_scale", self.linux.imu_gyro_scale),
+                    ]
+                    .into_iter()
+                    .filter_map(|(a, v)| v.map(|v| (a.to_string(), format!("{v}"))))
+                    .chain(
+                        self.linux
+                            .imu_attrs
+                            .iter()
+                            .map(|[a, v]| (a.clone(), v.clone())),
+                    )
+                    .collect(),
+                    filter_hz: self.linux.imu_filter_hz,
                     trigger: self.linux.imu_trigger.clone(),
                     buffer_length: self.linux.imu_buffer_length,
                 };
@@ -629,5 +757,45 @@ mod tests {
         assert!(e.contains("filter_tau_s"), "{e}");
         let e = Config::load(Path::new("/nonexistent/onboard.toml")).expect_err("missing file");
         assert!(e.to_string().contains("/nonexistent/onboard.toml"));
+    }
+
+    #[test]
+    fn imu_range_filter_and_gyro_conditioning_keys_are_checked_and_applied() {
+        let c = Config::parse(
+            "[linux]\nimu_interface = \"buffer\"\nimu_accel_scale = 0.004788\ngyro_lpf_hz = 80.0\n\
+             gyro_notch_hz = 150.0\n",
+        )
+        .expect("parses");
+        c.validate().expect("valid");
+        let f = c.gyro_filter_config();
+        assert_eq!(
+            (f.sample_hz, f.lpf_hz, f.notch_hz),
+            (1000.0, Some(80.0), Some(150.0))
+        );
+        assert_eq!((f.cal_s, f.cal_still_rad_s), (2.0, 0.05));
+        for (text, key) in [
+            ("[linux]\ngyro_lpf_hz = 500.0", "linux.gyro_lpf_hz"),
+            (
+                "[linux]\ngyro_notch_hz = 100.0\ngyro_notch_bw_hz = 120.0",
+                "gyro_notch_bw_hz",
+            ),
+            ("[linux]\ngyro_cal_s = -1.0", "linux.gyro_cal_s"),
+            (
+                "[linux]\ngyro_cal_still_rad_s = 0.0",
+                "gyro_cal_still_rad_s",
+            ),
+            (
+                "[linux]\nimu_accel_scale = 0.004788",
+                "imu_interface = \"buffer\"",
+            ),
+            ("[battery]\nsource = \"iio\"", "battery.iio_device"),
+        ] {
+            let e = Config::parse(text)
+                .expect("parses")
+                .validate()
+                .expect_err(text)
+                .to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
     }
 }

@@ -492,6 +492,7 @@ fn rt_thread(
                 compute: last_compute,
                 motor_faults: faults - seen_faults,
                 link_open: serial_status.connected.load(Ordering::Relaxed),
+                gyro_calibrated: imu.gyro_calibrated(),
                 battery_v: battery_status.and_then(|b| b.voltage),
             },
         );

@@ -1,6 +1,7 @@
 //! Pre-flight checks the daemon applies at the moment the vehicle arms, on top of the
 //! supervisor's own (fresh setpoints, fresh IMU, level, not killed): each refusal is named.
 //!
+//! * **gyro calibrated**: the Linux IMU's start-up bias calibration (`linux.gyro_cal_s`) is done;
 //! * **gyro still**: every gyro sample of the last second below `gyro_still_rad_s` (a vehicle
 //!   carried or wobbling on the pad, or a gyro with a large offset, is not armed);
 //! * **loop healthy**: at most `max_missed_ticks` deadlines missed in the last second, and the
@@ -60,6 +61,8 @@ impl PreflightConfig {
 pub enum PreflightRefusal {
     /// No IMU sample in the last second.
     NoImu,
+    /// The gyro's start-up bias calibration has not finished (the vehicle was not still).
+    GyroNotCalibrated,
     /// The largest gyro rate of the last second \[rad/s\] is above the limit.
     GyroNotStill { rate: f64, limit: f64 },
     /// Deadlines missed in the last second.
@@ -80,6 +83,10 @@ impl core::fmt::Display for PreflightRefusal {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::NoImu => write!(f, "no IMU sample in the last second"),
+            Self::GyroNotCalibrated => write!(
+                f,
+                "gyro not calibrated: keep the vehicle still for linux.gyro_cal_s after start"
+            ),
             Self::GyroNotStill { rate, limit } => write!(
                 f,
                 "gyro not still: {rate:.3} rad/s > preflight.gyro_still_rad_s = {limit} (keep the vehicle still)"
@@ -140,6 +147,8 @@ pub struct TickHealth {
     pub motor_faults: u64,
     /// Serial port open.
     pub link_open: bool,
+    /// The IMU's gyro calibration is done ([`crate::backend::Imu::gyro_calibrated`]).
+    pub gyro_calibrated: bool,
     /// Fresh filtered pack voltage \[V\] (`None`: no battery input, or stale).
     pub battery_v: Option<f64>,
 }
@@ -151,6 +160,7 @@ pub struct Preflight {
     period: Duration,
     buckets: [Bucket; BUCKETS],
     link_open: bool,
+    gyro_calibrated: bool,
     battery_v: Option<f64>,
     battery_min_v: Option<f64>,
 }
@@ -163,6 +173,7 @@ impl Preflight {
             period,
             buckets: [Bucket::default(); BUCKETS],
             link_open: false,
+            gyro_calibrated: false,
             battery_v: None,
             battery_min_v: None,
         }
@@ -200,6 +211,7 @@ impl Preflight {
         b.motor_faults += h.motor_faults;
         self.link_open = h.link_open;
         self.battery_v = h.battery_v;
+        self.gyro_calibrated = h.gyro_calibrated;
     }
 
     /// The checks over the last second before `now` (disabled: always Ok).
@@ -232,6 +244,11 @@ impl Preflight {
                 rate: gyro,
                 limit: self.cfg.gyro_still_rad_s,
             });
+        }
+        // After the stillness check: a moving vehicle is also uncalibrated, and "not still"
+        // names the cause.
+        if !self.gyro_calibrated {
+            return Err(PreflightRefusal::GyroNotCalibrated);
         }
         if missed > self.cfg.max_missed_ticks {
             return Err(PreflightRefusal::LoopMissedTicks {
@@ -274,6 +291,7 @@ mod tests {
             compute: Duration::from_micros(20),
             motor_faults: 0,
             link_open: true,
+            gyro_calibrated: true,
             battery_v: None,
         }
     }
@@ -342,6 +360,14 @@ mod tests {
             ..healthy([0.0; 3])
         });
         assert_eq!(p.check(MS * 5699), Err(PreflightRefusal::NoImu));
+        // Calibration not finished.
+        run(&mut p, 5699, 5700, |_| TickHealth {
+            gyro_calibrated: false,
+            ..healthy([0.0; 3])
+        });
+        let e = p.check(MS * 5699).expect_err("not calibrated");
+        assert_eq!(e, PreflightRefusal::GyroNotCalibrated);
+        assert!(e.to_string().contains("gyro_cal_s"), "{e}");
         // NaN is not still.
         run(&mut p, 5700, 5701, |_| healthy([f64::NAN, 0.0, 0.0]));
         assert!(matches!(

@@ -218,7 +218,8 @@ fn start_and_arm_with(tag: &str, imu: ImuKind) -> Armed {
     write(
         &config,
         &format!(
-            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n{linux_extra}",
+            // No start-up gyro calibration: these tests arm as soon as the link is up.
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\ngyro_cal_s = 0.0\n{linux_extra}",
             sys.display()
         ),
     );

@@ -4,6 +4,7 @@
 
 mod support;
 
+use std::fs;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -43,6 +44,7 @@ fn cfg(fake: &FakeIioBuffer, root: &std::path::Path) -> IioBufferConfig {
         use_mount_matrix: false,
         sample_hz: Some(1000.0),
         attrs: vec![("in_accel_scale".into(), "0.004788".into())],
+        filter_hz: None,
         trigger: None,
         buffer_length: 64,
     }
@@ -105,6 +107,38 @@ fn a_rate_or_range_the_driver_does_not_offer_is_refused() {
     c.attrs = vec![("in_accel_scale".into(), "0.01".into())];
     let e = IioBufferImu::open(&c).expect_err("range");
     assert!(e.to_string().contains("in_accel_scale"), "{e}");
+}
+
+#[test]
+fn the_chips_low_pass_is_set_and_read_back_where_the_driver_has_one() {
+    let t = Tmp::new("filter");
+    let fake = FakeIioBuffer::new(&t.0);
+    let dev = fake.sys.join("bus/iio/devices/iio:device0");
+    let mut c = cfg(&fake, &t.0);
+    c.filter_hz = Some(42.0);
+    // No filter attribute at all: the key cannot be honoured, and the error says so.
+    let e = IioBufferImu::open(&c).expect_err("no filter attribute");
+    assert!(
+        e.to_string().contains("imu_filter_hz")
+            && e.to_string().contains("filter_low_pass_3db_frequency"),
+        "{e}"
+    );
+    // inv_mpu6050 style: one device-wide attribute with its list.
+    fs::write(dev.join("filter_low_pass_3db_frequency"), "188\n").expect("write");
+    fs::write(
+        dev.join("filter_low_pass_3db_frequency_available"),
+        "5 10 20 42 98 188\n",
+    )
+    .expect("write");
+    let _imu = IioBufferImu::open(&c).expect("42 Hz is offered");
+    let back = fs::read_to_string(dev.join("filter_low_pass_3db_frequency")).expect("read");
+    assert_eq!(back.lines().next(), Some("42"));
+    c.filter_hz = Some(50.0);
+    let e = IioBufferImu::open(&c).expect_err("50 Hz is not offered");
+    assert!(
+        e.to_string().contains("filter_low_pass_3db_frequency"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -98,6 +98,7 @@ fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
         use_mount_matrix: false,
         sample_hz: Some(1000.0),
         attrs: Vec::new(),
+        filter_hz: None,
         trigger: None,
         buffer_length: 16,
     })
@@ -148,6 +149,7 @@ fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
                     compute: Duration::from_micros(30),
                     motor_faults: motors.faults(),
                     link_open: true,
+                    gyro_calibrated: true,
                     battery_v: Some(12.0),
                 },
             );

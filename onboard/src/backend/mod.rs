@@ -37,6 +37,11 @@ pub trait Imu {
     fn faults(&self) -> u64 {
         0
     }
+    /// Whether the gyro's start-up bias calibration is done (`true` for a backend without
+    /// one); the pre-flight check refuses arming until it is.
+    fn gyro_calibrated(&self) -> bool {
+        true
+    }
 }
 
 /// Sink for motor duties.

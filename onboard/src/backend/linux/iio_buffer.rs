@@ -65,6 +65,9 @@ pub struct IioBufferConfig {
     pub sample_hz: Option<f64>,
     /// Further attributes written and read back, in order (e.g. `in_accel_scale`, a filter).
     pub attrs: Vec<(String, String)>,
+    /// The chip's digital low-pass \[Hz\], written to and read back from every
+    /// [`FILTER_ATTRS`] the device has (an error if none); `None` keeps the driver's.
+    pub filter_hz: Option<f64>,
     /// `trigger/current_trigger` to set (`None`: the driver's default).
     pub trigger: Option<String>,
     /// `buffer/length` [scans].
@@ -193,6 +196,13 @@ fn set_and_check(path: &Path, value: &str) -> Result<(), SysfsError> {
     Ok(())
 }
 
+/// The IIO ABI's low-pass attributes (device-wide and per channel type).
+pub const FILTER_ATTRS: [&str; 3] = [
+    "filter_low_pass_3db_frequency",
+    "in_anglvel_filter_low_pass_3db_frequency",
+    "in_accel_filter_low_pass_3db_frequency",
+];
+
 impl IioBufferImu {
     /// Configures the device and enables its buffer (see the module docs).
     pub fn open(cfg: &IioBufferConfig) -> Result<Self, SysfsError> {
@@ -230,6 +240,23 @@ impl IioBufferImu {
         };
         for (attr, value) in &cfg.attrs {
             set_and_check(&dev.join(attr), value)?;
+        }
+        if let Some(hz) = cfg.filter_hz {
+            let present: Vec<_> = FILTER_ATTRS
+                .iter()
+                .map(|a| dev.join(a))
+                .filter(|p| p.exists())
+                .collect();
+            if present.is_empty() {
+                return Err(SysfsError::Missing(format!(
+                    "{}: linux.imu_filter_hz is set but the driver has none of {}",
+                    dev.display(),
+                    FILTER_ATTRS.join(", ")
+                )));
+            }
+            for p in present {
+                set_and_check(&p, &format!("{hz}"))?;
+            }
         }
         if let Some(t) = &cfg.trigger {
             set_and_check(&dev.join("trigger/current_trigger"), t)?;

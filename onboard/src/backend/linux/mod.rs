@@ -3,6 +3,7 @@
 //! gyro and accelerometer samples; attitude estimation is the node's ([`crate::estimator`]).
 
 pub mod battery;
+pub mod conditioned;
 pub mod iio;
 pub mod iio_buffer;
 pub mod iio_scan;

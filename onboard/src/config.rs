@@ -798,4 +798,29 @@ mod tests {
             assert!(e.contains(key), "{text}: {e}");
         }
     }
+
+    #[test]
+    fn the_config_reference_in_deploy_md_parses_and_shows_the_defaults() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/deploy.md"))
+                .expect("docs/deploy.md");
+        let section = doc
+            .split("### Onboard config reference")
+            .nth(1)
+            .expect("the section");
+        let block = section
+            .split("```toml\n")
+            .nth(1)
+            .and_then(|b| b.split("```").next())
+            .expect("a toml block");
+        let c = Config::parse(block).unwrap_or_else(|e| panic!("docs/deploy.md example: {e}"));
+        c.validate().expect("the example is valid");
+        let d = Config::default();
+        assert_eq!(c.gains, d.gains, "[gains] as AirGains::flight()");
+        assert_eq!(c.estimator.kind, d.estimator.kind);
+        assert_eq!(c.estimator.mahony.kp, d.estimator.mahony.kp);
+        assert_eq!(c.estimator.tau_s, d.estimator.tau_s);
+        assert_eq!(c.battery, d.battery);
+        assert_eq!(c.linux.gyro_cal_s, d.linux.gyro_cal_s);
+    }
 }

@@ -60,11 +60,10 @@ impl Biquad {
 
     fn step(&mut self, x: [f64; 3]) -> [f64; 3] {
         let mut y = [0.0; 3];
-        for k in 0..3 {
-            let z = &mut self.z[k];
-            y[k] = self.b[0] * x[k] + z[0];
-            z[0] = self.b[1] * x[k] - self.a[0] * y[k] + z[1];
-            z[1] = self.b[2] * x[k] - self.a[1] * y[k];
+        for ((z, &x), y) in self.z.iter_mut().zip(&x).zip(&mut y) {
+            *y = self.b[0] * x + z[0];
+            z[0] = self.b[1] * x - self.a[0] * *y + z[1];
+            z[1] = self.b[2] * x - self.a[1] * *y;
         }
         y
     }
@@ -185,10 +184,10 @@ impl GyroConditioner {
 
     fn calibrate(&mut self, g: [f64; 3], at: Duration) {
         let start = *self.window_start.get_or_insert(at);
-        for k in 0..3 {
-            self.sum[k] += g[k];
-            self.min[k] = self.min[k].min(g[k]);
-            self.max[k] = self.max[k].max(g[k]);
+        for (k, &v) in g.iter().enumerate() {
+            self.sum[k] += v;
+            self.min[k] = self.min[k].min(v);
+            self.max[k] = self.max[k].max(v);
         }
         self.n += 1;
         let n = self.n as f64;

@@ -416,24 +416,25 @@ fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
 
 /// The pre-flight check in the real daemon: a gyro reading 0.3 rad/s (a vehicle being carried)
 /// turns the Arm into a disarm before any pulse, and the log names the reason.
-#[test]
-fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
+/// Starts the daemon on a fake tree prepared by `setup` with `extra` appended to the config,
+/// sends Arm once the link is up, waits for the Disarmed heartbeat after its ack (the pre-flight
+/// check's disarm), stops the daemon with SIGINT and returns its log.
+fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
         .as_nanos();
-    let root =
-        std::env::temp_dir().join(format!("onboard-preflight-{}-{nanos}", std::process::id()));
+    let root = std::env::temp_dir().join(format!(
+        "onboard-preflight-{tag}-{}-{nanos}",
+        std::process::id()
+    ));
     fake_sysfs(&root);
-    write(
-        &root.join("bus/iio/devices/iio:device0/in_anglvel_x_raw"),
-        "300\n",
-    );
+    setup(&root);
     let config = root.join("onboard.toml");
     write(
         &config,
         &format!(
-            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n",
+            "[imu]\nbackend = \"linux\"\n[motors]\nbackend = \"linux\"\n[linux]\nsysfs_root = \"{}\"\n{extra}",
             root.display()
         ),
     );
@@ -502,9 +503,42 @@ fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
     let stderr = stderr.join().expect("stderr");
     drop(ground);
     assert_eq!(status.code(), Some(0), "{stderr}");
+    let _ = fs::remove_dir_all(&root);
+    stderr
+}
+
+#[test]
+fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
+    let stderr = arming_refused(
+        "gyro",
+        |root| {
+            write(
+                &root.join("bus/iio/devices/iio:device0/in_anglvel_x_raw"),
+                "300\n",
+            )
+        },
+        "",
+    );
     assert!(
         stderr.contains("arming refused by the pre-flight check: gyro not still: 0.300 rad/s"),
         "{stderr}"
     );
-    let _ = fs::remove_dir_all(&root);
+}
+
+#[test]
+fn arming_on_a_low_battery_is_refused_by_the_preflight_check_and_named() {
+    // An ADC on iio:device2 behind an 11:1 divider reading 10.90 V: below 3 × 3.7 V.
+    let stderr = arming_refused(
+        "battery",
+        |root| {
+            let adc = root.join("bus/iio/devices/iio:device2");
+            write(&adc.join("in_voltage1_raw"), "1230\n");
+            write(&adc.join("in_voltage1_scale"), "0.805664062\n");
+        },
+        "gyro_cal_s = 0.0\n[battery]\nsource = \"iio\"\niio_device = \"iio:device2\"\niio_channel = 1\ndivider = 11.0\n",
+    );
+    assert!(
+        stderr.contains("arming refused by the pre-flight check: battery low: 10.90 V < 11.10 V"),
+        "{stderr}"
+    );
 }

@@ -39,8 +39,7 @@ use crate::law::AttitudeState;
 pub struct MahonyGains {
     /// Proportional gain in flight [rad/s per unit error] (1/kp is the levelling time constant
     /// near hover). Default 0.05 (20 s: in flight the accelerometer is right only on
-    /// average; 0.1 and 0.2 flew the paper scenarios 20 % / 3× worse, docs/estimator.md).
-    /// Range 0..=20.
+    /// average; 0.1 flew the paper scenarios ~30 % worse, docs/estimator.md). Range 0..=20.
     pub kp: f64,
     /// Proportional gain with the motors off [rad/s]: the accelerometer reads gravity, so the
     /// estimate levels fast before arming. Default 2 (0.5 s). Range 0..=20.

@@ -40,7 +40,7 @@ pub enum EstimatorKind {
     Complementary,
     /// [`MahonyFilter`]: gyro + accelerometer with bias estimation and the thrust-aware gate.
     /// The default: under the realistic IMU model it halves the complementary filter's MAE ξ
-    /// and cuts its tilt RMS threefold (docs/estimator.md).
+    /// and cuts its tilt RMS two- to fivefold (docs/estimator.md).
     #[default]
     Mahony,
     /// [`IdealEstimator`]: the simulator's exact attitude; refused by backends without one.
@@ -66,7 +66,7 @@ pub struct EstimatorConfig {
     /// does read gravity, so the estimate settles quickly to the true tilt before arming (the
     /// arming check reads it). Default 0.5 s. Range 0.01..=60 s.
     pub tau_ground_s: f64,
-    /// Complementary accelerometer gate [m/s²]: corrections are skipped while |‖f‖ − g|
+    /// Accelerometer gate of both filters [m/s²]: corrections are skipped while |‖f‖ − g|
     /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
     /// Range (0, 9.81): at g or above a free-fall reading (‖f‖ = 0) would pass as gravity.
     pub accel_reject: f64,

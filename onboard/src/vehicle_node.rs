@@ -193,6 +193,8 @@ pub struct VehicleNode {
     last_torque: [f64; 3],
     /// Inertia diagonal [kg·m²].
     inertia: [f64; 3],
+    /// The battery monitor's output (set by the daemon).
+    battery: Option<crate::battery::BatteryStatus>,
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -234,6 +236,7 @@ impl VehicleNode {
             coast: None,
             last_torque: [0.0; 3],
             inertia: cfg.vehicle.inertia_kgm2,
+            battery: None,
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -709,6 +712,17 @@ impl VehicleNode {
     /// The estimator.
     pub fn estimator(&self) -> &Estimator {
         &self.estimator
+    }
+
+    /// The daemon's battery monitor output, set every tick (`None`: no battery input). The hook
+    /// for a low-voltage landing: `land_requested` (docs/deploy.md "Battery").
+    pub fn set_battery(&mut self, status: Option<crate::battery::BatteryStatus>) {
+        self.battery = status;
+    }
+
+    /// The last [`VehicleNode::set_battery`].
+    pub fn battery(&self) -> Option<crate::battery::BatteryStatus> {
+        self.battery
     }
 
     /// The setpoint hold (its horizon follows `failsafe.stale_after_s`).

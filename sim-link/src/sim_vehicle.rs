@@ -150,6 +150,8 @@ pub struct SimVehicle<'a> {
     wind_const: Vector3<f64>,
     /// The last IMU reading delivered, repeated while the fault plan freezes the IMU.
     last_imu: Option<ImuReading>,
+    /// Total commanded thrust / weight of the last step [1]: the IMU's vibration scale.
+    rotor_load: f64,
 }
 
 impl<'a> SimVehicle<'a> {
@@ -188,6 +190,7 @@ impl<'a> SimVehicle<'a> {
             drag: Vector3::from(cfg.profile.plant.drag_n_s_m),
             wind_const: Vector3::from(cfg.profile.plant.wind_m_s),
             last_imu: None,
+            rotor_load: 0.0,
         }
     }
 
@@ -233,7 +236,7 @@ impl<'a> SimVehicle<'a> {
         } else if self.faults.imu_frozen(mission_t) && self.last_imu.is_some() {
             self.last_imu
         } else {
-            Some(self.imu.read(&state, &euler, &specific))
+            Some(self.imu.read(&state, &euler, &specific, self.rotor_load))
         };
         if imu.is_some() {
             self.last_imu = imu;
@@ -276,6 +279,8 @@ impl<'a> SimVehicle<'a> {
         for (c, k) in command.iter_mut().zip(self.rotor_scale) {
             *c *= k;
         }
+        let body = self.body.params();
+        self.rotor_load = command.iter().sum::<f64>() / (body.mass * body.gravity);
         if self.drag != Vector3::zeros() {
             // The wind is held over the millisecond, like the perturbation.
             let wind = self.wind(mission.t);

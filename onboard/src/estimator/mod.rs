@@ -5,6 +5,8 @@
 //!
 //! - [`complementary`]: gyro integration corrected by accelerometer tilt; what a real vehicle
 //!   (and the simulator's realistic profiles) fly.
+//! - [`mahony`]: quaternion filter with gyro-bias estimation and a thrust-aware accelerometer
+//!   gate (docs/estimator.md compares the two under the simulator's realistic IMU model).
 //! - [`ideal`]: passes through the exact attitude that only a simulator can provide
 //!   ([`ImuSample::exact_attitude`]); the paper-comparison profile.
 //!
@@ -18,10 +20,13 @@ use crate::backend::ImuSample;
 use crate::law::AttitudeState;
 
 pub mod complementary;
+pub mod gyro_filter;
 pub mod ideal;
+pub mod mahony;
 
 pub use complementary::ComplementaryFilter;
 pub use ideal::IdealEstimator;
+pub use mahony::{MahonyFilter, MahonyGains};
 
 /// Standard gravity [m/s²], the bound the accelerometer rejection is checked against.
 const STANDARD_GRAVITY: f64 = 9.81;
@@ -30,9 +35,14 @@ const STANDARD_GRAVITY: f64 = 9.81;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum EstimatorKind {
-    /// [`ComplementaryFilter`] on gyro and accelerometer (the default: it needs only a real IMU).
-    #[default]
+    /// [`ComplementaryFilter`] on gyro and accelerometer: no bias estimate; what the
+    /// simulator's named `lab`/`harsh` profiles fly (their pinned figures).
     Complementary,
+    /// [`MahonyFilter`]: gyro + accelerometer with bias estimation and the thrust-aware gate.
+    /// The default: under the realistic IMU model it halves the complementary filter's MAE ξ
+    /// and cuts its tilt RMS two- to fivefold (docs/estimator.md).
+    #[default]
+    Mahony,
     /// [`IdealEstimator`]: the simulator's exact attitude; refused by backends without one.
     Ideal,
 }
@@ -56,24 +66,35 @@ pub struct EstimatorConfig {
     /// does read gravity, so the estimate settles quickly to the true tilt before arming (the
     /// arming check reads it). Default 0.5 s. Range 0.01..=60 s.
     pub tau_ground_s: f64,
-    /// Complementary accelerometer gate [m/s²]: corrections are skipped while |‖f‖ − g|
+    /// Accelerometer gate of both filters [m/s²]: corrections are skipped while |‖f‖ − g|
     /// exceeds it, since then the specific force is manoeuvre, not gravity. Default 2 m/s².
     /// Range (0, 9.81): at g or above a free-fall reading (‖f‖ = 0) would pass as gravity.
     pub accel_reject: f64,
+    /// The Mahony filter's gains (`[estimator.mahony]`; used when `kind = "mahony"`).
+    pub mahony: MahonyGains,
 }
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
-            kind: EstimatorKind::Complementary,
+            kind: EstimatorKind::Mahony,
             tau_s: 10.0,
             tau_ground_s: 0.5,
             accel_reject: 2.0,
+            mahony: MahonyGains::default(),
         }
     }
 }
 
 impl EstimatorConfig {
+    /// The complementary filter with the default gains.
+    pub fn complementary() -> Self {
+        Self {
+            kind: EstimatorKind::Complementary,
+            ..Self::default()
+        }
+    }
+
     /// The paper-comparison choice: the simulator's exact attitude, default gains kept.
     pub fn ideal() -> Self {
         Self {
@@ -99,7 +120,7 @@ impl EstimatorConfig {
                 self.accel_reject
             ));
         }
-        Ok(())
+        self.mahony.validate()
     }
 }
 
@@ -118,6 +139,8 @@ pub enum EstimatorError {
 pub enum Estimator {
     /// Gyro + accelerometer.
     Complementary(ComplementaryFilter),
+    /// Mahony quaternion filter.
+    Mahony(MahonyFilter),
     /// Exact attitude pass-through.
     Ideal(IdealEstimator),
 }
@@ -130,6 +153,9 @@ impl Estimator {
                 ComplementaryFilter::new(cfg.tau_s, cfg.accel_reject, gravity)
                     .with_ground_tau(cfg.tau_ground_s),
             ),
+            EstimatorKind::Mahony => {
+                Estimator::Mahony(MahonyFilter::new(cfg.mahony, cfg.accel_reject, gravity))
+            }
             EstimatorKind::Ideal => Estimator::Ideal(IdealEstimator),
         }
     }
@@ -138,6 +164,7 @@ impl Estimator {
     pub fn kind(&self) -> EstimatorKind {
         match self {
             Estimator::Complementary(_) => EstimatorKind::Complementary,
+            Estimator::Mahony(_) => EstimatorKind::Mahony,
             Estimator::Ideal(_) => EstimatorKind::Ideal,
         }
     }
@@ -145,8 +172,10 @@ impl Estimator {
     /// Tells the estimator whether the motors are running: a complementary filter trusts the
     /// accelerometer more on the ground, where it reads gravity, than in flight.
     pub fn set_flying(&mut self, flying: bool) {
-        if let Estimator::Complementary(f) = self {
-            f.set_flying(flying);
+        match self {
+            Estimator::Complementary(f) => f.set_flying(flying),
+            Estimator::Mahony(f) => f.set_flying(flying),
+            Estimator::Ideal(_) => {}
         }
     }
 
@@ -158,6 +187,7 @@ impl Estimator {
     ) -> Result<AttitudeState, EstimatorError> {
         match self {
             Estimator::Complementary(f) => Ok(f.update(imu, now)),
+            Estimator::Mahony(f) => Ok(f.update(imu, now)),
             Estimator::Ideal(i) => i.update(imu),
         }
     }
@@ -212,9 +242,13 @@ mod tests {
     }
 
     #[test]
-    fn config_defaults_are_complementary_and_valid_and_bad_gains_are_named() {
+    fn config_defaults_are_mahony_and_valid_and_bad_gains_are_named() {
         let c = EstimatorConfig::default();
-        assert_eq!(c.kind, EstimatorKind::Complementary);
+        assert_eq!(c.kind, EstimatorKind::Mahony);
+        assert_eq!(
+            EstimatorConfig::complementary().kind,
+            EstimatorKind::Complementary
+        );
         assert_eq!(c.validate(), Ok(()));
         assert_eq!(EstimatorConfig::ideal().validate(), Ok(()));
         for bad in [0.0, 0.005, 61.0, f64::NAN] {
@@ -240,18 +274,37 @@ mod tests {
         assert_eq!(c.accel_reject, 2.0);
         assert!(toml::from_str::<EstimatorConfig>("tau = 1.0").is_err());
         assert!(toml::from_str::<EstimatorConfig>("kind = \"ekf\"").is_err());
+        let m: EstimatorConfig =
+            toml::from_str("kind = \"mahony\"\n[mahony]\nki = 0.04").expect("parses");
+        assert_eq!(
+            (m.kind, m.mahony.ki, m.mahony.kp),
+            (EstimatorKind::Mahony, 0.04, 0.05)
+        );
+        assert!(toml::from_str::<EstimatorConfig>("[mahony]\nkd = 1.0").is_err());
+        let bad = EstimatorConfig {
+            mahony: MahonyGains {
+                kp: 30.0,
+                ..MahonyGains::default()
+            },
+            ..EstimatorConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("estimator.mahony.kp"));
     }
 
     #[test]
     fn new_builds_the_configured_kind() {
         let g = 9.81;
         assert_eq!(
-            Estimator::new(&EstimatorConfig::default(), g).kind(),
+            Estimator::new(&EstimatorConfig::complementary(), g).kind(),
             EstimatorKind::Complementary
         );
         assert_eq!(
             Estimator::new(&EstimatorConfig::ideal(), g).kind(),
             EstimatorKind::Ideal
+        );
+        assert_eq!(
+            Estimator::new(&EstimatorConfig::default(), g).kind(),
+            EstimatorKind::Mahony
         );
     }
 }

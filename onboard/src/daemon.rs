@@ -24,7 +24,7 @@ use crate::preflight::{Preflight, PreflightConfig, PreflightRefusal, TickHealth}
 use crate::rt::periodic::{LoopStats, LoopSummary, run_periodic_spin};
 use crate::serial_io::{self, Backoff, SerialStatus};
 use crate::vehicle::VehicleParams;
-use crate::vehicle_node::{Actuation, NodeConfig, NodeCounters, NodeEvent, VehicleNode};
+use crate::vehicle_node::{Actuation, LandCause, NodeConfig, NodeCounters, NodeEvent, VehicleNode};
 use crate::watchdog::Watchdog;
 
 /// How the daemon ended badly. `Setup` errors are the operator's input (exit code 2).
@@ -404,6 +404,13 @@ fn log_event(ev: &NodeEvent) {
         NodeEvent::ImuResumed { ticks } => {
             tracing::warn!("IMU: plausible samples again after {ticks} ticks of coasting")
         }
+        NodeEvent::SelfLand(LandCause::Battery) => {
+            tracing::warn!("battery critical in flight: landing (as on a Land command)")
+        }
+        NodeEvent::SelfLand(LandCause::LoopMissedTicks(n)) => tracing::error!(
+            "loop unhealthy in flight: {n} missed deadlines in the last second \
+             > preflight.flight_max_missed_ticks: landing (as on a Land command)"
+        ),
     }
 }
 
@@ -539,6 +546,7 @@ fn rt_thread(
             },
         );
         (seen_missed, seen_faults) = (stats.missed, faults);
+        node.set_loop_failing(preflight.loop_failing(now));
         if act.armed
             && !was_armed
             && let Err(r) = preflight.check(now)

@@ -28,8 +28,13 @@ pub struct PreflightConfig {
     pub enabled: bool,
     /// Largest gyro rate on any axis in the last second to count as still \[rad/s\].
     pub gyro_still_rad_s: f64,
-    /// Most deadlines the loop may miss in the last second.
+    /// Most deadlines the loop may miss in the last second to arm [ticks], 0..=1000.
     pub max_missed_ticks: u64,
+    /// Most deadlines the loop may miss in any second in flight [ticks], 1..=1000: above it the
+    /// vehicle lands ([`Preflight::loop_failing`]). 0 = never. Larger than `max_missed_ticks`:
+    /// a loop that misses a tenth of its deadlines still controls, but is not to be trusted
+    /// for the rest of a flight.
+    pub flight_max_missed_ticks: u64,
 }
 
 impl Default for PreflightConfig {
@@ -39,6 +44,7 @@ impl Default for PreflightConfig {
             // 0.1 rad/s = 5.7 °/s: far above a still gyro's noise and offset, below a hand's wobble.
             gyro_still_rad_s: 0.1,
             max_missed_ticks: 10,
+            flight_max_missed_ticks: 100,
         }
     }
 }
@@ -51,6 +57,16 @@ impl PreflightConfig {
                 "preflight.gyro_still_rad_s = {}: expected 0 < x <= 1",
                 self.gyro_still_rad_s
             ));
+        }
+        for (name, v) in [
+            ("max_missed_ticks", self.max_missed_ticks),
+            ("flight_max_missed_ticks", self.flight_max_missed_ticks),
+        ] {
+            if v > 1000 {
+                return Err(format!(
+                    "preflight.{name} = {v}: expected at most 1000 (ticks per second)"
+                ));
+            }
         }
         Ok(())
     }
@@ -214,6 +230,21 @@ impl Preflight {
         self.gyro_calibrated = h.gyro_calibrated;
     }
 
+    /// In flight: the deadlines missed in the last second before `now` when above
+    /// `flight_max_missed_ticks` (the vehicle should land), else `None`. Independent of `enabled`
+    /// (that switches the arming checks only).
+    pub fn loop_failing(&self, now: Duration) -> Option<u64> {
+        let limit = self.cfg.flight_max_missed_ticks;
+        let slot = (now.as_nanos() / BUCKET.as_nanos()) as u64;
+        let missed: u64 = self
+            .buckets
+            .iter()
+            .filter(|b| b.used && b.slot + BUCKETS as u64 > slot && b.slot <= slot)
+            .map(|b| b.missed)
+            .sum();
+        (limit > 0 && missed > limit).then_some(missed)
+    }
+
     /// The checks over the last second before `now` (disabled: always Ok).
     pub fn check(&self, now: Duration) -> Result<(), PreflightRefusal> {
         if !self.cfg.enabled {
@@ -300,6 +331,54 @@ mod tests {
         for t in from_ms..to_ms {
             p.on_tick(MS * t as u32, &h(t));
         }
+    }
+
+    #[test]
+    fn a_loop_missing_too_many_deadlines_in_flight_is_failing_for_a_second() {
+        let mut p = Preflight::new(PreflightConfig::default(), MS);
+        run(&mut p, 0, 1000, |_| healthy([0.0; 3]));
+        assert_eq!(p.loop_failing(MS * 999), None);
+        // 100 missed in the window: at the limit, not above it.
+        run(&mut p, 1000, 1100, |_| TickHealth {
+            missed: 1,
+            ..healthy([0.0; 3])
+        });
+        assert_eq!(p.loop_failing(MS * 1099), None);
+        p.on_tick(
+            MS * 1100,
+            &TickHealth {
+                missed: 1,
+                ..healthy([0.0; 3])
+            },
+        );
+        assert_eq!(p.loop_failing(MS * 1100), Some(101));
+        // Healthy again: failing until the misses are a second old.
+        run(&mut p, 1101, 2000, |_| healthy([0.0; 3]));
+        assert_eq!(p.loop_failing(MS * 1999), Some(101));
+        run(&mut p, 2000, 2200, |_| healthy([0.0; 3]));
+        assert_eq!(p.loop_failing(MS * 2199), None);
+        // 0 turns it off.
+        let off = PreflightConfig {
+            flight_max_missed_ticks: 0,
+            ..PreflightConfig::default()
+        };
+        let mut p = Preflight::new(off, MS);
+        p.on_tick(
+            MS,
+            &TickHealth {
+                missed: 1000,
+                ..healthy([0.0; 3])
+            },
+        );
+        assert_eq!(p.loop_failing(MS), None);
+        assert!(
+            PreflightConfig {
+                flight_max_missed_ticks: 1001,
+                ..PreflightConfig::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]

@@ -104,6 +104,18 @@ pub enum NodeEvent {
     ImuCoasting,
     /// A plausible sample arrived again after coasting for `ticks` ticks.
     ImuResumed { ticks: u32 },
+    /// The vehicle started a landing of its own in flight.
+    SelfLand(LandCause),
+}
+
+/// Why the vehicle lands by itself (as on a Land command).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LandCause {
+    /// The battery monitor latched Critical ([`crate::battery::BatteryStatus::land_requested`]).
+    Battery,
+    /// The loop missed this many deadlines in the last second, more than
+    /// `preflight.flight_max_missed_ticks` ([`crate::preflight::Preflight::loop_failing`]).
+    LoopMissedTicks(u64),
 }
 
 /// What one tick commands.
@@ -195,6 +207,8 @@ pub struct VehicleNode {
     inertia: [f64; 3],
     /// The battery monitor's output (set by the daemon).
     battery: Option<crate::battery::BatteryStatus>,
+    /// Deadlines the loop missed in the last second, when too many (set by the daemon).
+    loop_failing: Option<u64>,
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -237,6 +251,7 @@ impl VehicleNode {
             last_torque: [0.0; 3],
             inertia: cfg.vehicle.inertia_kgm2,
             battery: None,
+            loop_failing: None,
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -452,6 +467,23 @@ impl VehicleNode {
                 (o.arm, o.failsafe)
             });
         let before_arm = self.supervisor.arm_state();
+        let cause = if self.battery.is_some_and(|b| b.land_requested) {
+            Some(LandCause::Battery)
+        } else {
+            self.loop_failing.map(LandCause::LoopMissedTicks)
+        };
+        if before_arm == ArmState::Armed
+            && let Some(cause) = cause
+            && self
+                .supervisor
+                .command(CommandKind::Land, now, &inputs)
+                .is_ok()
+        {
+            // Landed as the ground's Land command would (the onboard descent under the ground's
+            // attitude setpoints, or level if the link is gone); the ground sees Landing in the
+            // telemetry. Armed only: Land is refused otherwise.
+            self.events.push(NodeEvent::SelfLand(cause));
+        }
         let out = self.supervisor.update(now, &inputs);
         self.note_arm(before_arm, out.arm);
         if before.1 != out.failsafe && self.last_out.is_some() {
@@ -714,10 +746,18 @@ impl VehicleNode {
         &self.estimator
     }
 
-    /// The daemon's battery monitor output, set every tick (`None`: no battery input). The hook
-    /// for a low-voltage landing: `land_requested` (docs/deploy.md "Battery").
+    /// The daemon's battery monitor output, set every tick (`None`: no battery input). A
+    /// [`BatteryStatus::land_requested`](crate::battery::BatteryStatus::land_requested) while
+    /// Armed makes the next tick land ([`NodeEvent::SelfLand`]; docs/deploy.md "Battery").
     pub fn set_battery(&mut self, status: Option<crate::battery::BatteryStatus>) {
         self.battery = status;
+    }
+
+    /// The daemon's loop health, set every tick: `Some(missed)` when the loop missed more than
+    /// `preflight.flight_max_missed_ticks` deadlines in the last second. While Armed the next
+    /// tick lands ([`NodeEvent::SelfLand`]).
+    pub fn set_loop_failing(&mut self, missed: Option<u64>) {
+        self.loop_failing = missed;
     }
 
     /// The last [`VehicleNode::set_battery`].

@@ -9,7 +9,7 @@ use onboard::backend::ImuSample;
 use onboard::estimator::{EstimatorConfig, EstimatorError, EstimatorKind};
 use onboard::law::AttitudeState;
 use onboard::setpoint_hold::SetpointHold;
-use onboard::vehicle_node::{Actuation, NodeConfig, NodeEvent, VehicleNode};
+use onboard::vehicle_node::{Actuation, LandCause, NodeConfig, NodeEvent, VehicleNode};
 use protocol::{
     ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Message, ParamGet,
     ParamSet, ParamValue, Setpoint, Telemetry,
@@ -194,6 +194,64 @@ fn arming_needs_fresh_setpoints_and_kill_latches() {
         from: ArmState::Armed,
         to: ArmState::Killed
     }));
+}
+
+/// A critical battery in flight lands the vehicle as a Land command would; in Landing the next
+/// request changes nothing, and a disarmed vehicle is not armed or "landed" by it.
+#[test]
+fn a_critical_battery_in_flight_lands_the_vehicle() {
+    use onboard::battery::{BatteryLevel, BatteryStatus};
+    let critical = Some(BatteryStatus {
+        voltage: Some(13.2),
+        level: BatteryLevel::Critical,
+        land_requested: true,
+    });
+    let mut rig = Rig::new();
+    rig.node.set_battery(critical);
+    rig.run(100);
+    assert_eq!(rig.node.arm_state(), ArmState::Disarmed);
+    rig.node.set_battery(None);
+    assert!(rig.command(CommandKind::Arm));
+    assert!(hovering(&rig.run(200)));
+    rig.drain();
+    while rig.node.poll_event().is_some() {}
+
+    rig.node.set_battery(critical);
+    let a = rig.step();
+    assert_eq!(rig.node.arm_state(), ArmState::Landing);
+    assert!(a.armed, "landing, not cut: {a:?}");
+    rig.run(100);
+    let events: Vec<NodeEvent> = std::iter::from_fn(|| rig.node.poll_event()).collect();
+    assert_eq!(
+        events
+            .iter()
+            .filter(|e| **e == NodeEvent::SelfLand(LandCause::Battery))
+            .count(),
+        1,
+        "{events:?}"
+    );
+    assert!(events.contains(&NodeEvent::Arm {
+        from: ArmState::Armed,
+        to: ArmState::Landing
+    }));
+}
+
+/// A loop that misses too many deadlines in flight lands the vehicle the same way.
+#[test]
+fn an_unhealthy_loop_in_flight_lands_the_vehicle() {
+    let mut rig = Rig::new();
+    rig.run(100);
+    assert!(rig.command(CommandKind::Arm));
+    assert!(hovering(&rig.run(200)));
+    while rig.node.poll_event().is_some() {}
+    rig.node.set_loop_failing(Some(150));
+    assert!(rig.step().armed);
+    assert_eq!(rig.node.arm_state(), ArmState::Landing);
+    let events: Vec<NodeEvent> = std::iter::from_fn(|| rig.node.poll_event()).collect();
+    assert!(
+        events.contains(&NodeEvent::SelfLand(LandCause::LoopMissedTicks(150))),
+        "{events:?}"
+    );
 }
 
 #[test]

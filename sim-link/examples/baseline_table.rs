@@ -117,9 +117,8 @@ fn main() -> anyhow::Result<()> {
                 let flights: Vec<FlightResult> = SEEDS
                     .into_par_iter()
                     .map(|seed| {
-                        let cfg =
-                            FlightConfig::paper(scenario.clone(), profile, seed, false)
-                                .with_controller(kind, PidGains::tuned());
+                        let cfg = FlightConfig::paper(scenario.clone(), profile, seed, false)
+                            .with_controller(kind, PidGains::tuned());
                         fly_paper(&cfg)
                     })
                     .collect();

@@ -116,6 +116,7 @@ impl VehicleParams {
         pos("arm_length_m", self.arm_length_m)?;
         pos("yaw_moment_coeff_m", self.yaw_moment_coeff_m)?;
         pos("pwm.max_thrust_n", self.pwm.max_thrust_n)?;
+        self.pwm.validate()?;
         if !(self.motor_time_constant_s.is_finite() && self.motor_time_constant_s >= 0.0) {
             return Err(format!(
                 "motor_time_constant_s = {} must be ≥ 0",
@@ -176,5 +177,24 @@ mod tests {
         assert!(VehicleParams::from_toml_str("[pwm]\nmax_thrust_n = 1.0\n").is_err());
         assert!(VehicleParams::from_toml_str("spin = [\"cw\", \"cw\", \"cw\", \"cw\"]\n").is_err());
         assert!(VehicleParams::from_toml_str("wings = 2\n").is_err());
+    }
+
+    #[test]
+    fn the_vehicle_file_in_deploy_md_is_the_paper_vehicle() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/deploy.md"))
+                .expect("docs/deploy.md");
+        let block = doc
+            .split("### Vehicle file")
+            .nth(1)
+            .and_then(|s| s.split("```toml\n").nth(1))
+            .and_then(|b| b.split("```").next())
+            .expect("a toml block");
+        let v = VehicleParams::from_toml_str(block)
+            .unwrap_or_else(|e| panic!("docs/deploy.md vehicle file: {e}"));
+        let p = VehicleParams::paper();
+        // The file rounds f_max to 6.043 N.
+        assert!((v.pwm.max_thrust_n - p.pwm.max_thrust_n).abs() < 1e-3);
+        assert_eq!(VehicleParams { pwm: p.pwm, ..v }, p);
     }
 }

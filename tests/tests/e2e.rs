@@ -396,9 +396,14 @@ fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
         r.wall_s()
     );
     assert_eq!(m["crashed"], false, "{m}");
-    // Loosely: level (measured 0.005 rad, while the reference asks for up to 0.24 rad of roll), still
-    // in the air, and back on the reference soon after the link returns.
-    assert!(tilt < 0.02, "not level during the outage: tilt {tilt} rad");
+    // Levelled (the reference asks for up to 0.24 rad of roll): the level stage tilts only to damp
+    // the onboard horizontal velocity estimate (docs/failsafe.md; measured 0.045 rad, 0.005 rad
+    // before the damping existed), still in the air, and back on the reference soon after the link
+    // returns.
+    assert!(
+        tilt < 0.06,
+        "not levelled during the outage: tilt {tilt} rad"
+    );
     assert!(h1 > 0.3, "height {h0:.3} m -> {h1:.3} m");
     // Measured: back within 0.05 m 1.5 s after the link returns, then a few centimetres while the
     // ground's β re-converge: 3-5 s after, mean 0.046-0.056 m and worst 0.070-0.086 m over nine runs

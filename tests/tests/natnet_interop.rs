@@ -17,10 +17,11 @@ use std::time::Duration;
 use e2e_tests::{Proc, binaries, out_dir, wait_json};
 use nix::sys::signal::Signal;
 
-/// The client side, run by the venv's Python: connects, collects `n` frames, prints one JSON object.
+/// The client side, run by the venv's Python: connects, collects `n` frames, writes one JSON object
+/// to the file named by its fourth argument.
 const CLIENT: &str = r#"
 import contextlib, io, json, sys, time
-kind, port, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+kind, port, n, result = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 captured = io.StringIO()
 out = {"client": kind, "frames": []}
 deadline = time.time() + 20
@@ -81,7 +82,10 @@ with contextlib.redirect_stdout(captured):
         # natnetsdk's shutdown() joins a data thread blocked for ever in recvfrom on its unused
         # unicast data socket: print and leave instead.
 out["stdout"] = captured.getvalue()
-print(json.dumps(out), flush=True)
+# To a file, not stdout: natnetsdk's data thread goes on printing "MoCap Frame: N" to the real
+# stdout once the redirect ends, and could land in the middle of the JSON line.
+with open(result, "w") as f:
+    json.dump(out, f)
 import os
 os._exit(0)
 "#;
@@ -130,6 +134,7 @@ fn run_client(client: &str, version: &str) -> (serde_json::Value, std::path::Pat
     let r = Command::new(py)
         .arg(&script)
         .args([client, port, "200"])
+        .arg(out.join("client.json"))
         .output()
         .expect("run the Python client");
     serve.signal(Signal::SIGINT);
@@ -141,10 +146,9 @@ fn run_client(client: &str, version: &str) -> (serde_json::Value, std::path::Pat
         String::from_utf8_lossy(&r.stderr)
     );
     let text = String::from_utf8_lossy(&r.stdout);
-    let line = text.lines().last().unwrap_or_default();
-    std::fs::write(out.join("client.json"), line).expect("write client.json");
-    let v = serde_json::from_str(line)
-        .unwrap_or_else(|e| panic!("{client} printed no JSON ({e}):\n{text}"));
+    let json = std::fs::read_to_string(out.join("client.json")).unwrap_or_default();
+    let v = serde_json::from_str(&json)
+        .unwrap_or_else(|e| panic!("{client} wrote no JSON ({e}); its stdout:\n{text}"));
     (v, out)
 }
 

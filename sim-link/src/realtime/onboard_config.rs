@@ -15,8 +15,19 @@ use onboard::estimator::EstimatorKind;
 /// stalls, flies the onboard default (50 ms).
 pub const SIM_IMU_TIMEOUT_S: f64 = 0.3;
 
-/// The onboard TOML for a simulated vehicle under `profile`: the IMU timeout above and the
-/// estimator the lockstep flies for that profile (the exact attitude for `ideal`).
+/// `[preflight]` for a simulated vehicle: missed loop deadlines neither refuse arming nor land it.
+///
+/// On the vehicle a loop that misses deadlines is a computer that cannot fly (preflight.rs). Here
+/// the daemon shares a PC with the simulator, the ground and whatever else runs (a CI machine
+/// running tests in parallel): its missed deadlines are the host's scheduling, and with the checks
+/// on a loaded machine turned arms into disarms and could land a demo mid-mission. They are still
+/// counted and logged. The other pre-flight checks stay on.
+pub const SIM_PREFLIGHT: &str =
+    "[preflight]\nmax_missed_ticks = 1000\nflight_max_missed_ticks = 0\n";
+
+/// The onboard TOML for a simulated vehicle under `profile`: the IMU timeout above, the estimator
+/// the lockstep flies for that profile (the exact attitude for `ideal`), and the loop-health checks
+/// off ([`SIM_PREFLIGHT`]).
 pub fn onboard_sim_toml(profile: &Profile) -> String {
     let kind = match estimator_for(profile).kind {
         EstimatorKind::Ideal => "ideal",
@@ -25,7 +36,8 @@ pub fn onboard_sim_toml(profile: &Profile) -> String {
     };
     format!(
         "# Written by sim-link for the `{}` profile (sim-link/src/realtime/onboard_config.rs).\n\
-         [failsafe]\nimu_timeout_s = {SIM_IMU_TIMEOUT_S}\n\n[estimator]\nkind = \"{kind}\"\n",
+         [failsafe]\nimu_timeout_s = {SIM_IMU_TIMEOUT_S}\n\n[estimator]\nkind = \"{kind}\"\n\n\
+         {SIM_PREFLIGHT}",
         profile.name
     )
 }
@@ -42,6 +54,11 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{}: {e}\n{text}", p.name));
             assert_eq!(cfg.failsafe.imu_timeout_s, SIM_IMU_TIMEOUT_S);
             assert_eq!(cfg.estimator.kind, estimator_for(&p).kind);
+            cfg.validate()
+                .unwrap_or_else(|e| panic!("{}: {e}\n{text}", p.name));
+            assert_eq!(cfg.preflight.flight_max_missed_ticks, 0);
+            assert_eq!(cfg.preflight.max_missed_ticks, 1000);
+            assert!(cfg.preflight.enabled, "the other pre-flight checks stay on");
         }
     }
 }

@@ -220,8 +220,20 @@ pub struct MissionConfig {
     pub touchdown_height_m: f64,
     /// Setpoints sent before the arm command [ms].
     pub pre_arm_ms: u64,
-    /// After SIGINT, how long a landing may take before the ground disarms regardless [s].
+    /// After SIGINT, how long a landing may take before the ground disarms regardless [s], 1..=600.
     pub shutdown_land_timeout_s: f64,
+    /// Flying without fresh telemetry this long aborts the mission to land [s], 0.5..=60.
+    pub blind_abort_s: f64,
+    /// Distance from the reference above which the mission aborts to land [m], 0.1..=50.
+    pub max_tracking_error_m: f64,
+    /// How long the error must stay above `max_tracking_error_m` before the abort [s], 0..=10.
+    pub tracking_error_hold_s: f64,
+    /// Horizontal distance from the origin beyond which the mission aborts to land [m], 0.5..=1000.
+    pub geofence_radius_m: f64,
+    /// Height above the floor beyond which the mission aborts to land [m], 0.2..=100.
+    pub geofence_height_m: f64,
+    /// After attaching to a vehicle found armed: `land` (default), `hold` or `resume`.
+    pub on_attach: crate::station::AttachMode,
 }
 
 impl Default for MissionConfig {
@@ -234,6 +246,12 @@ impl Default for MissionConfig {
             touchdown_height_m: 0.05,
             pre_arm_ms: 300,
             shutdown_land_timeout_s: 10.0,
+            blind_abort_s: 3.0,
+            max_tracking_error_m: 2.0,
+            tracking_error_hold_s: 0.5,
+            geofence_radius_m: 20.0,
+            geofence_height_m: 5.0,
+            on_attach: crate::station::AttachMode::Land,
         }
     }
 }
@@ -252,6 +270,10 @@ pub struct LinkConfig {
     pub command_attempts: u32,
     /// Setpoints stop when the newest pose is older than this [ms].
     pub pose_timeout_ms: u64,
+    /// Telemetry older than this: vehicle link degraded, integrators frozen [ms], 100..=5000.
+    pub telemetry_timeout_ms: u64,
+    /// Nothing from the vehicle this long: vehicle link lost [ms], telemetry_timeout_ms..=60000.
+    pub link_lost_ms: u64,
 }
 
 impl Default for LinkConfig {
@@ -262,6 +284,8 @@ impl Default for LinkConfig {
             command_retry_ms: 100,
             command_attempts: 30,
             pose_timeout_ms: 200,
+            telemetry_timeout_ms: 500,
+            link_lost_ms: 2000,
         }
     }
 }
@@ -386,33 +410,165 @@ impl Config {
         ))
     }
 
-    /// Checks ranges that the types cannot express.
+    /// Every numeric value of the file with its range and unit: `(key, value, min, max, unit)`, bounds
+    /// inclusive. NaN is outside every range. The ranges are what the ground can fly with, not what
+    /// the types hold: `touchdown_height_m = 0.6` would disarm in the air, `command_attempts = 0` would
+    /// never command.
+    pub fn ranges(&self) -> Vec<(&'static str, f64, f64, f64, &'static str)> {
+        let (m, l, f) = (&self.mission, &self.link, &self.filter);
+        vec![
+            (
+                "serial.baud",
+                f64::from(self.serial.baud),
+                1200.0,
+                4e6,
+                "bit/s",
+            ),
+            ("pose.latency_ms", self.pose.latency_ms, 0.0, 500.0, "ms"),
+            (
+                "mission.duration_s",
+                m.duration_s.unwrap_or(1.0),
+                0.1,
+                86_400.0,
+                "s",
+            ),
+            ("mission.land_speed_m_s", m.land_speed_m_s, 0.05, 2.0, "m/s"),
+            (
+                "mission.touchdown_height_m",
+                m.touchdown_height_m,
+                0.0,
+                0.15,
+                "m",
+            ),
+            (
+                "mission.pre_arm_ms",
+                m.pre_arm_ms as f64,
+                100.0,
+                10_000.0,
+                "ms",
+            ),
+            (
+                "mission.shutdown_land_timeout_s",
+                m.shutdown_land_timeout_s,
+                1.0,
+                600.0,
+                "s",
+            ),
+            ("mission.blind_abort_s", m.blind_abort_s, 0.5, 60.0, "s"),
+            (
+                "mission.max_tracking_error_m",
+                m.max_tracking_error_m,
+                0.1,
+                50.0,
+                "m",
+            ),
+            (
+                "mission.tracking_error_hold_s",
+                m.tracking_error_hold_s,
+                0.0,
+                10.0,
+                "s",
+            ),
+            (
+                "mission.geofence_radius_m",
+                m.geofence_radius_m,
+                0.5,
+                1000.0,
+                "m",
+            ),
+            (
+                "mission.geofence_height_m",
+                m.geofence_height_m,
+                0.2,
+                100.0,
+                "m",
+            ),
+            ("link.setpoint_hz", l.setpoint_hz, 1.0, 1000.0, "Hz"),
+            (
+                "link.heartbeat_ms",
+                l.heartbeat_ms as f64,
+                50.0,
+                5000.0,
+                "ms",
+            ),
+            (
+                "link.command_retry_ms",
+                l.command_retry_ms as f64,
+                10.0,
+                5000.0,
+                "ms",
+            ),
+            (
+                "link.command_attempts",
+                f64::from(l.command_attempts),
+                1.0,
+                1000.0,
+                "count",
+            ),
+            (
+                "link.pose_timeout_ms",
+                l.pose_timeout_ms as f64,
+                10.0,
+                2000.0,
+                "ms",
+            ),
+            (
+                "link.telemetry_timeout_ms",
+                l.telemetry_timeout_ms as f64,
+                100.0,
+                5000.0,
+                "ms",
+            ),
+            (
+                "link.link_lost_ms",
+                l.link_lost_ms as f64,
+                100.0,
+                60_000.0,
+                "ms",
+            ),
+            ("filter.pos_noise_std_m", f.pos_noise_std_m, 1e-6, 1.0, "m"),
+            (
+                "filter.psi_noise_std_rad",
+                f.psi_noise_std_rad,
+                1e-6,
+                1.0,
+                "rad",
+            ),
+            ("filter.pos_jerk_psd", f.pos_jerk_psd, 1e-6, 1e6, "m²/s⁵"),
+            ("filter.psi_jerk_psd", f.psi_jerk_psd, 1e-6, 1e6, "rad²/s⁵"),
+            ("filter.reset_after_s", f.reset_after_s, 0.01, 10.0, "s"),
+            (
+                "realtime.fifo_priority",
+                f64::from(self.realtime.fifo_priority),
+                0.0,
+                99.0,
+                "",
+            ),
+        ]
+    }
+
+    /// Checks ranges that the types cannot express ([`Config::ranges`]) and values that contradict
+    /// each other.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
-        if self.serial.baud == 0 {
-            return bad("serial.baud must be positive".into());
+        for (key, v, lo, hi, unit) in self.ranges() {
+            // `contains` is false for NaN.
+            if !(lo..=hi).contains(&v) {
+                return bad(format!("{key} = {v} is outside {lo}..={hi} {unit}"));
+            }
         }
-        if !(self.link.setpoint_hz > 0.0 && self.link.setpoint_hz <= 1000.0) {
+        if self.link.link_lost_ms < self.link.telemetry_timeout_ms {
             return bad(format!(
-                "link.setpoint_hz = {} is outside (0, 1000]",
-                self.link.setpoint_hz
+                "link.link_lost_ms = {} is below link.telemetry_timeout_ms = {}: the link would be lost \
+                 before it is degraded",
+                self.link.link_lost_ms, self.link.telemetry_timeout_ms
             ));
         }
-        if !(self.mission.land_speed_m_s > 0.0 && self.mission.land_speed_m_s <= 2.0) {
+        if (self.link.pose_timeout_ms as f64) < 1000.0 / self.link.setpoint_hz {
             return bad(format!(
-                "mission.land_speed_m_s = {} is outside (0, 2]",
-                self.mission.land_speed_m_s
-            ));
-        }
-        if let Some(d) = self.mission.duration_s
-            && !(d > 0.0 && d.is_finite())
-        {
-            return bad(format!("mission.duration_s = {d} must be positive"));
-        }
-        if !(0..=99).contains(&self.realtime.fifo_priority) {
-            return bad(format!(
-                "realtime.fifo_priority = {} is outside 0..=99",
-                self.realtime.fifo_priority
+                "link.pose_timeout_ms = {} is shorter than one setpoint period at link.setpoint_hz = {}: \
+                 every other frame would be withheld",
+                self.link.pose_timeout_ms, self.link.setpoint_hz
             ));
         }
         AxisMap::parse(&self.pose.axis_map).map_err(ConfigError::Invalid)?;
@@ -458,6 +614,14 @@ impl Config {
             // With a GCS bridge that arms (docs/mavlink.md), the GCS's arm is the start.
             auto_start: self.mission.auto_start && !self.mavlink.gcs_arms(),
             duration: self.mission.duration_s,
+            telemetry_timeout: Duration::from_millis(self.link.telemetry_timeout_ms),
+            link_lost_after: Duration::from_millis(self.link.link_lost_ms),
+            blind_abort_after: Duration::from_secs_f64(self.mission.blind_abort_s),
+            max_tracking_error: self.mission.max_tracking_error_m,
+            tracking_error_hold: Duration::from_secs_f64(self.mission.tracking_error_hold_s),
+            geofence_radius: self.mission.geofence_radius_m,
+            geofence_height: self.mission.geofence_height_m,
+            on_attach: self.mission.on_attach,
             ..StationConfig::default()
         }
     }
@@ -541,6 +705,137 @@ mod tests {
         );
         assert_eq!(c.gains.a41, [2.5, 2.5]);
         assert_eq!(c.station().setpoint_period, Duration::from_millis(40));
+    }
+
+    /// Every key of the file: a value that must be accepted, then values that must be refused (out of
+    /// range, NaN, wrong type). A key missing from the schema fails the "accepted" half (unknown keys
+    /// are refused), so the list cannot name keys that do not exist.
+    const KEYS: &[(&str, &str, &str, &[&str])] = &[
+        ("vehicle", "name", "\"quad\"", &["1"]),
+        ("serial", "device", "\"/dev/ttyUSB0\"", &["1"]),
+        ("serial", "baud", "115200", &["0", "-1", "\"fast\""]),
+        ("pose", "source", "\"sim\"", &["\"vicon\""]),
+        ("pose", "bind", "\"127.0.0.1:14600\"", &["\"nowhere\""]),
+        ("pose", "multicast", "\"239.255.42.99\"", &["\"x\""]),
+        ("pose", "interface", "\"0.0.0.0\"", &["\"x\""]),
+        ("pose", "natnet_version", "\"4.1\"", &["\"2.5\""]),
+        ("pose", "rigid_body_id", "2", &["\"a\""]),
+        (
+            "pose",
+            "axis_map",
+            "[\"+x\", \"+z\", \"-y\"]",
+            &["[\"+x\", \"+x\", \"-y\"]"],
+        ),
+        ("pose", "latency_ms", "5.0", &["-1.0", "nan", "1e9"]),
+        ("pose", "status_to", "\"127.0.0.1:14601\"", &["\"x\""]),
+        ("mission", "scenario", "\"hover\"", &["1"]),
+        (
+            "mission",
+            "duration_s",
+            "10.0",
+            &["0.0", "-1.0", "nan", "inf"],
+        ),
+        ("mission", "auto_start", "false", &["1"]),
+        ("mission", "land_speed_m_s", "0.3", &["0.0", "5.0", "nan"]),
+        (
+            "mission",
+            "touchdown_height_m",
+            "0.05",
+            &["0.6", "-0.1", "nan"],
+        ),
+        ("mission", "pre_arm_ms", "300", &["0", "-1"]),
+        (
+            "mission",
+            "shutdown_land_timeout_s",
+            "10.0",
+            &["-1.0", "0.0", "nan", "1e6"],
+        ),
+        (
+            "mission",
+            "blind_abort_s",
+            "3.0",
+            &["0.0", "-3.0", "nan", "1e3"],
+        ),
+        (
+            "mission",
+            "max_tracking_error_m",
+            "2.0",
+            &["0.0", "nan", "1e3"],
+        ),
+        (
+            "mission",
+            "tracking_error_hold_s",
+            "0.5",
+            &["-0.5", "nan", "60.0"],
+        ),
+        (
+            "mission",
+            "geofence_radius_m",
+            "20.0",
+            &["0.0", "nan", "1e5"],
+        ),
+        (
+            "mission",
+            "geofence_height_m",
+            "5.0",
+            &["0.0", "nan", "1e5"],
+        ),
+        ("mission", "on_attach", "\"hold\"", &["\"fly\""]),
+        ("link", "setpoint_hz", "50.0", &["0.0", "nan", "5000.0"]),
+        ("link", "heartbeat_ms", "500", &["0", "100000"]),
+        ("link", "command_retry_ms", "100", &["0", "-5"]),
+        ("link", "command_attempts", "30", &["0", "-1"]),
+        ("link", "pose_timeout_ms", "200", &["0", "10", "100000"]),
+        ("link", "telemetry_timeout_ms", "500", &["0", "3000"]),
+        ("link", "link_lost_ms", "2000", &["400", "1000000"]),
+        (
+            "filter",
+            "pos_noise_std_m",
+            "0.001",
+            &["0.0", "-1.0", "nan"],
+        ),
+        ("filter", "psi_noise_std_rad", "0.002", &["0.0", "nan"]),
+        ("filter", "pos_jerk_psd", "10.0", &["0.0", "nan", "inf"]),
+        ("filter", "psi_jerk_psd", "20.0", &["-1.0", "nan"]),
+        ("filter", "reset_after_s", "0.5", &["0.0", "nan", "100.0"]),
+        ("telemetry", "csv", "\"t.csv\"", &["1"]),
+        ("telemetry", "summary_json", "\"s.json\"", &["1"]),
+        ("realtime", "fifo_priority", "0", &["100", "-1"]),
+    ];
+
+    #[test]
+    fn every_key_has_a_range_and_bad_values_are_refused() {
+        for (table, key, good, bads) in KEYS {
+            // `link_lost_ms` must stay above `telemetry_timeout_ms`; the test's bad value 3000 for the
+            // latter is refused by its range, not by that contradiction.
+            let text = format!("[{table}]\n{key} = {good}\n");
+            let c = Config::from_toml(&text, Path::new("k.toml"))
+                .unwrap_or_else(|e| panic!("{table}.{key} = {good}: {e}"));
+            c.validate()
+                .unwrap_or_else(|e| panic!("{table}.{key} = {good}: {e}"));
+            for bad in *bads {
+                let text = format!("[{table}]\n{key} = {bad}\n");
+                let refused = Config::from_toml(&text, Path::new("k.toml"))
+                    .and_then(|c| c.validate())
+                    .is_err();
+                assert!(refused, "{table}.{key} = {bad} accepted");
+            }
+        }
+        // Every numeric range names a key of the list above.
+        for (key, ..) in Config::default().ranges() {
+            assert!(
+                KEYS.iter().any(|(t, k, ..)| format!("{t}.{k}") == key),
+                "{key} not enumerated"
+            );
+        }
+        // A contradiction between two keys in range.
+        let c = Config::from_toml(
+            "[link]\ntelemetry_timeout_ms = 1000\nlink_lost_ms = 800\n",
+            Path::new("k.toml"),
+        )
+        .expect("parses");
+        let e = c.validate().expect_err("lost before degraded");
+        assert!(e.to_string().contains("link.link_lost_ms"), "{e}");
     }
 
     #[test]

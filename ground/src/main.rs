@@ -102,6 +102,11 @@ struct Cli {
     /// overrides `controller`. The vehicle must run the same one.
     #[arg(long, value_name = "KIND")]
     controller: Option<common::controller_kind::ControllerKind>,
+    /// What to do when the vehicle is found armed (flying) at start: land (default), hold where it
+    /// is, or resume the mission from its start point (overrides mission.on_attach). The ground never
+    /// arms an armed vehicle.
+    #[arg(long, value_enum, value_name = "MODE")]
+    on_attach: Option<ground::station::AttachMode>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -155,6 +160,9 @@ fn configure(cli: &Cli) -> Result<Config> {
     }
     if let Some(c) = cli.controller {
         cfg.controller = c;
+    }
+    if let Some(a) = cli.on_attach {
+        cfg.mission.on_attach = a;
     }
     cfg.validate()?;
     Ok(cfg)
@@ -531,11 +539,12 @@ impl Daemon {
         let (e, r) = (st.estimate(), st.reference());
         let l = st.link_stats();
         tracing::info!(
-            "t={:.1}s phase={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={} \
+            "t={:.1}s phase={} link={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={} \
              rx_malformed={} rx_replays={} rx_mac_failures={} rx_downgrades={} rx_reorders={} rx_lost={} \
              vehicle_link: {}",
             st.mission_time(now).unwrap_or(0.0),
             st.phase().name(),
+            st.link_state().name(),
             e.pos.x,
             e.pos.y,
             e.pos.z,
@@ -625,6 +634,26 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
                     phase.name()
                 );
             }
+            StationEvent::Link { at, from, to } => {
+                if to == ground::vehicle_link::LinkState::Connected {
+                    tracing::info!(
+                        "t={:.3}s vehicle link {} -> {}",
+                        at.as_secs_f64(),
+                        from.name(),
+                        to.name()
+                    );
+                } else {
+                    tracing::warn!(
+                        "t={:.3}s vehicle link {} -> {}",
+                        at.as_secs_f64(),
+                        from.name(),
+                        to.name()
+                    );
+                }
+            }
+            StationEvent::Warning { at, message } => {
+                tracing::warn!("t={:.3}s {message}", at.as_secs_f64());
+            }
             StationEvent::Ack { kind, accepted } => {
                 tracing::info!(
                     "t={:.3}s {:?} {}",
@@ -651,6 +680,15 @@ struct Summary {
     setpoints_withheld: u64,
     heartbeats_sent: u64,
     commands_sent: u64,
+    /// Commands the vehicle explicitly refused.
+    commands_refused: u64,
+    /// Why the mission was aborted (null when it was not).
+    abort_reason: Option<&'static str>,
+    /// Whether the ground attached to a vehicle it found armed.
+    attached: bool,
+    /// The vehicle link's state at exit and its changes.
+    link_state: ground::vehicle_link::LinkState,
+    link_state_stats: ground::vehicle_link::LinkStateStats,
     law_steps: u64,
     poses: u64,
     telemetry_received: u64,
@@ -674,6 +712,7 @@ impl Summary {
             poses,
             telemetry_received,
             setpoints_withheld,
+            commands_refused,
         } = station.stats();
         Self {
             phase: station.phase().name(),
@@ -684,6 +723,11 @@ impl Summary {
             setpoints_withheld,
             heartbeats_sent,
             commands_sent,
+            commands_refused,
+            abort_reason: station.abort_reason(),
+            attached: station.attached(),
+            link_state: station.link_state(),
+            link_state_stats: station.link_state_stats(),
             law_steps,
             poses,
             telemetry_received,
@@ -750,11 +794,16 @@ mod tests {
         assert_eq!(
             top,
             [
+                "abort_reason",
+                "attached",
+                "commands_refused",
                 "commands_sent",
                 "downlink",
                 "heartbeats_sent",
                 "interrupted",
                 "law_steps",
+                "link_state",
+                "link_state_stats",
                 "phase",
                 "poses",
                 "serial",

@@ -28,7 +28,22 @@ use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseMeasurement};
 use crate::scenario::Scenario;
 use crate::trajectory::RefSample;
+use crate::vehicle_link::{LinkState, VehicleLink};
 use crate::waveform::Deriv;
+
+/// What a ground started next to an already armed, flying vehicle does after it attached (holding the
+/// vehicle where it is): `--on-attach`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum AttachMode {
+    /// Land from where it is (the default: an unknown situation ends on the floor).
+    #[default]
+    Land,
+    /// Hold the position until the operator lands (SIGINT) or the mission is aborted.
+    Hold,
+    /// Fly to the scenario's start point at `land_speed` and fly the mission from there.
+    Resume,
+}
 
 /// Timing and mission settings. Defaults are the paper's rates and conservative lab values.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,8 +61,24 @@ pub struct StationConfig {
     /// No setpoints are sent when the newest pose is older than this [s]: without pose the ground cannot
     /// control, and silence lets the vehicle's failsafe act instead of flying on a stale command.
     pub pose_timeout: Duration,
-    /// Telemetry older than this counts as "vehicle state unknown" (integrators freeze) [s].
+    /// Telemetry older than this counts as "vehicle state unknown" (integrators freeze) and the link as
+    /// degraded [s].
     pub telemetry_timeout: Duration,
+    /// Nothing at all from the vehicle for this long: link lost [s] (≥ `telemetry_timeout`).
+    pub link_lost_after: Duration,
+    /// Flying without fresh telemetry for this long aborts the mission to land [s].
+    pub blind_abort_after: Duration,
+    /// Distance between the estimate and the reference above which the mission aborts to land [m].
+    pub max_tracking_error: f64,
+    /// How long the error must stay above `max_tracking_error` before the abort [s] (one noisy
+    /// sample is not a fault).
+    pub tracking_error_hold: Duration,
+    /// Horizontal distance from the origin beyond which the mission aborts to land [m].
+    pub geofence_radius: f64,
+    /// Height above the floor beyond which the mission aborts to land [m].
+    pub geofence_height: f64,
+    /// What to do after attaching to a vehicle found armed.
+    pub on_attach: AttachMode,
     /// Descent speed of the landing reference [m/s].
     pub land_speed: f64,
     /// Height above the floor at which the vehicle counts as landed [m].
@@ -70,6 +101,13 @@ impl Default for StationConfig {
             pre_arm: Duration::from_millis(300),
             pose_timeout: Duration::from_millis(200),
             telemetry_timeout: Duration::from_millis(500),
+            link_lost_after: Duration::from_secs(2),
+            blind_abort_after: Duration::from_secs(3),
+            max_tracking_error: 2.0,
+            tracking_error_hold: Duration::from_millis(500),
+            geofence_radius: 20.0,
+            geofence_height: 5.0,
+            on_attach: AttachMode::Land,
             land_speed: 0.3,
             touchdown_height: 0.05,
             touchdown_settle: Duration::from_millis(500),
@@ -172,6 +210,22 @@ pub enum StationEvent {
         /// Accepted or refused.
         accepted: bool,
     },
+    /// The vehicle link changed state (logged at WARN unless it became connected).
+    Link {
+        /// When.
+        at: Duration,
+        /// The state before.
+        from: LinkState,
+        /// The state now.
+        to: LinkState,
+    },
+    /// Something the operator must know about (logged at WARN): an abort, a refusal, an attach.
+    Warning {
+        /// When.
+        at: Duration,
+        /// What happened, for the log.
+        message: &'static str,
+    },
 }
 
 /// Counters for the summary.
@@ -191,6 +245,8 @@ pub struct StationStats {
     pub telemetry_received: u64,
     /// Setpoint slots skipped because the pose was stale [slots].
     pub setpoints_withheld: u64,
+    /// Commands the vehicle explicitly refused [count].
+    pub commands_refused: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -205,6 +261,16 @@ struct Landing {
     start: Duration,
     from: Vector3<f64>,
     psi: f64,
+}
+
+/// A fixed position to hold (after an attach), and where to go from there on `resume`.
+#[derive(Debug, Clone, Copy)]
+struct Hold {
+    start: Duration,
+    at: Vector3<f64>,
+    psi: f64,
+    /// Resume: fly from `at` to the scenario's start at `land_speed`, then start the mission.
+    resume: bool,
 }
 
 /// The ground station pipeline.
@@ -238,6 +304,21 @@ pub struct Station {
     vehicle_heartbeat: Option<(Duration, Heartbeat)>,
     events: VecDeque<StationEvent>,
     stats: StationStats,
+    link: VehicleLink,
+    /// Why the mission was aborted while airborne: it still lands, then ends `Aborted`.
+    abort: Option<&'static str>,
+    /// Since when the tracking error is above its limit.
+    tracking_error_since: Option<Duration>,
+    /// Holding a position instead of flying the scenario (attach).
+    hold: Option<Hold>,
+    /// Whether the ground attached to an airborne vehicle instead of arming it.
+    attached: bool,
+    /// Whether the "waiting for the vehicle's state" warning was given.
+    warned_unknown: bool,
+    /// Whether an Arm command was ever sent (a vehicle found armed after that is ours, not an attach).
+    arm_sent: bool,
+    /// Since when the ground flies the vehicle (arm acknowledged or attached).
+    airborne_since: Option<Duration>,
 }
 
 fn constant(v: f64) -> Deriv {
@@ -254,6 +335,7 @@ impl Station {
         filter: PoseFilter,
     ) -> Self {
         let law = law.into();
+        let cfg_link = (cfg.telemetry_timeout, cfg.link_lost_after);
         Self {
             cfg,
             scenario,
@@ -283,6 +365,14 @@ impl Station {
             vehicle_heartbeat: None,
             events: VecDeque::new(),
             stats: StationStats::default(),
+            link: VehicleLink::new(cfg_link.0, cfg_link.1),
+            abort: None,
+            tracking_error_since: None,
+            hold: None,
+            attached: false,
+            warned_unknown: false,
+            arm_sent: false,
+            airborne_since: None,
         }
     }
 
@@ -341,6 +431,43 @@ impl Station {
     /// Counters.
     pub fn stats(&self) -> StationStats {
         self.stats
+    }
+
+    /// The vehicle link's state (as of the latest input or poll).
+    pub fn link_state(&self) -> LinkState {
+        self.link.state()
+    }
+
+    /// The vehicle link's counters.
+    pub fn link_state_stats(&self) -> crate::vehicle_link::LinkStateStats {
+        self.link.stats()
+    }
+
+    /// Why the mission was aborted, if it was.
+    pub fn abort_reason(&self) -> Option<&'static str> {
+        match self.phase {
+            MissionPhase::Aborted => self.abort.or(Some("aborted")),
+            _ => self.abort,
+        }
+    }
+
+    /// Whether the ground attached to a vehicle it found armed, instead of arming it.
+    pub fn attached(&self) -> bool {
+        self.attached
+    }
+
+    /// The vehicle's arming state from its newest telemetry or heartbeat no older than
+    /// `link_lost_after`; `None` when nothing that recent came.
+    pub fn vehicle_arm_state(&self, now: Duration) -> Option<ArmState> {
+        let tm = self.telemetry.map(|(at, t)| (at, t.arm));
+        let hb = self.vehicle_heartbeat.map(|(at, h)| (at, h.arm));
+        let newest = match (tm, hb) {
+            (Some(a), Some(b)) => Some(if b.0 > a.0 { b } else { a }),
+            (a, b) => a.or(b),
+        };
+        newest
+            .filter(|(at, _)| now.saturating_sub(*at) <= self.cfg.link_lost_after)
+            .map(|(_, arm)| arm)
     }
 
     /// Replaces the link's two ends: a keyed link is `LinkSender::Auth` (direction ground → vehicle)
@@ -457,6 +584,55 @@ impl Station {
         self.set_phase(MissionPhase::Disarming, now, "kill requested");
     }
 
+    /// The end of a mission: `Done`, or `Aborted` with the abort's reason when it was aborted in the air
+    /// (it landed, but the flight did not go as planned: exit 1).
+    fn finish_mission(&mut self, now: Duration, reason: &'static str) {
+        match self.abort {
+            Some(why) => self.set_phase(MissionPhase::Aborted, now, why),
+            None => self.set_phase(MissionPhase::Done, now, reason),
+        }
+    }
+
+    fn warn(&mut self, now: Duration, message: &'static str) {
+        self.events
+            .push_back(StationEvent::Warning { at: now, message });
+    }
+
+    /// Aborts the mission in the air: land from where the vehicle is, end `Aborted`.
+    fn abort_to_land(&mut self, now: Duration, reason: &'static str) {
+        if self.abort.is_some() {
+            return;
+        }
+        self.abort = Some(reason);
+        self.warn(now, reason);
+        if self.phase == MissionPhase::Flying {
+            self.begin_landing(now, reason);
+        }
+    }
+
+    /// Takes over a vehicle found armed before the ground sent anything: hold it where it is, then land,
+    /// hold or resume as `on_attach` says. Never arms, never sends the pre-arm setpoints of the take-off
+    /// point.
+    fn attach(&mut self, now: Duration, arm: ArmState) {
+        self.attached = true;
+        self.arm_at = None;
+        self.airborne_since = Some(now);
+        self.hold = Some(Hold {
+            start: now,
+            at: self.est.pos,
+            psi: self.est.psi,
+            resume: self.cfg.on_attach == AttachMode::Resume,
+        });
+        self.warn(
+            now,
+            "attached to a vehicle that was already armed: holding where it is",
+        );
+        self.set_phase(MissionPhase::Flying, now, "attached to an armed vehicle");
+        if arm == ArmState::Landing || self.cfg.on_attach == AttachMode::Land {
+            self.begin_landing(now, "attached: landing");
+        }
+    }
+
     fn begin_landing(&mut self, now: Duration, reason: &'static str) {
         // Descend from the current reference if the vehicle is near it, else from where it is.
         let here = self.est.pos;
@@ -472,6 +648,10 @@ impl Station {
             psi: self.reference.psi[0],
         });
         self.touchdown_since = None;
+        self.hold = None;
+        // The vehicle's own landing (its descent loop owns the vertical, it disarms on touchdown); the
+        // descending reference stays, for the horizontal and for a vehicle that refuses Land.
+        self.queue(CommandKind::Land, now);
         self.set_phase(MissionPhase::Landing, now, reason);
     }
 
@@ -480,8 +660,16 @@ impl Station {
         // Floor is z = 0 (NED). Aim at it, not below: the touchdown check ([`Self::advance`]) fires within
         // `touchdown_height` of it, and a reference under the floor would only wind the z error up.
         let target = 0.0;
-        let z = (l.from.z + self.cfg.land_speed * t).min(target);
-        let vz = if z < target { self.cfg.land_speed } else { 0.0 };
+        let (mut z, mut vz) = {
+            let z = (l.from.z + self.cfg.land_speed * t).min(target);
+            (z, if z < target { self.cfg.land_speed } else { 0.0 })
+        };
+        if self.vehicle_landing(now) {
+            // The vehicle's descent loop sets the vertical (its own, slower speed): a reference running
+            // ahead of it would only grow a z error that nobody acts on.
+            z = self.est.pos.z.min(target);
+            vz = self.est.vel.z;
+        }
         RefSample {
             x: constant(l.from.x),
             y: constant(l.from.y),
@@ -490,8 +678,37 @@ impl Station {
         }
     }
 
+    fn hold_reference(&self, h: &Hold, now: Duration) -> RefSample {
+        let mut at = h.at;
+        let mut vel = Vector3::zeros();
+        if h.resume {
+            let r0 = self.scenario.reference.sample(0.0);
+            let target = Vector3::new(r0.x[0], r0.y[0], r0.z[0]);
+            let d = target - h.at;
+            let dist = d.norm();
+            let t = now.saturating_sub(h.start).as_secs_f64();
+            let s = self.cfg.land_speed * t;
+            if s < dist {
+                at = h.at + d * (s / dist);
+                vel = d * (self.cfg.land_speed / dist);
+            } else {
+                at = target;
+            }
+        }
+        RefSample {
+            x: [at.x, vel.x, 0.0, 0.0, 0.0],
+            y: [at.y, vel.y, 0.0, 0.0, 0.0],
+            z: [at.z, vel.z, 0.0, 0.0, 0.0],
+            psi: constant(h.psi),
+        }
+    }
+
     fn reference_at(&self, now: Duration) -> RefSample {
         match self.phase {
+            MissionPhase::Flying if self.hold.is_some() => match &self.hold {
+                Some(h) => self.hold_reference(h, now),
+                None => self.scenario.reference.sample(0.0),
+            },
             MissionPhase::Flying => {
                 let t = self.mission_time(now).unwrap_or(0.0).min(self.duration());
                 self.scenario.reference.sample(t)
@@ -502,6 +719,13 @@ impl Station {
             },
             _ => self.scenario.reference.sample(0.0),
         }
+    }
+
+    /// Whether fresh telemetry says the vehicle is in its Landing state.
+    fn vehicle_landing(&self, now: Duration) -> bool {
+        self.telemetry.is_some_and(|(at, tm)| {
+            now.saturating_sub(at) <= self.cfg.telemetry_timeout && tm.arm == ArmState::Landing
+        })
     }
 
     fn vehicle_following(&self, now: Duration) -> bool {
@@ -559,8 +783,46 @@ impl Station {
 
     /// Mission transitions that depend on time and state.
     fn advance(&mut self, now: Duration) {
+        if let Some((from, to)) = self.link.update(now) {
+            self.events
+                .push_back(StationEvent::Link { at: now, from, to });
+        }
+        if matches!(self.phase, MissionPhase::Flying | MissionPhase::Landing)
+            && let Some(since) = self.airborne_since
+        {
+            let blind = self.link.blind_for(now, since);
+            self.link.note_blind(blind);
+            if self.phase == MissionPhase::Flying && blind > self.cfg.blind_abort_after {
+                self.abort_to_land(now, "flying blind: no telemetry from the vehicle");
+            }
+        }
+        if self.phase == MissionPhase::Flying {
+            self.check_envelope(now);
+        }
         match self.phase {
             MissionPhase::Arming => {
+                let state = self.vehicle_arm_state(now);
+                if !self.arm_sent
+                    && let Some(arm @ (ArmState::Armed | ArmState::Landing)) = state
+                {
+                    self.attach(now, arm);
+                    return;
+                }
+                if state.is_none() {
+                    // Nothing is sent before the vehicle's state is known (it may be airborne): the arm
+                    // waits, and its pre-arm setpoints with it.
+                    if !self.warned_unknown {
+                        self.warned_unknown = true;
+                        self.warn(
+                            now,
+                            "waiting for the vehicle's telemetry before sending anything",
+                        );
+                    }
+                    if self.arm_at.is_some() {
+                        self.arm_at = Some(now + self.cfg.pre_arm);
+                    }
+                    return;
+                }
                 if let Some(reason) = self.handshake.failure() {
                     tracing::warn!("not arming: {reason}");
                     self.set_phase(MissionPhase::Aborted, now, reason);
@@ -572,6 +834,7 @@ impl Station {
                     && self.handshake.confirmed()
                 {
                     self.arm_at = None;
+                    self.arm_sent = true;
                     self.queue(CommandKind::Arm, now);
                 }
             }
@@ -589,7 +852,29 @@ impl Station {
                     );
                     return;
                 }
-                if self.mission_time(now).unwrap_or(0.0) >= self.duration() {
+                if self.vehicle_landing(now)
+                    && now.saturating_sub(self.phase_since) > self.cfg.telemetry_timeout
+                {
+                    // Landing on its own (another ground's Land, an operator on the vehicle): follow it
+                    // down instead of flying on.
+                    self.begin_landing(now, "the vehicle is landing");
+                    return;
+                }
+                if let Some(h) = self.hold
+                    && h.resume
+                {
+                    let r0 = self.scenario.reference.sample(0.0);
+                    let d = (Vector3::new(r0.x[0], r0.y[0], r0.z[0]) - h.at).norm();
+                    if now.saturating_sub(h.start).as_secs_f64() * self.cfg.land_speed >= d {
+                        self.hold = None;
+                        self.mission_start = Some(now);
+                        self.warn(
+                            now,
+                            "attached vehicle at the scenario's start: resuming the mission",
+                        );
+                    }
+                }
+                if self.hold.is_none() && self.mission_time(now).unwrap_or(0.0) >= self.duration() {
                     self.begin_landing(now, "scenario finished");
                 }
             }
@@ -608,13 +893,32 @@ impl Station {
                     && now.saturating_sub(self.phase_since) > self.cfg.telemetry_timeout
                 {
                     self.pending = None;
-                    self.set_phase(MissionPhase::Done, now, "vehicle disarmed on touchdown");
+                    self.finish_mission(now, "vehicle disarmed on touchdown");
                 }
             }
             MissionPhase::Disarming if self.pending.is_none() => {
-                self.set_phase(MissionPhase::Done, now, "disarmed");
+                self.finish_mission(now, "disarmed");
             }
             _ => {}
+        }
+    }
+
+    /// The abort checks of a flight: tracking error held above its limit, geofence.
+    fn check_envelope(&mut self, now: Duration) {
+        let p = self.est.pos;
+        let r = &self.reference;
+        let err = (p - Vector3::new(r.x[0], r.y[0], r.z[0])).norm();
+        if err > self.cfg.max_tracking_error {
+            let since = *self.tracking_error_since.get_or_insert(now);
+            if now.saturating_sub(since) >= self.cfg.tracking_error_hold {
+                self.abort_to_land(now, "tracking error above mission.max_tracking_error_m");
+                return;
+            }
+        } else {
+            self.tracking_error_since = None;
+        }
+        if p.x.hypot(p.y) > self.cfg.geofence_radius || -p.z > self.cfg.geofence_height {
+            self.abort_to_land(now, "outside the geofence");
         }
     }
 
@@ -649,7 +953,12 @@ impl Station {
             Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
             Message::LinkStatus(s) => self.vehicle_link = Some(s),
             Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
-            _ => {}
+            _ => return,
+        }
+        if let Message::Telemetry(_) = f.message {
+            self.link.on_telemetry(now);
+        } else {
+            self.link.on_frame(now);
         }
     }
 
@@ -659,18 +968,38 @@ impl Station {
         if p.kind != kind {
             return;
         }
+        self.pending = None;
         if !accepted {
-            // Refused (e.g. arm before the vehicle saw fresh setpoints): keep retrying until attempts run out.
+            // A refusal is an answer, not a lost frame: resending would only be refused again (the ack
+            // carries no reason; the vehicle logs it).
+            self.stats.commands_refused += 1;
+            match kind {
+                CommandKind::Arm => {
+                    self.warn(now, "the vehicle refused to arm (see its log for why)");
+                    self.set_phase(MissionPhase::Aborted, now, "arm refused by the vehicle");
+                }
+                CommandKind::Land => {
+                    // Landing goes on with the ground's descending reference and its touchdown disarm.
+                    self.warn(
+                        now,
+                        "the vehicle refused Land: descending on the ground's reference",
+                    );
+                }
+                CommandKind::Disarm | CommandKind::Kill => {
+                    self.warn(now, "the vehicle refused to disarm");
+                    self.set_phase(MissionPhase::Aborted, now, "disarm refused by the vehicle");
+                }
+            }
             return;
         }
-        self.pending = None;
         match kind {
             CommandKind::Arm if self.phase == MissionPhase::Arming => {
                 self.mission_start = Some(now);
+                self.airborne_since = Some(now);
                 self.set_phase(MissionPhase::Flying, now, "armed");
             }
             CommandKind::Disarm | CommandKind::Kill => {
-                self.set_phase(MissionPhase::Done, now, "disarm acknowledged");
+                self.finish_mission(now, "disarm acknowledged");
             }
             _ => {}
         }
@@ -735,7 +1064,15 @@ impl Station {
             let pose_fresh = self
                 .last_pose_at
                 .is_some_and(|t| now.saturating_sub(t) <= self.cfg.pose_timeout);
-            let sending = !matches!(self.phase, MissionPhase::Done | MissionPhase::Aborted);
+            let sending = match self.phase {
+                MissionPhase::Done | MissionPhase::Aborted => false,
+                // Pre-arm setpoints aim at the take-off point: only to a vehicle known to be on the floor.
+                MissionPhase::WaitPose | MissionPhase::Arming => matches!(
+                    self.vehicle_arm_state(now),
+                    Some(ArmState::Disarmed | ArmState::Killed)
+                ),
+                _ => true,
+            };
             if let Some(sp) = self.setpoint.filter(|_| pose_fresh && sending) {
                 self.stats.setpoints_sent += 1;
                 return self.sender.encode_next(&Message::Setpoint(sp), buf).ok();

@@ -13,145 +13,8 @@ use protocol::{
     Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry, decode_frame, encode,
 };
 
-/// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
-/// (or wherever the test puts it).
-struct Rig {
-    st: Station,
-    now: Duration,
-    arm: ArmState,
-    failsafe: FailsafeState,
-    pos: Vector3<f64>,
-    follow: bool,
-    sent: Vec<(Duration, Message)>,
-    /// The vehicle's ends of the link (keyed or not, as the station's).
-    vehicle_tx: LinkSender,
-    vehicle_rx: LinkDecoder,
-    pose_every: Duration,
-    next_pose: Duration,
-    poses_on: bool,
-}
-
-impl Rig {
-    fn new(cfg: StationConfig, scenario: &str) -> Self {
-        let scenario = Scenario::load(scenario).expect("scenario");
-        let st = Station::new(
-            cfg,
-            scenario,
-            GroundLaw::new(GroundGains::paper()),
-            PoseFilter::new(PoseFilterParams::default()),
-        );
-        Self {
-            st,
-            now: Duration::ZERO,
-            arm: ArmState::Disarmed,
-            failsafe: FailsafeState::Nominal,
-            pos: Vector3::zeros(),
-            follow: true,
-            sent: Vec::new(),
-            vehicle_tx: LinkSender::Plain(Sender::new()),
-            vehicle_rx: LinkDecoder::Plain(Decoder::new()),
-            pose_every: Duration::from_millis(10),
-            next_pose: Duration::from_millis(10),
-            poses_on: true,
-        }
-    }
-
-    /// The same rig with both ends keyed with `key`.
-    fn keyed(cfg: StationConfig, scenario: &str, key: &Key) -> Self {
-        let mut rig = Self::new(cfg, scenario);
-        rig.st = rig.st.with_link(
-            LinkSender::Auth(AuthSender::new(
-                key,
-                Direction::GroundToVehicle,
-                0,
-                u64::MAX,
-            )),
-            LinkDecoder::Auth(AuthDecoder::new(key, Direction::VehicleToGround, None)),
-        );
-        rig.vehicle_tx = LinkSender::Auth(AuthSender::new(
-            key,
-            Direction::VehicleToGround,
-            0,
-            u64::MAX,
-        ));
-        rig.vehicle_rx = LinkDecoder::Auth(AuthDecoder::new(key, Direction::GroundToVehicle, None));
-        rig
-    }
-
-    fn reply(&mut self, msg: Message) {
-        let mut b = [0u8; protocol::MAX_FRAME_LEN];
-        let n = self.vehicle_tx.encode_next(&msg, &mut b).expect("encode");
-        self.st.handle_bytes(&b[..n], self.now);
-    }
-
-    fn telemetry(&mut self) {
-        self.reply(Message::Telemetry(Telemetry {
-            attitude_rad: [0.0; 3],
-            rates_rad_s: [0.0; 3],
-            beta3: [0.0; 2],
-            pwm_duty: [0.5; 4],
-            arm: self.arm,
-            failsafe: self.failsafe,
-            link: LinkCounters::default(),
-        }));
-    }
-
-    /// Advances virtual time by 1 ms steps up to `t`.
-    fn run_until(&mut self, t: Duration) {
-        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-        while self.now < t {
-            self.now += Duration::from_millis(1);
-            if self.poses_on && self.now >= self.next_pose {
-                self.next_pose += self.pose_every;
-                if self.follow {
-                    let r = self.st.reference();
-                    self.pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
-                }
-                self.st.handle_pose(
-                    PoseMeasurement {
-                        pos: self.pos,
-                        psi: 0.0,
-                        captured_at: self.now,
-                    },
-                    self.now,
-                );
-            }
-            while let Some(n) = self.st.poll_transmit(self.now, &mut buf) {
-                let mut got = Vec::new();
-                self.vehicle_rx.feed(&buf[..n], |f| got.push(f));
-                assert_eq!(got.len(), 1, "station emits valid frames");
-                let f = got[0];
-                self.sent.push((self.now, f.message));
-                if let Message::Command(c) = f.message {
-                    match c.kind {
-                        CommandKind::Arm => self.arm = ArmState::Armed,
-                        CommandKind::Disarm | CommandKind::Kill => self.arm = ArmState::Disarmed,
-                        CommandKind::Land => self.arm = ArmState::Landing,
-                    }
-                    self.reply(Message::CommandAck(CommandAck {
-                        kind: c.kind,
-                        accepted: true,
-                    }));
-                }
-            }
-            if self.now.as_millis() % 20 == 5 {
-                self.telemetry();
-            }
-        }
-    }
-
-    fn setpoint_times(&self) -> Vec<Duration> {
-        self.sent
-            .iter()
-            .filter(|(_, m)| matches!(m, Message::Setpoint(_)))
-            .map(|(t, _)| *t)
-            .collect()
-    }
-}
-
-fn ms(v: u64) -> Duration {
-    Duration::from_millis(v)
-}
+mod rig;
+use rig::{Rig, ms};
 
 #[test]
 fn setpoints_go_out_exactly_every_20_ms() {
@@ -204,37 +67,20 @@ fn commands_are_resent_until_acknowledged() {
         command_attempts: 5,
         ..StationConfig::default()
     };
-    let mut st = Station::new(
-        cfg,
-        Scenario::load("hover").expect("hover"),
-        GroundLaw::new(GroundGains::paper()),
-        PoseFilter::new(PoseFilterParams::default()),
-    );
-    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-    let mut arms = Vec::new();
-    for k in 0..2000u64 {
-        let now = ms(k);
-        if k % 10 == 0 {
-            st.handle_pose(
-                PoseMeasurement {
-                    pos: Vector3::zeros(),
-                    psi: 0.0,
-                    captured_at: now,
-                },
-                now,
-            );
-        }
-        while let Some(n) = st.poll_transmit(now, &mut buf) {
-            if let Message::Command(c) = decode_frame(&buf[..n]).expect("frame").0.message {
-                assert_eq!(c.kind, CommandKind::Arm);
-                arms.push(now);
-            }
-        }
-    }
-    // No vehicle answers: 5 sends 100 ms apart, then the mission gives up.
+    let mut rig = Rig::new(cfg, "hover");
+    // A vehicle that reports it is disarmed but never answers a command.
+    rig.acks_on = false;
+    rig.run_until(ms(2000));
+    let arms: Vec<Duration> = rig
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::Command(c) if c.kind == CommandKind::Arm))
+        .map(|(t, _)| *t)
+        .collect();
+    // No ack: 5 sends 100 ms apart, then the mission gives up.
     assert_eq!(arms.len(), 5);
     assert!(arms.windows(2).all(|w| w[1] - w[0] == ms(100)));
-    assert_eq!(st.phase(), MissionPhase::Aborted);
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
 }
 
 #[test]

@@ -184,6 +184,12 @@ impl StationRecorder {
                     }
                 ),
             ),
+            StationEvent::Link { at, from, to } => log.text(
+                *at,
+                *to != crate::vehicle_link::LinkState::Connected,
+                format!("vehicle link {} -> {}", from.name(), to.name()),
+            ),
+            StationEvent::Warning { at, message } => log.text(*at, true, (*message).to_string()),
         }
     }
 }

@@ -146,7 +146,11 @@ impl Rig {
             self.now += ms(1);
             if self.now.as_millis().is_multiple_of(10) {
                 let r = self.st.reference();
-                let pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
+                let mut pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
+                if self.arm == ArmState::Landing {
+                    // Landing, the vehicle's own descent loop sets the vertical (0.3 m/s here).
+                    pos.z = (self.st.estimate().pos.z + 0.003).min(0.0);
+                }
                 let meas = PoseMeasurement {
                     pos,
                     psi: 0.0,

@@ -1,0 +1,177 @@
+//! A scripted vehicle speaking the real protocol to a [`Station`] on virtual time (shared by the
+//! station test files).
+#![allow(dead_code)]
+
+use core::time::Duration;
+
+use ground::gains::GroundGains;
+use ground::law::GroundLaw;
+use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
+use ground::scenario::Scenario;
+use ground::station::{Station, StationConfig};
+use nalgebra::Vector3;
+use protocol::{
+    ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
+    Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry,
+};
+
+/// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
+/// (or wherever the test puts it).
+pub struct Rig {
+    pub st: Station,
+    pub now: Duration,
+    pub arm: ArmState,
+    pub failsafe: FailsafeState,
+    pub pos: Vector3<f64>,
+    pub follow: bool,
+    pub sent: Vec<(Duration, Message)>,
+    /// The vehicle's ends of the link (keyed or not, as the station's).
+    pub vehicle_tx: LinkSender,
+    pub vehicle_rx: LinkDecoder,
+    pub pose_every: Duration,
+    pub next_pose: Duration,
+    pub poses_on: bool,
+    /// Whether the vehicle sends telemetry (every 20 ms).
+    pub telemetry_on: bool,
+    /// Whether the vehicle answers commands at all.
+    pub acks_on: bool,
+    /// A command kind the vehicle refuses (negative ack, state unchanged).
+    pub refuse: Option<CommandKind>,
+}
+
+impl Rig {
+    pub fn new(cfg: StationConfig, scenario: &str) -> Self {
+        let scenario = Scenario::load(scenario).expect("scenario");
+        let st = Station::new(
+            cfg,
+            scenario,
+            GroundLaw::new(GroundGains::paper()),
+            PoseFilter::new(PoseFilterParams::default()),
+        );
+        Self {
+            st,
+            now: Duration::ZERO,
+            arm: ArmState::Disarmed,
+            failsafe: FailsafeState::Nominal,
+            pos: Vector3::zeros(),
+            follow: true,
+            sent: Vec::new(),
+            vehicle_tx: LinkSender::Plain(Sender::new()),
+            vehicle_rx: LinkDecoder::Plain(Decoder::new()),
+            pose_every: Duration::from_millis(10),
+            next_pose: Duration::from_millis(10),
+            poses_on: true,
+            telemetry_on: true,
+            acks_on: true,
+            refuse: None,
+        }
+    }
+
+    /// The same rig with both ends keyed with `key`.
+    pub fn keyed(cfg: StationConfig, scenario: &str, key: &Key) -> Self {
+        let mut rig = Self::new(cfg, scenario);
+        rig.st = rig.st.with_link(
+            LinkSender::Auth(AuthSender::new(
+                key,
+                Direction::GroundToVehicle,
+                0,
+                u64::MAX,
+            )),
+            LinkDecoder::Auth(AuthDecoder::new(key, Direction::VehicleToGround, None)),
+        );
+        rig.vehicle_tx = LinkSender::Auth(AuthSender::new(
+            key,
+            Direction::VehicleToGround,
+            0,
+            u64::MAX,
+        ));
+        rig.vehicle_rx = LinkDecoder::Auth(AuthDecoder::new(key, Direction::GroundToVehicle, None));
+        rig
+    }
+
+    pub fn reply(&mut self, msg: Message) {
+        let mut b = [0u8; protocol::MAX_FRAME_LEN];
+        let n = self.vehicle_tx.encode_next(&msg, &mut b).expect("encode");
+        self.st.handle_bytes(&b[..n], self.now);
+    }
+
+    pub fn telemetry(&mut self) {
+        self.reply(Message::Telemetry(Telemetry {
+            attitude_rad: [0.0; 3],
+            rates_rad_s: [0.0; 3],
+            beta3: [0.0; 2],
+            pwm_duty: [0.5; 4],
+            arm: self.arm,
+            failsafe: self.failsafe,
+            link: LinkCounters::default(),
+        }));
+    }
+
+    /// Advances virtual time by 1 ms steps up to `t`.
+    pub fn run_until(&mut self, t: Duration) {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        while self.now < t {
+            self.now += Duration::from_millis(1);
+            if self.poses_on && self.now >= self.next_pose {
+                self.next_pose += self.pose_every;
+                if self.follow {
+                    let r = self.st.reference();
+                    let z = self.pos.z;
+                    self.pos = Vector3::new(r.x[0], r.y[0], r.z[0]);
+                    if self.arm == ArmState::Landing {
+                        // Landing, the vehicle's own descent loop sets the vertical: 0.3 m/s here.
+                        self.pos.z = (z + 0.3 * self.pose_every.as_secs_f64()).min(0.0);
+                    }
+                }
+                self.st.handle_pose(
+                    PoseMeasurement {
+                        pos: self.pos,
+                        psi: 0.0,
+                        captured_at: self.now,
+                    },
+                    self.now,
+                );
+            }
+            while let Some(n) = self.st.poll_transmit(self.now, &mut buf) {
+                let mut got = Vec::new();
+                self.vehicle_rx.feed(&buf[..n], |f| got.push(f));
+                assert_eq!(got.len(), 1, "station emits valid frames");
+                let f = got[0];
+                self.sent.push((self.now, f.message));
+                if let Message::Command(c) = f.message
+                    && self.acks_on
+                {
+                    let accepted = self.refuse != Some(c.kind);
+                    if accepted {
+                        match c.kind {
+                            CommandKind::Arm => self.arm = ArmState::Armed,
+                            CommandKind::Disarm | CommandKind::Kill => {
+                                self.arm = ArmState::Disarmed
+                            }
+                            CommandKind::Land => self.arm = ArmState::Landing,
+                        }
+                    }
+                    self.reply(Message::CommandAck(CommandAck {
+                        kind: c.kind,
+                        accepted,
+                    }));
+                }
+            }
+            if self.telemetry_on && self.now.as_millis() % 20 == 5 {
+                self.telemetry();
+            }
+        }
+    }
+
+    pub fn setpoint_times(&self) -> Vec<Duration> {
+        self.sent
+            .iter()
+            .filter(|(_, m)| matches!(m, Message::Setpoint(_)))
+            .map(|(t, _)| *t)
+            .collect()
+    }
+}
+
+pub fn ms(v: u64) -> Duration {
+    Duration::from_millis(v)
+}

@@ -1,0 +1,298 @@
+//! The ground's failsafe behaviour on virtual time (issue 10, ground side): the vehicle-link state,
+//! flying blind, refusals, the Land command, tracking-error and geofence aborts, attaching to an
+//! airborne vehicle.
+
+use core::time::Duration;
+
+use ground::station::{AttachMode, MissionPhase, StationConfig, StationEvent};
+use ground::vehicle_link::LinkState;
+use nalgebra::Vector3;
+use protocol::{ArmState, CommandKind, Message};
+
+mod rig;
+use rig::{Rig, ms};
+
+fn events(rig: &mut Rig) -> Vec<StationEvent> {
+    std::iter::from_fn(|| rig.st.poll_event())
+        .filter(|e| !matches!(e, StationEvent::Telemetry { .. }))
+        .collect()
+}
+
+fn commands(rig: &Rig, kind: CommandKind) -> Vec<Duration> {
+    rig.sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::Command(c) if c.kind == kind))
+        .map(|(t, _)| *t)
+        .collect()
+}
+
+fn link_changes(ev: &[StationEvent]) -> Vec<(Duration, LinkState)> {
+    ev.iter()
+        .filter_map(|e| match e {
+            StationEvent::Link { at, to, .. } => Some((*at, *to)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn warnings(ev: &[StationEvent]) -> Vec<&'static str> {
+    ev.iter()
+        .filter_map(|e| match e {
+            StationEvent::Warning { message, .. } => Some(*message),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(2000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert_eq!(rig.st.link_state(), LinkState::Connected);
+    let ev = events(&mut rig);
+    // The first telemetry (t = 5 ms) connects.
+    assert_eq!(link_changes(&ev), [(ms(5), LinkState::Connected)]);
+    // Telemetry stops after the frame at 1985 ms (commands are still acknowledged).
+    rig.telemetry_on = false;
+    rig.run_until(ms(4900));
+    let ev = events(&mut rig);
+    // Degraded 500 ms after the last telemetry; lost 2 s after the last frame heard (the telemetry).
+    assert_eq!(
+        link_changes(&ev),
+        [(ms(2486), LinkState::Degraded), (ms(3986), LinkState::Lost)]
+    );
+    assert_eq!(
+        rig.st.phase(),
+        MissionPhase::Flying,
+        "3 s of blindness allowed"
+    );
+    rig.run_until(ms(5000));
+    // 3 s after the last telemetry the mission aborts to land, with the vehicle's Land command.
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+    let ev = events(&mut rig);
+    assert_eq!(
+        warnings(&ev),
+        ["flying blind: no telemetry from the vehicle"]
+    );
+    let land = commands(&rig, CommandKind::Land);
+    assert_eq!(land, [ms(4986)]);
+    // The Land ack is a frame heard: degraded again.
+    assert_eq!(link_changes(&ev), [(ms(4986), LinkState::Degraded)]);
+    rig.run_until(ms(12_000));
+    // It lands, and the mission ends aborted (exit 1), not done.
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    assert_eq!(
+        rig.st.abort_reason(),
+        Some("flying blind: no telemetry from the vehicle")
+    );
+    let s = rig.st.link_state_stats();
+    assert_eq!((s.degraded, s.lost), (2, 2));
+    // Blind from the last telemetry (1985 ms) to the touchdown disarm: measured 3905 ms.
+    assert_eq!(s.longest_blind_ms, 3905);
+}
+
+#[test]
+fn an_arm_refusal_stops_the_resends_and_aborts() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.refuse = Some(CommandKind::Arm);
+    rig.run_until(ms(3000));
+    assert_eq!(
+        commands(&rig, CommandKind::Arm).len(),
+        1,
+        "one send, no resends"
+    );
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    assert_eq!(rig.st.stats().commands_refused, 1);
+    let ev = events(&mut rig);
+    assert!(
+        warnings(&ev).contains(&"the vehicle refused to arm (see its log for why)"),
+        "{ev:?}"
+    );
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        StationEvent::Phase {
+            phase: MissionPhase::Aborted,
+            reason: "arm refused by the vehicle",
+            ..
+        }
+    )));
+    // Nothing more is commanded.
+    let n = rig.sent.len();
+    rig.run_until(ms(4000));
+    assert!(
+        rig.sent[n..]
+            .iter()
+            .all(|(_, m)| matches!(m, Message::Heartbeat(_)))
+    );
+}
+
+#[test]
+fn a_refused_land_goes_on_with_the_grounds_descent() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(6000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    rig.refuse = Some(CommandKind::Land);
+    rig.st.request_land(rig.now);
+    rig.run_until(ms(12_000));
+    assert_eq!(commands(&rig, CommandKind::Land).len(), 1);
+    assert_eq!(rig.st.stats().commands_refused, 1);
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+    assert_eq!(commands(&rig, CommandKind::Disarm).len(), 1);
+}
+
+#[test]
+fn landing_uses_the_vehicles_land_command_and_follows_its_descent() {
+    let cfg = StationConfig {
+        duration: Some(4.0),
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::new(cfg, "hover");
+    rig.run_until(ms(4400));
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+    let land = commands(&rig, CommandKind::Land);
+    assert_eq!(land.len(), 1, "{land:?}");
+    // The vehicle is landing: the reference's height is the vehicle's own, no z error builds up.
+    rig.run_until(ms(5000));
+    let (e, r) = (rig.st.estimate().pos, rig.st.reference());
+    assert!((e.z - r.z[0]).abs() < 1e-3, "{} vs {}", e.z, r.z[0]);
+    rig.run_until(ms(9000));
+    assert_eq!(rig.st.phase(), MissionPhase::Done);
+}
+
+#[test]
+fn a_vehicle_that_starts_landing_by_itself_is_followed_down() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(3000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    rig.arm = ArmState::Landing;
+    rig.run_until(ms(3100));
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+}
+
+#[test]
+fn a_ten_metre_tracking_error_aborts_and_never_ends_done() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(3000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    // The vehicle is suddenly 10 m off (a flip, a lost vehicle): it stays there.
+    rig.follow = false;
+    rig.pos += Vector3::new(10.0, 0.0, 0.0);
+    rig.run_until(ms(3400));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying, "0.5 s hold");
+    rig.run_until(ms(3600));
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+    assert_eq!(
+        rig.st.abort_reason(),
+        Some("tracking error above mission.max_tracking_error_m")
+    );
+    // Landing from where it is: the horizontal reference is the vehicle's position.
+    assert!((rig.st.reference().x[0] - rig.pos.x).abs() < 0.05);
+    rig.follow = true;
+    rig.run_until(ms(12_000));
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+}
+
+#[test]
+fn leaving_the_geofence_aborts_to_land() {
+    let cfg = StationConfig {
+        geofence_height: 0.3,
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::new(cfg, "hover");
+    rig.run_until(ms(8000));
+    assert_eq!(rig.st.abort_reason(), Some("outside the geofence"));
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    assert_eq!(commands(&rig, CommandKind::Land).len(), 1);
+}
+
+/// A rig whose vehicle is armed and hovering at (3, 2, −1.5) before the ground starts.
+fn airborne(on_attach: AttachMode) -> Rig {
+    let cfg = StationConfig {
+        on_attach,
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::new(cfg, "paper-18");
+    rig.arm = ArmState::Armed;
+    rig.pos = Vector3::new(3.0, 2.0, -1.5);
+    rig.follow = false;
+    rig
+}
+
+#[test]
+fn nothing_is_sent_before_the_vehicle_is_heard() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.telemetry_on = false;
+    rig.run_until(ms(2000));
+    assert_eq!(rig.st.phase(), MissionPhase::Arming);
+    assert!(
+        rig.sent
+            .iter()
+            .all(|(_, m)| matches!(m, Message::Heartbeat(_))),
+        "only heartbeats"
+    );
+    let ev = events(&mut rig);
+    assert_eq!(
+        warnings(&ev),
+        ["waiting for the vehicle's telemetry before sending anything"]
+    );
+    // Heard: the pre-arm setpoints start then, and the arm 300 ms later.
+    rig.telemetry_on = true;
+    rig.run_until(ms(3000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let arm = commands(&rig, CommandKind::Arm);
+    assert_eq!(arm.len(), 1);
+    assert!(arm[0] >= ms(2005 + 300), "{arm:?}");
+}
+
+#[test]
+fn attaching_to_an_airborne_vehicle_lands_it_from_where_it_is() {
+    let mut rig = airborne(AttachMode::Land);
+    rig.run_until(ms(1000));
+    assert!(rig.st.attached());
+    assert!(commands(&rig, CommandKind::Arm).is_empty(), "never arms");
+    assert_eq!(commands(&rig, CommandKind::Land).len(), 1);
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+    // Every setpoint aimed at where the vehicle is, never at the take-off point.
+    let r = rig.st.reference();
+    assert!(
+        (r.x[0] - 3.0).abs() < 1e-6 && (r.y[0] - 2.0).abs() < 1e-6,
+        "{r:?}"
+    );
+    let ev = events(&mut rig);
+    assert!(
+        warnings(&ev)
+            .contains(&"attached to a vehicle that was already armed: holding where it is")
+    );
+}
+
+#[test]
+fn attach_hold_holds_until_told_to_land() {
+    let mut rig = airborne(AttachMode::Hold);
+    rig.run_until(ms(5000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert!(rig.st.mission_time(rig.now).is_none(), "no mission flown");
+    let r = rig.st.reference();
+    assert_eq!([r.x[0], r.y[0], r.z[0]], [3.0, 2.0, -1.5]);
+    assert!(commands(&rig, CommandKind::Arm).is_empty());
+    assert!(commands(&rig, CommandKind::Land).is_empty());
+    rig.st.request_land(rig.now);
+    assert_eq!(rig.st.phase(), MissionPhase::Landing);
+}
+
+#[test]
+fn attach_resume_flies_to_the_start_then_the_mission() {
+    let mut rig = airborne(AttachMode::Resume);
+    rig.run_until(ms(15));
+    assert!(rig.st.attached());
+    // From here on the vehicle follows the reference.
+    rig.follow = true;
+    rig.run_until(ms(1000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert!(rig.st.mission_time(rig.now).is_none());
+    // paper-18 starts at the origin on the floor: 3.9 m at 0.3 m/s is 13 s of transfer.
+    rig.run_until(ms(16_000));
+    let mt = rig.st.mission_time(rig.now).expect("mission started");
+    assert!((1.5..3.5).contains(&mt), "mission time {mt}");
+    assert!(commands(&rig, CommandKind::Arm).is_empty());
+}

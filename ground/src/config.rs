@@ -228,6 +228,9 @@ pub struct MissionConfig {
     pub max_tracking_error_m: f64,
     /// How long the error must stay above `max_tracking_error_m` before the abort [s], 0..=10.
     pub tracking_error_hold_s: f64,
+    /// After a vehicle failsafe stage or a stretch without telemetry, the tracking error is not
+    /// checked for this long [s], 0..=120 (the vehicle flies back from its drift).
+    pub tracking_error_grace_s: f64,
     /// Horizontal distance from the origin beyond which the mission aborts to land [m], 0.5..=1000.
     pub geofence_radius_m: f64,
     /// Height above the floor beyond which the mission aborts to land [m], 0.2..=100.
@@ -246,9 +249,10 @@ impl Default for MissionConfig {
             touchdown_height_m: 0.05,
             pre_arm_ms: 300,
             shutdown_land_timeout_s: 10.0,
-            blind_abort_s: 3.0,
+            blind_abort_s: 5.0,
             max_tracking_error_m: 2.0,
             tracking_error_hold_s: 0.5,
+            tracking_error_grace_s: 10.0,
             geofence_radius_m: 20.0,
             geofence_height_m: 5.0,
             on_attach: crate::station::AttachMode::Land,
@@ -470,6 +474,13 @@ impl Config {
                 "s",
             ),
             (
+                "mission.tracking_error_grace_s",
+                m.tracking_error_grace_s,
+                0.0,
+                120.0,
+                "s",
+            ),
+            (
                 "mission.geofence_radius_m",
                 m.geofence_radius_m,
                 0.5,
@@ -619,6 +630,7 @@ impl Config {
             blind_abort_after: Duration::from_secs_f64(self.mission.blind_abort_s),
             max_tracking_error: self.mission.max_tracking_error_m,
             tracking_error_hold: Duration::from_secs_f64(self.mission.tracking_error_hold_s),
+            tracking_error_grace: Duration::from_secs_f64(self.mission.tracking_error_grace_s),
             geofence_radius: self.mission.geofence_radius_m,
             geofence_height: self.mission.geofence_height_m,
             on_attach: self.mission.on_attach,
@@ -767,6 +779,12 @@ mod tests {
             "tracking_error_hold_s",
             "0.5",
             &["-0.5", "nan", "60.0"],
+        ),
+        (
+            "mission",
+            "tracking_error_grace_s",
+            "10.0",
+            &["-1.0", "nan", "1e3"],
         ),
         (
             "mission",

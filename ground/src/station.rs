@@ -73,6 +73,10 @@ pub struct StationConfig {
     /// How long the error must stay above `max_tracking_error` before the abort [s] (one noisy
     /// sample is not a fault).
     pub tracking_error_hold: Duration,
+    /// After the vehicle was in a failsafe stage (or the ground without telemetry), the tracking error
+    /// is not checked for this long [s]: while levelled the vehicle drifts metres (4.4 m in a 3 s
+    /// outage on paper-18) and flies back once it follows again; that error says nothing about control.
+    pub tracking_error_grace: Duration,
     /// Horizontal distance from the origin beyond which the mission aborts to land [m].
     pub geofence_radius: f64,
     /// Height above the floor beyond which the mission aborts to land [m].
@@ -102,9 +106,10 @@ impl Default for StationConfig {
             pose_timeout: Duration::from_millis(200),
             telemetry_timeout: Duration::from_millis(500),
             link_lost_after: Duration::from_secs(2),
-            blind_abort_after: Duration::from_secs(3),
+            blind_abort_after: Duration::from_secs(5),
             max_tracking_error: 2.0,
             tracking_error_hold: Duration::from_millis(500),
+            tracking_error_grace: Duration::from_secs(10),
             geofence_radius: 20.0,
             geofence_height: 5.0,
             on_attach: AttachMode::Land,
@@ -309,6 +314,8 @@ pub struct Station {
     abort: Option<&'static str>,
     /// Since when the tracking error is above its limit.
     tracking_error_since: Option<Duration>,
+    /// When the vehicle was last seen not following (failsafe stage, or no fresh telemetry).
+    unfollowed_at: Option<Duration>,
     /// Holding a position instead of flying the scenario (attach).
     hold: Option<Hold>,
     /// Whether the ground attached to an airborne vehicle instead of arming it.
@@ -368,6 +375,7 @@ impl Station {
             link: VehicleLink::new(cfg_link.0, cfg_link.1),
             abort: None,
             tracking_error_since: None,
+            unfollowed_at: None,
             hold: None,
             attached: false,
             warned_unknown: false,
@@ -908,7 +916,19 @@ impl Station {
         let p = self.est.pos;
         let r = &self.reference;
         let err = (p - Vector3::new(r.x[0], r.y[0], r.z[0])).norm();
-        if err > self.cfg.max_tracking_error {
+        let fresh = self
+            .telemetry
+            .is_some_and(|(at, _)| now.saturating_sub(at) <= self.cfg.telemetry_timeout);
+        let in_failsafe = self
+            .telemetry
+            .is_some_and(|(_, tm)| tm.failsafe != FailsafeState::Nominal);
+        if !fresh || in_failsafe {
+            self.unfollowed_at = Some(now);
+        }
+        let recovering = self
+            .unfollowed_at
+            .is_some_and(|t| now.saturating_sub(t) < self.cfg.tracking_error_grace);
+        if err > self.cfg.max_tracking_error && !recovering {
             let since = *self.tracking_error_since.get_or_insert(now);
             if now.saturating_sub(since) >= self.cfg.tracking_error_hold {
                 self.abort_to_land(now, "tracking error above mission.max_tracking_error_m");

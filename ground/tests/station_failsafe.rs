@@ -55,7 +55,7 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
     assert_eq!(link_changes(&ev), [(ms(5), LinkState::Connected)]);
     // Telemetry stops after the frame at 1985 ms (commands are still acknowledged).
     rig.telemetry_on = false;
-    rig.run_until(ms(4900));
+    rig.run_until(ms(6900));
     let ev = events(&mut rig);
     // Degraded 500 ms after the last telemetry; lost 2 s after the last frame heard (the telemetry).
     assert_eq!(
@@ -65,10 +65,10 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
     assert_eq!(
         rig.st.phase(),
         MissionPhase::Flying,
-        "3 s of blindness allowed"
+        "5 s of blindness allowed"
     );
-    rig.run_until(ms(5000));
-    // 3 s after the last telemetry the mission aborts to land, with the vehicle's Land command.
+    rig.run_until(ms(7000));
+    // 5 s after the last telemetry the mission aborts to land, with the vehicle's Land command.
     assert_eq!(rig.st.phase(), MissionPhase::Landing);
     let ev = events(&mut rig);
     assert_eq!(
@@ -76,10 +76,10 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
         ["flying blind: no telemetry from the vehicle"]
     );
     let land = commands(&rig, CommandKind::Land);
-    assert_eq!(land, [ms(4986)]);
+    assert_eq!(land, [ms(6986)]);
     // The Land ack is a frame heard: degraded again.
-    assert_eq!(link_changes(&ev), [(ms(4986), LinkState::Degraded)]);
-    rig.run_until(ms(12_000));
+    assert_eq!(link_changes(&ev), [(ms(6986), LinkState::Degraded)]);
+    rig.run_until(ms(14_000));
     // It lands, and the mission ends aborted (exit 1), not done.
     assert_eq!(rig.st.phase(), MissionPhase::Aborted);
     assert_eq!(
@@ -88,8 +88,8 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
     );
     let s = rig.st.link_state_stats();
     assert_eq!((s.degraded, s.lost), (2, 2));
-    // Blind from the last telemetry (1985 ms) to the touchdown disarm: measured 3905 ms.
-    assert_eq!(s.longest_blind_ms, 3905);
+    // Blind from the last telemetry (1985 ms) to the touchdown disarm: measured 6935 ms.
+    assert_eq!(s.longest_blind_ms, 6935);
 }
 
 #[test]
@@ -191,6 +191,30 @@ fn a_ten_metre_tracking_error_aborts_and_never_ends_done() {
     rig.follow = true;
     rig.run_until(ms(12_000));
     assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+}
+
+#[test]
+fn a_drift_during_a_vehicle_failsafe_is_flown_back_not_aborted() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(3000));
+    // The vehicle levels (its failsafe) and drifts 4 m; then it follows again and flies back over 5 s.
+    rig.failsafe = protocol::FailsafeState::LevelDescend;
+    rig.follow = false;
+    rig.pos += Vector3::new(4.0, 0.0, 0.0);
+    rig.run_until(ms(4000));
+    rig.failsafe = protocol::FailsafeState::Nominal;
+    rig.run_until(ms(9000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert_eq!(rig.st.abort_reason(), None);
+    // Still 4 m off 10 s after the failsafe ended (last seen at 3985 ms), plus the 0.5 s hold: that is
+    // no longer a recovery.
+    rig.run_until(ms(14_400));
+    assert_eq!(rig.st.abort_reason(), None);
+    rig.run_until(ms(14_600));
+    assert_eq!(
+        rig.st.abort_reason(),
+        Some("tracking error above mission.max_tracking_error_m")
+    );
 }
 
 #[test]

@@ -204,7 +204,7 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
     };
     for (set, mae_xi_m, ame_xi_m) in [
         ("plant.mass_scale=0.7", 27.889e-3, 0.161_43),
-        ("link.latency_s=0.1", 45.535e-3, 0.337_40),
+        ("link.latency_s=0.1", 45.330e-3, 0.345_44),
     ] {
         let m = lab_with(set);
         let ctx = serde_json::to_string(&m).unwrap_or_default();

@@ -333,6 +333,8 @@ struct Daemon {
     mavlink: Option<MavlinkUdp>,
     insecure: Option<InsecureWarning>,
     auth_write_failed: bool,
+    /// The filter's counters at the last progress line (a WARN when they grew).
+    pose_filter_seen: ground::pose_filter::PoseFilterStats,
 }
 
 impl Daemon {
@@ -444,6 +446,7 @@ impl Daemon {
             mavlink,
             insecure,
             auth_write_failed: false,
+            pose_filter_seen: Default::default(),
         })
     }
 
@@ -535,6 +538,20 @@ impl Daemon {
             return;
         }
         self.next_progress = now + Duration::from_secs(5);
+        let f = self.station.pose_filter_stats();
+        if f != self.pose_filter_seen {
+            self.pose_filter_seen = f;
+            tracing::warn!(
+                "poses refused so far: gated {} (pose losses {}), repeated {}, stamps back {}, not \
+                 finite {}, filter restarts {}",
+                f.gated,
+                f.gate_losses,
+                f.repeated,
+                f.out_of_order,
+                f.not_finite,
+                f.resets
+            );
+        }
         let st = &self.station;
         let (e, r) = (st.estimate(), st.reference());
         let l = st.link_stats();
@@ -689,6 +706,8 @@ struct Summary {
     /// The vehicle link's state at exit and its changes.
     link_state: ground::vehicle_link::LinkState,
     link_state_stats: ground::vehicle_link::LinkStateStats,
+    /// Poses the filter refused (gate, repeats, stamps going back).
+    pose_filter: ground::pose_filter::PoseFilterStats,
     law_steps: u64,
     poses: u64,
     telemetry_received: u64,
@@ -728,6 +747,7 @@ impl Summary {
             attached: station.attached(),
             link_state: station.link_state(),
             link_state_stats: station.link_state_stats(),
+            pose_filter: station.pose_filter_stats(),
             law_steps,
             poses,
             telemetry_received,
@@ -805,6 +825,7 @@ mod tests {
                 "link_state",
                 "link_state_stats",
                 "phase",
+                "pose_filter",
                 "poses",
                 "serial",
                 "setpoints_sent",

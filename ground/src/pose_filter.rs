@@ -8,6 +8,19 @@
 //! out-of-order packets) are ignored. ψ residuals are wrapped into (−π, π] and the output ψ is
 //! wrapped; the internal ψ state is continuous so the velocity does not jump at ±π.
 //! A gap longer than `reset_after_s` (tracking lost) restarts the filter from the next measurement.
+//!
+//! What the filter refuses, each counted in [`PoseFilterStats`] and reported per measurement as a
+//! [`PoseVerdict`] (the station treats only [`PoseVerdict::Accepted`] as a fresh pose):
+//! - an innovation gate: a position farther than `gate_m` from the prediction is rejected (one frame
+//!   1 m off is a mocap glitch, not a vehicle that jumped); `gate_run_loss` rejections in a row are a
+//!   pose loss, and once `reset_after_s` has passed without an accepted measurement the filter restarts
+//!   from the next one (re-acquisition, not a jump taken as truth);
+//! - content staleness: a pose bit-identical to the previous one (a frozen stream that keeps
+//!   re-sending the last frame) is not fresh, whatever its stamp says;
+//! - stamps that go backwards or repeat;
+//! - extrapolation beyond `max_extrapolation_s`: the prediction to `now` stops there instead of
+//!   running the last velocity and acceleration on (the station withholds setpoints once the newest
+//!   accepted pose is older than its `pose_timeout`, and the vehicle holds).
 
 use core::time::Duration;
 
@@ -31,6 +44,12 @@ pub struct PoseFilterParams {
     pub psi_jerk_psd: f64,
     /// Restart after this long without a usable measurement \[s\].
     pub reset_after_s: f64,
+    /// Innovation gate: a position this far from the prediction is rejected \[m\], 0.01..=10.
+    pub gate_m: f64,
+    /// Gate rejections in a row that count as a pose loss \[count\], 1..=1000.
+    pub gate_run_loss: u32,
+    /// Longest prediction from the last accepted measurement to `now` \[s\], 0..=1.
+    pub max_extrapolation_s: f64,
 }
 
 impl Default for PoseFilterParams {
@@ -43,6 +62,12 @@ impl Default for PoseFilterParams {
             pos_jerk_psd: 10.0,
             psi_jerk_psd: 20.0,
             reset_after_s: 0.5,
+            // At 100 Hz a vehicle at 2 m/s moves 2 cm a frame; the prediction is good to millimetres.
+            gate_m: 0.25,
+            // 50 ms of rejected frames at 100 Hz.
+            gate_run_loss: 5,
+            // Twice the pose timeout's share of a normal latency: 0.1 s.
+            max_extrapolation_s: 0.1,
         }
     }
 }
@@ -56,6 +81,38 @@ pub struct PoseMeasurement {
     pub psi: f64,
     /// When the cameras captured it (now − latency), same epoch as `now`.
     pub captured_at: Duration,
+}
+
+/// What the filter did with one measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseVerdict {
+    /// Used: the pose is fresh.
+    Accepted,
+    /// Farther than the gate from the prediction.
+    Gated,
+    /// Bit-identical to the previous measurement (a frozen stream).
+    Repeated,
+    /// Its capture stamp is not newer than the last one used.
+    OutOfOrder,
+    /// NaN or infinite values.
+    NotFinite,
+}
+
+/// Counters of refused measurements for the summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PoseFilterStats {
+    /// Rejected by the innovation gate [count].
+    pub gated: u64,
+    /// Runs of `gate_run_loss` gate rejections in a row (pose losses) [count].
+    pub gate_losses: u64,
+    /// Bit-identical repeats [count].
+    pub repeated: u64,
+    /// Stamps not newer than the last one used [count].
+    pub out_of_order: u64,
+    /// Not finite [count].
+    pub not_finite: u64,
+    /// Restarts after `reset_after_s` without an accepted measurement [count].
+    pub resets: u64,
 }
 
 /// One axis: state [p, v, a] and covariance.
@@ -126,12 +183,21 @@ impl Axis {
 pub struct PoseFilter {
     params: PoseFilterParams,
     axes: Option<([Axis; 4], Duration)>,
+    last_raw: Option<(Vector3<f64>, f64)>,
+    gate_run: u32,
+    stats: PoseFilterStats,
 }
 
 impl PoseFilter {
     /// A filter that has seen nothing yet.
     pub fn new(params: PoseFilterParams) -> Self {
-        PoseFilter { params, axes: None }
+        PoseFilter {
+            params,
+            axes: None,
+            last_raw: None,
+            gate_run: 0,
+            stats: PoseFilterStats::default(),
+        }
     }
 
     /// The tuning.
@@ -156,11 +222,77 @@ impl PoseFilter {
 
     /// Uses `meas` (unless it is stale or not finite) and returns the estimate predicted to `now`.
     pub fn update(&mut self, meas: &PoseMeasurement, now: Duration) -> PoseEstimate {
-        let finite = meas.pos.iter().all(|v| v.is_finite()) && meas.psi.is_finite();
-        if finite {
-            self.ingest(meas);
+        self.update_checked(meas, now).0
+    }
+
+    /// As [`Self::update`], with what was done with `meas`.
+    pub fn update_checked(
+        &mut self,
+        meas: &PoseMeasurement,
+        now: Duration,
+    ) -> (PoseEstimate, PoseVerdict) {
+        let verdict = self.check(meas);
+        match verdict {
+            PoseVerdict::Accepted => self.ingest(meas),
+            PoseVerdict::Gated => self.stats.gated += 1,
+            PoseVerdict::Repeated => self.stats.repeated += 1,
+            PoseVerdict::OutOfOrder => self.stats.out_of_order += 1,
+            PoseVerdict::NotFinite => self.stats.not_finite += 1,
         }
-        self.predict(now)
+        if verdict == PoseVerdict::Gated {
+            self.gate_run += 1;
+            if self.gate_run == self.params.gate_run_loss {
+                self.stats.gate_losses += 1;
+            }
+        } else if verdict == PoseVerdict::Accepted {
+            self.gate_run = 0;
+        }
+        (self.predict(now), verdict)
+    }
+
+    /// Whether the latest measurements ended a run of `gate_run_loss` gate rejections or more (a pose
+    /// loss: the station withholds setpoints as for no pose).
+    pub fn in_gate_loss(&self) -> bool {
+        self.gate_run >= self.params.gate_run_loss
+    }
+
+    /// Refusal counters.
+    pub fn stats(&self) -> PoseFilterStats {
+        self.stats
+    }
+
+    fn check(&mut self, meas: &PoseMeasurement) -> PoseVerdict {
+        let finite = meas.pos.iter().all(|v| v.is_finite()) && meas.psi.is_finite();
+        if !finite {
+            return PoseVerdict::NotFinite;
+        }
+        let raw = (meas.pos, meas.psi);
+        let repeated = self.last_raw == Some(raw);
+        self.last_raw = Some(raw);
+        let Some((axes, t_last)) = &self.axes else {
+            return PoseVerdict::Accepted;
+        };
+        if meas.captured_at <= *t_last {
+            return PoseVerdict::OutOfOrder;
+        }
+        if repeated {
+            // Before the restart below: a frozen stream must not be taken as re-acquired truth.
+            return PoseVerdict::Repeated;
+        }
+        let gap = (meas.captured_at - *t_last).as_secs_f64();
+        if gap > self.params.reset_after_s {
+            // Tracking was lost long enough that the old state says nothing: start over from this one.
+            return PoseVerdict::Accepted;
+        }
+        let predicted = Vector3::new(
+            axes[0].extrapolate(gap).0,
+            axes[1].extrapolate(gap).0,
+            axes[2].extrapolate(gap).0,
+        );
+        if (meas.pos - predicted).norm() > self.params.gate_m {
+            return PoseVerdict::Gated;
+        }
+        PoseVerdict::Accepted
     }
 
     fn ingest(&mut self, meas: &PoseMeasurement) {
@@ -174,6 +306,7 @@ impl PoseFilter {
                 .is_some_and(|gap| gap.as_secs_f64() > prm.reset_after_s)
         {
             self.axes = None;
+            self.stats.resets += 1;
         }
         match &mut self.axes {
             None => {
@@ -217,8 +350,12 @@ impl PoseFilter {
         let Some((axes, t_last)) = &self.axes else {
             return PoseEstimate::default();
         };
-        // A `now` before the last capture (clock skew) is treated as "no extrapolation".
-        let dt = now.saturating_sub(*t_last).as_secs_f64();
+        // A `now` before the last capture (clock skew) is treated as "no extrapolation"; beyond
+        // `max_extrapolation_s` the last velocity and acceleration are not run on further.
+        let dt = now
+            .saturating_sub(*t_last)
+            .as_secs_f64()
+            .min(self.params.max_extrapolation_s);
         let (x, vx, ax) = axes[0].extrapolate(dt);
         let (y, vy, ay) = axes[1].extrapolate(dt);
         let (z, vz, az) = axes[2].extrapolate(dt);
@@ -398,5 +535,74 @@ mod tests {
         let est = f.update(&meas, ms(2490));
         assert_eq!(est.pos.x, 3.0);
         assert_eq!(est.vel.x, 0.0);
+    }
+
+    fn at(pos: Vector3<f64>, t: Duration) -> PoseMeasurement {
+        PoseMeasurement {
+            pos,
+            psi: 0.0,
+            captured_at: t,
+        }
+    }
+
+    #[test]
+    fn a_one_metre_jump_is_gated_and_a_run_of_them_is_a_loss_then_a_restart() {
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        // Hovering with 0.1 mm of alternating noise (bit-identical poses would be repeats).
+        let p = |k: u64| Vector3::new(0.0, 1e-4 * (k % 2) as f64, -0.5);
+        for k in 1..=50 {
+            f.update(&at(p(k), ms(10 * k)), ms(10 * k));
+        }
+        let jump = |k: u64| p(k) + Vector3::new(1.0, 0.0, 0.0);
+        let (est, v) = f.update_checked(&at(jump(51), ms(510)), ms(510));
+        assert_eq!(v, PoseVerdict::Gated);
+        assert!((est.pos - p(0)).norm() < 1e-3, "the estimate ignored it");
+        assert!(!f.in_gate_loss());
+        // Back on the truth: accepted, the run is over.
+        assert_eq!(
+            f.update_checked(&at(p(52), ms(520)), ms(520)).1,
+            PoseVerdict::Accepted
+        );
+        // The jump persists: 5 rejections in a row are a pose loss …
+        for k in 53..58 {
+            let t = ms(10 * k);
+            assert_eq!(f.update_checked(&at(jump(k), t), t).1, PoseVerdict::Gated);
+        }
+        assert!(f.in_gate_loss());
+        // … and after reset_after_s (0.5 s) without an accepted pose the filter restarts there.
+        let t = ms(1030);
+        assert_eq!(
+            f.update_checked(&at(jump(103), t), t).1,
+            PoseVerdict::Accepted
+        );
+        assert!(!f.in_gate_loss());
+        assert!((f.predict(t).pos - jump(103)).norm() < 1e-9);
+        let s = f.stats();
+        assert_eq!((s.gated, s.gate_losses, s.resets, s.repeated), (6, 1, 1, 0));
+    }
+
+    #[test]
+    fn repeats_and_backward_stamps_are_not_fresh_and_extrapolation_stops() {
+        let mut f = PoseFilter::new(PoseFilterParams::default());
+        // Moving at 1 m/s in x.
+        for k in 1..=50u64 {
+            let t = ms(10 * k);
+            f.update(&at(Vector3::new(t.as_secs_f64(), 0.0, -0.5), t), t);
+        }
+        let last = Vector3::new(0.5, 0.0, -0.5);
+        assert_eq!(
+            f.update_checked(&at(last, ms(510)), ms(510)).1,
+            PoseVerdict::Repeated
+        );
+        let back = Vector3::new(0.49, 0.0, -0.5);
+        assert_eq!(
+            f.update_checked(&at(back, ms(400)), ms(520)).1,
+            PoseVerdict::OutOfOrder
+        );
+        let s = f.stats();
+        assert_eq!((s.repeated, s.out_of_order), (1, 1));
+        // 1 s without a pose: predicted 0.1 s on (0.6 m), not 1 s (1.5 m).
+        let est = f.predict(ms(1500));
+        assert!((est.pos.x - 0.6).abs() < 0.01, "{}", est.pos.x);
     }
 }

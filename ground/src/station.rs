@@ -25,7 +25,7 @@ use crate::law::{GroundOutput, PoseEstimate};
 use crate::pid::GroundController;
 use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, ControllerKind};
 use crate::pose::sim_pose_wire::StatusDatagram;
-use crate::pose_filter::{PoseFilter, PoseMeasurement};
+use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdict};
 use crate::scenario::Scenario;
 use crate::trajectory::RefSample;
 use crate::vehicle_link::{LinkState, VehicleLink};
@@ -326,6 +326,8 @@ pub struct Station {
     arm_sent: bool,
     /// Since when the ground flies the vehicle (arm acknowledged or attached).
     airborne_since: Option<Duration>,
+    /// Whether the filter is in a run of gate rejections (for the warning on entry).
+    in_pose_loss: bool,
 }
 
 fn constant(v: f64) -> Deriv {
@@ -381,6 +383,7 @@ impl Station {
             warned_unknown: false,
             arm_sent: false,
             airborne_since: None,
+            in_pose_loss: false,
         }
     }
 
@@ -439,6 +442,11 @@ impl Station {
     /// Counters.
     pub fn stats(&self) -> StationStats {
         self.stats
+    }
+
+    /// What the pose filter refused.
+    pub fn pose_filter_stats(&self) -> PoseFilterStats {
+        self.filter.stats()
     }
 
     /// The vehicle link's state (as of the latest input or poll).
@@ -751,8 +759,26 @@ impl Station {
     pub fn handle_pose(&mut self, meas: PoseMeasurement, now: Duration) {
         self.stats.poses += 1;
         self.started_at.get_or_insert(now);
-        self.est = self.filter.update(&meas, now);
-        self.last_pose_at = Some(now);
+        let (est, verdict) = self.filter.update_checked(&meas, now);
+        self.est = est;
+        let airborne = matches!(self.phase, MissionPhase::Flying | MissionPhase::Landing);
+        // On the floor a still vehicle may give bit-identical poses (a noise-free simulator): only in
+        // the air is a repeat a frozen stream.
+        let fresh =
+            verdict == PoseVerdict::Accepted || (verdict == PoseVerdict::Repeated && !airborne);
+        if fresh {
+            self.last_pose_at = Some(now);
+        }
+        if verdict == PoseVerdict::Gated && self.filter.in_gate_loss() && !self.in_pose_loss {
+            self.warn(
+                now,
+                "pose loss: a run of poses rejected by the innovation gate",
+            );
+        }
+        self.in_pose_loss = self.filter.in_gate_loss();
+        if self.last_pose_at.is_none() {
+            return;
+        }
         if self.phase == MissionPhase::WaitPose {
             self.set_phase(MissionPhase::Arming, now, "pose received");
             if self.cfg.auto_start {
@@ -1081,9 +1107,10 @@ impl Station {
                 next = now + self.cfg.setpoint_period;
             }
             self.next_setpoint = Some(next);
-            let pose_fresh = self
-                .last_pose_at
-                .is_some_and(|t| now.saturating_sub(t) <= self.cfg.pose_timeout);
+            let pose_fresh = !self.in_pose_loss
+                && self
+                    .last_pose_at
+                    .is_some_and(|t| now.saturating_sub(t) <= self.cfg.pose_timeout);
             let sending = match self.phase {
                 MissionPhase::Done | MissionPhase::Aborted => false,
                 // Pre-arm setpoints aim at the take-off point: only to a vehicle known to be on the floor.

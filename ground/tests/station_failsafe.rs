@@ -144,19 +144,20 @@ fn a_refused_land_goes_on_with_the_grounds_descent() {
 #[test]
 fn landing_uses_the_vehicles_land_command_and_follows_its_descent() {
     let cfg = StationConfig {
-        duration: Some(4.0),
+        duration: Some(8.0),
         ..StationConfig::default()
     };
     let mut rig = Rig::new(cfg, "hover");
-    rig.run_until(ms(4400));
+    rig.run_until(ms(8400));
     assert_eq!(rig.st.phase(), MissionPhase::Landing);
     let land = commands(&rig, CommandKind::Land);
     assert_eq!(land.len(), 1, "{land:?}");
     // The vehicle is landing: the reference's height is the vehicle's own, no z error builds up.
-    rig.run_until(ms(5000));
+    rig.run_until(ms(8800));
     let (e, r) = (rig.st.estimate().pos, rig.st.reference());
+    assert!(-e.z > 0.1, "still in the air: {}", e.z);
     assert!((e.z - r.z[0]).abs() < 1e-3, "{} vs {}", e.z, r.z[0]);
-    rig.run_until(ms(9000));
+    rig.run_until(ms(12_000));
     assert_eq!(rig.st.phase(), MissionPhase::Done);
 }
 
@@ -171,25 +172,30 @@ fn a_vehicle_that_starts_landing_by_itself_is_followed_down() {
 }
 
 #[test]
-fn a_ten_metre_tracking_error_aborts_and_never_ends_done() {
+fn a_vehicle_running_away_aborts_long_before_ten_metres_and_never_ends_done() {
     let mut rig = Rig::new(StationConfig::default(), "paper-18");
     rig.run_until(ms(3000));
     assert_eq!(rig.st.phase(), MissionPhase::Flying);
-    // The vehicle is suddenly 10 m off (a flip, a lost vehicle): it stays there.
+    // The vehicle no longer follows (a flip, a stuck rotor) and runs away at 2 m/s.
     rig.follow = false;
-    rig.pos += Vector3::new(10.0, 0.0, 0.0);
-    rig.run_until(ms(3400));
-    assert_eq!(rig.st.phase(), MissionPhase::Flying, "0.5 s hold");
-    rig.run_until(ms(3600));
+    let start = rig.pos;
+    while rig.st.phase() == MissionPhase::Flying && rig.now < ms(8000) {
+        rig.pos.x += 0.02;
+        let t = rig.now + ms(10);
+        rig.run_until(t);
+    }
     assert_eq!(rig.st.phase(), MissionPhase::Landing);
     assert_eq!(
         rig.st.abort_reason(),
         Some("tracking error above mission.max_tracking_error_m")
     );
+    // Measured: aborted 3.00 m away (the 2 m limit against a moving reference, then 0.5 s of hold at 2 m/s).
+    let away = rig.pos.x - start.x;
+    assert!((2.9..3.1).contains(&away), "aborted {away} m away");
     // Landing from where it is: the horizontal reference is the vehicle's position.
     assert!((rig.st.reference().x[0] - rig.pos.x).abs() < 0.05);
     rig.follow = true;
-    rig.run_until(ms(12_000));
+    rig.run_until(rig.now + ms(8000));
     assert_eq!(rig.st.phase(), MissionPhase::Aborted);
 }
 
@@ -200,14 +206,17 @@ fn a_drift_during_a_vehicle_failsafe_is_flown_back_not_aborted() {
     // The vehicle levels (its failsafe) and drifts 4 m; then it follows again and flies back over 5 s.
     rig.failsafe = protocol::FailsafeState::LevelDescend;
     rig.follow = false;
-    rig.pos += Vector3::new(4.0, 0.0, 0.0);
-    rig.run_until(ms(4000));
+    while rig.now < ms(4000) {
+        rig.pos.x += 0.04;
+        let t = rig.now + ms(10);
+        rig.run_until(t);
+    }
     rig.failsafe = protocol::FailsafeState::Nominal;
     rig.run_until(ms(9000));
     assert_eq!(rig.st.phase(), MissionPhase::Flying);
     assert_eq!(rig.st.abort_reason(), None);
-    // Still 4 m off 10 s after the failsafe ended (last seen at 3985 ms), plus the 0.5 s hold: that is
-    // no longer a recovery.
+    // Still 4 m off (the last fresh pose; the stream then repeats it) 10 s after the failsafe ended
+    // (last seen at 4004 ms), plus the 0.5 s hold: that is no longer a recovery.
     rig.run_until(ms(14_400));
     assert_eq!(rig.st.abort_reason(), None);
     rig.run_until(ms(14_600));
@@ -319,4 +328,44 @@ fn attach_resume_flies_to_the_start_then_the_mission() {
     let mt = rig.st.mission_time(rig.now).expect("mission started");
     assert!((1.5..3.5).contains(&mt), "mission time {mt}");
     assert!(commands(&rig, CommandKind::Arm).is_empty());
+}
+
+#[test]
+fn one_mocap_frame_a_metre_off_is_rejected_and_counted() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(3000));
+    let u_before = rig.st.output().u_tilde;
+    // The next pose is 1 m off; the rig's following poses are on the vehicle again.
+    let glitch = rig.pos + Vector3::new(1.0, 0.0, 0.0);
+    rig.st.handle_pose(
+        ground::pose_filter::PoseMeasurement {
+            pos: glitch,
+            psi: 0.0,
+            captured_at: rig.now + ms(5),
+        },
+        rig.now + ms(5),
+    );
+    let est = rig.st.estimate().pos;
+    assert!((est - rig.pos).norm() < 0.01, "estimate moved to {est:?}");
+    assert!((rig.st.output().u_tilde - u_before).abs() < 0.5);
+    rig.run_until(ms(4000));
+    assert_eq!(rig.st.pose_filter_stats().gated, 1);
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+}
+
+#[test]
+fn a_frozen_mocap_stream_in_flight_is_not_fresh_and_setpoints_stop() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-18");
+    rig.run_until(ms(3000));
+    let before = rig.setpoint_times().len();
+    // The stream repeats the last pose for 2 s.
+    rig.follow = false;
+    rig.run_until(ms(5000));
+    let during = rig.setpoint_times().len() - before;
+    // 200 ms of pose timeout: about 10 frames, then none (measured 10).
+    assert!(
+        (9..=11).contains(&during),
+        "{during} setpoints on a frozen pose"
+    );
+    assert!(rig.st.pose_filter_stats().repeated >= 199);
 }

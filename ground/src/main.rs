@@ -275,6 +275,33 @@ struct Outputs {
     csv: Option<TelemetryLog>,
     /// `--log DIR` and `--foxglove ADDR`.
     flight: DaemonLog,
+    /// The telemetry CSV's path and rows written (kept after a write error drops the writer).
+    csv_path: Option<PathBuf>,
+    csv_rows: u64,
+    /// The first telemetry CSV write or flush error: in the summary, and the exit code is 1.
+    csv_error: Option<String>,
+}
+
+impl Outputs {
+    fn csv_failed(&mut self, what: &str, e: &std::io::Error) {
+        tracing::error!("telemetry CSV {what} failed ({e}); no more rows will be written");
+        if let Some(c) = self.csv.take() {
+            self.csv_rows = c.rows();
+        }
+        self.csv_error.get_or_insert_with(|| format!("{what}: {e}"));
+    }
+}
+
+/// Loop pauses: a pass of the loop that began longer than the pose timeout after the previous one
+/// (SIGSTOP/SIGCONT, a VM stall, a machine too busy for the process).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct PauseStats {
+    /// Pauses seen [count].
+    pauses: u64,
+    /// The longest [ms].
+    longest_ms: u64,
+    /// Queued poses dropped after pauses (they were current before the pause, not now) [count].
+    poses_dropped: u64,
 }
 
 /// What answers the operator's signals: land on the first, kill on the second, and disarm where it is if
@@ -335,6 +362,11 @@ struct Daemon {
     auth_write_failed: bool,
     /// The filter's counters at the last progress line (a WARN when they grew).
     pose_filter_seen: ground::pose_filter::PoseFilterStats,
+    /// When the previous pass of the loop began.
+    last_step: Option<Duration>,
+    /// A gap between passes longer than this is a pause [s] (the pose timeout).
+    pause_after: Duration,
+    pause: PauseStats,
 }
 
 impl Daemon {
@@ -366,6 +398,15 @@ impl Daemon {
             ),
             None => None,
         };
+        if let (Some(c), Some(p)) = (&csv, &cfg.telemetry.csv)
+            && c.path() != p.as_path()
+        {
+            tracing::warn!(
+                "{} exists (an earlier run): telemetry goes to {}",
+                p.display(),
+                c.path().display()
+            );
+        }
         tracing::info!(
             "ground: vehicle {:?}, controller {}, scenario {} ({:.0} s), serial {} at {} baud, {}",
             cfg.vehicle.name,
@@ -429,8 +470,11 @@ impl Daemon {
             serial,
             source,
             out: Outputs {
+                csv_path: csv.as_ref().map(|c| c.path().to_path_buf()),
                 csv,
                 flight: DaemonLog::default(),
+                csv_rows: 0,
+                csv_error: None,
             },
             shutdown: ShutdownPolicy {
                 signals,
@@ -447,6 +491,9 @@ impl Daemon {
             insecure,
             auth_write_failed: false,
             pose_filter_seen: Default::default(),
+            last_step: None,
+            pause_after: cfg.station().pose_timeout,
+            pause: PauseStats::default(),
         })
     }
 
@@ -458,6 +505,7 @@ impl Daemon {
     /// deadline), serial in and out, events, the progress line.
     fn step(&mut self) -> Result<()> {
         let now = self.clock();
+        self.detect_pause(now);
         self.shutdown.apply(&mut self.station, now);
         self.receive_pose(now)?;
         self.pump_serial();
@@ -472,6 +520,31 @@ impl Daemon {
         }
         self.log_progress();
         Ok(())
+    }
+
+    /// After a pause the pose socket holds the poses of the pause: each was current when sent, none is
+    /// now. Drop them (the filter restarts from the next live one) instead of flying them as current.
+    fn detect_pause(&mut self, now: Duration) {
+        let gap = self
+            .last_step
+            .map_or(Duration::ZERO, |t| now.saturating_sub(t));
+        self.last_step = Some(now);
+        if gap <= self.pause_after {
+            return;
+        }
+        let mut dropped = 0u64;
+        // Bounded: a source that never runs dry (a flood) must not hold the loop.
+        while dropped < 10_000 && matches!(self.source.recv(Duration::ZERO), Ok(Some(_))) {
+            dropped += 1;
+        }
+        self.pause.pauses += 1;
+        self.pause.longest_ms = self.pause.longest_ms.max(gap.as_millis() as u64);
+        self.pause.poses_dropped += dropped;
+        tracing::warn!(
+            "the ground was paused for {} ms (SIGSTOP, a stall): {dropped} queued poses dropped",
+            gap.as_millis()
+        );
+        self.last_step = Some(self.clock());
     }
 
     /// Persists the keyed link's counters (reservation ahead of the sender, highest accepted).
@@ -592,7 +665,10 @@ impl Daemon {
         drain_events(&mut self.station, &mut self.out, now);
         self.maintain_auth(now, true);
         if let Some(csv) = self.out.csv.as_mut() {
-            csv.flush().context("flushing telemetry CSV")?;
+            self.out.csv_rows = csv.rows();
+            if let Err(e) = csv.flush() {
+                self.out.csv_failed("flush", &e);
+            }
         }
         std::mem::take(&mut self.out.flight).finish()?;
         let phase = self.station.phase();
@@ -604,6 +680,10 @@ impl Daemon {
                 self.clock(),
             );
             summary.natnet = self.source.natnet_stats();
+            summary.pauses = self.pause;
+            summary.telemetry_csv = self.out.csv_path.clone();
+            summary.telemetry_csv_rows = self.out.csv_rows;
+            summary.telemetry_csv_error = self.out.csv_error.clone();
             write_summary(p, &summary)?;
         }
         let l = *self.station.link_stats();
@@ -620,11 +700,16 @@ impl Daemon {
             },
             vehicle_link_text(self.station.vehicle_link()),
         );
-        Ok(if phase == MissionPhase::Done {
-            ExitCode::SUCCESS
-        } else {
-            ExitCode::from(1)
-        })
+        if let Some(e) = &self.out.csv_error {
+            tracing::error!("telemetry CSV incomplete ({e}): exit 1");
+        }
+        Ok(
+            if phase == MissionPhase::Done && self.out.csv_error.is_none() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            },
+        )
     }
 }
 fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
@@ -634,13 +719,9 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
             StationEvent::Telemetry { at, telemetry } => {
                 if let Some(csv) = out.csv.as_mut() {
                     let mt = station.mission_time(at).unwrap_or(f64::NAN);
-                    if let Err(e) =
-                        csv.write(at.as_secs_f64(), mt, station.phase().name(), &telemetry)
-                    {
-                        tracing::warn!(
-                            "telemetry CSV write failed ({e}); no more rows will be written"
-                        );
-                        out.csv = None;
+                    match csv.write(at.as_secs_f64(), mt, station.phase().name(), &telemetry) {
+                        Ok(()) => out.csv_rows = csv.rows(),
+                        Err(e) => out.csv_failed("write", &e),
                     }
                 }
             }
@@ -719,6 +800,13 @@ struct Summary {
     /// The NatNet source's counters (absent with a sim pose source).
     #[serde(skip_serializing_if = "Option::is_none")]
     natnet: Option<ground::pose::NatNetStats>,
+    /// Loop pauses and the stale poses dropped after them.
+    pauses: PauseStats,
+    /// Where the telemetry rows went (null: no CSV), how many, and the first write error (null: none;
+    /// set, the exit code is 1).
+    telemetry_csv: Option<PathBuf>,
+    telemetry_csv_rows: u64,
+    telemetry_csv_error: Option<String>,
 }
 
 impl Summary {
@@ -755,6 +843,10 @@ impl Summary {
             vehicle_link: station.vehicle_link().copied(),
             serial,
             natnet: None,
+            pauses: PauseStats::default(),
+            telemetry_csv: None,
+            telemetry_csv_rows: 0,
+            telemetry_csv_error: None,
         }
     }
 }
@@ -824,12 +916,16 @@ mod tests {
                 "law_steps",
                 "link_state",
                 "link_state_stats",
+                "pauses",
                 "phase",
                 "pose_filter",
                 "poses",
                 "serial",
                 "setpoints_sent",
                 "setpoints_withheld",
+                "telemetry_csv",
+                "telemetry_csv_error",
+                "telemetry_csv_rows",
                 "telemetry_received",
                 "uptime_s",
                 "vehicle_link"

@@ -15,8 +15,10 @@
 //!   1 m off is a mocap glitch, not a vehicle that jumped); `gate_run_loss` rejections in a row are a
 //!   pose loss, and once `reset_after_s` has passed without an accepted measurement the filter restarts
 //!   from the next one (re-acquisition, not a jump taken as truth);
-//! - content staleness: a pose bit-identical to the previous one (a frozen stream that keeps
-//!   re-sending the last frame) is not fresh, whatever its stamp says;
+//! - content staleness: a pose bit-identical to the previous one while the filter sees the body move
+//!   (more than 0.1 mm between the two) is a frozen stream re-sending its last frame, not fresh
+//!   whatever its stamp says (a body at rest may legitimately repeat its pose in a noise-free
+//!   simulator, so a stream frozen while the vehicle hovers still is not caught);
 //! - stamps that go backwards or repeat;
 //! - extrapolation beyond `max_extrapolation_s`: the prediction to `now` stops there instead of
 //!   running the last velocity and acceleration on (the station withholds setpoints once the newest
@@ -82,6 +84,11 @@ pub struct PoseMeasurement {
     /// When the cameras captured it (now − latency), same epoch as `now`.
     pub captured_at: Duration,
 }
+
+/// Motion between two poses [m] above which bit-identical poses cannot be genuine: well above the
+/// f32 resolution of a lab-sized position (≈ 1e-7 m), well below any mocap noise (≈ 1e-4 m and more).
+/// A vehicle at rest (on the floor, a noise-free simulator's converged hover) may repeat its pose.
+const FROZEN_MOTION_M: f64 = 1e-4;
 
 /// What the filter did with one measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -275,11 +282,13 @@ impl PoseFilter {
         if meas.captured_at <= *t_last {
             return PoseVerdict::OutOfOrder;
         }
-        if repeated {
-            // Before the restart below: a frozen stream must not be taken as re-acquired truth.
+        let gap = (meas.captured_at - *t_last).as_secs_f64();
+        let speed = Vector3::new(axes[0].x[1], axes[1].x[1], axes[2].x[1]).norm();
+        if repeated && speed * gap > FROZEN_MOTION_M {
+            // A body the filter sees moving cannot give the same pose twice: the stream is frozen.
+            // Checked before the restart below, so a frozen stream is never re-acquired as truth.
             return PoseVerdict::Repeated;
         }
-        let gap = (meas.captured_at - *t_last).as_secs_f64();
         if gap > self.params.reset_after_s {
             // Tracking was lost long enough that the old state says nothing: start over from this one.
             return PoseVerdict::Accepted;
@@ -572,11 +581,11 @@ mod tests {
         // … and after reset_after_s (0.5 s) without an accepted pose the filter restarts there.
         let t = ms(1030);
         assert_eq!(
-            f.update_checked(&at(jump(103), t), t).1,
+            f.update_checked(&at(jump(104), t), t).1,
             PoseVerdict::Accepted
         );
         assert!(!f.in_gate_loss());
-        assert!((f.predict(t).pos - jump(103)).norm() < 1e-9);
+        assert!((f.predict(t).pos - jump(104)).norm() < 1e-9);
         let s = f.stats();
         assert_eq!((s.gated, s.gate_losses, s.resets, s.repeated), (6, 1, 1, 0));
     }

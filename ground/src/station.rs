@@ -761,12 +761,7 @@ impl Station {
         self.started_at.get_or_insert(now);
         let (est, verdict) = self.filter.update_checked(&meas, now);
         self.est = est;
-        let airborne = matches!(self.phase, MissionPhase::Flying | MissionPhase::Landing);
-        // On the floor a still vehicle may give bit-identical poses (a noise-free simulator): only in
-        // the air is a repeat a frozen stream.
-        let fresh =
-            verdict == PoseVerdict::Accepted || (verdict == PoseVerdict::Repeated && !airborne);
-        if fresh {
+        if verdict == PoseVerdict::Accepted {
             self.last_pose_at = Some(now);
         }
         if verdict == PoseVerdict::Gated && self.filter.in_gate_loss() && !self.in_pose_loss {

@@ -96,25 +96,65 @@ pub fn header() -> String {
     text.lines().next().unwrap_or_default().to_owned()
 }
 
+/// Longest time rows stay buffered [s]: a killed daemon loses at most this much telemetry.
+pub const FLUSH_EVERY_S: f64 = 1.0;
+
+/// The path a new log goes to: `path` itself if nothing is there, else the first free
+/// `stem.N.ext` (N = 1, 2, …), so a restarted ground never truncates the previous run's log.
+pub fn free_path(path: &Path) -> std::path::PathBuf {
+    if !path.exists() {
+        return path.to_path_buf();
+    }
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    (1u32..)
+        .map(|n| path.with_file_name(format!("{stem}.{n}{ext}")))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| path.to_path_buf())
+}
+
 /// A CSV file of telemetry rows.
 pub struct TelemetryLog {
     out: csv::Writer<File>,
     rows: u64,
+    path: std::path::PathBuf,
+    /// Ground clock of the last flush [s].
+    flushed_at: Option<f64>,
 }
 
 impl TelemetryLog {
-    /// Creates (truncates) the file and writes the header (so a run without telemetry still leaves a
-    /// file a CSV reader accepts).
+    /// Creates the file at [`free_path`] of `path` (never truncating an existing one) and writes the
+    /// header (so a run without telemetry still leaves a file a CSV reader accepts).
     pub fn create(path: &Path) -> std::io::Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let mut file = File::create(path)?;
+        let path = free_path(path);
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)?;
         writeln!(file, "{}", header())?;
         let out = csv::WriterBuilder::new()
             .has_headers(false)
             .from_writer(file);
-        Ok(Self { out, rows: 0 })
+        Ok(Self {
+            out,
+            rows: 0,
+            path,
+            flushed_at: None,
+        })
+    }
+
+    /// Where the rows go (the configured path, or the free name next to it).
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// Appends one row. `t` is the ground's clock [s]; `mission_t` is NaN before takeoff.
@@ -127,8 +167,10 @@ impl TelemetryLog {
     ) -> std::io::Result<()> {
         self.out.serialize(Row::new(t, mission_t, phase, tm))?;
         self.rows += 1;
-        // Flush about once a second of telemetry, so a killed daemon loses little.
-        if self.rows.is_multiple_of(50) {
+        // At most FLUSH_EVERY_S of rows in the buffer, whatever the telemetry rate.
+        let since = self.flushed_at.get_or_insert(t);
+        if t - *since >= FLUSH_EVERY_S {
+            self.flushed_at = Some(t);
             self.out.flush()?;
         }
         Ok(())
@@ -162,6 +204,7 @@ mod tests {
     #[test]
     fn writes_header_and_rows_with_matching_columns() {
         let path = std::env::temp_dir().join(format!("ground-tlm-{}.csv", std::process::id()));
+        let _ = std::fs::remove_file(&path);
         let mut log = TelemetryLog::create(&path).expect("create");
         let tm = Telemetry {
             attitude_rad: [0.1, -0.2, 0.3],
@@ -191,5 +234,36 @@ mod tests {
         );
         assert!(lines[2].starts_with("2.0,NaN,arming,"), "{}", lines[2]);
         let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn rows_reach_the_file_within_a_second_and_a_restart_never_truncates() {
+        let dir = std::env::temp_dir().join(format!("ground-tlm-restart-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("t.csv");
+        let tm = Telemetry::default();
+        let mut log = TelemetryLog::create(&path).expect("create");
+        assert_eq!(log.path(), path);
+        let lines = |p: &Path| std::fs::read_to_string(p).expect("read").lines().count();
+        // 10 Hz telemetry: rows at 0.0 … 0.9 s stay buffered, the one at 1.0 s flushes all 11.
+        for k in 0..10 {
+            log.write(f64::from(k) * 0.1, 0.0, "flying", &tm)
+                .expect("row");
+        }
+        assert_eq!(
+            lines(&path),
+            1,
+            "only the header before a second has passed"
+        );
+        log.write(1.0, 0.0, "flying", &tm).expect("row");
+        assert_eq!(lines(&path), 12);
+        drop(log);
+        // A second run next to it: a new file, the first one untouched.
+        let log2 = TelemetryLog::create(&path).expect("create again");
+        assert_eq!(log2.path(), dir.join("t.1.csv"));
+        assert_eq!(lines(&path), 12);
+        let log3 = TelemetryLog::create(&path).expect("and again");
+        assert_eq!(log3.path(), dir.join("t.2.csv"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -9,8 +9,7 @@ use ground::scenario::Scenario;
 use ground::station::{MissionPhase, Station, StationConfig};
 use nalgebra::Vector3;
 use protocol::{
-    ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
-    Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry, decode_frame, encode,
+    ArmState, CommandKind, FailsafeState, Key, LinkCounters, Message, Telemetry, encode,
 };
 
 mod rig;

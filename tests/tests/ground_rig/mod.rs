@@ -1,0 +1,141 @@
+//! The three processes for the ground's fault smoke tests (`ground_*.rs`): sim-link serve, onboard,
+//! and as many grounds as a test starts, each on the same radio and pose port.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use e2e_tests::{Csv, Proc, binaries, out_dir, wait_file, wait_json, workspace_root};
+
+pub fn s(v: &str) -> String {
+    v.to_owned()
+}
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// Waits up to `limit` for `p` to exit 0.
+pub fn exit_0(p: &mut Proc, limit: Duration) {
+    match p.wait_for(limit) {
+        Some(st) if st.success() => {}
+        other => panic!("{} ended with {other:?}:\n{}", p.name(), p.log_text()),
+    }
+}
+
+/// sim-link and onboard running, ready for a ground.
+pub struct Flight {
+    pub serve: Proc,
+    pub onboard: Proc,
+    pub out: PathBuf,
+    /// The telemetry CSV every ground of the test is pointed at.
+    pub csv: PathBuf,
+    ground_tty: String,
+    pose: String,
+    scenario: String,
+}
+
+impl Flight {
+    /// Starts sim-link (the e2e smoke scenario, `lab`) and onboard, each once the one before is ready.
+    pub fn start(name: &str, exit_when_done: bool) -> Self {
+        let bins = binaries();
+        let out = out_dir(name);
+        let scenario = workspace_root()
+            .join("tests/scenarios/e2e-smoke.toml")
+            .display()
+            .to_string();
+        let pose = format!("127.0.0.1:{}", free_port());
+        let mut args = vec![
+            s("serve"),
+            s("--scenario"),
+            scenario.clone(),
+            s("--profile"),
+            s("lab"),
+            s("--ground-pose"),
+            pose.clone(),
+            s("--motor-bind"),
+            s("127.0.0.1:0"),
+            s("--info-json"),
+            out.join("info.json").display().to_string(),
+            s("--out"),
+            out.join("report").display().to_string(),
+        ];
+        if exit_when_done {
+            args.push(s("--exit-when-done"));
+        }
+        let mut serve = Proc::spawn(&bins.join("sim-link"), &args, &out, "sim-link");
+        let info = wait_json(&out.join("info.json"), &mut serve, Duration::from_secs(20));
+        let field = |k: &str| info[k].as_str().expect("info.json field").to_owned();
+        let onboard = Proc::spawn(
+            &bins.join("onboard"),
+            &[
+                s("--config"),
+                field("onboard_config"),
+                s("--serial"),
+                field("vehicle_tty"),
+                s("--baud"),
+                s("57600"),
+                s("--imu"),
+                s("sim"),
+                s("--motors"),
+                s("sim"),
+                s("--sim-addr"),
+                field("motor_addr"),
+                s("--insecure"),
+            ],
+            &out,
+            "onboard",
+        );
+        onboard.wait_line("rt-loop: SCHED_FIFO", Duration::from_secs(20));
+        Self {
+            serve,
+            onboard,
+            csv: out.join("telemetry.csv"),
+            out,
+            ground_tty: field("ground_tty"),
+            pose,
+            scenario,
+        }
+    }
+
+    /// Starts a ground (log `name`.log) writing its summary to `summary` in the output directory.
+    pub fn ground(&self, name: &str, summary: &str) -> Proc {
+        Proc::spawn(
+            &binaries().join("ground"),
+            &[
+                s("--serial"),
+                self.ground_tty.clone(),
+                s("--baud"),
+                s("57600"),
+                s("--pose"),
+                s("sim"),
+                s("--pose-bind"),
+                self.pose.clone(),
+                s("--scenario"),
+                self.scenario.clone(),
+                s("--telemetry-csv"),
+                self.csv.display().to_string(),
+                s("--summary-json"),
+                self.out.join(summary).display().to_string(),
+                s("--insecure"),
+            ],
+            &self.out,
+            name,
+        )
+    }
+
+    /// Waits until the CSV shows the vehicle armed, nominal, at mission time ≥ `t` [s].
+    pub fn wait_flying(&self, ground: &mut Proc, t: f64) {
+        wait_file(&self.csv, ground, Duration::from_secs(40), |text| {
+            let c = Csv::parse(text)?;
+            let (mt, arm, fs) = (c.col("mission_t_s"), c.col("arm"), c.col("failsafe"));
+            c.rows().iter().find_map(|row| {
+                let at: f64 = row[mt].parse().ok()?;
+                (at >= t && row[arm] == "Armed" && row[fs] == "Nominal").then_some(at)
+            })
+        });
+    }
+}

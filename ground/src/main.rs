@@ -802,7 +802,8 @@ struct Summary {
     natnet: Option<ground::pose::NatNetStats>,
     /// Loop pauses and the stale poses dropped after them.
     pauses: PauseStats,
-    /// Where the telemetry rows went (null: no CSV), how many, and the first write error (null: none;
+    /// Where the telemetry rows went (null: no CSV), how many were handed to the writer (after an
+    /// error, the last second of them may not be on disk), and the first write error (null: none;
     /// set, the exit code is 1).
     telemetry_csv: Option<PathBuf>,
     telemetry_csv_rows: u64,

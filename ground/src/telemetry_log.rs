@@ -2,7 +2,6 @@
 //! one row struct ([`Row`]): the header is the struct's field names, so it cannot drift from the rows.
 
 use std::fs::File;
-use std::io::Write;
 use std::path::Path;
 
 use protocol::{ArmState, FailsafeState, Telemetry};
@@ -99,10 +98,11 @@ pub fn header() -> String {
 /// Longest time rows stay buffered [s]: a killed daemon loses at most this much telemetry.
 pub const FLUSH_EVERY_S: f64 = 1.0;
 
-/// The path a new log goes to: `path` itself if nothing is there, else the first free
-/// `stem.N.ext` (N = 1, 2, …), so a restarted ground never truncates the previous run's log.
+/// The path a new log goes to: `path` itself if no regular file is there (nothing, or a device or
+/// pipe such as `/dev/stdout`), else the first free `stem.N.ext` (N = 1, 2, …), so a restarted
+/// ground never truncates the previous run's log.
 pub fn free_path(path: &Path) -> std::path::PathBuf {
-    if !path.exists() {
+    if !path.is_file() {
         return path.to_path_buf();
     }
     let stem = path
@@ -129,21 +129,29 @@ pub struct TelemetryLog {
 }
 
 impl TelemetryLog {
-    /// Creates the file at [`free_path`] of `path` (never truncating an existing one) and writes the
-    /// header (so a run without telemetry still leaves a file a CSV reader accepts).
+    /// Creates the file at [`free_path`] of `path` (never truncating an existing one) and buffers the
+    /// header (flushed with the first second of rows, or at exit: a run without telemetry still
+    /// leaves a file a CSV reader accepts).
     pub fn create(path: &Path) -> std::io::Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
         let path = free_path(path);
-        let mut file = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&path)?;
-        writeln!(file, "{}", header())?;
-        let out = csv::WriterBuilder::new()
+        let file = if path.exists() {
+            // A device or a pipe (free_path never returns an existing regular file).
+            std::fs::OpenOptions::new().write(true).open(&path)?
+        } else {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)?
+        };
+        let mut out = csv::WriterBuilder::new()
             .has_headers(false)
             .from_writer(file);
+        // Buffered with the rows: a full disk shows as a write error of the run (summary, exit 1),
+        // the same as one that fills up later.
+        out.write_record(header().split(','))?;
         Ok(Self {
             out,
             rows: 0,
@@ -252,8 +260,8 @@ mod tests {
         }
         assert_eq!(
             lines(&path),
-            1,
-            "only the header before a second has passed"
+            0,
+            "all buffered, the header too, before a second"
         );
         log.write(1.0, 0.0, "flying", &tm).expect("row");
         assert_eq!(lines(&path), 12);

@@ -103,6 +103,11 @@ impl Flight {
 
     /// Starts a ground (log `name`.log) writing its summary to `summary` in the output directory.
     pub fn ground(&self, name: &str, summary: &str) -> Proc {
+        self.ground_with_csv(name, summary, &self.csv)
+    }
+
+    /// As [`Self::ground`], with the telemetry CSV at `csv`.
+    pub fn ground_with_csv(&self, name: &str, summary: &str, csv: &std::path::Path) -> Proc {
         Proc::spawn(
             &binaries().join("ground"),
             &[
@@ -117,7 +122,7 @@ impl Flight {
                 s("--scenario"),
                 self.scenario.clone(),
                 s("--telemetry-csv"),
-                self.csv.display().to_string(),
+                csv.display().to_string(),
                 s("--summary-json"),
                 self.out.join(summary).display().to_string(),
                 s("--insecure"),

@@ -271,7 +271,11 @@ fn pymavlink_watches_arms_and_lands_a_demo_flight_through_the_bridge() {
     let top = flown.iter().map(|r| -r[z]).fold(f64::MIN, f64::max);
     let last = -flown.last().expect("samples")[z];
     assert!(top > 0.4, "never climbed: {top} m");
-    assert!(last < 0.06, "not back on the floor: {last} m");
+    // Since issue 10 the ground lands with the vehicle's Land command, and the vehicle's descent loop
+    // (slower than the ground's old 0.3 m/s reference) outlasts the demo's recording: its last sample
+    // was measured at 0.10 m, still descending. The touchdown itself is the ground's.
+    assert!(last < 0.15, "not descending to the floor: {last} m");
+    assert!(glog.contains("phase -> disarming (touchdown)"), "{glog}");
     let link = read_json(&dir.join("link.json"));
     let states = link["link"]["vehicle_states"].as_array().expect("states");
     assert_eq!(

@@ -17,4 +17,5 @@ pub mod station;
 pub mod station_record;
 pub mod telemetry_log;
 pub mod trajectory;
+pub mod vehicle_link;
 pub mod waveform;

@@ -57,6 +57,10 @@ pub const CONTROL_HZ: u32 = 1000;
 /// disarming before the run is cut off [s].
 pub const MISSION_MARGIN_S: f64 = 60.0;
 
+/// After an aborted mission, how long the vehicle is flown on once it is disarmed [ticks of
+/// 1 ms]: its touchdown is in the record.
+const ABORTED_TAIL_TICKS: u64 = 500;
+
 /// Settings of one lockstep flight.
 #[derive(Debug, Clone)]
 pub struct FlightConfig {
@@ -171,6 +175,7 @@ pub fn fly(
     let duration = scenario.duration_s;
     let dt_ctrl = 1.0 / f64::from(CONTROL_HZ);
     let max_ticks = ((duration + MISSION_MARGIN_S) * f64::from(CONTROL_HZ)).round() as u64;
+    let mut down_ticks: u64 = 0;
     let window_ticks = (duration * f64::from(CONTROL_HZ)).round() as u64;
 
     let mut vehicle = SimVehicle::new(SimVehicleConfig {
@@ -284,12 +289,22 @@ pub fn fly(
             failsafe: node.failsafe_state(),
             off_reference: station.phase() == MissionPhase::Landing,
         };
+        // A mission the ground aborts (flying blind, tracking error) may leave the vehicle in the
+        // air: the world goes on, recorded and perturbed, until the vehicle's own failsafe has
+        // had it disarmed for ABORTED_TAIL_TICKS.
+        let aborted = station.phase() == MissionPhase::Aborted;
+        down_ticks = if matches!(node.arm_state(), ArmState::Armed | ArmState::Landing) {
+            0
+        } else {
+            down_ticks + 1
+        };
         let mission = MissionView {
             t: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),
-            finished: station.phase().flight_over(),
+            finished: station.phase().flight_over() && !aborted,
         };
         vehicle.step(&act.duty, mission, &observed);
-        if vehicle.crashed() || station.phase().is_finished() || k == max_ticks {
+        let over = station.phase().is_finished() && (!aborted || down_ticks >= ABORTED_TAIL_TICKS);
+        if vehicle.crashed() || over || k == max_ticks {
             break;
         }
     }

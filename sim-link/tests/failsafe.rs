@@ -220,12 +220,19 @@ fn an_imu_gap_shorter_than_the_timeout_is_flown_through() {
             ..FaultPlan::default()
         },
     );
-    // Armed before take-off; after it, only the disarm after landing.
+    // Armed before take-off; after it, only the mission's end: the ground's Land command, then the
+    // disarm on the floor.
     let after: Vec<_> = transitions(&r)
         .into_iter()
         .map(|(_, a, f)| (a, f))
         .collect();
-    assert_eq!(after, [(ArmState::Disarmed, FailsafeState::Nominal)]);
+    assert_eq!(
+        after,
+        [
+            (ArmState::Landing, FailsafeState::Nominal),
+            (ArmState::Disarmed, FailsafeState::Nominal)
+        ]
+    );
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert_within("MAE xi", r.metrics.mae_xi_m, 0.0044, 0.0047);
 }
@@ -259,8 +266,11 @@ fn a_100_ms_imu_gap_is_coasted_and_the_mission_goes_on() {
         .collect();
     assert_eq!(
         after,
-        [(ArmState::Disarmed, FailsafeState::Nominal)],
-        "only the final disarm"
+        [
+            (ArmState::Landing, FailsafeState::Nominal),
+            (ArmState::Disarmed, FailsafeState::Nominal)
+        ],
+        "only the mission's end: the Land command and the disarm on the floor"
     );
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
@@ -489,6 +499,7 @@ fn a_3_s_outage_in_hover_never_cuts_in_mid_air() {
             (ArmState::Armed, FailsafeState::Hold),
             (ArmState::Armed, FailsafeState::LevelDescend),
             (ArmState::Armed, FailsafeState::Nominal),
+            (ArmState::Landing, FailsafeState::Nominal),
             (ArmState::Disarmed, FailsafeState::Nominal),
         ]
     );

@@ -900,4 +900,24 @@ mod tests {
             Err(ConfigError::Read { .. })
         ));
     }
+
+    #[test]
+    fn the_config_reference_in_deploy_md_parses_and_shows_the_defaults() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/deploy.md"))
+                .expect("docs/deploy.md");
+        let block = doc
+            .split("### Ground config reference")
+            .nth(1)
+            .and_then(|s| s.split("```toml\n").nth(1))
+            .and_then(|b| b.split("```").next())
+            .expect("a toml block");
+        let c = Config::from_toml(block, Path::new("docs/deploy.md"))
+            .unwrap_or_else(|e| panic!("docs/deploy.md example: {e}"));
+        c.validate().expect("the example is valid");
+        let d = Config::default();
+        assert_eq!(c.mission, d.mission, "[mission] as the defaults");
+        assert_eq!(c.link, d.link, "[link] as the defaults");
+        assert_eq!(c.filter, d.filter, "[filter] as the defaults");
+    }
 }

@@ -268,27 +268,21 @@ fn start_and_arm_with(tag: &str, imu: ImuKind) -> Armed {
         decoder: Decoder::new(),
         received: Vec::new(),
     };
-    // Setpoints until the vehicle's heartbeat or telemetry says it has fresh ones, then Arm, and
-    // setpoints until it is acknowledged and the duty files leave the stop pulse.
-    ground.until("the vehicle seeing fresh setpoints", |g| {
-        g.received.iter().any(|m| match m {
-            Message::Telemetry(t) => t.failsafe == protocol::FailsafeState::Nominal,
-            Message::Heartbeat(h) => h.failsafe == protocol::FailsafeState::Nominal,
-            _ => false,
-        })
+    // Setpoints until the vehicle is heard (radio open, Disarmed: still no pulses), then Arm until
+    // it is accepted, and setpoints until the duty files leave the stop pulse.
+    ground.until("the vehicle's first heartbeat", |g| {
+        g.received
+            .iter()
+            .any(|m| matches!(m, Message::Heartbeat(_) | Message::Telemetry(_)))
     });
     assert_eq!(
         first_line(&chip.join("pwm0/enable")),
         "0",
         "radio open and the vehicle Disarmed: still no pulses"
     );
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    ground.until("Arm acknowledged and PWM above the stop pulse", |g| {
-        g.received.iter().any(
-            |m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm && a.accepted),
-        ) && pulses(&chip).iter().all(|&p| p > 1_000_000)
+    arm_until_accepted(&mut ground);
+    ground.until("PWM above the stop pulse", |_| {
+        pulses(&chip).iter().all(|&p| p > 1_000_000)
     });
     let pulses = pulses(&chip);
     // Hover is about 50 % duty → about 1.5 ms; anything strictly inside the range means armed.
@@ -467,26 +461,12 @@ fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
         decoder: Decoder::new(),
         received: Vec::new(),
     };
-    ground.until("the vehicle seeing fresh setpoints", |g| {
-        g.received.iter().any(|m| {
-            matches!(m, Message::Heartbeat(h) if h.failsafe == protocol::FailsafeState::Nominal)
-        })
-    });
-    ground.send(&Message::Command(protocol::Command {
-        kind: CommandKind::Arm,
-    }));
-    // The supervisor accepts (fresh setpoints, level); the pre-flight check then disarms: a
-    // heartbeat after the Arm's ack says Disarmed.
+    let accepted = arm_until_accepted(&mut ground);
+    // The pre-flight check then disarms: a heartbeat after the accepted Arm's ack says Disarmed.
     ground.until("a Disarmed heartbeat after the Arm ack", |g| {
-        let ack = g
-            .received
+        g.received[accepted..]
             .iter()
-            .position(|m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm));
-        ack.is_some_and(|i| {
-            g.received[i..].iter().any(
-                |m| matches!(m, Message::Heartbeat(h) if h.arm == protocol::ArmState::Disarmed),
-            )
-        })
+            .any(|m| matches!(m, Message::Heartbeat(h) if h.arm == protocol::ArmState::Disarmed))
     });
     for ch in 0..4 {
         assert_eq!(
@@ -505,6 +485,39 @@ fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
     assert_eq!(status.code(), Some(0), "{stderr}");
     let _ = fs::remove_dir_all(&root);
     stderr
+}
+
+/// Sends Arm (resent every 200 ms, as the ground does) with setpoints flowing until the vehicle
+/// accepts it; returns the index of the accepting ack in `received`. A disarmed vehicle reads
+/// Nominal whatever its setpoints' age, so only the ack says they were fresh; an Arm written before
+/// the daemon opened its port is discarded with the stale input at open and never answered, and
+/// one before the first setpoint is refused as StaleSetpoints.
+fn arm_until_accepted(ground: &mut Ground) -> usize {
+    let accepted_arm = |g: &Ground| {
+        g.received.iter().position(
+            |m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm && a.accepted),
+        )
+    };
+    let answers = |g: &Ground| {
+        g.received
+            .iter()
+            .filter(|m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm))
+            .count()
+    };
+    for _ in 0..100 {
+        if let Some(i) = accepted_arm(ground) {
+            return i;
+        }
+        let before = answers(ground);
+        ground.send(&Message::Command(protocol::Command {
+            kind: CommandKind::Arm,
+        }));
+        let sent = Instant::now();
+        ground.until("an answer to Arm or a resend", |g| {
+            answers(g) > before || sent.elapsed() > Duration::from_millis(200)
+        });
+    }
+    accepted_arm(ground).expect("Arm never accepted")
 }
 
 #[test]

@@ -3,13 +3,13 @@
 //! failsafe sequence, the complementary estimator on every sample), the sim UDP backend and the
 //! loop statistics, after construction.
 
-// A counting global allocator has to implement the unsafe `GlobalAlloc` trait; it only forwards to
-// `System` (SAFETY comments below). Nothing else in this file is unsafe.
+// The counting global allocator (counting_alloc/) implements the unsafe `GlobalAlloc` trait; it only
+// forwards to `System`. Nothing in this file is unsafe.
 #![allow(unsafe_code)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
+mod counting_alloc;
+
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use onboard::backend::sim_imu_wire::ImuPacket;
@@ -18,36 +18,6 @@ use onboard::estimator::EstimatorConfig;
 use onboard::rt::periodic::LoopStats;
 use onboard::vehicle_node::{NodeConfig, NodeEvent, VehicleNode};
 use protocol::{Command, CommandKind, FailsafeState, Message, ParamGet, ParamSet, Setpoint};
-
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usize {
     protocol::encode(m, seq, out).expect("encodes")
@@ -86,7 +56,7 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
         .encode()
     });
 
-    COUNTING.store(true, Ordering::SeqCst);
+    counting_alloc::start();
     let mut seq = 0u8;
     let mut level_descends = 0;
     for tick in 0u64..6000 {
@@ -143,8 +113,7 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
         let _ = sim_link.set_nonblocking(true);
         while sim_link.recv_from(&mut buf).is_ok() {}
     }
-    COUNTING.store(false, Ordering::SeqCst);
-    let allocs = ALLOCS.load(Ordering::SeqCst);
+    let allocs = counting_alloc::stop();
     assert_eq!(allocs, 0, "{allocs} allocations in 6000 ticks");
     assert!(node.attitude().is_some() && node.counters().estimator_refused == 0);
     // The run really went through the whole sequence.

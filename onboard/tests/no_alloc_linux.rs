@@ -2,16 +2,16 @@
 //! (armed, disarmed, the enable/disable transitions), the IIO buffered read (scans waiting, a
 //! torn scan, nothing waiting), the motor watchdog's heartbeat and the pre-flight window.
 
-// A counting global allocator has to implement the unsafe `GlobalAlloc` trait; it only forwards to
-// `System` (SAFETY comments below). Nothing else in this file is unsafe.
+// The counting global allocator (counting_alloc/) implements the unsafe `GlobalAlloc` trait; it only
+// forwards to `System`. Nothing in this file is unsafe.
 #![allow(unsafe_code)]
+
+mod counting_alloc;
 
 mod support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::fs;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use onboard::backend::linux::iio_buffer::{IioBufferConfig, IioBufferImu};
@@ -23,42 +23,10 @@ use onboard::rt::clock::monotonic_now;
 use onboard::watchdog::{Watchdog, WatchdogConfig};
 use support::fake_iio_buffer::{FakeIioBuffer, scan, send};
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 fn counted(what: &str, f: impl FnOnce()) {
-    ALLOCS.store(0, Ordering::Relaxed);
-    COUNTING.store(true, Ordering::Relaxed);
+    counting_alloc::start();
     f();
-    COUNTING.store(false, Ordering::Relaxed);
-    assert_eq!(ALLOCS.load(Ordering::Relaxed), 0, "{what} allocated");
+    assert_eq!(counting_alloc::stop(), 0, "{what} allocated");
 }
 
 #[test]

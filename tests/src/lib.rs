@@ -318,6 +318,39 @@ pub fn run_to_end(bin: &Path, args: &[&str], limit: Duration) -> (ExitStatus, St
     (status, p.log_text())
 }
 
+/// The onboard daemon's command line for the simulated vehicle `sim-link serve` described in its
+/// `--info-json` (its config file, the vehicle's PTY at 57600 baud, the sim IMU and motors at the
+/// motor address), without the link's `--key`/`--insecure`: the caller adds those.
+pub fn onboard_sim_args(info: &serde_json::Value) -> Vec<String> {
+    let field = |k: &str| {
+        info[k]
+            .as_str()
+            .unwrap_or_else(|| panic!("info.json has no {k}: {info}"))
+            .to_owned()
+    };
+    [
+        "--config".to_owned(),
+        field("onboard_config"),
+        "--serial".to_owned(),
+        field("vehicle_tty"),
+    ]
+    .into_iter()
+    .chain(
+        [
+            "--baud",
+            "57600",
+            "--imu",
+            "sim",
+            "--motors",
+            "sim",
+            "--sim-addr",
+        ]
+        .map(str::to_owned),
+    )
+    .chain([field("motor_addr")])
+    .collect()
+}
+
 /// Runs `sim-link demo ARGS --out OUT --bin-dir <the built binaries> --quiet` to completion (at most
 /// 120 s) and returns (exit status, stdout + stderr): the real daemons over PTYs, one flight.
 pub fn run_demo(out: &Path, args: &[&str]) -> (ExitStatus, String) {

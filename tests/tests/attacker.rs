@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use e2e_tests::{
-    Proc, Samples, binaries, flight_lock, out_dir, read_json, run_to_end, wait_file, wait_json,
-    workspace_root,
+    Proc, Samples, binaries, flight_lock, onboard_sim_args, out_dir, read_json, run_to_end,
+    wait_file, wait_json, workspace_root,
 };
 use nix::sys::signal::Signal;
 use protocol::auth::{AUTH_HEADER_LEN, any_frame_len};
@@ -188,24 +188,16 @@ fn replayed_and_unauthenticated_frames_are_refused_and_counted_in_a_real_flight(
     let mut onboard = Proc::spawn(
         &bins.join("onboard"),
         &[
-            s("--config"),
-            field("onboard_config"),
-            s("--serial"),
-            field("vehicle_tty"),
-            s("--baud"),
-            s("57600"),
-            s("--imu"),
-            s("sim"),
-            s("--motors"),
-            s("sim"),
-            s("--sim-addr"),
-            field("motor_addr"),
-            s("--key"),
-            key_s.clone(),
-            // Its link counters once a second: what the test waits on.
-            s("--stats-every"),
-            s("1"),
-        ],
+            onboard_sim_args(&info),
+            vec![
+                s("--key"),
+                key_s.clone(),
+                // Its link counters once a second: what the test waits on.
+                s("--stats-every"),
+                s("1"),
+            ],
+        ]
+        .concat(),
         &out,
         "onboard",
     );

@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use e2e_tests::{
-    Csv, Proc, Samples, binaries, flight_lock, out_dir, read_json, run_to_end, wait_file,
-    wait_json, workspace_root,
+    Csv, Proc, Samples, binaries, flight_lock, onboard_sim_args, out_dir, read_json, run_to_end,
+    wait_file, wait_json, workspace_root,
 };
 use nix::sys::signal::Signal;
 use serde_json::Value;
@@ -84,26 +84,12 @@ fn start(name: &str, serve_extra: &[&str], ground_extra: &[&str], natnet: bool) 
             .unwrap_or_else(|| panic!("info.json has no {k}"))
             .to_owned()
     };
-    // The onboard settings for a simulated vehicle, as sim-link writes them for this profile (its
-    // realtime/onboard_config.rs: the IMU timeout and the estimator), the same the demo uses.
-    let onboard_cfg = field("onboard_config");
+    // The onboard settings for a simulated vehicle (`--config`) are sim-link's for this profile (its
+    // realtime/onboard_config.rs: the IMU timeout, the estimator, the loop-health checks), the same
+    // the demo uses.
     let onboard = Proc::spawn(
         &bins.join("onboard"),
-        &[
-            s("--config"),
-            onboard_cfg,
-            s("--serial"),
-            field("vehicle_tty"),
-            s("--baud"),
-            s("57600"),
-            s("--imu"),
-            s("sim"),
-            s("--motors"),
-            s("sim"),
-            s("--sim-addr"),
-            field("motor_addr"),
-            s("--insecure"),
-        ],
+        &[onboard_sim_args(&info), vec![s("--insecure")]].concat(),
         &out,
         "onboard",
     );

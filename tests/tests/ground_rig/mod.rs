@@ -5,7 +5,9 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use e2e_tests::{Csv, Proc, binaries, out_dir, wait_file, wait_json, workspace_root};
+use e2e_tests::{
+    Csv, Proc, binaries, onboard_sim_args, out_dir, wait_file, wait_json, workspace_root,
+};
 
 pub fn s(v: &str) -> String {
     v.to_owned()
@@ -71,21 +73,7 @@ impl Flight {
         let field = |k: &str| info[k].as_str().expect("info.json field").to_owned();
         let onboard = Proc::spawn(
             &bins.join("onboard"),
-            &[
-                s("--config"),
-                field("onboard_config"),
-                s("--serial"),
-                field("vehicle_tty"),
-                s("--baud"),
-                s("57600"),
-                s("--imu"),
-                s("sim"),
-                s("--motors"),
-                s("sim"),
-                s("--sim-addr"),
-                field("motor_addr"),
-                s("--insecure"),
-            ],
+            &[onboard_sim_args(&info), vec![s("--insecure")]].concat(),
             &out,
             "onboard",
         );

@@ -564,6 +564,13 @@ impl Config {
                 "s",
             ),
             (
+                "filter.frozen_run",
+                f64::from(f.frozen_run),
+                0.0,
+                1000.0,
+                "count",
+            ),
+            (
                 "realtime.fifo_priority",
                 f64::from(self.realtime.fifo_priority),
                 0.0,
@@ -839,6 +846,7 @@ mod tests {
             "0.1",
             &["-0.1", "nan", "5.0"],
         ),
+        ("filter", "frozen_run", "20", &["-1", "1001"]),
         ("telemetry", "csv", "\"t.csv\"", &["1"]),
         ("telemetry", "summary_json", "\"s.json\"", &["1"]),
         ("realtime", "fifo_priority", "0", &["100", "-1"]),

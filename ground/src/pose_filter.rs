@@ -17,8 +17,10 @@
 //!   from the next one (re-acquisition, not a jump taken as truth);
 //! - content staleness: a pose bit-identical to the previous one while the filter sees the body move
 //!   (more than 0.1 mm between the two) is a frozen stream re-sending its last frame, not fresh
-//!   whatever its stamp says (a body at rest may legitimately repeat its pose in a noise-free
-//!   simulator, so a stream frozen while the vehicle hovers still is not caught);
+//!   whatever its stamp says; and `frozen_run` bit-identical poses in a row are a frozen stream
+//!   even when the body looks still (a hovering vehicle seen by a camera system with sub-millimetre
+//!   noise never repeats its pose 20 times; only a noise-free simulator does, which sets
+//!   `frozen_run = 0`);
 //! - stamps that go backwards or repeat;
 //! - extrapolation beyond `max_extrapolation_s`: the prediction to `now` stops there instead of
 //!   running the last velocity and acceleration on (the station withholds setpoints once the newest
@@ -52,6 +54,9 @@ pub struct PoseFilterParams {
     pub gate_run_loss: u32,
     /// Longest prediction from the last accepted measurement to `now` \[s\], 0..=1.
     pub max_extrapolation_s: f64,
+    /// Bit-identical poses in a row after which the stream is frozen whatever the motion
+    /// \[count\], 0..=1000; 0 turns the test off (a noise-free source, as sim-link's `ideal`).
+    pub frozen_run: u32,
 }
 
 impl Default for PoseFilterParams {
@@ -70,6 +75,9 @@ impl Default for PoseFilterParams {
             gate_run_loss: 5,
             // Twice the pose timeout's share of a normal latency: 0.1 s.
             max_extrapolation_s: 0.1,
+            // 0.2 s at 100 Hz: with 0.5 mm of noise, a genuine repeat of all four values is a
+            // one-in-millions event per frame, twenty in a row never happens.
+            frozen_run: 20,
         }
     }
 }
@@ -97,7 +105,8 @@ pub enum PoseVerdict {
     Accepted,
     /// Farther than the gate from the prediction.
     Gated,
-    /// Bit-identical to the previous measurement (a frozen stream).
+    /// Bit-identical to the previous measurement while the body moves, or the `frozen_run`-th
+    /// identical one in a row or later (a frozen stream).
     Repeated,
     /// Its capture stamp is not newer than the last one used.
     OutOfOrder,
@@ -112,8 +121,10 @@ pub struct PoseFilterStats {
     pub gated: u64,
     /// Runs of `gate_run_loss` gate rejections in a row (pose losses) [count].
     pub gate_losses: u64,
-    /// Bit-identical repeats [count].
+    /// Bit-identical repeats refused [count].
     pub repeated: u64,
+    /// Runs of `frozen_run` identical poses or more (frozen streams while still) [count].
+    pub frozen_runs: u64,
     /// Stamps not newer than the last one used [count].
     pub out_of_order: u64,
     /// Not finite [count].
@@ -191,6 +202,8 @@ pub struct PoseFilter {
     params: PoseFilterParams,
     axes: Option<([Axis; 4], Duration)>,
     last_raw: Option<(Vector3<f64>, f64)>,
+    /// Identical poses in a row after the first.
+    same_run: u32,
     gate_run: u32,
     stats: PoseFilterStats,
 }
@@ -202,6 +215,7 @@ impl PoseFilter {
             params,
             axes: None,
             last_raw: None,
+            same_run: 0,
             gate_run: 0,
             stats: PoseFilterStats::default(),
         }
@@ -263,6 +277,12 @@ impl PoseFilter {
         self.gate_run >= self.params.gate_run_loss
     }
 
+    /// Whether the latest measurement was the `frozen_run`-th identical pose in a row or later (a
+    /// frozen stream: the station withholds setpoints as for no pose).
+    pub fn in_frozen_run(&self) -> bool {
+        self.params.frozen_run > 0 && self.same_run >= self.params.frozen_run
+    }
+
     /// Refusal counters.
     pub fn stats(&self) -> PoseFilterStats {
         self.stats
@@ -276,6 +296,17 @@ impl PoseFilter {
         let raw = (meas.pos, meas.psi);
         let repeated = self.last_raw == Some(raw);
         self.last_raw = Some(raw);
+        self.same_run = if repeated {
+            self.same_run.saturating_add(1)
+        } else {
+            0
+        };
+        if self.in_frozen_run() {
+            if self.same_run == self.params.frozen_run {
+                self.stats.frozen_runs += 1;
+            }
+            return PoseVerdict::Repeated;
+        }
         let Some((axes, t_last)) = &self.axes else {
             return PoseVerdict::Accepted;
         };
@@ -613,5 +644,50 @@ mod tests {
         // 1 s without a pose: predicted 0.1 s on (0.6 m), not 1 s (1.5 m).
         let est = f.predict(ms(1500));
         assert!((est.pos.x - 0.6).abs() < 0.01, "{}", est.pos.x);
+    }
+
+    #[test]
+    fn a_stream_frozen_while_hovering_is_refused_from_the_frozen_run_th_repeat() {
+        let hover = |k: u64| Vector3::new(0.0, 1e-4 * (k % 2) as f64, -0.5);
+        for frozen_run in [20, 0] {
+            let mut f = PoseFilter::new(PoseFilterParams {
+                frozen_run,
+                ..PoseFilterParams::default()
+            });
+            for k in 1..=50 {
+                let t = ms(10 * k);
+                assert_eq!(
+                    f.update_checked(&at(hover(k), t), t).1,
+                    PoseVerdict::Accepted
+                );
+            }
+            // The stream freezes on frame 50's pose, with fresh stamps: the body looks still, so
+            // only the run length gives it away.
+            let verdicts: Vec<_> = (51..=80)
+                .map(|k| f.update_checked(&at(hover(50), ms(10 * k)), ms(10 * k)).1)
+                .collect();
+            let refused = verdicts
+                .iter()
+                .filter(|v| **v == PoseVerdict::Repeated)
+                .count();
+            if frozen_run == 0 {
+                assert_eq!(refused, 0, "the test is off for a noise-free source");
+                continue;
+            }
+            // Repeats 1..=19 pass, the 20th (frame 70) and later are refused.
+            assert_eq!(refused, 11);
+            assert_eq!(verdicts[18], PoseVerdict::Accepted);
+            assert_eq!(verdicts[19], PoseVerdict::Repeated);
+            assert!(f.in_frozen_run());
+            // It moves again: fresh at once, one run counted.
+            let t = ms(810);
+            assert_eq!(
+                f.update_checked(&at(hover(81), t), t).1,
+                PoseVerdict::Accepted
+            );
+            assert!(!f.in_frozen_run());
+            let s = f.stats();
+            assert_eq!((s.frozen_runs, s.repeated), (1, 11));
+        }
     }
 }

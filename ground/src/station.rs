@@ -326,7 +326,8 @@ pub struct Station {
     arm_sent: bool,
     /// Since when the ground flies the vehicle (arm acknowledged or attached).
     airborne_since: Option<Duration>,
-    /// Whether the filter is in a run of gate rejections (for the warning on entry).
+    /// Whether the filter is in a pose loss: a run of gate rejections or a frozen stream (for the
+    /// warning on entry).
     in_pose_loss: bool,
 }
 
@@ -770,7 +771,13 @@ impl Station {
                 "pose loss: a run of poses rejected by the innovation gate",
             );
         }
-        self.in_pose_loss = self.filter.in_gate_loss();
+        if self.filter.in_frozen_run() && !self.in_pose_loss {
+            self.warn(
+                now,
+                "pose stream frozen: the same pose, bit for bit, frozen_run times in a row",
+            );
+        }
+        self.in_pose_loss = self.filter.in_gate_loss() || self.filter.in_frozen_run();
         if self.last_pose_at.is_none() {
             return;
         }

@@ -44,6 +44,42 @@ fn warnings(ev: &[StationEvent]) -> Vec<&'static str> {
         .collect()
 }
 
+/// A pose stream frozen while the vehicle hovers: the scripted vehicle sits on the hover reference
+/// with 0.1 mm of mocap noise, then its poses repeat bit for bit, as a frozen tracker's would. With the filter's `frozen_run` on, the
+/// 20th identical pose is a pose loss, warned once, and the station withholds setpoints at once
+/// (the vehicle's own failsafe then holds).
+#[test]
+fn a_pose_stream_frozen_while_hovering_withholds_setpoints_with_a_warning() {
+    let mut rig = Rig::with_filter(
+        StationConfig::default(),
+        "hover",
+        ground::pose_filter::PoseFilterParams::default(),
+    );
+    rig.jitter_m = 1e-4;
+    rig.run_until(ms(10_000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert_eq!(rig.st.pose_filter_stats().frozen_runs, 0);
+    let flowing = rig.setpoint_times().len();
+    (rig.jitter_m, rig.follow) = (0.0, false);
+    rig.run_until(ms(20_000));
+    let ev = events(&mut rig);
+    let frozen: Vec<_> = warnings(&ev)
+        .into_iter()
+        .filter(|w| w.starts_with("pose stream frozen"))
+        .collect();
+    assert_eq!(frozen.len(), 1, "{:?}", warnings(&ev));
+    let s = rig.st.pose_filter_stats();
+    assert_eq!(s.frozen_runs, 1, "{s:?}");
+    // The 20th repeat comes 0.2 s after the freeze: setpoints stop within one frame period of it.
+    let t = rig.setpoint_times();
+    assert!(t.len() > flowing, "setpoints went out before the freeze");
+    let last = *t.last().expect("setpoints");
+    assert!(
+        (ms(10_180)..=ms(10_230)).contains(&last),
+        "last setpoint at {last:?}"
+    );
+}
+
 #[test]
 fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
     let mut rig = Rig::new(StationConfig::default(), "paper-18");

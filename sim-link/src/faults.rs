@@ -1,7 +1,10 @@
 //! Faults scheduled in mission time, the same for the lockstep and the real-time runner: link
 //! outages (both directions or one), IMU outages (the sensor stops delivering), a frozen IMU (it
 //! keeps delivering, on time, the last sample before the fault, bit for bit: a hung driver
-//! re-reading a stale register), and an updraft (a vertical push on the airframe).
+//! re-reading a stale register), IMU spikes (a gyro glitch of [`IMU_SPIKE_RAD_S`] on every sample
+//! of the window: a bus error, an ESD hit), a frozen mocap (the pose stream repeats the last pose
+//! before the fault with fresh stamps: a hung tracker or a relay re-sending its last frame), and
+//! an updraft (a vertical push on the airframe).
 //!
 //! Written on the command line as `START:DURATION` in seconds, with a direction suffix for the link
 //! (`8:3` both ways, `8:3:up` ground → vehicle only, `8:3:down` vehicle → ground only) and the
@@ -176,6 +179,10 @@ impl FromStr for Updraft {
     }
 }
 
+/// The gyro x glitch of an IMU spike [rad/s]: 1150 °/s, inside a 2000 °/s full scale, so only
+/// the guard's step test can tell it from a real rate.
+pub const IMU_SPIKE_RAD_S: f64 = 20.0;
+
 /// Every scheduled fault of one flight.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct FaultPlan {
@@ -185,6 +192,10 @@ pub struct FaultPlan {
     pub imu_outages: Vec<Window>,
     /// Windows in which the IMU repeats the last sample before the window, bit-identical.
     pub imu_frozen: Vec<Window>,
+    /// Windows in which every IMU sample carries a gyro x glitch of [`IMU_SPIKE_RAD_S`].
+    pub imu_spikes: Vec<Window>,
+    /// Windows in which the mocap repeats the last pose before the window, with fresh stamps.
+    pub mocap_frozen: Vec<Window>,
     /// Vertical pushes.
     pub updrafts: Vec<Updraft>,
 }
@@ -198,6 +209,16 @@ impl FaultPlan {
     /// Whether the IMU is frozen at mission time `t` [s].
     pub fn imu_frozen(&self, t: Option<f64>) -> bool {
         t.is_some_and(|t| self.imu_frozen.iter().any(|w| w.contains(t)))
+    }
+
+    /// Whether the IMU glitches at mission time `t` [s].
+    pub fn imu_spike(&self, t: Option<f64>) -> bool {
+        t.is_some_and(|t| self.imu_spikes.iter().any(|w| w.contains(t)))
+    }
+
+    /// Whether the mocap is frozen at mission time `t` [s].
+    pub fn mocap_frozen(&self, t: Option<f64>) -> bool {
+        t.is_some_and(|t| self.mocap_frozen.iter().any(|w| w.contains(t)))
     }
 
     /// Sum of the updrafts in force at mission time `t` [s], upwards [m/s²].

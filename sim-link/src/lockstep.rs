@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use common::controller_kind::ControllerKind;
 use ground::gains::GroundGains;
 use ground::pid::GroundController;
-use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
+use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseFilterStats, PoseMeasurement};
 use ground::scenario::Scenario;
 use ground::station::{MissionPhase, Station, StationConfig};
 use ground::station_record::{RecordedEvent, StationSnapshot};
@@ -102,6 +102,8 @@ pub struct MissionOutcome {
     pub hold_s: f64,
     /// Time of the scenario window the vehicle's failsafe spent in `level-descend` [s].
     pub level_s: f64,
+    /// What the ground's pose filter refused (gate, repeats, frozen runs, stamps).
+    pub pose_filter: PoseFilterStats,
 }
 
 /// One change of the vehicle's arming or failsafe state, as the node reports it.
@@ -325,6 +327,7 @@ pub fn fly(
             end_s: last_tick as f64 * dt_ctrl,
             hold_s: hold_ticks as f64 * dt_ctrl,
             level_s: level_ticks as f64 * dt_ctrl,
+            pose_filter: station.pose_filter_stats(),
         },
         samples,
         timeline,
@@ -338,8 +341,19 @@ pub fn pose_filter_for(profile: &Profile) -> PoseFilter {
     PoseFilter::new(PoseFilterParams {
         pos_noise_std_m: profile.mocap.pos_noise_m.max(1e-6),
         psi_noise_std_rad: profile.mocap.psi_noise_rad.max(1e-6),
+        frozen_run: frozen_run_for(profile),
         ..defaults
     })
+}
+
+/// The ground's `filter.frozen_run` for the profile's mocap: off for a noise-free one, whose poses
+/// are bit-identical in a converged hover or on the floor without any fault.
+pub fn frozen_run_for(profile: &Profile) -> u32 {
+    if profile.mocap.pos_noise_m == 0.0 && profile.mocap.psi_noise_rad == 0.0 {
+        0
+    } else {
+        PoseFilterParams::default().frozen_run
+    }
 }
 
 impl FlightConfig {

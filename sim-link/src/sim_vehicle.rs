@@ -37,7 +37,7 @@ use protocol::{FailsafeState, Setpoint};
 use crate::disturbance::{
     Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench,
 };
-use crate::faults::FaultPlan;
+use crate::faults::{FaultPlan, IMU_SPIKE_RAD_S};
 use crate::metrics::{
     AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample, TickObservation,
 };
@@ -150,6 +150,8 @@ pub struct SimVehicle<'a> {
     wind_const: Vector3<f64>,
     /// The last IMU reading delivered, repeated while the fault plan freezes the IMU.
     last_imu: Option<ImuReading>,
+    /// The last pose delivered before a mocap freeze (what a frozen stream repeats).
+    last_pose: Option<MocapSample>,
     /// Total commanded thrust / weight of the last step [1]: the IMU's vibration scale.
     rotor_load: f64,
 }
@@ -190,6 +192,7 @@ impl<'a> SimVehicle<'a> {
             drag: Vector3::from(cfg.profile.plant.drag_n_s_m),
             wind_const: Vector3::from(cfg.profile.plant.wind_m_s),
             last_imu: None,
+            last_pose: None,
             rotor_load: 0.0,
         }
     }
@@ -241,10 +244,23 @@ impl<'a> SimVehicle<'a> {
         if imu.is_some() {
             self.last_imu = imu;
         }
-        Sensed {
-            imu,
-            pose: self.mocap.update(now, &state),
+        let imu = imu.map(|mut r| {
+            if self.faults.imu_spike(mission_t) {
+                r.gyro[0] += IMU_SPIKE_RAD_S;
+            }
+            r
+        });
+        let mut pose = self.mocap.update(now, &state);
+        if let Some(p) = &mut pose {
+            match self.last_pose {
+                // The content of the last pose before the fault, the stamp of this one.
+                Some(last) if self.faults.mocap_frozen(mission_t) => {
+                    (p.pos, p.psi) = (last.pos, last.psi);
+                }
+                _ => self.last_pose = Some(*p),
+            }
         }
+        Sensed { imu, pose }
     }
 
     /// Step 2 of a tick: applies `duty` (fractions, clamped to 0..=1) for the next millisecond.

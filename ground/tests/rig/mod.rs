@@ -37,16 +37,30 @@ pub struct Rig {
     pub acks_on: bool,
     /// A command kind the vehicle refuses (negative ack, state unchanged).
     pub refuse: Option<CommandKind>,
+    /// Mocap noise: every other pose is this far off in x \[m\] (0: exact poses).
+    pub jitter_m: f64,
+    poses_sent: u64,
 }
 
 impl Rig {
     pub fn new(cfg: StationConfig, scenario: &str) -> Self {
+        // The scripted poses are exact: bit-identical while the reference holds still, which is no
+        // frozen stream (sim-link turns the test off for a noise-free mocap too).
+        let filter = PoseFilterParams {
+            frozen_run: 0,
+            ..PoseFilterParams::default()
+        };
+        Self::with_filter(cfg, scenario, filter)
+    }
+
+    /// The rig with the station's pose filter tuned by `filter`.
+    pub fn with_filter(cfg: StationConfig, scenario: &str, filter: PoseFilterParams) -> Self {
         let scenario = Scenario::load(scenario).expect("scenario");
         let st = Station::new(
             cfg,
             scenario,
             GroundLaw::new(GroundGains::paper()),
-            PoseFilter::new(PoseFilterParams::default()),
+            PoseFilter::new(filter),
         );
         Self {
             st,
@@ -64,6 +78,8 @@ impl Rig {
             telemetry_on: true,
             acks_on: true,
             refuse: None,
+            jitter_m: 0.0,
+            poses_sent: 0,
         }
     }
 
@@ -123,9 +139,11 @@ impl Rig {
                         self.pos.z = (z + 0.3 * self.pose_every.as_secs_f64()).min(0.0);
                     }
                 }
+                self.poses_sent += 1;
+                let jitter = Vector3::new(self.jitter_m * (self.poses_sent % 2) as f64, 0.0, 0.0);
                 self.st.handle_pose(
                     PoseMeasurement {
-                        pos: self.pos,
+                        pos: self.pos + jitter,
                         psi: 0.0,
                         captured_at: self.now,
                     },

@@ -24,6 +24,7 @@ use serde::Serialize;
 
 use super::serve::{PoseMode, RtArgs, free_udp_port};
 use crate::realtime::Session;
+use crate::realtime::ground_config::ground_sim_toml;
 use crate::realtime::onboard_config::onboard_sim_toml;
 use crate::realtime::session::SessionReport;
 use crate::realtime::session::{daemon_baud, link_profile};
@@ -237,6 +238,8 @@ impl DaemonCommands {
             .args(["--sim-addr", &session.motor_addr().to_string()]);
         let mut ground = Command::new(ground_bin);
         ground
+            .arg("--config")
+            .arg(args.out.join("ground-sim.toml"))
             .arg("--serial")
             .arg(session.ground_tty())
             .args(["--baud", &baud.to_string(), "--scenario", &args.rt.scenario])
@@ -543,6 +546,7 @@ pub fn run(args: Args) -> Result<()> {
     let baud = daemon_baud(&link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults));
     let profile_name = cfg.profile.name;
     let onboard_toml = onboard_sim_toml(&cfg.profile);
+    let ground_toml = ground_sim_toml(&cfg.profile);
     let scenario_name = cfg.scenario.name.clone();
     let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
     std::fs::create_dir_all(&args.out)
@@ -559,6 +563,9 @@ pub fn run(args: Args) -> Result<()> {
     let onboard_cfg = args.out.join("onboard-sim.toml");
     std::fs::write(&onboard_cfg, onboard_toml)
         .with_context(|| format!("writing {}", onboard_cfg.display()))?;
+    let ground_cfg = args.out.join("ground-sim.toml");
+    std::fs::write(&ground_cfg, ground_toml)
+        .with_context(|| format!("writing {}", ground_cfg.display()))?;
     let cmds = DaemonCommands::new(
         &args,
         &session,

@@ -17,6 +17,14 @@ pub struct FaultArgs {
     /// delivering, on time, the last sample before the window, bit for bit.
     #[arg(long, value_name = "START:DURATION")]
     pub imu_frozen: Vec<Window>,
+    /// IMU spikes START:DURATION in seconds of mission time (repeatable): every sample of the
+    /// window carries a gyro x glitch of 20 rad/s.
+    #[arg(long, value_name = "START:DURATION")]
+    pub imu_spike: Vec<Window>,
+    /// Frozen mocap START:DURATION in seconds of mission time (repeatable): the pose stream
+    /// repeats the last pose before the window, bit for bit, with fresh stamps.
+    #[arg(long, value_name = "START:DURATION")]
+    pub mocap_frozen: Vec<Window>,
     /// Vertical push START:DURATION:ACCEL (seconds, m/s² upwards; repeatable), e.g.
     /// --updraft 10:60:0.5, added to the scenario's perturbation.
     #[arg(long, value_name = "START:DURATION:ACCEL", allow_hyphen_values = true)]
@@ -30,6 +38,8 @@ impl FaultArgs {
             link_outages: self.outage.clone(),
             imu_outages: self.imu_outage.clone(),
             imu_frozen: self.imu_frozen.clone(),
+            imu_spikes: self.imu_spike.clone(),
+            mocap_frozen: self.mocap_frozen.clone(),
             updrafts: self.updraft.clone(),
         }
     }

@@ -19,6 +19,7 @@ use crate::cli::knob_args::KnobArgs;
 use crate::faults::Window;
 use crate::natnet_tx::NatNetTxConfig;
 use crate::profile::Profile;
+use crate::realtime::ground_config::ground_sim_toml;
 use crate::realtime::onboard_config::onboard_sim_toml;
 use crate::realtime::plant_loop::PoseOut;
 use crate::realtime::session::{daemon_baud, link_profile};
@@ -230,6 +231,9 @@ pub fn run(args: Args) -> Result<()> {
     let onboard_cfg = args.out.join("onboard-sim.toml");
     std::fs::write(&onboard_cfg, onboard_sim_toml(&cfg.profile))
         .with_context(|| format!("writing {}", onboard_cfg.display()))?;
+    let ground_cfg = args.out.join("ground-sim.toml");
+    std::fs::write(&ground_cfg, ground_sim_toml(&cfg.profile))
+        .with_context(|| format!("writing {}", ground_cfg.display()))?;
     let signals = signals::counter()?;
     let session = Session::start(cfg)?;
     let pose_flag = match args.rt.pose {
@@ -244,7 +248,8 @@ pub fn run(args: Args) -> Result<()> {
         ),
     };
     let ground_cmd = format!(
-        "ground --serial {} --baud {baud} {pose_flag} --scenario {} {link_flag}",
+        "ground --config {} --serial {} --baud {baud} {pose_flag} --scenario {} {link_flag}",
+        ground_cfg.display(),
         session.ground_tty().display(),
         args.rt.scenario
     );
@@ -269,6 +274,7 @@ pub fn run(args: Args) -> Result<()> {
             "ground_cmd": ground_cmd,
             "onboard_cmd": onboard_cmd,
             "onboard_config": onboard_cfg,
+            "ground_config": ground_cfg,
             "inject_socket": args.rt.attack.inject,
             "capture_dir": args.rt.attack.capture,
         });

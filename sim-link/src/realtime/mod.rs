@@ -14,6 +14,7 @@
 //! thin shells around it.
 
 pub mod attack;
+pub mod ground_config;
 pub mod link_loop;
 pub mod onboard_config;
 pub mod plant_loop;

@@ -237,6 +237,8 @@ fn run_tokio(secs: f64, work: Work) -> (LoopSummary, bool) {
             LoopSummary {
                 ticks,
                 missed: 0,
+                stalls: 0,
+                longest_stall: Duration::ZERO,
                 lateness: q(&lateness),
                 compute: q(&compute),
                 compute_mean: compute.mean(),

@@ -22,7 +22,18 @@ pub struct LoopStats {
     pub ticks: u64,
     /// Deadlines skipped because the loop was already past them.
     pub missed: u64,
+    /// Stalls: gaps of [`STALL_PERIODS`] periods or more between two ticks run (the process was
+    /// stopped, the VM paused, the thread starved).
+    pub stalls: u64,
+    /// Longest gap between two ticks run, from one's deadline to the next one's \[s\].
+    pub longest_stall: Duration,
+    /// The latest stall's gap (zero before any).
+    pub last_stall: Duration,
 }
+
+/// Gap between two ticks run, in periods, from which a skip is a stall and not jitter: 10 ms at
+/// 1 kHz, five times the worst wake-up lateness measured on a loaded machine.
+pub const STALL_PERIODS: u64 = 10;
 
 impl Default for LoopStats {
     fn default() -> Self {
@@ -31,6 +42,24 @@ impl Default for LoopStats {
             compute: Histogram::with_resolution(50_000, 100),
             ticks: 0,
             missed: 0,
+            stalls: 0,
+            longest_stall: Duration::ZERO,
+            last_stall: Duration::ZERO,
+        }
+    }
+}
+
+impl LoopStats {
+    /// Counts `skipped` deadlines between two ticks of a `period` loop, and a stall if the gap
+    /// between them is [`STALL_PERIODS`] periods or more.
+    pub fn record_skip(&mut self, skipped: u64, period: Duration) {
+        self.missed += skipped;
+        let gap = skipped.saturating_add(1);
+        if gap >= STALL_PERIODS {
+            let len = period.saturating_mul(u32::try_from(gap).unwrap_or(u32::MAX));
+            self.stalls += 1;
+            self.last_stall = len;
+            self.longest_stall = self.longest_stall.max(len);
         }
     }
 }
@@ -106,7 +135,7 @@ pub fn run_periodic_spin(
             .unwrap_or(u64::MAX)
             .saturating_add(1)
             .max(index + 1);
-        stats.missed += next - index - 1;
+        stats.record_skip(next - index - 1, period);
         index = next;
     }
 }
@@ -189,6 +218,23 @@ mod tests {
     }
 
     #[test]
+    fn a_gap_of_ten_periods_or_more_is_a_stall() {
+        let mut stats = LoopStats::default();
+        let ms = Duration::from_millis(1);
+        stats.record_skip(0, ms);
+        stats.record_skip(8, ms); // a 9 ms gap: jitter
+        assert_eq!((stats.missed, stats.stalls), (8, 0));
+        stats.record_skip(199, ms); // SIGSTOP for 200 ms
+        stats.record_skip(9, ms); // 10 ms
+        assert_eq!((stats.missed, stats.stalls), (216, 2));
+        assert_eq!(stats.longest_stall, Duration::from_millis(200));
+        assert_eq!(stats.last_stall, Duration::from_millis(10));
+        let s = stats.summary();
+        assert_eq!((s.stalls, s.longest_stall), (2, Duration::from_millis(200)));
+        assert!(s.to_string().contains("stalls 2 (longest 200 ms)"), "{s}");
+    }
+
+    #[test]
     fn stop_flag_ends_loop() {
         let stop = AtomicBool::new(true);
         let mut stats = LoopStats::default();
@@ -204,6 +250,10 @@ pub struct LoopSummary {
     pub ticks: u64,
     /// Deadlines skipped.
     pub missed: u64,
+    /// Stalls (gaps of [`STALL_PERIODS`] periods or more).
+    pub stalls: u64,
+    /// The longest gap between two ticks run.
+    pub longest_stall: Duration,
     /// Lateness median, 99th percentile, max.
     pub lateness: [Duration; 3],
     /// Compute time median, 99th percentile, max.
@@ -219,6 +269,8 @@ impl LoopStats {
         LoopSummary {
             ticks: self.ticks,
             missed: self.missed,
+            stalls: self.stalls,
+            longest_stall: self.longest_stall,
             lateness: q(&self.lateness),
             compute: q(&self.compute),
             compute_mean: self.compute.mean(),
@@ -231,9 +283,11 @@ impl core::fmt::Display for LoopSummary {
         let us = |d: Duration| d.as_secs_f64() * 1e6;
         write!(
             f,
-            "ticks {} missed {} | lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs | compute p50 {:.1} µs p99 {:.1} µs max {:.1} µs mean {:.2} µs",
+            "ticks {} missed {} stalls {} (longest {:.0} ms) | lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs | compute p50 {:.1} µs p99 {:.1} µs max {:.1} µs mean {:.2} µs",
             self.ticks,
             self.missed,
+            self.stalls,
+            self.longest_stall.as_secs_f64() * 1e3,
             us(self.lateness[0]),
             us(self.lateness[1]),
             us(self.lateness[2]),

@@ -58,7 +58,9 @@ pub use monitor::LinkMonitor;
 pub use sender::Sender;
 pub use stats::LinkStats;
 pub use view::FrameView;
-pub use wire::command::{Command, CommandAck, CommandKind};
+pub use wire::command::{
+    AckStatus, Command, CommandAck, CommandKind, PreflightCheck, RefusalReason,
+};
 pub use wire::heartbeat::{Heartbeat, Role};
 pub use wire::link_status::LinkStatus;
 pub use wire::param::{ParamGet, ParamSet, ParamValue};

@@ -5,7 +5,7 @@
 //! `docs/protocol.md`).
 
 use crate::frame::Message;
-use crate::wire::command::{Command, CommandAck, CommandKind};
+use crate::wire::command::{Command, CommandAck, CommandKind, PreflightCheck, RefusalReason};
 use crate::wire::heartbeat::{Heartbeat, Role};
 use crate::wire::link_status::LinkStatus;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
@@ -64,10 +64,7 @@ pub const MESSAGES: [Message; 9] = [
     Message::Command(Command {
         kind: CommandKind::Kill,
     }),
-    Message::CommandAck(CommandAck {
-        kind: CommandKind::Arm,
-        accepted: true,
-    }),
+    Message::CommandAck(CommandAck::accepted(CommandKind::Arm)),
     Message::Telemetry(TELEMETRY),
     Message::ParamGet(ParamGet { id: 0x0102 }),
     Message::ParamSet(ParamSet { id: 7, value: 2.5 }),
@@ -107,6 +104,16 @@ pub const SAMPLE_FRAMES: [&[u8]; 9] = [
         0x04, 0x00, 0x00, 0x00, 0x6C, 0x4E, 0x39, 0xC7,
     ],
 ];
+
+/// A refusal with its reason: Arm refused by the pre-flight check, gyro not calibrated.
+pub const REFUSED_ACK: CommandAck = CommandAck::refused(
+    CommandKind::Arm,
+    RefusalReason::Preflight(PreflightCheck::GyroNotCalibrated),
+);
+
+/// [`REFUSED_ACK`] encoded with sequence number 0x19 (the one after the last of
+/// [`SAMPLE_FRAMES`]); CRC-16/M17 cross-checked with the independent bitwise implementation.
+pub const REFUSED_ACK_FRAME: &[u8] = &[0xA3, 0x19, 0x01, 0x12, 0x1D, 0xA2];
 
 /// Key of the authenticated examples: bytes 0x00, 0x01, …, 0x1F. Never use it on a real link.
 pub const AUTH_KEY: [u8; 32] = [
@@ -163,3 +170,19 @@ pub const AUTH_SAMPLE_FRAMES: [&[u8]; 9] = [
         0x16, 0x3F, 0x11, 0x74,
     ],
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{decode_frame, encode};
+
+    #[test]
+    fn the_refused_ack_frame_is_the_crates_encoding_and_decodes_back() {
+        let mut buf = [0u8; crate::MAX_FRAME_LEN];
+        let n = encode(&Message::CommandAck(REFUSED_ACK), 0x19, &mut buf).expect("encodes");
+        assert_eq!(&buf[..n], REFUSED_ACK_FRAME);
+        let (f, used) = decode_frame(REFUSED_ACK_FRAME).expect("valid");
+        assert_eq!((f.seq, used), (0x19, REFUSED_ACK_FRAME.len()));
+        assert_eq!(f.message, Message::CommandAck(REFUSED_ACK));
+    }
+}

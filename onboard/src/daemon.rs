@@ -68,7 +68,8 @@ enum Report {
         protocol::LinkStats,
         NodeCounters,
     ),
-    /// An arming the pre-flight check turned into a disarm.
+    /// An arming that got past the node's pre-flight refusal, turned into a disarm (never
+    /// expected: the node refuses the Arm).
     Preflight(PreflightRefusal),
     /// The battery monitor latched a level (with the voltage [V]).
     Battery(crate::battery::BatteryLevel, Option<f64>),
@@ -314,9 +315,9 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
                 )
             }
             Ok(Report::Event(ev)) => log_event(&ev),
-            Ok(Report::Preflight(r)) => {
-                tracing::warn!("arming refused by the pre-flight check: {r}; disarmed")
-            }
+            Ok(Report::Preflight(r)) => tracing::error!(
+                "armed despite a failed pre-flight check ({r}): disarmed before any pulse"
+            ),
             Ok(Report::Battery(level, v)) => {
                 tracing::warn!(
                     "battery {level:?} at {v:.2?} V (a Critical pack requests a landing)"
@@ -384,7 +385,7 @@ fn log_event(ev: &NodeEvent) {
         NodeEvent::Command {
             kind,
             refused: Some(r),
-        } => tracing::warn!("command {kind:?} refused: {r:?}"),
+        } => tracing::warn!("command {kind:?} refused: {r}"),
         NodeEvent::ParamSet { id, value, ok } => tracing::info!(
             "param 0x{id:04X} = {value}: {}",
             if *ok { "set" } else { "refused" }
@@ -517,21 +518,15 @@ fn rt_thread(
         (false, Duration::ZERO, 0u64, 0u64);
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
-        while let Ok(chunk) = serial.rx.try_recv() {
-            node.handle_bytes(chunk.bytes(), now);
-        }
+        // The pre-flight window first, with this tick's sample, so the verdict the node sees
+        // when it handles an Arm is the one checked below before the motors are written.
         let sample = imu.read(now);
-        let mut act = node.tick(sample.as_ref(), now);
         let battery_status = battery.as_mut().map(|b| {
             if let Some(level) = b.tick(now) {
                 let _ = reports.try_send(Report::Battery(level, b.monitor().status(now).voltage));
             }
-            if act.armed {
-                act.duty = crate::battery::compensate(act.duty, b.monitor().duty_scale(now));
-            }
             b.monitor().status(now)
         });
-        node.set_battery(battery_status);
         let faults = motors.faults();
         preflight.on_tick(
             now,
@@ -546,12 +541,25 @@ fn rt_thread(
             },
         );
         (seen_missed, seen_faults) = (stats.missed, faults);
+        node.set_battery(battery_status);
         node.set_loop_failing(preflight.loop_failing(now));
+        // An Arm received below is refused while this fails, and its ack names the check.
+        node.set_preflight(preflight.check(now));
+        while let Ok(chunk) = serial.rx.try_recv() {
+            node.handle_bytes(chunk.bytes(), now);
+        }
+        let mut act = node.tick(sample.as_ref(), now);
+        if act.armed
+            && let Some(b) = battery.as_ref()
+        {
+            act.duty = crate::battery::compensate(act.duty, b.monitor().duty_scale(now));
+        }
         if act.armed
             && !was_armed
             && let Err(r) = preflight.check(now)
         {
-            // Before any pulse reaches the ESCs.
+            // Defence in depth: the node refuses such an Arm, so this runs only if an arming
+            // got past that (a bug). Before any pulse reaches the ESCs.
             node.force_disarm(now);
             act = Actuation {
                 duty: [0.0; 4],

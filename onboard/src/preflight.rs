@@ -12,12 +12,15 @@
 //!   `battery.cells × battery.arm_min_cell_v` ([`Preflight::with_battery_min`]).
 //!
 //! Sans-IO and allocation-free: the loop feeds one tick at a time (ten 100 ms buckets).
-//! The daemon applies it after the node's tick: an arming that fails it is turned into a disarm
-//! before any pulse reaches the ESCs, and logged (`arming refused by the pre-flight check: …`).
-//! The ground then sees its Arm acknowledged and the vehicle Disarmed in the next heartbeat.
+//! Every tick, before the commands received are handled, the daemon hands the verdict to the
+//! node ([`crate::vehicle_node::VehicleNode::set_preflight`]); the supervisor refuses an Arm
+//! while it fails ([`crate::supervisor::Refusal::Preflight`]), and the ack names the check
+//! ([`PreflightRefusal::kind`], protocol codes 0x10..=0x18), so the ground sees a refused Arm,
+//! not an accepted one. No pulse reaches the ESCs: the refused Arm never arms.
 
 use core::time::Duration;
 
+use protocol::PreflightCheck;
 use serde::{Deserialize, Serialize};
 
 /// `\[preflight\]` in the config file.
@@ -93,6 +96,23 @@ pub enum PreflightRefusal {
     NoBatteryReading,
     /// The pack voltage \[V\] is below the pre-flight minimum \[V\].
     BatteryLow { volts: f64, min: f64 },
+}
+
+impl PreflightRefusal {
+    /// Which check failed, as the ack names it (the values stay in the vehicle's log).
+    pub fn kind(&self) -> PreflightCheck {
+        match self {
+            Self::NoLink => PreflightCheck::NoLink,
+            Self::NoImu => PreflightCheck::NoImu,
+            Self::GyroNotCalibrated => PreflightCheck::GyroNotCalibrated,
+            Self::GyroNotStill { .. } => PreflightCheck::GyroNotStill,
+            Self::LoopMissedTicks { .. } => PreflightCheck::LoopMissedTicks,
+            Self::LoopOverrun { .. } => PreflightCheck::LoopOverrun,
+            Self::PwmWritesFailing { .. } => PreflightCheck::PwmWritesFailing,
+            Self::NoBatteryReading => PreflightCheck::NoBatteryReading,
+            Self::BatteryLow { .. } => PreflightCheck::BatteryLow,
+        }
+    }
 }
 
 impl core::fmt::Display for PreflightRefusal {

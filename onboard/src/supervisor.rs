@@ -1,7 +1,7 @@
 //! Arming and link-loss supervisor. Sans-IO: every input, including `now`, is passed in.
 //!
 //! ```text
-//!            Arm (fresh setpoints, fresh IMU, level)        Land
+//!     Arm (fresh setpoints, fresh IMU, level, pre-flight)  Land
 //!  Disarmed ─────────────────────────────────────▶ Armed ─────────▶ Landing
 //!     ▲  ▲                                          │  ▲               │
 //!     │  └──── touchdown / tumble / IMU lost ◀───────────────────────────┘
@@ -26,9 +26,10 @@
 
 use core::time::Duration;
 
-use protocol::{ArmState, CommandKind, FailsafeState};
+use protocol::{ArmState, CommandKind, FailsafeState, RefusalReason};
 
 use crate::failsafe_config::FailsafeConfig;
+use crate::preflight::PreflightRefusal;
 use crate::vertical_speed::VerticalSpeed;
 
 pub mod descent;
@@ -75,6 +76,9 @@ pub struct SupervisorInputs {
     pub setpoint_u_tilde: Option<f64>,
     /// θd, φd the setpoint hold gives now \[rad\] (frozen once it stops extrapolating), if any.
     pub held_tilt: Option<[f64; 2]>,
+    /// The daemon's pre-flight check over the last second, if it failed (`None`: passed, or
+    /// no check runs, as in the lockstep): an Arm is then refused with it.
+    pub preflight_failed: Option<PreflightRefusal>,
 }
 
 /// What the control pipeline should do this tick.
@@ -109,8 +113,8 @@ pub enum AutoDisarm {
     ImuLost,
 }
 
-/// Why an arm (or land) command was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Why an arm (or land) command was refused; [`Refusal::reason`] is what the ack carries.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Refusal {
     /// Killed: a disarm must clear the latch first.
     Killed,
@@ -127,6 +131,35 @@ pub enum Refusal {
     ControllerUnconfirmed,
     /// Arm while armed (or landing).
     AlreadyArmed,
+    /// Arm refused by the daemon's pre-flight check (checked after the ones above).
+    Preflight(PreflightRefusal),
+}
+
+impl Refusal {
+    /// The reason code the ack carries (the pre-flight check's name, not its values).
+    pub fn reason(&self) -> RefusalReason {
+        match self {
+            Refusal::Killed => RefusalReason::Killed,
+            Refusal::StaleSetpoints => RefusalReason::StaleSetpoints,
+            Refusal::StaleImu => RefusalReason::StaleImu,
+            Refusal::NotLevel => RefusalReason::NotLevel,
+            Refusal::NotFlying => RefusalReason::NotFlying,
+            Refusal::ControllerUnconfirmed => RefusalReason::ControllerUnconfirmed,
+            Refusal::AlreadyArmed => RefusalReason::AlreadyArmed,
+            Refusal::Preflight(r) => RefusalReason::Preflight(r.kind()),
+        }
+    }
+}
+
+/// For the daemon's log: the variant's name and the ack's text (`StaleSetpoints: no fresh
+/// setpoints`), or the pre-flight check with its values.
+impl core::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Refusal::Preflight(r) => write!(f, "pre-flight failed: {r}"),
+            other => write!(f, "{other:?}: {}", other.reason()),
+        }
+    }
 }
 
 /// One tick's decision.
@@ -311,6 +344,10 @@ impl Supervisor {
         }
         if inputs.euler[0].abs().max(inputs.euler[1].abs()) > self.cfg.arm_max_tilt {
             return Err(Refusal::NotLevel);
+        }
+        // Last: the supervisor's own reasons name what the ground can fix first.
+        if let Some(r) = inputs.preflight_failed {
+            return Err(Refusal::Preflight(r));
         }
         Ok(())
     }

@@ -14,8 +14,9 @@
 use core::time::Duration;
 
 use protocol::{
-    ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame, Heartbeat,
-    LinkDecoder, LinkMonitor, LinkSender, LinkStatus, Message, ParamValue, Role, Sender, Telemetry,
+    AckStatus, ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame,
+    Heartbeat, LinkDecoder, LinkMonitor, LinkSender, LinkStatus, Message, ParamValue, Role, Sender,
+    Telemetry,
 };
 
 use crate::backend::ImuSample;
@@ -24,6 +25,7 @@ use crate::estimator::{Estimator, EstimatorConfig, EstimatorError};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
+use crate::preflight::PreflightRefusal;
 use crate::ring::Ring;
 use crate::setpoint_hold::{HeldSetpoint, SetpointHold};
 use crate::supervisor::imu_guard::{COAST_AFTER, Coast, ImuFault, ImuFaultCounts, ImuGuard};
@@ -209,6 +211,8 @@ pub struct VehicleNode {
     battery: Option<crate::battery::BatteryStatus>,
     /// Deadlines the loop missed in the last second, when too many (set by the daemon).
     loop_failing: Option<u64>,
+    /// The daemon's pre-flight verdict (set every tick; `Ok` where no check runs).
+    preflight: Result<(), PreflightRefusal>,
     last_tick: Option<Duration>,
     epoch: Option<Duration>,
     ticks: u64,
@@ -252,6 +256,7 @@ impl VehicleNode {
             inertia: cfg.vehicle.inertia_kgm2,
             battery: None,
             loop_failing: None,
+            preflight: Ok(()),
             last_tick: None,
             epoch: None,
             ticks: 0,
@@ -409,7 +414,7 @@ impl VehicleNode {
         });
         self.queue(Message::CommandAck(CommandAck {
             kind,
-            accepted: result.is_ok(),
+            status: result.map_or_else(|r| AckStatus::Refused(r.reason()), |()| AckStatus::Accepted),
         }));
     }
 
@@ -432,6 +437,7 @@ impl VehicleNode {
                 .hold
                 .has_setpoint()
                 .then_some([held.attitude.theta_d, held.attitude.phi_d]),
+            preflight_failed: self.preflight.err(),
         }
     }
 
@@ -758,6 +764,14 @@ impl VehicleNode {
     /// tick lands ([`NodeEvent::SelfLand`]).
     pub fn set_loop_failing(&mut self, missed: Option<u64>) {
         self.loop_failing = missed;
+    }
+
+    /// The daemon's pre-flight verdict over the last second, set every tick before the received
+    /// bytes are handled: while it is an `Err`, an Arm is refused with it
+    /// ([`Refusal::Preflight`]) and the ack names the check. Nodes without a check (the
+    /// lockstep) keep the initial `Ok`.
+    pub fn set_preflight(&mut self, verdict: Result<(), PreflightRefusal>) {
+        self.preflight = verdict;
     }
 
     /// The last [`VehicleNode::set_battery`].

@@ -371,7 +371,7 @@ impl Ground {
 
     fn acked(&self, kind: CommandKind) -> Option<bool> {
         self.received.iter().rev().find_map(|m| match m {
-            Message::CommandAck(a) if a.kind == kind => Some(a.accepted),
+            Message::CommandAck(a) if a.kind == kind => Some(a.is_accepted()),
             _ => None,
         })
     }

@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use protocol::{CommandKind, Decoder, Message, Setpoint};
+use protocol::{
+    AckStatus, CommandAck, CommandKind, Decoder, Message, PreflightCheck, RefusalReason, Setpoint,
+};
 use serialport::{SerialPort, TTYPort};
 
 mod support;
@@ -408,12 +410,13 @@ fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
     let _ = fs::remove_dir_all(&root);
 }
 
-/// The pre-flight check in the real daemon: a gyro reading 0.3 rad/s (a vehicle being carried)
-/// turns the Arm into a disarm before any pulse, and the log names the reason.
+/// The pre-flight check in the real daemon refuses the Arm itself: the ack says refused and
+/// names `check`, no ack ever says accepted, no heartbeat or telemetry ever says Armed, and no
+/// pulse reaches the (fake) ESCs.
 /// Starts the daemon on a fake tree prepared by `setup` with `extra` appended to the config,
-/// sends Arm once the link is up, waits for the Disarmed heartbeat after its ack (the pre-flight
-/// check's disarm), stops the daemon with SIGINT and returns its log.
-fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
+/// sends Arm (resent while it is refused for stale setpoints, as before the first setpoint) until
+/// another answer, waits for a heartbeat after it, stops the daemon with SIGINT and returns its log.
+fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str, check: PreflightCheck) -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
@@ -461,13 +464,38 @@ fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
         decoder: Decoder::new(),
         received: Vec::new(),
     };
-    let accepted = arm_until_accepted(&mut ground);
-    // The pre-flight check then disarms: a heartbeat after the accepted Arm's ack says Disarmed.
-    ground.until("a Disarmed heartbeat after the Arm ack", |g| {
-        g.received[accepted..]
-            .iter()
-            .any(|m| matches!(m, Message::Heartbeat(h) if h.arm == protocol::ArmState::Disarmed))
+    // Resent while refused for what a loaded test machine causes at start (setpoints not yet
+    // heard, loop deadlines missed: the latter are checked before the battery).
+    let answered = arm_until(&mut ground, |a| {
+        !matches!(
+            a.status.refusal(),
+            Some(
+                RefusalReason::StaleSetpoints
+                    | RefusalReason::Preflight(
+                        PreflightCheck::LoopMissedTicks | PreflightCheck::LoopOverrun
+                    )
+            )
+        )
     });
+    assert_eq!(
+        ground.received[answered],
+        Message::CommandAck(CommandAck::refused(
+            CommandKind::Arm,
+            RefusalReason::Preflight(check)
+        ))
+    );
+    ground.until("a heartbeat after the refusal", |g| {
+        g.received[answered..]
+            .iter()
+            .any(|m| matches!(m, Message::Heartbeat(_)))
+    });
+    let armed = ground.received.iter().any(|m| match m {
+        Message::CommandAck(a) => a.is_accepted(),
+        Message::Heartbeat(h) => h.arm != protocol::ArmState::Disarmed,
+        Message::Telemetry(t) => t.arm != protocol::ArmState::Disarmed,
+        _ => false,
+    });
+    assert!(!armed, "accepted or armed at some point: {:?}", ground.received);
     for ch in 0..4 {
         assert_eq!(
             first_line(&chip.join(format!("pwm{ch}/enable"))),
@@ -493,31 +521,37 @@ fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str) -> String {
 /// the daemon opened its port is discarded with the stale input at open and never answered, and
 /// one before the first setpoint is refused as StaleSetpoints.
 fn arm_until_accepted(ground: &mut Ground) -> usize {
+    arm_until(ground, CommandAck::is_accepted)
+}
+
+/// [`arm_until_accepted`] until an Arm ack for which `stop` holds; returns its index.
+fn arm_until(ground: &mut Ground, stop: impl Fn(&CommandAck) -> bool) -> usize {
     let accepted_arm = |g: &Ground| {
         g.received.iter().position(
-            |m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm && a.accepted),
+            |m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm && stop(a)),
         )
     };
-    let answers = |g: &Ground| {
-        g.received
-            .iter()
-            .filter(|m| matches!(m, Message::CommandAck(a) if a.kind == CommandKind::Arm))
-            .count()
-    };
-    for _ in 0..100 {
+    // 50 × 200 ms: a loaded machine's loop may miss deadlines for a few seconds after start.
+    for _ in 0..50 {
         if let Some(i) = accepted_arm(ground) {
             return i;
         }
-        let before = answers(ground);
         ground.send(&Message::Command(protocol::Command {
             kind: CommandKind::Arm,
         }));
         let sent = Instant::now();
-        ground.until("an answer to Arm or a resend", |g| {
-            answers(g) > before || sent.elapsed() > Duration::from_millis(200)
+        ground.until("the expected answer to Arm or a resend", |g| {
+            accepted_arm(g).is_some() || sent.elapsed() > Duration::from_millis(200)
         });
     }
-    accepted_arm(ground).expect("Arm never accepted")
+    accepted_arm(ground).unwrap_or_else(|| {
+        let acks: Vec<&Message> = ground
+            .received
+            .iter()
+            .filter(|m| matches!(m, Message::CommandAck(_)))
+            .collect();
+        panic!("Arm never answered as expected: {acks:?}")
+    })
 }
 
 #[test]
@@ -531,11 +565,13 @@ fn arming_with_a_moving_gyro_is_refused_by_the_preflight_check_and_named() {
             )
         },
         "",
+        PreflightCheck::GyroNotStill,
     );
     assert!(
-        stderr.contains("arming refused by the pre-flight check: gyro not still: 0.300 rad/s"),
+        stderr.contains("command Arm refused: pre-flight failed: gyro not still: 0.300 rad/s"),
         "{stderr}"
     );
+    assert!(!stderr.contains("armed despite"), "{stderr}");
 }
 
 #[test]
@@ -549,9 +585,10 @@ fn arming_on_a_low_battery_is_refused_by_the_preflight_check_and_named() {
             write(&adc.join("in_voltage1_scale"), "0.805664062\n");
         },
         "gyro_cal_s = 0.0\n[battery]\nsource = \"iio\"\niio_device = \"iio:device2\"\niio_channel = 1\ndivider = 11.0\n",
+        PreflightCheck::BatteryLow,
     );
     assert!(
-        stderr.contains("arming refused by the pre-flight check: battery low: 10.90 V < 11.10 V"),
+        stderr.contains("command Arm refused: pre-flight failed: battery low: 10.90 V < 11.10 V"),
         "{stderr}"
     );
 }

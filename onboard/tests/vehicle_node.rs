@@ -11,8 +11,8 @@ use onboard::law::AttitudeState;
 use onboard::setpoint_hold::SetpointHold;
 use onboard::vehicle_node::{Actuation, LandCause, NodeConfig, NodeEvent, VehicleNode};
 use protocol::{
-    ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Message, ParamGet,
-    ParamSet, ParamValue, Setpoint, Telemetry,
+    AckStatus, ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Message,
+    ParamGet, ParamSet, ParamValue, PreflightCheck, RefusalReason, Setpoint, Telemetry,
 };
 
 const G: f64 = 9.81;
@@ -76,13 +76,17 @@ impl Rig {
         self.node.handle_bytes(b, self.now);
     }
     fn command(&mut self, kind: CommandKind) -> bool {
+        self.ack(kind).is_accepted()
+    }
+    /// Sends `kind` and returns its ack, decoded from the node's bytes.
+    fn ack(&mut self, kind: CommandKind) -> CommandAck {
         self.send(Message::Command(Command { kind }));
         self.drain();
         let ack = self.sent.iter().rev().find_map(|m| match m {
             Message::CommandAck(a) if a.kind == kind => Some(*a),
             _ => None,
         });
-        ack.expect("every command is acked").accepted
+        ack.expect("every command is acked")
     }
     fn imu(&self) -> ImuSample {
         let [phi, theta, psi] = self.imu_euler;
@@ -194,6 +198,86 @@ fn arming_needs_fresh_setpoints_and_kill_latches() {
         from: ArmState::Armed,
         to: ArmState::Killed
     }));
+}
+
+/// Every refusal goes out with its reason on the wire: the supervisor's (stale setpoints, not
+/// level, killed, not flying, already armed) and a failed pre-flight check, which the daemon sets
+/// every tick. An Arm refused by the pre-flight check leaves every tick disarmed with zero duty
+/// (no accepted-then-disarmed), and the same Arm is accepted once the check passes.
+#[test]
+fn refusals_carry_their_reason_and_a_failed_preflight_refuses_arm() {
+    let refused = |r: RefusalReason| AckStatus::Refused(r);
+    let mut rig = Rig::new();
+    rig.node.tick(Some(&rig.imu()), rig.now);
+    assert_eq!(
+        rig.ack(CommandKind::Arm).status,
+        refused(RefusalReason::StaleSetpoints)
+    );
+    assert_eq!(
+        rig.ack(CommandKind::Land).status,
+        refused(RefusalReason::NotFlying)
+    );
+    rig.imu_euler = [0.6, 0.0, 0.0];
+    rig.run(100);
+    assert_eq!(
+        rig.ack(CommandKind::Arm).status,
+        refused(RefusalReason::NotLevel)
+    );
+    rig.imu_euler = [0.0; 3];
+    rig.run(5);
+
+    // The pre-flight check fails: Arm refused with the check's code.
+    rig.node
+        .set_preflight(Err(onboard::preflight::PreflightRefusal::GyroNotCalibrated));
+    let ack = rig.ack(CommandKind::Arm);
+    assert_eq!(
+        ack.status,
+        refused(RefusalReason::Preflight(PreflightCheck::GyroNotCalibrated))
+    );
+    let mut wire = [0u8; 2];
+    ack.emit(&mut wire);
+    assert_eq!(wire, [0x01, 0x12]);
+    let events: Vec<NodeEvent> = std::iter::from_fn(|| rig.node.poll_event()).collect();
+    assert!(
+        events.contains(&NodeEvent::Command {
+            kind: CommandKind::Arm,
+            refused: Some(onboard::supervisor::Refusal::Preflight(
+                onboard::preflight::PreflightRefusal::GyroNotCalibrated
+            )),
+        }),
+        "{events:?}"
+    );
+    for _ in 0..500 {
+        let a = rig.step();
+        assert_eq!(
+            a,
+            Actuation {
+                duty: [0.0; 4],
+                armed: false
+            }
+        );
+    }
+    assert_eq!(rig.node.arm_state(), ArmState::Disarmed);
+    assert!(
+        !std::iter::from_fn(|| rig.node.poll_event())
+            .any(|e| matches!(e, NodeEvent::Arm { .. }))
+    );
+
+    // It passes again: the same Arm is accepted and flies.
+    rig.node.set_preflight(Ok(()));
+    assert_eq!(rig.ack(CommandKind::Arm).status, AckStatus::Accepted);
+    assert!(hovering(&rig.run(200)));
+    // Past the 3 s resend window, an Arm to the flying vehicle says so.
+    rig.run(3000);
+    assert_eq!(
+        rig.ack(CommandKind::Arm).status,
+        refused(RefusalReason::AlreadyArmed)
+    );
+    assert!(rig.command(CommandKind::Kill));
+    assert_eq!(
+        rig.ack(CommandKind::Arm).status,
+        refused(RefusalReason::Killed)
+    );
 }
 
 /// A critical battery in flight lands the vehicle as a Land command would; in Landing the next
@@ -616,7 +700,7 @@ impl KeyedRig {
     fn command(&mut self, kind: CommandKind) -> Option<bool> {
         self.send(Message::Command(Command { kind }));
         self.drain().iter().find_map(|m| match m {
-            Message::CommandAck(a) if a.kind == kind => Some(a.accepted),
+            Message::CommandAck(a) if a.kind == kind => Some(a.is_accepted()),
             _ => None,
         })
     }

@@ -87,6 +87,7 @@ impl Rig {
             // The ground's hover ũ compensates δz (its β estimate).
             setpoint_u_tilde: Some(self.ground_u),
             held_tilt: Some(self.held_tilt),
+            preflight_failed: None,
         }
     }
     fn command(&mut self, kind: CommandKind) -> Result<(), Refusal> {
@@ -175,6 +176,63 @@ fn arm_requires_fresh_setpoints_imu_and_level() {
     assert_eq!(sup.command(CommandKind::Arm, now, &good), Ok(()));
     assert_eq!(sup.arm_state(), ArmState::Armed);
     assert_eq!(sup.update(now, &good).control, Control::Follow);
+}
+
+/// A failed pre-flight check refuses the Arm with it (after the supervisor's own reasons), and
+/// the refusal's code names the check; the motors never run: no tick is armed.
+#[test]
+fn a_failed_preflight_refuses_arm_with_the_check_and_no_tick_is_armed() {
+    use crate::preflight::PreflightRefusal;
+    use protocol::{PreflightCheck, RefusalReason};
+    let mut sup = Supervisor::new(FailsafeConfig::default());
+    let mut now = Duration::from_secs(1);
+    let good = SupervisorInputs {
+        link_age: Some(Duration::from_millis(10)),
+        imu_age: Some(Duration::from_millis(1)),
+        accel: [0.0, 0.0, -G],
+        ..Default::default()
+    };
+    let still = PreflightRefusal::GyroNotStill {
+        rate: 0.3,
+        limit: 0.1,
+    };
+    let failing = SupervisorInputs {
+        preflight_failed: Some(still),
+        ..good
+    };
+    let r = sup
+        .command(CommandKind::Arm, now, &failing)
+        .expect_err("refused");
+    assert_eq!(r, Refusal::Preflight(still));
+    assert_eq!(
+        r.reason(),
+        RefusalReason::Preflight(PreflightCheck::GyroNotStill)
+    );
+    assert_eq!(
+        r.to_string(),
+        "pre-flight failed: gyro not still: 0.300 rad/s > preflight.gyro_still_rad_s = 0.1 \
+         (keep the vehicle still)"
+    );
+    // Stale setpoints are named first: the ground can fix those.
+    let both = SupervisorInputs {
+        link_age: None,
+        ..failing
+    };
+    assert_eq!(
+        sup.command(CommandKind::Arm, now, &both),
+        Err(Refusal::StaleSetpoints)
+    );
+    for _ in 0..100 {
+        let out = sup.update(now, &failing);
+        assert_eq!((out.arm, out.control), (ArmState::Disarmed, Control::Off));
+        now += DT;
+    }
+    // Once the check passes, the same Arm is accepted.
+    assert_eq!(sup.command(CommandKind::Arm, now, &good), Ok(()));
+    assert_eq!(sup.update(now, &good).control, Control::Follow);
+    // In flight the verdict does not matter (it refuses arming only).
+    now += DT;
+    assert_eq!(sup.update(now, &failing).control, Control::Follow);
 }
 
 #[test]

@@ -29,7 +29,7 @@ use ground::scenario::Scenario;
 use ground::serial_link::{SerialLink, SerialStats};
 use ground::station::{MissionPhase, Station, StationEvent, StationStats};
 use ground::telemetry_log::TelemetryLog;
-use protocol::{Direction, LinkDecoder, LinkSender};
+use protocol::{CommandKind, Direction, LinkDecoder, LinkSender};
 
 /// Ground-station daemon: pose in, setpoint frames out over a serial radio.
 #[derive(Debug, Parser)]
@@ -700,6 +700,16 @@ impl Daemon {
             },
             vehicle_link_text(self.station.vehicle_link()),
         );
+        match self.station.refusal() {
+            // The mission goes on after a refused Land (the ground's own descent).
+            Some((kind @ CommandKind::Land, reason)) => {
+                tracing::warn!("ground: vehicle refused {kind:?}: {reason}")
+            }
+            Some((kind, reason)) => {
+                tracing::error!("ground: vehicle refused {kind:?}: {reason}: exit 1")
+            }
+            None => {}
+        }
         if let Some(e) = &self.out.csv_error {
             tracing::error!("telemetry CSV incomplete ({e}): exit 1");
         }
@@ -752,18 +762,13 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
             StationEvent::Warning { at, message } => {
                 tracing::warn!("t={:.3}s {message}", at.as_secs_f64());
             }
-            StationEvent::Ack { kind, accepted } => {
-                tracing::info!(
-                    "t={:.3}s {:?} {}",
-                    now.as_secs_f64(),
-                    kind,
-                    if accepted {
-                        "acknowledged"
-                    } else {
-                        "refused by the vehicle"
-                    }
-                );
-            }
+            StationEvent::Ack { kind, status } => match status.refusal() {
+                None => tracing::info!("t={:.3}s {kind:?} acknowledged", now.as_secs_f64()),
+                Some(reason) => tracing::warn!(
+                    "t={:.3}s vehicle refused {kind:?}: {reason}",
+                    now.as_secs_f64()
+                ),
+            },
         }
     }
 }
@@ -782,6 +787,8 @@ struct Summary {
     commands_refused: u64,
     /// Why the mission was aborted (null when it was not).
     abort_reason: Option<&'static str>,
+    /// The last command the vehicle refused and why (null: none refused).
+    refusal: Option<RefusalSummary>,
     /// Whether the ground attached to a vehicle it found armed.
     attached: bool,
     /// The vehicle link's state at exit and its changes.
@@ -810,6 +817,15 @@ struct Summary {
     telemetry_csv_error: Option<String>,
 }
 
+/// A refused command in the summary: `{"command": "Arm", "code": 18, "reason": "pre-flight
+/// failed: gyro not calibrated"}` (code: the ack's status byte, docs/protocol.md §4.4).
+#[derive(Debug, Serialize)]
+struct RefusalSummary {
+    command: String,
+    code: u8,
+    reason: &'static str,
+}
+
 impl Summary {
     fn new(station: &Station, serial: SerialStats, interrupted: bool, now: Duration) -> Self {
         let StationStats {
@@ -833,6 +849,13 @@ impl Summary {
             commands_sent,
             commands_refused,
             abort_reason: station.abort_reason(),
+            refusal: station
+                .refusal()
+                .map(|(kind, reason)| RefusalSummary {
+                    command: format!("{kind:?}"),
+                    code: reason.code(),
+                    reason: reason.text(),
+                }),
             attached: station.attached(),
             link_state: station.link_state(),
             link_state_stats: station.link_state_stats(),
@@ -921,6 +944,7 @@ mod tests {
                 "phase",
                 "pose_filter",
                 "poses",
+                "refusal",
                 "serial",
                 "setpoints_sent",
                 "setpoints_withheld",

@@ -17,8 +17,8 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 use protocol::{
-    ArmState, Command, CommandKind, Decoder, FailsafeState, Heartbeat, LinkDecoder, LinkSender,
-    LinkStats, Message, Role, Sender, Setpoint, Telemetry,
+    AckStatus, ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Heartbeat,
+    LinkDecoder, LinkSender, LinkStats, Message, RefusalReason, Role, Sender, Setpoint, Telemetry,
 };
 
 use crate::law::{GroundOutput, PoseEstimate};
@@ -208,12 +208,12 @@ pub enum StationEvent {
         /// Why, for the log.
         reason: &'static str,
     },
-    /// A command was acknowledged.
+    /// A command was acknowledged (a refusal is logged at WARN with its reason).
     Ack {
         /// Which.
         kind: CommandKind,
-        /// Accepted or refused.
-        accepted: bool,
+        /// Accepted, or refused and why.
+        status: AckStatus,
     },
     /// The vehicle link changed state (logged at WARN unless it became connected).
     Link {
@@ -312,6 +312,8 @@ pub struct Station {
     link: VehicleLink,
     /// Why the mission was aborted while airborne: it still lands, then ends `Aborted`.
     abort: Option<&'static str>,
+    /// The last command the vehicle refused, and its reason (for the exit line and summary).
+    refusal: Option<(CommandKind, RefusalReason)>,
     /// Since when the tracking error is above its limit.
     tracking_error_since: Option<Duration>,
     /// When the vehicle was last seen not following (failsafe stage, or no fresh telemetry).
@@ -376,6 +378,7 @@ impl Station {
             stats: StationStats::default(),
             link: VehicleLink::new(cfg_link.0, cfg_link.1),
             abort: None,
+            refusal: None,
             tracking_error_since: None,
             unfollowed_at: None,
             hold: None,
@@ -465,6 +468,11 @@ impl Station {
             MissionPhase::Aborted => self.abort.or(Some("aborted")),
             _ => self.abort,
         }
+    }
+
+    /// The last command the vehicle refused and the reason its ack gave, if any.
+    pub fn refusal(&self) -> Option<(CommandKind, RefusalReason)> {
+        self.refusal
     }
 
     /// Whether the ground attached to a vehicle it found armed, instead of arming it.
@@ -991,7 +999,7 @@ impl Station {
             Message::Heartbeat(hb) if hb.role == Role::Vehicle => {
                 self.vehicle_heartbeat = Some((now, hb));
             }
-            Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
+            Message::CommandAck(ack) => self.on_ack(ack, now),
             Message::LinkStatus(s) => self.vehicle_link = Some(s),
             Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
             _ => return,
@@ -1003,20 +1011,21 @@ impl Station {
         }
     }
 
-    fn on_ack(&mut self, kind: CommandKind, accepted: bool, now: Duration) {
-        self.events.push_back(StationEvent::Ack { kind, accepted });
+    fn on_ack(&mut self, ack: CommandAck, now: Duration) {
+        let CommandAck { kind, status } = ack;
+        self.events.push_back(StationEvent::Ack { kind, status });
         let Some(p) = self.pending else { return };
         if p.kind != kind {
             return;
         }
         self.pending = None;
-        if !accepted {
-            // A refusal is an answer, not a lost frame: resending would only be refused again (the ack
-            // carries no reason; the vehicle logs it).
+        if let AckStatus::Refused(reason) = status {
+            // A refusal is an answer, not a lost frame: resending would only be refused again.
+            // The Ack event above carries the reason (logged at WARN, and in the exit line).
             self.stats.commands_refused += 1;
+            self.refusal = Some((kind, reason));
             match kind {
                 CommandKind::Arm => {
-                    self.warn(now, "the vehicle refused to arm (see its log for why)");
                     self.set_phase(MissionPhase::Aborted, now, "arm refused by the vehicle");
                 }
                 CommandKind::Land => {
@@ -1027,7 +1036,6 @@ impl Station {
                     );
                 }
                 CommandKind::Disarm | CommandKind::Kill => {
-                    self.warn(now, "the vehicle refused to disarm");
                     self.set_phase(MissionPhase::Aborted, now, "disarm refused by the vehicle");
                 }
             }

@@ -7,7 +7,7 @@ use core::time::Duration;
 use ground::station::{AttachMode, MissionPhase, StationConfig, StationEvent};
 use ground::vehicle_link::LinkState;
 use nalgebra::Vector3;
-use protocol::{ArmState, CommandKind, Message};
+use protocol::{AckStatus, ArmState, CommandKind, Message, PreflightCheck, RefusalReason};
 
 mod rig;
 use rig::{Rig, ms};
@@ -93,9 +93,11 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
 }
 
 #[test]
-fn an_arm_refusal_stops_the_resends_and_aborts() {
+fn an_arm_refusal_stops_the_resends_and_aborts_with_its_reason() {
     let mut rig = Rig::new(StationConfig::default(), "hover");
     rig.refuse = Some(CommandKind::Arm);
+    let gyro = RefusalReason::Preflight(PreflightCheck::GyroNotCalibrated);
+    rig.refuse_with = gyro;
     rig.run_until(ms(3000));
     assert_eq!(
         commands(&rig, CommandKind::Arm).len(),
@@ -104,9 +106,15 @@ fn an_arm_refusal_stops_the_resends_and_aborts() {
     );
     assert_eq!(rig.st.phase(), MissionPhase::Aborted);
     assert_eq!(rig.st.stats().commands_refused, 1);
+    // The reason reaches the station: the event the daemon logs at WARN, and the exit line's.
+    assert_eq!(rig.st.refusal(), Some((CommandKind::Arm, gyro)));
+    assert_eq!(gyro.to_string(), "pre-flight failed: gyro not calibrated");
     let ev = events(&mut rig);
     assert!(
-        warnings(&ev).contains(&"the vehicle refused to arm (see its log for why)"),
+        ev.contains(&StationEvent::Ack {
+            kind: CommandKind::Arm,
+            status: AckStatus::Refused(gyro),
+        }),
         "{ev:?}"
     );
     assert!(ev.iter().any(|e| matches!(
@@ -124,6 +132,20 @@ fn an_arm_refusal_stops_the_resends_and_aborts() {
         rig.sent[n..]
             .iter()
             .all(|(_, m)| matches!(m, Message::Heartbeat(_)))
+    );
+}
+
+/// An old vehicle's refusal (status 0, no reason) is still a refusal: one send, aborted.
+#[test]
+fn a_refusal_without_a_reason_is_still_an_answer() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.refuse = Some(CommandKind::Arm);
+    rig.run_until(ms(3000));
+    assert_eq!(commands(&rig, CommandKind::Arm).len(), 1);
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    assert_eq!(
+        rig.st.refusal(),
+        Some((CommandKind::Arm, RefusalReason::Unspecified))
     );
 }
 

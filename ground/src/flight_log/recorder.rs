@@ -172,17 +172,13 @@ impl StationRecorder {
                 );
                 log.text(*at, false, format!("phase {} ({reason})", phase.name()));
             }
-            StationEvent::Ack { kind, accepted } => log.text(
+            StationEvent::Ack { kind, status } => log.text(
                 snap.at,
-                !accepted,
-                format!(
-                    "{kind:?} {}",
-                    if *accepted {
-                        "acknowledged"
-                    } else {
-                        "refused by the vehicle"
-                    }
-                ),
+                status.refusal().is_some(),
+                match status.refusal() {
+                    None => format!("{kind:?} acknowledged"),
+                    Some(reason) => format!("vehicle refused {kind:?}: {reason}"),
+                },
             ),
             StationEvent::Link { at, from, to } => log.text(
                 *at,

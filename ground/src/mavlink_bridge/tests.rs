@@ -171,10 +171,7 @@ impl Rig {
                             CommandKind::Kill => ArmState::Killed,
                             CommandKind::Land => ArmState::Landing,
                         };
-                        self.reply(Message::CommandAck(CommandAck {
-                            kind: c.kind,
-                            accepted: true,
-                        }));
+                        self.reply(Message::CommandAck(CommandAck::accepted(c.kind)));
                     }
                 }
             }

@@ -12,7 +12,7 @@ use ground::station::{Station, StationConfig};
 use nalgebra::Vector3;
 use protocol::{
     ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
-    Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry,
+    Key, LinkCounters, LinkDecoder, LinkSender, Message, RefusalReason, Sender, Telemetry,
 };
 
 /// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
@@ -37,6 +37,8 @@ pub struct Rig {
     pub acks_on: bool,
     /// A command kind the vehicle refuses (negative ack, state unchanged).
     pub refuse: Option<CommandKind>,
+    /// The reason its negative ack gives (default: none given, as an old vehicle).
+    pub refuse_with: RefusalReason,
 }
 
 impl Rig {
@@ -64,6 +66,7 @@ impl Rig {
             telemetry_on: true,
             acks_on: true,
             refuse: None,
+            refuse_with: RefusalReason::Unspecified,
         }
     }
 
@@ -151,9 +154,10 @@ impl Rig {
                             CommandKind::Land => self.arm = ArmState::Landing,
                         }
                     }
-                    self.reply(Message::CommandAck(CommandAck {
-                        kind: c.kind,
-                        accepted,
+                    self.reply(Message::CommandAck(if accepted {
+                        CommandAck::accepted(c.kind)
+                    } else {
+                        CommandAck::refused(c.kind, self.refuse_with)
                     }));
                 }
             }

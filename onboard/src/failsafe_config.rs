@@ -150,68 +150,148 @@ impl Default for FailsafeConfig {
     }
 }
 
+/// One key of `[failsafe]`: its name (as in the config file, without `failsafe.`), unit and
+/// range, and how to read and write it as a number. [`FAILSAFE_KEYS`] is the one source of the
+/// ranges: [`FailsafeConfig::validate`] (the config loader) checks it, and the parameter protocol
+/// (`params.rs`) gives every key an id with this range.
+#[derive(Debug, Clone, Copy)]
+pub struct FailsafeKey {
+    /// Field name.
+    pub name: &'static str,
+    /// Unit, for docs and messages.
+    pub unit: &'static str,
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+    /// Only whole numbers (a count).
+    pub integer: bool,
+    get: fn(&FailsafeConfig) -> f64,
+    set: fn(&mut FailsafeConfig, f64),
+}
+
+impl FailsafeKey {
+    /// The key's value in `c`.
+    pub fn get(&self, c: &FailsafeConfig) -> f64 {
+        (self.get)(c)
+    }
+
+    /// Writes `v` into `c` (unchecked: [`FailsafeKey::accepts`], then `validate` the whole).
+    pub fn set(&self, c: &mut FailsafeConfig, v: f64) {
+        (self.set)(c, v)
+    }
+
+    /// `v` is finite, in `min..=max`, and whole if the key is a count.
+    pub fn accepts(&self, v: f64) -> bool {
+        v.is_finite() && (self.min..=self.max).contains(&v) && (!self.integer || v.fract() == 0.0)
+    }
+}
+
+macro_rules! key {
+    ($field:ident, $unit:literal, $min:expr, $max:expr) => {
+        FailsafeKey {
+            name: stringify!($field),
+            unit: $unit,
+            min: $min,
+            max: $max,
+            integer: false,
+            get: |c| c.$field,
+            set: |c, v| c.$field = v,
+        }
+    };
+    ($field:ident, $unit:literal, $min:expr, $max:expr, count) => {
+        FailsafeKey {
+            name: stringify!($field),
+            unit: $unit,
+            min: $min,
+            max: $max,
+            integer: true,
+            get: |c| f64::from(c.$field),
+            // Only whole values in range reach this (`accepts`): the cast is exact.
+            set: |c, v| c.$field = v as u32,
+        }
+    };
+}
+
+/// Every key of [`FailsafeConfig`], in field order, with the range the loader enforces (the
+/// field docs say why). Ranges that depend on another key (`level_after_s ≥ stale_after_s`,
+/// `imu_lost_s ≥ imu_timeout_s`, `touchdown_thrust_drop ≤ descent_accel_limit`,
+/// `imu_frozen_samples ≠ 1`) are checked by `validate` on top of these.
+pub const FAILSAFE_KEYS: [FailsafeKey; 24] = [
+    key!(stale_after_s, "s", 0.02, MAX_STALE_AFTER_S),
+    key!(level_after_s, "s", 0.02, 10.0),
+    key!(descent_timeout_s, "s", 1.0, 300.0),
+    key!(descent_speed, "m/s", 0.02, 1.0),
+    key!(descent_gain, "1/s", 0.1, 20.0),
+    key!(descent_integral_gain, "1/s²", 0.0, 10.0),
+    key!(descent_accel_limit, "m/s²", 0.1, 5.0),
+    key!(touchdown_speed, "m/s", 0.005, 0.5),
+    key!(touchdown_accel, "m/s²", 0.1, 10.0),
+    key!(touchdown_thrust_drop, "m/s²", 0.1, 5.0),
+    key!(touchdown_ramp, "m/s³", 0.1, 20.0),
+    key!(touchdown_time_s, "s", 0.05, 5.0),
+    key!(touchdown_arm_delay_s, "s", 0.0, 10.0),
+    key!(hold_decay_s, "s", 0.01, 5.0),
+    key!(hold_max_tilt, "rad", 0.02, 1.05),
+    key!(level_damping, "1/s", 0.0, 5.0),
+    key!(level_damping_integral, "1/s²", 0.0, 5.0),
+    key!(level_max_accel, "m/s²", 0.1, 5.0),
+    key!(cut_tilt, "rad", 1.1, 3.0),
+    key!(arm_max_tilt, "rad", 0.02, 1.0),
+    key!(imu_timeout_s, "s", 0.002, 1.0),
+    key!(imu_lost_s, "s", 0.002, 2.0),
+    key!(imu_frozen_samples, "samples", 0.0, 1000.0, count),
+    key!(imu_gyro_jump, "rad/s", 0.5, 35.0),
+];
+
+/// The index of key `name` in [`FAILSAFE_KEYS`]; a name that is not there stops the build
+/// (the parameter table looks its keys up with it).
+pub const fn failsafe_key_index(name: &str) -> usize {
+    let mut i = 0;
+    while i < FAILSAFE_KEYS.len() {
+        let (a, b) = (FAILSAFE_KEYS[i].name.as_bytes(), name.as_bytes());
+        if a.len() == b.len() {
+            let mut j = 0;
+            while j < a.len() && a[j] == b[j] {
+                j += 1;
+            }
+            if j == a.len() {
+                return i;
+            }
+        }
+        i += 1;
+    }
+    panic!("not a [failsafe] key")
+}
+
 impl FailsafeConfig {
-    /// Checks ranges and ordering; the message names the offending key.
+    /// Checks ranges ([`FAILSAFE_KEYS`]) and ordering; the message names the offending key.
     pub fn validate(&self) -> Result<(), String> {
-        // The same ranges as the parameter protocol (onboard/src/params.rs) for the keys it
-        // exposes; the keys only the config file sets have their range in their doc comment.
-        let ranges = [
-            ("stale_after_s", self.stale_after_s, 0.02, 5.0),
-            ("level_after_s", self.level_after_s, 0.02, 10.0),
-            ("descent_timeout_s", self.descent_timeout_s, 1.0, 300.0),
-            ("descent_speed", self.descent_speed, 0.02, 1.0),
-            ("descent_gain", self.descent_gain, 0.1, 20.0),
-            (
-                "descent_integral_gain",
-                self.descent_integral_gain,
-                0.0,
-                10.0,
-            ),
-            ("descent_accel_limit", self.descent_accel_limit, 0.1, 5.0),
-            ("touchdown_speed", self.touchdown_speed, 0.005, 0.5),
-            ("touchdown_accel", self.touchdown_accel, 0.1, 10.0),
-            (
-                "touchdown_thrust_drop",
-                self.touchdown_thrust_drop,
-                0.1,
-                5.0,
-            ),
-            ("touchdown_ramp", self.touchdown_ramp, 0.1, 20.0),
-            ("touchdown_time_s", self.touchdown_time_s, 0.05, 5.0),
-            (
-                "touchdown_arm_delay_s",
-                self.touchdown_arm_delay_s,
-                0.0,
-                10.0,
-            ),
-            ("hold_decay_s", self.hold_decay_s, 0.01, 5.0),
-            ("hold_max_tilt", self.hold_max_tilt, 0.02, 1.05),
-            ("level_damping", self.level_damping, 0.0, 5.0),
-            (
-                "level_damping_integral",
-                self.level_damping_integral,
-                0.0,
-                5.0,
-            ),
-            ("level_max_accel", self.level_max_accel, 0.1, 5.0),
-            ("cut_tilt", self.cut_tilt, 1.1, 3.0),
-            ("arm_max_tilt", self.arm_max_tilt, 0.02, 1.0),
-            ("imu_timeout_s", self.imu_timeout_s, 0.002, 1.0),
-            ("imu_lost_s", self.imu_lost_s, self.imu_timeout_s, 2.0),
-            ("imu_gyro_jump", self.imu_gyro_jump, 0.5, 35.0),
-        ];
-        for (name, v, lo, hi) in ranges {
-            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+        // First, for its reason: the range check below would refuse it without one.
+        if self.stale_after_s > MAX_STALE_AFTER_S {
+            return Err(format!(
+                "failsafe.stale_after_s = {} s: at most {MAX_STALE_AFTER_S} s (it is also how \
+                 long the setpoint hold extrapolates a frame)",
+                self.stale_after_s
+            ));
+        }
+        for k in &FAILSAFE_KEYS {
+            let v = k.get(self);
+            if !k.accepts(v) {
                 return Err(format!(
-                    "failsafe.{name} must be a number in {lo}..={hi}, got {v}"
+                    "failsafe.{} must be {} in {}..={} [{}], got {v}",
+                    k.name,
+                    if k.integer { "a whole number" } else { "a number" },
+                    k.min,
+                    k.max,
+                    k.unit
                 ));
             }
         }
-        if self.imu_frozen_samples == 1 || self.imu_frozen_samples > 1000 {
-            return Err(format!(
-                "failsafe.imu_frozen_samples must be 0 (off) or in 2..=1000, got {}",
-                self.imu_frozen_samples
-            ));
+        if self.imu_frozen_samples == 1 {
+            return Err(
+                "failsafe.imu_frozen_samples must be 0 (off) or in 2..=1000, got 1".to_string(),
+            );
         }
         if self.touchdown_thrust_drop > self.descent_accel_limit {
             return Err(format!(
@@ -220,23 +300,17 @@ impl FailsafeConfig {
                 self.touchdown_thrust_drop, self.descent_accel_limit
             ));
         }
-        if self.stale_after_s > MAX_STALE_AFTER_S {
-            return Err(format!(
-                "failsafe.stale_after_s = {} s: at most {MAX_STALE_AFTER_S} s (it is also how \
-                 long the setpoint hold extrapolates a frame)",
-                self.stale_after_s
-            ));
-        }
         if self.level_after_s < self.stale_after_s {
             return Err(format!(
                 "failsafe.level_after_s ({}) must be >= stale_after_s ({})",
                 self.level_after_s, self.stale_after_s
             ));
         }
-        if self.descent_speed > 1.0 {
-            return Err(
-                "failsafe.descent_speed above 1 m/s (the paper's A11 bound) is unsafe".into(),
-            );
+        if self.imu_lost_s < self.imu_timeout_s {
+            return Err(format!(
+                "failsafe.imu_lost_s ({}) must be >= imu_timeout_s ({})",
+                self.imu_lost_s, self.imu_timeout_s
+            ));
         }
         Ok(())
     }
@@ -289,6 +363,48 @@ mod tests {
             },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
+
+    /// Every key the config file can set is in [`FAILSAFE_KEYS`] (a new field without an entry
+    /// fails here), and the loader enforces each entry's range at both ends.
+    #[test]
+    fn every_config_key_is_in_the_table_and_its_range_is_enforced() {
+        let d = FailsafeConfig::default();
+        let file: Vec<String> = match toml::Value::try_from(d).expect("serialises") {
+            toml::Value::Table(t) => t.keys().cloned().collect(),
+            other => panic!("{other:?}"),
+        };
+        let mut table: Vec<String> = FAILSAFE_KEYS.iter().map(|k| k.name.to_string()).collect();
+        let mut sorted = file.clone();
+        sorted.sort();
+        table.sort();
+        assert_eq!(sorted, table, "FAILSAFE_KEYS and FailsafeConfig's fields differ");
+        for k in &FAILSAFE_KEYS {
+            assert_eq!(failsafe_key_index(k.name), FAILSAFE_KEYS.iter().position(|x| x.name == k.name).expect("there"));
+            // Each key's default is in range, and the config file reads back into the same field.
+            assert!(k.accepts(k.get(&d)), "{} default", k.name);
+            let text = format!("{} = {}", k.name, if k.integer { "7".into() } else { format!("{:?}", (k.min + k.max) / 2.0) });
+            let c: FailsafeConfig = toml::from_str(&text).expect("parses");
+            let want = if k.integer { 7.0 } else { (k.min + k.max) / 2.0 };
+            assert_eq!(k.get(&c), want, "{text}");
+            // Just outside either end: refused, naming the key.
+            let step = if k.integer { 1.0 } else { 1e-9 };
+            for bad in [k.min - step, k.max + step, f64::NAN] {
+                if k.integer && bad < 0.0 {
+                    // A u32 cannot hold it: the TOML parse refuses it.
+                    let t = format!("{} = -1", k.name);
+                    assert!(toml::from_str::<FailsafeConfig>(&t).is_err(), "{t}");
+                    continue;
+                }
+                if k.integer && bad.is_nan() {
+                    continue;
+                }
+                let mut c = d;
+                k.set(&mut c, bad);
+                let e = c.validate().expect_err(k.name);
+                assert!(e.contains(k.name), "{}: {e}", k.name);
+            }
         }
     }
 

@@ -6,7 +6,7 @@
 //!
 //! Ids: 0x01xx air gains (x = [θ, φ] pairs), 0x02xx failsafe. Unknown ids answer `ok = false`.
 
-use crate::failsafe_config::FailsafeConfig;
+use crate::failsafe_config::{FAILSAFE_KEYS, FailsafeConfig, failsafe_key_index};
 use crate::law::AirGains;
 
 /// Everything a parameter can change.
@@ -31,8 +31,19 @@ pub struct ParamDef {
     pub min: f64,
     /// Largest accepted value.
     pub max: f64,
-    get: fn(&Tunables) -> f64,
-    set: fn(&mut Tunables, f64),
+    target: Target,
+}
+
+/// Where a parameter lives.
+#[derive(Debug, Clone, Copy)]
+enum Target {
+    /// An air gain, with its accessors.
+    Gain {
+        get: fn(&Tunables) -> f64,
+        set: fn(&mut Tunables, f64),
+    },
+    /// `FAILSAFE_KEYS[i]`: its range and accessors are the config loader's.
+    Failsafe(usize),
 }
 
 macro_rules! gain {
@@ -43,27 +54,32 @@ macro_rules! gain {
             unit: $unit,
             min: 1e-6,
             max: $max,
-            get: |t| t.gains.$field[$axis],
-            set: |t, v| t.gains.$field[$axis] = v,
+            target: Target::Gain {
+                get: |t| t.gains.$field[$axis],
+                set: |t, v| t.gains.$field[$axis] = v,
+            },
         }
     };
 }
 
+/// A `[failsafe]` key by field name: unit and range from [`FAILSAFE_KEYS`] (a name that is not
+/// a key does not compile).
 macro_rules! failsafe {
-    ($id:expr, $field:ident, $unit:literal, $min:expr, $max:expr) => {
+    ($id:expr, $field:ident) => {{
+        const K: usize = failsafe_key_index(stringify!($field));
         ParamDef {
             id: $id,
             name: concat!("failsafe.", stringify!($field)),
-            unit: $unit,
-            min: $min,
-            max: $max,
-            get: |t| t.failsafe.$field,
-            set: |t, v| t.failsafe.$field = v,
+            unit: FAILSAFE_KEYS[K].unit,
+            min: FAILSAFE_KEYS[K].min,
+            max: FAILSAFE_KEYS[K].max,
+            target: Target::Failsafe(K),
         }
-    };
+    }};
 }
 
-/// The table, sorted by id.
+/// The table, sorted by id. Every `[failsafe]` key has an id (tested); new keys take the next
+/// free id, so a ground's ids never change meaning.
 pub const PARAMS: &[ParamDef] = &[
     gain!(0x0100, "gains.a51[theta]", "rad/s", a51, 0, 1e3),
     gain!(0x0101, "gains.a51[phi]", "rad/s", a51, 1, 1e3),
@@ -75,18 +91,30 @@ pub const PARAMS: &[ParamDef] = &[
     gain!(0x0107, "gains.a62[phi]", "s/rad", a62, 1, 1e3),
     gain!(0x0108, "gains.k3[theta]", "1/s", k3, 0, 1e4),
     gain!(0x0109, "gains.k3[phi]", "1/s", k3, 1, 1e4),
-    failsafe!(0x0200, stale_after_s, "s", 0.02, 5.0),
-    failsafe!(0x0201, level_after_s, "s", 0.02, 10.0),
-    failsafe!(0x0202, descent_timeout_s, "s", 1.0, 300.0),
-    failsafe!(0x0203, descent_speed, "m/s", 0.02, 1.0),
-    failsafe!(0x0204, descent_gain, "1/s", 0.1, 20.0),
-    failsafe!(0x0205, descent_accel_limit, "m/s²", 0.1, 5.0),
-    failsafe!(0x0206, touchdown_speed, "m/s", 0.005, 0.5),
-    failsafe!(0x0207, touchdown_accel, "m/s²", 0.1, 10.0),
-    failsafe!(0x0208, touchdown_time_s, "s", 0.05, 5.0),
-    failsafe!(0x0209, touchdown_arm_delay_s, "s", 0.0, 10.0),
-    failsafe!(0x020A, arm_max_tilt, "rad", 0.02, 1.0),
-    failsafe!(0x020B, imu_timeout_s, "s", 0.002, 1.0),
+    failsafe!(0x0200, stale_after_s),
+    failsafe!(0x0201, level_after_s),
+    failsafe!(0x0202, descent_timeout_s),
+    failsafe!(0x0203, descent_speed),
+    failsafe!(0x0204, descent_gain),
+    failsafe!(0x0205, descent_accel_limit),
+    failsafe!(0x0206, touchdown_speed),
+    failsafe!(0x0207, touchdown_accel),
+    failsafe!(0x0208, touchdown_time_s),
+    failsafe!(0x0209, touchdown_arm_delay_s),
+    failsafe!(0x020A, arm_max_tilt),
+    failsafe!(0x020B, imu_timeout_s),
+    failsafe!(0x020C, descent_integral_gain),
+    failsafe!(0x020D, touchdown_thrust_drop),
+    failsafe!(0x020E, touchdown_ramp),
+    failsafe!(0x020F, hold_decay_s),
+    failsafe!(0x0210, hold_max_tilt),
+    failsafe!(0x0211, level_damping),
+    failsafe!(0x0212, level_damping_integral),
+    failsafe!(0x0213, level_max_accel),
+    failsafe!(0x0214, cut_tilt),
+    failsafe!(0x0215, imu_lost_s),
+    failsafe!(0x0216, imu_frozen_samples),
+    failsafe!(0x0217, imu_gyro_jump),
 ];
 
 /// Looks up `id`.
@@ -136,20 +164,31 @@ pub enum ParamError {
 
 /// Current value of `id` (`None` for an unknown id).
 pub fn get(t: &Tunables, id: u16) -> Option<f64> {
-    find(id).map(|p| (p.get)(t))
+    find(id).map(|p| match p.target {
+        Target::Gain { get, .. } => get(t),
+        Target::Failsafe(k) => FAILSAFE_KEYS[k].get(&t.failsafe),
+    })
 }
 
 /// Sets `id` to `value` if valid; `t` is unchanged on error.
 pub fn set(t: &mut Tunables, id: u16, value: f64) -> Result<(), ParamError> {
     let p = find(id).ok_or(ParamError::Unknown(id))?;
-    if !(value.is_finite() && value >= p.min && value <= p.max) {
+    let in_range = match p.target {
+        Target::Gain { .. } => value.is_finite() && value >= p.min && value <= p.max,
+        // The loader's test, so a count refuses a fraction too.
+        Target::Failsafe(k) => FAILSAFE_KEYS[k].accepts(value),
+    };
+    if !in_range {
         return Err(ParamError::Rejected(format!(
             "{} = {value} outside {}..={} [{}]",
             p.name, p.min, p.max, p.unit
         )));
     }
     let mut next = *t;
-    (p.set)(&mut next, value);
+    match p.target {
+        Target::Gain { set, .. } => set(&mut next, value),
+        Target::Failsafe(k) => FAILSAFE_KEYS[k].set(&mut next.failsafe, value),
+    }
     next.gains.validate().map_err(ParamError::Rejected)?;
     next.failsafe.validate().map_err(ParamError::Rejected)?;
     *t = next;
@@ -173,8 +212,11 @@ mod tests {
         for p in PARAMS {
             let mut t = tunables();
             let before = get(&t, p.id).expect("known");
-            // A value inside the range and distinct from the current one.
-            let v = if before * 1.1 <= p.max {
+            // A value inside the range and distinct from the current one (a count: one more).
+            let whole = matches!(p.target, Target::Failsafe(k) if FAILSAFE_KEYS[k].integer);
+            let v = if whole {
+                before + 1.0
+            } else if before * 1.1 <= p.max {
                 before * 1.1
             } else {
                 (before + p.min) / 2.0
@@ -185,6 +227,50 @@ mod tests {
                 Err(e) => panic!("{}: {e:?}", p.name),
             }
         }
+    }
+
+    /// Every key the config file's `[failsafe]` can set (the table the loader checks, itself
+    /// tested against the struct's fields) has a parameter id, with the loader's unit and range;
+    /// each end is settable and just beyond it refused, as at start-up.
+    #[test]
+    fn every_failsafe_key_is_a_parameter_with_the_loaders_range() {
+        for k in &FAILSAFE_KEYS {
+            let name = format!("failsafe.{}", k.name);
+            let p = PARAMS
+                .iter()
+                .find(|p| p.name == name)
+                .unwrap_or_else(|| panic!("{name} has no parameter id"));
+            assert_eq!((p.unit, p.min, p.max), (k.unit, k.min, k.max), "{name}");
+            let t = tunables();
+            assert_eq!(get(&t, p.id), Some(k.get(&t.failsafe)), "{name}");
+            let step = if k.integer { 1.0 } else { 1e-6 };
+            for bad in [k.min - step, k.max + step, f64::NAN] {
+                let mut t = tunables();
+                assert!(set(&mut t, p.id, bad).is_err(), "{name} = {bad}");
+                assert_eq!(t, tunables());
+                let mut c = t.failsafe;
+                if !(k.integer && (bad < 0.0 || bad.is_nan())) {
+                    k.set(&mut c, bad);
+                    assert!(c.validate().is_err(), "the loader takes {name} = {bad}");
+                }
+            }
+        }
+        // Both ends, where the other keys' defaults allow them (the orderings apply too).
+        let mut t = tunables();
+        set(&mut t, 0x0214, 3.0).expect("cut_tilt at its maximum");
+        set(&mut t, 0x0211, 0.0).expect("level_damping off");
+        set(&mut t, 0x0216, 0.0).expect("frozen test off");
+        assert_eq!(t.failsafe.imu_frozen_samples, 0);
+        set(&mut t, 0x0216, 1000.0).expect("at its maximum");
+        assert_eq!(t.failsafe.imu_frozen_samples, 1000);
+        // A count takes no fraction, and 1 is no test (validate).
+        assert!(set(&mut t, 0x0216, 10.5).is_err());
+        assert!(set(&mut t, 0x0216, 1.0).is_err());
+        assert_eq!(t.failsafe.imu_frozen_samples, 1000);
+        // imu_lost_s below imu_timeout_s: refused as a whole.
+        assert!(set(&mut t, 0x0215, 0.01).is_err());
+        set(&mut t, 0x0215, 0.3).expect("valid");
+        assert_eq!(t.failsafe.imu_lost_s, 0.3);
     }
 
     #[test]

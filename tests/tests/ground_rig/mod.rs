@@ -43,6 +43,11 @@ pub struct Flight {
 impl Flight {
     /// Starts sim-link (the e2e smoke scenario, `lab`) and onboard, each once the one before is ready.
     pub fn start(name: &str, exit_when_done: bool) -> Self {
+        Self::start_with(name, exit_when_done, |c| c)
+    }
+
+    /// As [`Self::start`], with the onboard config sim-link wrote passed through `edit` first.
+    pub fn start_with(name: &str, exit_when_done: bool, edit: impl Fn(String) -> String) -> Self {
         let bins = binaries();
         let out = out_dir(name);
         let scenario = workspace_root()
@@ -71,9 +76,16 @@ impl Flight {
         let mut serve = Proc::spawn(&bins.join("sim-link"), &args, &out, "sim-link");
         let info = wait_json(&out.join("info.json"), &mut serve, Duration::from_secs(20));
         let field = |k: &str| info[k].as_str().expect("info.json field").to_owned();
+        let mut onboard_args = onboard_sim_args(&info);
+        assert_eq!(onboard_args[0], "--config");
+        let config = std::path::Path::new(&onboard_args[1]);
+        let text = std::fs::read_to_string(config).expect("the onboard config");
+        let edited = out.join("onboard.toml");
+        std::fs::write(&edited, edit(text)).expect("write the onboard config");
+        onboard_args[1] = edited.display().to_string();
         let onboard = Proc::spawn(
             &bins.join("onboard"),
-            &[onboard_sim_args(&info), vec![s("--insecure")]].concat(),
+            &[onboard_args, vec![s("--insecure")]].concat(),
             &out,
             "onboard",
         );

@@ -849,13 +849,11 @@ impl Summary {
             commands_sent,
             commands_refused,
             abort_reason: station.abort_reason(),
-            refusal: station
-                .refusal()
-                .map(|(kind, reason)| RefusalSummary {
-                    command: format!("{kind:?}"),
-                    code: reason.code(),
-                    reason: reason.text(),
-                }),
+            refusal: station.refusal().map(|(kind, reason)| RefusalSummary {
+                command: format!("{kind:?}"),
+                code: reason.code(),
+                reason: reason.text(),
+            }),
             attached: station.attached(),
             link_state: station.link_state(),
             link_state_stats: station.link_state_stats(),

@@ -281,7 +281,11 @@ impl FailsafeConfig {
                 return Err(format!(
                     "failsafe.{} must be {} in {}..={} [{}], got {v}",
                     k.name,
-                    if k.integer { "a whole number" } else { "a number" },
+                    if k.integer {
+                        "a whole number"
+                    } else {
+                        "a number"
+                    },
                     k.min,
                     k.max,
                     k.unit
@@ -379,14 +383,35 @@ mod tests {
         let mut sorted = file.clone();
         sorted.sort();
         table.sort();
-        assert_eq!(sorted, table, "FAILSAFE_KEYS and FailsafeConfig's fields differ");
+        assert_eq!(
+            sorted, table,
+            "FAILSAFE_KEYS and FailsafeConfig's fields differ"
+        );
         for k in &FAILSAFE_KEYS {
-            assert_eq!(failsafe_key_index(k.name), FAILSAFE_KEYS.iter().position(|x| x.name == k.name).expect("there"));
+            assert_eq!(
+                failsafe_key_index(k.name),
+                FAILSAFE_KEYS
+                    .iter()
+                    .position(|x| x.name == k.name)
+                    .expect("there")
+            );
             // Each key's default is in range, and the config file reads back into the same field.
             assert!(k.accepts(k.get(&d)), "{} default", k.name);
-            let text = format!("{} = {}", k.name, if k.integer { "7".into() } else { format!("{:?}", (k.min + k.max) / 2.0) });
+            let text = format!(
+                "{} = {}",
+                k.name,
+                if k.integer {
+                    "7".into()
+                } else {
+                    format!("{:?}", (k.min + k.max) / 2.0)
+                }
+            );
             let c: FailsafeConfig = toml::from_str(&text).expect("parses");
-            let want = if k.integer { 7.0 } else { (k.min + k.max) / 2.0 };
+            let want = if k.integer {
+                7.0
+            } else {
+                (k.min + k.max) / 2.0
+            };
             assert_eq!(k.get(&c), want, "{text}");
             // Just outside either end: refused, naming the key.
             let step = if k.integer { 1.0 } else { 1e-9 };

@@ -414,7 +414,8 @@ impl VehicleNode {
         });
         self.queue(Message::CommandAck(CommandAck {
             kind,
-            status: result.map_or_else(|r| AckStatus::Refused(r.reason()), |()| AckStatus::Accepted),
+            status: result
+                .map_or_else(|r| AckStatus::Refused(r.reason()), |()| AckStatus::Accepted),
         }));
     }
 

@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use protocol::{
-    AckStatus, CommandAck, CommandKind, Decoder, Message, PreflightCheck, RefusalReason, Setpoint,
+    CommandAck, CommandKind, Decoder, Message, PreflightCheck, RefusalReason, Setpoint,
 };
 use serialport::{SerialPort, TTYPort};
 
@@ -495,7 +495,11 @@ fn arming_refused(tag: &str, setup: impl Fn(&Path), extra: &str, check: Prefligh
         Message::Telemetry(t) => t.arm != protocol::ArmState::Disarmed,
         _ => false,
     });
-    assert!(!armed, "accepted or armed at some point: {:?}", ground.received);
+    assert!(
+        !armed,
+        "accepted or armed at some point: {:?}",
+        ground.received
+    );
     for ch in 0..4 {
         assert_eq!(
             first_line(&chip.join(format!("pwm{ch}/enable"))),

@@ -259,8 +259,7 @@ fn refusals_carry_their_reason_and_a_failed_preflight_refuses_arm() {
     }
     assert_eq!(rig.node.arm_state(), ArmState::Disarmed);
     assert!(
-        !std::iter::from_fn(|| rig.node.poll_event())
-            .any(|e| matches!(e, NodeEvent::Arm { .. }))
+        !std::iter::from_fn(|| rig.node.poll_event()).any(|e| matches!(e, NodeEvent::Arm { .. }))
     );
 
     // It passes again: the same Arm is accepted and flies.

@@ -58,7 +58,10 @@ fn a_failed_preflight_check_is_a_refused_arm_and_the_ground_says_why() {
     );
     // Never armed, not even for a tick: no accepted Arm, no disarm after one.
     assert!(!vehicle.contains("command Arm accepted"), "{vehicle}");
-    assert!(!vehicle.contains("arm state Disarmed -> Armed"), "{vehicle}");
+    assert!(
+        !vehicle.contains("arm state Disarmed -> Armed"),
+        "{vehicle}"
+    );
     assert!(!vehicle.contains("armed despite"), "{vehicle}");
     f.serve.signal(Signal::SIGINT);
     exit_0(&mut f.serve, Duration::from_secs(60));

@@ -433,8 +433,18 @@ mod tests {
         // 4 kinds × 18 status codes; every other payload (unassigned codes 9..=0x0F,
         // 0x19..=0xFF, kinds 0 and 5..) is malformed.
         assert_eq!(acks, 4 * STATUS_CODES.len());
-        for bad in [[0x01, 0x09], [0x01, 0x0F], [0x01, 0x19], [0x01, 0xFF], [0x00, 0x01]] {
-            assert_eq!(CommandAck::parse(&bad), Err(DecodeError::Malformed), "{bad:?}");
+        for bad in [
+            [0x01, 0x09],
+            [0x01, 0x0F],
+            [0x01, 0x19],
+            [0x01, 0xFF],
+            [0x00, 0x01],
+        ] {
+            assert_eq!(
+                CommandAck::parse(&bad),
+                Err(DecodeError::Malformed),
+                "{bad:?}"
+            );
         }
     }
 }

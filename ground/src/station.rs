@@ -314,6 +314,9 @@ pub struct Station {
     abort: Option<&'static str>,
     /// The last command the vehicle refused, and its reason (for the exit line and summary).
     refusal: Option<(CommandKind, RefusalReason)>,
+    /// The reason given when the phase became `Aborted` (an abort before take-off, e.g. a
+    /// refused Arm, sets no `abort`).
+    aborted_because: Option<&'static str>,
     /// Since when the tracking error is above its limit.
     tracking_error_since: Option<Duration>,
     /// When the vehicle was last seen not following (failsafe stage, or no fresh telemetry).
@@ -379,6 +382,7 @@ impl Station {
             link: VehicleLink::new(cfg_link.0, cfg_link.1),
             abort: None,
             refusal: None,
+            aborted_because: None,
             tracking_error_since: None,
             unfollowed_at: None,
             hold: None,
@@ -465,7 +469,7 @@ impl Station {
     /// Why the mission was aborted, if it was.
     pub fn abort_reason(&self) -> Option<&'static str> {
         match self.phase {
-            MissionPhase::Aborted => self.abort.or(Some("aborted")),
+            MissionPhase::Aborted => self.abort.or(self.aborted_because).or(Some("aborted")),
             _ => self.abort,
         }
     }
@@ -550,6 +554,9 @@ impl Station {
 
     fn set_phase(&mut self, phase: MissionPhase, now: Duration, reason: &'static str) {
         if self.phase != phase {
+            if phase == MissionPhase::Aborted {
+                self.aborted_because.get_or_insert(reason);
+            }
             self.phase = phase;
             self.phase_since = now;
             self.events.push_back(StationEvent::Phase {

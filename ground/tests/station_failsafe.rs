@@ -108,6 +108,7 @@ fn an_arm_refusal_stops_the_resends_and_aborts_with_its_reason() {
     assert_eq!(rig.st.stats().commands_refused, 1);
     // The reason reaches the station: the event the daemon logs at WARN, and the exit line's.
     assert_eq!(rig.st.refusal(), Some((CommandKind::Arm, gyro)));
+    assert_eq!(rig.st.abort_reason(), Some("arm refused by the vehicle"));
     assert_eq!(gyro.to_string(), "pre-flight failed: gyro not calibrated");
     let ev = events(&mut rig);
     assert!(

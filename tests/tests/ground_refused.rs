@@ -40,6 +40,7 @@ fn a_failed_preflight_check_is_a_refused_arm_and_the_ground_says_why() {
     assert!(!log.contains("Arm acknowledged"), "{log}");
     let g = read_json(&f.out.join("summary.json"));
     assert_eq!(g["phase"], "aborted", "{g}");
+    assert_eq!(g["abort_reason"], "arm refused by the vehicle", "{g}");
     assert_eq!(g["commands_refused"], 1, "{g}");
     // One Arm sent: a refusal is an answer, not a lost frame.
     assert_eq!(g["commands_sent"], 1, "{g}");

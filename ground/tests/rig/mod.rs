@@ -12,7 +12,7 @@ use ground::station::{Station, StationConfig};
 use nalgebra::Vector3;
 use protocol::{
     ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
-    Key, LinkCounters, LinkDecoder, LinkSender, Message, Sender, Telemetry,
+    Key, LinkCounters, LinkDecoder, LinkSender, Message, RefusalReason, Sender, Telemetry,
 };
 
 /// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
@@ -40,6 +40,8 @@ pub struct Rig {
     /// Mocap noise: every other pose is this far off in x \[m\] (0: exact poses).
     pub jitter_m: f64,
     poses_sent: u64,
+    /// The reason its negative ack gives (default: none given, as an old vehicle).
+    pub refuse_with: RefusalReason,
 }
 
 impl Rig {
@@ -80,6 +82,7 @@ impl Rig {
             refuse: None,
             jitter_m: 0.0,
             poses_sent: 0,
+            refuse_with: RefusalReason::Unspecified,
         }
     }
 
@@ -169,9 +172,10 @@ impl Rig {
                             CommandKind::Land => self.arm = ArmState::Landing,
                         }
                     }
-                    self.reply(Message::CommandAck(CommandAck {
-                        kind: c.kind,
-                        accepted,
+                    self.reply(Message::CommandAck(if accepted {
+                        CommandAck::accepted(c.kind)
+                    } else {
+                        CommandAck::refused(c.kind, self.refuse_with)
                     }));
                 }
             }

@@ -73,6 +73,8 @@ enum Report {
     Preflight(PreflightRefusal),
     /// The battery monitor latched a level (with the voltage [V]).
     Battery(crate::battery::BatteryLevel, Option<f64>),
+    /// The loop ran again after a stall of this long (the deadlines skipped).
+    Stall(Duration, u64),
 }
 
 /// The keyed link's counters, shared between the loop thread (which owns the sender and the
@@ -323,6 +325,12 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
                     "battery {level:?} at {v:.2?} V (a Critical pack requests a landing)"
                 )
             }
+            Ok(Report::Stall(gap, skipped)) => tracing::warn!(
+                "the control loop stalled for {:.0} ms ({skipped} deadlines skipped, not run in a \
+                 burst): the process was stopped, the machine paused or the thread starved; the \
+                 motors held their last output meanwhile",
+                gap.as_secs_f64() * 1e3
+            ),
             Ok(Report::Stats(s, f, l, c)) => {
                 tracing::info!("rt-loop: {s}");
                 tracing::info!("link: {l} ({})", link_kind(auth.is_some()));
@@ -516,6 +524,7 @@ fn rt_thread(
     }
     let (mut was_armed, mut last_compute, mut seen_missed, mut seen_faults) =
         (false, Duration::ZERO, 0u64, 0u64);
+    let mut seen_stalls = 0u64;
     run_periodic_spin(period, spin, &never, &mut stats, |tick, stats| {
         let now = tick.now;
         // The pre-flight window first, with this tick's sample, so the verdict the node sees
@@ -540,6 +549,12 @@ fn rt_thread(
                 battery_v: battery_status.and_then(|b| b.voltage),
             },
         );
+        if stats.stalls > seen_stalls {
+            let skipped = stats.last_stall.as_micros() / period.as_micros().max(1) - 1;
+            let skipped = u64::try_from(skipped).unwrap_or(u64::MAX);
+            let _ = reports.try_send(Report::Stall(stats.last_stall, skipped));
+            seen_stalls = stats.stalls;
+        }
         (seen_missed, seen_faults) = (stats.missed, faults);
         node.set_battery(battery_status);
         node.set_loop_failing(preflight.loop_failing(now));

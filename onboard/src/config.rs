@@ -714,7 +714,7 @@ mod tests {
         assert_eq!(c.linux.pwm_channels, [3, 2, 1, 0]);
         assert_eq!(c.rt_loop.cpu, Some(1));
         assert_eq!(c.failsafe.level_after_s, 0.8);
-        assert_eq!(c.failsafe.stale_after_s, 0.1);
+        assert_eq!(c.failsafe.stale_after_s, 0.2);
         assert_eq!(c.gains.k3, [40.0, 45.0]);
         assert_eq!(c.gains.a51, AirGains::flight().a51);
         assert_eq!(

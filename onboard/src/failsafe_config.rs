@@ -5,9 +5,9 @@ use core::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-/// Default [`FailsafeConfig::stale_after_s`]: five missed 50 Hz frames. Also the default
+/// Default [`FailsafeConfig::stale_after_s`]: ten missed 50 Hz frames. Also the default
 /// extrapolation horizon of the setpoint hold, which the node derives from `stale_after_s`.
-pub const DEFAULT_STALE_AFTER: Duration = Duration::from_millis(100);
+pub const DEFAULT_STALE_AFTER: Duration = Duration::from_millis(200);
 
 /// Upper bound of `stale_after_s` \[s\]. The node extrapolates the held setpoint for as long as
 /// it counts as fresh (the hold's horizon is `stale_after_s`), and a held rate must not carry the
@@ -18,11 +18,18 @@ pub const MAX_STALE_AFTER_S: f64 = 0.5;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FailsafeConfig {
-    /// Setpoints older than this are stale: Nominal → Hold \[s\]. Default 0.1 s = five missed
+    /// Setpoints older than this are stale: Nominal → Hold \[s\]. Default 0.2 s = ten missed
     /// 50 Hz frames, so ordinary 1–10 % loss never leaves Nominal. It is also the setpoint
     /// hold's extrapolation horizon (one value, so the hold extrapolates exactly while the link
     /// is Nominal and the Hold stage holds the angles reached, rates zero). At most
     /// [`MAX_STALE_AFTER_S`].
+    ///
+    /// Why 0.2 s and not 0.1 s (issue 8, item 6): a loss burst on a tilted trajectory is ridden
+    /// through on the extrapolated setpoint; at 0.1 s the Hold began to level the vehicle
+    /// mid-burst while the trajectory still asked for its tilt, and the velocity error that
+    /// built up (0.5–0.7 m/s at the return, measured on paper-15) is what the ground's bounded
+    /// law then needs decimetres to take back. 0.3 s extrapolates the ground's transient rates
+    /// too far (`harsh` paper-15 crashed 5/40). Figures: docs/simulator.md, "Loss bursts".
     pub stale_after_s: f64,
     /// Setpoints older than this: Hold → LevelDescend \[s\]. Default 0.5 s, Crazyflie's "level
     /// after 500 ms": long enough to ride out a radio glitch on the extrapolated setpoint,
@@ -322,7 +329,7 @@ mod tests {
     fn partial_toml_keeps_other_defaults() {
         let c: FailsafeConfig = toml::from_str("level_after_s = 0.8").expect("parses");
         assert_eq!(c.level_after_s, 0.8);
-        assert_eq!(c.stale_after_s, 0.1);
+        assert_eq!(c.stale_after_s, 0.2);
         assert!(toml::from_str::<FailsafeConfig>("levelafter = 1").is_err());
     }
 }

@@ -13,12 +13,20 @@
 //!
 //! θd and φd are extrapolated from the frame's arrival time: to second order (θ̇d grows by θ̈d·h)
 //! for the first frame period (`DEFAULT_SECOND_ORDER_HORIZON`), then at that rate, for at most
-//! `max_extrapolation` (default 100 ms = 5 frame periods; the node sets it to the failsafe's
+//! `max_extrapolation` (default 200 ms = 10 frame periods; the node sets it to the failsafe's
 //! `stale_after_s`, so extrapolation ends exactly when the link stops being Nominal). Past that
 //! the angles freeze and their rates and accelerations are reported as zero, so the air law is
 //! not asked to keep rotating towards an angle it is no longer being moved to and the failsafe's
-//! level setpoint is not polluted; the failsafe supervisor decides what happens next from `age`. Extrapolated angles are also kept within
-//! ±π/3, the ground law's tilt limit (a clamped axis has zero rate and acceleration).
+//! level setpoint is not polluted; the failsafe supervisor decides what happens next from `age`.
+//! Extrapolated angles are also kept within ±π/3, the ground law's tilt limit (a clamped axis has
+//! zero rate and acceleration).
+//!
+//! Why 200 ms (issue 8, item 6): a loss burst on paper-15's tilted trajectory is flown on this
+//! extrapolation. With 100 ms the Hold stage began levelling the vehicle mid-burst while the
+//! trajectory still needed its tilt; the velocity error that built up (0.5–0.7 m/s when frames
+//! returned) became a decimetre-scale excursion under the ground's bounded law. First order only:
+//! the θ̈d estimate is too noisy to extrapolate that far, and 300 ms extrapolates transient rates
+//! too far (figures: docs/simulator.md, "Loss bursts").
 //!
 //! Why: the rates' LSB is 2⁻¹¹ rad/s, so the difference's quantisation is only 0.024 rad/s², while on
 //! paper-15 |φ̈d| reaches 4.3 rad/s². Without the estimate e_φ reaches 18 mrad and β3φ swings
@@ -33,7 +41,7 @@ use core::time::Duration;
 
 use crate::law::AttitudeSetpoint;
 
-/// Default extrapolation horizon: 5 frame periods at 50 Hz. It is the failsafe's default
+/// Default extrapolation horizon: 10 frame periods at 50 Hz. It is the failsafe's default
 /// `stale_after_s`, and the node keeps the two equal ([`FailsafeConfig::hold_horizon`]): the
 /// hold extrapolates while the link is Nominal, the Hold stage holds what was reached.
 ///
@@ -352,9 +360,9 @@ mod tests {
         assert!((s.attitude.phi_d - (-0.2f32 as f64 - 0.01)).abs() < 1e-9);
         assert_eq!(s.attitude.theta_rate_d, 0.5);
         assert!((s.u_tilde - -0.3f32 as f64).abs() < 1e-12);
-        // Past the horizon: frozen at the 100 ms value, zero rates.
+        // Past the 200 ms horizon: frozen at the 200 ms value, zero rates.
         let s = h.at(ms(1500));
-        assert!((s.attitude.theta_d - (0.1f32 as f64 + 0.05)).abs() < 1e-9);
+        assert!((s.attitude.theta_d - (0.1f32 as f64 + 0.1)).abs() < 1e-9);
         assert_eq!(s.attitude.theta_rate_d, 0.0);
         assert_eq!(s.attitude.phi_rate_d, 0.0);
         assert_eq!(s.age, ms(500));
@@ -464,7 +472,7 @@ mod tests {
         // The 1020 ms frame was lost: (0.7 − 0.5) / 0.04 s = 5.
         h.on_values(&rates(0.7, 0.0), ms(1040));
         assert!(close(h.angle_acc_estimate()[0], 5.0));
-        // Four lost (100 ms, the horizon): (0.2 − 0.7) / 0.1 s = −5.
+        // Four lost (100 ms, within the 200 ms horizon): (0.2 − 0.7) / 0.1 s = −5.
         h.on_values(&rates(0.2, 0.0), ms(1140));
         assert!(close(h.angle_acc_estimate()[0], -5.0));
     }
@@ -493,14 +501,14 @@ mod tests {
         let mut h = SetpointHold::default();
         h.on_values(&rates(0.5, 0.0), ms(1000));
         h.on_values(&rates(0.6, 0.0), ms(1020));
-        let s = h.at(ms(1121)).attitude; // 101 ms old: past the 100 ms horizon
+        let s = h.at(ms(1221)).attitude; // 201 ms old: past the 200 ms horizon
         assert_eq!((s.theta_acc_d, s.theta_rate_d), (0.0, 0.0));
-        // Frozen at the 100 ms value: 0.1 + 0.6·0.1 + 5·0.02·(0.1 − 0.01) = 0.169.
-        assert!(close(s.theta_d, 0.169), "{}", s.theta_d);
-        // The next frame, 200 ms after the last: no estimate from so old a frame.
-        h.on_values(&rates(0.0, 0.0), ms(1220));
+        // Frozen at the 200 ms value: 0.1 + 0.6·0.2 + 5·0.02·(0.2 − 0.01) = 0.239.
+        assert!(close(s.theta_d, 0.239), "{}", s.theta_d);
+        // The next frame, 300 ms after the last: no estimate from so old a frame.
+        h.on_values(&rates(0.0, 0.0), ms(1320));
         assert_eq!(h.angle_acc_estimate(), [0.0, 0.0]);
-        h.on_values(&rates(0.1, 0.0), ms(1240));
+        h.on_values(&rates(0.1, 0.0), ms(1340));
         assert!(close(h.angle_acc_estimate()[0], 5.0));
     }
 

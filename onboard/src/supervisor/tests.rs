@@ -147,7 +147,7 @@ fn arm_requires_fresh_setpoints_imu_and_level() {
         Err(Refusal::StaleSetpoints)
     );
     let stale = SupervisorInputs {
-        link_age: Some(Duration::from_millis(150)),
+        link_age: Some(crate::failsafe_config::DEFAULT_STALE_AFTER + Duration::from_millis(50)),
         ..good
     };
     assert_eq!(
@@ -219,12 +219,13 @@ fn link_loss_holds_then_levels_and_descends_then_recovers() {
     rig.link_up = false;
     let loss = rig.last_setpoint.expect("had link");
 
-    // Up to 100 ms of silence: still Nominal (ordinary loss).
-    while rig.now < loss + Duration::from_millis(99) {
+    // Up to `stale_after` (200 ms) of silence: still Nominal (ordinary loss).
+    let stale = crate::failsafe_config::DEFAULT_STALE_AFTER;
+    while rig.now < loss + stale - Duration::from_millis(1) {
         assert_eq!(rig.step().failsafe, FailsafeState::Nominal);
     }
     rig.run(Duration::from_millis(2));
-    // 0.1 .. 0.5 s: Hold, still following the (held) setpoint.
+    // 0.2 .. 0.5 s: Hold, still following the (held) setpoint.
     while rig.now < loss + Duration::from_millis(499) {
         let out = rig.step();
         assert_eq!(out.failsafe, FailsafeState::Hold);
@@ -420,13 +421,13 @@ fn hold_decays_the_held_tilt_towards_level_and_bounds_it() {
         seen[0]
     );
     let (at, t1, p1) = *seen.last().expect("held");
-    // exp(−0.4 s / 0.2 s) = 0.135 of 0.3 rad after 0.4 s of Hold.
+    // exp(−0.3 s / 0.2 s) = 0.223 of 0.3 rad after 0.3 s of Hold (0.2 .. 0.5 s).
     assert!(at >= Duration::from_millis(498), "{at:?}");
     assert!(
-        (t1 - 0.3 * (-2.0f64).exp()).abs() < 0.005,
+        (t1 - 0.3 * (-1.5f64).exp()).abs() < 0.005,
         "θd {t1} at {at:?}"
     );
-    assert!(p1.abs() < 0.015, "φd {p1}");
+    assert!((p1 + 0.1 * (-1.5f64).exp()).abs() < 0.005, "φd {p1}");
     assert!(seen.windows(2).all(|w| w[1].1 <= w[0].1), "θd not decaying");
 }
 

@@ -2,7 +2,7 @@
 //! virtual time, tight bounds (each flight takes a fraction of a second in a release build).
 //!
 //! The onboard defaults under test (docs/failsafe.md): a setpoint older than `stale_after_s` =
-//! 0.1 s → Hold (the last setpoint, extrapolated); older than `level_after_s` = 0.5 s →
+//! 0.2 s → Hold (the last setpoint, extrapolated); older than `level_after_s` = 0.5 s →
 //! LevelDescend (level with horizontal damping, descend at 0.2 m/s); touchdown → Disarmed; frames
 //! back → Nominal. An IMU gap is coasted on the gyro model; no plausible IMU sample for
 //! `imu_lost_s` = 0.6 s → motors cut. Outages start at mission time 30 s on paper-18
@@ -94,20 +94,19 @@ fn assert_within(what: &str, got: f64, lo: f64, hi: f64) {
 #[test]
 fn a_0_2_s_outage_holds_and_never_levels() {
     let r = link_outage("paper-18", Outage::both(30.0, 0.2));
-    // The last frame before the outage left at ≤ 30.0 s and arrived 5 ms later; Hold 0.1 s after.
+    // The last frame before the outage left at ≤ 30.0 s and arrived 5 ms later; Hold 0.2 s after.
     let hold = first(&r, ArmState::Armed, FailsafeState::Hold, 29.0).expect("hold");
-    assert_within("hold at", hold, 30.09, 30.10);
+    assert_within("hold at", hold, 30.19, 30.20);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, hold).expect("recovers");
     assert_within("nominal again at", back, 30.2, 30.22);
     assert_eq!(
         first(&r, ArmState::Armed, FailsafeState::LevelDescend, 0.0),
         None
     );
-    // Extrapolating the last setpoint for 0.1 s, then 0.1 s of Hold decaying the tilt towards
-    // level (measured 38 mm worst; 13 mm when Hold kept the last tilt, which issue 10 measured
-    // at up to 17° after a stall).
+    // Extrapolating the last setpoint through the whole outage (measured 16 mm worst; 38 mm
+    // when `stale_after_s` was 0.1 s and Hold levelled the vehicle for the second 0.1 s).
     let (_, worst) = tracking(&r, 30.0, 31.0);
-    assert!(worst < 0.045, "worst error around the outage {worst} m");
+    assert!(worst < 0.02, "worst error around the outage {worst} m");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }
@@ -117,18 +116,20 @@ fn a_1_s_outage_levels_descends_and_recovers_within_2_s() {
     let r = link_outage("paper-18", Outage::both(30.0, 1.0));
     let hold = first(&r, ArmState::Armed, FailsafeState::Hold, 29.0).expect("hold");
     let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, hold).expect("level");
-    assert_within("hold at", hold, 30.09, 30.10);
+    assert_within("hold at", hold, 30.19, 30.20);
     assert_within("level-descend at", level, 30.49, 30.50);
     let back = first(&r, ArmState::Armed, FailsafeState::Nominal, level).expect("recovers");
     assert_within("nominal again at", back, 31.0, 31.02);
     // Levelling with horizontal damping: the tilt stays within what `level_max_accel` = 2 m/s²
-    // asks for, atan(2/9.81) = 0.2 rad, plus the attitude loop's error (measured 0.126 rad).
+    // asks for, atan(2/9.81) = 0.2 rad (measured 0.183 rad; 0.126 rad when `stale_after_s` was
+    // 0.1 s: riding 0.1 s longer on the trajectory's tilt, the vehicle enters LevelDescend faster).
     let tilt = max_tilt(&r, level + 0.2, back);
-    assert!(tilt < 0.14, "tilt {tilt}");
-    // Tracking again 2 s after the link returns (measured mean 74 mm, worst 103 mm over 33–35 s;
-    // 37 / 57 mm when the descent was 0.12 m/s and the level stage did not tilt to damp).
+    assert!(tilt < 0.19, "tilt {tilt}");
+    // Tracking again 2 s after the link returns (measured mean 65 mm, worst 91 mm over 33–35 s;
+    // 74 / 103 mm with `stale_after_s` 0.1 s; 37 / 57 mm when the descent was 0.12 m/s and the
+    // level stage did not tilt to damp).
     let (mean, worst) = tracking(&r, 33.0, 35.0);
-    assert!(mean < 0.085 && worst < 0.115, "mean {mean} worst {worst}");
+    assert!(mean < 0.075 && worst < 0.1, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
 }
 
@@ -142,15 +143,17 @@ fn a_3_s_outage_descends_and_recovers_within_6_s() {
     // 2.5 s at 0.2 m/s: 0.5 m less the ramp (measured 0.476 m, NED z up is negative).
     let climb = sample_at(&r, 33.0).pos[2] - sample_at(&r, 30.0).pos[2];
     assert_within("descent", climb, 0.45, 0.50);
+    // As in the 1 s outage (measured 0.183 rad).
     let tilt = max_tilt(&r, level + 0.2, back);
-    assert!(tilt < 0.14, "tilt {tilt}");
+    assert!(tilt < 0.19, "tilt {tilt}");
     // Nothing on board knows position, but the damping on the accelerometer's velocity stops
     // the drift: measured 1.67 m from the (moving) reference at 33 s (4.4 m without damping).
     let off = err(sample_at(&r, 33.0));
     assert!(off < 1.85, "off {off}");
-    // 6–8 s after the link returns it tracks again (measured mean 13 mm, worst 30 mm).
+    // 6–8 s after the link returns it tracks again (measured mean 11 mm, worst 24 mm; 13 / 30 mm
+    // with `stale_after_s` 0.1 s).
     let (mean, worst) = tracking(&r, 39.0, 41.0);
-    assert!(mean < 0.016 && worst < 0.035, "mean {mean} worst {worst}");
+    assert!(mean < 0.013 && worst < 0.03, "mean {mean} worst {worst}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }

@@ -154,27 +154,30 @@ fn lab_paper_18() {
 /// `harsh` is not good enough yet (AME ξ 0.25 m on paper-15 seed 1, 1 crash in 10 seeds: the
 /// envelope issue's work); held here so that it is known, and so that it can only change on purpose.
 /// Since the air law's rate correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no
-/// longer turn into metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md).
+/// longer turn into metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md). Since
+/// `stale_after_s` is 0.2 s (the hold rides a burst through on the extrapolated setpoint instead of
+/// levelling mid-burst), seed 1: paper-15 MAE 9.90 → 9.62 mm, AME 204 → 194 mm; paper-18 MAE 7.27
+/// → 7.10 mm, AME 92.5 → 59.0 mm (docs/simulator.md, "Loss bursts").
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 9.902_0e-3,
-            ame_xi_m: 0.204_11,
-            mae_psi_rad: 19.216e-3,
-            pwm_pct: (0.0, 79.03),
+            mae_xi_m: 9.622_6e-3,
+            ame_xi_m: 0.194_08,
+            mae_psi_rad: 18.082e-3,
+            pwm_pct: (0.0, 76.54),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 7.273_1e-3,
-            ame_xi_m: 0.092_50,
-            mae_psi_rad: 17.091e-3,
-            pwm_pct: (0.0, 73.02),
+            mae_xi_m: 7.097_9e-3,
+            ame_xi_m: 0.058_96,
+            mae_psi_rad: 16.864e-3,
+            pwm_pct: (0.0, 73.66),
         },
     );
 }

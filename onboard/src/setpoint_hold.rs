@@ -513,6 +513,28 @@ mod tests {
     }
 
     #[test]
+    fn a_burst_of_nine_lost_frames_is_ridden_through_on_the_held_rate() {
+        // Issue 8, item 6: the default horizon (200 ms, the failsafe's default stale_after_s)
+        // keeps the setpoint moving through a burst of nine lost frames (180 ms) instead of
+        // stopping it after five (100 ms) while the trajectory still turns.
+        let mut h = SetpointHold::default();
+        assert_eq!(h.max_extrapolation(), ms(200));
+        h.on_values(&rates(0.5, -1.0), ms(1000));
+        h.on_values(&rates(0.6, -1.1), ms(1020));
+        // 180 ms after the last frame: θ = 0.1 + 0.6·0.18 + 5·0.02·(0.18 − 0.01) = 0.225,
+        // θ̇ = 0.6 + 5·0.02 = 0.7, still extrapolating.
+        let s = h.at(ms(1200)).attitude;
+        assert!(close(s.theta_d, 0.225), "{}", s.theta_d);
+        assert!(close(s.theta_rate_d, 0.7));
+        assert!(close(s.phi_d, -0.2 - 1.1 * 0.18 - 5.0 * 0.02 * 0.17));
+        assert!(close(s.phi_rate_d, -1.2));
+        // The eleventh period without a frame: frozen, rates zero (the Hold stage takes over).
+        let s = h.at(ms(1240)).attitude;
+        assert!(close(s.theta_d, 0.1 + 0.6 * 0.2 + 5.0 * 0.02 * 0.19));
+        assert_eq!((s.theta_rate_d, s.phi_rate_d), (0.0, 0.0));
+    }
+
+    #[test]
     fn estimate_is_clamped() {
         let mut h = SetpointHold::default();
         h.on_values(&rates(0.0, 0.0), ms(0));

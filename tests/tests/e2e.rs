@@ -384,10 +384,12 @@ fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
     assert_eq!(m["crashed"], false, "{m}");
     // Levelled (the reference asks for up to 0.24 rad of roll): the level stage tilts only to damp
     // the onboard horizontal velocity estimate (docs/failsafe.md; measured 0.045 rad, 0.005 rad
-    // before the damping existed), still in the air, and back on the reference soon after the link
-    // returns.
+    // before the damping existed; since `stale_after_s` went 0.1 → 0.2 s the vehicle rides 0.1 s
+    // longer on the trajectory's tilt and enters the level stage faster: measured 0.054–0.065 rad
+    // over three runs here, 0.051–0.081 in the lockstep's seeds 1–3, which were 0.035–0.055), still
+    // in the air, and back on the reference soon after the link returns.
     assert!(
-        tilt < 0.06,
+        tilt < 0.09,
         "not levelled during the outage: tilt {tilt} rad"
     );
     assert!(h1 > 0.3, "height {h0:.3} m -> {h1:.3} m");

@@ -85,7 +85,8 @@ fn a_mocap_stream_frozen_while_hovering_is_detected_and_the_hover_resumes() {
                 .map(|t| (t, c.failsafe))
         })
         .collect();
-    // Measured: Hold at 10.294 s, LevelDescend at 10.694 s, Nominal at 12.014 s.
+    // Measured: Hold at 10.394 s (0.2 s after the last fresh pose, `stale_after_s` 0.2 s after the
+    // last setpoint), LevelDescend at 10.694 s, Nominal at 12.014 s.
     let states: Vec<_> = during.iter().map(|(_, f)| *f).collect();
     assert_eq!(
         states,
@@ -96,13 +97,13 @@ fn a_mocap_stream_frozen_while_hovering_is_detected_and_the_hover_resumes() {
         ],
         "setpoints withheld: the vehicle's own failsafe flies the freeze ({during:?})"
     );
-    assert!((10.28..10.31).contains(&during[0].0), "{during:?}");
+    assert!((10.38..10.41).contains(&during[0].0), "{during:?}");
     assert_eq!(
         r.timeline.last().map(|c| (c.arm, c.failsafe)),
         Some((ArmState::Disarmed, FailsafeState::Nominal))
     );
-    // Measured: worst tilt 0.109 rad over the freeze and the recapture, worst error 0.232 m (the
-    // level-descend drop), back within a few millimetres 4 s later.
+    // Measured: worst tilt 0.106 rad over the freeze and the recapture, worst error 0.229 m (the
+    // level-descend drop), back within 5 mm 4 s later.
     let tilt = max_tilt(&r, 10.0, 16.0);
     assert!(tilt < 0.12, "tilt {tilt}");
     let worst = worst_error(&r, 10.0, 16.0);
@@ -122,8 +123,8 @@ fn a_mocap_stream_frozen_while_moving_is_refused_from_the_first_repeat() {
     assert!(!r.metrics.crashed, "{:?}", r.metrics.crash);
     assert_eq!(r.mission.phase, MissionPhase::Done);
     // Measured over 30–40 s: worst tilt 0.432 rad (0.364 without the fault), worst θd, φd
-    // 0.512 rad (0.375), no rotor at 0 % or 100 % (PWM 24.9–73.8 %), 1.64 m off the reference
-    // (the level-descend while the reference moves on).
+    // 0.512 rad (0.375), no rotor at 0 % or 100 % (PWM 24.9–73.8 %), 1.82 m off the reference
+    // (the level-descend while the reference moves on; 1.64 m with `stale_after_s` = 0.1 s).
     let tilt = max_tilt(&r, 30.0, 40.0);
     let cmd = r
         .samples
@@ -137,7 +138,7 @@ fn a_mocap_stream_frozen_while_moving_is_refused_from_the_first_repeat() {
         (0.0, 0.0)
     );
     assert!(
-        r.metrics.max_excursion_m < 1.7,
+        r.metrics.max_excursion_m < 1.9,
         "{}",
         r.metrics.max_excursion_m
     );

@@ -21,6 +21,23 @@ pub fn frame_bytes(ty: MessageType, authenticated: bool) -> usize {
     }
 }
 
+/// The vehicle's periodic downlink streams: telemetry and heartbeats at the given rates \[Hz\],
+/// LinkStatus and VehicleHealth at their fixed 1 Hz.
+pub fn vehicle_downlink(telemetry_hz: f64, heartbeat_hz: f64) -> [(MessageType, f64); 4] {
+    [
+        (MessageType::Telemetry, telemetry_hz),
+        (MessageType::Heartbeat, heartbeat_hz),
+        (
+            MessageType::LinkStatus,
+            f64::from(crate::wire::link_status::LINK_STATUS_HZ),
+        ),
+        (
+            MessageType::VehicleHealth,
+            f64::from(crate::wire::vehicle_health::VEHICLE_HEALTH_HZ),
+        ),
+    ]
+}
+
 /// One direction's periodic streams: (type, rate \[Hz\]) pairs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Budget {
@@ -64,13 +81,13 @@ impl Budget {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use MessageType::{Heartbeat, LinkStatus, Setpoint, Telemetry};
+    use MessageType::{Heartbeat, LinkStatus, Setpoint, Telemetry, VehicleHealth};
 
     /// The numbers of docs/protocol.md §8.
     #[test]
     fn the_spec_table() {
         let up = [(Setpoint, 50.0), (Heartbeat, 2.0)];
-        let down = [(Telemetry, 20.0), (Heartbeat, 2.0), (LinkStatus, 1.0)];
+        let down = vehicle_downlink(20.0, 2.0);
         let pct = |s: &[(MessageType, f64)], auth, baud| {
             (Budget::of(s, auth, baud).load() * 1000.0).round() / 10.0
         };
@@ -86,11 +103,11 @@ mod tests {
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&down, false, b)),
-            [87.3, 14.5, 7.3]
+            [95.7, 16.0, 8.0]
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&down, true, b)),
-            [113.6, 18.9, 9.5]
+            [123.2, 20.5, 10.3]
         );
         assert!(!Budget::of(&up, true, 9600).fits());
         assert!(Budget::of(&up, false, 9600).fits());
@@ -99,14 +116,23 @@ mod tests {
         let max = Budget::max_rate(Setpoint, true, 9600, hb);
         assert!((30.0..31.0).contains(&max), "{max}");
         assert!(Budget::of(&[(Setpoint, 25.0), (Heartbeat, 2.0)], true, 9600).fits());
-        let ls = frame_bytes(LinkStatus, true) as f64;
-        let max_tel = Budget::max_rate(Telemetry, true, 9600, hb + ls);
-        assert!((15.0..16.0).contains(&max_tel), "{max_tel}");
-        assert_eq!(Budget::of(&down, true, 9600).bytes_per_s, 1091.0);
-        let fifty = [(Telemetry, 50.0), (Heartbeat, 2.0), (LinkStatus, 1.0)];
+        // Next to the heartbeats, LinkStatus and VehicleHealth: at most 13 Hz of authenticated
+        // telemetry at 9600 baud (10 Hz, a divisor of the 1 kHz loop, takes 68.0 %), 18 Hz
+        // unauthenticated.
+        let side = hb + (frame_bytes(LinkStatus, true) + frame_bytes(VehicleHealth, true)) as f64;
+        let max_tel = Budget::max_rate(Telemetry, true, 9600, side);
+        assert!((13.0..14.0).contains(&max_tel), "{max_tel}");
+        assert_eq!(pct(&vehicle_downlink(10.0, 2.0), true, 9600), 68.0);
+        assert!(Budget::of(&vehicle_downlink(10.0, 2.0), true, 9600).fits());
+        let side_v1 = 20.0 + (frame_bytes(LinkStatus, false) + frame_bytes(VehicleHealth, false)) as f64;
+        let max_v1 = Budget::max_rate(Telemetry, false, 9600, side_v1);
+        assert!((18.0..19.0).contains(&max_v1), "{max_v1}");
+        assert_eq!(Budget::of(&down, true, 9600).bytes_per_s, 1183.0);
+        assert_eq!(Budget::of(&down, false, 9600).bytes_per_s, 919.0);
+        let fifty = vehicle_downlink(50.0, 2.0);
         assert_eq!(
             [57_600, 115_200].map(|b| pct(&fifty, true, b)),
-            [45.0, 22.5]
+            [48.1, 24.1]
         );
     }
 }

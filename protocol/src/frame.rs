@@ -1,7 +1,7 @@
 //! Whole frames: header, payload, CRC.
 //!
 //! ```text
-//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=8)
+//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=9)
 //! byte 1      : sequence number        (one wrapping counter per sender, all types)
 //! bytes 2..2+n: payload                (n fixed by the type)
 //! last 2 bytes: CRC-16/M17 of bytes 0..2+n, most significant byte first
@@ -21,6 +21,7 @@ use crate::wire::link_status::LinkStatus;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
 use crate::wire::setpoint::Setpoint;
 use crate::wire::telemetry::Telemetry;
+use crate::wire::vehicle_health::VehicleHealth;
 use crate::{DecodeError, EncodeError};
 
 /// High nibble of every frame's first byte.
@@ -30,9 +31,9 @@ pub const HEADER_LEN: usize = 2;
 /// Largest header + payload protected by the 16-bit CRC \[bytes\]: 30 bytes = 240 bits, within the
 /// 241-bit reach of CRC-16/M17's Hamming distance 5. Longer frames carry CRC-32C.
 pub const MAX_CRC16_DATA_LEN: usize = 30;
-/// Largest version-1 frame on the wire (telemetry: 2 + 33 + 4) \[bytes\].
+/// Largest version-1 frame on the wire (telemetry: 2 + 36 + 4) \[bytes\].
 pub const MAX_V1_FRAME_LEN: usize = HEADER_LEN + Telemetry::WIRE_LEN + 4;
-/// Largest frame of either version on the wire (authenticated telemetry: 1 + 4 + 33 + 8 + 4)
+/// Largest frame of either version on the wire (authenticated telemetry: 1 + 4 + 36 + 8 + 4)
 /// \[bytes\]; a buffer of this size holds any frame.
 pub const MAX_FRAME_LEN: usize =
     crate::auth::AUTH_HEADER_LEN + Telemetry::WIRE_LEN + crate::auth::TAG_LEN + 4;
@@ -54,7 +55,7 @@ pub enum MessageType {
     Command,
     /// 3: [`CommandAck`], 2 bytes.
     CommandAck,
-    /// 4: [`Telemetry`], 33 bytes.
+    /// 4: [`Telemetry`], 36 bytes.
     Telemetry,
     /// 5: [`ParamGet`], 2 bytes.
     ParamGet,
@@ -64,11 +65,13 @@ pub enum MessageType {
     ParamValue,
     /// 8: [`LinkStatus`], 32 bytes (vehicle → ground, 1 Hz).
     LinkStatus,
+    /// 9: [`VehicleHealth`], 17 bytes (vehicle → ground, 1 Hz).
+    VehicleHealth,
 }
 
 impl MessageType {
     /// Every type, in code order.
-    pub const ALL: [MessageType; 9] = [
+    pub const ALL: [MessageType; 10] = [
         MessageType::Setpoint,
         MessageType::Heartbeat,
         MessageType::Command,
@@ -78,9 +81,10 @@ impl MessageType {
         MessageType::ParamSet,
         MessageType::ParamValue,
         MessageType::LinkStatus,
+        MessageType::VehicleHealth,
     ];
 
-    /// Type code (0..=8).
+    /// Type code (0..=9).
     pub fn code(self) -> u8 {
         self as u8
     }
@@ -107,6 +111,7 @@ impl MessageType {
             MessageType::ParamSet => ParamSet::WIRE_LEN,
             MessageType::ParamValue => ParamValue::WIRE_LEN,
             MessageType::LinkStatus => LinkStatus::WIRE_LEN,
+            MessageType::VehicleHealth => VehicleHealth::WIRE_LEN,
         }
     }
 
@@ -147,6 +152,7 @@ pub enum Message {
     ParamSet(ParamSet),
     ParamValue(ParamValue),
     LinkStatus(LinkStatus),
+    VehicleHealth(VehicleHealth),
 }
 
 impl Message {
@@ -162,6 +168,7 @@ impl Message {
             Message::ParamSet(_) => MessageType::ParamSet,
             Message::ParamValue(_) => MessageType::ParamValue,
             Message::LinkStatus(_) => MessageType::LinkStatus,
+            Message::VehicleHealth(_) => MessageType::VehicleHealth,
         }
     }
 }
@@ -208,6 +215,7 @@ pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, Encod
         Message::ParamSet(m) => m.emit(sub_mut(out, p))?,
         Message::ParamValue(m) => m.emit(sub_mut(out, p))?,
         Message::LinkStatus(m) => m.emit(sub_mut(out, p)),
+        Message::VehicleHealth(m) => m.emit(sub_mut(out, p)),
     }
     out[field::TYPE] = MAGIC << 4 | ty.code();
     out[field::SEQ] = seq;
@@ -235,6 +243,9 @@ fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError
         MessageType::ParamSet => Message::ParamSet(ParamSet::parse(sub(payload, 0))?),
         MessageType::ParamValue => Message::ParamValue(ParamValue::parse(sub(payload, 0))?),
         MessageType::LinkStatus => Message::LinkStatus(LinkStatus::parse(sub(payload, 0))),
+        MessageType::VehicleHealth => {
+            Message::VehicleHealth(VehicleHealth::parse(sub(payload, 0))?)
+        }
     })
 }
 

@@ -64,4 +64,5 @@ pub use wire::link_status::LinkStatus;
 pub use wire::param::{ParamGet, ParamSet, ParamValue};
 pub use wire::setpoint::{Setpoint, TILT_LIMIT_RAD};
 pub use wire::state::{ArmState, FailsafeState};
-pub use wire::telemetry::{LinkCounters, Telemetry};
+pub use wire::telemetry::{LinkCounters, SetpointEcho, Telemetry};
+pub use wire::vehicle_health::{SelfLandCause, VehicleHealth};

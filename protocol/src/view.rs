@@ -90,7 +90,7 @@ mod tests {
         assert_eq!(v.check_value(), 0x011B);
         assert!(v.crc_ok());
         let t = FrameView::new_checked(SAMPLE_FRAMES[4]).expect("complete");
-        assert_eq!(t.check_value(), 0x38E4_8E17);
+        assert_eq!(t.check_value(), 0x158F_08DD);
         assert!(t.crc_ok());
     }
 

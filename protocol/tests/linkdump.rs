@@ -43,7 +43,7 @@ fn decodes_a_raw_capture_file() {
     let (code, out, _) = linkdump(&["--quiet", path.to_str().expect("utf-8 path")]);
     std::fs::remove_file(&path).ok();
     assert_eq!(code, 0);
-    assert!(out.contains("frames 9, lost (sequence gaps) 0"), "{out}");
+    assert!(out.contains("frames 10, lost (sequence gaps) 0"), "{out}");
 }
 
 #[test]
@@ -104,7 +104,7 @@ fn authenticated_frames_show_counter_and_tag_and_verify_with_the_key() {
         "{out}"
     );
     assert!(
-        out.contains("authenticated frames 11: tags not verified"),
+        out.contains("authenticated frames 12: tags not verified"),
         "{out}"
     );
 
@@ -131,12 +131,17 @@ fn authenticated_frames_show_counter_and_tag_and_verify_with_the_key() {
         "{out}"
     );
     assert!(
-        lines[9].contains("replay ground->vehicle counter 4294967312"),
+        lines[9].contains("ok vehicle->ground counter 4294967321")
+            && lines[9].contains("VehicleHealth"),
         "{out}"
     );
-    assert!(lines[10].contains("BAD TAG"), "{out}");
     assert!(
-        out.contains("authenticated frames 11: tag verified 10, of them replays 1, bad tags 1"),
+        lines[10].contains("replay ground->vehicle counter 4294967312"),
+        "{out}"
+    );
+    assert!(lines[11].contains("BAD TAG"), "{out}");
+    assert!(
+        out.contains("authenticated frames 12: tag verified 11, of them replays 1, bad tags 1"),
         "{out}"
     );
     assert!(!out.contains(&hex), "the key was printed");

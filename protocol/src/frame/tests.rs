@@ -5,8 +5,8 @@ use crate::wire::setpoint::Setpoint;
 #[test]
 fn frame_lengths() {
     assert_eq!(MessageType::Setpoint.frame_len(), 16);
-    assert_eq!(MAX_V1_FRAME_LEN, 39);
-    assert_eq!(MAX_FRAME_LEN, 50);
+    assert_eq!(MAX_V1_FRAME_LEN, 42);
+    assert_eq!(MAX_FRAME_LEN, 53);
     assert_eq!(MessageType::Command.frame_len(), 8);
     let longest = MessageType::ALL.iter().map(|t| t.frame_len()).max();
     assert_eq!(longest, Some(MAX_V1_FRAME_LEN));
@@ -19,7 +19,7 @@ fn frame_lengths() {
         );
         assert_eq!(MessageType::from_header(MAGIC << 4 | ty.code()), Some(ty));
     }
-    for code in 9..16 {
+    for code in 10..16 {
         assert_eq!(MessageType::from_header(MAGIC << 4 | code), None);
     }
 }
@@ -58,7 +58,7 @@ fn decode_errors() {
     assert_eq!(decode_frame(&[]), Err(DecodeError::Truncated));
     assert_eq!(decode_frame(&sp[..15]), Err(DecodeError::Truncated));
     assert_eq!(decode_frame(&[0x50, 0, 0]), Err(DecodeError::BadMagic));
-    assert_eq!(decode_frame(&[0xA9, 0, 0]), Err(DecodeError::UnknownType));
+    assert_eq!(decode_frame(&[0xAA, 0, 0]), Err(DecodeError::UnknownType));
     let mut bad = sp.to_vec();
     bad[15] ^= 0xFF;
     assert_eq!(decode_frame(&bad), Err(DecodeError::BadCrc));

@@ -17,3 +17,4 @@ pub mod param;
 pub mod setpoint;
 pub mod state;
 pub mod telemetry;
+pub mod vehicle_health;

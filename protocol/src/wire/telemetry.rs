@@ -1,4 +1,4 @@
-//! Telemetry (vehicle → ground, 10–50 Hz), 33 bytes, all little-endian:
+//! Telemetry (vehicle → ground, 10–50 Hz), 36 bytes, all little-endian:
 //!
 //! | bytes | field | encoding | range | resolution |
 //! | --- | --- | --- | --- | --- |
@@ -8,6 +8,12 @@
 //! | 16..24 | PWM duty 1..4 | 4 × u16, code = duty × 10000 | 0..=10000 | 1e-4 |
 //! | 24 | state | arm code \| failsafe code << 4 | | |
 //! | 25..33 | link counters | 4 × u16: received, lost, crc_errors, resyncs (wrapping) | | |
+//! | 33 | echo seq | u8: sequence number of the newest setpoint accepted (0 when none) | | |
+//! | 34..36 | echo age | u16, LSB 0.1 ms: that setpoint's age on the vehicle's clock when this frame was queued; 0xFFFF = no setpoint yet | 0..6.5534 s (saturating) | 0.1 ms |
+//!
+//! The echo lets the ground measure the link's delay (round trip minus the vehicle-side age:
+//! docs/latency.md). An echo age of 0xFFFF with a seq other than 0 is malformed, so every accepted
+//! payload re-encodes to its own bytes.
 //!
 //! Signed fields saturate at ±32767 like the setpoint; duties are clipped into 0..=1 (a duty code
 //! above 10000 is malformed). Non-finite values are refused at encode time.
@@ -26,6 +32,47 @@ mod field {
     pub const PWM: usize = 16;
     pub const STATE: usize = 24;
     pub const LINK: usize = 25;
+    pub const ECHO_SEQ: usize = 33;
+    pub const ECHO_AGE: usize = 34;
+}
+
+/// Echo age code meaning "no setpoint accepted yet".
+pub const ECHO_NONE: u16 = 0xFFFF;
+/// Largest echo age code: 6.5534 s; older setpoints are sent as this (saturated).
+pub const ECHO_AGE_MAX_CODE: u16 = 0xFFFE;
+/// Resolution of the echo age \[s\] (0.1 ms).
+pub const ECHO_AGE_LSB_S: f64 = 1e-4;
+
+/// The newest setpoint the vehicle accepted, echoed in telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct SetpointEcho {
+    /// Its frame's sequence number (on an authenticated link: its counter's low byte).
+    pub seq: u8,
+    /// Its age on the vehicle's clock when the telemetry frame was queued \[0.1 ms\],
+    /// 0..=[`ECHO_AGE_MAX_CODE`] (saturating).
+    pub age_code: u16,
+}
+
+impl SetpointEcho {
+    /// The echo of the setpoint `seq`, `age_s` seconds old (saturated to 6.5534 s; negative or
+    /// NaN ages read 0).
+    pub fn new(seq: u8, age_s: f64) -> Self {
+        let code = (age_s / ECHO_AGE_LSB_S).round();
+        let age_code = if code >= f64::from(ECHO_AGE_MAX_CODE) {
+            ECHO_AGE_MAX_CODE
+        } else if code > 0.0 {
+            code as u16
+        } else {
+            0
+        };
+        SetpointEcho { seq, age_code }
+    }
+
+    /// The age \[s\].
+    pub fn age_s(&self) -> f64 {
+        f64::from(self.age_code) * ECHO_AGE_LSB_S
+    }
 }
 
 /// Resolution of the attitude angles \[rad\].
@@ -69,11 +116,13 @@ pub struct Telemetry {
     pub failsafe: FailsafeState,
     /// Link statistics of the vehicle's decoder.
     pub link: LinkCounters,
+    /// The newest setpoint accepted and its age (`None` before the first).
+    pub echo: Option<SetpointEcho>,
 }
 
 impl Telemetry {
     /// Payload length \[bytes\].
-    pub const WIRE_LEN: usize = 33;
+    pub const WIRE_LEN: usize = 36;
 
     /// Writes the payload. Nothing is written if any value is NaN or infinite.
     pub fn emit(&self, out: &mut [u8; Self::WIRE_LEN]) -> Result<(), EncodeError> {
@@ -102,6 +151,12 @@ impl Telemetry {
         {
             put_u16(&mut b, field::LINK + 2 * i, c);
         }
+        let (seq, age) = match self.echo {
+            Some(e) => (e.seq, e.age_code.min(ECHO_AGE_MAX_CODE)),
+            None => (0, ECHO_NONE),
+        };
+        b[field::ECHO_SEQ] = seq;
+        put_u16(&mut b, field::ECHO_AGE, age);
         *out = b;
         Ok(())
     }
@@ -126,6 +181,12 @@ impl Telemetry {
             crc_errors: get_u16(b, field::LINK + 4),
             resyncs: get_u16(b, field::LINK + 6),
         };
+        let (seq, age) = (b[field::ECHO_SEQ], get_u16(b, field::ECHO_AGE));
+        t.echo = match (seq, age) {
+            (0, ECHO_NONE) => None,
+            (_, ECHO_NONE) => return Err(DecodeError::Malformed),
+            (seq, age_code) => Some(SetpointEcho { seq, age_code }),
+        };
         Ok(t)
     }
 }
@@ -147,27 +208,34 @@ pub(crate) mod tests {
             crc_errors: 2,
             resyncs: 1,
         },
+        echo: Some(SetpointEcho {
+            seq: 0x0F,
+            age_code: 123,
+        }),
     };
     // 0.01·8192 = 81.92 → 82 = 0x0052; -0.02·8192 = -163.84 → -164 = 0xFF5C; 1.5·8192 = 12288 = 0x3000;
     // 0.25·1024 = 256 = 0x0100; -0.5·1024 = -512 = 0xFE00; 1.0·512 = 0x0200; -0.75·512 = -384 = 0xFE80;
     // duties 5000 = 0x1388, 5500 = 0x157C, 6000 = 0x1770, 4215 = 0x1077; state 0x01;
-    // counters 1000 = 0x03E8, 3, 2, 1.
-    pub(crate) const SAMPLE_BYTES: [u8; 33] = [
+    // counters 1000 = 0x03E8, 3, 2, 1; echo seq 0x0F, age 12.3 ms = 123 = 0x007B.
+    pub(crate) const SAMPLE_BYTES: [u8; 36] = [
         0x52, 0x00, 0x5C, 0xFF, 0x00, 0x30, // attitude
         0x00, 0x01, 0x00, 0xFE, 0x00, 0x00, // rates
         0x00, 0x02, 0x80, 0xFE, // beta3
         0x88, 0x13, 0x7C, 0x15, 0x70, 0x17, 0x77, 0x10, // pwm
         0x01, // state
         0xE8, 0x03, 0x03, 0x00, 0x02, 0x00, 0x01, 0x00, // link
+        0x0F, 0x7B, 0x00, // echo
     ];
 
     #[test]
     fn known_good_bytes() {
-        let mut out = [0u8; 33];
+        let mut out = [0u8; Telemetry::WIRE_LEN];
         SAMPLE.emit(&mut out).expect("finite");
         assert_eq!(out, SAMPLE_BYTES);
         let back = Telemetry::parse(&SAMPLE_BYTES).expect("valid");
         assert_eq!(back.link, SAMPLE.link);
+        assert_eq!(back.echo, SAMPLE.echo);
+        assert!((back.echo.expect("echo").age_s() - 0.0123).abs() < 1e-12);
         assert_eq!(back.arm, ArmState::Armed);
         for i in 0..4 {
             assert!((back.pwm_duty[i] - SAMPLE.pwm_duty[i]).abs() < 0.5e-4);
@@ -177,13 +245,13 @@ pub(crate) mod tests {
 
     #[test]
     fn non_finite_refused_and_nothing_written() {
-        let mut out = [0xAAu8; 33];
+        let mut out = [0xAAu8; Telemetry::WIRE_LEN];
         let t = Telemetry {
             pwm_duty: [0.5, f32::NAN, 0.5, 0.5],
             ..SAMPLE
         };
         assert_eq!(t.emit(&mut out), Err(EncodeError::NonFinite));
-        assert_eq!(out, [0xAA; 33]);
+        assert_eq!(out, [0xAA; Telemetry::WIRE_LEN]);
     }
 
     #[test]
@@ -193,7 +261,7 @@ pub(crate) mod tests {
             pwm_duty: [1.3, -0.2, 0.0, 1.0],
             ..SAMPLE
         };
-        let mut out = [0u8; 33];
+        let mut out = [0u8; Telemetry::WIRE_LEN];
         t.emit(&mut out).expect("finite");
         let back = Telemetry::parse(&out).expect("valid");
         assert_eq!(back.attitude_rad[0], 32767.0 * ATTITUDE_LSB);
@@ -209,7 +277,7 @@ pub(crate) mod tests {
                 put_i16(&mut b, 2 * i, code);
             }
             let t = Telemetry::parse(&b).expect("valid");
-            let mut out = [0u8; 33];
+            let mut out = [0u8; Telemetry::WIRE_LEN];
             t.emit(&mut out).expect("finite");
             assert_eq!(out, b, "code {code}");
         }
@@ -219,7 +287,7 @@ pub(crate) mod tests {
                 put_u16(&mut b, field::PWM + 2 * i, code);
             }
             let t = Telemetry::parse(&b).expect("valid");
-            let mut out = [0u8; 33];
+            let mut out = [0u8; Telemetry::WIRE_LEN];
             t.emit(&mut out).expect("finite");
             assert_eq!(out, b, "duty code {code}");
         }
@@ -229,5 +297,30 @@ pub(crate) mod tests {
         let mut b = SAMPLE_BYTES;
         put_i16(&mut b, field::BETA3, i16::MIN);
         assert_eq!(Telemetry::parse(&b), Err(DecodeError::Malformed));
+    }
+
+    #[test]
+    fn the_echo_codes_round_trip_and_none_is_only_seq_0() {
+        for (seq, age) in [(0u8, 0u16), (0, ECHO_AGE_MAX_CODE), (255, 1), (7, 30_000)] {
+            let mut b = SAMPLE_BYTES;
+            b[field::ECHO_SEQ] = seq;
+            put_u16(&mut b, field::ECHO_AGE, age);
+            let t = Telemetry::parse(&b).expect("valid");
+            assert_eq!(t.echo, Some(SetpointEcho { seq, age_code: age }));
+            let mut out = [0u8; Telemetry::WIRE_LEN];
+            t.emit(&mut out).expect("finite");
+            assert_eq!(out, b);
+        }
+        let mut b = SAMPLE_BYTES;
+        b[field::ECHO_SEQ] = 0;
+        put_u16(&mut b, field::ECHO_AGE, ECHO_NONE);
+        assert_eq!(Telemetry::parse(&b).expect("valid").echo, None);
+        b[field::ECHO_SEQ] = 3;
+        assert_eq!(Telemetry::parse(&b), Err(DecodeError::Malformed));
+        // Saturation and rounding of the age.
+        assert_eq!(SetpointEcho::new(1, 100.0).age_code, ECHO_AGE_MAX_CODE);
+        assert_eq!(SetpointEcho::new(1, -1.0).age_code, 0);
+        assert_eq!(SetpointEcho::new(1, f64::NAN).age_code, 0);
+        assert_eq!(SetpointEcho::new(1, 0.01234).age_code, 123);
     }
 }

@@ -63,7 +63,7 @@ fn push_one_byte_at_a_time_yields_frame_on_its_last_byte() {
 
 #[test]
 fn valid_frame_hidden_inside_a_corrupt_one() {
-    // A telemetry header promises 39 bytes; inside them sit a setpoint and a heartbeat frame.
+    // A telemetry header promises 42 bytes; inside them sit a setpoint and a heartbeat frame.
     let mut stream = vec![0xA4, 0x00, 0x13, 0x37];
     stream.extend_from_slice(SAMPLE_FRAMES[0]);
     stream.extend_from_slice(SAMPLE_FRAMES[1]);
@@ -96,11 +96,11 @@ fn corrupted_frame_then_good_frames() {
 
 #[test]
 fn push_and_poll_drain_two_frames_freed_by_one_rescan() {
-    // Two setpoint frames (32 bytes) fit inside the 39 bytes a stray telemetry header waits for.
+    // Two setpoint frames (32 bytes) fit inside the 42 bytes a stray telemetry header waits for.
     let mut stream = vec![0xA4];
     stream.extend_from_slice(SAMPLE_FRAMES[0]);
     stream.extend_from_slice(SAMPLE_FRAMES[0]);
-    stream.extend_from_slice(&[0u8; 6]);
+    stream.extend_from_slice(&[0u8; 9]);
     let mut d = Decoder::new();
     let mut got = 0;
     for &b in &stream {

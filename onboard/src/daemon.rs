@@ -220,6 +220,7 @@ pub fn run(cfg: &Config, opts: RunOptions, mut auth: Option<LinkAuth>) -> Result
         telemetry_hz: cfg.telemetry.rate_hz,
         heartbeat_hz: cfg.telemetry.heartbeat_hz,
         link_status_hz: protocol::wire::link_status::LINK_STATUS_HZ,
+        vehicle_health_hz: protocol::wire::vehicle_health::VEHICLE_HEALTH_HZ,
     };
     let rt_req = RealtimeRequest {
         fifo_priority: (cfg.rt_loop.fifo_priority > 0).then_some(cfg.rt_loop.fifo_priority),
@@ -424,7 +425,7 @@ impl std::fmt::Display for SafetyCounters<'_> {
         write!(
             f,
             "failsafe: transitions {} auto-disarms {} | imu faults: spikes {} stale {} frozen {} \
-             ({} samples) gaps coasted {} ({} ticks) estimator refused {}",
+             ({} samples) gaps coasted {} ({} ticks) estimator refused {} | self-lands {}{}",
             c.failsafe_transitions,
             c.auto_disarms,
             i.spikes,
@@ -433,7 +434,13 @@ impl std::fmt::Display for SafetyCounters<'_> {
             i.frozen_samples,
             i.gaps,
             i.coast_ticks,
-            c.estimator_refused
+            c.estimator_refused,
+            c.self_lands,
+            match c.last_self_land {
+                Some(protocol::SelfLandCause::Battery) => " (last: battery)",
+                Some(protocol::SelfLandCause::LoopDeadlines) => " (last: loop deadlines)",
+                None => "",
+            }
         )
     }
 }
@@ -546,6 +553,7 @@ fn rt_thread(
             },
         );
         (seen_missed, seen_faults) = (stats.missed, faults);
+        node.set_missed_deadlines(stats.missed);
         node.set_loop_failing(preflight.loop_failing(now));
         if act.armed
             && !was_armed

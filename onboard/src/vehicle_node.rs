@@ -15,7 +15,8 @@ use core::time::Duration;
 
 use protocol::{
     ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Frame, Heartbeat,
-    LinkDecoder, LinkMonitor, LinkSender, LinkStatus, Message, ParamValue, Role, Sender, Telemetry,
+    LinkDecoder, LinkMonitor, LinkSender, LinkStatus, Message, ParamValue, Role, SelfLandCause,
+    Sender, SetpointEcho, Telemetry, VehicleHealth,
 };
 
 use crate::backend::ImuSample;
@@ -52,6 +53,9 @@ pub struct NodeConfig {
     pub heartbeat_hz: u32,
     /// LinkStatus rate \[Hz\] (the decoder's security counters for the ground); 0: not sent.
     pub link_status_hz: u32,
+    /// VehicleHealth rate \[Hz\] (the fault counters for the ground, docs/protocol.md §4.10);
+    /// 0: not sent.
+    pub vehicle_health_hz: u32,
 }
 
 impl NodeConfig {
@@ -69,6 +73,7 @@ impl NodeConfig {
             // Off in the paper configuration, so the lockstep's downlink (and its loss
             // realisations) stays as measured; the daemon sends it at 1 Hz.
             link_status_hz: 0,
+            vehicle_health_hz: 0,
         }
     }
 }
@@ -154,6 +159,12 @@ pub struct NodeCounters {
     pub failsafe_transitions: u64,
     /// Motor stops the supervisor decided on its own (touchdown, tumble, IMU lost).
     pub auto_disarms: u64,
+    /// Landings the vehicle started by itself ([`NodeEvent::SelfLand`]).
+    pub self_lands: u64,
+    /// The cause of the last of them.
+    pub last_self_land: Option<SelfLandCause>,
+    /// Loop deadlines missed since the daemon started (set by the daemon; 0 in the simulator).
+    pub missed_deadlines: u64,
 }
 
 /// Yaw-rate damping of the level failsafe [1/s]: τ̃ψ = −k·ψ̇. Without mocap the ground's yaw
@@ -216,6 +227,10 @@ pub struct VehicleNode {
     heartbeat_every: u64,
     /// Ticks between LinkStatus frames (None: not sent).
     link_status_every: Option<u64>,
+    /// Ticks between VehicleHealth frames (None: not sent).
+    health_every: Option<u64>,
+    /// Sequence number and arrival time of the newest setpoint accepted (for the echo).
+    last_setpoint: Option<(u8, Duration)>,
     last: Actuation,
     last_out: Option<SupervisorOutput>,
     counters: NodeCounters,
@@ -258,6 +273,8 @@ impl VehicleNode {
             telemetry_every: every(cfg.telemetry_hz),
             heartbeat_every: every(cfg.heartbeat_hz),
             link_status_every: (cfg.link_status_hz > 0).then(|| every(cfg.link_status_hz)),
+            health_every: (cfg.vehicle_health_hz > 0).then(|| every(cfg.vehicle_health_hz)),
+            last_setpoint: None,
             last: Actuation {
                 duty: [0.0; 4],
                 armed: false,
@@ -330,6 +347,7 @@ impl VehicleNode {
                 if self.hold.on_setpoint(&sp, now) {
                     self.monitor.on_setpoint(now);
                     self.counters.setpoints += 1;
+                    self.last_setpoint = Some((frame.seq, now));
                 } else {
                     self.counters.setpoints_rejected += 1;
                 }
@@ -379,7 +397,8 @@ impl VehicleNode {
             Message::CommandAck(_)
             | Message::Telemetry(_)
             | Message::ParamValue(_)
-            | Message::LinkStatus(_) => self.counters.unexpected += 1,
+            | Message::LinkStatus(_)
+            | Message::VehicleHealth(_) => self.counters.unexpected += 1,
         }
     }
 
@@ -483,6 +502,11 @@ impl VehicleNode {
             // attitude setpoints, or level if the link is gone); the ground sees Landing in the
             // telemetry. Armed only: Land is refused otherwise.
             self.events.push(NodeEvent::SelfLand(cause));
+            self.counters.self_lands += 1;
+            self.counters.last_self_land = Some(match cause {
+                LandCause::Battery => SelfLandCause::Battery,
+                LandCause::LoopMissedTicks(_) => SelfLandCause::LoopDeadlines,
+            });
         }
         let out = self.supervisor.update(now, &inputs);
         self.note_arm(before_arm, out.arm);
@@ -565,13 +589,20 @@ impl VehicleNode {
             self.queue_heartbeat(now);
         }
         if self.ticks.is_multiple_of(self.telemetry_every) {
-            self.queue_telemetry();
+            self.queue_telemetry(now);
         }
         // Half a telemetry period after a telemetry frame, so the two never leave together.
         if let Some(every) = self.link_status_every
             && self.ticks % every == (self.telemetry_every / 2) % every
         {
             self.queue(Message::LinkStatus(LinkStatus::from(self.decoder.stats())));
+        }
+        // A quarter of a telemetry period after one, so it never leaves with a telemetry or
+        // LinkStatus frame.
+        if let Some(every) = self.health_every
+            && self.ticks % every == (self.telemetry_every / 4) % every
+        {
+            self.queue(Message::VehicleHealth(self.health()));
         }
         self.ticks += 1;
         self.last
@@ -659,8 +690,11 @@ impl VehicleNode {
         }));
     }
 
-    fn queue_telemetry(&mut self) {
-        let t = self.telemetry();
+    fn queue_telemetry(&mut self, now: Duration) {
+        let t = Telemetry {
+            echo: self.setpoint_echo(now),
+            ..self.telemetry()
+        };
         self.queue(Message::Telemetry(t));
         self.counters.telemetry_sent += 1;
     }
@@ -669,7 +703,32 @@ impl VehicleNode {
     /// so the ground sees the final state at once).
     pub fn queue_status(&mut self, now: Duration) {
         self.queue_heartbeat(now);
-        self.queue_telemetry();
+        self.queue_telemetry(now);
+    }
+
+    /// The echo of the newest setpoint accepted, with its age at `now` on this clock (what the
+    /// ground's round-trip measurement subtracts).
+    pub fn setpoint_echo(&self, now: Duration) -> Option<SetpointEcho> {
+        self.last_setpoint
+            .map(|(seq, at)| SetpointEcho::new(seq, now.saturating_sub(at).as_secs_f64()))
+    }
+
+    /// The fault counters as VehicleHealth sends them (saturated to 16 bits).
+    pub fn health(&self) -> VehicleHealth {
+        use protocol::wire::vehicle_health::saturate_u16 as s;
+        let c = &self.counters;
+        VehicleHealth {
+            imu_spikes: s(c.imu.spikes),
+            imu_stale: s(c.imu.stale),
+            imu_freezes: s(c.imu.freezes),
+            imu_gaps: s(c.imu.gaps),
+            estimator_refused: s(c.estimator_refused),
+            missed_deadlines: s(c.missed_deadlines),
+            failsafe_transitions: s(c.failsafe_transitions),
+            auto_disarms: s(c.auto_disarms),
+            self_lands: u8::try_from(c.self_lands.min(15)).unwrap_or(15),
+            last_self_land: c.last_self_land,
+        }
     }
 
     fn note_arm(&mut self, from: ArmState, to: ArmState) {
@@ -679,6 +738,7 @@ impl VehicleNode {
     }
 
     /// Telemetry as of the last tick; non-finite values are sent as 0 rather than not at all.
+    /// The setpoint echo is left out (it needs the time: the scheduled frames carry it).
     pub fn telemetry(&self) -> Telemetry {
         let a = self.attitude.unwrap_or_default();
         let f = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
@@ -691,6 +751,7 @@ impl VehicleNode {
             arm: self.supervisor.arm_state(),
             failsafe: self.supervisor.failsafe_state(),
             link: self.decoder.stats().counters(),
+            echo: None,
         }
     }
 
@@ -758,6 +819,11 @@ impl VehicleNode {
     /// tick lands ([`NodeEvent::SelfLand`]).
     pub fn set_loop_failing(&mut self, missed: Option<u64>) {
         self.loop_failing = missed;
+    }
+
+    /// Loop deadlines missed since the daemon started (for VehicleHealth and the counters).
+    pub fn set_missed_deadlines(&mut self, missed: u64) {
+        self.counters.missed_deadlines = missed;
     }
 
     /// The last [`VehicleNode::set_battery`].

@@ -649,6 +649,7 @@ impl Config {
             geofence_radius: self.mission.geofence_radius_m,
             geofence_height: self.mission.geofence_height_m,
             on_attach: self.mission.on_attach,
+            link_baud: Some(self.serial.baud),
             ..StationConfig::default()
         }
     }

@@ -2,6 +2,7 @@
 
 pub mod config;
 pub mod daemon_log;
+pub mod delay_predictor;
 #[cfg(feature = "foxglove")]
 pub mod flight_log;
 pub mod gains;
@@ -17,5 +18,6 @@ pub mod station;
 pub mod station_record;
 pub mod telemetry_log;
 pub mod trajectory;
+pub mod uplink_latency;
 pub mod vehicle_link;
 pub mod waveform;

@@ -752,6 +752,13 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
             StationEvent::Warning { at, message } => {
                 tracing::warn!("t={:.3}s {message}", at.as_secs_f64());
             }
+            StationEvent::LinkDelay { at, report } => {
+                tracing::warn!(
+                    "t={:.3}s {}",
+                    at.as_secs_f64(),
+                    ground::uplink_latency::describe(&report)
+                );
+            }
             StationEvent::Ack { kind, accepted } => {
                 tracing::info!(
                     "t={:.3}s {:?} {}",

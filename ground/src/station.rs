@@ -18,9 +18,10 @@ use std::collections::VecDeque;
 use nalgebra::Vector3;
 use protocol::{
     ArmState, Command, CommandKind, Decoder, FailsafeState, Heartbeat, LinkDecoder, LinkSender,
-    LinkStats, Message, Role, Sender, Setpoint, Telemetry,
+    LinkStats, Message, MessageType, Role, Sender, Setpoint, Telemetry, VehicleHealth,
 };
 
+use crate::delay_predictor::DelayPredictor;
 use crate::law::{GroundOutput, PoseEstimate};
 use crate::pid::GroundController;
 use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, ControllerKind};
@@ -28,6 +29,7 @@ use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdict};
 use crate::scenario::Scenario;
 use crate::trajectory::RefSample;
+use crate::uplink_latency::{DelayReport, UplinkLatency, UplinkLatencyStats};
 use crate::vehicle_link::{LinkState, VehicleLink};
 use crate::waveform::Deriv;
 
@@ -93,6 +95,16 @@ pub struct StationConfig {
     pub auto_start: bool,
     /// Mission length override [s]; `None` uses the scenario's `duration_s`.
     pub duration: Option<f64>,
+    /// Line rate of the serial link [bit/s, 8N1] (`None`: unpaced): the air time of a setpoint
+    /// and a telemetry frame, which the uplink-delay measurement takes out of the round trip.
+    pub link_baud: Option<u32>,
+    /// Longest look-ahead of the delay compensation [s], 0..=0.5 (0: off). The law aims at the
+    /// time its setpoint will be applied: it runs on the pose predicted that far ahead and the
+    /// reference at that time, by the measured uplink delay plus the wait for the next setpoint
+    /// slot (docs/latency.md). 0.25 s: the pose filter's constant-acceleration prediction over
+    /// it errs by jerk·h³/6 ≈ 4 cm at paper-15's 16 m/s³, and a longer delay is beyond what the
+    /// vehicle should be flown at anyway (the growth report's bound).
+    pub latency_compensation_max: Duration,
 }
 
 impl Default for StationConfig {
@@ -118,6 +130,8 @@ impl Default for StationConfig {
             touchdown_settle: Duration::from_millis(500),
             auto_start: true,
             duration: None,
+            link_baud: None,
+            latency_compensation_max: Duration::from_millis(250),
         }
     }
 }
@@ -224,6 +238,14 @@ pub enum StationEvent {
         /// The state now.
         to: LinkState,
     },
+    /// The uplink's queue is growing, or its delay is beyond
+    /// [`crate::uplink_latency::LATE_BOUND_S`] (logged at WARN with the figures).
+    LinkDelay {
+        /// When.
+        at: Duration,
+        /// The measured delay and its trend.
+        report: DelayReport,
+    },
     /// Something the operator must know about (logged at WARN): an abort, a refusal, an attach.
     Warning {
         /// When.
@@ -306,6 +328,14 @@ pub struct Station {
     telemetry: Option<(Duration, Telemetry)>,
     /// The vehicle decoder's counters, from its latest LinkStatus frame.
     vehicle_link: Option<protocol::LinkStatus>,
+    /// The vehicle's fault counters, from its latest VehicleHealth frame.
+    vehicle_health: Option<VehicleHealth>,
+    /// The uplink's delay, from the setpoint echo in telemetry.
+    latency: UplinkLatency,
+    /// The look-ahead of the last law step [s].
+    horizon: f64,
+    /// The law's recent commands, to predict the pose over the look-ahead.
+    predictor: DelayPredictor,
     vehicle_heartbeat: Option<(Duration, Heartbeat)>,
     events: VecDeque<StationEvent>,
     stats: StationStats,
@@ -345,6 +375,7 @@ impl Station {
     ) -> Self {
         let law = law.into();
         let cfg_link = (cfg.telemetry_timeout, cfg.link_lost_after);
+        let baud = cfg.link_baud;
         Self {
             cfg,
             scenario,
@@ -371,6 +402,15 @@ impl Station {
             started_at: None,
             telemetry: None,
             vehicle_link: None,
+            vehicle_health: None,
+            latency: UplinkLatency::new(
+                baud,
+                MessageType::Setpoint.frame_len(),
+                MessageType::Telemetry.frame_len(),
+            ),
+            horizon: 0.0,
+            // The paper's g, that of every law the station runs (GroundGains::paper, PID).
+            predictor: DelayPredictor::new(crate::gains::PAPER_GRAVITY),
             vehicle_heartbeat: None,
             events: VecDeque::new(),
             stats: StationStats::default(),
@@ -491,7 +531,34 @@ impl Station {
     pub fn with_link(mut self, sender: LinkSender, decoder: LinkDecoder) -> Self {
         self.sender = sender;
         self.decoder = decoder;
+        let auth = self.decoder.is_authenticated();
+        let len = |t: MessageType| protocol::budget::frame_bytes(t, auth);
+        self.latency = UplinkLatency::new(
+            self.cfg.link_baud,
+            len(MessageType::Setpoint),
+            len(MessageType::Telemetry),
+        );
         self
+    }
+
+    /// The vehicle's fault counters, from its latest VehicleHealth frame.
+    pub fn vehicle_health(&self) -> Option<&VehicleHealth> {
+        self.vehicle_health.as_ref()
+    }
+
+    /// The uplink-delay measurement's figures.
+    pub fn uplink_latency(&self) -> UplinkLatencyStats {
+        self.latency.stats()
+    }
+
+    /// The measured uplink delay [s] (`None` before the first echo).
+    pub fn uplink_delay(&self) -> Option<f64> {
+        self.latency.estimate()
+    }
+
+    /// How far ahead the last law step aimed [s] (0: no compensation).
+    pub fn compensation_horizon(&self) -> f64 {
+        self.horizon
     }
 
     /// Whether the link is authenticated.
@@ -797,9 +864,28 @@ impl Station {
         if !flying {
             // Before takeoff the law must not carry state from a previous attempt.
             self.law.reset();
+            self.predictor.reset();
         }
         self.reference = self.reference_at(now);
-        self.output = self.law.update(&self.est, &self.reference, dt);
+        // Aim at the time the setpoint will be applied: the wait for its slot plus the measured
+        // uplink delay, bounded (docs/latency.md).
+        let wait = self
+            .next_setpoint
+            .map_or(0.0, |t| t.saturating_sub(now).as_secs_f64());
+        let cap = self.cfg.latency_compensation_max.as_secs_f64();
+        let horizon = match self.latency.estimate() {
+            Some(up) if cap > 0.0 => (up + wait).min(cap),
+            _ => 0.0,
+        };
+        // Until the commands reach back over the look-ahead (a take-off), none.
+        let aimed = self
+            .predictor
+            .predict(&self.est, now, horizon)
+            .map(|est| (est, self.reference_at(now + Duration::from_secs_f64(horizon))));
+        self.horizon = if aimed.is_some() { horizon } else { 0.0 };
+        let (est, reference) = aimed.unwrap_or((self.est, self.reference));
+        self.output = self.law.update(&est, &reference, dt);
+        self.predictor.record(now, &self.output, est.psi);
         self.stats.law_steps += 1;
         let sp = self.output.to_setpoint();
         if sp.to_array().iter().all(|v| v.is_finite()) {
@@ -982,6 +1068,12 @@ impl Station {
         match f.message {
             Message::Telemetry(tm) => {
                 self.stats.telemetry_received += 1;
+                if let Some(echo) = tm.echo
+                    && let Some(report) = self.latency.on_echo(echo, now)
+                {
+                    self.events
+                        .push_back(StationEvent::LinkDelay { at: now, report });
+                }
                 self.telemetry = Some((now, tm));
                 self.events.push_back(StationEvent::Telemetry {
                     at: now,
@@ -993,6 +1085,7 @@ impl Station {
             }
             Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
             Message::LinkStatus(s) => self.vehicle_link = Some(s),
+            Message::VehicleHealth(h) => self.vehicle_health = Some(h),
             Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
             _ => return,
         }
@@ -1117,7 +1210,11 @@ impl Station {
             };
             if let Some(sp) = self.setpoint.filter(|_| pose_fresh && sending) {
                 self.stats.setpoints_sent += 1;
-                return self.sender.encode_next(&Message::Setpoint(sp), buf).ok();
+                let n = self.sender.encode_next(&Message::Setpoint(sp), buf).ok()?;
+                // Byte 1 is the sequence number (version 1) or the counter's low byte (version
+                // 2): what the vehicle's echo carries.
+                self.latency.on_setpoint_sent(buf[1], now);
+                return Some(n);
             }
             self.stats.setpoints_withheld += 1;
         }

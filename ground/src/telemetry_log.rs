@@ -41,6 +41,10 @@ pub struct Row<'a> {
     pub rx_lost: u16,
     pub rx_crc_errors: u16,
     pub rx_resyncs: u16,
+    /// The newest setpoint the vehicle had accepted: its sequence number and its age on the
+    /// vehicle's clock when the frame was queued [ms] (empty before the first).
+    pub echo_seq: Option<u8>,
+    pub echo_age_ms: Option<f64>,
 }
 
 /// Rounds to `decimals` places, so the shortest round-trip form the writer prints stays short (the
@@ -81,6 +85,8 @@ impl<'a> Row<'a> {
             rx_lost: l.lost,
             rx_crc_errors: l.crc_errors,
             rx_resyncs: l.resyncs,
+            echo_seq: tm.echo.map(|e| e.seq),
+            echo_age_ms: tm.echo.map(|e| round(e.age_s() * 1e3, 1)),
         }
     }
 }
@@ -227,6 +233,10 @@ mod tests {
                 crc_errors: 2,
                 resyncs: 3,
             },
+            echo: Some(protocol::SetpointEcho {
+                seq: 9,
+                age_code: 123,
+            }),
         };
         log.write(1.5, 0.25, "flying", &tm).expect("row");
         log.write(2.0, f64::NAN, "arming", &tm).expect("row");
@@ -238,7 +248,7 @@ mod tests {
         assert_eq!(lines[0], header());
         assert_eq!(
             lines[1],
-            "1.5,0.25,flying,0.1,-0.2,0.3,0.0,0.0,0.0,0.5,-0.5,0.5,0.5,0.5,0.5,Armed,Nominal,7,1,2,3"
+            "1.5,0.25,flying,0.1,-0.2,0.3,0.0,0.0,0.0,0.5,-0.5,0.5,0.5,0.5,0.5,Armed,Nominal,7,1,2,3,9,12.3"
         );
         assert!(lines[2].starts_with("2.0,NaN,arming,"), "{}", lines[2]);
         let _ = std::fs::remove_file(&path);

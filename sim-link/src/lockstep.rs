@@ -435,7 +435,10 @@ impl FlightConfig {
     /// pose filter tuned to the profile.
     pub fn station(&self) -> Station {
         Station::new(
-            StationConfig::default(),
+            StationConfig {
+                link_baud: self.profile.link.baud,
+                ..StationConfig::default()
+            },
             self.scenario.clone(),
             GroundController::new(self.controller, GroundGains::paper(), self.pid.ground),
             pose_filter_for(&self.profile),

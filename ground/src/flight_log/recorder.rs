@@ -190,6 +190,9 @@ impl StationRecorder {
                 format!("vehicle link {} -> {}", from.name(), to.name()),
             ),
             StationEvent::Warning { at, message } => log.text(*at, true, (*message).to_string()),
+            StationEvent::LinkDelay { at, report } => {
+                log.text(*at, true, crate::uplink_latency::describe(report))
+            }
         }
     }
 }

@@ -190,6 +190,7 @@ impl Rig {
                         received: self.uplink_received,
                         ..LinkCounters::default()
                     },
+                    echo: None,
                 };
                 self.reply(Message::Telemetry(tm));
             }

@@ -631,7 +631,7 @@ impl Daemon {
         tracing::info!(
             "t={:.1}s phase={} link={} pos=({:+.3},{:+.3},{:+.3}) err={:.3}m setpoints={} tlm={} rx_crc={} \
              rx_malformed={} rx_replays={} rx_mac_failures={} rx_downgrades={} rx_reorders={} rx_lost={} \
-             vehicle_link: {}",
+             vehicle_link: {} | vehicle_health: {} | uplink delay {} (look-ahead {:.0} ms)",
             st.mission_time(now).unwrap_or(0.0),
             st.phase().name(),
             st.link_state().name(),
@@ -650,6 +650,9 @@ impl Daemon {
             l.reorders,
             l.lost,
             vehicle_link_text(st.vehicle_link()),
+            ground::vehicle_link::health_text(st.vehicle_health()),
+            delay_text(st.uplink_delay()),
+            st.compensation_horizon() * 1e3,
         );
     }
 
@@ -689,7 +692,7 @@ impl Daemon {
         let l = *self.station.link_stats();
         tracing::info!(
             "ground: finished in phase {} (setpoints sent {}, telemetry {}; downlink {}: {l}; \
-             vehicle_link: {})",
+             vehicle_link: {}; vehicle_health: {}; uplink delay {}, max {}, queue-growth reports {})",
             phase.name(),
             self.station.stats().setpoints_sent,
             self.station.stats().telemetry_received,
@@ -699,6 +702,15 @@ impl Daemon {
                 "UNAUTHENTICATED"
             },
             vehicle_link_text(self.station.vehicle_link()),
+            ground::vehicle_link::health_text(self.station.vehicle_health()),
+            delay_text(self.station.uplink_delay()),
+            delay_text(
+                self.station
+                    .uplink_latency()
+                    .max_uplink_ms
+                    .map(|ms| ms * 1e-3)
+            ),
+            self.station.uplink_latency().growth_reports,
         );
         if let Some(e) = &self.out.csv_error {
             tracing::error!("telemetry CSV incomplete ({e}): exit 1");
@@ -752,6 +764,13 @@ fn drain_events(station: &mut Station, out: &mut Outputs, now: Duration) {
             StationEvent::Warning { at, message } => {
                 tracing::warn!("t={:.3}s {message}", at.as_secs_f64());
             }
+            StationEvent::VehicleHealth { at, health } => {
+                tracing::warn!(
+                    "t={:.3}s vehicle health: {}",
+                    at.as_secs_f64(),
+                    ground::vehicle_link::health_text(Some(&health))
+                );
+            }
             StationEvent::LinkDelay { at, report } => {
                 tracing::warn!(
                     "t={:.3}s {}",
@@ -803,6 +822,10 @@ struct Summary {
     downlink: protocol::LinkStats,
     /// The vehicle's decoder of the uplink, from its latest LinkStatus (null before any).
     vehicle_link: Option<protocol::LinkStatus>,
+    /// The vehicle's fault counters, from its latest VehicleHealth (null before any).
+    vehicle_health: Option<protocol::VehicleHealth>,
+    /// The uplink delay measured from the setpoint echo, and the queue-growth reports.
+    uplink_latency: ground::uplink_latency::UplinkLatencyStats,
     serial: SerialStats,
     /// The NatNet source's counters (absent with a sim pose source).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -849,6 +872,8 @@ impl Summary {
             telemetry_received,
             downlink: *station.link_stats(),
             vehicle_link: station.vehicle_link().copied(),
+            vehicle_health: station.vehicle_health().copied(),
+            uplink_latency: station.uplink_latency(),
             serial,
             natnet: None,
             pauses: PauseStats::default(),
@@ -857,6 +882,11 @@ impl Summary {
             telemetry_csv_error: None,
         }
     }
+}
+
+/// A delay [s] for the log lines, in ms.
+fn delay_text(s: Option<f64>) -> String {
+    s.map_or_else(|| "not measured".into(), |s| format!("{:.1} ms", s * 1e3))
 }
 
 /// The vehicle's counters for the log line.
@@ -935,11 +965,27 @@ mod tests {
                 "telemetry_csv_error",
                 "telemetry_csv_rows",
                 "telemetry_received",
+                "uplink_latency",
                 "uptime_s",
+                "vehicle_health",
                 "vehicle_link"
             ]
         );
         assert!(v["vehicle_link"].is_null(), "no LinkStatus received yet");
+        assert!(v["vehicle_health"].is_null(), "no VehicleHealth received yet");
+        let mut lat = keys(&v["uplink_latency"]);
+        lat.sort();
+        assert_eq!(
+            lat,
+            [
+                "first_growth_at_s",
+                "growth_reports",
+                "ignored",
+                "max_uplink_ms",
+                "samples",
+                "uplink_ms"
+            ]
+        );
         let mut down = keys(&v["downlink"]);
         down.sort();
         assert_eq!(

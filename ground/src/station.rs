@@ -246,6 +246,14 @@ pub enum StationEvent {
         /// The measured delay and its trend.
         report: DelayReport,
     },
+    /// A VehicleHealth frame whose counters differ from the previous one: the vehicle counted
+    /// new faults (logged at WARN with the counts).
+    VehicleHealth {
+        /// When it arrived.
+        at: Duration,
+        /// The counters now.
+        health: VehicleHealth,
+    },
     /// Something the operator must know about (logged at WARN): an abort, a refusal, an attach.
     Warning {
         /// When.
@@ -1085,7 +1093,13 @@ impl Station {
             }
             Message::CommandAck(ack) => self.on_ack(ack.kind, ack.accepted, now),
             Message::LinkStatus(s) => self.vehicle_link = Some(s),
-            Message::VehicleHealth(h) => self.vehicle_health = Some(h),
+            Message::VehicleHealth(h) => {
+                if self.vehicle_health.unwrap_or_default() != h {
+                    self.events
+                        .push_back(StationEvent::VehicleHealth { at: now, health: h });
+                }
+                self.vehicle_health = Some(h);
+            }
             Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
             _ => return,
         }

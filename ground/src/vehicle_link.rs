@@ -148,6 +148,31 @@ impl VehicleLink {
     }
 }
 
+/// The vehicle's fault counters for the log lines (progress, exit, and each change).
+pub fn health_text(h: Option<&protocol::VehicleHealth>) -> String {
+    match h {
+        None => "none yet".into(),
+        Some(h) => format!(
+            "imu spikes {} stale {} frozen {} gaps {} estimator refused {} | missed deadlines {} | \
+             failsafe transitions {} auto-disarms {} self-lands {}{}",
+            h.imu_spikes,
+            h.imu_stale,
+            h.imu_freezes,
+            h.imu_gaps,
+            h.estimator_refused,
+            h.missed_deadlines,
+            h.failsafe_transitions,
+            h.auto_disarms,
+            h.self_lands,
+            match h.last_self_land {
+                Some(protocol::SelfLandCause::Battery) => " (last: battery)",
+                Some(protocol::SelfLandCause::LoopDeadlines) => " (last: loop deadlines)",
+                None => "",
+            }
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

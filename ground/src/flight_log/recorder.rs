@@ -193,6 +193,11 @@ impl StationRecorder {
             StationEvent::LinkDelay { at, report } => {
                 log.text(*at, true, crate::uplink_latency::describe(report))
             }
+            StationEvent::VehicleHealth { at, health } => log.text(
+                *at,
+                true,
+                format!("vehicle health: {}", crate::vehicle_link::health_text(Some(health))),
+            ),
         }
     }
 }

@@ -96,9 +96,9 @@ fn ideal_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 0.100_48e-3,
-            ame_xi_m: 0.657_7e-3,
-            mae_psi_rad: 3.186_6e-3,
+            mae_xi_m: 0.098_09e-3,
+            ame_xi_m: 0.645_8e-3,
+            mae_psi_rad: 3.178_0e-3,
             pwm_pct: (49.02, 54.16),
         },
     );
@@ -111,9 +111,9 @@ fn ideal_paper_18_and_beta_converges() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 1.354_5e-3,
-            ame_xi_m: 23.351e-3,
-            mae_psi_rad: 3.881_9e-3,
+            mae_xi_m: 1.375_7e-3,
+            ame_xi_m: 23.465e-3,
+            mae_psi_rad: 3.928_2e-3,
             pwm_pct: (41.45, 56.18),
         },
     );
@@ -128,10 +128,10 @@ fn lab_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.726_8e-3,
-            ame_xi_m: 21.872e-3,
-            mae_psi_rad: 4.048_4e-3,
-            pwm_pct: (31.90, 68.74),
+            mae_xi_m: 2.907_9e-3,
+            ame_xi_m: 11.767e-3,
+            mae_psi_rad: 4.126_3e-3,
+            pwm_pct: (34.20, 67.40),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -143,38 +143,39 @@ fn lab_paper_18() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.522_4e-3,
-            ame_xi_m: 23.252e-3,
-            mae_psi_rad: 4.311_0e-3,
-            pwm_pct: (33.78, 61.76),
+            mae_xi_m: 3.633_9e-3,
+            ame_xi_m: 24.647e-3,
+            mae_psi_rad: 4.504_4e-3,
+            pwm_pct: (34.19, 61.49),
         },
     );
 }
 
-/// `harsh` is not good enough yet (AME ξ 0.25 m on paper-15 seed 1, 1 crash in 10 seeds: the
-/// envelope issue's work); held here so that it is known, and so that it can only change on purpose.
-/// Since the air law's rate correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no
-/// longer turn into metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md).
+/// `harsh` is not good enough yet (AME ξ 0.15 m on paper-15 seed 1: the envelope issue's work);
+/// held here so that it is known, and so that it can only change on purpose. Since the air law's
+/// rate correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no longer turn into
+/// metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md); since the ground
+/// compensates the measured uplink delay (21.7 ms at 9600 baud, docs/latency.md) 0.20 → 0.15 m.
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 9.902_0e-3,
-            ame_xi_m: 0.204_11,
-            mae_psi_rad: 19.216e-3,
-            pwm_pct: (0.0, 79.03),
+            mae_xi_m: 5.946_3e-3,
+            ame_xi_m: 0.149_70,
+            mae_psi_rad: 10.292e-3,
+            pwm_pct: (9.80, 74.82),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 7.273_1e-3,
-            ame_xi_m: 0.092_50,
-            mae_psi_rad: 17.091e-3,
-            pwm_pct: (0.0, 73.02),
+            mae_xi_m: 4.980_9e-3,
+            ame_xi_m: 0.081_38,
+            mae_psi_rad: 8.963_5e-3,
+            pwm_pct: (22.68, 71.30),
         },
     );
 }
@@ -195,7 +196,8 @@ fn lockstep_is_deterministic_per_seed() {
 /// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
 /// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
 /// than the software believes (crashed 5/5 seeds before), and a 100 ms uplink latency (crashed 1/5,
-/// AME ξ 0.60 m median). Held to their measured figures like the rows above.
+/// AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m since the ground compensates
+/// the measured delay). Held to their measured figures like the rows above.
 #[test]
 fn envelope_points_held_by_the_bounded_rate_correction() {
     let lab_with = |set: &str| {
@@ -203,8 +205,8 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
         fly("paper-15", profile, 1)
     };
     for (set, mae_xi_m, ame_xi_m) in [
-        ("plant.mass_scale=0.7", 27.889e-3, 0.161_43),
-        ("link.latency_s=0.1", 45.330e-3, 0.345_44),
+        ("plant.mass_scale=0.7", 29.104e-3, 0.168_17),
+        ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
     ] {
         let m = lab_with(set);
         let ctx = serde_json::to_string(&m).unwrap_or_default();

@@ -31,16 +31,17 @@ fn ideal_flies_the_same_authenticated() {
 }
 
 #[test]
-fn lab_flies_authenticated_7_percent_worse_for_the_longer_frames() {
+fn lab_flies_authenticated_2_percent_worse_for_the_longer_frames() {
     let (plain, keyed) = pair("paper-18", Profile::LAB);
     assert!(!keyed.crashed);
-    // Not within noise: 7 % worse on every seed (1–6: plain 4.45–4.52 mm, keyed 4.77–4.82 mm).
     // A keyed setpoint frame is 27 bytes instead of 16, 1.9 ms more air time at 57 600 baud on
-    // top of the 5 ms latency, and the law sees its setpoints that much later; on the unpaced
-    // ideal link (test above) the flights are identical.
+    // top of the 5 ms latency. The ground measures that delay and aims its setpoints at the time
+    // they are applied (docs/latency.md): measured 3.710 against 3.634 mm (2.1 %), where it was 7 %
+    // worse before the compensation (plain 4.45–4.52 mm, keyed 4.77–4.82 mm, seeds 1–6). On the
+    // unpaced ideal link (test above) the flights are identical.
     let ratio = keyed.mae_xi_m / plain.mae_xi_m;
     assert!(
-        (1.05..1.09).contains(&ratio),
+        (1.01..1.035).contains(&ratio),
         "{} vs {}",
         keyed.mae_xi_m,
         plain.mae_xi_m

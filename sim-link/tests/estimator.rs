@@ -58,9 +58,10 @@ fn closed_loop_mahony_flies_the_paper_scenarios_with_half_the_error() {
         EstimatorConfig::default().kind,
         "Mahony is the default"
     );
-    // MAE ξ [mm], seed 1, lab with the realistic IMU: measured complementary 5.487 / 5.37,
-    // Mahony 2.68 / 3.10 (paper-15 / paper-18).
-    for (scenario, want_c, want_m) in [("paper-15", 5.487, 2.68), ("paper-18", 5.37, 3.10)] {
+    // MAE ξ [mm], seed 1, lab with the realistic IMU: measured complementary 3.729 / 4.511,
+    // Mahony 2.125 / 2.635 (paper-15 / paper-18); 5.487 / 5.37 and 2.68 / 3.10 before the ground
+    // compensated the uplink delay (docs/latency.md).
+    for (scenario, want_c, want_m) in [("paper-15", 3.729, 2.125), ("paper-18", 4.511, 2.635)] {
         let s = Scenario::load(scenario).expect("built-in scenario");
         let (mae_c, crash_c) = closed_loop(&s, lab_realistic(), comp, 1);
         let (mae_m, crash_m) = closed_loop(&s, lab_realistic(), mahony, 1);

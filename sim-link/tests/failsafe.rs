@@ -193,7 +193,8 @@ fn an_uplink_only_outage_is_a_link_loss_and_a_downlink_only_one_is_not() {
     };
     assert_eq!(states(&up), states(&both));
     // Without telemetry for 3 s the vehicle flies on as if nothing happened (measured MAE ξ
-    // 4.55 mm against 4.53 mm without the outage).
+    // 3.66 mm against 3.63 mm without the outage; the ground's delay compensation runs on its
+    // last measurement meanwhile).
     assert_eq!(
         first(&down, ArmState::Armed, FailsafeState::Hold, 0.0),
         None
@@ -201,8 +202,8 @@ fn an_uplink_only_outage_is_a_link_loss_and_a_downlink_only_one_is_not() {
     assert_within(
         "downlink-only MAE xi",
         down.metrics.mae_xi_m,
-        0.0044,
-        0.0047,
+        0.0035,
+        0.0038,
     );
     assert!(down.downlink.bytes_outage > 0 && down.metrics.link.bytes_outage == 0);
     assert!(up.metrics.link.bytes_outage > 0 && up.downlink.bytes_outage == 0);
@@ -234,7 +235,8 @@ fn an_imu_gap_shorter_than_the_timeout_is_flown_through() {
         ]
     );
     assert_eq!(r.mission.phase, MissionPhase::Done);
-    assert_within("MAE xi", r.metrics.mae_xi_m, 0.0044, 0.0047);
+    // Measured 3.63 mm (as without the gap: 3.63 mm).
+    assert_within("MAE xi", r.metrics.mae_xi_m, 0.0035, 0.0038);
 }
 
 fn imu_fault(scenario: &str, outage: Option<Window>, frozen: Option<Window>) -> FlightResult {

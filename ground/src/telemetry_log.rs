@@ -211,7 +211,7 @@ mod tests {
             header(),
             "t_s,mission_t_s,phase,phi_rad,theta_rad,psi_rad,p_rad_s,q_rad_s,r_rad_s,\
              beta3_theta,beta3_phi,pwm1,pwm2,pwm3,pwm4,arm,failsafe,rx_frames,rx_lost,rx_crc_errors,\
-             rx_resyncs"
+             rx_resyncs,echo_seq,echo_age_ms"
         );
     }
 

@@ -6,7 +6,7 @@ use ground::gains::GroundGains;
 use ground::law::GroundLaw;
 use ground::pose_filter::{PoseFilter, PoseFilterParams, PoseMeasurement};
 use ground::scenario::Scenario;
-use ground::station::{MissionPhase, Station, StationConfig};
+use ground::station::{MissionPhase, Station, StationConfig, StationEvent};
 use nalgebra::Vector3;
 use protocol::{
     ArmState, CommandKind, FailsafeState, Key, LinkCounters, Message, Telemetry, encode,
@@ -268,6 +268,7 @@ fn a_keyed_station_flies_authenticated_and_refuses_unauthenticated_telemetry() {
         arm: ArmState::Disarmed,
         failsafe: FailsafeState::Nominal,
         link: LinkCounters::default(),
+        echo: None,
     });
     let mut b = [0u8; protocol::MAX_FRAME_LEN];
     for seq in 0..5 {
@@ -322,4 +323,34 @@ fn the_vehicles_link_counters_arrive_in_link_status_frames() {
     rig.st.handle_bytes(&b[..n], rig.now);
     assert_eq!(rig.st.vehicle_link(), Some(&status));
     assert_eq!(rig.st.link_stats().downgrades, 1);
+}
+
+#[test]
+fn the_vehicles_fault_counters_arrive_in_vehicle_health_frames_and_changes_are_events() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.run_until(ms(500));
+    assert_eq!(rig.st.vehicle_health(), None);
+    while rig.st.poll_event().is_some() {}
+    let health = protocol::VehicleHealth {
+        imu_spikes: 2,
+        imu_gaps: 1,
+        missed_deadlines: 40,
+        self_lands: 1,
+        last_self_land: Some(protocol::SelfLandCause::LoopDeadlines),
+        ..protocol::VehicleHealth::default()
+    };
+    let events = |rig: &mut Rig| {
+        std::iter::from_fn(|| rig.st.poll_event())
+            .filter(|e| matches!(e, StationEvent::VehicleHealth { .. }))
+            .count()
+    };
+    // All zero, as the first report of a healthy vehicle: nothing to say.
+    rig.reply(Message::VehicleHealth(protocol::VehicleHealth::default()));
+    assert_eq!(events(&mut rig), 0);
+    rig.reply(Message::VehicleHealth(health));
+    assert_eq!(rig.st.vehicle_health(), Some(&health));
+    assert_eq!(events(&mut rig), 1);
+    // The same counts a second later: no new event.
+    rig.reply(Message::VehicleHealth(health));
+    assert_eq!(events(&mut rig), 0);
 }

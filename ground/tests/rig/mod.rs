@@ -104,6 +104,8 @@ impl Rig {
             arm: self.arm,
             failsafe: self.failsafe,
             link: LinkCounters::default(),
+            // No echo: the scripted vehicle's delay is not measured, the law aims at now.
+            echo: None,
         }));
     }
 

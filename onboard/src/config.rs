@@ -589,15 +589,16 @@ impl Config {
         &self,
         authenticated: bool,
     ) -> Result<protocol::budget::Budget, String> {
-        use protocol::MessageType::{Heartbeat, LinkStatus, Telemetry};
-        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes};
+        use protocol::MessageType::{Heartbeat, LinkStatus, Telemetry, VehicleHealth};
+        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes, vehicle_downlink};
         let (tel_hz, hb_hz) = (
             f64::from(self.telemetry.rate_hz),
             f64::from(self.telemetry.heartbeat_hz),
         );
         let ls_hz = f64::from(protocol::wire::link_status::LINK_STATUS_HZ);
+        let vh_hz = f64::from(protocol::wire::vehicle_health::VEHICLE_HEALTH_HZ);
         let b = Budget::of(
-            &[(Telemetry, tel_hz), (Heartbeat, hb_hz), (LinkStatus, ls_hz)],
+            &vehicle_downlink(tel_hz, hb_hz),
             authenticated,
             self.serial.baud,
         );
@@ -605,12 +606,13 @@ impl Config {
             return Ok(b);
         }
         let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64
-            + ls_hz * frame_bytes(LinkStatus, authenticated) as f64;
+            + ls_hz * frame_bytes(LinkStatus, authenticated) as f64
+            + vh_hz * frame_bytes(VehicleHealth, authenticated) as f64;
         let max_hz = Budget::max_rate(Telemetry, authenticated, self.serial.baud, hb).floor();
         let need_baud = (b.bytes_per_s * 10.0 / MAX_LINK_LOAD).ceil();
         Err(format!(
             "link budget: {} telemetry frames ({} B) at {tel_hz} Hz + heartbeats ({} B) at {hb_hz} Hz \
-             + link status ({} B) at {ls_hz} Hz need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
+             + link status ({} B) at {ls_hz} Hz + vehicle health ({} B) at {vh_hz} Hz need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
              telemetry.rate_hz / --telemetry-hz to {max_hz} or less (it must divide the loop rate), or \
              raise serial.baud / --baud to at least {need_baud:.0} (docs/protocol.md §8)",
             if authenticated {
@@ -621,6 +623,7 @@ impl Config {
             frame_bytes(Telemetry, authenticated),
             frame_bytes(Heartbeat, authenticated),
             frame_bytes(LinkStatus, authenticated),
+            frame_bytes(VehicleHealth, authenticated),
             b.bytes_per_s,
             b.load() * 100.0,
             self.serial.baud,
@@ -727,8 +730,8 @@ mod tests {
             }
         );
         c.validate().expect("valid");
-        // 39 B (2 header + 33 payload + 4 CRC-32C) × 5 Hz over 960 B/s.
-        assert!((c.telemetry_link_load() - 195.0 / 960.0).abs() < 1e-9);
+        // 42 B (2 header + 36 payload + 4 CRC-32C) × 5 Hz over 960 B/s.
+        assert!((c.telemetry_link_load() - 210.0 / 960.0).abs() < 1e-9);
     }
 
     #[test]

@@ -98,7 +98,7 @@ impl DelayPredictor {
     /// `est` (the filter's estimate at `now`) run `h` seconds ahead on the recorded commands;
     /// `None` if they do not reach back `h` (just after a take-off or a reset).
     pub fn predict(&self, est: &PoseEstimate, now: Duration, h: f64) -> Option<PoseEstimate> {
-        if self.len == 0 || !(h > 0.0) {
+        if self.len == 0 || h.is_nan() || h <= 0.0 {
             return None;
         }
         let now_s = now.as_secs_f64();
@@ -162,7 +162,11 @@ mod tests {
         };
         // ũ = −1 m/s² (climb) and θd = atan(0.1): ẍ = (−1 − 9.81)·0.1 = −1.081 m/s², z̈ = −1.
         for k in 0..=20u64 {
-            p.record(Duration::from_millis(10 * k), &hover(-1.0, 0.1f64.atan()), 0.0);
+            p.record(
+                Duration::from_millis(10 * k),
+                &hover(-1.0, 0.1f64.atan()),
+                0.0,
+            );
         }
         let now = Duration::from_millis(200);
         let q = p.predict(&est, now, 0.1).expect("history reaches back");
@@ -170,7 +174,11 @@ mod tests {
         assert!((q.pos.x - (0.1 - 1.081 * 0.005)).abs() < 1e-9, "{q:?}");
         assert!((q.pos.z + 0.005).abs() < 1e-9, "{q:?}");
         assert!((q.vel.x - (1.0 - 0.1081)).abs() < 1e-9, "{q:?}");
-        assert_eq!(p.predict(&est, now, 0.25), None, "0.25 s before the first command");
+        assert_eq!(
+            p.predict(&est, now, 0.25),
+            None,
+            "0.25 s before the first command"
+        );
         assert_eq!(p.predict(&est, now, 0.0), None);
         p.reset();
         assert_eq!(p.predict(&est, now, 0.1), None);

@@ -972,7 +972,10 @@ mod tests {
             ]
         );
         assert!(v["vehicle_link"].is_null(), "no LinkStatus received yet");
-        assert!(v["vehicle_health"].is_null(), "no VehicleHealth received yet");
+        assert!(
+            v["vehicle_health"].is_null(),
+            "no VehicleHealth received yet"
+        );
         let mut lat = keys(&v["uplink_latency"]);
         lat.sort();
         assert_eq!(

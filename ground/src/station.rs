@@ -886,10 +886,12 @@ impl Station {
             _ => 0.0,
         };
         // Until the commands reach back over the look-ahead (a take-off), none.
-        let aimed = self
-            .predictor
-            .predict(&self.est, now, horizon)
-            .map(|est| (est, self.reference_at(now + Duration::from_secs_f64(horizon))));
+        let aimed = self.predictor.predict(&self.est, now, horizon).map(|est| {
+            (
+                est,
+                self.reference_at(now + Duration::from_secs_f64(horizon)),
+            )
+        });
         self.horizon = if aimed.is_some() { horizon } else { 0.0 };
         let (est, reference) = aimed.unwrap_or((self.est, self.reference));
         self.output = self.law.update(&est, &reference, dt);

@@ -271,7 +271,11 @@ mod tests {
         }
         for tx in (100..until_ms).step_by(100) {
             // The newest setpoint that had arrived at the vehicle by tx.
-            let Some(sp) = (0..=tx / 20).rev().map(|k| k * 20).find(|&s| s + up(s) <= tx) else {
+            let Some(sp) = (0..=tx / 20)
+                .rev()
+                .map(|k| k * 20)
+                .find(|&s| s + up(s) <= tx)
+            else {
                 continue;
             };
             let echo = SetpointEcho::new((sp / 20 % 256) as u8, (tx - sp - up(sp)) as f64 * 1e-3);

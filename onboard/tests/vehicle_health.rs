@@ -47,8 +47,20 @@ fn vehicle_health_goes_out_at_1_hz_and_counts_stale_imu_samples() {
     let mut frames = Vec::new();
     // A good second, then a second in which every sample repeats the timestamp of 999 ms
     // (a driver re-delivering its last sample): stale, refused, counted, whether flying or not.
-    run(&mut node, 0, 1000, |t| Some(level_sample(Duration::from_millis(t))), &mut frames);
-    run(&mut node, 1000, 1000, |_| Some(level_sample(Duration::from_millis(999))), &mut frames);
+    run(
+        &mut node,
+        0,
+        1000,
+        |t| Some(level_sample(Duration::from_millis(t))),
+        &mut frames,
+    );
+    run(
+        &mut node,
+        1000,
+        1000,
+        |_| Some(level_sample(Duration::from_millis(999))),
+        &mut frames,
+    );
     let health: Vec<(u64, VehicleHealth)> = frames
         .iter()
         .filter_map(|(t, f)| match f.message {

@@ -124,7 +124,8 @@ mod tests {
         assert!((13.0..14.0).contains(&max_tel), "{max_tel}");
         assert_eq!(pct(&vehicle_downlink(10.0, 2.0), true, 9600), 68.0);
         assert!(Budget::of(&vehicle_downlink(10.0, 2.0), true, 9600).fits());
-        let side_v1 = 20.0 + (frame_bytes(LinkStatus, false) + frame_bytes(VehicleHealth, false)) as f64;
+        let side_v1 =
+            20.0 + (frame_bytes(LinkStatus, false) + frame_bytes(VehicleHealth, false)) as f64;
         let max_v1 = Budget::max_rate(Telemetry, false, 9600, side_v1);
         assert!((18.0..19.0).contains(&max_v1), "{max_v1}");
         assert_eq!(Budget::of(&down, true, 9600).bytes_per_s, 1183.0);

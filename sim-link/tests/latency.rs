@@ -11,7 +11,6 @@ use protocol::VehicleHealth;
 use sim_link::faults::{FaultPlan, Window};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly};
 use sim_link::plant::VehicleAirframe;
-use sim_link::profile::Profile;
 
 /// Flies `cfg` with the paper's nodes, the vehicle sending VehicleHealth at 1 Hz (off in
 /// `NodeConfig::paper`, as LinkStatus, so the pinned flights keep their downlink); returns the
@@ -76,12 +75,20 @@ fn the_ground_sees_the_vehicles_imu_fault_count_rise_after_an_imu_gap() {
     // Measured: seen at mission time 30.71 s (the first 1 Hz report after the gap).
     assert!((30.1..31.1).contains(&first.0), "{changes:?}");
     assert_eq!(first.1.imu_gaps, 1, "{changes:?}");
-    assert!(changes.iter().all(|(t, h)| *t >= 30.0 || h.imu_faults() == 0));
+    assert!(
+        changes
+            .iter()
+            .all(|(t, h)| *t >= 30.0 || h.imu_faults() == 0)
+    );
     assert_eq!(station.vehicle_health().map(|h| h.imu_gaps), Some(1));
 
     // The same flight without the gap: the ground sees no IMU fault at all.
     let (base, station) = fly_with_health(&lab_with("paper-18", &[], true));
-    assert!(health_changes(&base).iter().all(|(_, h)| h.imu_faults() == 0));
+    assert!(
+        health_changes(&base)
+            .iter()
+            .all(|(_, h)| h.imu_faults() == 0)
+    );
     assert_eq!(station.vehicle_health().map(|h| h.imu_faults()), Some(0));
 }
 
@@ -133,7 +140,10 @@ fn a_queue_that_grows_is_reported_within_a_second() {
     let after = report_at.saturating_sub(heard).as_secs_f64();
     // Measured: reported 0.39 s after the onset (0.51 s into the run), the uplink delay then
     // 86 ms and rising 0.16 s/s; it reaches 1.41 s by the end.
-    assert!(after <= 0.5, "reported {after} s after the onset: {report:?}");
+    assert!(
+        after <= 0.5,
+        "reported {after} s after the onset: {report:?}"
+    );
     assert!(report.slope > 0.15 && report.uplink_s > 0.08, "{report:?}");
     assert_eq!(station.uplink_latency().growth_reports, 1);
     assert!(station.uplink_latency().max_uplink_ms.expect("measured") > 1000.0);

@@ -196,7 +196,10 @@ impl StationRecorder {
             StationEvent::VehicleHealth { at, health } => log.text(
                 *at,
                 true,
-                format!("vehicle health: {}", crate::vehicle_link::health_text(Some(health))),
+                format!(
+                    "vehicle health: {}",
+                    crate::vehicle_link::health_text(Some(health))
+                ),
             ),
         }
     }

@@ -148,15 +148,17 @@ mod tests {
         VEHICLE_HEALTH.emit(&mut out);
         assert_eq!(
             out,
-            [
-                3, 0, 1, 0, 2, 0, 1, 0, 0, 0, 0x39, 0x30, 4, 0, 1, 0, 0x12
-            ]
+            [3, 0, 1, 0, 2, 0, 1, 0, 0, 0, 0x39, 0x30, 4, 0, 1, 0, 0x12]
         );
         assert_eq!(VehicleHealth::parse(&out), Ok(VEHICLE_HEALTH));
         assert_eq!(VEHICLE_HEALTH.imu_faults(), 7);
         for bad in [0x01, 0x10, 0x13, 0x1F, 0xF0] {
             out[16] = bad;
-            assert_eq!(VehicleHealth::parse(&out), Err(DecodeError::Malformed), "{bad:#x}");
+            assert_eq!(
+                VehicleHealth::parse(&out),
+                Err(DecodeError::Malformed),
+                "{bad:#x}"
+            );
         }
         // Every valid last byte re-encodes to itself.
         for count in 0u8..16 {

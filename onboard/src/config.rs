@@ -245,8 +245,8 @@ impl Default for LinuxConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TelemetryConfig {
-    /// Telemetry frames per second \[Hz\], a divisor of the loop rate. Default 10 Hz: a 39-byte
-    /// frame at 10 Hz uses 41 % of a 9600-baud link; at 57600 baud 50 Hz is fine.
+    /// Telemetry frames per second \[Hz\], a divisor of the loop rate. Default 10 Hz: a 42-byte
+    /// frame at 10 Hz uses 44 % of a 9600-baud link; at 57600 baud 50 Hz is fine.
     pub rate_hz: u32,
     /// Heartbeats per second \[Hz\], a divisor of the loop rate.
     pub heartbeat_hz: u32,

@@ -234,6 +234,12 @@ fn a_critical_battery_in_flight_lands_the_vehicle() {
         from: ArmState::Armed,
         to: ArmState::Landing
     }));
+    // What the VehicleHealth frame tells the ground.
+    let h = rig.node.health();
+    assert_eq!(
+        (h.self_lands, h.last_self_land),
+        (1, Some(protocol::SelfLandCause::Battery))
+    );
 }
 
 /// A loop that misses too many deadlines in flight lands the vehicle the same way.
@@ -251,6 +257,12 @@ fn an_unhealthy_loop_in_flight_lands_the_vehicle() {
     assert!(
         events.contains(&NodeEvent::SelfLand(LandCause::LoopMissedTicks(150))),
         "{events:?}"
+    );
+    rig.node.set_missed_deadlines(1234);
+    let h = rig.node.health();
+    assert_eq!(
+        (h.self_lands, h.last_self_land, h.missed_deadlines),
+        (1, Some(protocol::SelfLandCause::LoopDeadlines), 1234)
     );
 }
 

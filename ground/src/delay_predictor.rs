@@ -28,9 +28,9 @@ use nalgebra::Vector3;
 
 use crate::law::{GroundOutput, PoseEstimate};
 
-/// Commands kept [count]: 0.64 s at the 100 Hz law rate, more than the longest look-ahead
-/// (`latency_compensation_max`, at most 0.5 s).
-const RING: usize = 64;
+/// Commands kept [count]: 2.56 s at the 100 Hz law rate, 0.71 s at a 360 Hz mocap's, more than
+/// the longest look-ahead (`latency_compensation_max`, at most 0.5 s). The law runs once per pose.
+const RING: usize = 256;
 
 /// One command's model acceleration.
 #[derive(Debug, Clone, Copy, Default)]

@@ -3,13 +3,17 @@
 //! compensates it (docs/latency.md), and reports a queue that grows. Deterministic, virtual time;
 //! the bounds sit close to the values measured when they were written (in the comments).
 
+use core::time::Duration;
+
+use ground::gains::GroundGains;
+use ground::pid::GroundController;
 use ground::scenario::Scenario;
-use ground::station::{Station, StationEvent};
+use ground::station::{Station, StationConfig, StationEvent};
 use ground::vehicle_link::LinkState;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::VehicleHealth;
 use sim_link::faults::{FaultPlan, Window};
-use sim_link::lockstep::{FlightConfig, FlightResult, fly};
+use sim_link::lockstep::{FlightConfig, FlightResult, fly, pose_filter_for};
 use sim_link::plant::VehicleAirframe;
 
 /// Flies `cfg` with the paper's nodes, the vehicle sending VehicleHealth at 1 Hz (off in
@@ -147,4 +151,40 @@ fn a_queue_that_grows_is_reported_within_a_second() {
     assert!(report.slope > 0.15 && report.uplink_s > 0.08, "{report:?}");
     assert_eq!(station.uplink_latency().growth_reports, 1);
     assert!(station.uplink_latency().max_uplink_ms.expect("measured") > 1000.0);
+}
+
+#[test]
+fn with_the_compensation_off_lab_flies_as_before_it() {
+    // `latency_compensation_max = 0`: the echo is still measured, the law aims at now. lab
+    // paper-15 seed 1 then flies the figures pinned before the compensation (MAE ξ 4.727 mm,
+    // AME 21.9 mm; 2.908 / 11.8 mm with it, sim-link/tests/acceptance.rs).
+    let cfg = lab_with("paper-15", &[], false);
+    let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
+    let mut node = VehicleNode::new(&cfg.node_config());
+    let mut station = Station::new(
+        StationConfig {
+            link_baud: cfg.profile.link.baud,
+            latency_compensation_max: Duration::ZERO,
+            ..StationConfig::default()
+        },
+        cfg.scenario.clone(),
+        GroundController::new(cfg.controller, GroundGains::paper(), cfg.pid.ground),
+        pose_filter_for(&cfg.profile),
+    );
+    let r = fly(&cfg, &airframe, &mut node, &mut station);
+    assert!(
+        (r.metrics.mae_xi_m / 4.7268e-3 - 1.0).abs() < 0.005,
+        "{}",
+        r.metrics.mae_xi_m
+    );
+    assert!(
+        (r.metrics.ame_xi_m / 21.872e-3 - 1.0).abs() < 0.005,
+        "{}",
+        r.metrics.ame_xi_m
+    );
+    assert_eq!(station.compensation_horizon(), 0.0);
+    // Measured all the same: 5 ms + 2.78 ms of air time = 7.78 ms; measured 8.24 ms (the 1 kHz
+    // tick on which the vehicle takes the age).
+    let up = station.uplink_delay().expect("measured");
+    assert!((0.0077..0.0088).contains(&up), "{up}");
 }

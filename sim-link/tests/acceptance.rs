@@ -96,9 +96,9 @@ fn ideal_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 0.100_48e-3,
-            ame_xi_m: 0.657_7e-3,
-            mae_psi_rad: 3.186_6e-3,
+            mae_xi_m: 0.098_09e-3,
+            ame_xi_m: 0.645_8e-3,
+            mae_psi_rad: 3.178_0e-3,
             pwm_pct: (49.02, 54.16),
         },
     );
@@ -111,9 +111,9 @@ fn ideal_paper_18_and_beta_converges() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 1.354_5e-3,
-            ame_xi_m: 23.351e-3,
-            mae_psi_rad: 3.881_9e-3,
+            mae_xi_m: 1.375_7e-3,
+            ame_xi_m: 23.465e-3,
+            mae_psi_rad: 3.928_2e-3,
             pwm_pct: (41.45, 56.18),
         },
     );
@@ -128,10 +128,10 @@ fn lab_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.726_8e-3,
-            ame_xi_m: 21.872e-3,
-            mae_psi_rad: 4.048_4e-3,
-            pwm_pct: (31.90, 68.74),
+            mae_xi_m: 2.907_9e-3,
+            ame_xi_m: 11.767e-3,
+            mae_psi_rad: 4.126_3e-3,
+            pwm_pct: (34.20, 67.40),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -143,41 +143,42 @@ fn lab_paper_18() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.522_4e-3,
-            ame_xi_m: 23.252e-3,
-            mae_psi_rad: 4.311_0e-3,
-            pwm_pct: (33.78, 61.76),
+            mae_xi_m: 3.633_9e-3,
+            ame_xi_m: 24.647e-3,
+            mae_psi_rad: 4.504_4e-3,
+            pwm_pct: (34.19, 61.49),
         },
     );
 }
 
-/// `harsh` is not good enough yet (AME ξ 0.25 m on paper-15 seed 1, 1 crash in 10 seeds: the
-/// envelope issue's work); held here so that it is known, and so that it can only change on purpose.
-/// Since the air law's rate correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no
-/// longer turn into metre-scale excursions (seed 1: 0.38 → 0.25 m; docs/paper-to-code.md). Since
-/// `stale_after_s` is 0.2 s (the hold rides a burst through on the extrapolated setpoint instead of
-/// levelling mid-burst), seed 1: paper-15 MAE 9.90 → 9.62 mm, AME 204 → 194 mm; paper-18 MAE 7.27
-/// → 7.10 mm, AME 92.5 → 59.0 mm (docs/simulator.md, "Loss bursts").
+/// `harsh` is not good enough yet over seeds 1–20 (the envelope issue's work); seed 1 is held here
+/// so that it is known, and so that it can only change on purpose. Since the air law's rate
+/// correction is bounded (A51 = 6 rad/s, `AirGains::flight`) loss bursts no longer turn into
+/// metre-scale excursions (paper-15 seed 1: AME 0.38 → 0.25 m; docs/paper-to-code.md); since the
+/// ground compensates the measured uplink delay (21.7 ms at 9600 baud, docs/latency.md) and the
+/// vehicle holds for `stale_after_s` = 0.2 s ("Loss bursts" in docs/simulator.md): paper-15 MAE
+/// 5.78 mm, AME 100 mm; paper-18 4.82 mm, 28.7 mm (each change alone: 5.95 / 150 and 4.98 / 81.4
+/// with the compensation, 9.62 / 194 and 7.10 / 59.0 with the longer hold).
 #[test]
 fn harsh_paper_15_and_18_as_they_are_today() {
     let m = fly("paper-15", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 9.622_6e-3,
-            ame_xi_m: 0.194_08,
-            mae_psi_rad: 18.082e-3,
-            pwm_pct: (0.0, 76.54),
+            mae_xi_m: 5.775_9e-3,
+            ame_xi_m: 0.100_10,
+            mae_psi_rad: 9.493_5e-3,
+            pwm_pct: (20.69, 70.24),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 7.097_9e-3,
-            ame_xi_m: 0.058_96,
-            mae_psi_rad: 16.864e-3,
-            pwm_pct: (0.0, 73.66),
+            mae_xi_m: 4.822_1e-3,
+            ame_xi_m: 0.028_74,
+            mae_psi_rad: 9.236_8e-3,
+            pwm_pct: (11.41, 66.75),
         },
     );
 }
@@ -198,7 +199,8 @@ fn lockstep_is_deterministic_per_seed() {
 /// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
 /// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
 /// than the software believes (crashed 5/5 seeds before), and a 100 ms uplink latency (crashed 1/5,
-/// AME ξ 0.60 m median). Held to their measured figures like the rows above.
+/// AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m since the ground compensates
+/// the measured delay). Held to their measured figures like the rows above.
 #[test]
 fn envelope_points_held_by_the_bounded_rate_correction() {
     let lab_with = |set: &str| {
@@ -206,8 +208,8 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
         fly("paper-15", profile, 1)
     };
     for (set, mae_xi_m, ame_xi_m) in [
-        ("plant.mass_scale=0.7", 27.889e-3, 0.161_43),
-        ("link.latency_s=0.1", 45.330e-3, 0.345_44),
+        ("plant.mass_scale=0.7", 29.104e-3, 0.168_17),
+        ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
     ] {
         let m = lab_with(set);
         let ctx = serde_json::to_string(&m).unwrap_or_default();

@@ -186,6 +186,17 @@ impl StationRecorder {
                 format!("vehicle link {} -> {}", from.name(), to.name()),
             ),
             StationEvent::Warning { at, message } => log.text(*at, true, (*message).to_string()),
+            StationEvent::LinkDelay { at, report } => {
+                log.text(*at, true, crate::uplink_latency::describe(report))
+            }
+            StationEvent::VehicleHealth { at, health } => log.text(
+                *at,
+                true,
+                format!(
+                    "vehicle health: {}",
+                    crate::vehicle_link::health_text(Some(health))
+                ),
+            ),
         }
     }
 }

@@ -454,19 +454,20 @@ fn cut_for_good(cut: f64) -> FaultPlan {
 }
 
 /// Issue 10's targets: touchdown ≤ 0.5 m/s vertical and horizontal, drift ≤ 3 m, no motor cut
-/// above 5 cm. Measured worst: 0.230 m/s, 0.495 m/s, 1.27 m, cut on the floor (table in
+/// above 5 cm. Measured worst: 0.227 m/s, 0.424 m/s, 1.34 m, cut on the floor (table in
 /// docs/failsafe.md).
 #[test]
 fn a_link_cut_for_good_lands_gently_near_where_it_was() {
     let [v, h, drift, cut] = worst("link cut", &campaign(cut_for_good));
     assert!(v < 0.25, "vertical {v} m/s");
-    assert!(h < 0.5, "horizontal {h} m/s");
+    assert!(h < 0.45, "horizontal {h} m/s");
     assert!(drift < 1.4, "drift {drift} m");
     assert!(cut < 0.01, "cut at {cut} m");
 }
 
 /// The same with an upward push of 0.5 m/s² for the whole outage, unknown to the trim: the
-/// speed loop's integral descends through it. Measured worst: 0.282 m/s, 0.588 m/s, 1.94 m.
+/// speed loop's integral descends through it. Measured worst: 0.275 m/s, 0.487 m/s, 1.92 m
+/// (0.588 m/s horizontal with `stale_after_s` = 0.1 s: now within issue 10's 0.5 m/s here too).
 #[test]
 fn a_link_cut_for_good_lands_against_an_updraft() {
     let rows = campaign(|cut| FaultPlan {
@@ -481,7 +482,7 @@ fn a_link_cut_for_good_lands_against_an_updraft() {
     });
     let [v, h, drift, cut] = worst("link cut + updraft 0.5 m/s²", &rows);
     assert!(v < 0.3, "vertical {v} m/s");
-    assert!(h < 0.62, "horizontal {h} m/s");
+    assert!(h < 0.5, "horizontal {h} m/s");
     assert!(drift < 2.1, "drift {drift} m");
     assert!(cut < 0.01, "cut at {cut} m");
 }

@@ -188,28 +188,6 @@ struct StepInputs {
     drag: Option<Drag>,
 }
 
-/// What turns a wrench and a perturbation into [`StepInputs`]: 1/m, J⁻¹, g and the drag.
-#[derive(Debug, Clone, Copy)]
-struct Scales {
-    inv_mass: f64,
-    inv_inertia: Vector3<f64>,
-    gravity: f64,
-    drag: Option<Drag>,
-}
-
-impl Scales {
-    #[inline(always)]
-    fn inputs(&self, input: &BodyWrench, dist: &DisturbanceWrench) -> StepInputs {
-        let inv_m = self.inv_mass;
-        StepInputs {
-            thrust_per_mass: input.thrust * inv_m,
-            accel_external: Vector3::new(0.0, 0.0, self.gravity) - dist.force * inv_m,
-            ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
-            drag: self.drag,
-        }
-    }
-}
-
 /// State-dependent linear drag, world frame: the force −C (ξ̇ − w).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drag {
@@ -290,37 +268,17 @@ impl RigidBody {
     /// in the integrator's flat form from one step to the next.
     pub fn step_n(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64, n: u32) {
         let inputs = self.step_inputs(input, dist);
-        self.run_n(dt, n, || inputs);
-    }
-
-    /// `n` steps of `dt` with the wrench `input()` returns before each (a lagged command), the
-    /// perturbation held: [`Self::step`] `n` times, bit for bit, without leaving the integrator's
-    /// flat form between steps in flight.
-    pub fn step_n_with(
-        &mut self,
-        dist: &DisturbanceWrench,
-        dt: f64,
-        n: u32,
-        mut input: impl FnMut() -> BodyWrench,
-    ) {
-        let scales = self.scales();
-        self.run_n(dt, n, || scales.inputs(&input(), dist));
-    }
-
-    /// `n` steps with the inputs `inputs()` returns before each.
-    #[inline(always)]
-    fn run_n(&mut self, dt: f64, n: u32, mut inputs: impl FnMut() -> StepInputs) {
         let mut left = n;
         while left > 0 {
             if self.on_floor {
                 // Take-off and contact are decided step by step, as in `step`.
-                self.advance(&inputs(), dt);
+                self.advance(&inputs, dt);
                 left -= 1;
                 continue;
             }
             let mut s = to_flat(&self.state);
             while left > 0 {
-                s = self.rk4_flat(&s, &inputs(), dt);
+                s = self.rk4_flat(&s, &inputs, dt);
                 left -= 1;
                 if self.floor_enabled && s[2] >= 0.0 {
                     break;
@@ -334,14 +292,11 @@ impl RigidBody {
     }
 
     fn step_inputs(&self, input: &BodyWrench, dist: &DisturbanceWrench) -> StepInputs {
-        self.scales().inputs(input, dist)
-    }
-
-    fn scales(&self) -> Scales {
-        Scales {
-            inv_mass: self.inv_mass,
-            inv_inertia: self.inv_inertia,
-            gravity: self.params.gravity,
+        let inv_m = self.inv_mass;
+        StepInputs {
+            thrust_per_mass: input.thrust * inv_m,
+            accel_external: Vector3::new(0.0, 0.0, self.params.gravity) - dist.force * inv_m,
+            ang_accel_input: (input.torque - dist.torque).component_mul(&self.inv_inertia),
             drag: self.drag,
         }
     }
@@ -470,9 +425,7 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
 }
 
 /// First-order lag per rotor, T(k+1) = T_cmd + (T(k) − T_cmd)·e^(−dt/τm), exact for a
-/// command held over the step. Every rotor has the same τm and the mixer is linear, so the same
-/// lag applied to the wrench (u, τφ, τθ, τψ) the rotor thrusts make is the same model: the
-/// simulated vehicle lags the wrench and un-mixes once per millisecond instead of every 0.1 ms.
+/// command held over the step.
 #[derive(Debug, Clone, Copy)]
 pub struct MotorLag {
     /// e^(−dt/τm), 0 when τm = 0 (no lag).
@@ -549,46 +502,6 @@ mod tests {
         // It did tumble: the attitude moved far from the start.
         assert!(start_att.angle_to(&body.state().attitude()) > 0.5);
         assert!(body.state().pos.norm() < 1e-12);
-    }
-
-    #[test]
-    fn lagging_the_wrench_is_lagging_the_rotors() {
-        // The vehicle's lag runs on the wrench (MotorLag's doc): against the rotor-by-rotor lag
-        // un-mixed every substep, through a take-off and 0.5 s of changing commands.
-        let v = VehicleParams::paper();
-        let air = VehicleAirframe::new(&v);
-        let params = RigidBodyParams::from_vehicle(&v);
-        let start = RigidState::at_rest(Vector3::zeros(), 0.2);
-        let (mut a, mut b) = (RigidBody::new(params, start), RigidBody::new(params, start));
-        let (mut rotors, mut wrench) = (MotorLag::new(0.03, DT), MotorLag::new(0.03, DT));
-        let dist = DisturbanceWrench::default();
-        for ms in 0..500 {
-            let k = f64::from(ms);
-            let command = [
-                3.2,
-                3.0 + 0.3 * (k * 0.05).sin(),
-                3.1,
-                2.9 + 0.2 * (k * 0.03).cos(),
-            ];
-            for _ in 0..10 {
-                a.step(&air.unmix(&rotors.step(&command)), &dist, DT);
-            }
-            let w = air.unmix(&command);
-            let cmd = [w.thrust, w.torque.x, w.torque.y, w.torque.z];
-            b.step_n_with(&dist, DT, 10, || {
-                let [thrust, x, y, z] = wrench.step(&cmd);
-                BodyWrench {
-                    thrust,
-                    torque: Vector3::new(x, y, z),
-                }
-            });
-        }
-        let (sa, sb) = (a.state(), b.state());
-        assert!(sa.pos.z < -0.1, "it took off: {}", sa.pos.z);
-        // Rounding only: measured 1e-15 m, 1e-15 rad/s.
-        assert!((sa.pos - sb.pos).norm() < 1e-12, "{} vs {}", sa.pos, sb.pos);
-        assert!((sa.omega - sb.omega).norm() < 1e-12);
-        assert!((sa.q.coords - sb.q.coords).norm() < 1e-12);
     }
 
     #[test]

@@ -41,7 +41,7 @@ use crate::faults::{FaultPlan, IMU_SPIKE_RAD_S};
 use crate::metrics::{
     AIRBORNE_Z_M, LinkCounts, Metrics, MetricsAccumulator, Sample, TickObservation,
 };
-use crate::plant::{Airframe, BodyWrench, MotorLag, RigidBody, RigidBodyParams, RigidState};
+use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState};
 use crate::profile::Profile;
 use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
 use onboard::law::AttitudeState;
@@ -304,16 +304,10 @@ impl<'a> SimVehicle<'a> {
         }
         match &mut self.lag {
             Some(lag) => {
-                // The lag on the wrench, not the rotors: the same model (MotorLag's doc).
-                let w = self.airframe.unmix(&command);
-                let cmd = [w.thrust, w.torque.x, w.torque.y, w.torque.z];
-                self.body.step_n_with(&dist, dt_plant, PLANT_SUBSTEPS, || {
-                    let [thrust, tx, ty, tz] = lag.step(&cmd);
-                    BodyWrench {
-                        thrust,
-                        torque: Vector3::new(tx, ty, tz),
-                    }
-                });
+                for _ in 0..PLANT_SUBSTEPS {
+                    let input = self.airframe.unmix(&lag.step(&command));
+                    self.body.step(&input, &dist, dt_plant);
+                }
             }
             None => {
                 let input = self.airframe.unmix(&command);

@@ -15,26 +15,40 @@ use nix::sys::signal::Signal;
 mod ground_rig;
 use ground_rig::{Flight, exit_0};
 
+/// The length [ms] of the first stall of at least `min_ms` logged after byte `from`.
+fn stall_at_least(p: &e2e_tests::Proc, mut from: usize, min_ms: f64) -> f64 {
+    const NEEDLE: &str = "the control loop stalled for ";
+    loop {
+        let line = p.wait_line_after(from, NEEDLE, Duration::from_secs(10));
+        let ms: f64 = line
+            .split(NEEDLE)
+            .nth(1)
+            .and_then(|r| r.split(" ms").next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no duration in {line:?}"));
+        if ms >= min_ms {
+            return ms;
+        }
+        let text = p.log_text();
+        from = text[from..].find(&line).map_or(text.len(), |i| from + i + line.len());
+    }
+}
+
 #[test]
 fn a_stopped_and_continued_onboard_logs_the_stall_and_the_mission_goes_on() {
     let _one_at_a_time = flight_lock();
     let mut f = Flight::start("onboard-pause", true);
     let mut ground = f.ground("ground", "ground.json");
     f.wait_flying(&mut ground, 3.0);
+    let before = f.onboard.mark();
     f.onboard.signal(Signal::SIGSTOP);
     std::thread::sleep(Duration::from_millis(200));
     f.onboard.signal(Signal::SIGCONT);
-    let line = f
-        .onboard
-        .wait_line("the control loop stalled for", Duration::from_secs(10));
     // Measured "… stalled for 201 ms (200 deadlines skipped, …": the stop plus the signal delivery.
-    let ms: f64 = line
-        .split("stalled for ")
-        .nth(1)
-        .and_then(|r| r.split(" ms").next())
-        .and_then(|v| v.parse().ok())
-        .unwrap_or_else(|| panic!("no duration in {line:?}"));
-    assert!((199.0..600.0).contains(&ms), "{line}");
+    // A loaded machine adds stalls of its own (10–20 ms seen in CI): the first one of at least the
+    // stop's length is the stop.
+    let ms = stall_at_least(&f.onboard, before, 190.0);
+    assert!(ms < 600.0, "stalled for {ms} ms");
     exit_0(&mut ground, Duration::from_secs(60));
     let g = read_json(&f.out.join("ground.json"));
     assert_eq!(g["phase"], "done", "{g}");

@@ -18,8 +18,8 @@ use std::collections::VecDeque;
 use nalgebra::Vector3;
 use protocol::{
     AckStatus, ArmState, Command, CommandAck, CommandKind, Decoder, FailsafeState, Heartbeat,
-    LinkDecoder, LinkSender, LinkStats, Message, MessageType, RefusalReason, Role, Sender, Setpoint,
-    Telemetry, VehicleHealth,
+    LinkDecoder, LinkSender, LinkStats, Message, MessageType, RefusalReason, Role, Sender,
+    Setpoint, Telemetry, VehicleHealth,
 };
 
 use crate::delay_predictor::DelayPredictor;
@@ -247,8 +247,8 @@ pub enum StationEvent {
         /// The measured delay and its trend.
         report: DelayReport,
     },
-    /// A VehicleHealth frame whose counters differ from the previous one: the vehicle counted
-    /// new faults (logged at WARN with the counts).
+    /// A VehicleHealth frame whose fault counters (all but the missed deadlines) differ from the
+    /// previous one: the vehicle counted new faults (logged at WARN with the counts).
     VehicleHealth {
         /// When it arrived.
         at: Duration,
@@ -1119,7 +1119,15 @@ impl Station {
             Message::CommandAck(ack) => self.on_ack(ack, now),
             Message::LinkStatus(s) => self.vehicle_link = Some(s),
             Message::VehicleHealth(h) => {
-                if self.vehicle_health.unwrap_or_default() != h {
+                // Missed deadlines alone are not an event: a loaded companion computer misses a few
+                // every second; they are in the progress line and the summary, and the vehicle
+                // lands itself when they pass its limit (a self-land, which is an event).
+                let old = self.vehicle_health.unwrap_or_default();
+                let faults_changed = VehicleHealth {
+                    missed_deadlines: old.missed_deadlines,
+                    ..h
+                } != old;
+                if faults_changed {
                     self.events
                         .push_back(StationEvent::VehicleHealth { at: now, health: h });
                 }

@@ -353,4 +353,18 @@ fn the_vehicles_fault_counters_arrive_in_vehicle_health_frames_and_changes_are_e
     // The same counts a second later: no new event.
     rig.reply(Message::VehicleHealth(health));
     assert_eq!(events(&mut rig), 0);
+    // More missed deadlines alone (a loaded computer): counted, not an event.
+    let busier = protocol::VehicleHealth {
+        missed_deadlines: 45,
+        ..health
+    };
+    rig.reply(Message::VehicleHealth(busier));
+    assert_eq!(rig.st.vehicle_health(), Some(&busier));
+    assert_eq!(events(&mut rig), 0);
+    // A new fault with them: an event.
+    rig.reply(Message::VehicleHealth(protocol::VehicleHealth {
+        imu_spikes: 3,
+        ..busier
+    }));
+    assert_eq!(events(&mut rig), 1);
 }

@@ -30,7 +30,9 @@ fn stall_at_least(p: &e2e_tests::Proc, mut from: usize, min_ms: f64) -> f64 {
             return ms;
         }
         let text = p.log_text();
-        from = text[from..].find(&line).map_or(text.len(), |i| from + i + line.len());
+        from = text[from..]
+            .find(&line)
+            .map_or(text.len(), |i| from + i + line.len());
     }
 }
 

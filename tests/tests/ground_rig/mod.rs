@@ -28,6 +28,12 @@ pub fn exit_0(p: &mut Proc, limit: Duration) {
     }
 }
 
+fn spawn_onboard(args: &[String], out: &std::path::Path, name: &str) -> Proc {
+    let onboard = Proc::spawn(&binaries().join("onboard"), args, out, name);
+    onboard.wait_line("rt-loop: SCHED_FIFO", Duration::from_secs(20));
+    onboard
+}
+
 /// sim-link and onboard running, ready for a ground.
 pub struct Flight {
     pub serve: Proc,
@@ -38,6 +44,7 @@ pub struct Flight {
     ground_tty: String,
     pose: String,
     scenario: String,
+    onboard_args: Vec<String>,
 }
 
 impl Flight {
@@ -83,13 +90,8 @@ impl Flight {
         let edited = out.join("onboard.toml");
         std::fs::write(&edited, edit(text)).expect("write the onboard config");
         onboard_args[1] = edited.display().to_string();
-        let onboard = Proc::spawn(
-            &bins.join("onboard"),
-            &[onboard_args, vec![s("--insecure")]].concat(),
-            &out,
-            "onboard",
-        );
-        onboard.wait_line("rt-loop: SCHED_FIFO", Duration::from_secs(20));
+        onboard_args.push(s("--insecure"));
+        let onboard = spawn_onboard(&onboard_args, &out, "onboard");
         Self {
             serve,
             onboard,
@@ -98,7 +100,14 @@ impl Flight {
             ground_tty: field("ground_tty"),
             pose,
             scenario,
+            onboard_args,
         }
+    }
+
+    /// Starts another onboard daemon (log `name`.log) on the vehicle's port, as the first one was
+    /// started, and waits until its loop runs.
+    pub fn start_onboard(&self, name: &str) -> Proc {
+        spawn_onboard(&self.onboard_args, &self.out, name)
     }
 
     /// Starts a ground (log `name`.log) writing its summary to `summary` in the output directory.

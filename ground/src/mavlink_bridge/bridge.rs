@@ -32,7 +32,7 @@ use mavlink::dialects::common::{
     PARAM_VALUE_DATA, POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask, RADIO_STATUS_DATA,
     STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
-use protocol::{ArmState, FailsafeState, Telemetry};
+use protocol::{ArmState, CommandKind, FailsafeState, RefusalReason, Telemetry};
 
 use super::commands::{Awaiting, Decision, StationRequest, decide};
 use super::mapping;
@@ -133,6 +133,8 @@ pub struct Bridge {
     pose_at: Option<Duration>,
     seen: Option<Seen>,
     ever_heard: bool,
+    /// The refusal already said in a STATUSTEXT.
+    last_refusal: Option<(CommandKind, RefusalReason)>,
     mark: Option<LinkMark>,
     /// Delivery ratios (uplink, downlink) over the last window.
     quality: (Option<f64>, Option<f64>),
@@ -160,6 +162,7 @@ impl Bridge {
             pose_at: None,
             seen: None,
             ever_heard: false,
+            last_refusal: None,
             mark: None,
             quality: (None, None),
             stats: BridgeStats::default(),
@@ -419,23 +422,32 @@ impl Bridge {
                 self.text(MAV_SEVERITY_CRITICAL, "Vehicle telemetry lost");
             }
         }
+        // Before the phase change it causes; 50 characters: "Arm refused: pre-flight failed: gyro
+        // not still" fits.
+        if view.refusal != self.last_refusal {
+            self.last_refusal = view.refusal;
+            if let Some((kind, reason)) = view.refusal {
+                self.text(MAV_SEVERITY_WARNING, &format!("{kind:?} refused: {reason}"));
+            }
+        }
         if before.phase != view.phase {
-            let (sev, text) = match view.phase {
-                MissionPhase::WaitPose => (MAV_SEVERITY_INFO, "Mission: waiting for pose"),
+            let (sev, text): (MavSeverity, String) = match view.phase {
+                MissionPhase::WaitPose => (MAV_SEVERITY_INFO, "Mission: waiting for pose".into()),
                 MissionPhase::Arming if self.cfg.gcs_arms => (
                     MAV_SEVERITY_NOTICE,
-                    "Ready to arm: arming starts the mission",
+                    "Ready to arm: arming starts the mission".into(),
                 ),
-                MissionPhase::Arming => (MAV_SEVERITY_INFO, "Mission: arming"),
-                MissionPhase::Flying => (MAV_SEVERITY_INFO, "Mission: flying the scenario"),
-                MissionPhase::Landing => (MAV_SEVERITY_INFO, "Mission: landing"),
-                MissionPhase::Disarming => (MAV_SEVERITY_INFO, "Mission: disarming"),
-                MissionPhase::Done => (MAV_SEVERITY_INFO, "Mission done: disarmed"),
+                MissionPhase::Arming => (MAV_SEVERITY_INFO, "Mission: arming".into()),
+                MissionPhase::Flying => (MAV_SEVERITY_INFO, "Mission: flying the scenario".into()),
+                MissionPhase::Landing => (MAV_SEVERITY_INFO, "Mission: landing".into()),
+                MissionPhase::Disarming => (MAV_SEVERITY_INFO, "Mission: disarming".into()),
+                MissionPhase::Done => (MAV_SEVERITY_INFO, "Mission done: disarmed".into()),
                 MissionPhase::Aborted => {
-                    (MAV_SEVERITY_CRITICAL, "Mission aborted: see the ground log")
+                    let reason = view.abort_reason.unwrap_or("see the ground log");
+                    (MAV_SEVERITY_CRITICAL, format!("Mission aborted: {reason}"))
                 }
             };
-            self.text(sev, text);
+            self.text(sev, &text);
         }
         // The failsafe stage means something only while the motors run (see mapping::system_status).
         let running = now_seen.arm.is_some_and(mapping::motors_armed);

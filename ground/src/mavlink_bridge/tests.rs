@@ -7,8 +7,8 @@ use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use protocol::{
-    ArmState, CommandAck, CommandKind, Decoder, FailsafeState, LinkCounters, Message, Sender,
-    Telemetry,
+    ArmState, CommandAck, CommandKind, Decoder, FailsafeState, LinkCounters, Message,
+    PreflightCheck, RefusalReason, Sender, Telemetry,
 };
 
 use super::commands::StationRequest;
@@ -64,6 +64,8 @@ struct Rig {
     heard: Vec<(Duration, MavHeader, MavMessage)>,
     telemetry_on: bool,
     uplink_received: u16,
+    /// A command the vehicle refuses, with the reason its ack gives.
+    refuse: Option<(CommandKind, RefusalReason)>,
 }
 
 impl Rig {
@@ -102,6 +104,7 @@ impl Rig {
             heard: Vec::new(),
             telemetry_on: true,
             uplink_received: 0,
+            refuse: None,
         }
     }
 
@@ -165,6 +168,12 @@ impl Rig {
                     self.uplink_received = self.uplink_received.wrapping_add(1);
                     if let Message::Command(c) = f.message {
                         self.commands.push((self.now, c.kind));
+                        if let Some((kind, reason)) = self.refuse
+                            && kind == c.kind
+                        {
+                            self.reply(Message::CommandAck(CommandAck::refused(kind, reason)));
+                            continue;
+                        }
                         self.arm = match c.kind {
                             CommandKind::Arm => ArmState::Armed,
                             CommandKind::Disarm => ArmState::Disarmed,
@@ -339,6 +348,42 @@ fn a_gcs_arm_starts_the_mission_through_the_acked_command_path_and_land_lands_it
     // The mission was 3 s long: it landed on the GCS's command, not at the end of the scenario.
     assert!(landed_from < at + ms(300 + 3000));
     assert!(rig.texts().iter().any(|(_, t)| t == "Mission: landing"));
+}
+
+#[test]
+fn a_refusal_and_the_abort_reach_the_gcs_with_their_reasons() {
+    let mut rig = Rig::new(ArmAuthority::Auto);
+    rig.refuse = Some((
+        CommandKind::Arm,
+        RefusalReason::Preflight(PreflightCheck::GyroNotStill),
+    ));
+    rig.run_until(ms(1500));
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    let texts = rig.texts();
+    assert!(
+        texts.contains(&(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            "Arm refused: pre-flight failed: gyro not still".into()
+        )),
+        "{texts:?}"
+    );
+    assert!(
+        texts.contains(&(
+            MavSeverity::MAV_SEVERITY_CRITICAL,
+            "Mission aborted: arm refused by the vehicle".into()
+        )),
+        "{texts:?}"
+    );
+    // Said once, not on every pass, and before the abort it causes.
+    let at = |needle: &str| texts.iter().position(|(_, t)| t.starts_with(needle));
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|(_, t)| t.starts_with("Arm refused"))
+            .count(),
+        1
+    );
+    assert!(at("Arm refused") < at("Mission aborted"), "{texts:?}");
 }
 
 #[test]

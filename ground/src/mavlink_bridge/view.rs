@@ -3,7 +3,7 @@
 
 use core::time::Duration;
 
-use protocol::{LinkStats, Setpoint, Telemetry};
+use protocol::{CommandKind, LinkStats, RefusalReason, Setpoint, Telemetry};
 
 use crate::law::{GroundOutput, PoseEstimate};
 use crate::station::{MissionPhase, Station};
@@ -32,6 +32,10 @@ pub struct StationView {
     pub downlink: LinkStats,
     /// Whether the ground law's integrators run (the vehicle follows the ground's setpoints).
     pub integrating: bool,
+    /// Why the mission was aborted (or is being landed to abort), if it was.
+    pub abort_reason: Option<&'static str>,
+    /// The last command the vehicle refused and the reason its ack gave.
+    pub refusal: Option<(CommandKind, RefusalReason)>,
 }
 
 impl StationView {
@@ -50,6 +54,8 @@ impl StationView {
             telemetry: station.telemetry().copied(),
             downlink: *station.link_stats(),
             integrating: station.integrating(),
+            abort_reason: station.abort_reason(),
+            refusal: station.refusal(),
         }
     }
 }

@@ -615,11 +615,12 @@ impl Daemon {
         if f != self.pose_filter_seen {
             self.pose_filter_seen = f;
             tracing::warn!(
-                "poses refused so far: gated {} (pose losses {}), repeated {}, stamps back {}, not \
-                 finite {}, filter restarts {}",
+                "poses refused so far: gated {} (pose losses {}), repeated {} (frozen runs {}), \
+                 stamps back {}, not finite {}, filter restarts {}",
                 f.gated,
                 f.gate_losses,
                 f.repeated,
+                f.frozen_runs,
                 f.out_of_order,
                 f.not_finite,
                 f.resets

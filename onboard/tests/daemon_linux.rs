@@ -399,7 +399,10 @@ fn the_buffered_imu_flies_the_daemon_from_timestamped_scans() {
     drop(ground);
     let fed = feeder.expect("feeder").join().expect("feeder thread");
     assert_eq!(status.code(), Some(0), "stderr:\n{stderr}");
-    assert!(fed > 10, "scans written: {fed}");
+    // The arming above is the proof that the scans kept the IMU fresh (an Arm is refused with
+    // StaleImu otherwise); how many the feeder got written before SIGINT is scheduling: 10 on a
+    // loaded machine once, hundreds when idle.
+    assert!(fed > 0, "scans written: {fed}");
     assert_stopped(&chip);
     assert_eq!(
         fs::read_to_string(root.join("sys/bus/iio/devices/iio:device0/sampling_frequency"))

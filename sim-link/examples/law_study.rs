@@ -8,11 +8,17 @@
 //!   correction"): the air law's A51 from the paper's 50 rad/s down to 2 rad/s, A52 scaled so that
 //!   A51·A52 stays 30 /s.
 //!
+//! - `cargo run --release -p sim-link --example law_study -- psd` ("Desired-angle rates", the θd
+//!   noise): the pose filter's jerk PSD (`PoseFilterParams::pos_jerk_psd`) from the default 10 down
+//!   to 0.3 m²/s⁵, with the ground's delay compensation on, over the acceptance cases (harsh seeds
+//!   1–20) and the lab envelope points, then the θd noise at hover in `lab` per PSD.
+//!
 //! Each prints one markdown table: medians over the seeds; "x/N" counts crashes under the honest
 //! definition (docs/simulator.md, "Outcome metrics").
 
 use ground::gains::{DesiredRates, GroundGains};
 use ground::law::GroundLaw;
+use ground::pose_filter::{PoseFilter, PoseFilterParams};
 use ground::scenario::Scenario;
 use ground::station::{Station, StationConfig};
 use onboard::law::AirGains;
@@ -116,11 +122,109 @@ const CASES: &[Case] = &[
     },
 ];
 
-/// One way of flying: the ground's rate source and the air law's gains.
+/// The `psd` study's cases: the acceptance figures (ideal, lab, harsh seeds 1–20) and the lab
+/// envelope points of docs/simulator.md.
+const PSD_CASES: &[Case] = &[
+    Case {
+        name: "paper-15 ideal",
+        scenario: "paper-15",
+        profile: "ideal",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-18 ideal",
+        scenario: "paper-18",
+        profile: "ideal",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-15 lab seed 1",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-18 lab seed 1",
+        scenario: "paper-18",
+        profile: "lab",
+        sets: &[],
+        seeds: 1..=1,
+    },
+    Case {
+        name: "paper-15 harsh",
+        scenario: "paper-15",
+        profile: "harsh",
+        sets: &[],
+        seeds: 1..=20,
+    },
+    Case {
+        name: "paper-18 harsh",
+        scenario: "paper-18",
+        profile: "harsh",
+        sets: &[],
+        seeds: 1..=20,
+    },
+    Case {
+        name: "lab, uplink latency 100 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["link.latency_s=0.1"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, uplink latency 150 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["link.latency_s=0.15"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mocap noise 5 mm",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["mocap.pos_noise_m=0.005"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, motor lag 80 ms",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["motor_lag_s=0.08"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, loss 50 %",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["link.loss.independent=0.5"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mass ×0.7",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["plant.mass_scale=0.7"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "lab, mass ×1.3",
+        scenario: "paper-15",
+        profile: "lab",
+        sets: &["plant.mass_scale=1.3"],
+        seeds: 1..=5,
+    },
+];
+
+/// One way of flying: the ground's rate source, the air law's gains and the pose filter's jerk
+/// PSD [m²/s⁵] (`None`: the default).
 #[derive(Clone, Copy)]
 struct Variant {
     rates: DesiredRates,
     air: AirGains,
+    jerk_psd: Option<f64>,
 }
 
 fn rate_candidates() -> Vec<(String, Variant)> {
@@ -132,6 +236,7 @@ fn rate_candidates() -> Vec<(String, Variant)> {
                 Variant {
                     rates,
                     air: AirGains::flight(),
+                    jerk_psd: None,
                 },
             )
         })
@@ -144,6 +249,7 @@ fn a51_candidates() -> Vec<(String, Variant)> {
         Variant {
             rates: DesiredRates::Model,
             air: AirGains::paper(),
+            jerk_psd: None,
         },
     )];
     for a51 in [15.0, 8.0, 6.0, 4.0, 3.0, 2.0] {
@@ -158,10 +264,27 @@ fn a51_candidates() -> Vec<(String, Variant)> {
             Variant {
                 rates: DesiredRates::Model,
                 air,
+                jerk_psd: None,
             },
         ));
     }
     v
+}
+
+fn psd_candidates() -> Vec<(String, Variant)> {
+    [10.0, 3.0, 1.0, 0.3]
+        .into_iter()
+        .map(|q| {
+            (
+                format!("PSD {q}"),
+                Variant {
+                    rates: DesiredRates::Model,
+                    air: AirGains::flight(),
+                    jerk_psd: Some(q),
+                },
+            )
+        })
+        .collect()
 }
 
 fn candidates() -> Vec<(&'static str, DesiredRates)> {
@@ -197,11 +320,23 @@ fn flight(
         desired_rates: v.rates,
         ..GroundGains::paper()
     };
+    let filter = match v.jerk_psd {
+        None => pose_filter_for(&cfg.profile),
+        Some(q) => PoseFilter::new(PoseFilterParams {
+            pos_jerk_psd: q,
+            ..*pose_filter_for(&cfg.profile).params()
+        }),
+    };
+    // As `FlightConfig::station` builds it: the link's baud rate sets the air times the delay
+    // measurement subtracts.
     let mut station = Station::new(
-        StationConfig::default(),
+        StationConfig {
+            link_baud: cfg.profile.link.baud,
+            ..StationConfig::default()
+        },
         cfg.scenario.clone(),
         GroundLaw::new(gains),
-        pose_filter_for(&cfg.profile),
+        filter,
     );
     let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
     let mut nc = cfg.node_config();
@@ -225,11 +360,17 @@ fn main() {
     let cands = match study.as_str() {
         "rates" => rate_candidates(),
         "a51" => a51_candidates(),
+        "psd" => psd_candidates(),
         _ => {
-            eprintln!("usage: law_study rates|a51");
+            eprintln!("usage: law_study rates|a51|psd");
             std::process::exit(2);
         }
     };
+    if study == "psd" {
+        // First: it takes seconds, the case table minutes.
+        hover_noise(&cands);
+        println!();
+    }
     let mut header = String::from("| case | N |");
     let mut rule = String::from("| --- | --- |");
     for (name, _) in &cands {
@@ -237,7 +378,8 @@ fn main() {
         rule += " --- |";
     }
     println!("{header}\n{rule}");
-    for case in CASES {
+    let cases = if study == "psd" { PSD_CASES } else { CASES };
+    for case in cases {
         let mut row = format!("| {} | {} |", case.name, case.seeds.clone().count());
         for (_, variant) in &cands {
             let outs: Vec<Outcome> = case
@@ -264,17 +406,26 @@ fn main() {
             let crashed = outs.iter().filter(|o| o.crashed).count();
             let mae = median(outs.iter().map(|o| o.mae_mm).collect());
             let ame = median(outs.iter().map(|o| o.ame_mm).collect());
-            row += &format!(" {mae:.2} / {ame:.0}, {crashed}/{n} |");
+            let worst = outs.iter().map(|o| o.ame_mm).fold(0.0, f64::max);
+            if study == "psd" {
+                row += &format!(" {mae:.3} / {ame:.1} (worst {worst:.1}), {crashed}/{n} |");
+            } else {
+                row += &format!(" {mae:.2} / {ame:.0}, {crashed}/{n} |");
+            }
         }
         println!("{row}");
     }
-    if study != "rates" {
-        return;
+    if study == "rates" {
+        println!();
+        hover_noise(&cands);
     }
-    println!();
+}
+
+/// The θd and θ̇d noise at hover in `lab` (seed 1, RMS about the mean, t > 5 s) per candidate.
+fn hover_noise(cands: &[(String, Variant)]) {
     println!("| candidate | θd RMS at hover, lab [mrad] | θ̇d RMS at hover, lab [mrad/s] |");
     println!("| --- | --- | --- |");
-    for (name, variant) in &cands {
+    for (name, variant) in cands {
         let r = flight("hover", "lab", &[], 1, *variant, true);
         let tail: Vec<_> = r.samples.iter().filter(|s| s.t > 5.0).collect();
         let rms = |f: &dyn Fn(&sim_link::metrics::Sample) -> f64| {

@@ -17,6 +17,9 @@ use sim_link::lockstep::{FlightConfig, FlightResult, fly_paper};
 use sim_link::metrics::Sample;
 use sim_link::profile::Profile;
 
+mod flight_window;
+use flight_window::{err, max_tilt, tracking};
+
 fn fly(scenario: &str, faults: FaultPlan) -> FlightResult {
     let s = Scenario::load(scenario).expect("built-in scenario");
     fly_paper(&FlightConfig::paper(s, Profile::LAB, 1, true).with_faults(faults))
@@ -48,40 +51,11 @@ fn first(r: &FlightResult, arm: ArmState, failsafe: FailsafeState, after: f64) -
         .map(|(t, ..)| t)
 }
 
-fn err(s: &Sample) -> f64 {
-    (0..3)
-        .map(|i| (s.pos_d[i] - s.pos[i]).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// Mean and worst distance from the reference over mission time [t0, t1) [m].
-fn tracking(r: &FlightResult, t0: f64, t1: f64) -> (f64, f64) {
-    let e: Vec<f64> = r
-        .samples
-        .iter()
-        .filter(|s| (t0..t1).contains(&s.t))
-        .map(err)
-        .collect();
-    assert!(!e.is_empty(), "no samples in [{t0}, {t1})");
-    let mean = e.iter().sum::<f64>() / e.len() as f64;
-    (mean, e.iter().copied().fold(0.0, f64::max))
-}
-
 fn sample_at(r: &FlightResult, t: f64) -> &Sample {
     r.samples
         .iter()
         .find(|s| s.t >= t - 1e-9)
         .expect("a sample at that time")
-}
-
-/// Largest |θ|, |φ| over mission time [t0, t1) [rad].
-fn max_tilt(r: &FlightResult, t0: f64, t1: f64) -> f64 {
-    r.samples
-        .iter()
-        .filter(|s| (t0..t1).contains(&s.t))
-        .map(|s| s.theta.abs().max(s.phi.abs()))
-        .fold(0.0, f64::max)
 }
 
 fn assert_within(what: &str, got: f64, lo: f64, hi: f64) {

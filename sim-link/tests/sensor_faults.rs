@@ -11,6 +11,9 @@ use sim_link::knobs;
 use sim_link::lockstep::{FlightConfig, FlightResult, fly_paper};
 use sim_link::profile::Profile;
 
+mod flight_window;
+use flight_window::{max_tilt, tracking};
+
 fn fly(scenario: &str, faults: FaultPlan) -> FlightResult {
     fly_with(scenario, Profile::LAB, faults)
 }
@@ -27,27 +30,9 @@ fn window(start_s: f64, duration_s: f64) -> Window {
     }
 }
 
-/// Worst tilt max(|θ|, |φ|) over mission time [t0, t1) [rad].
-fn max_tilt(r: &FlightResult, t0: f64, t1: f64) -> f64 {
-    r.samples
-        .iter()
-        .filter(|s| (t0..t1).contains(&s.t))
-        .map(|s| s.theta.abs().max(s.phi.abs()))
-        .fold(0.0, f64::max)
-}
-
 /// Worst distance from the reference over mission time [t0, t1) [m].
 fn worst_error(r: &FlightResult, t0: f64, t1: f64) -> f64 {
-    r.samples
-        .iter()
-        .filter(|s| (t0..t1).contains(&s.t))
-        .map(|s| {
-            (0..3)
-                .map(|i| (s.pos_d[i] - s.pos[i]).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .fold(0.0, f64::max)
+    tracking(r, t0, t1).1
 }
 
 fn mocap_frozen(scenario: &str, profile: Profile, w: Window) -> FlightResult {

@@ -58,7 +58,8 @@ impl SetpointEcho {
     /// The echo of the setpoint `seq`, `age_s` seconds old (saturated to 6.5534 s; negative or
     /// NaN ages read 0).
     pub fn new(seq: u8, age_s: f64) -> Self {
-        let code = (age_s / ECHO_AGE_LSB_S).round();
+        // Rounded half up by hand: `f64::round` is not in `core` (the crate builds `no_std`).
+        let code = age_s / ECHO_AGE_LSB_S + 0.5;
         let age_code = if code >= f64::from(ECHO_AGE_MAX_CODE) {
             ECHO_AGE_MAX_CODE
         } else if code > 0.0 {

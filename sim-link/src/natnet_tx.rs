@@ -62,8 +62,20 @@ pub struct TxTimes {
     pub transmit: Duration,
 }
 
-fn ticks(d: Duration) -> u64 {
-    (d.as_nanos() * u128::from(CLOCK_HZ) / 1_000_000_000) as u64
+/// How long the stand-in host had been up when the simulation started [s]. Motive's stamps are
+/// QueryPerformanceCounter ticks since the host booted, so a live session never stamps 0; clients
+/// (ours included) read a zero mid-exposure as "no stamp" (NatNet before 3.0 sends zeros). Counting
+/// from simulated t = 0 made the frame captured at t = 0 look unstamped, and whether the ground saw
+/// that frame was a race.
+pub const HOST_UPTIME_AT_START: Duration = Duration::from_secs(3600);
+
+/// Simulated time `d` on the host clock [s since boot].
+fn host(d: Duration) -> Duration {
+    d + HOST_UPTIME_AT_START
+}
+
+fn ticks(host: Duration) -> u64 {
+    (host.as_nanos() * u128::from(CLOCK_HZ) / 1_000_000_000) as u64
 }
 
 fn packet(id: u16, payload: &[u8]) -> Vec<u8> {
@@ -120,17 +132,20 @@ pub fn encode_frame(
     section(&mut p, version, 0, &[]); // devices
     p.extend_from_slice(&0u32.to_le_bytes()); // timecode
     p.extend_from_slice(&0u32.to_le_bytes()); // timecode sub-frame
-    p.extend_from_slice(&times.capture.as_secs_f64().to_le_bytes());
-    let mid = ticks(times.capture);
-    let sent = ticks(times.transmit).max(mid);
+    // Every clock in the suffix is the host's, so the software timestamp is the mid-exposure in
+    // seconds (what NaturalPoint's clients assume when they subtract them).
+    let capture = host(times.capture);
+    p.extend_from_slice(&capture.as_secs_f64().to_le_bytes());
+    let mid = ticks(capture);
+    let sent = ticks(host(times.transmit)).max(mid);
     // The cameras' data reach the host half-way: exposure readout, then the solver.
     let received = mid + (sent - mid) / 2;
     for t in [mid, received, sent] {
         p.extend_from_slice(&t.to_le_bytes());
     }
     if version.has_precision_timestamp() {
-        p.extend_from_slice(&(times.capture.as_secs() as u32).to_le_bytes());
-        let frac = (u64::from(times.capture.subsec_nanos()) << 32) / 1_000_000_000;
+        p.extend_from_slice(&(capture.as_secs() as u32).to_le_bytes());
+        let frac = (u64::from(capture.subsec_nanos()) << 32) / 1_000_000_000;
         p.extend_from_slice(&(frac as u32).to_le_bytes());
     }
     p.extend_from_slice(&0i16.to_le_bytes()); // params
@@ -427,8 +442,28 @@ mod tests {
             assert!((psi - 1.3).abs() < 1e-5, "psi {psi}");
             let l = f.stamps.system_latency(CLOCK_HZ).expect("stamped");
             assert!((l - 0.0055).abs() < 1e-9, "latency {l}");
-            assert_eq!(f.stamps.timestamp, 12.5);
+            assert_eq!(
+                f.stamps.timestamp, 3612.5,
+                "host clock: 1 h uptime + 12.5 s"
+            );
         }
+    }
+
+    #[test]
+    fn a_frame_captured_at_simulated_t0_is_stamped() {
+        let map = AxisMap::default();
+        let body = ned_to_motive(&map, 1, &Vector3::zeros(), &UnitQuaternion::identity());
+        let t0 = TxTimes {
+            capture: Duration::ZERO,
+            transmit: Duration::from_millis(10),
+        };
+        let f = parse_frame(
+            &encode_frame(0, t0, &[body], NatNetVersion::V41),
+            NatNetVersion::V41,
+        )
+        .expect("parses");
+        let l = f.stamps.system_latency(CLOCK_HZ).expect("stamped at t = 0");
+        assert!((l - 0.010).abs() < 1e-9, "latency {l}");
     }
 
     #[test]

@@ -220,6 +220,10 @@ pub struct MissionConfig {
     pub touchdown_height_m: f64,
     /// Setpoints sent before the arm command [ms].
     pub pre_arm_ms: u64,
+    /// Longest wait for the vehicle to lift off after arming [s], 1..=60: until it has, the
+    /// mission clock stands still while the reference leads it (docs/failsafe.md, "Take-off");
+    /// past this the mission aborts to land.
+    pub takeoff_timeout_s: f64,
     /// After SIGINT, how long a landing may take before the ground disarms regardless [s], 1..=600.
     pub shutdown_land_timeout_s: f64,
     /// Flying without fresh telemetry this long aborts the mission to land [s], 0.5..=60.
@@ -248,6 +252,7 @@ impl Default for MissionConfig {
             land_speed_m_s: 0.3,
             touchdown_height_m: 0.05,
             pre_arm_ms: 300,
+            takeoff_timeout_s: 5.0,
             shutdown_land_timeout_s: 10.0,
             blind_abort_s: 5.0,
             max_tracking_error_m: 2.0,
@@ -452,6 +457,13 @@ impl Config {
                 "ms",
             ),
             (
+                "mission.takeoff_timeout_s",
+                m.takeoff_timeout_s,
+                1.0,
+                60.0,
+                "s",
+            ),
+            (
                 "mission.shutdown_land_timeout_s",
                 m.shutdown_land_timeout_s,
                 1.0,
@@ -644,6 +656,7 @@ impl Config {
             pose_timeout: Duration::from_millis(self.link.pose_timeout_ms.max(1)),
             land_speed: self.mission.land_speed_m_s,
             touchdown_height: self.mission.touchdown_height_m,
+            takeoff_timeout: Duration::from_secs_f64(self.mission.takeoff_timeout_s),
             // With a GCS bridge that arms (docs/mavlink.md), the GCS's arm is the start.
             auto_start: self.mission.auto_start && !self.mavlink.gcs_arms(),
             duration: self.mission.duration_s,
@@ -779,6 +792,12 @@ mod tests {
             &["0.6", "-0.1", "nan"],
         ),
         ("mission", "pre_arm_ms", "300", &["0", "-1"]),
+        (
+            "mission",
+            "takeoff_timeout_s",
+            "5.0",
+            &["0.5", "61.0", "nan"],
+        ),
         (
             "mission",
             "shutdown_land_timeout_s",

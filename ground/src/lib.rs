@@ -16,6 +16,7 @@ pub mod scenario;
 pub mod serial_link;
 pub mod station;
 pub mod station_record;
+pub mod takeoff_gate;
 pub mod telemetry_log;
 pub mod trajectory;
 pub mod uplink_latency;

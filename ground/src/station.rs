@@ -22,6 +22,7 @@ use protocol::{
     Setpoint, Telemetry, VehicleHealth,
 };
 
+use crate::takeoff_gate::TakeoffGate;
 use crate::delay_predictor::DelayPredictor;
 use crate::law::{GroundOutput, PoseEstimate};
 use crate::pid::GroundController;
@@ -106,6 +107,10 @@ pub struct StationConfig {
     /// it errs by jerk·h³/6 ≈ 4 cm at paper-15's 16 m/s³, and a longer delay is beyond what the
     /// vehicle should be flown at anyway (the growth report's bound).
     pub latency_compensation_max: Duration,
+    /// Longest wait for a vehicle to lift off after arming [s]: while it has not, the mission
+    /// clock stands still (`takeoff_gate`); past this the mission aborts to land. 5 s: β1z makes
+    /// up a thrust shortfall of a vehicle 1.6× heavier than the model in about 1 s.
+    pub takeoff_timeout: Duration,
 }
 
 impl Default for StationConfig {
@@ -133,6 +138,7 @@ impl Default for StationConfig {
             duration: None,
             link_baud: None,
             latency_compensation_max: Duration::from_millis(250),
+            takeoff_timeout: Duration::from_secs(5),
         }
     }
 }
@@ -321,6 +327,12 @@ pub struct Station {
     phase: MissionPhase,
     phase_since: Duration,
     mission_start: Option<Duration>,
+    /// The take-off gate from arming until lift-off (`None` after an attach: already airborne).
+    takeoff: Option<TakeoffGate>,
+    /// While the gate holds: the mission time the reference stands still at [s].
+    takeoff_hold_t: Option<f64>,
+    /// How long the take-off waited for lift-off in all [s].
+    takeoff_waited: Duration,
     landing: Option<Landing>,
     arm_at: Option<Duration>,
     touchdown_since: Option<Duration>,
@@ -402,6 +414,9 @@ impl Station {
             phase: MissionPhase::WaitPose,
             phase_since: Duration::ZERO,
             mission_start: None,
+            takeoff: None,
+            takeoff_hold_t: None,
+            takeoff_waited: Duration::ZERO,
             landing: None,
             arm_at: None,
             touchdown_since: None,
@@ -454,10 +469,20 @@ impl Station {
         self.phase
     }
 
-    /// Mission time [s] (`None` before takeoff).
+    /// Mission time [s] (`None` before takeoff). It stands still while the take-off waits for
+    /// lift-off (`takeoff_gate`), so it can lag the time since arming.
     pub fn mission_time(&self, now: Duration) -> Option<f64> {
-        self.mission_start
-            .map(|s| now.saturating_sub(s).as_secs_f64())
+        self.mission_elapsed(now).map(|e| e.as_secs_f64())
+    }
+
+    /// How long the take-off has waited for lift-off, the mission clock standing still [s].
+    pub fn takeoff_waited(&self) -> Duration {
+        self.takeoff_waited
+    }
+
+    /// Mission time as a duration (`None` before takeoff): see [`Self::mission_time`].
+    pub fn mission_elapsed(&self, now: Duration) -> Option<Duration> {
+        self.mission_start.map(|s| now.saturating_sub(s))
     }
 
     /// The latest pose estimate.
@@ -706,6 +731,45 @@ impl Station {
             .push_back(StationEvent::Warning { at: now, message });
     }
 
+    /// The take-off waits for lift-off (`takeoff_gate`): while the gate holds, the mission clock
+    /// stands still; a vehicle that has not lifted off within `takeoff_timeout` aborts the mission.
+    fn gate_takeoff(&mut self, now: Duration) {
+        let Some(gate) = self.takeoff.as_mut() else {
+            return;
+        };
+        let was_holding = gate.holding();
+        let pause = gate.step(now, self.est.pos.z, self.reference.z[0]);
+        let (holding, lifted, waited) = (gate.holding(), gate.lifted(), gate.waited());
+        self.takeoff_waited = waited;
+        if let Some(start) = self.mission_start.as_mut() {
+            *start += pause;
+        }
+        self.takeoff_hold_t = if holding {
+            self.mission_time(now)
+        } else {
+            None
+        };
+        if holding && !was_holding && waited.is_zero() {
+            self.warn(
+                now,
+                "take-off: the vehicle has not lifted off (thrust short of its weight?); the reference waits for it",
+            );
+        }
+        if lifted {
+            if !waited.is_zero() {
+                self.warn(now, "take-off: lifted off; the mission clock runs again");
+            }
+            self.takeoff = None;
+        } else if waited > self.cfg.takeoff_timeout {
+            self.takeoff = None;
+            self.takeoff_hold_t = None;
+            self.abort_to_land(
+                now,
+                "take-off: the vehicle did not lift off within takeoff_timeout_s (too heavy, a weak battery or a motor fault)",
+            );
+        }
+    }
+
     /// Aborts the mission in the air: land from where the vehicle is, end `Aborted`.
     fn abort_to_land(&mut self, now: Duration, reason: &'static str) {
         if self.abort.is_some() {
@@ -817,10 +881,20 @@ impl Station {
                 Some(h) => self.hold_reference(h, now),
                 None => self.scenario.reference.sample(0.0),
             },
-            MissionPhase::Flying => {
-                let t = self.mission_time(now).unwrap_or(0.0).min(self.duration());
-                self.scenario.reference.sample(t)
-            }
+            MissionPhase::Flying => match self.takeoff_hold_t {
+                // Waiting for lift-off: the reference stands still where the clock stopped.
+                Some(t) => {
+                    let mut r = self.scenario.reference.sample(t.min(self.duration()));
+                    for d in [&mut r.x, &mut r.y, &mut r.z, &mut r.psi] {
+                        d[1..].iter_mut().for_each(|v| *v = 0.0);
+                    }
+                    r
+                }
+                None => {
+                    let t = self.mission_time(now).unwrap_or(0.0).min(self.duration());
+                    self.scenario.reference.sample(t)
+                }
+            },
             MissionPhase::Landing => match &self.landing {
                 Some(l) => self.landing_reference(l, now),
                 None => self.scenario.reference.sample(0.0),
@@ -1008,6 +1082,10 @@ impl Station {
                     self.begin_landing(now, "the vehicle is landing");
                     return;
                 }
+                self.gate_takeoff(now);
+                if self.phase != MissionPhase::Flying {
+                    return;
+                }
                 if let Some(h) = self.hold
                     && h.resume
                 {
@@ -1176,6 +1254,7 @@ impl Station {
         match kind {
             CommandKind::Arm if self.phase == MissionPhase::Arming => {
                 self.mission_start = Some(now);
+                self.takeoff = Some(TakeoffGate::new(self.est.pos.z));
                 self.airborne_since = Some(now);
                 self.set_phase(MissionPhase::Flying, now, "armed");
             }

@@ -17,7 +17,8 @@
 //!
 //! The mission is the ground daemon's: wait for pose → arm → fly the scenario → land → disarm.
 //! Metrics and samples compare the plant with the scenario's reference at *mission time*
-//! (t = 0 when the arm is acknowledged and the scenario starts, as in the paper's figures) over
+//! (t = 0 when the arm is acknowledged and the scenario starts, as in the paper's figures; the
+//! ground's clock, which stands still while its take-off waits for lift-off) over
 //! [0, duration]; the perturbation acts over the same window. Link outages and IMU outages of the
 //! [`FaultPlan`] are in mission time too. Deterministic for a given seed; no allocation inside
 //! the loop by the simulator itself (sample buffer and radio buffers are reserved up front).
@@ -47,7 +48,7 @@ use crate::pid_gains::PidGains;
 use crate::plant::{Airframe, RigidBodyParams, VehicleAirframe};
 use crate::profile::Profile;
 use crate::sensors::ImuReading;
-use crate::sim_vehicle::{MissionView, Observed, SimVehicle, SimVehicleConfig, mission_time};
+use crate::sim_vehicle::{MissionView, Observed, SimVehicle, SimVehicleConfig};
 use crate::taps::Tap;
 use onboard::vehicle::VehicleParams;
 
@@ -98,6 +99,9 @@ pub struct MissionOutcome {
     pub takeoff_at_s: Option<f64>,
     /// Simulated time when the run ended [s] (take-off wait and landing included).
     pub end_s: f64,
+    /// How long the ground's take-off waited for the vehicle to lift off, its mission clock
+    /// standing still [s] (0 for a vehicle that follows the climb).
+    pub takeoff_wait_s: f64,
     /// Time of the scenario window the vehicle's failsafe spent in `hold` [s].
     pub hold_s: f64,
     /// Time of the scenario window the vehicle's failsafe spent in `level-descend` [s].
@@ -214,8 +218,9 @@ pub fn fly(
     for k in 0..=max_ticks {
         last_tick = k;
         let now = Duration::from_millis(k);
-        // The ack arrives on a tick, so mission time is whole ticks.
-        let mission_t = takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s)));
+        // The ground's mission clock: it starts at the arm's ack, which arrives on a tick, and
+        // stands still in whole ticks while the take-off waits for lift-off, so it is whole ticks.
+        let mission_t = station.mission_time(now);
 
         // 1. Sensors; pose to the ground.
         let sensed = vehicle.sense(now, mission_t);
@@ -261,7 +266,7 @@ pub fn fly(
             uplink.set_mission_start(now);
             downlink.set_mission_start(now);
         }
-        let mission_tick = takeoff_tick.map(|s| k - s);
+        let mission_tick = station.mission_elapsed(now).map(|e| e.as_millis() as u64);
         let state = (node.arm_state(), node.failsafe_state());
         if timeline
             .last()
@@ -269,7 +274,7 @@ pub fn fly(
         {
             timeline.push(VehicleStateChange {
                 t_s: k as f64 * dt_ctrl,
-                mission_t_s: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),
+                mission_t_s: station.mission_time(now),
                 arm: state.0,
                 failsafe: state.1,
             });
@@ -301,7 +306,7 @@ pub fn fly(
             down_ticks + 1
         };
         let mission = MissionView {
-            t: takeoff_tick.map(|s| mission_time(now, Duration::from_millis(s))),
+            t: station.mission_time(now),
             finished: station.phase().flight_over() && !aborted,
         };
         vehicle.step(&act.duty, mission, &observed);
@@ -325,6 +330,7 @@ pub fn fly(
             phase: station.phase(),
             takeoff_at_s: takeoff_tick.map(|k| k as f64 * dt_ctrl),
             end_s: last_tick as f64 * dt_ctrl,
+            takeoff_wait_s: station.takeoff_waited().as_secs_f64(),
             hold_s: hold_ticks as f64 * dt_ctrl,
             level_s: level_ticks as f64 * dt_ctrl,
             pose_filter: station.pose_filter_stats(),

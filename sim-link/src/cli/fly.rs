@@ -120,6 +120,7 @@ struct JsonReport<'a> {
 struct JsonMission {
     phase: &'static str,
     takeoff_at_s: Option<f64>,
+    takeoff_wait_s: f64,
     end_s: f64,
     hold_s: f64,
     level_s: f64,
@@ -132,6 +133,7 @@ fn json_report(r: &FlightResult) -> JsonReport<'_> {
         mission: JsonMission {
             phase: r.mission.phase.name(),
             takeoff_at_s: r.mission.takeoff_at_s,
+            takeoff_wait_s: r.mission.takeoff_wait_s,
             end_s: r.mission.end_s,
             hold_s: r.mission.hold_s,
             level_s: r.mission.level_s,
@@ -156,7 +158,8 @@ fn link_and_mission(r: &FlightResult) -> String {
     match m.takeoff_at_s {
         Some(t) => {
             s += &format!(
-                "mission  armed at {t:.3} s, ended {} at {:.3} s (simulation clock); failsafe hold {:.2} s, level-descend {:.2} s\n",
+                "mission  armed at {t:.3} s, waited {:.2} s for lift-off, ended {} at {:.3} s (simulation clock); failsafe hold {:.2} s, level-descend {:.2} s\n",
+                m.takeoff_wait_s,
                 m.phase.name(),
                 m.end_s,
                 m.hold_s,

@@ -734,6 +734,16 @@ impl Station {
     /// The take-off waits for lift-off (`takeoff_gate`): while the gate holds, the mission clock
     /// stands still; a vehicle that has not lifted off within `takeoff_timeout` aborts the mission.
     fn gate_takeoff(&mut self, now: Duration) {
+        // A vehicle in a failsafe stage is not taking off on the ground's reference: the gate is
+        // for a nominal take-off whose thrust is short, and the failsafe and tracking checks own
+        // the rest. It ends for this flight.
+        if self
+            .telemetry
+            .is_some_and(|(_, tm)| tm.failsafe != FailsafeState::Nominal)
+        {
+            self.takeoff = None;
+            self.takeoff_hold_t = None;
+        }
         let Some(gate) = self.takeoff.as_mut() else {
             return;
         };

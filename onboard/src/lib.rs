@@ -30,6 +30,7 @@ pub mod sensors_bench;
 pub mod serial_io;
 pub mod setpoint_hold;
 pub mod supervisor;
+pub mod uplink_lateness;
 pub mod vehicle;
 pub mod vehicle_node;
 pub mod vertical_speed;

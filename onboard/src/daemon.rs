@@ -417,6 +417,19 @@ fn log_event(ev: &NodeEvent) {
         NodeEvent::SelfLand(LandCause::Battery) => {
             tracing::warn!("battery critical in flight: landing (as on a Land command)")
         }
+        NodeEvent::SetpointsLate { lateness_s } => tracing::warn!(
+            "uplink late: a ground heartbeat arrived {:.0} ms behind the freshest one \
+             (> failsafe.setpoint_late_s): setpoints ignored, link failsafe as on a lost link",
+            lateness_s * 1e3
+        ),
+        NodeEvent::SetpointsOnTime {
+            lateness_s,
+            ignored,
+        } => tracing::warn!(
+            "uplink on time again ({:.0} ms behind the freshest heartbeat): {ignored} late \
+             setpoints were ignored",
+            lateness_s * 1e3
+        ),
         NodeEvent::SelfLand(LandCause::LoopMissedTicks(n)) => tracing::error!(
             "loop unhealthy in flight: {n} missed deadlines in the last second \
              > preflight.flight_max_missed_ticks: landing (as on a Land command)"
@@ -434,7 +447,8 @@ impl std::fmt::Display for SafetyCounters<'_> {
         write!(
             f,
             "failsafe: transitions {} auto-disarms {} | imu faults: spikes {} stale {} frozen {} \
-             ({} samples) gaps coasted {} ({} ticks) estimator refused {} | self-lands {}{}",
+             ({} samples) gaps coasted {} ({} ticks) estimator refused {} | self-lands {}{} | late \
+             setpoints {} ({} episodes)",
             c.failsafe_transitions,
             c.auto_disarms,
             i.spikes,
@@ -449,7 +463,9 @@ impl std::fmt::Display for SafetyCounters<'_> {
                 Some(protocol::SelfLandCause::Battery) => " (last: battery)",
                 Some(protocol::SelfLandCause::LoopDeadlines) => " (last: loop deadlines)",
                 None => "",
-            }
+            },
+            c.setpoints_late,
+            c.late_episodes,
         )
     }
 }

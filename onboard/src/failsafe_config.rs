@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 /// extrapolation horizon of the setpoint hold, which the node derives from `stale_after_s`.
 pub const DEFAULT_STALE_AFTER: Duration = Duration::from_millis(200);
 
+/// Default [`FailsafeConfig::setpoint_late_s`] \[s\] (the field says why).
+pub const DEFAULT_SETPOINT_LATE_S: f64 = 0.3;
+
 /// Upper bound of `stale_after_s` \[s\]. The node extrapolates the held setpoint for as long as
 /// it counts as fresh (the hold's horizon is `stale_after_s`), and a held rate must not carry the
 /// attitude setpoint for longer than Crazyflie waits before levelling (500 ms).
@@ -36,6 +39,16 @@ pub struct FailsafeConfig {
     /// short enough that the held attitude cannot carry the vehicle far (PX4 gives up offboard
     /// control after 1 s).
     pub level_after_s: f64,
+    /// Setpoints count as late, and so as not fresh, while the uplink's lateness is above this
+    /// \[s\]: the ground heartbeat's delay above the freshest one seen (`uplink_lateness.rs`,
+    /// docs/latency.md "The vehicle's view: late frames"). A late frame then refreshes neither the
+    /// link monitor nor the hold, so the stages go as on a lost link (Hold after `stale_after_s`,
+    /// LevelDescend after `level_after_s`); they count as fresh again once the lateness is below
+    /// half of this. Default 0.3 s: just above what the ground's delay compensation aims through
+    /// (its `latency_compensation_max`, 0.25 s); the 9600-baud `lab` link measures at most 29 ms.
+    /// Range 0.05..=10 (a heartbeat waits behind up to a setpoint at slow line rates; 10 s is
+    /// beyond what a 4 KB radio buffer queues at 4800 baud, i.e. off).
+    pub setpoint_late_s: f64,
     /// A descent (LevelDescend or Landing) still going after this long is reported once
     /// (`DescentOverdue`) \[s\]. It does not cut the motors: cutting an airborne vehicle drops it
     /// (issue 10 measured a cut at ~3 m), so only a touchdown, Kill or a tilt beyond `cut_tilt`
@@ -131,6 +144,7 @@ impl Default for FailsafeConfig {
         Self {
             stale_after_s: DEFAULT_STALE_AFTER.as_secs_f64(),
             level_after_s: 0.5,
+            setpoint_late_s: DEFAULT_SETPOINT_LATE_S,
             descent_timeout_s: 20.0,
             descent_speed: 0.2,
             descent_gain: 2.0,
@@ -224,9 +238,10 @@ macro_rules! key {
 /// field docs say why). Ranges that depend on another key (`level_after_s ≥ stale_after_s`,
 /// `imu_lost_s ≥ imu_timeout_s`, `touchdown_thrust_drop ≤ descent_accel_limit`,
 /// `imu_frozen_samples ≠ 1`) are checked by `validate` on top of these.
-pub const FAILSAFE_KEYS: [FailsafeKey; 24] = [
+pub const FAILSAFE_KEYS: [FailsafeKey; 25] = [
     key!(stale_after_s, "s", 0.02, MAX_STALE_AFTER_S),
     key!(level_after_s, "s", 0.02, 10.0),
+    key!(setpoint_late_s, "s", 0.05, 10.0),
     key!(descent_timeout_s, "s", 1.0, 300.0),
     key!(descent_speed, "m/s", 0.02, 1.0),
     key!(descent_gain, "1/s", 0.1, 20.0),

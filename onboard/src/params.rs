@@ -115,6 +115,7 @@ pub const PARAMS: &[ParamDef] = &[
     failsafe!(0x0215, imu_lost_s),
     failsafe!(0x0216, imu_frozen_samples),
     failsafe!(0x0217, imu_gyro_jump),
+    failsafe!(0x0218, setpoint_late_s),
 ];
 
 /// Looks up `id`.

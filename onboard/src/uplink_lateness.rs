@@ -59,6 +59,8 @@ struct Track {
 pub struct UplinkLateness {
     track: Option<Track>,
     late: bool,
+    /// Arrival of the heartbeat that began the current late episode.
+    late_at: Option<Duration>,
     /// Largest lateness seen \[s\].
     max_s: f64,
     /// Ground restarts seen (uptime going back).
@@ -73,11 +75,13 @@ impl UplinkLateness {
         self.max_s = self.max_s.max(lateness);
         if !self.late && lateness > limit_s {
             self.late = true;
+            self.late_at = Some(rx);
             Some(LateChange::Late {
                 lateness_s: lateness,
             })
         } else if self.late && lateness < limit_s * RECOVER_FRACTION {
             self.late = false;
+            self.late_at = None;
             Some(LateChange::OnTime {
                 lateness_s: lateness,
             })
@@ -132,6 +136,11 @@ impl UplinkLateness {
     /// [`RECOVER_FRACTION`] of it).
     pub fn is_late(&self) -> bool {
         self.late
+    }
+
+    /// When (vehicle clock) the current late episode began; `None` while on time.
+    pub fn late_since(&self) -> Option<Duration> {
+        self.late_at
     }
 
     /// Lateness of the newest heartbeat \[s\]; `None` before the first.

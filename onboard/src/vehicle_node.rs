@@ -32,6 +32,7 @@ use crate::supervisor::imu_guard::{COAST_AFTER, Coast, ImuFault, ImuFaultCounts,
 use crate::supervisor::{
     AutoDisarm, Control, Refusal, Supervisor, SupervisorInputs, SupervisorOutput,
 };
+use crate::uplink_lateness::{LateChange, UplinkLateness};
 use crate::vehicle::VehicleParams;
 
 /// Static settings of a node.
@@ -112,6 +113,19 @@ pub enum NodeEvent {
     ImuResumed { ticks: u32 },
     /// The vehicle started a landing of its own in flight.
     SelfLand(LandCause),
+    /// A ground heartbeat arrived later than `failsafe.setpoint_late_s` behind the freshest one:
+    /// from now on setpoints do not count as fresh (the link stages run as on a lost link).
+    SetpointsLate {
+        /// The heartbeat's lateness \[s\].
+        lateness_s: f64,
+    },
+    /// The lateness fell below half the limit (or the ground restarted): setpoints count again.
+    SetpointsOnTime {
+        /// The heartbeat's lateness \[s\].
+        lateness_s: f64,
+        /// Setpoints ignored as late in the episode.
+        ignored: u64,
+    },
 }
 
 /// Why the vehicle lands by itself (as on a Land command).
@@ -140,6 +154,10 @@ pub struct NodeCounters {
     pub setpoints: u64,
     /// Setpoints refused (non-finite).
     pub setpoints_rejected: u64,
+    /// Setpoints that arrived while the uplink was late (valid, echoed, but not flown).
+    pub setpoints_late: u64,
+    /// Episodes of a late uplink ([`NodeEvent::SetpointsLate`]).
+    pub late_episodes: u64,
     /// Commands handled.
     pub commands: u64,
     /// Parameter requests handled.
@@ -195,6 +213,11 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
 pub struct VehicleNode {
     decoder: LinkDecoder,
     monitor: LinkMonitor,
+    /// How late the ground's frames arrive (from its heartbeats); while late, setpoints are
+    /// echoed but refresh neither the monitor nor the hold.
+    lateness: UplinkLateness,
+    /// `setpoints_late` when the current late episode began.
+    late_since: u64,
     hold: SetpointHold,
     supervisor: Supervisor,
     controller: AttitudeController,
@@ -250,6 +273,8 @@ impl VehicleNode {
         Self {
             decoder: LinkDecoder::Plain(Decoder::new()),
             monitor: LinkMonitor::new(FailsafeConfig::dur(cfg.failsafe.stale_after_s)),
+            lateness: UplinkLateness::default(),
+            late_since: 0,
             hold: SetpointHold::new(cfg.failsafe.hold_horizon(), cfg.vehicle.gravity),
             supervisor: Supervisor::new(cfg.failsafe),
             controller: AttitudeController::new(&cfg.vehicle, cfg.gains),
@@ -347,6 +372,11 @@ impl VehicleNode {
 
     fn handle_frame(&mut self, frame: Frame, now: Duration) {
         match frame.message {
+            // Echoed, so the ground still measures the delay; not flown: as if lost.
+            Message::Setpoint(_) if self.lateness.is_late() => {
+                self.counters.setpoints_late += 1;
+                self.last_setpoint = Some((frame.seq, now));
+            }
             Message::Setpoint(sp) => {
                 if self.hold.on_setpoint(&sp, now) {
                     self.monitor.on_setpoint(now);
@@ -396,7 +426,8 @@ impl VehicleNode {
                     ok,
                 }));
             }
-            // The ground's heartbeat carries nothing the vehicle acts on; liveness is the setpoints.
+            // Liveness is the setpoints; the ground's clock in its heartbeat says how late they come.
+            Message::Heartbeat(hb) if hb.role == Role::Ground => self.on_ground_heartbeat(hb, now),
             Message::Heartbeat(_) => {}
             Message::CommandAck(_)
             | Message::Telemetry(_)
@@ -404,6 +435,29 @@ impl VehicleNode {
             | Message::LinkStatus(_)
             | Message::VehicleHealth(_) => self.counters.unexpected += 1,
         }
+    }
+
+    fn on_ground_heartbeat(&mut self, hb: Heartbeat, now: Duration) {
+        let limit = self.tunables.failsafe.setpoint_late_s;
+        match self.lateness.on_heartbeat(hb.uptime_ms, now, limit) {
+            Some(LateChange::Late { lateness_s }) => {
+                self.counters.late_episodes += 1;
+                self.late_since = self.counters.setpoints_late;
+                self.events.push(NodeEvent::SetpointsLate { lateness_s });
+            }
+            Some(LateChange::OnTime { lateness_s }) => {
+                self.events.push(NodeEvent::SetpointsOnTime {
+                    lateness_s,
+                    ignored: self.counters.setpoints_late - self.late_since,
+                });
+            }
+            None => {}
+        }
+    }
+
+    /// The uplink's lateness estimate (from the ground's heartbeats).
+    pub fn uplink_lateness(&self) -> &UplinkLateness {
+        &self.lateness
     }
 
     fn handle_command(&mut self, kind: CommandKind, now: Duration) {

@@ -940,6 +940,177 @@ mod tests {
         );
     }
 
+    /// The ground's frames (setpoints at 50 Hz, heartbeats at 2 Hz with its uptime) as they
+    /// arrive when each is delayed by `delay(sent)` [s], in order: (arrival [ms], bytes).
+    fn delayed_uplink(until_ms: u64, delay: impl Fn(f64) -> f64) -> Vec<(u64, Vec<u8>)> {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut out = Vec::new();
+        for (seq, t) in (0..until_ms).step_by(20).enumerate() {
+            let sent = t as f64 / 1000.0;
+            let mut push = |m: Message| {
+                let n = protocol::encode(&m, seq as u8, &mut buf).expect("encodes");
+                let at = t + (delay(sent) * 1000.0).round() as u64;
+                out.push((at, buf[..n].to_vec()));
+            };
+            push(Message::Setpoint(protocol::Setpoint {
+                u_tilde: 9.81,
+                ..protocol::Setpoint::default()
+            }));
+            if t % 500 == 0 {
+                push(Message::Heartbeat(Heartbeat {
+                    role: Role::Ground,
+                    uptime_ms: t as u32,
+                    arm: ArmState::Disarmed,
+                    failsafe: FailsafeState::Nominal,
+                }));
+            }
+        }
+        // A FIFO: the delay never shrinks faster than time passes, so this keeps the order.
+        out.sort_by_key(|(at, _)| *at);
+        out
+    }
+
+    /// Flies a hovering node (exact attitude, level) on `uplink` for `ticks` ms, arming at tick `arm_at`;
+    /// returns the node and its events by tick (IMU events left out).
+    fn fly_uplink(
+        uplink: &[(u64, Vec<u8>)],
+        ticks: u64,
+        arm_at: u64,
+    ) -> (VehicleNode, Vec<(u64, NodeEvent)>) {
+        let mut node = VehicleNode::new(&NodeConfig::paper());
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut next = 0;
+        let mut events = Vec::new();
+        for k in 0..ticks {
+            let now = Duration::from_millis(k);
+            while next < uplink.len() && uplink[next].0 <= k {
+                node.handle_bytes(&uplink[next].1, now);
+                next += 1;
+            }
+            if k == arm_at {
+                let n = protocol::encode(
+                    &Message::Command(Command {
+                        kind: CommandKind::Arm,
+                    }),
+                    0,
+                    &mut buf,
+                )
+                .expect("encodes");
+                node.handle_bytes(&buf[..n], now);
+            }
+            let s = ImuSample {
+                at: now,
+                gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+                accel: [0.0, 0.0, -9.81],
+                exact_attitude: Some(AttitudeState::default()),
+            };
+            node.tick(Some(&s), now);
+            while let Some(e) = node.poll_event() {
+                if !matches!(
+                    e,
+                    NodeEvent::ImuFault(_) | NodeEvent::ImuCoasting | NodeEvent::ImuResumed { .. }
+                ) {
+                    events.push((k, e));
+                }
+            }
+        }
+        (node, events)
+    }
+
+    /// A queue builds from 2 s at 0.7 s/s to 0.56 s and drains at 0.5 s/s: late on the heartbeat
+    /// sent at 2.5 s (0.35 s late, arriving at 2.85 s), the link stages run as on a lost link from
+    /// the last fresh setpoint, and on time again on the heartbeat sent at 4 s (the one at 3.5 s is
+    /// 0.21 s late, above half the limit).
+    #[test]
+    fn late_setpoints_are_echoed_not_flown_and_the_stages_follow_as_on_a_lost_link() {
+        let delay = |t: f64| {
+            let up = (t - 2.0).clamp(0.0, 0.8) * 0.7;
+            (up - (t - 2.8).max(0.0) * 0.5).max(0.0)
+        };
+        let uplink = delayed_uplink(6000, delay);
+        let (node, events) = fly_uplink(&uplink, 6000, 1000);
+        let late: Vec<_> = events
+            .iter()
+            .filter(|(_, e)| !matches!(e, NodeEvent::Command { .. } | NodeEvent::Arm { .. }))
+            .collect();
+        // The last fresh setpoint is the one sent with that heartbeat (just before it, in the same
+        // tick): Hold 0.2 s after it, LevelDescend 0.5 s after. On time at 4.0 s: the setpoint sent
+        // with that heartbeat came just before it (late: 75 ignored, 2.86..=4.0 s), the next one
+        // at 4.02 s is flown.
+        assert_eq!(late.len(), 5, "{late:?}");
+        assert!(
+            matches!(late[0], (2850, NodeEvent::SetpointsLate { lateness_s }) if (lateness_s - 0.35).abs() < 1e-3),
+            "{late:?}"
+        );
+        assert_eq!(
+            (late[1].0, late[1].1),
+            (
+                3050,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::Nominal,
+                    to: FailsafeState::Hold
+                }
+            )
+        );
+        assert_eq!(
+            (late[2].0, late[2].1),
+            (
+                3350,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::Hold,
+                    to: FailsafeState::LevelDescend
+                }
+            )
+        );
+        assert!(
+            matches!(late[3], (4000, NodeEvent::SetpointsOnTime { lateness_s, ignored: 75 }) if lateness_s.abs() < 1e-3),
+            "{late:?}"
+        );
+        assert_eq!(
+            (late[4].0, late[4].1),
+            (
+                4020,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::LevelDescend,
+                    to: FailsafeState::Nominal
+                }
+            )
+        );
+        let c = node.counters();
+        assert_eq!((c.late_episodes, c.setpoints_late), (1, 75));
+        assert_eq!(c.setpoints + c.setpoints_late, 300);
+        assert_eq!(node.arm_state(), ArmState::Armed);
+        // The echo went on through the episode: the ground kept measuring.
+        assert_eq!(c.failsafe_transitions, 3);
+    }
+
+    /// Late for longer than `stale_after_s` when the Arm arrives: refused as without fresh
+    /// setpoints (within `stale_after_s` of the verdict the last fresh one still counts, as on a
+    /// lost link).
+    #[test]
+    fn a_late_uplink_refuses_to_arm() {
+        // Late on the heartbeat sent at 0.5 s (0.35 s, arriving at 0.85 s), with the setpoint
+        // that came just before it the last fresh one.
+        let uplink = delayed_uplink(2000, |t| t * 0.7);
+        let (node, events) = fly_uplink(&uplink, 2000, 1051);
+        assert!(
+            events.contains(&(
+                1051,
+                NodeEvent::Command {
+                    kind: CommandKind::Arm,
+                    refused: Some(Refusal::StaleSetpoints)
+                }
+            )),
+            "{events:?}"
+        );
+        assert!(node.uplink_lateness().is_late());
+        assert_eq!(node.arm_state(), ArmState::Disarmed);
+        // The same stream on time arms.
+        let (node, _) = fly_uplink(&delayed_uplink(2000, |_| 0.005), 2000, 1051);
+        assert_eq!(node.arm_state(), ArmState::Armed);
+        assert_eq!(node.uplink_lateness().max_lateness_s(), 0.0);
+    }
+
     /// Hovering on the ideal estimator with a live (alternating) IMU, then the IMU freezes for
     /// 300 ms: refused after 10 identical samples, coasted, logged once each way and counted;
     /// the motors keep running and the vehicle stays armed.

@@ -143,14 +143,18 @@ fn a_queue_that_grows_is_reported_within_a_second() {
         .expect("queue growth reported");
     let after = report_at.saturating_sub(heard).as_secs_f64();
     // Measured: reported 0.39 s after the onset (0.51 s into the run), the uplink delay then
-    // 86 ms and rising 0.16 s/s; it reaches 1.41 s by the end.
+    // 86 ms and rising 0.16 s/s.
     assert!(
         after <= 0.5,
         "reported {after} s after the onset: {report:?}"
     );
     assert!(report.slope > 0.15 && report.uplink_s > 0.08, "{report:?}");
     assert_eq!(station.uplink_latency().growth_reports, 1);
-    assert!(station.uplink_latency().max_uplink_ms.expect("measured") > 1000.0);
+    // Since the vehicle sees its setpoints late (docs/latency.md, "The vehicle's view") it lands
+    // at 3.3 s instead of flying on: the estimate reaches 768 ms by then (1.41 s before, over a
+    // longer flight).
+    let max = station.uplink_latency().max_uplink_ms.expect("measured");
+    assert!((740.0..800.0).contains(&max), "{max}");
 }
 
 #[test]

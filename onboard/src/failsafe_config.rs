@@ -45,7 +45,8 @@ pub struct FailsafeConfig {
     /// link monitor nor the hold, so the stages go as on a lost link (Hold after `stale_after_s`,
     /// LevelDescend after `level_after_s`); they count as fresh again once the lateness is below
     /// half of this. Default 0.3 s: just above what the ground's delay compensation aims through
-    /// (its `latency_compensation_max`, 0.25 s); the 9600-baud `lab` link measures at most 29 ms.
+    /// (its `latency_compensation_max`, 0.25 s); a whole paper-18 flight on `lab` at 9600 baud is at
+    /// most 16.9 ms late, on `harsh` 60.7 ms (sim-link/tests/late_frames.rs).
     /// Range 0.05..=10 (a heartbeat waits behind up to a setpoint at slow line rates; 10 s is
     /// beyond what a 4 KB radio buffer queues at 4800 baud, i.e. off).
     pub setpoint_late_s: f64,

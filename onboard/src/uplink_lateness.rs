@@ -70,7 +70,12 @@ pub struct UplinkLateness {
 impl UplinkLateness {
     /// A ground heartbeat with `uptime_ms` arrived at `rx` (vehicle clock); `limit_s` is
     /// `failsafe.setpoint_late_s` \[s\]. Returns the change of the verdict, if any.
-    pub fn on_heartbeat(&mut self, uptime_ms: u32, rx: Duration, limit_s: f64) -> Option<LateChange> {
+    pub fn on_heartbeat(
+        &mut self,
+        uptime_ms: u32,
+        rx: Duration,
+        limit_s: f64,
+    ) -> Option<LateChange> {
         let lateness = self.measure(uptime_ms, rx);
         self.max_s = self.max_s.max(lateness);
         if !self.late && lateness > limit_s {

@@ -90,19 +90,36 @@ fn at_4800_baud_the_vehicle_sees_its_setpoints_late_and_lands_instead_of_flying_
         // link and is late on the next, 1.663 s after the onset (at 1.777 s).
         let after = (since - onset(&r)).as_secs_f64();
         let want = if seed == 4 { 1.663 } else { 0.776 };
-        assert!((after - want).abs() < 0.0015, "seed {seed}: late {after} s after the onset");
+        assert!(
+            (after - want).abs() < 0.0015,
+            "seed {seed}: late {after} s after the onset"
+        );
         // Then as on a lost link from the last fresh setpoint: Hold within `stale_after_s`,
         // LevelDescend 0.3 s later, the touchdown. Measured on seed 1: 1.069, 1.369, 3.335 s.
         let hold = first(&r, ArmState::Armed, FailsafeState::Hold).expect("hold");
         let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend).expect("level");
         let since_s = since.as_secs_f64();
-        assert!(hold > since_s && hold <= since_s + 0.2, "seed {seed}: hold {hold}");
-        assert!((level - hold - 0.3).abs() < 1e-9, "seed {seed}: level {level}");
+        assert!(
+            hold > since_s && hold <= since_s + 0.2,
+            "seed {seed}: hold {hold}"
+        );
+        assert!(
+            (level - hold - 0.3).abs() < 1e-9,
+            "seed {seed}: level {level}"
+        );
         let down = r.timeline.last().expect("states");
-        assert_eq!((down.arm, c.auto_disarms), (ArmState::Disarmed, 1), "seed {seed}");
+        assert_eq!(
+            (down.arm, c.auto_disarms),
+            (ArmState::Disarmed, 1),
+            "seed {seed}"
+        );
         // Touched down 1.94–1.96 s into the descent (1 s before touchdown is checked, 0.5 s
         // still, the ramp).
-        assert!((1.9..2.0).contains(&(down.t_s - level)), "seed {seed}: {}", down.t_s);
+        assert!(
+            (1.9..2.0).contains(&(down.t_s - level)),
+            "seed {seed}: {}",
+            down.t_s
+        );
         if seed == 1 {
             assert_eq!((hold, level, down.t_s), (1.069, 1.369, 3.335));
         }

@@ -111,7 +111,9 @@ fn a_growing_queue_is_tracked_and_declared_late_at_the_limit() {
     // A queue 10 % over the line rate: 0.1 s/s, late on the heartbeat sent 3.5 s into it (0.35 s;
     // 3.0 s would be 0.30 s, not above the limit).
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 20.0, 0.0, |t| Some(0.005 + (t - 10.0).max(0.0) * 0.1));
+    let rx = stream(&mut e, 0, 20.0, 0.0, |t| {
+        Some(0.005 + (t - 10.0).max(0.0) * 0.1)
+    });
     assert_eq!(changes(&rx).first().map(|c| c.0), Some(13.5));
 }
 
@@ -122,7 +124,11 @@ fn clock_drift_within_the_bound_is_never_late_over_30_min() {
         let rx = stream(&mut e, 0, 1800.0, ppm, |t| Some(jitter(t)));
         assert!(changes(&rx).is_empty(), "{ppm} ppm");
         // Measured: at most the 10 ms of jitter (+ 1 µs of the clock rate on the delay).
-        assert!(max_lateness(&rx) < 0.0105, "{ppm} ppm: {}", max_lateness(&rx));
+        assert!(
+            max_lateness(&rx) < 0.0105,
+            "{ppm} ppm: {}",
+            max_lateness(&rx)
+        );
     }
     // Beyond the bound the excess shows, as it must: 300 ppm is 100 ppm above the allowance,
     // 0.18 s after 30 min (the test that the bound is not infinite).
@@ -151,7 +157,9 @@ fn a_ground_restart_starts_over_without_a_false_late() {
     // A restart while late ends the verdict (reported), the new ground's first heartbeat being
     // its baseline.
     let mut e = UplinkLateness::default();
-    stream(&mut e, 0, 12.0, 0.0, |t| Some(0.005 + (t - 10.0).max(0.0) * 0.7));
+    stream(&mut e, 0, 12.0, 0.0, |t| {
+        Some(0.005 + (t - 10.0).max(0.0) * 0.7)
+    });
     assert!(e.is_late());
     let c = e.on_heartbeat(0, Duration::from_secs(2000), LIMIT);
     assert_eq!(c, Some(LateChange::OnTime { lateness_s: 0.0 }));
@@ -179,22 +187,33 @@ fn a_vehicle_clock_going_back_keeps_the_lateness() {
     // Late, then the vehicle clock steps back 30 s: still late, lateness as it was, and the
     // queue's growth after the step is measured from there.
     let mut e = UplinkLateness::default();
-    stream(&mut e, 0, 11.0, 0.0, |t| Some(0.005 + (t - 10.0).max(0.0) * 0.7));
+    stream(&mut e, 0, 11.0, 0.0, |t| {
+        Some(0.005 + (t - 10.0).max(0.0) * 0.7)
+    });
     let before = e.lateness_s().expect("measured");
     // 0.7 s less the drift allowance since the baseline (200 ppm of 1.7 s, 0.34 ms).
     assert!(e.is_late() && (before - 0.6997).abs() < 1e-4, "{before}");
     // Sent at 11.5 s, 1.05 s late: arrives at 12.555 s, read as 982.555 s.
-    assert_eq!(e.on_heartbeat(11_500, Duration::from_secs_f64(982.555), LIMIT), None);
+    assert_eq!(
+        e.on_heartbeat(11_500, Duration::from_secs_f64(982.555), LIMIT),
+        None
+    );
     assert_eq!(e.lateness_s(), Some(before));
     assert!(e.is_late());
     // Sent at 12 s, 1.4 s late: 0.35 s later than the previous one.
-    assert_eq!(e.on_heartbeat(12_000, Duration::from_secs_f64(983.405), LIMIT), None);
+    assert_eq!(
+        e.on_heartbeat(12_000, Duration::from_secs_f64(983.405), LIMIT),
+        None
+    );
     assert!((e.lateness_s().expect("measured") - 1.05).abs() < 1e-3);
 
     // On time, the same step back does not make it late either.
     let mut e = UplinkLateness::default();
     stream(&mut e, 0, 11.0, 0.0, |_| Some(0.005));
-    assert_eq!(e.on_heartbeat(11_500, Duration::from_secs_f64(981.505), LIMIT), None);
+    assert_eq!(
+        e.on_heartbeat(11_500, Duration::from_secs_f64(981.505), LIMIT),
+        None
+    );
     assert!(e.lateness_s().expect("measured").abs() < 1e-9);
 }
 
@@ -203,7 +222,7 @@ fn lost_heartbeats_change_nothing_but_the_sampling() {
     // Nine of ten lost (one every 5 s): on time stays on time, and a queue is still seen, on the
     // first heartbeat that gets through after it passed the limit.
     let mut e = UplinkLateness::default();
-    let keep = |t: f64| (t * 2.0).round() as u64 % 10 == 0;
+    let keep = |t: f64| ((t * 2.0).round() as u64).is_multiple_of(10);
     let rx = stream(&mut e, 0, 600.0, 100.0, |t| keep(t).then(|| jitter(t)));
     assert!(changes(&rx).is_empty());
     assert!(max_lateness(&rx) <= 0.0105);

@@ -12,7 +12,8 @@
 //! Discontinuities: a ground uptime that goes back (the ground restarted) starts over, not late;
 //! the 32-bit uptime wraps (49.7 days) and is unwrapped; a vehicle clock that goes back keeps the
 //! lateness as it was (a clock fault never makes the link look fresher); a lost heartbeat just
-//! widens the drift allowance of the next.
+//! widens the drift allowance of the next; after [`PEER_LOST`] without any frame an on-time link
+//! starts over as a new link (a queue that does not grow drains; one that grows is seen again).
 
 use core::time::Duration;
 
@@ -22,6 +23,15 @@ use core::time::Duration;
 /// faster: a link 10 % over its line rate grows its delay by 100 000 ppm, the 4800-baud radio of
 /// docs/latency.md by 700 000 ppm. A slower clock needs no allowance (the minimum follows it down).
 pub const DRIFT_PPM: f64 = 200.0;
+
+/// No frame of any kind for this long is a lost peer (docs/protocol.md §7: three heartbeats),
+/// and the next heartbeat starts a new baseline unless the link is late. A ground that ran briefly
+/// (one heartbeat, uptime 0) and a new one started later share uptimes that do not go back; the
+/// silence between them tells them apart. Why a new baseline is safe: a backlog that the radio
+/// delivers after the silence either drains (the line carries more than the traffic) or grows
+/// (it carries less) and is seen again. The exception is a full radio buffer, which holds a static
+/// queue by dropping the excess: hence not while late.
+pub const PEER_LOST: Duration = Duration::from_millis(1500);
 
 /// Late → on time once the lateness is below this fraction of the limit: a queue sitting at the
 /// limit does not toggle the link on every heartbeat, and half the default limit (0.15 s) is well
@@ -65,9 +75,24 @@ pub struct UplinkLateness {
     max_s: f64,
     /// Ground restarts seen (uptime going back).
     restarts: u64,
+    /// New links started after a silence of [`PEER_LOST`].
+    new_links: u64,
+    /// Arrival of the newest frame of any kind.
+    last_frame: Option<Duration>,
+    /// A gap of [`PEER_LOST`] between two frames since the last heartbeat.
+    silence: bool,
 }
 
 impl UplinkLateness {
+    /// A valid frame other than a ground heartbeat arrived at `rx` (only its arrival matters:
+    /// the silence of [`PEER_LOST`]).
+    pub fn on_frame(&mut self, rx: Duration) {
+        if let Some(f) = self.last_frame {
+            self.silence |= rx.saturating_sub(f) >= PEER_LOST;
+        }
+        self.last_frame = Some(self.last_frame.map_or(rx, |f| f.max(rx)));
+    }
+
     /// A ground heartbeat with `uptime_ms` arrived at `rx` (vehicle clock); `limit_s` is
     /// `failsafe.setpoint_late_s` \[s\]. Returns the change of the verdict, if any.
     pub fn on_heartbeat(
@@ -76,7 +101,15 @@ impl UplinkLateness {
         rx: Duration,
         limit_s: f64,
     ) -> Option<LateChange> {
-        let lateness = self.measure(uptime_ms, rx);
+        self.on_frame(rx);
+        let silent = core::mem::take(&mut self.silence);
+        let lateness = if silent && !self.late && self.track.is_some() {
+            self.new_links += 1;
+            self.start(uptime_ms, rx);
+            0.0
+        } else {
+            self.measure(uptime_ms, rx)
+        };
         self.max_s = self.max_s.max(lateness);
         if !self.late && lateness > limit_s {
             self.late = true;
@@ -161,6 +194,11 @@ impl UplinkLateness {
     /// Ground restarts seen (its uptime went back).
     pub fn ground_restarts(&self) -> u64 {
         self.restarts
+    }
+
+    /// New baselines after a silence of [`PEER_LOST`] on an on-time link.
+    pub fn new_links(&self) -> u64 {
+        self.new_links
     }
 }
 

@@ -371,6 +371,10 @@ impl VehicleNode {
     }
 
     fn handle_frame(&mut self, frame: Frame, now: Duration) {
+        // The ground's heartbeats note their own arrival (after checking the silence before it).
+        if !matches!(frame.message, Message::Heartbeat(hb) if hb.role == Role::Ground) {
+            self.lateness.on_frame(now);
+        }
         match frame.message {
             // Echoed, so the ground still measures the delay; not flown: as if lost.
             Message::Setpoint(_) if self.lateness.is_late() => {

@@ -12,6 +12,7 @@ use ground::vehicle_link::LinkState;
 use onboard::failsafe_config::FailsafeConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{ArmState, FailsafeState};
+use sim_link::faults::{FaultPlan, Outage};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly};
 use sim_link::plant::VehicleAirframe;
 
@@ -166,4 +167,22 @@ fn on_links_within_their_line_rate_no_frame_is_ever_late_and_nothing_changes() {
         assert_eq!(r.metrics.ame_xi_m, off.metrics.ame_xi_m, "{what}");
         assert_eq!(r.timeline.len(), off.timeline.len(), "{what}");
     }
+}
+
+#[test]
+fn after_a_3_s_outage_the_link_starts_over_and_is_never_late() {
+    // paper-18 `lab`, both directions out for 3 s from mission time 30 s (sim-link/tests/
+    // failsafe.rs flies the same): no frame for longer than `PEER_LOST` (1.5 s), so the first
+    // heartbeat after it is a new link's baseline; nothing queued through the outage, nothing late.
+    let cfg = config("lab", "paper-18", &[], 1).with_faults(FaultPlan {
+        link_outages: vec![Outage::both(30.0, 3.0)],
+        ..FaultPlan::default()
+    });
+    let (r, node) = fly_with(&cfg, FailsafeConfig::default().setpoint_late_s);
+    let late = node.uplink_lateness();
+    assert_eq!((late.new_links(), late.ground_restarts()), (1, 0));
+    assert_eq!(node.counters().late_episodes, 0);
+    // Measured 9.9 ms, as without the outage.
+    assert!(late.max_lateness_s() < 0.011, "{}", late.max_lateness_s());
+    assert_eq!(r.mission.phase, MissionPhase::Done);
 }

@@ -16,23 +16,36 @@ struct Rx {
     change: Option<LateChange>,
 }
 
-/// Feeds heartbeats sent at ground uptime `first_uptime + k·500 ms` for `duration_s`, each
-/// delayed by `delay(sent_s)` [s] (None: lost), onto a vehicle clock 1000 s ahead of the ground
-/// and running `ppm` fast.
+/// Feeds heartbeats sent at ground uptime `first_uptime + k·500 ms` for `duration_s` (lost where
+/// `lost(sent_s)`) and setpoints every 20 ms between them, each frame delayed by `delay(sent_s)`
+/// [s], in order of arrival, onto a vehicle clock 1000 s ahead of the ground and running `ppm`
+/// fast. Returns the heartbeats that arrived.
 fn stream(
     est: &mut UplinkLateness,
     first_uptime: u32,
     duration_s: f64,
     ppm: f64,
-    delay: impl Fn(f64) -> Option<f64>,
+    delay: impl Fn(f64) -> f64,
+    lost: impl Fn(f64) -> bool,
 ) -> Vec<Rx> {
+    let mut frames = Vec::new();
+    for j in 0..=(duration_s * 50.0) as u64 {
+        let ms = j * 20;
+        let sent_s = ms as f64 / 1000.0;
+        let rx = Duration::from_secs_f64(1000.0 + (sent_s + delay(sent_s)) * (1.0 + ppm * 1e-6));
+        // The setpoint leaves before the heartbeat of the same slot.
+        frames.push((rx, None, sent_s));
+        if ms % PERIOD_MS == 0 && !lost(sent_s) {
+            frames.push((rx, Some(first_uptime.wrapping_add(ms as u32)), sent_s));
+        }
+    }
+    frames.sort_by_key(|f| f.0);
     let mut out = Vec::new();
-    let n = (duration_s * 1000.0) as u64 / PERIOD_MS;
-    for k in 0..=n {
-        let sent_s = (k * PERIOD_MS) as f64 / 1000.0;
-        let Some(d) = delay(sent_s) else { continue };
-        let uptime = first_uptime.wrapping_add((k * PERIOD_MS) as u32);
-        let rx = Duration::from_secs_f64(1000.0 + (sent_s + d) * (1.0 + ppm * 1e-6));
+    for (rx, uptime, sent_s) in frames {
+        let Some(uptime) = uptime else {
+            est.on_frame(rx);
+            continue;
+        };
         let change = est.on_heartbeat(uptime, rx, LIMIT);
         out.push(Rx {
             sent_s,
@@ -41,6 +54,11 @@ fn stream(
         });
     }
     out
+}
+
+/// Nothing lost.
+fn none(_: f64) -> bool {
+    false
 }
 
 /// A radio's fixed 5 ms plus a deterministic 0–10 ms jitter (a frame waiting behind a setpoint,
@@ -75,7 +93,7 @@ fn before_and_at_the_first_heartbeat() {
 #[test]
 fn a_fresh_stream_with_jitter_is_never_late() {
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 600.0, 0.0, |t| Some(jitter(t)));
+    let rx = stream(&mut e, 0, 600.0, 0.0, jitter, none);
     assert!(changes(&rx).is_empty());
     // The lateness is the jitter above its minimum, at most 10 ms (plus the f64 rounding of
     // offsets 1000 s from their origin).
@@ -89,7 +107,7 @@ fn a_growing_queue_is_tracked_and_declared_late_at_the_limit() {
     let growth = 0.7;
     let extra = |t: f64| (t - 10.0).max(0.0) * growth;
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 20.0, 0.0, |t| Some(jitter(t) + extra(t)));
+    let rx = stream(&mut e, 0, 20.0, 0.0, |t| jitter(t) + extra(t), none);
     // Tracked within the jitter (10 ms) and the drift allowance (200 ppm of ≤ 20 s = 4 ms).
     for r in &rx {
         assert!(
@@ -111,9 +129,14 @@ fn a_growing_queue_is_tracked_and_declared_late_at_the_limit() {
     // A queue 10 % over the line rate: 0.1 s/s, late on the heartbeat sent 3.5 s into it (0.35 s;
     // 3.0 s would be 0.30 s, not above the limit).
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 20.0, 0.0, |t| {
-        Some(0.005 + (t - 10.0).max(0.0) * 0.1)
-    });
+    let rx = stream(
+        &mut e,
+        0,
+        20.0,
+        0.0,
+        |t| 0.005 + (t - 10.0).max(0.0) * 0.1,
+        none,
+    );
     assert_eq!(changes(&rx).first().map(|c| c.0), Some(13.5));
 }
 
@@ -121,7 +144,7 @@ fn a_growing_queue_is_tracked_and_declared_late_at_the_limit() {
 fn clock_drift_within_the_bound_is_never_late_over_30_min() {
     for ppm in [100.0, -100.0, 200.0, -1000.0] {
         let mut e = UplinkLateness::default();
-        let rx = stream(&mut e, 0, 1800.0, ppm, |t| Some(jitter(t)));
+        let rx = stream(&mut e, 0, 1800.0, ppm, jitter, none);
         assert!(changes(&rx).is_empty(), "{ppm} ppm");
         // Measured: at most the 10 ms of jitter (+ 1 µs of the clock rate on the delay).
         assert!(
@@ -133,7 +156,7 @@ fn clock_drift_within_the_bound_is_never_late_over_30_min() {
     // Beyond the bound the excess shows, as it must: 300 ppm is 100 ppm above the allowance,
     // 0.18 s after 30 min (the test that the bound is not infinite).
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 1800.0, 300.0, |_| Some(0.005));
+    let rx = stream(&mut e, 0, 1800.0, 300.0, |_| 0.005, none);
     let last = rx.last().expect("heartbeats").lateness_s;
     assert!((last - 0.18).abs() < 0.001, "{last}");
 }
@@ -142,24 +165,43 @@ fn clock_drift_within_the_bound_is_never_late_over_30_min() {
 fn a_ground_restart_starts_over_without_a_false_late() {
     let mut e = UplinkLateness::default();
     // A ground up for 60 s, on time.
-    let first = stream(&mut e, 0, 60.0, 0.0, |t| Some(jitter(t)));
+    let first = stream(&mut e, 0, 60.0, 0.0, jitter, none);
     assert!(changes(&first).is_empty());
-    // It restarts: its uptime begins at 0 again, 5 s later on the vehicle's clock (the offset
-    // jumps by 65 s, which the old baseline would read as 65 s late).
-    let rx = Duration::from_secs_f64(1000.0 + 65.0);
+    // It restarts at once: its uptime begins at 0 again 0.5 s after its last heartbeat (sent at
+    // 60 s, arrived at 1060.008 s), before the link falls silent for `PEER_LOST`; the offset
+    // jumps by 60 s, which the old baseline would read as 60 s late.
+    let rx = Duration::from_secs_f64(1000.0 + 60.5);
     assert_eq!(e.on_heartbeat(0, rx, LIMIT), None);
     assert_eq!(e.lateness_s(), Some(0.0));
-    assert_eq!(e.ground_restarts(), 1);
-    let rx2 = Duration::from_secs_f64(1000.0 + 65.5);
+    assert_eq!((e.ground_restarts(), e.new_links()), (1, 0));
+    let rx2 = Duration::from_secs_f64(1000.0 + 61.0);
     assert_eq!(e.on_heartbeat(500, rx2, LIMIT), None);
+    assert!(e.lateness_s().expect("measured").abs() < 1e-9);
+
+    // A ground that sent one heartbeat (uptime 0) and quit, and one started 5 s later: the
+    // uptimes do not go back, but the silence between them starts a new link.
+    let mut e = UplinkLateness::default();
+    assert_eq!(e.on_heartbeat(0, Duration::from_secs(1000), LIMIT), None);
+    assert_eq!(e.on_heartbeat(0, Duration::from_secs(1005), LIMIT), None);
+    assert_eq!(e.lateness_s(), Some(0.0));
+    assert_eq!((e.ground_restarts(), e.new_links()), (0, 1));
+    assert_eq!(
+        e.on_heartbeat(500, Duration::from_secs_f64(1005.5), LIMIT),
+        None
+    );
     assert!(e.lateness_s().expect("measured").abs() < 1e-9);
 
     // A restart while late ends the verdict (reported), the new ground's first heartbeat being
     // its baseline.
     let mut e = UplinkLateness::default();
-    stream(&mut e, 0, 12.0, 0.0, |t| {
-        Some(0.005 + (t - 10.0).max(0.0) * 0.7)
-    });
+    stream(
+        &mut e,
+        0,
+        12.0,
+        0.0,
+        |t| 0.005 + (t - 10.0).max(0.0) * 0.7,
+        none,
+    );
     assert!(e.is_late());
     let c = e.on_heartbeat(0, Duration::from_secs(2000), LIMIT);
     assert_eq!(c, Some(LateChange::OnTime { lateness_s: 0.0 }));
@@ -167,18 +209,57 @@ fn a_ground_restart_starts_over_without_a_false_late() {
 }
 
 #[test]
+fn a_silence_starts_a_new_link_only_while_on_time() {
+    // Late (0.7 s/s from 10 s), then nothing for 3 s, then a heartbeat 1.5 s late: still late,
+    // measured against the old baseline (a full radio buffer holds a static queue).
+    let mut e = UplinkLateness::default();
+    stream(
+        &mut e,
+        0,
+        11.0,
+        0.0,
+        |t| 0.005 + (t - 10.0).max(0.0) * 0.7,
+        none,
+    );
+    assert!(e.is_late());
+    assert_eq!(
+        e.on_heartbeat(13_000, Duration::from_secs_f64(1014.505), LIMIT),
+        None
+    );
+    assert!(e.is_late());
+    assert!((e.lateness_s().expect("measured") - 1.5).abs() < 1e-3);
+    assert_eq!(e.new_links(), 0);
+    // On time, the same silence followed by a 1.5 s backlog: a new link, on time at that depth
+    // (the backlog drains, or grows and is seen again).
+    let mut e = UplinkLateness::default();
+    stream(&mut e, 0, 11.0, 0.0, |_| 0.005, none);
+    assert_eq!(
+        e.on_heartbeat(13_000, Duration::from_secs_f64(1014.505), LIMIT),
+        None
+    );
+    assert_eq!((e.lateness_s(), e.new_links()), (Some(0.0), 1));
+    // Heartbeats lost while setpoints arrive are no silence: see
+    // `lost_heartbeats_change_nothing_but_the_sampling`.
+}
+
+#[test]
 fn the_uptime_wrap_is_no_restart_and_no_false_late() {
     let mut e = UplinkLateness::default();
     // Starts 10 s before the 32-bit millisecond wrap (49.7 days up) and runs 60 s across it.
-    let rx = stream(&mut e, u32::MAX - 9_999, 60.0, 0.0, |t| Some(jitter(t)));
+    let rx = stream(&mut e, u32::MAX - 9_999, 60.0, 0.0, jitter, none);
     assert!(changes(&rx).is_empty());
     assert_eq!(e.ground_restarts(), 0);
     assert!(max_lateness(&rx) <= 0.010 + 1e-9);
     // And a queue across the wrap is still seen.
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, u32::MAX - 9_999, 20.0, 0.0, |t| {
-        Some(0.005 + (t - 8.0).max(0.0) * 0.7)
-    });
+    let rx = stream(
+        &mut e,
+        u32::MAX - 9_999,
+        20.0,
+        0.0,
+        |t| 0.005 + (t - 8.0).max(0.0) * 0.7,
+        none,
+    );
     assert_eq!(changes(&rx).first().map(|c| c.0), Some(8.5));
 }
 
@@ -187,9 +268,14 @@ fn a_vehicle_clock_going_back_keeps_the_lateness() {
     // Late, then the vehicle clock steps back 30 s: still late, lateness as it was, and the
     // queue's growth after the step is measured from there.
     let mut e = UplinkLateness::default();
-    stream(&mut e, 0, 11.0, 0.0, |t| {
-        Some(0.005 + (t - 10.0).max(0.0) * 0.7)
-    });
+    stream(
+        &mut e,
+        0,
+        11.0,
+        0.0,
+        |t| 0.005 + (t - 10.0).max(0.0) * 0.7,
+        none,
+    );
     let before = e.lateness_s().expect("measured");
     // 0.7 s less the drift allowance since the baseline (200 ppm of 1.7 s, 0.34 ms).
     assert!(e.is_late() && (before - 0.6997).abs() < 1e-4, "{before}");
@@ -209,7 +295,7 @@ fn a_vehicle_clock_going_back_keeps_the_lateness() {
 
     // On time, the same step back does not make it late either.
     let mut e = UplinkLateness::default();
-    stream(&mut e, 0, 11.0, 0.0, |_| Some(0.005));
+    stream(&mut e, 0, 11.0, 0.0, |_| 0.005, none);
     assert_eq!(
         e.on_heartbeat(11_500, Duration::from_secs_f64(981.505), LIMIT),
         None
@@ -223,13 +309,18 @@ fn lost_heartbeats_change_nothing_but_the_sampling() {
     // first heartbeat that gets through after it passed the limit.
     let mut e = UplinkLateness::default();
     let keep = |t: f64| ((t * 2.0).round() as u64).is_multiple_of(10);
-    let rx = stream(&mut e, 0, 600.0, 100.0, |t| keep(t).then(|| jitter(t)));
+    let rx = stream(&mut e, 0, 600.0, 100.0, jitter, |t| !keep(t));
     assert!(changes(&rx).is_empty());
     assert!(max_lateness(&rx) <= 0.0105);
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 30.0, 0.0, |t| {
-        keep(t).then(|| 0.005 + (t - 12.0).max(0.0) * 0.1)
-    });
+    let rx = stream(
+        &mut e,
+        0,
+        30.0,
+        0.0,
+        |t| 0.005 + (t - 12.0).max(0.0) * 0.1,
+        |t| !keep(t),
+    );
     assert_eq!(changes(&rx).first().map(|c| c.0), Some(20.0));
 }
 
@@ -246,7 +337,7 @@ fn the_verdict_has_hysteresis() {
         }
     };
     let mut e = UplinkLateness::default();
-    let rx = stream(&mut e, 0, 40.0, 0.0, |t| Some(0.005 + profile(t)));
+    let rx = stream(&mut e, 0, 40.0, 0.0, |t| 0.005 + profile(t), none);
     let c = changes(&rx);
     assert_eq!(c.len(), 2, "{c:?}");
     assert_eq!(c[0].0, 13.5);

@@ -1,7 +1,9 @@
 //! The whole vehicle pipeline, sans-IO (Crazyflie `stabilizer.c` style, quinn-proto style API):
 //!
 //! - [`VehicleNode::handle_bytes`]: serial bytes → protocol decoder → setpoints into the hold and
-//!   link monitor, commands into the supervisor (acks queued), parameter get/set (replies queued);
+//!   link monitor (echoed only, while the ground's heartbeats say the uplink is late:
+//!   [`crate::uplink_lateness`]), commands into the supervisor (acks queued), parameter get/set
+//!   (replies queued);
 //! - [`VehicleNode::tick`]: one 1 kHz step, fixed order: IMU sample → [`Estimator`] (attitude)
 //!   → supervisor → setpoint (held, or the failsafe's) → `AttitudeController` → duties, zero when
 //!   disarmed or killed, the air law's β3 frozen while the motors are off;
@@ -1084,7 +1086,7 @@ mod tests {
         assert_eq!((c.late_episodes, c.setpoints_late), (1, 75));
         assert_eq!(c.setpoints + c.setpoints_late, 300);
         assert_eq!(node.arm_state(), ArmState::Armed);
-        // The echo went on through the episode: the ground kept measuring.
+        // Hold, LevelDescend, Nominal.
         assert_eq!(c.failsafe_transitions, 3);
     }
 
@@ -1109,6 +1111,13 @@ mod tests {
         );
         assert!(node.uplink_lateness().is_late());
         assert_eq!(node.arm_state(), ArmState::Disarmed);
+        // No setpoint flown since 0.85 s, but each is echoed as it arrives (one every ≈ 34 ms at
+        // this growth), so the ground keeps measuring the delay.
+        let echo = node
+            .setpoint_echo(Duration::from_millis(1999))
+            .expect("echoed");
+        assert!(echo.age_code < 350, "{echo:?}");
+        assert!(node.counters().setpoints_late > 30);
         // The same stream on time arms.
         let (node, _) = fly_uplink(&delayed_uplink(2000, |_| 0.005), 2000, 1051);
         assert_eq!(node.arm_state(), ArmState::Armed);

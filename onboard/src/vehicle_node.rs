@@ -1,7 +1,9 @@
 //! The whole vehicle pipeline, sans-IO (Crazyflie `stabilizer.c` style, quinn-proto style API):
 //!
 //! - [`VehicleNode::handle_bytes`]: serial bytes → protocol decoder → setpoints into the hold and
-//!   link monitor, commands into the supervisor (acks queued), parameter get/set (replies queued);
+//!   link monitor (echoed only, while the ground's heartbeats say the uplink is late:
+//!   [`crate::uplink_lateness`]), commands into the supervisor (acks queued), parameter get/set
+//!   (replies queued);
 //! - [`VehicleNode::tick`]: one 1 kHz step, fixed order: IMU sample → [`Estimator`] (attitude)
 //!   → supervisor → setpoint (held, or the failsafe's) → `AttitudeController` → duties, zero when
 //!   disarmed or killed, the air law's β3 frozen while the motors are off;
@@ -32,6 +34,7 @@ use crate::supervisor::imu_guard::{COAST_AFTER, Coast, ImuFault, ImuFaultCounts,
 use crate::supervisor::{
     AutoDisarm, Control, Refusal, Supervisor, SupervisorInputs, SupervisorOutput,
 };
+use crate::uplink_lateness::{LateChange, UplinkLateness};
 use crate::vehicle::VehicleParams;
 
 /// Static settings of a node.
@@ -112,6 +115,19 @@ pub enum NodeEvent {
     ImuResumed { ticks: u32 },
     /// The vehicle started a landing of its own in flight.
     SelfLand(LandCause),
+    /// A ground heartbeat arrived later than `failsafe.setpoint_late_s` behind the freshest one:
+    /// from now on setpoints do not count as fresh (the link stages run as on a lost link).
+    SetpointsLate {
+        /// The heartbeat's lateness \[s\].
+        lateness_s: f64,
+    },
+    /// The lateness fell below half the limit (or the ground restarted): setpoints count again.
+    SetpointsOnTime {
+        /// The heartbeat's lateness \[s\].
+        lateness_s: f64,
+        /// Setpoints ignored as late in the episode.
+        ignored: u64,
+    },
 }
 
 /// Why the vehicle lands by itself (as on a Land command).
@@ -140,6 +156,10 @@ pub struct NodeCounters {
     pub setpoints: u64,
     /// Setpoints refused (non-finite).
     pub setpoints_rejected: u64,
+    /// Setpoints that arrived while the uplink was late (valid, echoed, but not flown).
+    pub setpoints_late: u64,
+    /// Episodes of a late uplink ([`NodeEvent::SetpointsLate`]).
+    pub late_episodes: u64,
     /// Commands handled.
     pub commands: u64,
     /// Parameter requests handled.
@@ -195,6 +215,11 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
 pub struct VehicleNode {
     decoder: LinkDecoder,
     monitor: LinkMonitor,
+    /// How late the ground's frames arrive (from its heartbeats); while late, setpoints are
+    /// echoed but refresh neither the monitor nor the hold.
+    lateness: UplinkLateness,
+    /// `setpoints_late` when the current late episode began.
+    late_since: u64,
     hold: SetpointHold,
     supervisor: Supervisor,
     controller: AttitudeController,
@@ -250,6 +275,8 @@ impl VehicleNode {
         Self {
             decoder: LinkDecoder::Plain(Decoder::new()),
             monitor: LinkMonitor::new(FailsafeConfig::dur(cfg.failsafe.stale_after_s)),
+            lateness: UplinkLateness::default(),
+            late_since: 0,
             hold: SetpointHold::new(cfg.failsafe.hold_horizon(), cfg.vehicle.gravity),
             supervisor: Supervisor::new(cfg.failsafe),
             controller: AttitudeController::new(&cfg.vehicle, cfg.gains),
@@ -346,7 +373,16 @@ impl VehicleNode {
     }
 
     fn handle_frame(&mut self, frame: Frame, now: Duration) {
+        // The ground's heartbeats note their own arrival (after checking the silence before it).
+        if !matches!(frame.message, Message::Heartbeat(hb) if hb.role == Role::Ground) {
+            self.lateness.on_frame(now);
+        }
         match frame.message {
+            // Echoed, so the ground still measures the delay; not flown: as if lost.
+            Message::Setpoint(_) if self.lateness.is_late() => {
+                self.counters.setpoints_late += 1;
+                self.last_setpoint = Some((frame.seq, now));
+            }
             Message::Setpoint(sp) => {
                 if self.hold.on_setpoint(&sp, now) {
                     self.monitor.on_setpoint(now);
@@ -396,7 +432,8 @@ impl VehicleNode {
                     ok,
                 }));
             }
-            // The ground's heartbeat carries nothing the vehicle acts on; liveness is the setpoints.
+            // Liveness is the setpoints; the ground's clock in its heartbeat says how late they come.
+            Message::Heartbeat(hb) if hb.role == Role::Ground => self.on_ground_heartbeat(hb, now),
             Message::Heartbeat(_) => {}
             Message::CommandAck(_)
             | Message::Telemetry(_)
@@ -404,6 +441,29 @@ impl VehicleNode {
             | Message::LinkStatus(_)
             | Message::VehicleHealth(_) => self.counters.unexpected += 1,
         }
+    }
+
+    fn on_ground_heartbeat(&mut self, hb: Heartbeat, now: Duration) {
+        let limit = self.tunables.failsafe.setpoint_late_s;
+        match self.lateness.on_heartbeat(hb.uptime_ms, now, limit) {
+            Some(LateChange::Late { lateness_s }) => {
+                self.counters.late_episodes += 1;
+                self.late_since = self.counters.setpoints_late;
+                self.events.push(NodeEvent::SetpointsLate { lateness_s });
+            }
+            Some(LateChange::OnTime { lateness_s }) => {
+                self.events.push(NodeEvent::SetpointsOnTime {
+                    lateness_s,
+                    ignored: self.counters.setpoints_late - self.late_since,
+                });
+            }
+            None => {}
+        }
+    }
+
+    /// The uplink's lateness estimate (from the ground's heartbeats).
+    pub fn uplink_lateness(&self) -> &UplinkLateness {
+        &self.lateness
     }
 
     fn handle_command(&mut self, kind: CommandKind, now: Duration) {
@@ -884,6 +944,184 @@ mod tests {
             level_setpoint(0.0, f64::NAN, Duration::ZERO).tau_psi_tilde,
             0.0
         );
+    }
+
+    /// The ground's frames (setpoints at 50 Hz, heartbeats at 2 Hz with its uptime) as they
+    /// arrive when each is delayed by `delay(sent)` [s], in order: (arrival [ms], bytes).
+    fn delayed_uplink(until_ms: u64, delay: impl Fn(f64) -> f64) -> Vec<(u64, Vec<u8>)> {
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut out = Vec::new();
+        for (seq, t) in (0..until_ms).step_by(20).enumerate() {
+            let sent = t as f64 / 1000.0;
+            let mut push = |m: Message| {
+                let n = protocol::encode(&m, seq as u8, &mut buf).expect("encodes");
+                let at = t + (delay(sent) * 1000.0).round() as u64;
+                out.push((at, buf[..n].to_vec()));
+            };
+            push(Message::Setpoint(protocol::Setpoint {
+                u_tilde: 9.81,
+                ..protocol::Setpoint::default()
+            }));
+            if t % 500 == 0 {
+                push(Message::Heartbeat(Heartbeat {
+                    role: Role::Ground,
+                    uptime_ms: t as u32,
+                    arm: ArmState::Disarmed,
+                    failsafe: FailsafeState::Nominal,
+                }));
+            }
+        }
+        // A FIFO: the delay never shrinks faster than time passes, so this keeps the order.
+        out.sort_by_key(|(at, _)| *at);
+        out
+    }
+
+    /// Flies a hovering node (exact attitude, level) on `uplink` for `ticks` ms, arming at tick `arm_at`;
+    /// returns the node and its events by tick (IMU events left out).
+    fn fly_uplink(
+        uplink: &[(u64, Vec<u8>)],
+        ticks: u64,
+        arm_at: u64,
+    ) -> (VehicleNode, Vec<(u64, NodeEvent)>) {
+        let mut node = VehicleNode::new(&NodeConfig::paper());
+        let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+        let mut next = 0;
+        let mut events = Vec::new();
+        for k in 0..ticks {
+            let now = Duration::from_millis(k);
+            while next < uplink.len() && uplink[next].0 <= k {
+                node.handle_bytes(&uplink[next].1, now);
+                next += 1;
+            }
+            if k == arm_at {
+                let n = protocol::encode(
+                    &Message::Command(Command {
+                        kind: CommandKind::Arm,
+                    }),
+                    0,
+                    &mut buf,
+                )
+                .expect("encodes");
+                node.handle_bytes(&buf[..n], now);
+            }
+            let s = ImuSample {
+                at: now,
+                gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+                accel: [0.0, 0.0, -9.81],
+                exact_attitude: Some(AttitudeState::default()),
+            };
+            node.tick(Some(&s), now);
+            while let Some(e) = node.poll_event() {
+                if !matches!(
+                    e,
+                    NodeEvent::ImuFault(_) | NodeEvent::ImuCoasting | NodeEvent::ImuResumed { .. }
+                ) {
+                    events.push((k, e));
+                }
+            }
+        }
+        (node, events)
+    }
+
+    /// A queue builds from 2 s at 0.7 s/s to 0.56 s and drains at 0.5 s/s: late on the heartbeat
+    /// sent at 2.5 s (0.35 s late, arriving at 2.85 s), the link stages run as on a lost link from
+    /// the last fresh setpoint, and on time again on the heartbeat sent at 4 s (the one at 3.5 s is
+    /// 0.21 s late, above half the limit).
+    #[test]
+    fn late_setpoints_are_echoed_not_flown_and_the_stages_follow_as_on_a_lost_link() {
+        let delay = |t: f64| {
+            let up = (t - 2.0).clamp(0.0, 0.8) * 0.7;
+            (up - (t - 2.8).max(0.0) * 0.5).max(0.0)
+        };
+        let uplink = delayed_uplink(6000, delay);
+        let (node, events) = fly_uplink(&uplink, 6000, 1000);
+        let late: Vec<_> = events
+            .iter()
+            .filter(|(_, e)| !matches!(e, NodeEvent::Command { .. } | NodeEvent::Arm { .. }))
+            .collect();
+        // The last fresh setpoint is the one sent with that heartbeat (just before it, in the same
+        // tick): Hold 0.2 s after it, LevelDescend 0.5 s after. On time at 4.0 s: the setpoint sent
+        // with that heartbeat came just before it (late: 75 ignored, 2.86..=4.0 s), the next one
+        // at 4.02 s is flown.
+        assert_eq!(late.len(), 5, "{late:?}");
+        assert!(
+            matches!(late[0], (2850, NodeEvent::SetpointsLate { lateness_s }) if (lateness_s - 0.35).abs() < 1e-3),
+            "{late:?}"
+        );
+        assert_eq!(
+            (late[1].0, late[1].1),
+            (
+                3050,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::Nominal,
+                    to: FailsafeState::Hold
+                }
+            )
+        );
+        assert_eq!(
+            (late[2].0, late[2].1),
+            (
+                3350,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::Hold,
+                    to: FailsafeState::LevelDescend
+                }
+            )
+        );
+        assert!(
+            matches!(late[3], (4000, NodeEvent::SetpointsOnTime { lateness_s, ignored: 75 }) if lateness_s.abs() < 1e-3),
+            "{late:?}"
+        );
+        assert_eq!(
+            (late[4].0, late[4].1),
+            (
+                4020,
+                NodeEvent::Failsafe {
+                    from: FailsafeState::LevelDescend,
+                    to: FailsafeState::Nominal
+                }
+            )
+        );
+        let c = node.counters();
+        assert_eq!((c.late_episodes, c.setpoints_late), (1, 75));
+        assert_eq!(c.setpoints + c.setpoints_late, 300);
+        assert_eq!(node.arm_state(), ArmState::Armed);
+        // Hold, LevelDescend, Nominal.
+        assert_eq!(c.failsafe_transitions, 3);
+    }
+
+    /// Late for longer than `stale_after_s` when the Arm arrives: refused as without fresh
+    /// setpoints (within `stale_after_s` of the verdict the last fresh one still counts, as on a
+    /// lost link).
+    #[test]
+    fn a_late_uplink_refuses_to_arm() {
+        // Late on the heartbeat sent at 0.5 s (0.35 s, arriving at 0.85 s), with the setpoint
+        // that came just before it the last fresh one.
+        let uplink = delayed_uplink(2000, |t| t * 0.7);
+        let (node, events) = fly_uplink(&uplink, 2000, 1051);
+        assert!(
+            events.contains(&(
+                1051,
+                NodeEvent::Command {
+                    kind: CommandKind::Arm,
+                    refused: Some(Refusal::StaleSetpoints)
+                }
+            )),
+            "{events:?}"
+        );
+        assert!(node.uplink_lateness().is_late());
+        assert_eq!(node.arm_state(), ArmState::Disarmed);
+        // No setpoint flown since 0.85 s, but each is echoed as it arrives (one every ≈ 34 ms at
+        // this growth), so the ground keeps measuring the delay.
+        let echo = node
+            .setpoint_echo(Duration::from_millis(1999))
+            .expect("echoed");
+        assert!(echo.age_code < 350, "{echo:?}");
+        assert!(node.counters().setpoints_late > 30);
+        // The same stream on time arms.
+        let (node, _) = fly_uplink(&delayed_uplink(2000, |_| 0.005), 2000, 1051);
+        assert_eq!(node.arm_state(), ArmState::Armed);
+        assert_eq!(node.uplink_lateness().max_lateness_s(), 0.0);
     }
 
     /// Hovering on the ideal estimator with a live (alternating) IMU, then the IMU freezes for

@@ -22,7 +22,6 @@ use protocol::{
     Setpoint, Telemetry, VehicleHealth,
 };
 
-use crate::takeoff_gate::TakeoffGate;
 use crate::delay_predictor::DelayPredictor;
 use crate::law::{GroundOutput, PoseEstimate};
 use crate::pid::GroundController;
@@ -30,6 +29,7 @@ use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, Controller
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdict};
 use crate::scenario::Scenario;
+use crate::takeoff_gate::TakeoffGate;
 use crate::trajectory::RefSample;
 use crate::uplink_latency::{DelayReport, UplinkLatency, UplinkLatencyStats};
 use crate::vehicle_link::{LinkState, VehicleLink};
@@ -759,7 +759,8 @@ impl Station {
         } else {
             None
         };
-        if holding && !was_holding && waited.is_zero() {
+        // The first hold of the flight (its first step is all it has waited yet).
+        if holding && !was_holding && waited == pause {
             self.warn(
                 now,
                 "take-off: the vehicle has not lifted off (thrust short of its weight?); the reference waits for it",

@@ -6,9 +6,9 @@
 //! stands still until the vehicle rises, and the metrics follow the ground's clock.
 
 use ground::scenario::Scenario;
+use ground::station::MissionPhase;
 use protocol::ArmState;
 use sim_link::lockstep::{FlightConfig, FlightResult, fly_paper};
-use ground::station::MissionPhase;
 
 fn fly_lab(sets: &[&str]) -> FlightResult {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -58,5 +58,9 @@ fn a_vehicle_that_cannot_lift_off_aborts_the_mission_on_the_floor() {
     // while the scenario's reference climbs on: 0.886 s measured until the touchdown disarm.
     let c = r.metrics.floor_contact_s;
     assert!((0.85..0.92).contains(&c), "floor contact {c} s: {ctx}");
-    assert!(r.timeline.last().is_some_and(|c| c.arm == ArmState::Disarmed));
+    assert!(
+        r.timeline
+            .last()
+            .is_some_and(|c| c.arm == ArmState::Disarmed)
+    );
 }

@@ -16,6 +16,7 @@
 pub mod attack;
 pub mod ground_config;
 pub mod link_loop;
+pub mod mission_clock;
 pub mod onboard_config;
 pub mod plant_loop;
 pub mod session;

@@ -30,8 +30,9 @@ use crate::metrics::{Metrics, Sample};
 use crate::natnet_tx::{NatNetTx, NatNetTxConfig, TxTimes};
 use crate::plant::{RigidBodyParams, VehicleAirframe};
 use crate::profile::Profile;
+use crate::realtime::mission_clock::MissionClock;
 use crate::sensors::{ImuReading, MocapSample};
-use crate::sim_vehicle::{MissionView, Observed, SimVehicle, SimVehicleConfig, mission_time};
+use crate::sim_vehicle::{MissionView, Observed, SimVehicle, SimVehicleConfig};
 
 /// Ticks the loop may run back to back to catch up after a stall.
 pub const MAX_CATCH_UP: u64 = 50;
@@ -144,7 +145,7 @@ pub struct PlantNode<'a> {
     duty: [f64; 4],
     last_motor_at: Option<Duration>,
     status: Option<StatusDatagram>,
-    mission_start: Option<Duration>,
+    mission: MissionClock,
     imu_seq: u32,
     pose_frame: u32,
 }
@@ -157,7 +158,7 @@ impl<'a> PlantNode<'a> {
             duty: [0.0; 4],
             last_motor_at: None,
             status: None,
-            mission_start: None,
+            mission: MissionClock::default(),
             imu_seq: 0,
             pose_frame: 0,
         }
@@ -184,19 +185,17 @@ impl<'a> PlantNode<'a> {
     }
 
     /// A status datagram from the ground arrived at `now`. The first one with a mission time fixes
-    /// the mission start on this clock; returns it.
+    /// the mission start on this clock, later ones move it when the ground's clock stood still
+    /// ([`MissionClock`]); returns it.
     pub fn handle_status(&mut self, st: StatusDatagram, now: Duration) -> Option<Duration> {
-        if self.mission_start.is_none() && st.mission_t.is_finite() {
-            let start = now.as_secs_f64() - st.mission_t;
-            self.mission_start = Some(Duration::from_secs_f64(start.max(0.0)));
-        }
+        self.mission.on_status(st.mission_t, now);
         self.status = Some(st);
-        self.mission_start
+        self.mission.start()
     }
 
     /// Mission time at `now` [s], once the ground has reported its start.
     pub fn mission_t(&self, now: Duration) -> Option<f64> {
-        self.mission_start.map(|s| mission_time(now, s))
+        self.mission.at(now)
     }
 
     /// The ground's mission phase, as its status last reported it.

@@ -1,4 +1,5 @@
 use super::*;
+use crate::sim_vehicle::mission_time;
 use ground::scenario::Scenario;
 use nalgebra::Vector3;
 use protocol::Setpoint;

@@ -1,4 +1,8 @@
-//! The 1 kHz attitude pipeline: air law (9) → linearization (14) → mixer → PWM.
+//! The 1 kHz attitude pipeline: air law (9) → linearization (14) → thrust ratio → mixer → PWM.
+//!
+//! The thrust of (14) is divided by the onboard thrust-ratio estimate r̂ ([`crate::thrust_ratio`],
+//! fed by [`AttitudeController::observe`] with the accelerometer and the thrust sent the tick
+//! before), so a plant heavier or lighter than the model accelerates as the model says.
 //!
 //! The same code runs in the lockstep simulator and in the onboard daemon. Like PX4's rate
 //! controller, it clamps `dt` and checks every value is finite before anything reaches a motor;
@@ -7,10 +11,12 @@
 use nalgebra::Vector3;
 
 use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
+use crate::liftoff::LiftOff;
 use crate::linearization::Linearization;
 use crate::mixer::Mixer;
 use crate::pwm::PwmMap;
 use crate::setpoint_hold::HeldSetpoint;
+use crate::thrust_ratio::{RatioInput, ThrustRatio};
 use crate::vehicle::VehicleParams;
 
 /// Nominal loop period \[s\] (used when `dt` is not a number).
@@ -27,7 +33,7 @@ pub struct MotorOutput {
     pub duty: [f64; 4],
     /// Rotor thrusts after mixing and saturation \[N\].
     pub rotor_n: [f64; 4],
-    /// Total thrust u requested by (14) \[N\].
+    /// Total thrust requested: u of (14) divided by the thrust ratio r̂ \[N\].
     pub thrust_n: f64,
     /// Body torque τ requested by (14) \[N·m\], order [x (roll), y (pitch), z (yaw)].
     pub torque_nm: Vector3<f64>,
@@ -51,6 +57,15 @@ pub struct AttitudeController {
     mixer: Mixer,
     pwm: PwmMap,
     hover_thrust_n: f64,
+    /// The model's mass [kg] (the thrust ratio's denominator is thrust sent / this).
+    mass_kg: f64,
+    ratio: ThrustRatio,
+    liftoff: LiftOff,
+    /// The accelerometer sample [`AttitudeController::observe`] passed for the next tick.
+    fresh_accel: Option<[f64; 3]>,
+    /// Total thrust the last tick sent to the rotors \[N\] and whether it was limited; `None`
+    /// before the first tick since arm.
+    last_sent: Option<(f64, bool)>,
 }
 
 fn finite_att(a: &AttitudeState) -> bool {
@@ -69,7 +84,52 @@ impl AttitudeController {
             mixer: Mixer::new(params),
             pwm: params.pwm,
             hover_thrust_n: params.mass_kg * params.gravity,
+            mass_kg: params.mass_kg,
+            ratio: ThrustRatio::new(),
+            liftoff: LiftOff::new(),
+            fresh_accel: None,
+            last_sent: None,
         }
+    }
+
+    /// Feeds this tick's accelerometer sample (body specific force `accel` [m/s²], FRD; `None`
+    /// when no fresh sample arrived) at attitude `euler` (φ, θ, ψ) \[rad\], `dt` \[s\] after
+    /// the last call, every tick armed or not; `armed`: the motors run. Call it before
+    /// [`AttitudeController::tick`], which uses the sample for the thrust ratio.
+    pub fn observe(&mut self, accel: Option<[f64; 3]>, euler: [f64; 3], armed: bool, dt: f64) {
+        if let Some(a) = accel {
+            self.liftoff.update(euler, a, dt, armed);
+        }
+        self.fresh_accel = accel;
+    }
+
+    /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
+    pub fn thrust_ratio(&self) -> f64 {
+        self.ratio.ratio()
+    }
+
+    /// Whether the vehicle has lifted off since arm ([`crate::liftoff`]).
+    pub fn airborne(&self) -> bool {
+        self.liftoff.airborne()
+    }
+
+    /// One step of the thrust-ratio estimator with this tick's sample and the last tick's thrust.
+    fn update_ratio(&mut self, dt: f64) {
+        let (Some(accel), Some((sent_n, limited))) = (self.fresh_accel.take(), self.last_sent)
+        else {
+            return;
+        };
+        let max_total_n = 4.0 * self.mixer.max_rotor_n();
+        self.ratio.update(
+            &RatioInput {
+                measured_m_s2: -accel[2],
+                commanded_m_s2: sent_n / self.mass_kg,
+                thrust_fraction: sent_n / max_total_n,
+                saturated: limited,
+                airborne: self.liftoff.airborne(),
+            },
+            dt,
+        );
     }
 
     /// The air law (for β3, gains, freezing the integrator).
@@ -110,8 +170,13 @@ impl AttitudeController {
         }
     }
 
-    /// The running law's integrator to zero.
+    /// The running law's integrator to zero, the thrust ratio back to 1 and the vehicle on the
+    /// floor (at arm).
     pub fn reset(&mut self) {
+        self.ratio.reset();
+        self.liftoff.reset();
+        self.fresh_accel = None;
+        self.last_sent = None;
         self.air.reset();
         if let Some(p) = &mut self.pid {
             p.reset();
@@ -130,6 +195,8 @@ impl AttitudeController {
         } else {
             NOMINAL_DT_S
         };
+        self.update_ratio(dt);
+        let r = self.ratio.ratio();
         let a = &sp.attitude;
         let sp_ok = [
             a.theta_d,
@@ -154,7 +221,7 @@ impl AttitudeController {
             let (u, tau) = self
                 .lin
                 .simplified(sp.u_tilde, tau_tilde, att.theta, att.phi);
-            (air, u, tau)
+            (air, u / r, tau)
         } else {
             (
                 AirOutput {
@@ -169,9 +236,9 @@ impl AttitudeController {
         if !thrust.is_finite() {
             // Safe value: the level linearization of the (finite) ũ, else hover thrust.
             thrust = if sp.u_tilde.is_finite() {
-                self.lin.thrust(sp.u_tilde, 0.0, 0.0)
+                self.lin.thrust(sp.u_tilde, 0.0, 0.0) / r
             } else {
-                self.hover_thrust_n
+                self.hover_thrust_n / r
             };
             nonfinite = true;
         }
@@ -187,6 +254,7 @@ impl AttitudeController {
             *d = v;
             pwm_saturated |= s;
         }
+        self.last_sent = Some((mix.rotor_n.iter().sum(), mix.saturated || pwm_saturated));
         MotorOutput {
             duty,
             rotor_n: mix.rotor_n,

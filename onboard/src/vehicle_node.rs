@@ -559,6 +559,10 @@ impl VehicleNode {
                 Some(s)
             }
         };
+        // The thrust ratio's accelerometer input: fresh samples only (not a coast's synthetic one).
+        let accel = estimated.then(|| self.last_imu.map(|s| s.accel)).flatten();
+        let euler = self.attitude.map_or([0.0; 3], |a| [a.phi, a.theta, a.psi]);
+        self.controller.observe(accel, euler, held.is_some(), dt);
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
                 self.controller.set_integrating(true);

@@ -61,8 +61,9 @@ pub struct AttitudeController {
     mass_kg: f64,
     ratio: ThrustRatio,
     liftoff: LiftOff,
-    /// The accelerometer sample [`AttitudeController::observe`] passed for the next tick.
-    fresh_accel: Option<[f64; 3]>,
+    /// The accelerometer sample and attitude [`AttitudeController::observe`] passed for the next
+    /// tick.
+    fresh_accel: Option<([f64; 3], [f64; 3])>,
     /// Total thrust the last tick sent to the rotors \[N\] and whether it was limited; `None`
     /// before the first tick since arm.
     last_sent: Option<(f64, bool)>,
@@ -85,7 +86,7 @@ impl AttitudeController {
             pwm: params.pwm,
             hover_thrust_n: params.mass_kg * params.gravity,
             mass_kg: params.mass_kg,
-            ratio: ThrustRatio::new(),
+            ratio: ThrustRatio::new(params.motor_time_constant_s),
             liftoff: LiftOff::new(),
             fresh_accel: None,
             last_sent: None,
@@ -100,7 +101,7 @@ impl AttitudeController {
         if let Some(a) = accel {
             self.liftoff.update(euler, a, dt, armed);
         }
-        self.fresh_accel = accel;
+        self.fresh_accel = accel.map(|a| (a, euler));
     }
 
     /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
@@ -115,14 +116,20 @@ impl AttitudeController {
 
     /// One step of the thrust-ratio estimator with this tick's sample and the last tick's thrust.
     fn update_ratio(&mut self, dt: f64) {
-        let (Some(accel), Some((sent_n, limited))) = (self.fresh_accel.take(), self.last_sent)
+        let (Some((accel, euler)), Some((sent_n, limited))) =
+            (self.fresh_accel.take(), self.last_sent)
         else {
             return;
         };
+        // Body (FRD) to world (NED), ZYX Euler angles.
+        let r = nalgebra::Rotation3::from_euler_angles(euler[0], euler[1], euler[2]);
+        let f = r * Vector3::from(accel);
+        let dir = r * Vector3::new(0.0, 0.0, -1.0);
         let max_total_n = 4.0 * self.mixer.max_rotor_n();
         self.ratio.update(
             &RatioInput {
-                measured_m_s2: -accel[2],
+                measured_world: [f.x, f.y, f.z],
+                thrust_dir_world: [dir.x, dir.y, dir.z],
                 commanded_m_s2: sent_n / self.mass_kg,
                 thrust_fraction: sent_n / max_total_n,
                 saturated: limited,

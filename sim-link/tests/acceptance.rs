@@ -175,9 +175,11 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 4.822_1e-3,
-            ame_xi_m: 0.028_74,
-            mae_psi_rad: 9.236_8e-3,
+            // 4.822 mm, AME 28.74 mm before the onboard thrust-ratio estimator (+3.1 %, +1.0 %; the
+            // ideal and lab pins do not move).
+            mae_xi_m: 4.971_9e-3,
+            ame_xi_m: 0.029_02,
+            mae_psi_rad: 9.339_9e-3,
             pwm_pct: (11.41, 66.75),
         },
     );
@@ -196,21 +198,15 @@ fn lockstep_is_deterministic_per_seed() {
     assert_ne!(strip(&a), strip(&c));
 }
 
-/// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
-/// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
-/// than the software believes (crashed 5/5 seeds before), and a 100 ms uplink latency (crashed 1/5,
-/// AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m since the ground compensates
-/// the measured delay). Held to their measured figures like the rows above.
-#[test]
-fn envelope_points_held_by_the_bounded_rate_correction() {
-    let lab_with = |set: &str| {
-        let profile = sim_link::knobs::resolve("lab", &[set.to_string()]).expect("knob");
-        fly("paper-15", profile, 1)
-    };
-    for (set, mae_xi_m, ame_xi_m) in [
-        ("plant.mass_scale=0.7", 29.104e-3, 0.168_17),
-        ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
-    ] {
+fn lab_with(set: &str) -> Metrics {
+    let profile = sim_link::knobs::resolve("lab", &[set.to_string()]).expect("knob");
+    fly("paper-15", profile, 1)
+}
+
+/// Holds each `(knob, MAE ξ [m], AME ξ [m])` flight of paper-15 `lab` seed 1: no crash, both
+/// figures within [`REL`].
+fn assert_envelope_points(points: &[(&str, f64, f64)]) {
+    for &(set, mae_xi_m, ame_xi_m) in points {
         let m = lab_with(set);
         let ctx = serde_json::to_string(&m).unwrap_or_default();
         assert!(!m.crashed, "{set} crashed: {ctx}");
@@ -224,4 +220,32 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
             );
         }
     }
+}
+
+/// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
+/// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
+/// than the software believes (crashed 5/5 seeds before; AME ξ 0.168 m with the bounded
+/// correction alone, 0.120 m since the onboard thrust ratio, MAE ξ 29.1 → 3.97 mm), and a 100 ms
+/// uplink latency (crashed 1/5, AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m
+/// since the ground compensates the measured delay). Held to their measured figures like the rows
+/// above.
+#[test]
+fn envelope_points_held_by_the_bounded_rate_correction() {
+    assert_envelope_points(&[
+        ("plant.mass_scale=0.7", 3.967_4e-3, 0.119_79),
+        ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
+    ]);
+}
+
+/// The envelope's mass row (issue 8, ×0.6 to ×1.6) as the onboard thrust-ratio estimator flies it
+/// (`onboard::thrust_ratio`), paper-15 `lab` seed 1. Before it: ×0.6 MAE ξ 38.7 mm, AME ξ 0.236 m;
+/// ×1.3 30.0 mm, 0.152 m. What is left of the AME is the take-off: a light
+/// plant hops at arm (the thrust is the model's weight), a heavy one sits on the floor until β1z
+/// has wound up.
+#[test]
+fn envelope_mass_points_held_by_the_thrust_ratio() {
+    assert_envelope_points(&[
+        ("plant.mass_scale=0.6", 4.976_3e-3, 0.184_93),
+        ("plant.mass_scale=1.3", 3.899_5e-3, 0.073_34),
+    ]);
 }

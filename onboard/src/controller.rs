@@ -366,4 +366,55 @@ mod tests {
         );
         assert_eq!(out.duty, [0.0; 4]);
     }
+
+    /// The pipeline end to end: accelerometer samples of a plant 1.6× heavier than the model,
+    /// climbing off the floor and rolling ±0.4 rad, teach r̂ = 1/1.6 through `observe`, and the
+    /// thrust sent is (14) divided by it. Before the lift-off (on the floor) r̂ stays 1.
+    #[test]
+    fn a_heavy_plant_is_learnt_airborne_and_its_thrust_divided() {
+        let p = VehicleParams::paper();
+        let lin = Linearization::new(&p);
+        let mut c = AttitudeController::new(&p, AirGains::flight());
+        let dt = 1e-3;
+        let u_tilde = -8.0; // climb hard enough for the heavy plant to leave the floor
+        let mut sent = 0.0;
+        let mut on_floor_ratio = None;
+        for i in 0..10_000 {
+            let t = f64::from(i) * dt;
+            // 1 s on the floor (the reading is gravity), then free flight.
+            let airborne = i >= 1_000;
+            let phi = if airborne { 0.4 * (3.0 * t).sin() } else { 0.0 };
+            let att = AttitudeState {
+                phi,
+                phi_rate: if airborne { 1.2 * (3.0 * t).cos() } else { 0.0 },
+                ..Default::default()
+            };
+            let accel = if airborne {
+                [0.0, 0.0, -sent / (1.6 * p.mass_kg)]
+            } else {
+                [0.0, 0.0, -p.gravity]
+            };
+            c.observe(Some(accel), [phi, 0.0, 0.0], true, dt);
+            let mut sp = held(0.0, u_tilde);
+            sp.attitude.phi_d = att.phi;
+            sp.attitude.phi_rate_d = att.phi_rate;
+            let out = c.tick(&sp, &att, dt);
+            sent = out.rotor_n.iter().sum();
+            if i == 999 {
+                on_floor_ratio = Some((c.thrust_ratio(), c.airborne()));
+            }
+            let want = lin.thrust(u_tilde, 0.0, phi) / c.thrust_ratio();
+            assert!((out.thrust_n - want).abs() < 1e-9, "{i}: {out:?}");
+        }
+        assert_eq!(on_floor_ratio, Some((1.0, false)));
+        assert!(c.airborne());
+        // Measured 0.62534 (+0.05 %: the model's 20 ms motor lag on u, which this plant lacks).
+        assert!(
+            (c.thrust_ratio() / 0.625 - 1.0).abs() < 1e-3,
+            "{}",
+            c.thrust_ratio()
+        );
+        c.reset();
+        assert_eq!((c.thrust_ratio(), c.airborne()), (1.0, false));
+    }
 }

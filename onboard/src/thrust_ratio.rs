@@ -232,17 +232,24 @@ mod tests {
         // The perturbations of (17) as constant forces: δz 0.5 up, δx 0.25.
         let d = [0.25, 0.0, -0.5];
         // (mass, plant lag, bound on |r̂/want − 1| at 8 s), want = 1/mass. Measured: +0.003 % at
-        // ×1.6 / 20 ms, −0.69 % at ×1.6 / 100 ms (the lag the model does not know), +0.003 % at ×1
-        // with the force (a ratio |f|/c would read 1.05), +0.001 % at ×0.6; at 2 s already within
-        // 0.02 % (20 ms) and 3.2 % (100 ms).
+        // ×1.6 / 20 ms, −0.53 % at ×1.6 / 100 ms (the lag the model does not know), +0.003 % at ×1
+        // with the force (a ratio |f|/c would read 1.05), −0.005 % at ×0.6.
         for (mass, lag, bound) in [
-            (1.6, 0.02, 1e-3),
-            (1.6, 0.1, 0.04),
-            (1.0, 0.02, 1e-3),
-            (0.6, 0.02, 1e-3),
+            (1.6, 0.02, 1e-4),
+            (1.6, 0.1, 1e-2),
+            (1.0, 0.02, 1e-4),
+            (0.6, 0.02, 1e-4),
         ] {
             let want = 1.0 / mass;
             let (at_2s, end) = fly(mass, lag, 0.4, d);
+            // On its way at the rate limit after 2 s (measured 0.8307 and 1.1693: 1.69 s at
+            // 0.1 /s once the window has seen its first swing).
+            if mass != 1.0 {
+                assert!(
+                    (at_2s - 1.0).abs() <= 2.0 * MAX_RATE_PER_S && (at_2s - 1.0).abs() > 0.15,
+                    "×{mass} lag {lag}: {at_2s}"
+                );
+            }
             assert!(
                 (end / want - 1.0).abs() < bound,
                 "×{mass} lag {lag}: {at_2s} {end}"
@@ -290,26 +297,34 @@ mod tests {
         assert_eq!(est.moments, None);
     }
 
-    #[test]
-    fn the_ratio_is_bounded_and_reset_to_one() {
-        // On the floor the reading does not follow the thrust at all: slope 0, clamped to R_MIN.
-        let mut est = ThrustRatio::new(0.0);
-        for i in 0..4_000 {
-            let phi = 0.4 * (3.0 * f64::from(i) * 1e-3).sin();
-            let dir = [0.0, phi.sin(), -phi.cos()];
-            est.update(&sample([0.0, 0.0, -G], dir, G / phi.cos()), 1e-3);
-        }
-        assert_eq!(est.ratio(), R_MIN);
-        // A plant that makes 3× the model's thrust: clamped to R_MAX.
-        let mut est = ThrustRatio::new(0.0);
-        for i in 0..4_000 {
+    /// `secs` of a ±0.4 rad roll at 3 rad/s on a plant whose specific force is `gain`·(the model's)
+    /// (0: the floor, which reads gravity whatever the thrust).
+    fn swing(est: &mut ThrustRatio, gain: f64, secs: u32) {
+        for i in 0..secs * 1_000 {
             let phi = 0.4 * (3.0 * f64::from(i) * 1e-3).sin();
             let dir = [0.0, phi.sin(), -phi.cos()];
             let c = G / phi.cos();
-            est.update(&sample(dir.map(|x| 3.0 * c * x), dir, c), 1e-3);
+            let f = if gain == 0.0 {
+                [0.0, 0.0, -G]
+            } else {
+                dir.map(|x| gain * c * x)
+            };
+            est.update(&sample(f, dir, c), 1e-3);
         }
+    }
+
+    #[test]
+    fn the_ratio_is_rate_limited_bounded_and_reset_to_one() {
+        // A plant that makes 3× the model's thrust: at most 0.1 /s, then clamped to R_MAX.
+        let mut est = ThrustRatio::new(0.0);
+        swing(&mut est, 3.0, 1);
+        assert!(est.ratio() > 1.0 && est.ratio() <= 1.0 + MAX_RATE_PER_S + 1e-9);
+        swing(&mut est, 3.0, 11);
         assert_eq!(est.ratio(), R_MAX);
         est.reset();
         assert_eq!(est.ratio(), 1.0);
+        // On the floor the reading does not follow the thrust at all: slope 0, clamped to R_MIN.
+        swing(&mut est, 0.0, 6);
+        assert_eq!(est.ratio(), R_MIN);
     }
 }

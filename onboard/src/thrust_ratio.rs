@@ -29,12 +29,19 @@
 //! rotors' total and not saturated in the mixer or PWM map (then `u_sent` is not what the rotors
 //! make). Otherwise the statistics hold. At arm everything restarts at r̂ = 1 (the model).
 //!
+//! Before the lift-off the floor says one thing: the thrust sent has not lifted the vehicle. When
+//! the ground asks for a climb that does not happen, r̂ is lowered to what lifts it
+//! ([`ThrustRatio::update`], [`FLOOR_MARGIN`]).
+//!
 //! Why this is not in the paper's law: (9) assumes the model's m and holds the error in the
 //! integral states β, which only hold a constant; a mass error gives δ = (m_model/m_true − 1)·(the
 //! commanded specific force), which varies with the commanded acceleration
 //! (docs/paper-to-code.md, "Thrust-ratio estimator").
 //!
 //! Sans-IO: `dt` is passed in, no allocation.
+
+/// Gravity [m/s²] (the floor's bound).
+const G: f64 = 9.81;
 
 /// Exponential window of the fit [s], > 0.
 ///
@@ -56,6 +63,16 @@ pub const MIN_VARIANCE: f64 = 0.5;
 /// ×1.6 overshoots the take-off by 0.37 m unlimited). At this rate a ×1.6 error is taken over in
 /// ~4 s, the pace β1z follows.
 pub const MAX_RATE_PER_S: f64 = 0.1;
+
+/// Before the lift-off: how much more than gravity the model's vertical thrust acceleration may
+/// be, with the vehicle still on the floor, before r̂ is lowered [1], > 0 (see
+/// [`ThrustRatio::update`]). A vehicle the model describes lifts off at a margin of 0 and its
+/// lift-off is seen within 0.1 s at 0.1 g; the nominal take-offs ask for at most 0.07 g
+/// before the lift-off is seen (`harsh`: ũ ≥ −0.66 m/s²), so they never reach it.
+pub const FLOOR_MARGIN: f64 = 0.1;
+/// Fastest fall of r̂ on the floor [1/s], > 0: a ×1.6 plant (r = 0.625) is lifted within
+/// ~0.4 s of the ground asking for more than [`FLOOR_MARGIN`]·g of climb.
+pub const FLOOR_RATE_PER_S: f64 = 1.0;
 
 /// Smallest r̂ [1] (a plant twice as heavy, or half as strong, as the model), > 0.
 pub const R_MIN: f64 = 0.5;
@@ -145,17 +162,38 @@ impl ThrustRatio {
         *self = Self::new(self.motor_tau_s);
     }
 
-    /// Advances the fit by `dt` \[s\] if `input` is usable; returns whether it was.
+    /// Advances by `dt` \[s\] (the motors run): the fit if `input` is usable (then `true`);
+    /// before the lift-off, the floor's bound. On the floor the plant's vertical thrust
+    /// acceleration r·c_τm·CθCφ has not exceeded g (else it would have lifted), so
+    /// r̂ ≤ (1 + [`FLOOR_MARGIN`])·g/(c_τm CθCφ): r̂ falls towards that bound at
+    /// [`FLOOR_RATE_PER_S`]. Since c = c_model/r̂, the bound is below r̂ exactly while the ground
+    /// asks for a climb of more than FLOOR_MARGIN·g that does not happen: a plant heavier than
+    /// the model is lifted off instead of sitting on the floor until the ground's integral has
+    /// wound up.
     pub fn update(&mut self, input: &RatioInput, dt: f64) -> bool {
-        if !input.usable() || !dt.is_finite() || dt <= 0.0 {
+        let c = input.commanded_m_s2;
+        if !c.is_finite() || !dt.is_finite() || dt <= 0.0 {
             return false;
         }
-        let c = input.commanded_m_s2;
         let lagged = match self.lagged {
             Some(l) => l + (c - l) * (dt / (self.motor_tau_s + dt)),
             None => c,
         };
         self.lagged = Some(lagged);
+        if !input.airborne {
+            let vertical = -input.thrust_dir_world[2] * lagged;
+            if !input.saturated && vertical > 0.0 {
+                let bound = (1.0 + FLOOR_MARGIN) * G / vertical;
+                if self.ratio > bound {
+                    let step = (self.ratio - bound).min(FLOOR_RATE_PER_S * dt);
+                    self.ratio = (self.ratio - step).max(R_MIN);
+                }
+            }
+            return false;
+        }
+        if !input.usable() {
+            return false;
+        }
         let u = input.thrust_dir_world.map(|d| d * lagged);
         let f = input.measured_world;
         let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
@@ -271,8 +309,10 @@ mod tests {
         let up = [0.0, 0.0, -1.0];
         let good = sample([0.0, 0.0, -G], up, 2.0 * G);
         for bad in [
+            // On the floor with the thrust sent below (1 + FLOOR_MARGIN) g: nothing learnt.
             RatioInput {
                 airborne: false,
+                commanded_m_s2: G,
                 ..good
             },
             RatioInput {
@@ -326,5 +366,38 @@ mod tests {
         // On the floor the reading does not follow the thrust at all: slope 0, clamped to R_MIN.
         swing(&mut est, 0.0, 6);
         assert_eq!(est.ratio(), R_MIN);
+    }
+
+    /// On the floor, the ground asking for a climb of `climb` [m/s²] (ũ = −climb) from a plant
+    /// `mass` times the model's: ticks until it lifts (r·c > g), and r̂ then.
+    fn take_off(mass: f64, climb: f64) -> (u32, f64) {
+        let mut est = ThrustRatio::new(0.02);
+        let up = [0.0, 0.0, -1.0];
+        let mut rotor = G / est.ratio();
+        for i in 0..5_000 {
+            let sent = (G + climb) / est.ratio();
+            rotor += (sent - rotor) * 1e-3 / 0.02;
+            if rotor / mass > G {
+                return (i, est.ratio());
+            }
+            let floor = RatioInput {
+                airborne: false,
+                ..sample([0.0, 0.0, -G], up, sent)
+            };
+            assert!(!est.update(&floor, 1e-3));
+        }
+        (5_000, est.ratio())
+    }
+
+    #[test]
+    fn on_the_floor_a_climb_that_does_not_happen_lowers_the_ratio_until_it_lifts() {
+        // ×1.6 asked for 2 m/s² (0.2 g, above the margin): lifts once r̂ < (G + 2)/(1.6 G) = 0.752,
+        // falling at 1 /s; the motor lag takes it a little further (measured 267 ticks, r̂ 0.733).
+        let (ticks, r) = take_off(1.6, 2.0);
+        assert!((262..272).contains(&ticks), "{ticks} {r}");
+        assert!(r < 0.74 && r > 0.725, "{r}");
+        // The nominal take-offs' largest climb request before their lift-off is seen (harsh,
+        // 0.66 m/s²) on a plant that cannot lift at it: r̂ never moves.
+        assert_eq!(take_off(1.6, 0.66), (5_000, 1.0));
     }
 }

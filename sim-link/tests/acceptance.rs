@@ -175,12 +175,12 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            // 4.822 mm, AME 28.74 mm before the onboard thrust-ratio estimator (+3.1 %, +1.0 %; the
-            // ideal and lab pins do not move).
-            mae_xi_m: 4.971_9e-3,
-            ame_xi_m: 0.029_02,
-            mae_psi_rad: 9.339_9e-3,
-            pwm_pct: (11.41, 66.75),
+            // 4.822 mm, AME 28.74 mm, PWM 11.41–66.75 % before the onboard thrust-ratio estimator
+            // (+3.1 %, +1.0 %; the ideal and lab pins do not move).
+            mae_xi_m: 4.972_4e-3,
+            ame_xi_m: 0.029_04,
+            mae_psi_rad: 9.336_7e-3,
+            pwm_pct: (11.55, 67.02),
         },
     );
 }
@@ -225,27 +225,28 @@ fn assert_envelope_points(points: &[(&str, f64, f64)]) {
 /// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
 /// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
 /// than the software believes (crashed 5/5 seeds before; AME ξ 0.168 m with the bounded
-/// correction alone, 0.120 m since the onboard thrust ratio, MAE ξ 29.1 → 3.97 mm), and a 100 ms
+/// correction alone, 0.120 m since the onboard thrust ratio, MAE ξ 29.1 → 3.86 mm), and a 100 ms
 /// uplink latency (crashed 1/5, AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m
 /// since the ground compensates the measured delay). Held to their measured figures like the rows
 /// above.
 #[test]
 fn envelope_points_held_by_the_bounded_rate_correction() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.7", 3.967_4e-3, 0.119_79),
+        ("plant.mass_scale=0.7", 3.858_9e-3, 0.119_86),
         ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
     ]);
 }
 
 /// The envelope's mass row (issue 8, ×0.6 to ×1.6) as the onboard thrust-ratio estimator flies it
 /// (`onboard::thrust_ratio`), paper-15 `lab` seed 1. Before it: ×0.6 MAE ξ 38.7 mm, AME ξ 0.236 m;
-/// ×1.3 30.0 mm, 0.152 m. What is left of the AME is the take-off: a light
-/// plant hops at arm (the thrust is the model's weight), a heavy one sits on the floor until β1z
-/// has wound up.
+/// ×1.3 30.0 mm, 0.152 m; ×1.6 55.9 mm, 0.265 m and a crash (0.5 s on the floor while the
+/// reference climbed; the floor's bound now lifts it). What is left of ×0.6's AME is the take-off:
+/// a light plant hops at arm (the thrust is the model's weight).
 #[test]
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.6", 4.976_3e-3, 0.184_93),
-        ("plant.mass_scale=1.3", 3.899_5e-3, 0.073_34),
+        ("plant.mass_scale=0.6", 4.912_8e-3, 0.184_83),
+        ("plant.mass_scale=1.3", 3.102_4e-3, 0.027_12),
+        ("plant.mass_scale=1.6", 3.094_1e-3, 0.038_25),
     ]);
 }

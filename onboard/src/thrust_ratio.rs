@@ -70,7 +70,12 @@ pub const MAX_RATE_PER_S: f64 = 0.1;
 /// lift-off is seen within 0.1 s at 0.1 g; the nominal take-offs ask for at most 0.07 g
 /// before the lift-off is seen (`harsh`: ũ ≥ −0.66 m/s²), so they never reach it.
 pub const FLOOR_MARGIN: f64 = 0.1;
-/// Fastest fall of r̂ on the floor [1/s], > 0: a ×1.6 plant (r = 0.625) is lifted within
+/// Time constant of the low-pass on the model's vertical thrust acceleration before the floor's
+/// bound [s], > 0: the ground's ũ carries the mocap noise (σ ≈ 1 m/s² at 10 mm), and a one-sided
+/// bound on its raw value would ratchet r̂ down on every noise spike (measured: mocap σ 10 mm
+/// crashed 2/5 seeds unfiltered).
+pub const FLOOR_FILTER_S: f64 = 0.1;
+/// Fastest change of r̂ on the floor [1/s], > 0: a ×1.6 plant (r = 0.625) is lifted within
 /// ~0.4 s of the ground asking for more than [`FLOOR_MARGIN`]·g of climb.
 pub const FLOOR_RATE_PER_S: f64 = 1.0;
 
@@ -139,6 +144,12 @@ pub struct ThrustRatio {
     lagged: Option<f64>,
     moments: Option<Moments>,
     ratio: f64,
+    /// r̂ as last learnt airborne (1 at arm): what the floor's bound returns to when it stops
+    /// biting.
+    prior: f64,
+    /// The model's vertical thrust acceleration c_τm·CθCφ on the floor through the
+    /// [`FLOOR_FILTER_S`] low-pass [m/s²]; `None` airborne.
+    floor_vertical: Option<f64>,
 }
 
 impl ThrustRatio {
@@ -154,6 +165,8 @@ impl ThrustRatio {
             lagged: None,
             moments: None,
             ratio: 1.0,
+            prior: 1.0,
+            floor_vertical: None,
         }
     }
 
@@ -165,8 +178,8 @@ impl ThrustRatio {
     /// Advances by `dt` \[s\] (the motors run): the fit if `input` is usable (then `true`);
     /// before the lift-off, the floor's bound. On the floor the plant's vertical thrust
     /// acceleration r·c_τm·CθCφ has not exceeded g (else it would have lifted), so
-    /// r̂ ≤ (1 + [`FLOOR_MARGIN`])·g/(c_τm CθCφ): r̂ falls towards that bound at
-    /// [`FLOOR_RATE_PER_S`]. Since c = c_model/r̂, the bound is below r̂ exactly while the ground
+    /// r̂ ≤ (1 + [`FLOOR_MARGIN`])·g/(c_τm CθCφ) (c_τm CθCφ through [`FLOOR_FILTER_S`]): r̂ moves
+    /// at [`FLOOR_RATE_PER_S`] towards the lesser of that bound and its last airborne value. Since c = c_model/r̂, the bound is below r̂ exactly while the ground
     /// asks for a climb of more than FLOOR_MARGIN·g that does not happen: a plant heavier than
     /// the model is lifted off instead of sitting on the floor until the ground's integral has
     /// wound up.
@@ -182,15 +195,17 @@ impl ThrustRatio {
         self.lagged = Some(lagged);
         if !input.airborne {
             let vertical = -input.thrust_dir_world[2] * lagged;
-            if !input.saturated && vertical > 0.0 {
-                let bound = (1.0 + FLOOR_MARGIN) * G / vertical;
-                if self.ratio > bound {
-                    let step = (self.ratio - bound).min(FLOOR_RATE_PER_S * dt);
-                    self.ratio = (self.ratio - step).max(R_MIN);
-                }
+            let v = self.floor_vertical.get_or_insert(vertical);
+            *v += (vertical - *v) * (dt / (FLOOR_FILTER_S + dt));
+            if !input.saturated && *v > 0.0 {
+                let bound = (1.0 + FLOOR_MARGIN) * G / *v;
+                let step = FLOOR_RATE_PER_S * dt;
+                self.ratio += (self.prior.min(bound) - self.ratio).clamp(-step, step);
+                self.ratio = self.ratio.clamp(R_MIN, R_MAX);
             }
             return false;
         }
+        self.floor_vertical = None;
         if !input.usable() {
             return false;
         }
@@ -217,6 +232,7 @@ impl ThrustRatio {
             let step = MAX_RATE_PER_S * dt;
             self.ratio += (r.clamp(R_MIN, R_MAX) - self.ratio).clamp(-step, step);
         }
+        self.prior = self.ratio;
         true
     }
 
@@ -392,12 +408,36 @@ mod tests {
     #[test]
     fn on_the_floor_a_climb_that_does_not_happen_lowers_the_ratio_until_it_lifts() {
         // ×1.6 asked for 2 m/s² (0.2 g, above the margin): lifts once r̂ < (G + 2)/(1.6 G) = 0.752,
-        // falling at 1 /s; the motor lag takes it a little further (measured 267 ticks, r̂ 0.733).
+        // falling at 1 /s once the 0.1 s filter has seen the request (measured 342 ticks, r̂ 0.741).
         let (ticks, r) = take_off(1.6, 2.0);
-        assert!((262..272).contains(&ticks), "{ticks} {r}");
-        assert!(r < 0.74 && r > 0.725, "{r}");
+        assert!((335..350).contains(&ticks), "{ticks} {r}");
+        assert!(r < 0.75 && r > 0.735, "{r}");
         // The nominal take-offs' largest climb request before their lift-off is seen (harsh,
         // 0.66 m/s²) on a plant that cannot lift at it: r̂ never moves.
         assert_eq!(take_off(1.6, 0.66), (5_000, 1.0));
+    }
+
+    #[test]
+    fn the_floor_bound_lets_go_when_the_request_ends() {
+        // A climb request that does not lift, then the ground asks for hover again (a noise spike
+        // on ũ): r̂ goes back to its last airborne value (1) instead of ratcheting down.
+        let mut est = ThrustRatio::new(0.02);
+        let up = [0.0, 0.0, -1.0];
+        let mut floor = |est: &mut ThrustRatio, c_model: f64, ticks: u32| {
+            for _ in 0..ticks {
+                let sent = c_model / est.ratio();
+                let s = RatioInput {
+                    airborne: false,
+                    ..sample([0.0, 0.0, -G], up, sent)
+                };
+                est.update(&s, 1e-3);
+            }
+        };
+        floor(&mut est, G + 3.0, 300);
+        let low = est.ratio();
+        // 0.3 s at the 1 /s limit (the filter starts at the first sample's request).
+        assert!((low - 0.7).abs() < 1e-9, "{low}");
+        floor(&mut est, G, 1_000);
+        assert_eq!(est.ratio(), 1.0);
     }
 }

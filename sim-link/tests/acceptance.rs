@@ -246,7 +246,7 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
         ("plant.mass_scale=0.6", 4.912_8e-3, 0.184_83),
-        ("plant.mass_scale=1.3", 3.102_4e-3, 0.027_12),
-        ("plant.mass_scale=1.6", 3.094_1e-3, 0.038_25),
+        ("plant.mass_scale=1.3", 3.113_7e-3, 0.037_98),
+        ("plant.mass_scale=1.6", 3.294_4e-3, 0.051_13),
     ]);
 }

@@ -96,12 +96,22 @@ impl AttitudeController {
     /// Feeds this tick's accelerometer sample (body specific force `accel` [m/s²], FRD; `None`
     /// when no fresh sample arrived) at attitude `euler` (φ, θ, ψ) \[rad\], `dt` \[s\] after
     /// the last call, every tick armed or not; `armed`: the motors run. Call it before
-    /// [`AttitudeController::tick`], which uses the sample for the thrust ratio.
-    pub fn observe(&mut self, accel: Option<[f64; 3]>, euler: [f64; 3], armed: bool, dt: f64) {
+    /// [`AttitudeController::tick`], which uses the sample for the thrust ratio if `learn`: the
+    /// vehicle follows the ground's setpoints. Not in a failsafe stage: there the onboard descent
+    /// changes the manoeuvre and a gust may start with it (the failsafe's updraft), and a fit
+    /// over a window that holds both takes part of the force for thrust; r̂ holds instead.
+    pub fn observe(
+        &mut self,
+        accel: Option<[f64; 3]>,
+        euler: [f64; 3],
+        armed: bool,
+        learn: bool,
+        dt: f64,
+    ) {
         if let Some(a) = accel {
             self.liftoff.update(euler, a, dt, armed);
         }
-        self.fresh_accel = accel.map(|a| (a, euler));
+        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler));
     }
 
     /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
@@ -123,7 +133,9 @@ impl AttitudeController {
         };
         // Body (FRD) to world (NED), ZYX Euler angles.
         let r = nalgebra::Rotation3::from_euler_angles(euler[0], euler[1], euler[2]);
-        let f = r * Vector3::from(accel);
+        // The accelerometer's gain as the floor measured it: the fit's slope is the plant's r
+        // times that gain, which would otherwise become a thrust error of the same size.
+        let f = r * Vector3::from(accel) / self.liftoff.floor_gain();
         let dir = r * Vector3::new(0.0, 0.0, -1.0);
         let max_total_n = 4.0 * self.mixer.max_rotor_n();
         self.ratio.update(
@@ -395,7 +407,7 @@ mod tests {
             } else {
                 [0.0, 0.0, -p.gravity]
             };
-            c.observe(Some(accel), [phi, 0.0, 0.0], true, dt);
+            c.observe(Some(accel), [phi, 0.0, 0.0], true, true, dt);
             let mut sp = held(0.0, u_tilde);
             sp.attitude.phi_d = att.phi;
             sp.attitude.phi_rate_d = att.phi_rate;

@@ -47,19 +47,36 @@ pub const FLOOR_TAU_S: f64 = 2.0;
 /// in 3 ms is 33 m/s²).
 pub const IMPACT_M_S2: f64 = 3.0 * 9.81;
 
+/// Range of [`LiftOff::floor_gain`] [1]: a consumer MEMS accelerometer after calibration is within
+/// a few percent; a reading outside ±10 % is a fault, not a gain to divide by.
+pub const FLOOR_GAIN_RANGE: [f64; 2] = [0.9, 1.1];
+
 /// Lift-off detector state.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LiftOff {
     bias: f64,
     speed: f64,
     samples: u64,
     airborne: bool,
+    gain: f64,
+}
+
+impl Default for LiftOff {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl LiftOff {
-    /// On the floor, nothing learnt.
+    /// On the floor, nothing learnt, gain 1.
     pub fn new() -> Self {
-        Self::default()
+        LiftOff {
+            bias: 0.0,
+            speed: 0.0,
+            samples: 0,
+            airborne: false,
+            gain: 1.0,
+        }
     }
 
     /// Advances by `dt` \[s\] with attitude `euler` (φ, θ, ψ) \[rad\] and the body specific force
@@ -94,10 +111,25 @@ impl LiftOff {
         self.airborne
     }
 
-    /// At arm: on the floor again, speed zero; the learnt bias is kept.
+    /// The accelerometer's gain along gravity as the floor measured it before the last arm [1]:
+    /// the mean reading of the vertical specific force on the floor over g, (g − b̂)/g, limited
+    /// to [`FLOOR_GAIN_RANGE`] (1 before the first arm). It holds a scale error of the axis that
+    /// reads the thrust (body z on a level floor), less the bias along it over g. Taken at arm
+    /// (motors still, no vibration) and held, so the first moments of a climb before the
+    /// lift-off is seen do not leak into it.
+    pub fn floor_gain(&self) -> f64 {
+        self.gain
+    }
+
+    /// At arm: on the floor again, speed zero; the learnt bias is kept and the floor's gain
+    /// taken from it.
     pub fn reset(&mut self) {
         self.airborne = false;
         self.speed = 0.0;
+        if self.samples > 0 {
+            let g = 9.81;
+            self.gain = ((g - self.bias) / g).clamp(FLOOR_GAIN_RANGE[0], FLOOR_GAIN_RANGE[1]);
+        }
     }
 }
 
@@ -195,5 +227,29 @@ mod tests {
             l.update([0.0; 3], level(3.0, 0.0), 1e-3, false);
         }
         assert!(!l.airborne());
+    }
+
+    #[test]
+    fn the_floor_measures_the_accelerometer_gain_along_gravity() {
+        let mut l = LiftOff::new();
+        assert_eq!(l.floor_gain(), 1.0);
+        // The realistic IMU's z: scale +2 %, bias +0.08 m/s² (reading −1.02 g + 0.08).
+        for _ in 0..10_000 {
+            l.update([0.0; 3], [0.0, 0.0, -1.02 * G + 0.08], 1e-3, false);
+        }
+        assert_eq!(l.floor_gain(), 1.0, "taken at arm");
+        l.reset();
+        let want = 1.02 - 0.08 / G;
+        assert!((l.floor_gain() - want).abs() < 1e-9, "{}", l.floor_gain());
+        // A climb afterwards does not move it.
+        for _ in 0..300 {
+            l.update([0.0; 3], [0.0, 0.0, -1.02 * (G + 2.0) + 0.08], 1e-3, true);
+        }
+        assert!(l.airborne());
+        assert!((l.floor_gain() - want).abs() < 1e-9);
+        let mut bad = LiftOff::new();
+        bad.update([0.0; 3], [0.0, 0.0, -2.0 * G], 1e-3, false);
+        bad.reset();
+        assert_eq!(bad.floor_gain(), FLOOR_GAIN_RANGE[1]);
     }
 }

@@ -48,8 +48,9 @@ const G: f64 = 9.81;
 /// The paper trajectories' fastest thrust-vector swing (y of (15), 10/π rad/s) has a 2 s period;
 /// 2 s covers one swing, averages the 0.05–0.15 m/s² accelerometer noise of `lab`/`harsh` (the
 /// slope's noise is ≈ σ/(σ_u √(window/dt)) < 0.5 %), and is far above the motor lag (≤ 0.1 s in
-/// every profile and the envelope's sweep), whose remaining mismatch after the model's τm lag on u
-/// is a phase error of the swing, not a bias of the slope's sign.
+/// every profile and the envelope's sweep). u carries the model's τm lag, so only a lag the model
+/// does not know biases the slope (−0.5 % for a 100 ms plant against the model's 20 ms in the unit
+/// test's swing).
 pub const WINDOW_S: f64 = 2.0;
 
 /// Smallest variance of u over the window that the slope is taken from [m²/s⁴], > 0: a thrust
@@ -75,8 +76,8 @@ pub const FLOOR_MARGIN: f64 = 0.1;
 /// bound on its raw value would ratchet r̂ down on every noise spike (measured: mocap σ 10 mm
 /// crashed 2/5 seeds unfiltered).
 pub const FLOOR_FILTER_S: f64 = 0.1;
-/// Fastest change of r̂ on the floor [1/s], > 0: a ×1.6 plant (r = 0.625) is lifted within
-/// ~0.4 s of the ground asking for more than [`FLOOR_MARGIN`]·g of climb.
+/// Fastest change of r̂ on the floor [1/s], > 0: a ×1.6 plant (r = 0.625) asked for a 0.2 g climb
+/// is lifted 0.34 s later (unit test), in paper-15 with the reference.
 pub const FLOOR_RATE_PER_S: f64 = 1.0;
 
 /// Smallest r̂ [1] (a plant twice as heavy, or half as strong, as the model), > 0.
@@ -140,7 +141,7 @@ struct Moments {
 pub struct ThrustRatio {
     /// The model's motor time constant τm [s], ≥ 0 ([`crate::vehicle::VehicleParams`]).
     motor_tau_s: f64,
-    /// c through the model's motor lag [m/s²]; `None` before the first usable sample.
+    /// c through the model's motor lag [m/s²]; `None` before the first sample since arm.
     lagged: Option<f64>,
     moments: Option<Moments>,
     ratio: f64,
@@ -179,10 +180,10 @@ impl ThrustRatio {
     /// before the lift-off, the floor's bound. On the floor the plant's vertical thrust
     /// acceleration r·c_τm·CθCφ has not exceeded g (else it would have lifted), so
     /// r̂ ≤ (1 + [`FLOOR_MARGIN`])·g/(c_τm CθCφ) (c_τm CθCφ through [`FLOOR_FILTER_S`]): r̂ moves
-    /// at [`FLOOR_RATE_PER_S`] towards the lesser of that bound and its last airborne value. Since c = c_model/r̂, the bound is below r̂ exactly while the ground
-    /// asks for a climb of more than FLOOR_MARGIN·g that does not happen: a plant heavier than
-    /// the model is lifted off instead of sitting on the floor until the ground's integral has
-    /// wound up.
+    /// at [`FLOOR_RATE_PER_S`] towards the lesser of that bound and its last airborne value.
+    /// Since c = c_model/r̂, the bound is below r̂ exactly while the ground asks for a climb of
+    /// more than FLOOR_MARGIN·g that does not happen: a plant heavier than the model is lifted
+    /// off instead of sitting on the floor until the ground's integral has wound up.
     pub fn update(&mut self, input: &RatioInput, dt: f64) -> bool {
         let c = input.commanded_m_s2;
         if !c.is_finite() || !dt.is_finite() || dt <= 0.0 {
@@ -195,6 +196,9 @@ impl ThrustRatio {
         self.lagged = Some(lagged);
         if !input.airborne {
             let vertical = -input.thrust_dir_world[2] * lagged;
+            if !vertical.is_finite() {
+                return false;
+            }
             let v = self.floor_vertical.get_or_insert(vertical);
             *v += (vertical - *v) * (dt / (FLOOR_FILTER_S + dt));
             if !input.saturated && *v > 0.0 {
@@ -349,6 +353,13 @@ mod tests {
             assert!(!est.update(&bad, 1e-3), "{bad:?}");
         }
         assert!(!est.update(&good, f64::NAN));
+        // A non-finite direction on the floor must not poison the floor's filter.
+        let nan_floor = RatioInput {
+            airborne: false,
+            ..sample([0.0, 0.0, -G], [0.0, 0.0, f64::NAN], 2.0 * G)
+        };
+        assert!(!est.update(&nan_floor, 1e-3));
+        assert_eq!(est.floor_vertical, None);
         assert_eq!(est.ratio(), 1.0);
         assert_eq!(est.moments, None);
     }

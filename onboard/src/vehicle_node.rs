@@ -562,7 +562,9 @@ impl VehicleNode {
         // The thrust ratio's accelerometer input: fresh samples only (not a coast's synthetic one).
         let accel = estimated.then(|| self.last_imu.map(|s| s.accel)).flatten();
         let euler = self.attitude.map_or([0.0; 3], |a| [a.phi, a.theta, a.psi]);
-        self.controller.observe(accel, euler, held.is_some(), dt);
+        let learn = matches!(out.control, Control::Follow);
+        self.controller
+            .observe(accel, euler, held.is_some(), learn, dt);
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
                 self.controller.set_integrating(true);

@@ -175,12 +175,13 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            // 4.822 mm, AME 28.74 mm, PWM 11.41–66.75 % before the onboard thrust-ratio estimator
-            // (+3.1 %, +1.0 %; the ideal and lab pins do not move).
-            mae_xi_m: 4.972_4e-3,
-            ame_xi_m: 0.029_04,
-            mae_psi_rad: 9.336_7e-3,
-            pwm_pct: (11.55, 67.02),
+            // 4.822 mm, AME 28.74 mm, MAE ψ 9.237 mrad, PWM min 11.41 % before the onboard
+            // thrust-ratio estimator (+4.5 %, +3.1 %, +0.8 %, +1.1 pp; the ideal and lab pins stay
+            // within 0.5 %).
+            mae_xi_m: 5.040_3e-3,
+            ame_xi_m: 0.029_63,
+            mae_psi_rad: 9.315_2e-3,
+            pwm_pct: (12.52, 66.75),
         },
     );
 }
@@ -225,14 +226,14 @@ fn assert_envelope_points(points: &[(&str, f64, f64)]) {
 /// Points of the envelope (issue 8) that crashed with the paper's unbounded A51 and fly since it is
 /// bounded (`AirGains::flight`), seed 1 of paper-15 from `lab`, one knob each: a plant 30 % lighter
 /// than the software believes (crashed 5/5 seeds before; AME ξ 0.168 m with the bounded
-/// correction alone, 0.120 m since the onboard thrust ratio, MAE ξ 29.1 → 3.86 mm), and a 100 ms
+/// correction alone, 0.120 m since the onboard thrust ratio, MAE ξ 29.1 → 3.87 mm), and a 100 ms
 /// uplink latency (crashed 1/5, AME ξ 0.60 m median; 0.345 m with the bounded correction, 0.036 m
 /// since the ground compensates the measured delay). Held to their measured figures like the rows
 /// above.
 #[test]
 fn envelope_points_held_by_the_bounded_rate_correction() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.7", 3.858_9e-3, 0.119_86),
+        ("plant.mass_scale=0.7", 3.870_0e-3, 0.119_86),
         ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
     ]);
 }
@@ -245,8 +246,8 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
 #[test]
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.6", 4.912_8e-3, 0.184_83),
-        ("plant.mass_scale=1.3", 3.113_7e-3, 0.037_98),
-        ("plant.mass_scale=1.6", 3.294_4e-3, 0.051_13),
+        ("plant.mass_scale=0.6", 4.923_9e-3, 0.184_83),
+        ("plant.mass_scale=1.3", 3.125_3e-3, 0.037_98),
+        ("plant.mass_scale=1.6", 3.308_2e-3, 0.051_13),
     ]);
 }

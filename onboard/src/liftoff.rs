@@ -40,8 +40,8 @@ pub const LIFTOFF_SPEED_M_S: f64 = 0.05;
 /// speed is a·t·e^(−t/τ)), short against a bias that drifts while the vehicle waits on the floor.
 pub const FLOOR_TAU_S: f64 = 2.0;
 
-/// Upward vertical acceleration (bias-corrected) that means the floor stopped a descent [m/s²],
-/// > 0. The ground's law commands at most 2 g upwards (`u_tilde_min` = −2 g) and the thrust ratio
+/// Upward vertical acceleration (bias-corrected) that means the floor stopped a descent [m/s²]
+/// (positive). The ground's law commands at most 2 g upwards (`u_tilde_min` = −2 g) and the thrust ratio
 /// makes the plant follow it, so 3 g is beyond flight; the lockstep's floor stops the vehicle in one
 /// 1 ms tick (a 0.1 m/s touchdown reads 100 m/s²), landing legs over a few milliseconds (0.1 m/s
 /// in 3 ms is 33 m/s²).

@@ -434,7 +434,7 @@ mod tests {
         // on ũ): r̂ goes back to its last airborne value (1) instead of ratcheting down.
         let mut est = ThrustRatio::new(0.02);
         let up = [0.0, 0.0, -1.0];
-        let mut floor = |est: &mut ThrustRatio, c_model: f64, ticks: u32| {
+        let floor = |est: &mut ThrustRatio, c_model: f64, ticks: u32| {
             for _ in 0..ticks {
                 let sent = c_model / est.ratio();
                 let s = RatioInput {

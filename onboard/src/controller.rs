@@ -1,4 +1,8 @@
-//! The 1 kHz attitude pipeline: air law (9) → linearization (14) → mixer → PWM.
+//! The 1 kHz attitude pipeline: air law (9) → linearization (14) → thrust ratio → mixer → PWM.
+//!
+//! The thrust of (14) is divided by the onboard thrust-ratio estimate r̂ ([`crate::thrust_ratio`],
+//! fed by [`AttitudeController::observe`] with the accelerometer and the thrust sent the tick
+//! before), so a plant heavier or lighter than the model accelerates as the model says.
 //!
 //! The same code runs in the lockstep simulator and in the onboard daemon. Like PX4's rate
 //! controller, it clamps `dt` and checks every value is finite before anything reaches a motor;
@@ -7,10 +11,12 @@
 use nalgebra::Vector3;
 
 use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
+use crate::liftoff::LiftOff;
 use crate::linearization::Linearization;
 use crate::mixer::Mixer;
 use crate::pwm::PwmMap;
 use crate::setpoint_hold::HeldSetpoint;
+use crate::thrust_ratio::{RatioInput, ThrustRatio};
 use crate::vehicle::VehicleParams;
 
 /// Nominal loop period \[s\] (used when `dt` is not a number).
@@ -27,7 +33,7 @@ pub struct MotorOutput {
     pub duty: [f64; 4],
     /// Rotor thrusts after mixing and saturation \[N\].
     pub rotor_n: [f64; 4],
-    /// Total thrust u requested by (14) \[N\].
+    /// Total thrust requested: u of (14) divided by the thrust ratio r̂ \[N\].
     pub thrust_n: f64,
     /// Body torque τ requested by (14) \[N·m\], order [x (roll), y (pitch), z (yaw)].
     pub torque_nm: Vector3<f64>,
@@ -51,6 +57,16 @@ pub struct AttitudeController {
     mixer: Mixer,
     pwm: PwmMap,
     hover_thrust_n: f64,
+    /// The model's mass [kg] (the thrust ratio's denominator is thrust sent / this).
+    mass_kg: f64,
+    ratio: ThrustRatio,
+    liftoff: LiftOff,
+    /// The accelerometer sample and attitude [`AttitudeController::observe`] passed for the next
+    /// tick.
+    fresh_accel: Option<([f64; 3], [f64; 3])>,
+    /// Total thrust the last tick sent to the rotors \[N\] and whether it was limited; `None`
+    /// before the first tick since arm.
+    last_sent: Option<(f64, bool)>,
 }
 
 fn finite_att(a: &AttitudeState) -> bool {
@@ -69,7 +85,70 @@ impl AttitudeController {
             mixer: Mixer::new(params),
             pwm: params.pwm,
             hover_thrust_n: params.mass_kg * params.gravity,
+            mass_kg: params.mass_kg,
+            ratio: ThrustRatio::new(params.motor_time_constant_s),
+            liftoff: LiftOff::new(),
+            fresh_accel: None,
+            last_sent: None,
         }
+    }
+
+    /// Feeds this tick's accelerometer sample (body specific force `accel` [m/s²], FRD; `None`
+    /// when no fresh sample arrived) at attitude `euler` (φ, θ, ψ) \[rad\], `dt` \[s\] after
+    /// the last call, every tick armed or not; `armed`: the motors run. Call it before
+    /// [`AttitudeController::tick`], which uses the sample for the thrust ratio if `learn`: the
+    /// vehicle follows the ground's setpoints. Not in a failsafe stage: there the onboard descent
+    /// changes the manoeuvre and a gust may start with it (the failsafe's updraft), and a fit
+    /// over a window that holds both takes part of the force for thrust; r̂ holds instead.
+    pub fn observe(
+        &mut self,
+        accel: Option<[f64; 3]>,
+        euler: [f64; 3],
+        armed: bool,
+        learn: bool,
+        dt: f64,
+    ) {
+        if let Some(a) = accel {
+            self.liftoff.update(euler, a, dt, armed);
+        }
+        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler));
+    }
+
+    /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
+    pub fn thrust_ratio(&self) -> f64 {
+        self.ratio.ratio()
+    }
+
+    /// Whether the vehicle has lifted off since arm ([`crate::liftoff`]).
+    pub fn airborne(&self) -> bool {
+        self.liftoff.airborne()
+    }
+
+    /// One step of the thrust-ratio estimator with this tick's sample and the last tick's thrust.
+    fn update_ratio(&mut self, dt: f64) {
+        let (Some((accel, euler)), Some((sent_n, limited))) =
+            (self.fresh_accel.take(), self.last_sent)
+        else {
+            return;
+        };
+        // Body (FRD) to world (NED), ZYX Euler angles.
+        let r = nalgebra::Rotation3::from_euler_angles(euler[0], euler[1], euler[2]);
+        // The accelerometer's gain as the floor measured it: the fit's slope is the plant's r
+        // times that gain, which would otherwise become a thrust error of the same size.
+        let f = r * Vector3::from(accel) / self.liftoff.floor_gain();
+        let dir = r * Vector3::new(0.0, 0.0, -1.0);
+        let max_total_n = 4.0 * self.mixer.max_rotor_n();
+        self.ratio.update(
+            &RatioInput {
+                measured_world: [f.x, f.y, f.z],
+                thrust_dir_world: [dir.x, dir.y, dir.z],
+                commanded_m_s2: sent_n / self.mass_kg,
+                thrust_fraction: sent_n / max_total_n,
+                saturated: limited,
+                airborne: self.liftoff.airborne(),
+            },
+            dt,
+        );
     }
 
     /// The air law (for β3, gains, freezing the integrator).
@@ -110,8 +189,13 @@ impl AttitudeController {
         }
     }
 
-    /// The running law's integrator to zero.
+    /// The running law's integrator to zero, the thrust ratio back to 1 and the vehicle on the
+    /// floor (at arm).
     pub fn reset(&mut self) {
+        self.ratio.reset();
+        self.liftoff.reset();
+        self.fresh_accel = None;
+        self.last_sent = None;
         self.air.reset();
         if let Some(p) = &mut self.pid {
             p.reset();
@@ -130,6 +214,8 @@ impl AttitudeController {
         } else {
             NOMINAL_DT_S
         };
+        self.update_ratio(dt);
+        let r = self.ratio.ratio();
         let a = &sp.attitude;
         let sp_ok = [
             a.theta_d,
@@ -154,7 +240,7 @@ impl AttitudeController {
             let (u, tau) = self
                 .lin
                 .simplified(sp.u_tilde, tau_tilde, att.theta, att.phi);
-            (air, u, tau)
+            (air, u / r, tau)
         } else {
             (
                 AirOutput {
@@ -169,9 +255,9 @@ impl AttitudeController {
         if !thrust.is_finite() {
             // Safe value: the level linearization of the (finite) ũ, else hover thrust.
             thrust = if sp.u_tilde.is_finite() {
-                self.lin.thrust(sp.u_tilde, 0.0, 0.0)
+                self.lin.thrust(sp.u_tilde, 0.0, 0.0) / r
             } else {
-                self.hover_thrust_n
+                self.hover_thrust_n / r
             };
             nonfinite = true;
         }
@@ -187,6 +273,7 @@ impl AttitudeController {
             *d = v;
             pwm_saturated |= s;
         }
+        self.last_sent = Some((mix.rotor_n.iter().sum(), mix.saturated || pwm_saturated));
         MotorOutput {
             duty,
             rotor_n: mix.rotor_n,
@@ -290,5 +377,57 @@ mod tests {
             1e-3,
         );
         assert_eq!(out.duty, [0.0; 4]);
+    }
+
+    /// The pipeline end to end: accelerometer samples of a plant 1.6× heavier than the model,
+    /// climbing off the floor and rolling ±0.4 rad, teach r̂ = 1/1.6 through `observe`, and the
+    /// thrust sent is (14) divided by it. On the floor, asked for no climb, r̂ stays 1.
+    #[test]
+    fn a_heavy_plant_is_learnt_airborne_and_its_thrust_divided() {
+        let p = VehicleParams::paper();
+        let lin = Linearization::new(&p);
+        let mut c = AttitudeController::new(&p, AirGains::flight());
+        let dt = 1e-3;
+        let mut sent = 0.0;
+        let mut on_floor_ratio = None;
+        for i in 0..10_000 {
+            let t = f64::from(i) * dt;
+            // 1 s on the floor (the reading is gravity) at ũ = 0 (no climb asked: the floor's
+            // bound stays out), then a hard climb and free flight.
+            let airborne = i >= 1_000;
+            let u_tilde = if airborne { -8.0 } else { 0.0 };
+            let phi = if airborne { 0.4 * (3.0 * t).sin() } else { 0.0 };
+            let att = AttitudeState {
+                phi,
+                phi_rate: if airborne { 1.2 * (3.0 * t).cos() } else { 0.0 },
+                ..Default::default()
+            };
+            let accel = if airborne {
+                [0.0, 0.0, -sent / (1.6 * p.mass_kg)]
+            } else {
+                [0.0, 0.0, -p.gravity]
+            };
+            c.observe(Some(accel), [phi, 0.0, 0.0], true, true, dt);
+            let mut sp = held(0.0, u_tilde);
+            sp.attitude.phi_d = att.phi;
+            sp.attitude.phi_rate_d = att.phi_rate;
+            let out = c.tick(&sp, &att, dt);
+            sent = out.rotor_n.iter().sum();
+            if i == 999 {
+                on_floor_ratio = Some((c.thrust_ratio(), c.airborne()));
+            }
+            let want = lin.thrust(u_tilde, 0.0, phi) / c.thrust_ratio();
+            assert!((out.thrust_n - want).abs() < 1e-9, "{i}: {out:?}");
+        }
+        assert_eq!(on_floor_ratio, Some((1.0, false)));
+        assert!(c.airborne());
+        // Measured 0.62352 (−0.24 %: the model's 20 ms motor lag on u, which this plant lacks).
+        assert!(
+            (c.thrust_ratio() / 0.625 - 1.0).abs() < 4e-3,
+            "{}",
+            c.thrust_ratio()
+        );
+        c.reset();
+        assert_eq!((c.thrust_ratio(), c.airborne()), (1.0, false));
     }
 }

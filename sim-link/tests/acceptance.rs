@@ -241,13 +241,14 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
 /// The envelope's mass row (issue 8, ×0.6 to ×1.6) as the onboard thrust-ratio estimator flies it
 /// (`onboard::thrust_ratio`), paper-15 `lab` seed 1. Before it: ×0.6 MAE ξ 38.7 mm, AME ξ 0.236 m;
 /// ×1.3 30.0 mm, 0.152 m; ×1.6 55.9 mm, 0.265 m and a crash (0.5 s on the floor while the
-/// reference climbed; the floor's bound now lifts it). What is left of ×0.6's AME is the take-off:
-/// a light plant hops at arm (the thrust is the model's weight).
+/// reference climbed; the floor's bound now lifts it, and the ground's take-off gate holds the
+/// reference 0.237 s until it has: 3.308 mm, 0.0511 m without the gate). What is left of ×0.6's
+/// AME is the take-off: a light plant hops at arm (the thrust is the model's weight).
 #[test]
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
         ("plant.mass_scale=0.6", 4.923_9e-3, 0.184_83),
         ("plant.mass_scale=1.3", 3.125_3e-3, 0.037_98),
-        ("plant.mass_scale=1.6", 3.308_2e-3, 0.051_13),
+        ("plant.mass_scale=1.6", 3.092_6e-3, 0.040_38),
     ]);
 }

@@ -29,16 +29,17 @@ fn a_vehicle_that_follows_the_climb_never_waits() {
 fn a_heavier_vehicle_lifts_off_before_the_mission_goes_on() {
     let r = fly_lab(&["plant.mass_scale=1.6"]);
     let ctx = serde_json::to_string(&r.metrics).unwrap_or_default();
-    // Measured: the clock stood still 3.11 s (the reference held 4 cm up while β1z learned the
+    // Measured: the clock stood still 0.237 s, while the onboard thrust ratio's floor bound
+    // lowered r until the vehicle lifted (3.11 s before that estimator, β1z alone learning the
     // 0.6 g shortfall); no floor contact under an airborne reference, no crash (0.521 s of contact
-    // and a crash before the gate). The tracking after it is the mass mismatch's (MAE 55.4 mm).
+    // and a crash before the gate). MAE ξ 3.09 mm (55.4 mm before the estimator).
     let w = r.mission.takeoff_wait_s;
-    assert!((3.05..3.2).contains(&w), "waited {w} s: {ctx}");
+    assert!((0.21..0.27).contains(&w), "waited {w} s: {ctx}");
     assert_eq!(r.metrics.floor_contact_s, 0.0, "{ctx}");
     assert!(!r.metrics.crashed, "{ctx}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(
-        (r.metrics.mae_xi_m / 55.42e-3 - 1.0).abs() < 0.02,
+        (r.metrics.mae_xi_m / 3.093e-3 - 1.0).abs() < 0.02,
         "MAE ξ {}: {ctx}",
         r.metrics.mae_xi_m
     );
@@ -46,9 +47,10 @@ fn a_heavier_vehicle_lifts_off_before_the_mission_goes_on() {
 
 #[test]
 fn a_vehicle_that_cannot_lift_off_aborts_the_mission_on_the_floor() {
-    let r = fly_lab(&["plant.mass_scale=3"]);
+    let r = fly_lab(&["plant.mass_scale=4"]);
     let ctx = serde_json::to_string(&r.metrics).unwrap_or_default();
-    // Three times the mass the software believes: ũ saturates below its weight. The ground gives up
+    // Four times the mass the software believes: the rotors' full thrust (4× the model's hover) is
+    // below its weight, whatever the thrust ratio and β1z learn (×3 lifts off). The ground gives up
     // after `takeoff_timeout` (5 s), lands from where the vehicle is (the floor) and disarms.
     assert_eq!(r.mission.phase, MissionPhase::Aborted, "{ctx}");
     let w = r.mission.takeoff_wait_s;

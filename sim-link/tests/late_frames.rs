@@ -4,17 +4,16 @@
 //! the lockstep, deterministic; bounds sit close to the values measured when they were written
 //! (in the comments).
 
-use core::time::Duration;
-
 use ground::scenario::Scenario;
-use ground::station::{MissionPhase, StationEvent};
-use ground::vehicle_link::LinkState;
+use ground::station::MissionPhase;
 use onboard::failsafe_config::FailsafeConfig;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::{ArmState, FailsafeState};
 use sim_link::faults::{FaultPlan, Outage};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly};
 use sim_link::plant::VehicleAirframe;
+
+mod flight_window;
 
 /// `failsafe.setpoint_late_s` at its maximum: the check as good as off (what the tree flew
 /// before it).
@@ -50,21 +49,6 @@ fn fly_with(cfg: &FlightConfig, late_s: f64) -> (FlightResult, VehicleNode) {
     (r, node)
 }
 
-/// When the ground first heard the vehicle: it starts sending setpoints, the queue starts.
-fn onset(r: &FlightResult) -> Duration {
-    r.events
-        .iter()
-        .find_map(|e| match e.event {
-            StationEvent::Link {
-                to: LinkState::Connected,
-                at,
-                ..
-            } => Some(at),
-            _ => None,
-        })
-        .expect("the vehicle was heard")
-}
-
 /// Lockstep time [s] of the first change into (`arm`, `failsafe`).
 fn first(r: &FlightResult, arm: ArmState, failsafe: FailsafeState) -> Option<f64> {
     r.timeline
@@ -89,7 +73,7 @@ fn at_4800_baud_the_vehicle_sees_its_setpoints_late_and_lands_instead_of_flying_
         // Measured: late 0.776 s after the onset (0.114 s → 0.890 s) on seeds 1, 2, 3, 5, on the
         // heartbeat sent at 0.5 s (0.35 s late); seed 4 loses that heartbeat on the 1 %-lossy
         // link and is late on the next, 1.663 s after the onset (at 1.777 s).
-        let after = (since - onset(&r)).as_secs_f64();
+        let after = (since - flight_window::heard_at(&r)).as_secs_f64();
         let want = if seed == 4 { 1.663 } else { 0.776 };
         assert!(
             (after - want).abs() < 0.0015,

@@ -9,12 +9,13 @@ use ground::gains::GroundGains;
 use ground::pid::GroundController;
 use ground::scenario::Scenario;
 use ground::station::{Station, StationConfig, StationEvent};
-use ground::vehicle_link::LinkState;
 use onboard::vehicle_node::{NodeConfig, VehicleNode};
 use protocol::VehicleHealth;
 use sim_link::faults::{FaultPlan, Window};
 use sim_link::lockstep::{FlightConfig, FlightResult, fly, pose_filter_for};
 use sim_link::plant::VehicleAirframe;
+
+mod flight_window;
 
 /// Flies `cfg` with the paper's nodes, the vehicle sending VehicleHealth at 1 Hz (off in
 /// `NodeConfig::paper`, as LinkStatus, so the pinned flights keep their downlink); returns the
@@ -121,18 +122,7 @@ fn a_queue_that_grows_is_reported_within_a_second() {
     let cfg = lab_with("hover", &["link.baud=4800"], true);
     let (r, station) = fly_with_health(&cfg);
     // The onset: the vehicle heard, so setpoints start (nothing is sent before).
-    let heard = r
-        .events
-        .iter()
-        .find_map(|e| match e.event {
-            StationEvent::Link {
-                to: LinkState::Connected,
-                at,
-                ..
-            } => Some(at),
-            _ => None,
-        })
-        .expect("the vehicle was heard");
+    let heard = flight_window::heard_at(&r);
     let (report_at, report) = r
         .events
         .iter()

@@ -1,9 +1,29 @@
 //! What the lockstep fault tests measure over a window of mission time of a recorded flight
-//! (shared by `failsafe.rs` and `sensor_faults.rs`).
+//! (shared by `failsafe.rs`, `sensor_faults.rs`, `latency.rs` and `late_frames.rs`).
 #![allow(dead_code)]
 
+use std::time::Duration;
+
+use ground::station::StationEvent;
+use ground::vehicle_link::LinkState;
 use sim_link::lockstep::FlightResult;
 use sim_link::metrics::Sample;
+
+/// When the ground first heard the vehicle (its link went connected): it starts sending
+/// setpoints then, so an uplink queue starts there.
+pub fn heard_at(r: &FlightResult) -> Duration {
+    r.events
+        .iter()
+        .find_map(|e| match e.event {
+            StationEvent::Link {
+                to: LinkState::Connected,
+                at,
+                ..
+            } => Some(at),
+            _ => None,
+        })
+        .expect("the vehicle was heard")
+}
 
 /// Distance from the reference [m].
 pub fn err(s: &Sample) -> f64 {

@@ -44,6 +44,17 @@ pub struct GroundGains {
     /// Default −2g: with the default PWM map (4 × 6.04 N) level flight can do about −29 m/s², so this
     /// leaves room for tilt.
     pub u_tilde_min: f64,
+    /// Bound on the yaw acceleration command τ̃ψ sent to the vehicle [rad/s²] (> 0; default 6.28,
+    /// the paper's A21ψ). Not in the paper: (9) bounds only the tanh term of u1ψ, while its v̇1 term
+    /// (A11·A12·sech²·ė1, ≈ 4 1/s × the yaw-rate error) is unbounded. After a loss burst the
+    /// vehicle returns with a yaw error and rate (it flew the last τ̃ψ open loop), the ground answered
+    /// with up to ±15 rad/s² and the yaw loop rang at that amplitude; with the paper's vehicle
+    /// (k = 0.016 m, J_z = 7.0e-3 kg m²) 15 rad/s² is ±1.6 N per rotor against 1.5 N of hover,
+    /// so the mixer drove rotors to 0 %. Measured on `harsh` seeds 1–20 (docs/simulator.md,
+    /// "Loss bursts"): time with a rotor at 0 % 1.34 → 0.49 s (paper-15) and 0.54 → 0.12 s
+    /// (paper-18), MAE and AME unchanged; `ideal` and `lab` never reach it (bit-identical). The
+    /// paper-18 perturbation δψ ≈ 3.3 rad/s² needs room: a bound of 3.14 crashed paper-18.
+    pub tau_psi_max: f64,
     /// Where the desired-angle rates θ̇d, φ̇d (and the rate of ũ) come from; see [`DesiredRates`].
     pub desired_rates: DesiredRates,
 }
@@ -93,6 +104,7 @@ impl GroundGains {
             tilt_limit_rad: protocol::TILT_LIMIT_RAD,
             u_tilde_max: PAPER_GRAVITY - 2.0,
             u_tilde_min: -2.0 * PAPER_GRAVITY,
+            tau_psi_max: 6.28,
             desired_rates: DesiredRates::Model,
         }
     }
@@ -146,6 +158,12 @@ impl GroundGains {
                 self.u_tilde_min, self.u_tilde_max, self.gravity_mps2
             ));
         }
+        if !(self.tau_psi_max.is_finite() && self.tau_psi_max > 0.0) {
+            return Err(format!(
+                "tau_psi_max = {} [rad/s²] must be positive and finite",
+                self.tau_psi_max
+            ));
+        }
         if let DesiredRates::Differenced { tau_s } = self.desired_rates
             && !(tau_s > 0.0 && tau_s <= 1.0)
         {
@@ -177,5 +195,12 @@ mod tests {
         assert!(GroundGains::from_toml_str("u_tilde_max = 9.81\n").is_err());
         assert!(GroundGains::from_toml_str("k2 = [0.0, 1.0]\n").is_err());
         assert!(GroundGains::from_toml_str("kk = 1\n").is_err());
+        assert_eq!(
+            GroundGains::from_toml_str("tau_psi_max = 8.0\n")
+                .expect("valid")
+                .tau_psi_max,
+            8.0
+        );
+        assert!(GroundGains::from_toml_str("tau_psi_max = 0.0\n").is_err());
     }
 }

@@ -54,7 +54,7 @@ pub struct GroundOutput {
     pub phi_rate_d: f64,
     /// ũ [m/s²]: desired vertical acceleration of model (4), NED (after the Remark-2 clamp).
     pub u_tilde: f64,
-    /// τ̃ψ [rad/s²]: desired yaw acceleration of model (4).
+    /// τ̃ψ [rad/s²]: desired yaw acceleration of model (4), within ±`tau_psi_max`.
     pub tau_psi_tilde: f64,
     /// β1 = [β1z, β1ψ] [m/s², rad/s²] used in this step (before this step's integration).
     pub beta1: [f64; 2],
@@ -299,7 +299,7 @@ impl GroundLaw {
             theta_rate_d,
             phi_rate_d,
             u_tilde,
-            tau_psi_tilde: u1[1],
+            tau_psi_tilde: bound_abs(u1[1], g.tau_psi_max),
             beta1: [self.beta1[0], self.beta1[1]],
             beta2: [self.beta2[0], self.beta2[1]],
             e1: [e1[0], e1[1]],
@@ -320,6 +320,18 @@ impl GroundLaw {
             }
         }
         out
+    }
+}
+
+/// Limits `v` to ±`lim`. Comparisons, not `clamp`: unvalidated gains must not panic, and a
+/// non-finite `v` passes through (the station withholds such a setpoint).
+fn bound_abs(v: f64, lim: f64) -> f64 {
+    if v > lim {
+        lim
+    } else if v < -lim {
+        -lim
+    } else {
+        v
     }
 }
 

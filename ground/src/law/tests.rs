@@ -87,6 +87,33 @@ fn corrections_never_exceed_their_bounds() {
 }
 
 #[test]
+fn the_yaw_command_is_bounded_by_tau_psi_max() {
+    // The vehicle back from a loss burst: 0.2 rad of yaw error and spinning away at 3 rad/s
+    // (paper-15 harsh seed 14). Unbounded, the v̇1 term (A11·A12·sech²·ė1 ≈ 4/s × 3 rad/s) and the
+    // tanh term add up to ≈ −18 rad/s².
+    let g = GroundGains::paper();
+    let spinning = PoseEstimate {
+        psi_rate: 3.0,
+        ..at(0.0, 0.0, -0.5, 0.2)
+    };
+    let still = still_ref(0.0, 0.0, -0.5, 0.0);
+    let loose = GroundGains {
+        tau_psi_max: 1e3,
+        ..g
+    };
+    let raw = GroundLaw::new(loose).update(&spinning, &still, 0.01);
+    assert!(raw.tau_psi_tilde < -15.0, "{}", raw.tau_psi_tilde);
+    let out = GroundLaw::new(g).update(&spinning, &still, 0.01);
+    assert_eq!(out.tau_psi_tilde, -g.tau_psi_max);
+    // Within the bound the command is the paper's, bit for bit.
+    let small = at(0.0, 0.0, -0.5, 0.05);
+    assert_eq!(
+        GroundLaw::new(g).update(&small, &still, 0.01),
+        GroundLaw::new(loose).update(&small, &still, 0.01)
+    );
+}
+
+#[test]
 fn yaw_error_is_wrapped() {
     let mut law = GroundLaw::new(GroundGains::paper());
     let out = law.update(

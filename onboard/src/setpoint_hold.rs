@@ -60,6 +60,15 @@ pub const DEFAULT_ANGLE_ACC_LIMIT: f64 = 20.0;
 /// Default second-order extrapolation horizon (see [`SetpointHold::with_second_order_horizon`]).
 pub const DEFAULT_SECOND_ORDER_HORIZON: Duration = Duration::from_millis(20);
 
+/// Age of the last frame past which τ̃ψ is the trim instead of that frame's value (see
+/// [`SetpointHold::with_yaw_trim_after`]): five frame periods, longer than any gap of `lab`'s 1 %
+/// independent loss, so only a burst sees it.
+pub const DEFAULT_YAW_TRIM_AFTER: Duration = Duration::from_millis(100);
+
+/// Time constant of the τ̃ψ trim, a low-pass over the frames' τ̃ψ \[s\] (as the failsafe's ũ
+/// trim): long against the ground's yaw corrections, short against its disturbance estimate β1ψ.
+pub const YAW_TRIM_TAU_S: f64 = 1.0;
+
 /// Extrapolated angles are limited to this \[rad\] (the ground law's tilt limit, π/3).
 pub const TILT_LIMIT_RAD: f64 = protocol::TILT_LIMIT_RAD;
 
@@ -100,7 +109,8 @@ pub struct HeldSetpoint {
     pub attitude: AttitudeSetpoint,
     /// ũ [m/s²] of the last frame.
     pub u_tilde: f64,
-    /// τ̃ψ [rad/s²] of the last frame.
+    /// τ̃ψ [rad/s²]: the last frame's, or the trim once that frame is older than the yaw-trim
+    /// threshold ([`SetpointHold::with_yaw_trim_after`]).
     pub tau_psi_tilde: f64,
     /// Time since the last frame arrived (`Duration::MAX` before the first one).
     pub age: Duration,
@@ -119,6 +129,9 @@ pub struct SetpointHold {
     acc_limit: f64,
     acc_filter: Duration,
     second_order_horizon: Duration,
+    /// Low-pass of the frames' τ̃ψ [rad/s²] (`None` before the first frame).
+    yaw_trim: Option<f64>,
+    yaw_trim_after: Duration,
 }
 
 impl Default for SetpointHold {
@@ -141,6 +154,8 @@ impl SetpointHold {
             acc_limit: DEFAULT_ANGLE_ACC_LIMIT,
             acc_filter: Duration::ZERO,
             second_order_horizon: DEFAULT_SECOND_ORDER_HORIZON,
+            yaw_trim: None,
+            yaw_trim_after: DEFAULT_YAW_TRIM_AFTER,
         }
     }
 
@@ -188,6 +203,25 @@ impl SetpointHold {
         self
     }
 
+    /// Age of the last frame past which τ̃ψ is the trim, a [`YAW_TRIM_TAU_S`] low-pass of the
+    /// frames' τ̃ψ, instead of the last frame's value (default [`DEFAULT_YAW_TRIM_AFTER`]).
+    ///
+    /// Why: τ̃ψ is a yaw *acceleration*; the last frame's value flown open loop through a loss
+    /// burst includes the ground's correction of that moment and spins the vehicle up (1.8 rad/s²
+    /// for 0.38 s: 0.7 rad/s and 0.19 rad of yaw when frames returned, paper-15 `harsh` seed 14),
+    /// and the ground's answer to that error rings the yaw loop. The trim is what the ground has
+    /// been asking on average, i.e. its disturbance estimate β1ψ (≈ 3 rad/s² under paper-18's
+    /// δψ; zeroing τ̃ψ instead spun paper-18 up). Figures: docs/simulator.md, "Loss bursts".
+    pub fn with_yaw_trim_after(mut self, after: Duration) -> Self {
+        self.yaw_trim_after = after;
+        self
+    }
+
+    /// The τ̃ψ trim [rad/s²] (`None` before the first frame).
+    pub fn yaw_trim(&self) -> Option<f64> {
+        self.yaw_trim
+    }
+
     /// A frame arrived at `now`. Returns false (and keeps the previous one) if a field is not finite.
     pub fn on_setpoint(&mut self, sp: &protocol::Setpoint, now: Duration) -> bool {
         self.on_values(&SetpointValues::from(sp), now)
@@ -223,6 +257,10 @@ impl SetpointHold {
         } else {
             self.acc = [0.0; 2];
         }
+        // One step per frame: every frame weighs the same whatever gap preceded it.
+        let p = self.frame_period.as_secs_f64();
+        let trim = self.yaw_trim.get_or_insert(sp.tau_psi_tilde);
+        *trim += (sp.tau_psi_tilde - *trim) * (p / (YAW_TRIM_TAU_S + p));
         self.last = Some((*sp, now));
         true
     }
@@ -270,6 +308,7 @@ impl SetpointHold {
     pub fn clear(&mut self) {
         self.last = None;
         self.acc = [0.0; 2];
+        self.yaw_trim = None;
     }
 
     /// The setpoint to use at `now`.
@@ -319,7 +358,10 @@ impl SetpointHold {
                 phi_acc_d: phi_acc,
             },
             u_tilde: sp.u_tilde,
-            tau_psi_tilde: sp.tau_psi_tilde,
+            tau_psi_tilde: match self.yaw_trim {
+                Some(trim) if age > self.yaw_trim_after => trim,
+                _ => sp.tau_psi_tilde,
+            },
             age,
         }
     }
@@ -340,6 +382,34 @@ mod tests {
         assert_eq!(s.age, Duration::MAX);
         assert_eq!(s.u_tilde, 9.81);
         assert_eq!(s.attitude, AttitudeSetpoint::default());
+    }
+
+    #[test]
+    fn a_stale_frame_gives_the_yaw_trim_not_its_own_yaw_acceleration() {
+        let mut h = SetpointHold::default();
+        let frame = |tau: f32| protocol::Setpoint {
+            tau_psi_tilde: tau,
+            ..Default::default()
+        };
+        // A second of frames at the ground's disturbance estimate, then one correction.
+        for i in 0..50 {
+            assert!(h.on_setpoint(&frame(3.0), ms(1000 + 20 * i)));
+        }
+        assert_eq!(h.yaw_trim(), Some(3.0));
+        assert!(h.on_setpoint(&frame(9.0), ms(2000)));
+        // One frame's step of the 1 s low-pass: 6 · 0.02 / 1.02.
+        let trim = 3.0 + 6.0 * 0.02 / 1.02;
+        assert!((h.yaw_trim().unwrap() - trim).abs() < 1e-12);
+        // Up to 100 ms the frame's own value (a lost frame or two changes nothing), then the trim.
+        assert_eq!(h.at(ms(2100)).tau_psi_tilde, 9.0);
+        assert!((h.at(ms(2101)).tau_psi_tilde - trim).abs() < 1e-12);
+        assert!((h.at(ms(2600)).tau_psi_tilde - trim).abs() < 1e-12);
+        // A fresh frame is flown as sent.
+        assert!(h.on_setpoint(&frame(-1.0), ms(2700)));
+        assert_eq!(h.at(ms(2700)).tau_psi_tilde, -1.0);
+        h.clear();
+        assert_eq!(h.yaw_trim(), None);
+        assert_eq!(h.at(ms(2800)).tau_psi_tilde, 0.0);
     }
 
     #[test]

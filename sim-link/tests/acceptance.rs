@@ -165,10 +165,13 @@ fn harsh_paper_15_and_18_as_they_are_today() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 5.775_9e-3,
-            ame_xi_m: 0.100_10,
-            mae_psi_rad: 9.493_5e-3,
-            pwm_pct: (20.69, 70.24),
+            // 5.865 mm, AME 100.1 mm, MAE ψ 9.395 mrad, PWM min 20.60 % before the ground's τ̃ψ
+            // bound and the vehicle's yaw trim in bursts (docs/simulator.md, "Loss bursts"):
+            // MAE ψ −8 %, PWM min +1.3 pp, the rest within 1 %.
+            mae_xi_m: 5.864_0e-3,
+            ame_xi_m: 0.100_89,
+            mae_psi_rad: 8.642_9e-3,
+            pwm_pct: (21.93, 70.26),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
@@ -177,11 +180,12 @@ fn harsh_paper_15_and_18_as_they_are_today() {
         &Expected {
             // 4.822 mm, AME 28.74 mm, MAE ψ 9.237 mrad, PWM min 11.41 % before the onboard
             // thrust-ratio estimator (+4.5 %, +3.1 %, +0.8 %, +1.1 pp; the ideal and lab pins stay
-            // within 0.5 %).
-            mae_xi_m: 5.040_3e-3,
-            ame_xi_m: 0.029_63,
-            mae_psi_rad: 9.315_2e-3,
-            pwm_pct: (12.52, 66.75),
+            // within 0.5 %). Then 5.040 mm, 29.63 mm, 9.315 mrad, 12.52 % before the τ̃ψ bound and
+            // the yaw trim: MAE ψ −9 %, PWM min −3.7 pp (a return from a burst), the rest < 1 %.
+            mae_xi_m: 5.047_1e-3,
+            ame_xi_m: 0.029_80,
+            mae_psi_rad: 8.483_6e-3,
+            pwm_pct: (8.84, 66.77),
         },
     );
 }

@@ -11,6 +11,12 @@
 //! before the Hold stage levels it. With 0.1 s (before) it levelled mid-burst while the trajectory
 //! still needed its tilt, and the velocity error built up by the return became the excursion.
 //! Bounds sit close to the measured values (in the comments) so that a regression fails.
+//!
+//! What the vehicle comes back with is pinned too: its yaw, and the time with a rotor at 0 %
+//! (`saturated_low_s`). Both came from τ̃ψ: the last frame's yaw acceleration flown open loop
+//! through the burst spun the vehicle, and the ground's unbounded answer (up to ±15 rad/s²) drove
+//! rotors to 0 %. Now the ground bounds τ̃ψ to ±`tau_psi_max` = 6.28 rad/s² (ground/src/gains.rs)
+//! and past 0.1 s without a frame the vehicle flies the yaw trim (onboard/src/setpoint_hold.rs).
 
 use ground::scenario::Scenario;
 use sim_link::knobs;
@@ -28,13 +34,19 @@ fn fly(burst_len: u32, seed: u64) -> Metrics {
     fly_paper(&FlightConfig::paper(scenario, profile, seed, false)).metrics
 }
 
-/// (worst AME ξ [m], number crashed) over seeds 1–5.
-fn seeds_1_to_5(burst_len: u32) -> (f64, usize) {
+/// The five flights of seeds 1–5.
+fn flights_1_to_5(burst_len: u32) -> Vec<Metrics> {
     let flights: Vec<Metrics> = (1..=5).map(|seed| fly(burst_len, seed)).collect();
     for m in &flights {
         assert!((m.sim_s - 100.0).abs() < 1e-9, "flew the whole mission");
         assert!(m.link.frames_lost > 400, "10 % of ~5250 frames lost");
     }
+    flights
+}
+
+/// (worst AME ξ [m], number crashed) over seeds 1–5.
+fn seeds_1_to_5(burst_len: u32) -> (f64, usize) {
+    let flights = flights_1_to_5(burst_len);
     let worst = flights.iter().map(|m| m.ame_xi_m).fold(0.0, f64::max);
     (worst, flights.iter().filter(|m| m.crashed).count())
 }
@@ -54,4 +66,36 @@ fn bursts_of_4_frames_do_not_crash() {
     let (worst, crashed) = seeds_1_to_5(4);
     assert_eq!(crashed, 0);
     assert!(worst < 0.70, "worst AME ξ {worst} m");
+}
+
+#[test]
+fn bursts_of_4_frames_keep_the_yaw_and_rarely_empty_a_rotor() {
+    // Measured over seeds 1–5: rotor at 0 % for 0.041 s in all (0.297 s before either change,
+    // 0.141 s with the τ̃ψ bound alone), worst AME ψ 0.144 rad (0.279 before, 0.338 with the bound
+    // alone: the vehicle still came back spinning).
+    let flights = flights_1_to_5(4);
+    let at_zero: f64 = flights.iter().map(|m| m.saturated_low_s).sum();
+    let worst_psi = flights.iter().map(|m| m.ame_psi_rad).fold(0.0, f64::max);
+    assert!(at_zero < 0.05, "rotor at 0 % for {at_zero} s");
+    assert!(worst_psi < 0.15, "worst AME ψ {worst_psi} rad");
+}
+
+#[test]
+fn harsh_seed_14_comes_back_from_a_380_ms_burst_without_ringing_the_yaw() {
+    // paper-15 `harsh` seed 14: a 0.38 s burst at 57.9 s while τ̃ψ was 1.8 rad/s². Before, the
+    // vehicle came back at 0.19 rad and 0.76 rad/s of yaw, the ground answered with −8 then
+    // ±15 rad/s² and a rotor sat at 0 % for 0.439 s in all, AME ψ 0.274 rad. Measured now:
+    // 0.143 s, 0.199 rad; AME ξ 331 mm (329 before: the excursion is the tilt lost in the burst,
+    // not the yaw).
+    let scenario = Scenario::load("paper-15").expect("built-in scenario");
+    let profile = knobs::resolve("harsh", &[]).expect("profile");
+    let m = fly_paper(&FlightConfig::paper(scenario, profile, 14, false)).metrics;
+    assert!(!m.crashed);
+    assert!(
+        m.saturated_low_s < 0.16,
+        "rotor at 0 % for {} s",
+        m.saturated_low_s
+    );
+    assert!(m.ame_psi_rad < 0.21, "AME ψ {} rad", m.ame_psi_rad);
+    assert!(m.ame_xi_m < 0.34, "AME ξ {} m", m.ame_xi_m);
 }

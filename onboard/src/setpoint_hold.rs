@@ -34,6 +34,10 @@
 //! order extrapolation, 0.08 mm with the second-order hold (figures, commands and the sweep behind
 //! the defaults in docs/paper-to-code.md, "θ̈d, φ̈d onboard").
 //!
+//! τ̃ψ is the last frame's up to 100 ms of age, then a 1 s low-pass of the frames' τ̃ψ (the yaw
+//! trim, [`SetpointHold::with_yaw_trim_after`]): a yaw acceleration is not flown open loop through a
+//! loss burst.
+//!
 //! Before the first frame, the hold returns a level, zero-rate attitude with ũ = g, which the
 //! linearization (14) turns into zero thrust: nothing spins up on its own.
 

@@ -14,6 +14,7 @@ use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
 use crate::liftoff::LiftOff;
 use crate::linearization::Linearization;
 use crate::mixer::Mixer;
+use crate::motor_lag::MotorLagCompensator;
 use crate::pwm::PwmMap;
 use crate::setpoint_hold::HeldSetpoint;
 use crate::thrust_ratio::{RatioInput, ThrustRatio};
@@ -60,6 +61,8 @@ pub struct AttitudeController {
     /// The model's mass [kg] (the thrust ratio's denominator is thrust sent / this).
     mass_kg: f64,
     ratio: ThrustRatio,
+    /// Feeds the backstepping law the lag-free state ([`crate::motor_lag`]).
+    lag: MotorLagCompensator,
     liftoff: LiftOff,
     /// The accelerometer sample and attitude [`AttitudeController::observe`] passed for the next
     /// tick.
@@ -87,6 +90,7 @@ impl AttitudeController {
             hover_thrust_n: params.mass_kg * params.gravity,
             mass_kg: params.mass_kg,
             ratio: ThrustRatio::new(params.motor_time_constant_s),
+            lag: MotorLagCompensator::new(params.motor_time_constant_s, params.inertia_kgm2),
             liftoff: LiftOff::new(),
             fresh_accel: None,
             last_sent: None,
@@ -193,6 +197,7 @@ impl AttitudeController {
     /// floor (at arm).
     pub fn reset(&mut self) {
         self.ratio.reset();
+        self.lag.reset();
         self.liftoff.reset();
         self.fresh_accel = None;
         self.last_sent = None;
@@ -234,7 +239,10 @@ impl AttitudeController {
         let (air, mut thrust, mut torque) = if inputs_ok {
             let air = match &mut self.pid {
                 Some(p) => p.update(a, att, dt),
-                None => self.air.update(a, att, dt),
+                None => {
+                    let (sp_free, att_free) = self.lag.lag_free(a, att, dt);
+                    self.air.update(&sp_free, &att_free, dt)
+                }
             };
             let tau_tilde = Vector3::new(air.tau_phi_tilde, air.tau_theta_tilde, sp.tau_psi_tilde);
             let (u, tau) = self
@@ -274,6 +282,9 @@ impl AttitudeController {
             pwm_saturated |= s;
         }
         self.last_sent = Some((mix.rotor_n.iter().sum(), mix.saturated || pwm_saturated));
+        let (_, sent_torque) = self.mixer.unmix(mix.rotor_n);
+        self.lag
+            .sent([sent_torque.x, sent_torque.y, sent_torque.z], dt);
         MotorOutput {
             duty,
             rotor_n: mix.rotor_n,

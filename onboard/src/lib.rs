@@ -22,6 +22,7 @@ pub mod law;
 pub mod liftoff;
 pub mod linearization;
 pub mod mixer;
+pub mod motor_lag;
 pub mod params;
 pub mod pid;
 pub mod preflight;

@@ -252,3 +252,15 @@ fn envelope_mass_points_held_by_the_thrust_ratio() {
         ("plant.mass_scale=1.6", 3.092_6e-3, 0.040_38),
     ]);
 }
+
+/// The envelope's motor-lag row past its edge, as the onboard motor-lag compensation flies it
+/// (`onboard::motor_lag`), paper-15 `lab` seed 1. Before it: 85 ms flew at MAE ξ 17.6 mm, AME ξ
+/// 0.196 m (2/5 seeds crashed); 90 ms crashed (AME ξ 0.672 m), 120 ms crashed (0.617 m).
+#[test]
+fn envelope_motor_lag_points_held_by_the_compensation() {
+    assert_envelope_points(&[
+        ("motor_lag_s=0.085", 5.139_3e-3, 0.015_33),
+        ("motor_lag_s=0.09", 5.457_3e-3, 0.017_13),
+        ("motor_lag_s=0.12", 7.438_9e-3, 0.034_35),
+    ]);
+}

@@ -390,6 +390,34 @@ mod tests {
         assert_eq!(out.duty, [0.0; 4]);
     }
 
+    /// With a motor lag beyond the tolerated one the law is fed the lag-free state (a tilt
+    /// request moves the torque differently from the uncompensated pipeline after a few ticks),
+    /// and the reset at arm forgets the torque history: the next tick equals a fresh controller's.
+    #[test]
+    fn motor_lag_compensation_acts_and_resets_at_arm() {
+        let mut p = VehicleParams::paper();
+        p.motor_time_constant_s = 0.08;
+        let mut c = AttitudeController::new(&p, AirGains::flight());
+        let mut plain = AttitudeController::new(&VehicleParams::paper(), AirGains::flight());
+        let att = AttitudeState {
+            theta_rate: 0.5,
+            ..Default::default()
+        };
+        let (mut a, mut b) = (MotorOutput::default(), MotorOutput::default());
+        for _ in 0..20 {
+            a = c.tick(&held(0.1, 0.0), &att, 1e-3);
+            b = plain.tick(&held(0.1, 0.0), &att, 1e-3);
+        }
+        // y = θ + τc θ̇ is ahead of θ: less pitch-up torque than the plain law asks.
+        assert!(a.torque_nm.y < b.torque_nm.y, "{a:?} {b:?}");
+        c.reset();
+        let mut fresh = AttitudeController::new(&p, AirGains::flight());
+        assert_eq!(
+            c.tick(&held(0.1, 0.0), &att, 1e-3),
+            fresh.tick(&held(0.1, 0.0), &att, 1e-3)
+        );
+    }
+
     /// The pipeline end to end: accelerometer samples of a plant 1.6× heavier than the model,
     /// climbing off the floor and rolling ±0.4 rad, teach r̂ = 1/1.6 through `observe`, and the
     /// thrust sent is (14) divided by it. On the floor, asked for no climb, r̂ stays 1.

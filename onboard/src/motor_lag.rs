@@ -213,10 +213,10 @@ impl MotorLagCompensator {
             1.0
         };
         let kw = step_gain(dt, WASHOUT_S);
-        for i in 0..2 {
-            let ui = if u[i].is_finite() { u[i] } else { 0.0 };
-            self.accel[i] += k * (ui - self.accel[i]);
-            self.accel_mean[i] += kw * (self.accel[i] - self.accel_mean[i]);
+        for ((a, mean), ui) in self.accel.iter_mut().zip(&mut self.accel_mean).zip(u) {
+            let ui = if ui.is_finite() { ui } else { 0.0 };
+            *a += k * (ui - *a);
+            *mean += kw * (*a - *mean);
         }
     }
 }

@@ -277,6 +277,25 @@ mod tests {
         assert!((ideal - 0.91e-3).abs() < 0.05e-3, "{ideal}");
     }
 
+    /// A model τm off from the plant's by a third to a half still tracks within 7.1 mrad (the
+    /// law alone at 120 ms: 242 mrad). Measured: plant 120 ms with model 80 / 160 ms 1.83 / 7.10
+    /// mrad, plant 80 ms with model 120 / 40 ms 5.09 / 1.32 mrad (40 ms: τc = 10 ms only, yet the
+    /// 80 ms loop alone rings at 89 mrad).
+    #[test]
+    fn a_wrong_model_lag_degrades_gracefully() {
+        for (plant, model, want) in [
+            (0.12, 0.08, 1.826e-3),
+            (0.12, 0.16, 7.095e-3),
+            (0.08, 0.12, 5.091e-3),
+            (0.08, 0.04, 1.320e-3),
+        ] {
+            let got = worst_pitch_error(plant, model);
+            assert!((got / want - 1.0).abs() < 0.01, "{plant} {model}: {got}");
+        }
+        let alone = worst_pitch_error(0.08, 0.0);
+        assert!((alone - 0.0894).abs() < 1e-3, "{alone}");
+    }
+
     /// Up to the tolerated lag the law sees the measured state and setpoint bit for bit.
     #[test]
     fn lags_up_to_the_tolerated_one_pass_through() {

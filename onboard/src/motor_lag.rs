@@ -50,8 +50,9 @@ use crate::law::{AttitudeSetpoint, AttitudeState};
 /// MAE ξ median 2.77 mm at 20 ms, 3.16 at 40 ms), while the coordinate change costs noise: it adds
 /// τc·ω (gyro noise) to the angle and a τc-scaled lead of the ground's noisy θd. Compensating the whole
 /// τm measured `lab` 20 ms MAE ξ 2.92 mm (+5 %) and `harsh` (30 ms) 7.27 mm (+11 %, 20 seeds);
-/// leaving 30 ms was better at every lag from 40 to 120 ms too (80 ms: 4.82 mm against 5.18; 20 and
-/// 40 ms: within 1 % of each other, docs/paper-to-code.md "Motor-lag compensation").
+/// leaving 30 ms was better at every lag from 40 to 120 ms too (80 ms: 4.82 mm against 5.18). Left
+/// 20 or 40 ms instead, 80 ms measured 4.93 / 4.72 mm: the choice is flat; 30 ms is `harsh`'s lag,
+/// so no named profile changes (docs/paper-to-code.md, "Motor-lag compensation").
 pub const TOLERATED_LAG_S: f64 = 0.03;
 
 /// Time constant of the washout that takes the constant part out of the model's angular

@@ -15,7 +15,7 @@ env_sweep() {
         --out "$OUT/$name" "$@" > /dev/null
 }
 env_sweep latency --grid link.latency_s=0.005,0.05,0.1,0.12,0.15,0.19,0.2
-env_sweep motor_lag --grid motor_lag_s=0.02,0.04,0.06,0.08,0.1,0.12
+env_sweep motor_lag --grid motor_lag_s=0.02,0.04,0.06,0.08,0.085,0.09,0.1,0.12
 env_sweep loss --grid link.loss.independent=0.1,0.3,0.5,0.7
 env_sweep bursts --set link.loss.mean=0.1 --grid link.loss.burst_len=2,4,8,16,32
 env_sweep mocap_noise --grid mocap.pos_noise_m=0.001,0.002,0.005,0.01

@@ -282,9 +282,12 @@ impl AttitudeController {
             pwm_saturated |= s;
         }
         self.last_sent = Some((mix.rotor_n.iter().sum(), mix.saturated || pwm_saturated));
-        let (_, sent_torque) = self.mixer.unmix(mix.rotor_n);
-        self.lag
-            .sent([sent_torque.x, sent_torque.y, sent_torque.z], dt);
+        if self.lag.compensated_lag_s() > 0.0 {
+            // The torque the rotors were sent, after saturation (none to model without a lag).
+            let (_, sent_torque) = self.mixer.unmix(mix.rotor_n);
+            self.lag
+                .sent([sent_torque.x, sent_torque.y, sent_torque.z], dt);
+        }
         MotorOutput {
             duty,
             rotor_n: mix.rotor_n,

@@ -64,7 +64,10 @@ pub struct VehicleParams {
     pub spin: [RotorSpin; 4],
     /// Thrust ↔ duty map of each rotor.
     pub pwm: PwmMap,
-    /// First-order motor time constant \[s\] (used by the simulated plant only; 0 = instantaneous).
+    /// First-order motor time constant τm \[s\], ≥ 0 (0 = instantaneous): the rotors' lag, which
+    /// the onboard thrust-ratio fit (`thrust_ratio`) and the motor-lag compensation (`motor_lag`)
+    /// model. The simulator sets it, for its plant and for this model alike, from the profile's
+    /// `motor_lag_s`.
     pub motor_time_constant_s: f64,
 }
 

@@ -26,7 +26,8 @@ pub struct MixOutput {
 /// Allocation between (u, τ) and rotor thrusts for one airframe.
 #[derive(Debug, Clone)]
 pub struct Mixer {
-    alloc: Matrix4<f64>,
+    /// B by rows (row-major, for [`Mixer::unmix`]).
+    alloc: [[f64; 4]; 4],
     inv: Matrix4<f64>,
     max_rotor_n: f64,
 }
@@ -48,7 +49,7 @@ impl Mixer {
         // VehicleParams::validate), give an invertible B.
         let inv = alloc.try_inverse().unwrap_or_else(Matrix4::zeros);
         Mixer {
-            alloc,
+            alloc: core::array::from_fn(|i| core::array::from_fn(|j| alloc[(i, j)])),
             inv,
             // `max` also maps NaN to 0, so the clamps below can never see crossed bounds.
             max_rotor_n: params.pwm.max_thrust_n.max(0.0),
@@ -119,9 +120,16 @@ impl Mixer {
     }
 
     /// Total thrust \[N\] and body torque \[N·m\] produced by rotor thrusts `rotor_n` \[N\].
+    ///
+    /// `B f` written out row by row (the plant calls this at 10 kHz): each row summed from rotor 1
+    /// to 4, the order of nalgebra's `Matrix4 * Vector4` (a column at a time), so the bits are the
+    /// same as `B * f` with B a `Matrix4` (`unmix_is_the_matrix_product_bit_for_bit`).
+    #[inline]
     pub fn unmix(&self, rotor_n: [f64; 4]) -> (f64, Vector3<f64>) {
-        let w = self.alloc * Vector4::from(rotor_n);
-        (w[0], Vector3::new(w[1], w[2], w[3]))
+        let f = rotor_n;
+        let row = |r: &[f64; 4]| r[0] * f[0] + r[1] * f[1] + r[2] * f[2] + r[3] * f[3];
+        let b = &self.alloc;
+        (row(&b[0]), Vector3::new(row(&b[1]), row(&b[2]), row(&b[3])))
     }
 }
 
@@ -163,6 +171,30 @@ mod tests {
                 assert!(
                     (tau2 - tau).norm() < 1e-12,
                     "{geometry:?}: {tau2:?} vs {tau:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn unmix_is_the_matrix_product_bit_for_bit() {
+        for geometry in [FrameGeometry::Plus, FrameGeometry::X] {
+            let m = Mixer::new(&params(geometry));
+            let b = Matrix4::from_fn(|i, j| m.alloc[i][j]);
+            // Thrusts whose sums round: summed right to left, pairwise or from rotor 4 the thrust
+            // row of the first one differs in its last bit, so another order fails here.
+            for f in [
+                [1.248539817, 2.77, 0.55772, 0.36267],
+                [1.0 / 3.0, 2.0 / 7.0, 1.5e-3, 1.1],
+                [1.51, 1.49, 1.5000001, 0.1 + 0.2],
+                [0.0, 2.9, 1e-17, 2.2],
+            ] {
+                let (u, tau) = m.unmix(f);
+                let w = b * Vector4::from(f);
+                assert_eq!(
+                    [u, tau.x, tau.y, tau.z].map(f64::to_bits),
+                    [w[0], w[1], w[2], w[3]].map(f64::to_bits),
+                    "{geometry:?} {f:?}"
                 );
             }
         }

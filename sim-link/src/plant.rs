@@ -268,16 +268,52 @@ impl RigidBody {
     /// in the integrator's flat form from one step to the next.
     pub fn step_n(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64, n: u32) {
         let inputs = self.step_inputs(input, dist);
+        self.run_n(inputs, dt, n, |_| {});
+    }
+
+    /// [`Self::step`] `n` times under the same perturbation with the wrench of each step
+    /// from `next_wrench`, called once per step in order (the lagged rotors of a millisecond):
+    /// the same arithmetic, bit for bit, with the perturbation scaled once and the state kept
+    /// in the integrator's flat form between steps in flight.
+    pub fn step_n_with(
+        &mut self,
+        dist: &DisturbanceWrench,
+        dt: f64,
+        n: u32,
+        mut next_wrench: impl FnMut() -> BodyWrench,
+    ) {
+        let inputs = self.step_inputs(&BodyWrench::default(), dist);
+        let inv_m = self.inv_mass;
+        let inv_j = self.inv_inertia;
+        self.run_n(inputs, dt, n, |u| {
+            let w = next_wrench();
+            u.thrust_per_mass = w.thrust * inv_m;
+            u.ang_accel_input = (w.torque - dist.torque).component_mul(&inv_j);
+        });
+    }
+
+    /// `n` steps, `update` setting the inputs of each just before it (floor contact decided
+    /// step by step, as in [`Self::step`]).
+    #[inline(always)]
+    fn run_n(
+        &mut self,
+        mut inputs: StepInputs,
+        dt: f64,
+        n: u32,
+        mut update: impl FnMut(&mut StepInputs),
+    ) {
         let mut left = n;
         while left > 0 {
             if self.on_floor {
                 // Take-off and contact are decided step by step, as in `step`.
+                update(&mut inputs);
                 self.advance(&inputs, dt);
                 left -= 1;
                 continue;
             }
             let mut s = to_flat(&self.state);
             while left > 0 {
+                update(&mut inputs);
                 s = self.rk4_flat(&s, &inputs, dt);
                 left -= 1;
                 if self.floor_enabled && s[2] >= 0.0 {
@@ -535,6 +571,37 @@ mod tests {
                 a.step(&input, &dist, DT);
             }
             b.step_n(&input, &dist, DT, 10);
+            assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
+            assert_eq!(a.on_floor(), b.on_floor());
+            took_off |= !a.on_floor();
+            landed |= took_off && a.on_floor();
+        }
+        assert!(took_off && landed);
+    }
+
+    #[test]
+    fn step_n_with_is_n_steps_bit_for_bit() {
+        // The lagged-rotor path: a wrench that changes every substep (a motor lag towards a
+        // command that steps up, then cuts), through take-off, flight and touch-down.
+        let v = VehicleParams::paper();
+        let (params, frame) = (RigidBodyParams::paper(), VehicleAirframe::new(&v));
+        let start = RigidState::at_rest(Vector3::new(0.1, -0.2, 0.0), 0.4);
+        let (mut a, mut b) = (RigidBody::new(params, start), RigidBody::new(params, start));
+        let (mut lag_a, mut lag_b) = (MotorLag::new(0.02, DT), MotorLag::new(0.02, DT));
+        let dist = DisturbanceWrench {
+            force: Vector3::new(0.01, -0.02, 0.03),
+            torque: Vector3::new(1e-4, 0.0, 2e-4),
+        };
+        let bits = |s: &RigidState| to_flat(s).map(f64::to_bits);
+        let (mut took_off, mut landed) = (false, false);
+        for k in 0..3000 {
+            let rotor = if k < 150 { 3.0 } else { 0.0 };
+            let command = [rotor, 1.01 * rotor, rotor, 0.99 * rotor];
+            for _ in 0..10 {
+                let input = frame.unmix(&lag_a.step(&command));
+                a.step(&input, &dist, DT);
+            }
+            b.step_n_with(&dist, DT, 10, || frame.unmix(&lag_b.step(&command)));
             assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
             assert_eq!(a.on_floor(), b.on_floor());
             took_off |= !a.on_floor();

@@ -304,10 +304,11 @@ impl<'a> SimVehicle<'a> {
         }
         match &mut self.lag {
             Some(lag) => {
-                for _ in 0..PLANT_SUBSTEPS {
-                    let input = self.airframe.unmix(&lag.step(&command));
-                    self.body.step(&input, &dist, dt_plant);
-                }
+                // Each 0.1 ms substep un-mixes the rotors' lagged thrusts of that substep.
+                let airframe = self.airframe;
+                self.body.step_n_with(&dist, dt_plant, PLANT_SUBSTEPS, || {
+                    airframe.unmix(&lag.step(&command))
+                });
             }
             None => {
                 let input = self.airframe.unmix(&command);

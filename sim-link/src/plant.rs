@@ -316,7 +316,7 @@ impl RigidBody {
                 update(&mut inputs);
                 s = self.rk4_flat(&s, &inputs, dt);
                 left -= 1;
-                if self.floor_enabled && s[2] >= 0.0 {
+                if self.floor_enabled && s[XI + 2] >= 0.0 {
                     break;
                 }
             }
@@ -369,8 +369,8 @@ impl RigidBody {
     /// One RK4 step of the flat state, the quaternion renormalised.
     #[inline(always)]
     fn rk4_flat(&self, s0: &Flat, u: &StepInputs, dt: f64) -> Flat {
-        // Flat 13-element state [ξ, ξ̇, q(w,x,y,z), Ω]: the stage combinations become plain
-        // loops the compiler vectorises; this is the simulator's hot path.
+        // The stage combinations are plain element-wise loops the compiler vectorises two
+        // lanes at a time; this is the simulator's hot path.
         let j = [
             self.params.inertia.x,
             self.params.inertia.y,
@@ -390,12 +390,13 @@ impl RigidBody {
         let k4 = flat_deriv(&stage(&k3, dt), u, &j, &ji);
         let h6 = dt / 6.0;
         let mut s = *s0;
-        for i in 0..13 {
+        for i in 0..FLAT_LEN {
             s[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
         }
-        let n = (s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9]).sqrt();
+        let n =
+            (s[Q] * s[Q] + s[Q + 1] * s[Q + 1] + s[Q + 2] * s[Q + 2] + s[Q + 3] * s[Q + 3]).sqrt();
         let inv_n = 1.0 / n;
-        for v in &mut s[6..10] {
+        for v in &mut s[Q..Q + 4] {
             *v *= inv_n;
         }
         s
@@ -404,28 +405,38 @@ impl RigidBody {
 
 fn to_flat(st: &RigidState) -> Flat {
     [
-        st.pos.x, st.pos.y, st.pos.z, st.vel.x, st.vel.y, st.vel.z, st.q.w, st.q.i, st.q.j, st.q.k,
-        st.omega.x, st.omega.y, st.omega.z,
+        st.q.w, st.q.i, st.q.j, st.q.k, st.omega.x, st.omega.y, st.omega.z, 0.0, st.vel.x,
+        st.vel.y, st.vel.z, 0.0, st.pos.x, st.pos.y, st.pos.z, 0.0,
     ]
 }
 
 fn from_flat(s: &Flat) -> RigidState {
     RigidState {
-        pos: Vector3::new(s[0], s[1], s[2]),
-        vel: Vector3::new(s[3], s[4], s[5]),
-        q: Quaternion::new(s[6], s[7], s[8], s[9]),
-        omega: Vector3::new(s[10], s[11], s[12]),
+        pos: Vector3::new(s[XI], s[XI + 1], s[XI + 2]),
+        vel: Vector3::new(s[V], s[V + 1], s[V + 2]),
+        q: Quaternion::new(s[Q], s[Q + 1], s[Q + 2], s[Q + 3]),
+        omega: Vector3::new(s[W], s[W + 1], s[W + 2]),
     }
 }
 
-/// [`RigidState`] flattened for the integrator: [ξ, ξ̇, q(w,x,y,z), Ω].
-type Flat = [f64; 13];
+/// [`RigidState`] flattened for the integrator: [q(w,x,y,z), Ω, 0, ξ̇, 0, ξ, 0]. Each group starts
+/// on an even index and the padding stays 0 (0 + h·0), so the element-wise stage sums pair up
+/// into two-lane SSE2 operations without shuffles; the arithmetic per element is that of the
+/// unpadded state, bit for bit.
+type Flat = [f64; FLAT_LEN];
+const FLAT_LEN: usize = 16;
+/// Where q, Ω, ξ̇ and ξ start in [`Flat`].
+const Q: usize = 0;
+const W: usize = 4;
+const V: usize = 8;
+const XI: usize = 12;
 
 /// Right-hand side of (1) and the quaternion kinematics on the flat state.
 #[inline(always)]
 fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
-    let (w, x, y, z) = (s[6], s[7], s[8], s[9]);
-    let (p, q, r) = (s[10], s[11], s[12]);
+    let (w, x, y, z) = (s[Q], s[Q + 1], s[Q + 2], s[Q + 3]);
+    let (p, q, r) = (s[W], s[W + 1], s[W + 2]);
+    let (vx, vy, vz) = (s[V], s[V + 1], s[V + 2]);
     let tm = u.thrust_per_mass;
     let (ae, aa) = (&u.accel_external, &u.ang_accel_input);
     // Body z axis in world coordinates (third column of R(q)).
@@ -439,17 +450,11 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
     let g = [jq * r - jr * q, jr * p - jp * r, jp * q - jq * p];
     let mut acc = [ae.x - bz[0] * tm, ae.y - bz[1] * tm, ae.z - bz[2] * tm];
     if let Some(d) = &u.drag {
-        acc[0] -= d.per_mass.x * (s[3] - d.wind.x);
-        acc[1] -= d.per_mass.y * (s[4] - d.wind.y);
-        acc[2] -= d.per_mass.z * (s[5] - d.wind.z);
+        acc[0] -= d.per_mass.x * (vx - d.wind.x);
+        acc[1] -= d.per_mass.y * (vy - d.wind.y);
+        acc[2] -= d.per_mass.z * (vz - d.wind.z);
     }
     [
-        s[3],
-        s[4],
-        s[5],
-        acc[0],
-        acc[1],
-        acc[2],
         -0.5 * (x * p + y * q + z * r),
         0.5 * (w * p + y * r - z * q),
         0.5 * (w * q + z * p - x * r),
@@ -457,6 +462,15 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
         g[0] * ji[0] + aa.x,
         g[1] * ji[1] + aa.y,
         g[2] * ji[2] + aa.z,
+        0.0,
+        acc[0],
+        acc[1],
+        acc[2],
+        0.0,
+        vx,
+        vy,
+        vz,
+        0.0,
     ]
 }
 

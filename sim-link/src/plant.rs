@@ -55,6 +55,22 @@ pub trait Airframe {
     fn duty_to_thrust(&self, duty: f64) -> f64;
     /// Total thrust u [N] and body torque τ [N·m] from the four rotor thrusts [N].
     fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench;
+
+    /// `n` steps of `dt` [s] of `body` under `dist`, the rotors lagging towards `command` [N]
+    /// by one step of `lag` per step, each step under the wrench of its lagged thrusts
+    /// ([`RigidBody::step_n_with`]). Provided here so that the implementation's own `unmix` is
+    /// called directly at 10 kHz (and inlined), not through the vtable at every step.
+    fn step_lagged(
+        &self,
+        body: &mut RigidBody,
+        lag: &mut MotorLag,
+        command: &[f64; 4],
+        dist: &DisturbanceWrench,
+        dt: f64,
+        n: u32,
+    ) {
+        body.step_n_with(dist, dt, n, || self.unmix(&lag.step(command)));
+    }
 }
 
 /// The airframe described by the onboard crate's [`VehicleParams`]: the very same
@@ -81,6 +97,7 @@ impl Airframe for VehicleAirframe {
         self.pwm.duty_to_thrust(duty)
     }
 
+    #[inline]
     fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench {
         let (thrust, torque) = self.mixer.unmix(*rotor_thrust);
         BodyWrench { thrust, torque }
@@ -499,6 +516,7 @@ impl MotorLag {
     }
 
     /// Advances one step towards `command` [N] and returns the new rotor thrusts [N].
+    #[inline]
     pub fn step(&mut self, command: &[f64; 4]) -> [f64; 4] {
         for (t, c) in self.thrust.iter_mut().zip(command) {
             *t = c + (*t - c) * self.decay;

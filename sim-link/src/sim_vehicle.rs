@@ -305,10 +305,14 @@ impl<'a> SimVehicle<'a> {
         match &mut self.lag {
             Some(lag) => {
                 // Each 0.1 ms substep un-mixes the rotors' lagged thrusts of that substep.
-                let airframe = self.airframe;
-                self.body.step_n_with(&dist, dt_plant, PLANT_SUBSTEPS, || {
-                    airframe.unmix(&lag.step(&command))
-                });
+                self.airframe.step_lagged(
+                    &mut self.body,
+                    lag,
+                    &command,
+                    &dist,
+                    dt_plant,
+                    PLANT_SUBSTEPS,
+                );
             }
             None => {
                 let input = self.airframe.unmix(&command);

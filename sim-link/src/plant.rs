@@ -55,6 +55,22 @@ pub trait Airframe {
     fn duty_to_thrust(&self, duty: f64) -> f64;
     /// Total thrust u [N] and body torque τ [N·m] from the four rotor thrusts [N].
     fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench;
+
+    /// `n` steps of `dt` [s] of `body` under `dist`, the rotors lagging towards `command` [N]
+    /// by one step of `lag` per step, each step under the wrench of its lagged thrusts
+    /// ([`RigidBody::step_n_with`]). Provided here so that the implementation's own `unmix` is
+    /// called directly at 10 kHz (and inlined), not through the vtable at every step.
+    fn step_lagged(
+        &self,
+        body: &mut RigidBody,
+        lag: &mut MotorLag,
+        command: &[f64; 4],
+        dist: &DisturbanceWrench,
+        dt: f64,
+        n: u32,
+    ) {
+        body.step_n_with(dist, dt, n, || self.unmix(&lag.step(command)));
+    }
 }
 
 /// The airframe described by the onboard crate's [`VehicleParams`]: the very same
@@ -81,6 +97,7 @@ impl Airframe for VehicleAirframe {
         self.pwm.duty_to_thrust(duty)
     }
 
+    #[inline]
     fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench {
         let (thrust, torque) = self.mixer.unmix(*rotor_thrust);
         BodyWrench { thrust, torque }
@@ -268,19 +285,55 @@ impl RigidBody {
     /// in the integrator's flat form from one step to the next.
     pub fn step_n(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64, n: u32) {
         let inputs = self.step_inputs(input, dist);
+        self.run_n(inputs, dt, n, |_| {});
+    }
+
+    /// [`Self::step`] `n` times under the same perturbation with the wrench of each step
+    /// from `next_wrench`, called once per step in order (the lagged rotors of a millisecond):
+    /// the same arithmetic, bit for bit, with the perturbation scaled once and the state kept
+    /// in the integrator's flat form between steps in flight.
+    pub fn step_n_with(
+        &mut self,
+        dist: &DisturbanceWrench,
+        dt: f64,
+        n: u32,
+        mut next_wrench: impl FnMut() -> BodyWrench,
+    ) {
+        let inputs = self.step_inputs(&BodyWrench::default(), dist);
+        let inv_m = self.inv_mass;
+        let inv_j = self.inv_inertia;
+        self.run_n(inputs, dt, n, |u| {
+            let w = next_wrench();
+            u.thrust_per_mass = w.thrust * inv_m;
+            u.ang_accel_input = (w.torque - dist.torque).component_mul(&inv_j);
+        });
+    }
+
+    /// `n` steps, `update` setting the inputs of each just before it (floor contact decided
+    /// step by step, as in [`Self::step`]).
+    #[inline(always)]
+    fn run_n(
+        &mut self,
+        mut inputs: StepInputs,
+        dt: f64,
+        n: u32,
+        mut update: impl FnMut(&mut StepInputs),
+    ) {
         let mut left = n;
         while left > 0 {
             if self.on_floor {
                 // Take-off and contact are decided step by step, as in `step`.
+                update(&mut inputs);
                 self.advance(&inputs, dt);
                 left -= 1;
                 continue;
             }
             let mut s = to_flat(&self.state);
             while left > 0 {
+                update(&mut inputs);
                 s = self.rk4_flat(&s, &inputs, dt);
                 left -= 1;
-                if self.floor_enabled && s[2] >= 0.0 {
+                if self.floor_enabled && s[XI + 2] >= 0.0 {
                     break;
                 }
             }
@@ -333,8 +386,8 @@ impl RigidBody {
     /// One RK4 step of the flat state, the quaternion renormalised.
     #[inline(always)]
     fn rk4_flat(&self, s0: &Flat, u: &StepInputs, dt: f64) -> Flat {
-        // Flat 13-element state [ξ, ξ̇, q(w,x,y,z), Ω]: the stage combinations become plain
-        // loops the compiler vectorises; this is the simulator's hot path.
+        // The stage combinations are plain element-wise loops the compiler vectorises two
+        // lanes at a time; this is the simulator's hot path.
         let j = [
             self.params.inertia.x,
             self.params.inertia.y,
@@ -354,12 +407,13 @@ impl RigidBody {
         let k4 = flat_deriv(&stage(&k3, dt), u, &j, &ji);
         let h6 = dt / 6.0;
         let mut s = *s0;
-        for i in 0..13 {
+        for i in 0..FLAT_LEN {
             s[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
         }
-        let n = (s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9]).sqrt();
+        let n =
+            (s[Q] * s[Q] + s[Q + 1] * s[Q + 1] + s[Q + 2] * s[Q + 2] + s[Q + 3] * s[Q + 3]).sqrt();
         let inv_n = 1.0 / n;
-        for v in &mut s[6..10] {
+        for v in &mut s[Q..Q + 4] {
             *v *= inv_n;
         }
         s
@@ -368,28 +422,38 @@ impl RigidBody {
 
 fn to_flat(st: &RigidState) -> Flat {
     [
-        st.pos.x, st.pos.y, st.pos.z, st.vel.x, st.vel.y, st.vel.z, st.q.w, st.q.i, st.q.j, st.q.k,
-        st.omega.x, st.omega.y, st.omega.z,
+        st.q.w, st.q.i, st.q.j, st.q.k, st.omega.x, st.omega.y, st.omega.z, 0.0, st.vel.x,
+        st.vel.y, st.vel.z, 0.0, st.pos.x, st.pos.y, st.pos.z, 0.0,
     ]
 }
 
 fn from_flat(s: &Flat) -> RigidState {
     RigidState {
-        pos: Vector3::new(s[0], s[1], s[2]),
-        vel: Vector3::new(s[3], s[4], s[5]),
-        q: Quaternion::new(s[6], s[7], s[8], s[9]),
-        omega: Vector3::new(s[10], s[11], s[12]),
+        pos: Vector3::new(s[XI], s[XI + 1], s[XI + 2]),
+        vel: Vector3::new(s[V], s[V + 1], s[V + 2]),
+        q: Quaternion::new(s[Q], s[Q + 1], s[Q + 2], s[Q + 3]),
+        omega: Vector3::new(s[W], s[W + 1], s[W + 2]),
     }
 }
 
-/// [`RigidState`] flattened for the integrator: [ξ, ξ̇, q(w,x,y,z), Ω].
-type Flat = [f64; 13];
+/// [`RigidState`] flattened for the integrator: [q(w,x,y,z), Ω, 0, ξ̇, 0, ξ, 0]. Each group starts
+/// on an even index and the padding stays 0 (0 + h·0), so the element-wise stage sums pair up
+/// into two-lane SSE2 operations that never straddle two groups (a 1 % cut in instructions per
+/// flight); the arithmetic per element is that of the unpadded state, bit for bit.
+type Flat = [f64; FLAT_LEN];
+const FLAT_LEN: usize = 16;
+/// Where q, Ω, ξ̇ and ξ start in [`Flat`].
+const Q: usize = 0;
+const W: usize = 4;
+const V: usize = 8;
+const XI: usize = 12;
 
 /// Right-hand side of (1) and the quaternion kinematics on the flat state.
 #[inline(always)]
 fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
-    let (w, x, y, z) = (s[6], s[7], s[8], s[9]);
-    let (p, q, r) = (s[10], s[11], s[12]);
+    let (w, x, y, z) = (s[Q], s[Q + 1], s[Q + 2], s[Q + 3]);
+    let (p, q, r) = (s[W], s[W + 1], s[W + 2]);
+    let (vx, vy, vz) = (s[V], s[V + 1], s[V + 2]);
     let tm = u.thrust_per_mass;
     let (ae, aa) = (&u.accel_external, &u.ang_accel_input);
     // Body z axis in world coordinates (third column of R(q)).
@@ -403,17 +467,11 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
     let g = [jq * r - jr * q, jr * p - jp * r, jp * q - jq * p];
     let mut acc = [ae.x - bz[0] * tm, ae.y - bz[1] * tm, ae.z - bz[2] * tm];
     if let Some(d) = &u.drag {
-        acc[0] -= d.per_mass.x * (s[3] - d.wind.x);
-        acc[1] -= d.per_mass.y * (s[4] - d.wind.y);
-        acc[2] -= d.per_mass.z * (s[5] - d.wind.z);
+        acc[0] -= d.per_mass.x * (vx - d.wind.x);
+        acc[1] -= d.per_mass.y * (vy - d.wind.y);
+        acc[2] -= d.per_mass.z * (vz - d.wind.z);
     }
     [
-        s[3],
-        s[4],
-        s[5],
-        acc[0],
-        acc[1],
-        acc[2],
         -0.5 * (x * p + y * q + z * r),
         0.5 * (w * p + y * r - z * q),
         0.5 * (w * q + z * p - x * r),
@@ -421,6 +479,15 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
         g[0] * ji[0] + aa.x,
         g[1] * ji[1] + aa.y,
         g[2] * ji[2] + aa.z,
+        0.0,
+        acc[0],
+        acc[1],
+        acc[2],
+        0.0,
+        vx,
+        vy,
+        vz,
+        0.0,
     ]
 }
 
@@ -449,6 +516,7 @@ impl MotorLag {
     }
 
     /// Advances one step towards `command` [N] and returns the new rotor thrusts [N].
+    #[inline]
     pub fn step(&mut self, command: &[f64; 4]) -> [f64; 4] {
         for (t, c) in self.thrust.iter_mut().zip(command) {
             *t = c + (*t - c) * self.decay;
@@ -535,6 +603,37 @@ mod tests {
                 a.step(&input, &dist, DT);
             }
             b.step_n(&input, &dist, DT, 10);
+            assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
+            assert_eq!(a.on_floor(), b.on_floor());
+            took_off |= !a.on_floor();
+            landed |= took_off && a.on_floor();
+        }
+        assert!(took_off && landed);
+    }
+
+    #[test]
+    fn step_n_with_is_n_steps_bit_for_bit() {
+        // The lagged-rotor path: a wrench that changes every substep (a motor lag towards a
+        // command that steps up, then cuts), through take-off, flight and touch-down.
+        let v = VehicleParams::paper();
+        let (params, frame) = (RigidBodyParams::paper(), VehicleAirframe::new(&v));
+        let start = RigidState::at_rest(Vector3::new(0.1, -0.2, 0.0), 0.4);
+        let (mut a, mut b) = (RigidBody::new(params, start), RigidBody::new(params, start));
+        let (mut lag_a, mut lag_b) = (MotorLag::new(0.02, DT), MotorLag::new(0.02, DT));
+        let dist = DisturbanceWrench {
+            force: Vector3::new(0.01, -0.02, 0.03),
+            torque: Vector3::new(1e-4, 0.0, 2e-4),
+        };
+        let bits = |s: &RigidState| to_flat(s).map(f64::to_bits);
+        let (mut took_off, mut landed) = (false, false);
+        for k in 0..3000 {
+            let rotor = if k < 150 { 3.0 } else { 0.0 };
+            let command = [rotor, 1.01 * rotor, rotor, 0.99 * rotor];
+            for _ in 0..10 {
+                let input = frame.unmix(&lag_a.step(&command));
+                a.step(&input, &dist, DT);
+            }
+            b.step_n_with(&dist, DT, 10, || frame.unmix(&lag_b.step(&command)));
             assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
             assert_eq!(a.on_floor(), b.on_floor());
             took_off |= !a.on_floor();

@@ -304,10 +304,15 @@ impl<'a> SimVehicle<'a> {
         }
         match &mut self.lag {
             Some(lag) => {
-                for _ in 0..PLANT_SUBSTEPS {
-                    let input = self.airframe.unmix(&lag.step(&command));
-                    self.body.step(&input, &dist, dt_plant);
-                }
+                // Each 0.1 ms substep un-mixes the rotors' lagged thrusts of that substep.
+                self.airframe.step_lagged(
+                    &mut self.body,
+                    lag,
+                    &command,
+                    &dist,
+                    dt_plant,
+                    PLANT_SUBSTEPS,
+                );
             }
             None => {
                 let input = self.airframe.unmix(&command);

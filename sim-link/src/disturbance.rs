@@ -7,7 +7,7 @@
 //! z̈ = ũ − δz in (4).
 //!
 //! The lockstep runner evaluates this once per 1 kHz control tick and holds it over the
-//! ten 10 kHz plant steps of that millisecond: the perturbations of (17) vary on a
+//! plant step of that millisecond: the perturbations of (17) vary on a
 //! time scale of seconds, and W changes little in 1 ms, so the hold costs nothing in
 //! accuracy and keeps sines and W out of the hot loop.
 

@@ -12,8 +12,8 @@
 //! 3. IMU → `VehicleNode::tick` (estimator, supervisor, hold, air law, (14), mixer) → duties;
 //!    `VehicleNode::poll_transmit` (telemetry, acks, heartbeats) → downlink; bytes due now →
 //!    `Station::handle_bytes` and the downlink [`Tap`];
-//! 4. [`SimVehicle::step`]: record, crash check, perturbation (17) at mission time, ten 0.1 ms
-//!    RK4 plant steps with motor lag.
+//! 4. [`SimVehicle::step`]: record, crash check, perturbation (17) at mission time, one 1 ms RK4
+//!    plant step with the motor lag exact at its stages.
 //!
 //! The mission is the ground daemon's: wait for pose → arm → fly the scenario → land → disarm.
 //! Metrics and samples compare the plant with the scenario's reference at *mission time*

@@ -1,12 +1,13 @@
 //! The rigid-body plant, paper eq. (1) (equivalently (2)), with a floor at z = 0.
 //!
 //! Frames: NED world (z down), body XYZ (x forward, z down). Attitude is carried as a
-//! unit quaternion `q` (body → world) and body rates Ω, so the 10 kHz step needs no
+//! unit quaternion `q` (body → world) and body rates Ω, so the plant step needs no
 //! trigonometry and has no gimbal singularity; the Euler angles of the paper
 //! (ZYX: R = Rz(ψ)·Ry(θ)·Rx(φ)) and their rates η̇ = W⁻¹Ω are extracted on demand
 //! for sensors and metrics.
 //!
-//! Equations integrated (RK4, inputs held over one step):
+//! Equations integrated (RK4; the perturbation held over one step, the rotor wrench given at the
+//! step's start, middle and end, which is exact for the first-order rotor lag of [`MotorLag`]):
 //!   m ξ̈ = m g e3 + R f − δξ − C (ξ̇ − w),   f = [0, 0, −u]ᵀ
 //!   J Ω̇ = JΩ × Ω + τ − δη
 //!   q̇  = ½ q ⊗ (0, Ω)
@@ -57,9 +58,10 @@ pub trait Airframe {
     fn unmix(&self, rotor_thrust: &[f64; 4]) -> BodyWrench;
 
     /// `n` steps of `dt` [s] of `body` under `dist`, the rotors lagging towards `command` [N]
-    /// by one step of `lag` per step, each step under the wrench of its lagged thrusts
-    /// ([`RigidBody::step_n_with`]). Provided here so that the implementation's own `unmix` is
-    /// called directly at 10 kHz (and inlined), not through the vtable at every step.
+    /// ([`MotorLag`], exact for the held command), each step under the wrench of the lagged
+    /// thrusts at the instants RK4 samples ([`RigidBody::step_n_with`]). Provided here so that
+    /// the implementation's own `unmix` is called directly (and inlined), not through the
+    /// vtable at every stage.
     fn step_lagged(
         &self,
         body: &mut RigidBody,
@@ -69,7 +71,7 @@ pub trait Airframe {
         dt: f64,
         n: u32,
     ) {
-        body.step_n_with(dist, dt, n, || self.unmix(&lag.step(command)));
+        body.step_n_with(dist, dt, n, || lag.step(command).map(|f| self.unmix(&f)));
     }
 }
 
@@ -218,7 +220,7 @@ pub struct Drag {
 #[derive(Debug, Clone)]
 pub struct RigidBody {
     params: RigidBodyParams,
-    /// 1/m [1/kg], kept so the 10 kHz step does not divide.
+    /// 1/m [1/kg], kept so the plant step does not divide.
     inv_mass: f64,
     inv_inertia: Vector3<f64>,
     state: RigidState,
@@ -276,6 +278,13 @@ impl RigidBody {
     /// Advances by `dt` [s] with the rotor wrench and the perturbation held constant.
     pub fn step(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64) {
         let inputs = self.step_inputs(input, dist);
+        self.advance(&[inputs; 3], dt);
+    }
+
+    /// Advances by `dt` [s] under the perturbation held constant and a rotor wrench that varies
+    /// over the step, given at its start, its middle and its end (the instants RK4 samples).
+    pub fn step_staged(&mut self, wrench: &[BodyWrench; 3], dist: &DisturbanceWrench, dt: f64) {
+        let inputs = wrench.map(|w| self.step_inputs(&w, dist));
         self.advance(&inputs, dt);
     }
 
@@ -284,54 +293,48 @@ impl RigidBody {
     /// bit, with the inputs scaled once instead of `n` times and, in flight, the state kept
     /// in the integrator's flat form from one step to the next.
     pub fn step_n(&mut self, input: &BodyWrench, dist: &DisturbanceWrench, dt: f64, n: u32) {
-        let inputs = self.step_inputs(input, dist);
-        self.run_n(inputs, dt, n, |_| {});
+        let inputs = [self.step_inputs(input, dist); 3];
+        self.run_n(dt, n, || inputs);
     }
 
-    /// [`Self::step`] `n` times under the same perturbation with the wrench of each step
-    /// from `next_wrench`, called once per step in order (the lagged rotors of a millisecond):
-    /// the same arithmetic, bit for bit, with the perturbation scaled once and the state kept
-    /// in the integrator's flat form between steps in flight.
+    /// [`Self::step_staged`] `n` times under the same perturbation with the staged wrench of
+    /// each step from `next_wrench`, called once per step in order (the lagged rotors): the
+    /// same arithmetic, bit for bit, with the perturbation scaled once and the state kept in the
+    /// integrator's flat form between steps in flight.
     pub fn step_n_with(
         &mut self,
         dist: &DisturbanceWrench,
         dt: f64,
         n: u32,
-        mut next_wrench: impl FnMut() -> BodyWrench,
+        mut next_wrench: impl FnMut() -> [BodyWrench; 3],
     ) {
-        let inputs = self.step_inputs(&BodyWrench::default(), dist);
+        let base = self.step_inputs(&BodyWrench::default(), dist);
         let inv_m = self.inv_mass;
         let inv_j = self.inv_inertia;
-        self.run_n(inputs, dt, n, |u| {
-            let w = next_wrench();
-            u.thrust_per_mass = w.thrust * inv_m;
-            u.ang_accel_input = (w.torque - dist.torque).component_mul(&inv_j);
+        self.run_n(dt, n, || {
+            next_wrench().map(|w| StepInputs {
+                thrust_per_mass: w.thrust * inv_m,
+                ang_accel_input: (w.torque - dist.torque).component_mul(&inv_j),
+                ..base
+            })
         });
     }
 
-    /// `n` steps, `update` setting the inputs of each just before it (floor contact decided
-    /// step by step, as in [`Self::step`]).
+    /// `n` steps, `next` giving the staged inputs of each just before it (floor contact
+    /// decided step by step, as in [`Self::step`]).
     #[inline(always)]
-    fn run_n(
-        &mut self,
-        mut inputs: StepInputs,
-        dt: f64,
-        n: u32,
-        mut update: impl FnMut(&mut StepInputs),
-    ) {
+    fn run_n(&mut self, dt: f64, n: u32, mut next: impl FnMut() -> [StepInputs; 3]) {
         let mut left = n;
         while left > 0 {
             if self.on_floor {
                 // Take-off and contact are decided step by step, as in `step`.
-                update(&mut inputs);
-                self.advance(&inputs, dt);
+                self.advance(&next(), dt);
                 left -= 1;
                 continue;
             }
             let mut s = to_flat(&self.state);
             while left > 0 {
-                update(&mut inputs);
-                s = self.rk4_flat(&s, &inputs, dt);
+                s = self.rk4_flat(&s, &next(), dt);
                 left -= 1;
                 if self.floor_enabled && s[XI + 2] >= 0.0 {
                     break;
@@ -354,12 +357,15 @@ impl RigidBody {
         }
     }
 
+    /// One step under the inputs at its start, middle and end.
     #[inline(always)]
-    fn advance(&mut self, inputs: &StepInputs, dt: f64) {
+    fn advance(&mut self, inputs: &[StepInputs; 3], dt: f64) {
         if self.on_floor {
             // Resting on the legs: the floor takes any net downward force and friction
-            // any sideways force or torque, so nothing moves until thrust lifts it.
-            let az = inputs.accel_external.z - self.state.cos_tilt() * inputs.thrust_per_mass;
+            // any sideways force or torque, so nothing moves until thrust lifts it (judged
+            // on the thrust at the end of the step).
+            let end = &inputs[2];
+            let az = end.accel_external.z - self.state.cos_tilt() * end.thrust_per_mass;
             if az >= 0.0 {
                 return;
             }
@@ -379,13 +385,14 @@ impl RigidBody {
         self.on_floor = true;
     }
 
-    fn rk4(&mut self, u: &StepInputs, dt: f64) {
+    fn rk4(&mut self, u: &[StepInputs; 3], dt: f64) {
         self.state = from_flat(&self.rk4_flat(&to_flat(&self.state), u, dt));
     }
 
-    /// One RK4 step of the flat state, the quaternion renormalised.
+    /// One RK4 step of the flat state under the inputs at the start, middle and end of the
+    /// step (`u[0]`, `u[1]`, `u[2]`), the quaternion renormalised.
     #[inline(always)]
-    fn rk4_flat(&self, s0: &Flat, u: &StepInputs, dt: f64) -> Flat {
+    fn rk4_flat(&self, s0: &Flat, u: &[StepInputs; 3], dt: f64) -> Flat {
         // The stage combinations are plain element-wise loops the compiler vectorises two
         // lanes at a time; this is the simulator's hot path.
         let j = [
@@ -401,10 +408,10 @@ impl RigidBody {
             }
             s
         };
-        let k1 = flat_deriv(s0, u, &j, &ji);
-        let k2 = flat_deriv(&stage(&k1, 0.5 * dt), u, &j, &ji);
-        let k3 = flat_deriv(&stage(&k2, 0.5 * dt), u, &j, &ji);
-        let k4 = flat_deriv(&stage(&k3, dt), u, &j, &ji);
+        let k1 = flat_deriv(s0, &u[0], &j, &ji);
+        let k2 = flat_deriv(&stage(&k1, 0.5 * dt), &u[1], &j, &ji);
+        let k3 = flat_deriv(&stage(&k2, 0.5 * dt), &u[1], &j, &ji);
+        let k4 = flat_deriv(&stage(&k3, dt), &u[2], &j, &ji);
         let h6 = dt / 6.0;
         let mut s = *s0;
         for i in 0..FLAT_LEN {
@@ -491,12 +498,16 @@ fn flat_deriv(s: &Flat, u: &StepInputs, j: &[f64; 3], ji: &[f64; 3]) -> Flat {
     ]
 }
 
-/// First-order lag per rotor, T(k+1) = T_cmd + (T(k) − T_cmd)·e^(−dt/τm), exact for a
-/// command held over the step.
+/// First-order lag per rotor, τm ḟ = c − f, under a command c held over each step: exact,
+/// f(t) = c + (f0 − c)·e^(−t/τm), sampled at the step's start, middle and end for RK4.
 #[derive(Debug, Clone, Copy)]
 pub struct MotorLag {
-    /// e^(−dt/τm), 0 when τm = 0 (no lag).
+    /// e^(−dt/(2τm)) and e^(−dt/τm); both 0 when τm = 0 (no lag).
+    decay_half: f64,
     decay: f64,
+    /// Weight of the previous thrust at the step's start: 1, or 0 without lag (the thrust
+    /// jumps to the command at once).
+    keep: f64,
     thrust: [f64; 4],
 }
 
@@ -504,24 +515,32 @@ impl MotorLag {
     /// A lag with time constant `tau_s` [s] stepped every `dt` [s]; `tau_s` = 0 passes
     /// commands through unchanged.
     pub fn new(tau_s: f64, dt: f64) -> Self {
-        let decay = if tau_s > 0.0 {
-            (-dt / tau_s).exp()
+        let (decay_half, decay, keep) = if tau_s > 0.0 {
+            ((-0.5 * dt / tau_s).exp(), (-dt / tau_s).exp(), 1.0)
         } else {
-            0.0
+            (0.0, 0.0, 0.0)
         };
         Self {
+            decay_half,
             decay,
+            keep,
             thrust: [0.0; 4],
         }
     }
 
-    /// Advances one step towards `command` [N] and returns the new rotor thrusts [N].
+    /// Advances one step towards `command` [N]: the rotor thrusts [N] at the step's start,
+    /// middle and end (the last is the new state).
     #[inline]
-    pub fn step(&mut self, command: &[f64; 4]) -> [f64; 4] {
-        for (t, c) in self.thrust.iter_mut().zip(command) {
-            *t = c + (*t - c) * self.decay;
+    pub fn step(&mut self, command: &[f64; 4]) -> [[f64; 4]; 3] {
+        let mut out = [[0.0; 4]; 3];
+        for (i, (t, c)) in self.thrust.iter_mut().zip(command).enumerate() {
+            let gap = *t - c;
+            out[0][i] = c + gap * self.keep;
+            out[1][i] = c + gap * self.decay_half;
+            *t = c + gap * self.decay;
+            out[2][i] = *t;
         }
-        self.thrust
+        out
     }
 
     /// Current rotor thrusts [N].
@@ -613,8 +632,9 @@ mod tests {
 
     #[test]
     fn step_n_with_is_n_steps_bit_for_bit() {
-        // The lagged-rotor path: a wrench that changes every substep (a motor lag towards a
-        // command that steps up, then cuts), through take-off, flight and touch-down.
+        // The lagged-rotor path: a wrench that changes within and between the steps (a motor
+        // lag towards a command that steps up, then cuts), through take-off, flight and
+        // touch-down.
         let v = VehicleParams::paper();
         let (params, frame) = (RigidBodyParams::paper(), VehicleAirframe::new(&v));
         let start = RigidState::at_rest(Vector3::new(0.1, -0.2, 0.0), 0.4);
@@ -630,16 +650,68 @@ mod tests {
             let rotor = if k < 150 { 3.0 } else { 0.0 };
             let command = [rotor, 1.01 * rotor, rotor, 0.99 * rotor];
             for _ in 0..10 {
-                let input = frame.unmix(&lag_a.step(&command));
-                a.step(&input, &dist, DT);
+                let input = lag_a.step(&command).map(|f| frame.unmix(&f));
+                a.step_staged(&input, &dist, DT);
             }
-            b.step_n_with(&dist, DT, 10, || frame.unmix(&lag_b.step(&command)));
+            b.step_n_with(&dist, DT, 10, || {
+                lag_b.step(&command).map(|f| frame.unmix(&f))
+            });
             assert_eq!(bits(a.state()), bits(b.state()), "tick {k}");
             assert_eq!(a.on_floor(), b.on_floor());
             took_off |= !a.on_floor();
             landed |= took_off && a.on_floor();
         }
         assert!(took_off && landed);
+    }
+
+    /// 10 s of free flight (no floor) of the paper vehicle with a 20 ms rotor lag under a
+    /// command held over each millisecond: hover thrust per rotor ± 5 % sinusoids of 3, 5, 7
+    /// and 11 Hz (open loop, so the body tumbles and falls away: 191 m from the start at the
+    /// end), stepped with `n` plant steps per millisecond; `end_only` applies each step's
+    /// end-of-step thrust over the whole step (the scheme before the exact lag).
+    fn open_loop_flight(n: u32, end_only: bool) -> RigidState {
+        let v = VehicleParams::paper();
+        let (params, frame) = (RigidBodyParams::paper(), VehicleAirframe::new(&v));
+        let start = RigidState::at_rest(Vector3::new(0.0, 0.0, -1.0), 0.3);
+        let mut body = RigidBody::new(params, start).without_floor();
+        let dt = 1e-3 / f64::from(n);
+        let mut lag = MotorLag::new(0.02, dt);
+        let hover = params.mass * params.gravity / 4.0;
+        let dist = DisturbanceWrench::default();
+        for k in 0..10_000 {
+            let t = k as f64 * 1e-3;
+            let command = [3.0, 5.0, 7.0, 11.0]
+                .map(|f: f64| hover * (1.0 + 0.05 * (2.0 * std::f64::consts::PI * f * t).sin()));
+            body.step_n_with(&dist, dt, n, || {
+                let f = lag.step(&command);
+                let f = if end_only { [f[2]; 3] } else { f };
+                f.map(|f| frame.unmix(&f))
+            });
+        }
+        *body.state()
+    }
+
+    #[test]
+    fn one_step_per_millisecond_with_the_exact_lag_matches_a_100_khz_plant() {
+        let reference = open_loop_flight(100, false);
+        let err = |s: &RigidState| {
+            (
+                (s.pos - reference.pos).norm(),
+                UnitQuaternion::new_normalize(s.q).angle_to(&reference.attitude()),
+            )
+        };
+        // Measured: 1 step per ms 1.43e-8 m and 1.68e-10 rad, 2 steps 8.36e-10 m and
+        // 9.98e-12 rad (÷ 17: fourth order); the end-of-step lag at 10 kHz (the plant before
+        // the exact lag) 4.61e-3 m and 8.31e-7 rad, at 100 kHz still 4.61e-4 m (first order).
+        let (dp, da) = err(&open_loop_flight(1, false));
+        assert!(dp < 2e-8 && da < 2e-10, "1 step: {dp:e} m, {da:e} rad");
+        let (dp, da) = err(&open_loop_flight(2, false));
+        assert!(dp < 1e-9 && da < 1.2e-11, "2 steps: {dp:e} m, {da:e} rad");
+        let (dp, da) = err(&open_loop_flight(10, true));
+        assert!(
+            dp > 4e-3 && da > 7e-7,
+            "end-of-step lag: {dp:e} m, {da:e} rad"
+        );
     }
 
     #[test]
@@ -833,15 +905,20 @@ mod tests {
     fn motor_lag_is_exact_first_order_and_zero_lag_passes_through() {
         let mut lag = MotorLag::new(0.02, DT);
         let cmd = [1.0, 2.0, 3.0, 4.0];
+        let mut stages = [[0.0; 4]; 3];
         for _ in 0..200 {
-            lag.step(&cmd); // 20 ms = one time constant
+            stages = lag.step(&cmd); // 20 ms = one time constant
         }
-        let expect = 1.0 - (-1.0f64).exp();
-        for (t, c) in lag.thrust().iter().zip(cmd) {
-            assert!((t / c - expect).abs() < 1e-12);
+        // The last step's start, middle and end: 19.9, 19.95 and 20 ms into the lag.
+        for (stage, t) in stages.iter().zip([0.0199, 0.01995, 0.02]) {
+            let expect = 1.0 - (-t / 0.02f64).exp();
+            for (f, c) in stage.iter().zip(cmd) {
+                assert!((f / c - expect).abs() < 1e-12, "{t}: {f} of {c}");
+            }
         }
+        assert_eq!(lag.thrust(), stages[2]);
         let mut none = MotorLag::new(0.0, DT);
-        assert_eq!(none.step(&cmd), cmd);
+        assert_eq!(none.step(&cmd), [cmd; 3]);
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The simulated vehicle, sans-IO: plant (1) at 10 kHz, motor lag, IMU, motion capture,
+//! The simulated vehicle, sans-IO: plant (1) at 1 kHz, motor lag, IMU, motion capture,
 //! perturbation (17), the crash check and the 100 Hz recorder, stepped once per 1 kHz tick by
 //! both runners.
 //!
@@ -9,7 +9,8 @@
 //!    pose for the ground, if one is due after its latency;
 //! 2. [`SimVehicle::step`] takes the duties the vehicle software commanded for this millisecond,
 //!    records the sample of this tick (state before the step, duties applied during it), checks
-//!    for a crash, and integrates ten 0.1 ms RK4 steps under the perturbation at mission time.
+//!    for a crash, and integrates the plant over the millisecond ([`PLANT_SUBSTEPS`] RK4 steps,
+//!    the rotor lag exact) under the perturbation at mission time.
 //!
 //! The lockstep calls them around function calls into the nodes; the real-time plant thread
 //! calls them around sockets. Every sample column therefore has one definition, the same in
@@ -46,8 +47,24 @@ use crate::profile::Profile;
 use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
 use onboard::law::AttitudeState;
 
-/// Physics steps per 1 ms tick (10 kHz).
-pub const PLANT_SUBSTEPS: u32 = 10;
+/// Physics steps per 1 ms tick: one RK4 step per tick (1 kHz), the rotor lag sampled exactly at
+/// the step's start, middle and end ([`MotorLag`]).
+///
+/// Truncation error: the duties are held over the tick, so within it the plant is a smooth ODE
+/// whose fastest motions are the 20–30 ms rotor lag and body rates of a few rad/s. Per 1 ms step
+/// (h), RK4 integrates the lag's exponential as Simpson's rule does, relative error
+/// (h/τ)⁴/2880 ≈ 2·10⁻⁹ at τ = 20 ms, and the rotation with (hΩ)⁵/120 ≈ 3·10⁻¹⁴ at Ω = 5 rad/s.
+/// Floor contact (take-off, touch-down) is decided once per step, i.e. per millisecond. Measured on the plant alone (`plant::tests::one_step_per_millisecond_…`:
+/// 10 s of open-loop tumbling under a command changing every millisecond, 191 m flown): 1.4·10⁻⁸ m
+/// and 1.7·10⁻¹⁰ rad from a 100 kHz plant (2 steps per tick: 8.4·10⁻¹⁰ m), against 4.6 mm for the
+/// 10 kHz plant this replaced, which held each 0.1 ms substep at its end-of-substep lagged thrust
+/// (a first-order error). In closed loop (`sim-link fly --scenario paper-15|paper-18 --profile
+/// ideal|lab|harsh --seed 1`) 1 step per tick moves MAE ξ and AME ξ by at most 0.55 % from 100
+/// steps per tick (lab paper-15 AME ξ 11.868 → 11.803 mm; harsh MAE ξ ≤ 0.42 %, ideal ≤ 0.08 %),
+/// no more than 2 or 10 steps do (harsh paper-18 MAE ξ −0.46 % at 10): a noise-driven flight
+/// amplifies any change in the last bits that much. The acceptance tests' band is 2 %. It costs
+/// ≈ 0.6× the CPU per flight of the 10-step plant.
+pub const PLANT_SUBSTEPS: u32 = 1;
 /// Length of one tick [s].
 pub const TICK_S: f64 = 1e-3;
 /// Interval between recorded samples, in mission time [s] (100 Hz).
@@ -304,7 +321,7 @@ impl<'a> SimVehicle<'a> {
         }
         match &mut self.lag {
             Some(lag) => {
-                // Each 0.1 ms substep un-mixes the rotors' lagged thrusts of that substep.
+                // Each RK4 stage sees the wrench of the rotors' lagged thrusts at its instant.
                 self.airframe.step_lagged(
                     &mut self.body,
                     lag,

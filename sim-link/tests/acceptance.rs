@@ -182,10 +182,13 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // thrust-ratio estimator (+4.5 %, +3.1 %, +0.8 %, +1.1 pp; the ideal and lab pins stay
             // within 0.5 %). Then 5.040 mm, 29.63 mm, 9.315 mrad, 12.52 % before the τ̃ψ bound and
             // the yaw trim: MAE ψ −9 %, PWM min −3.7 pp (a return from a burst), the rest < 1 %.
+            // PWM min 8.84 % before the plant's exact rotor lag at 1 kHz (measured 19.52 %: that
+            // single-tick dip on a return from a burst is gone at 1, 2, 10 and 100 plant steps
+            // per millisecond alike, 19.39–19.57 %; the rest moved < 0.2 %).
             mae_xi_m: 5.047_1e-3,
             ame_xi_m: 0.029_80,
             mae_psi_rad: 8.483_6e-3,
-            pwm_pct: (8.84, 66.77),
+            pwm_pct: (19.52, 66.77),
         },
     );
 }

@@ -14,7 +14,7 @@ use core::time::Duration;
 
 use common::angle::wrap_pi;
 
-use super::euler_rates;
+use super::EulerTrig;
 use crate::backend::ImuSample;
 use crate::law::AttitudeState;
 
@@ -39,6 +39,8 @@ pub struct ComplementaryFilter {
     initialised: bool,
     last_update: Option<Duration>,
     last_out: AttitudeState,
+    /// The trigonometry of the last estimate's φ, θ, for the next step's rates.
+    trig: EulerTrig,
 }
 
 impl ComplementaryFilter {
@@ -55,6 +57,7 @@ impl ComplementaryFilter {
             initialised: false,
             last_update: None,
             last_out: AttitudeState::default(),
+            trig: EulerTrig::new(0.0, 0.0),
         }
     }
 
@@ -111,7 +114,10 @@ impl ComplementaryFilter {
         } else {
             0.0
         };
-        let rates = euler_rates(self.euler[0], self.euler[1], gyro);
+        let rates = self
+            .trig
+            .reuse_for(self.euler[0], self.euler[1])
+            .rates(gyro);
         let mut e = [0.0; 3];
         for (i, v) in e.iter_mut().enumerate() {
             *v = self.euler[i] + rates[i] * dt;
@@ -132,7 +138,8 @@ impl ComplementaryFilter {
         e[2] = wrap_pi(e[2]);
         self.euler = e;
         // Rates at the attitude just estimated, so angles and rates describe one instant.
-        let [phi_rate, theta_rate, psi_rate] = euler_rates(e[0], e[1], gyro);
+        self.trig = EulerTrig::new(e[0], e[1]);
+        let [phi_rate, theta_rate, psi_rate] = self.trig.rates(gyro);
         self.last_out = AttitudeState {
             phi: e[0],
             theta: e[1],
@@ -234,6 +241,25 @@ mod tests {
         assert!((settle(true) - 0.3 * air.powi(100)).abs() < 1e-12);
         // 82 % of the error left on the ground, 99 % in flight.
         assert!(settle(false) < 0.25 && settle(true) > 0.297);
+    }
+
+    #[test]
+    fn reusing_the_last_steps_trigonometry_changes_no_bit() {
+        // The same samples through a filter that reuses the sines and cosines of its last
+        // estimate and one made to recompute them every step (the cache holds other angles).
+        let mut cached = ComplementaryFilter::new(0.5, 2.0, G);
+        let mut fresh = cached;
+        for k in 0..3000 {
+            let t = k as f64 * DT;
+            let gyro = [0.3 * (3.0 * t).sin(), -0.2 * (2.0 * t).cos(), 0.1];
+            let accel = gravity_reading(0.2 * (3.0 * t).cos(), 0.1 * (5.0 * t).sin());
+            fresh.trig = EulerTrig::new(f64::NAN, f64::NAN);
+            let (a, b) = (cached.step(gyro, accel, DT), fresh.step(gyro, accel, DT));
+            let bits = |s: &AttitudeState| {
+                [s.phi, s.theta, s.psi, s.phi_rate, s.theta_rate, s.psi_rate].map(f64::to_bits)
+            };
+            assert_eq!(bits(&a), bits(&b), "step {k}");
+        }
     }
 
     #[test]

@@ -203,13 +203,71 @@ pub const EULER_RATES_MAX_THETA: f64 = 1.55;
 /// estimator and sim-link's plant both use it).
 #[inline]
 pub fn euler_rates(phi: f64, theta: f64, omega: [f64; 3]) -> [f64; 3] {
-    let (sp, cp) = phi.sin_cos();
-    let (st, ct) = theta
-        .clamp(-EULER_RATES_MAX_THETA, EULER_RATES_MAX_THETA)
-        .sin_cos();
-    let [p, q, r] = omega;
-    let qr = sp * q + cp * r;
-    [p + st / ct * qr, cp * q - sp * r, qr / ct]
+    EulerTrig::new(phi, theta).rates(omega)
+}
+
+/// The sines and cosines [`euler_rates`] takes of φ and θ \[rad\], kept with the angles they
+/// belong to: a filter whose next step starts from the attitude it just output reuses them
+/// instead of calling `sin_cos` twice more (the same values, so the same bits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EulerTrig {
+    phi: f64,
+    theta: f64,
+    sp: f64,
+    cp: f64,
+    st: f64,
+    ct: f64,
+}
+
+impl EulerTrig {
+    /// sin, cos of `phi` and of `theta` clamped to ±[`EULER_RATES_MAX_THETA`].
+    #[inline]
+    pub fn new(phi: f64, theta: f64) -> Self {
+        let (sp, cp) = phi.sin_cos();
+        let (st, ct) = theta
+            .clamp(-EULER_RATES_MAX_THETA, EULER_RATES_MAX_THETA)
+            .sin_cos();
+        Self {
+            phi,
+            theta,
+            sp,
+            cp,
+            st,
+            ct,
+        }
+    }
+
+    /// `self` if it was made of exactly these angles (bit for bit), else a new one.
+    #[inline]
+    pub fn reuse_for(self, phi: f64, theta: f64) -> Self {
+        if self.phi.to_bits() == phi.to_bits() && self.theta.to_bits() == theta.to_bits() {
+            self
+        } else {
+            Self::new(phi, theta)
+        }
+    }
+
+    /// The angles (φ, θ) \[rad\] these are of, θ as given (before the clamp).
+    #[inline]
+    pub fn angles(&self) -> (f64, f64) {
+        (self.phi, self.theta)
+    }
+
+    /// ((sin φ, cos φ), (sin θ, cos θ)), θ clamped to ±[`EULER_RATES_MAX_THETA`] (so of θ
+    /// itself only inside that range).
+    #[inline]
+    pub fn sin_cos(&self) -> ((f64, f64), (f64, f64)) {
+        ((self.sp, self.cp), (self.st, self.ct))
+    }
+
+    /// [`euler_rates`] at these angles.
+    #[inline]
+    pub fn rates(&self, omega: [f64; 3]) -> [f64; 3] {
+        let (sp, cp, st, ct) = (self.sp, self.cp, self.st, self.ct);
+        let [p, q, r] = omega;
+        let qr = sp * q + cp * r;
+        [p + st / ct * qr, cp * q - sp * r, qr / ct]
+    }
 }
 
 #[cfg(test)]

@@ -15,7 +15,9 @@ use ground::scenario::Perturbation;
 use ground::waveform::Signal;
 use nalgebra::Vector3;
 
-use crate::plant::{DisturbanceWrench, RigidBodyParams, w_times};
+use onboard::estimator::EulerTrig;
+
+use crate::plant::{DisturbanceWrench, RigidBodyParams, w_times, w_times_with};
 
 /// One sample of the perturbation in model-(4) units.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
@@ -215,11 +217,25 @@ pub fn beta_order(p: &Perturbation) -> [&Signal; 6] {
 
 /// δξ = m·δ_lin (world frame) and δη = J·W(φ, θ)·δ_ang (body frame) at attitude (φ, θ) [rad].
 pub fn wrench(delta: &Delta, phi: f64, theta: f64, params: &RigidBodyParams) -> DisturbanceWrench {
+    wrench_of(delta, params, |ang| w_times(phi, theta, ang))
+}
+
+/// [`wrench`] at the attitude of `trig`, reusing its sines and cosines ([`w_times_with`]).
+pub fn wrench_with(delta: &Delta, trig: &EulerTrig, params: &RigidBodyParams) -> DisturbanceWrench {
+    wrench_of(delta, params, |ang| w_times_with(trig, ang))
+}
+
+#[inline]
+fn wrench_of(
+    delta: &Delta,
+    params: &RigidBodyParams,
+    w: impl FnOnce(&Vector3<f64>) -> Vector3<f64>,
+) -> DisturbanceWrench {
     let lin = Vector3::new(delta.x, delta.y, delta.z);
     let ang = Vector3::new(delta.phi, delta.theta, delta.psi);
     DisturbanceWrench {
         force: lin * params.mass,
-        torque: w_times(phi, theta, &ang).component_mul(&params.inertia),
+        torque: w(&ang).component_mul(&params.inertia),
     }
 }
 

@@ -13,6 +13,7 @@
 //!   q̇  = ½ q ⊗ (0, Ω)
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use onboard::estimator::{EULER_RATES_MAX_THETA, EulerTrig};
 use onboard::law::AttitudeState;
 use onboard::mixer::Mixer;
 use onboard::pwm::PwmMap;
@@ -156,19 +157,26 @@ impl RigidState {
 
     /// Euler angles (ZYX) from the quaternion and rates η̇ = W⁻¹ Ω.
     pub fn euler(&self) -> AttitudeState {
+        self.euler_and_trig().0
+    }
+
+    /// [`Self::euler`] and the sines and cosines of its φ and θ (for W, [`w_times_with`]).
+    pub fn euler_and_trig(&self) -> (AttitudeState, EulerTrig) {
         let (w, x, y, z) = (self.q.w, self.q.i, self.q.j, self.q.k);
         let phi = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
         let theta = (2.0 * (w * y - x * z)).clamp(-1.0, 1.0).asin();
         let psi = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-        let rates = euler_rates(phi, theta, &self.omega);
-        AttitudeState {
+        let trig = EulerTrig::new(phi, theta);
+        let [phi_rate, theta_rate, psi_rate] = trig.rates(self.omega.into());
+        let att = AttitudeState {
             phi,
             theta,
             psi,
-            phi_rate: rates.x,
-            theta_rate: rates.y,
-            psi_rate: rates.z,
-        }
+            phi_rate,
+            theta_rate,
+            psi_rate,
+        };
+        (att, trig)
     }
 
     /// Cosine of the tilt angle (angle between body z and world z): R₃₃.
@@ -188,8 +196,24 @@ pub fn euler_rates(phi: f64, theta: f64, omega: &Vector3<f64>) -> Vector3<f64> {
 
 /// W(φ, θ) applied to a vector: Ω = W η̇.
 pub fn w_times(phi: f64, theta: f64, eta_dot: &Vector3<f64>) -> Vector3<f64> {
-    let (sp, cp) = phi.sin_cos();
-    let (st, ct) = theta.sin_cos();
+    w_times_sc(phi.sin_cos(), theta.sin_cos(), eta_dot)
+}
+
+/// [`w_times`] at the angles of `trig`, with its sines and cosines (the same bits, two
+/// `sin_cos` fewer); beyond ±[`EULER_RATES_MAX_THETA`], where `trig` holds those of the clamped
+/// θ, they are computed afresh.
+pub fn w_times_with(trig: &EulerTrig, eta_dot: &Vector3<f64>) -> Vector3<f64> {
+    let (phi, theta) = trig.angles();
+    if theta.abs() <= EULER_RATES_MAX_THETA {
+        let (sc_phi, sc_theta) = trig.sin_cos();
+        w_times_sc(sc_phi, sc_theta, eta_dot)
+    } else {
+        w_times(phi, theta, eta_dot)
+    }
+}
+
+#[inline]
+fn w_times_sc((sp, cp): (f64, f64), (st, ct): (f64, f64), eta_dot: &Vector3<f64>) -> Vector3<f64> {
     let (a, b, c) = (eta_dot.x, eta_dot.y, eta_dot.z);
     Vector3::new(a - st * c, cp * b + ct * sp * c, -sp * b + ct * cp * c)
 }
@@ -857,6 +881,25 @@ mod tests {
         let eta_dot = Vector3::new(0.3, -1.2, 2.5);
         let omega = w_times(phi, theta, &eta_dot);
         assert!((euler_rates(phi, theta, &omega) - eta_dot).norm() < 1e-12);
+    }
+
+    #[test]
+    fn w_with_the_euler_trigonometry_is_w_bit_for_bit() {
+        let eta_dot = Vector3::new(0.3, -1.2, 2.5);
+        // Inside the clamp the stored sines serve; at θ = ±π/2 (clamped there) W recomputes.
+        for (phi, theta, psi) in [(0.4, -0.7, 1.0), (-2.9, 1.2, -0.3), (0.1, 1.5707, 0.0)] {
+            let q = UnitQuaternion::from_euler_angles(phi, theta, psi);
+            let s = RigidState {
+                q: *q.quaternion(),
+                ..RigidState::at_rest(Vector3::zeros(), 0.0)
+            };
+            let (e, trig) = s.euler_and_trig();
+            assert_eq!(e, s.euler());
+            assert_eq!(
+                w_times_with(&trig, &eta_dot).map(f64::to_bits),
+                w_times(e.phi, e.theta, &eta_dot).map(f64::to_bits)
+            );
+        }
     }
 
     #[test]

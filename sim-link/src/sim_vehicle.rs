@@ -36,7 +36,7 @@ use nalgebra::Vector3;
 use protocol::{FailsafeState, Setpoint};
 
 use crate::disturbance::{
-    Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench,
+    Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench_with,
 };
 use crate::faults::{FaultPlan, IMU_SPIKE_RAD_S};
 use crate::metrics::{
@@ -45,6 +45,7 @@ use crate::metrics::{
 use crate::plant::{Airframe, MotorLag, RigidBody, RigidBodyParams, RigidState};
 use crate::profile::Profile;
 use crate::sensors::{Imu, ImuReading, Mocap, MocapSample};
+use onboard::estimator::EulerTrig;
 use onboard::law::AttitudeState;
 
 /// Physics steps per 1 ms tick: one RK4 step per tick (1 kHz), the rotor lag sampled exactly at
@@ -156,8 +157,9 @@ pub struct SimVehicle<'a> {
     samples: Vec<Sample>,
     next_sample: u64,
     last_t_in_window: Option<f64>,
-    /// The Euler attitude of the current state, extracted once per tick by `sense` for `step`.
-    euler: Option<AttitudeState>,
+    /// The Euler attitude of the current state and the sines and cosines of its φ, θ,
+    /// extracted once per tick by `sense` for `step`.
+    euler: Option<(AttitudeState, EulerTrig)>,
     /// Thrust of each rotor against what the airframe promises (the profile's
     /// `motors.thrust_scale`) [1].
     rotor_scale: [f64; 4],
@@ -249,8 +251,8 @@ impl<'a> SimVehicle<'a> {
         let accel_world = (state.vel - self.prev_vel) / TICK_S;
         self.prev_vel = state.vel;
         let specific = state.attitude().inverse() * (accel_world - self.gravity);
-        let euler = state.euler();
-        self.euler = Some(euler);
+        let (euler, trig) = state.euler_and_trig();
+        self.euler = Some((euler, trig));
         let imu = if self.faults.imu_out(mission_t) {
             None
         } else if self.faults.imu_frozen(mission_t) && self.last_imu.is_some() {
@@ -283,7 +285,7 @@ impl<'a> SimVehicle<'a> {
     /// Step 2 of a tick: applies `duty` (fractions, clamped to 0..=1) for the next millisecond.
     pub fn step(&mut self, duty: &[f64; 4], mission: MissionView, observed: &Observed) {
         let state = *self.body.state();
-        let euler = self.euler.take().unwrap_or_else(|| state.euler());
+        let (euler, trig) = self.euler.take().unwrap_or_else(|| state.euler_and_trig());
         let duration = self.scenario.duration_s;
         let in_window = mission
             .t
@@ -306,7 +308,7 @@ impl<'a> SimVehicle<'a> {
             duty,
         );
 
-        let dist = wrench(&delta, euler.phi, euler.theta, self.body.params());
+        let dist = wrench_with(&delta, &trig, self.body.params());
         let dt_plant = TICK_S / f64::from(PLANT_SUBSTEPS);
         let mut command = duty.map(|d| self.airframe.duty_to_thrust(d.clamp(0.0, 1.0)));
         for (c, k) in command.iter_mut().zip(self.rotor_scale) {

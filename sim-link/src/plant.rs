@@ -886,8 +886,8 @@ mod tests {
     #[test]
     fn w_with_the_euler_trigonometry_is_w_bit_for_bit() {
         let eta_dot = Vector3::new(0.3, -1.2, 2.5);
-        // Inside the clamp the stored sines serve; at θ = ±π/2 (clamped there) W recomputes.
-        for (phi, theta, psi) in [(0.4, -0.7, 1.0), (-2.9, 1.2, -0.3), (0.1, 1.5707, 0.0)] {
+        // Inside the clamp the stored sines serve; at θ = 1.56 rad (clamped there) W recomputes.
+        for (phi, theta, psi) in [(0.4, -0.7, 1.0), (-2.9, 1.2, -0.3), (0.1, 1.56, 0.0)] {
             let q = UnitQuaternion::from_euler_angles(phi, theta, psi);
             let s = RigidState {
                 q: *q.quaternion(),

@@ -121,7 +121,7 @@ impl Mixer {
 
     /// Total thrust \[N\] and body torque \[N·m\] produced by rotor thrusts `rotor_n` \[N\].
     ///
-    /// `B f` written out row by row (the plant calls this at 10 kHz): each row summed from rotor 1
+    /// `B f` written out row by row (the plant calls this three times per 1 ms step): each row summed from rotor 1
     /// to 4, the order of nalgebra's `Matrix4 * Vector4` (a column at a time), so the bits are the
     /// same as `B * f` with B a `Matrix4` (`unmix_is_the_matrix_product_bit_for_bit`).
     #[inline]

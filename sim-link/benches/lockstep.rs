@@ -1,7 +1,7 @@
 //! Lockstep speed: `cargo bench -p sim-link --bench lockstep`.
 //!
 //! Prints medians over several runs, measured side by side in one process:
-//! the 10 kHz RK4 plant step alone [ns/step], and whole 100 s flights [ms] (no recording,
+//! the plant's 1 ms RK4 step alone [ns/step] (one per 1 kHz tick), and whole 100 s flights [ms] (no recording,
 //! as `fly` without `--out`). Plain `main` (harness = false) so the flight numbers are wall
 //! times of exactly what the CLI does, not a statistical model of them.
 
@@ -44,7 +44,7 @@ fn plant_step_ns(steps: u32) -> (f64, f64) {
     let start = Instant::now();
     let cpu = thread_cpu_s();
     for _ in 0..steps {
-        body.step(black_box(&input), black_box(&dist), 1e-4);
+        body.step(black_box(&input), black_box(&dist), 1e-3);
     }
     black_box(body.state());
     let per = 1e9 / f64::from(steps);
@@ -79,7 +79,7 @@ fn main() {
 
     let (step, step_cpu) = medians(runs, || plant_step_ns(steps));
     println!(
-        "plant RK4 step (10 kHz)        median wall {step:7.1} ns/step  thread CPU {step_cpu:7.1} ns/step  ({runs} runs x {steps} steps)"
+        "plant RK4 step (1 ms)          median wall {step:7.1} ns/step  thread CPU {step_cpu:7.1} ns/step  ({runs} runs x {steps} steps)"
     );
     if quick {
         return;

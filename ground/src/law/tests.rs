@@ -370,3 +370,45 @@ fn desired_rates_are_read_from_the_gains_file_and_checked() {
     assert!(e.contains("tau_s"), "{e}");
     assert!(GroundGains::from_toml_str("desired_rates = { method = \"guess\" }").is_err());
 }
+
+#[test]
+fn recovery_bounds_only_the_yaw_rate_term() {
+    // On heading (eψ = 0) but yawing at ψ̇: ėψ = −ψ̇, e2ψ = −ψ̇, so v̇1ψ's feedback term is
+    // A11ψ A12ψ ėψ = −4.0035 ψ̇ and the bounded correction A21ψ tanh(A22ψ e2ψ).
+    let yawing = |rate: f64| PoseEstimate {
+        psi_rate: rate,
+        ..at(0.1, -0.2, -0.5, 0.0)
+    };
+    let r = still_ref(0.0, 0.0, -0.5, 0.0);
+    let step = |recovering: bool, rate: f64| {
+        let mut law = GroundLaw::new(GroundGains::paper());
+        law.set_recovering(recovering);
+        assert_eq!(law.is_recovering(), recovering);
+        law.update(&yawing(rate), &r, 0.01)
+    };
+    let g = GroundGains::paper();
+    let h2 = |rate: f64| g.a21[1] * (g.a22[1] * -rate).tanh();
+    // ψ̇ = 0.5 rad/s: the term is −2.0 rad/s²; in recovery it is −0.25.
+    let (free, held) = (step(false, 0.5), step(true, 0.5));
+    assert!((free.tau_psi_tilde - (-g.a11[1] * g.a12[1] * 0.5 + h2(0.5))).abs() < 1e-12);
+    assert!((held.tau_psi_tilde - (-RECOVERY_YAW_RATE_TERM_MAX + h2(0.5))).abs() < 1e-12);
+    // Nothing else moves: the x, y, z channels and β are the same bit for bit.
+    assert_eq!(
+        GroundOutput {
+            tau_psi_tilde: free.tau_psi_tilde,
+            ..held
+        },
+        free
+    );
+    // Below the bound (ψ̇ = 0.05 rad/s: −0.20 rad/s²) recovery changes nothing at all.
+    assert_eq!(step(true, 0.05), step(false, 0.05));
+    assert!(
+        step(true, 0.1) != step(false, 0.1),
+        "−0.40 rad/s² is bounded"
+    );
+    // ψ̇ = 2 rad/s: −8.0 − 5.41 saturates at −tau_psi_max; in recovery −0.25 − 5.41 does not.
+    assert_eq!(step(false, 2.0).tau_psi_tilde, -g.tau_psi_max);
+    assert!(
+        (step(true, 2.0).tau_psi_tilde - (-RECOVERY_YAW_RATE_TERM_MAX + h2(2.0))).abs() < 1e-12
+    );
+}

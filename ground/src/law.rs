@@ -17,12 +17,6 @@
 //!
 //! The yaw error e_ψ is wrapped into (−π, π] so that a heading measured across ±π does not command a
 //! full turn.
-//!
-//! Recovery ([`GroundLaw::set_recovering`]): for a while after the vehicle flew without fresh frames
-//! its yaw rate is far from the one the law expects, and v̇1ψ's feedback term A11ψ A12ψ sech²(A12ψ eψ)
-//! ėψ (≈ 4 1/s times the yaw-rate error, not bounded by the tanh) answers with ±15 rad/s², a torque
-//! spread that stops a rotor. While recovering that term is bounded to ±[`RECOVERY_YAW_RATE_TERM_MAX`];
-//! A21ψ tanh(A22ψ e2ψ) (the bounded correction) and β1ψ (paper-18's δψ) are untouched.
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 
@@ -120,13 +114,6 @@ fn bounded(a1: [f64; 2], a2: [f64; 2], e: Vector2<f64>) -> Bounded {
     b
 }
 
-/// Bound on v̇1ψ's feedback term while recovering [rad/s², > 0]. Measured in the lockstep
-/// (docs/simulator.md, "Returns"): 0.25 cuts `harsh` paper-15's rotor-at-0 % time from 0.43 to
-/// 0.17 s (0.5: 0.24 s, 0: 0.17 s). Bounding the whole yaw feedback instead (this term and the
-/// tanh) below 2.8 let the yaw run away (`harsh` paper-15 seed 14); this term alone does not, even
-/// at 0.
-pub const RECOVERY_YAW_RATE_TERM_MAX: f64 = 0.25;
-
 fn v2(a: [f64; 2]) -> Vector2<f64> {
     Vector2::new(a[0], a[1])
 }
@@ -138,8 +125,6 @@ pub struct GroundLaw {
     beta1: Vector2<f64>,
     beta2: Vector2<f64>,
     integrating: bool,
-    /// The vehicle flew without fresh frames a moment ago ([`GroundLaw::set_recovering`]).
-    recovering: bool,
     /// [`DesiredRates::Differenced`]: θd, φd after the derivative filter \[rad\] (`None` until the
     /// first step).
     angle_filter: Option<[f64; 2]>,
@@ -153,7 +138,6 @@ impl GroundLaw {
             beta1: Vector2::zeros(),
             beta2: Vector2::zeros(),
             integrating: true,
-            recovering: false,
             angle_filter: None,
         }
     }
@@ -195,17 +179,6 @@ impl GroundLaw {
         self.integrating
     }
 
-    /// Marks (true) the steps just after the vehicle flew without fresh frames: v̇1ψ's feedback
-    /// term is then bounded to ±[`RECOVERY_YAW_RATE_TERM_MAX`] (module docs, "Recovery").
-    pub fn set_recovering(&mut self, on: bool) {
-        self.recovering = on;
-    }
-
-    /// Whether the law is in recovery ([`GroundLaw::set_recovering`]).
-    pub fn is_recovering(&self) -> bool {
-        self.recovering
-    }
-
     /// One step: outputs from the estimate and reference, then β += K e · dt (explicit Euler) when
     /// integrating and `dt` \[s\] is positive and finite.
     pub fn update(&mut self, est: &PoseEstimate, r: &RefSample, dt: f64) -> GroundOutput {
@@ -225,18 +198,9 @@ impl GroundLaw {
         let h1 = bounded(g.a11, g.a12, e1);
         let v1 = dx1d + h1.h;
         let e2 = v1 - x2;
-        let fb1 = h1.dh.component_mul(&de1);
-        let dv1 = ddx1d + fb1;
+        let dv1 = ddx1d + h1.dh.component_mul(&de1);
         let h2 = bounded(g.a21, g.a22, e2);
         let u1 = dv1 + h2.h + self.beta1;
-        // Recovery: u1ψ rebuilt, in the same order, with v̇1ψ's feedback term bounded; untouched
-        // (bit for bit) while the bound does not bind.
-        let fb1_psi = bound_abs(fb1[1], RECOVERY_YAW_RATE_TERM_MAX);
-        let u1_psi = if self.recovering && fb1_psi != fb1[1] {
-            (ddx1d[1] + fb1_psi) + h2.h[1] + self.beta1[1]
-        } else {
-            u1[1]
-        };
         // ẋ2: the model's u1 − β1 (then ė2 = −h2(e2)), or the pose filter's estimate.
         let (de2, dde1) = match g.desired_rates {
             DesiredRates::Measured => {
@@ -335,7 +299,7 @@ impl GroundLaw {
             theta_rate_d,
             phi_rate_d,
             u_tilde,
-            tau_psi_tilde: bound_abs(u1_psi, g.tau_psi_max),
+            tau_psi_tilde: bound_abs(u1[1], g.tau_psi_max),
             beta1: [self.beta1[0], self.beta1[1]],
             beta2: [self.beta2[0], self.beta2[1]],
             e1: [e1[0], e1[1]],

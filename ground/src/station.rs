@@ -315,15 +315,6 @@ struct Hold {
     resume: bool,
 }
 
-/// How long the law stays in recovery ([`crate::law::GroundLaw::set_recovering`]) after the vehicle
-/// was last known to fly without fresh frames [s]: the rotors at 0 % of `harsh` sit up to 0.8 s
-/// after a return (docs/simulator.md, "Returns").
-const RECOVERY_WINDOW: Duration = Duration::from_secs(1);
-
-/// A setpoint echo older than this says the vehicle was flying without fresh frames [s]: three
-/// setpoint periods (the echo of a frame due every 20 ms is at most one period old plus jitter).
-const STALE_ECHO_S: f64 = 0.06;
-
 /// The ground station pipeline.
 pub struct Station {
     cfg: StationConfig,
@@ -381,8 +372,6 @@ pub struct Station {
     tracking_error_since: Option<Duration>,
     /// When the vehicle was last seen not following (failsafe stage, or no fresh telemetry).
     unfollowed_at: Option<Duration>,
-    /// When a telemetry frame last echoed a setpoint older than [`STALE_ECHO_S`].
-    stale_echo_at: Option<Duration>,
     /// Holding a position instead of flying the scenario (attach).
     hold: Option<Hold>,
     /// Whether the ground attached to an airborne vehicle instead of arming it.
@@ -461,7 +450,6 @@ impl Station {
             aborted_because: None,
             tracking_error_since: None,
             unfollowed_at: None,
-            stale_echo_at: None,
             hold: None,
             attached: false,
             warned_unknown: false,
@@ -933,15 +921,6 @@ impl Station {
         })
     }
 
-    /// Whether the vehicle flew without fresh frames (a failsafe stage, no fresh telemetry, a stale
-    /// echo) within the last [`RECOVERY_WINDOW`].
-    fn recovering(&self, now: Duration) -> bool {
-        [self.unfollowed_at, self.stale_echo_at]
-            .into_iter()
-            .flatten()
-            .any(|t| now.saturating_sub(t) < RECOVERY_WINDOW)
-    }
-
     fn vehicle_following(&self, now: Duration) -> bool {
         match &self.telemetry {
             Some((at, tm)) => {
@@ -998,7 +977,6 @@ impl Station {
                 && self.vehicle_following(now)
                 && !(self.phase == MissionPhase::Landing && near_floor),
         );
-        self.law.set_recovering(flying && self.recovering(now));
         if !flying {
             // Before takeoff the law must not carry state from a previous attempt.
             self.law.reset();
@@ -1217,9 +1195,6 @@ impl Station {
                 {
                     self.events
                         .push_back(StationEvent::LinkDelay { at: now, report });
-                }
-                if tm.echo.is_some_and(|e| e.age_s() > STALE_ECHO_S) {
-                    self.stale_echo_at = Some(now);
                 }
                 self.telemetry = Some((now, tm));
                 self.events.push_back(StationEvent::Telemetry {

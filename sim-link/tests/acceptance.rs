@@ -167,13 +167,11 @@ fn harsh_paper_15_and_18_as_they_are_today() {
         &Expected {
             // 5.865 mm, AME 100.1 mm, MAE ψ 9.395 mrad, PWM min 20.60 % before the ground's τ̃ψ
             // bound and the vehicle's yaw trim in bursts (docs/simulator.md, "Loss bursts"):
-            // MAE ψ −8 %, PWM min +1.3 pp, the rest within 1 %. Then 5.864 mm, 100.9 mm,
-            // 8.643 mrad, (21.93, 70.26) % before the recovery bound of the ground's yaw-rate
-            // term: MAE ψ +1.3 %, PWM min +2.2 pp, AME +1.0 %.
-            mae_xi_m: 5.871_0e-3,
-            ame_xi_m: 0.101_90,
-            mae_psi_rad: 8.751_0e-3,
-            pwm_pct: (24.08, 70.38),
+            // MAE ψ −8 %, PWM min +1.3 pp, the rest within 1 %.
+            mae_xi_m: 5.864_0e-3,
+            ame_xi_m: 0.100_89,
+            mae_psi_rad: 8.642_9e-3,
+            pwm_pct: (21.93, 70.26),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
@@ -184,13 +182,10 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // thrust-ratio estimator (+4.5 %, +3.1 %, +0.8 %, +1.1 pp; the ideal and lab pins stay
             // within 0.5 %). Then 5.040 mm, 29.63 mm, 9.315 mrad, 12.52 % before the τ̃ψ bound and
             // the yaw trim: MAE ψ −9 %, PWM min −3.7 pp (a return from a burst), the rest < 1 %.
-            // Then 5.047 mm, 29.80 mm, 8.484 mrad, (8.84, 66.77) % before the recovery bound of
-            // the ground's yaw-rate term: PWM min +10.6 pp, MAE ψ −4.7 %, MAE ξ +1.1 %, AME
-            // +20 % (the peak after a return, taken back with less yaw damping).
-            mae_xi_m: 5.103_5e-3,
-            ame_xi_m: 0.035_83,
-            mae_psi_rad: 8.084_9e-3,
-            pwm_pct: (19.40, 67.16),
+            mae_xi_m: 5.047_1e-3,
+            ame_xi_m: 0.029_80,
+            mae_psi_rad: 8.483_6e-3,
+            pwm_pct: (8.84, 66.77),
         },
     );
 }

@@ -17,8 +17,6 @@
 //! through the burst spun the vehicle, and the ground's unbounded answer (up to ±15 rad/s²) drove
 //! rotors to 0 %. Now the ground bounds τ̃ψ to ±`tau_psi_max` = 6.28 rad/s² (ground/src/gains.rs)
 //! and past 0.1 s without a frame the vehicle flies the yaw trim (onboard/src/setpoint_hold.rs).
-//! For 1 s after the vehicle flew without fresh frames the ground also bounds its yaw-rate term
-//! (`ground::law::RECOVERY_YAW_RATE_TERM_MAX`), which drove most of the rotors at 0 % left.
 
 use ground::scenario::Scenario;
 use sim_link::knobs;
@@ -72,16 +70,14 @@ fn bursts_of_4_frames_do_not_crash() {
 
 #[test]
 fn bursts_of_4_frames_keep_the_yaw_and_rarely_empty_a_rotor() {
-    // Measured over seeds 1–5: no rotor at 0 % (0.041 s before the recovery bound of the yaw-rate
-    // term, 0.297 s before the τ̃ψ bound and the yaw trim), worst AME ψ 0.257 rad (seed 4; 0.144
-    // before the recovery bound, 0.279 before either change). Seed 4 moved the other way from the
-    // rest: over seeds 1–20 the worst AME ψ went 0.426 → 0.288 rad (docs/simulator.md, "Returns:
-    // anti-windup of β1, β2").
+    // Measured over seeds 1–5: rotor at 0 % for 0.041 s in all (0.297 s before either change,
+    // 0.141 s with the τ̃ψ bound alone), worst AME ψ 0.144 rad (0.279 before, 0.338 with the bound
+    // alone: the vehicle still came back spinning).
     let flights = flights_1_to_5(4);
     let at_zero: f64 = flights.iter().map(|m| m.saturated_low_s).sum();
     let worst_psi = flights.iter().map(|m| m.ame_psi_rad).fold(0.0, f64::max);
-    assert!(at_zero < 0.005, "rotor at 0 % for {at_zero} s");
-    assert!(worst_psi < 0.27, "worst AME ψ {worst_psi} rad");
+    assert!(at_zero < 0.05, "rotor at 0 % for {at_zero} s");
+    assert!(worst_psi < 0.15, "worst AME ψ {worst_psi} rad");
 }
 
 #[test]
@@ -89,34 +85,17 @@ fn harsh_seed_14_comes_back_from_a_380_ms_burst_without_ringing_the_yaw() {
     // paper-15 `harsh` seed 14: a 0.38 s burst at 57.9 s while τ̃ψ was 1.8 rad/s². Before, the
     // vehicle came back at 0.19 rad and 0.76 rad/s of yaw, the ground answered with −8 then
     // ±15 rad/s² and a rotor sat at 0 % for 0.439 s in all, AME ψ 0.274 rad. Measured now:
-    // 0.091 s, 0.187 rad (0.143 s, 0.199 rad before the recovery bound of the yaw-rate term);
-    // AME ξ 330 mm (329 before either: the excursion is the tilt lost in the burst, not the yaw).
+    // 0.143 s, 0.199 rad; AME ξ 331 mm (329 before: the excursion is the tilt lost in the burst,
+    // not the yaw).
     let scenario = Scenario::load("paper-15").expect("built-in scenario");
     let profile = knobs::resolve("harsh", &[]).expect("profile");
     let m = fly_paper(&FlightConfig::paper(scenario, profile, 14, false)).metrics;
     assert!(!m.crashed);
     assert!(
-        m.saturated_low_s < 0.10,
+        m.saturated_low_s < 0.16,
         "rotor at 0 % for {} s",
         m.saturated_low_s
     );
-    assert!(m.ame_psi_rad < 0.195, "AME ψ {} rad", m.ame_psi_rad);
+    assert!(m.ame_psi_rad < 0.21, "AME ψ {} rad", m.ame_psi_rad);
     assert!(m.ame_xi_m < 0.34, "AME ξ {} m", m.ame_xi_m);
-}
-
-#[test]
-fn harsh_seed_4_turns_back_from_its_returns_without_emptying_a_rotor_for_long() {
-    // paper-15 `harsh` seed 4: returns at 52.2 s (φd 0.5 rad from φ) and 53.0 s (τ̃ψ swinging
-    // between ±6.28 rad/s²). Measured: rotor at 0 % for 0.028 s, AME ψ 0.137 rad; 0.092 s and
-    // 0.269 rad without the recovery bound of the ground's yaw-rate term.
-    let scenario = Scenario::load("paper-15").expect("built-in scenario");
-    let profile = knobs::resolve("harsh", &[]).expect("profile");
-    let m = fly_paper(&FlightConfig::paper(scenario, profile, 4, false)).metrics;
-    assert!(!m.crashed);
-    assert!(
-        m.saturated_low_s < 0.035,
-        "rotor at 0 % for {} s",
-        m.saturated_low_s
-    );
-    assert!(m.ame_psi_rad < 0.145, "AME ψ {} rad", m.ame_psi_rad);
 }

@@ -71,14 +71,6 @@ impl GroundController {
         }
     }
 
-    /// Marks the steps just after the vehicle flew without fresh frames
-    /// ([`GroundLaw::set_recovering`]); the PID law has no such term and ignores it.
-    pub fn set_recovering(&mut self, on: bool) {
-        if let GroundController::Backstepping(l) = self {
-            l.set_recovering(on);
-        }
-    }
-
     /// Whether the integrators run.
     pub fn is_integrating(&self) -> bool {
         match self {

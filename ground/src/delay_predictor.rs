@@ -32,6 +32,10 @@ use crate::law::{GroundOutput, PoseEstimate};
 /// the longest look-ahead (`latency_compensation_max`, at most 0.5 s). The law runs once per pose.
 const RING: usize = 256;
 
+/// Setpoints sent kept [count]: 1.28 s at the 50 Hz setpoint rate, more than the uplink delay
+/// plus the response delay can reach back (at most 0.25 + 0.1 s).
+const SENT_RING: usize = 64;
+
 /// One command's model acceleration.
 #[derive(Debug, Clone, Copy, Default)]
 struct Command {
@@ -50,6 +54,10 @@ pub struct DelayPredictor {
     ring: [Command; RING],
     len: usize,
     head: usize,
+    /// The commands sent, `at` their send time, oldest first from `sent_head`.
+    sent: [Command; SENT_RING],
+    sent_len: usize,
+    sent_head: usize,
 }
 
 impl DelayPredictor {
@@ -60,6 +68,9 @@ impl DelayPredictor {
             ring: [Command::default(); RING],
             len: 0,
             head: 0,
+            sent: [Command::default(); SENT_RING],
+            sent_len: 0,
+            sent_head: 0,
         }
     }
 
@@ -67,6 +78,47 @@ impl DelayPredictor {
     pub fn reset(&mut self) {
         self.len = 0;
         self.head = 0;
+        self.sent_len = 0;
+        self.sent_head = 0;
+    }
+
+    /// The newest recorded command went out in a setpoint at `now` (not every command does: the
+    /// law runs at the pose rate, the setpoints at their own).
+    pub fn mark_sent(&mut self, now: Duration) {
+        if self.len == 0 {
+            return;
+        }
+        let cmd = Command {
+            at: now,
+            ..self.ring[(self.head + self.len - 1) % RING]
+        };
+        let i = (self.sent_head + self.sent_len) % SENT_RING;
+        self.sent[i] = cmd;
+        if self.sent_len < SENT_RING {
+            self.sent_len += 1;
+        } else {
+            self.sent_head = (self.sent_head + 1) % SENT_RING;
+        }
+    }
+
+    /// The model acceleration ẍ, ÿ, z̈ [m/s²] the vehicle flies at `at`, for setpoints that
+    /// reach it `delay` \[s\] after they are sent: linear between consecutive setpoints' arrivals
+    /// (the vehicle extrapolates its setpoint between frames), the newest one's after it. `None`
+    /// before the first setpoint's arrival (nothing known).
+    pub fn applied_acc(&self, at: Duration, delay: f64) -> Option<Vector3<f64>> {
+        if self.sent_len == 0 || !delay.is_finite() {
+            return None;
+        }
+        let t = at.as_secs_f64() - delay.max(0.0);
+        let c = |i: usize| &self.sent[(self.sent_head + i) % SENT_RING];
+        let i = (0..self.sent_len).rev().find(|&i| c(i).at.as_secs_f64() <= t)?;
+        if i + 1 == self.sent_len {
+            return Some(c(i).acc);
+        }
+        let (a, b) = (c(i), c(i + 1));
+        let (ta, tb) = (a.at.as_secs_f64(), b.at.as_secs_f64());
+        let f = if tb > ta { (t - ta) / (tb - ta) } else { 1.0 };
+        Some(a.acc + (b.acc - a.acc) * f)
     }
 
     /// The law's output at `now`, for a vehicle at heading `psi` [rad]. A non-finite
@@ -182,6 +234,29 @@ mod tests {
         assert_eq!(p.predict(&est, now, 0.0), None);
         p.reset();
         assert_eq!(p.predict(&est, now, 0.1), None);
+    }
+
+    #[test]
+    fn the_applied_acceleration_follows_the_sent_commands_delayed_and_interpolated() {
+        let mut p = DelayPredictor::new(9.81);
+        assert_eq!(p.applied_acc(Duration::from_millis(100), 0.0), None);
+        // Commands every 10 ms with z̈ = −k·0.1 m/s²; every other one is sent (50 Hz).
+        for k in 0..=10u64 {
+            let now = Duration::from_millis(10 * k);
+            p.record(now, &hover(-0.1 * k as f64, 0.0), 0.0);
+            if k % 2 == 0 {
+                p.mark_sent(now);
+            }
+        }
+        let z = |at_ms: u64, delay: f64| p.applied_acc(Duration::from_millis(at_ms), delay).unwrap().z;
+        // Sent at 40 ms (−0.4) and 60 ms (−0.6), 15 ms on the way: at 60 ms, a quarter between.
+        assert!((z(60, 0.015) + 0.45).abs() < 1e-12, "{}", z(60, 0.015));
+        // After the newest arrival (100 ms + 15 ms): the newest, −1.0.
+        assert!((z(130, 0.015) + 1.0).abs() < 1e-12);
+        // Before the first arrival: nothing.
+        assert_eq!(p.applied_acc(Duration::from_millis(10), 0.015), None);
+        p.reset();
+        assert_eq!(p.applied_acc(Duration::from_millis(130), 0.015), None);
     }
 
     #[test]

@@ -169,9 +169,10 @@ impl Axis {
         }
     }
 
-    fn predict(&mut self, dt: f64, q: f64) {
+    /// One step of `dt` \[s\] with the known jerk `j` \[m/s³\] (constant over the step) as input.
+    fn predict(&mut self, dt: f64, q: f64, j: f64) {
         let f = transition(dt);
-        self.x = f * self.x;
+        self.x = f * self.x + Vector3::new(dt * dt * dt / 6.0, dt * dt / 2.0, dt) * j;
         self.p = f * self.p * f.transpose() + process_noise(q, dt);
     }
 
@@ -206,6 +207,9 @@ pub struct PoseFilter {
     same_run: u32,
     gate_run: u32,
     stats: PoseFilterStats,
+    /// The known acceleration [m/s²] at the next measurement's capture time, and at the last one's.
+    acc_input: Option<Vector3<f64>>,
+    acc_last: Option<Vector3<f64>>,
 }
 
 impl PoseFilter {
@@ -218,7 +222,19 @@ impl PoseFilter {
             same_run: 0,
             gate_run: 0,
             stats: PoseFilterStats::default(),
+            acc_input: None,
+            acc_last: None,
         }
+    }
+
+    /// The known acceleration of x, y, z [m/s²] at the capture time of the next measurement (what
+    /// the vehicle was commanded to do, e.g. the reference's acceleration while it follows it), or
+    /// `None` when nothing is known. The prediction to that measurement takes the change since the
+    /// previous measurement's as a constant jerk over the step, so the filter's acceleration state
+    /// carries only what the input does not know and its jerk PSD covers only that; a step with
+    /// either end unknown has no input.
+    pub fn set_known_acceleration(&mut self, acc: Option<Vector3<f64>>) {
+        self.acc_input = acc.filter(|a| a.iter().all(|v| v.is_finite()));
     }
 
     /// The tuning.
@@ -365,13 +381,17 @@ impl PoseFilter {
                     return; // duplicate or out of order
                 }
                 let dt = (meas.captured_at - *t_last).as_secs_f64();
+                let j = match (self.acc_input, self.acc_last) {
+                    (Some(a), Some(b)) => (a - b) / dt,
+                    _ => Vector3::zeros(),
+                };
                 for (i, ax) in axes.iter_mut().enumerate() {
-                    let q = if i == 3 {
-                        prm.psi_jerk_psd
+                    let (q, j) = if i == 3 {
+                        (prm.psi_jerk_psd, 0.0)
                     } else {
-                        prm.pos_jerk_psd
+                        (prm.pos_jerk_psd, j[i])
                     };
-                    ax.predict(dt, q);
+                    ax.predict(dt, q, j);
                 }
                 for (ax, m) in axes.iter_mut().zip(meas.pos.iter()) {
                     let y = m - ax.x[0];
@@ -382,6 +402,7 @@ impl PoseFilter {
                 *t_last = meas.captured_at;
             }
         }
+        self.acc_last = self.acc_input;
     }
 
     /// The estimate extrapolated from the last measurement to `now` (state unchanged).

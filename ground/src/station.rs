@@ -28,6 +28,7 @@ use crate::pid::GroundController;
 use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, ControllerKind};
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdict};
+use crate::response_delay::ResponseDelay;
 use crate::scenario::Scenario;
 use crate::takeoff_gate::TakeoffGate;
 use crate::trajectory::RefSample;
@@ -107,6 +108,11 @@ pub struct StationConfig {
     /// it errs by jerk·h³/6 ≈ 4 cm at paper-15's 16 m/s³, and a longer delay is beyond what the
     /// vehicle should be flown at anyway (the growth report's bound).
     pub latency_compensation_max: Duration,
+    /// Whether the pose filter takes the model acceleration of the setpoints the vehicle flies as
+    /// its known input, with the vehicle's response delay measured on it and added to the
+    /// look-ahead (docs/latency.md, "The known input"). `false`: neither; the filter's jerk PSD
+    /// then covers all of the motion and its lag stands in for the response delay.
+    pub known_acceleration: bool,
     /// Longest wait for a vehicle to lift off after arming [s]: while it has not, the mission
     /// clock stands still (`takeoff_gate`); past this the mission aborts to land. 5 s: β1z makes
     /// up a thrust shortfall of a vehicle 1.6× heavier than the model in about 1 s.
@@ -138,6 +144,7 @@ impl Default for StationConfig {
             duration: None,
             link_baud: None,
             latency_compensation_max: Duration::from_millis(250),
+            known_acceleration: true,
             takeoff_timeout: Duration::from_secs(5),
         }
     }
@@ -357,6 +364,10 @@ pub struct Station {
     horizon: f64,
     /// The law's recent commands, to predict the pose over the look-ahead.
     predictor: DelayPredictor,
+    /// The vehicle's response delay, measured on the pose filter.
+    response: ResponseDelay,
+    /// Capture time of the last pose the response delay was measured on.
+    response_at: Option<Duration>,
     vehicle_heartbeat: Option<(Duration, Heartbeat)>,
     events: VecDeque<StationEvent>,
     stats: StationStats,
@@ -441,6 +452,8 @@ impl Station {
             horizon: 0.0,
             // The paper's g, that of every law the station runs (GroundGains::paper, PID).
             predictor: DelayPredictor::new(crate::gains::PAPER_GRAVITY),
+            response: ResponseDelay::new(),
+            response_at: None,
             vehicle_heartbeat: None,
             events: VecDeque::new(),
             stats: StationStats::default(),
@@ -601,6 +614,12 @@ impl Station {
     /// The measured uplink delay [s] (`None` before the first echo).
     pub fn uplink_delay(&self) -> Option<f64> {
         self.latency.estimate()
+    }
+
+    /// The vehicle's response delay as measured so far [s] (`ground::response_delay`; 0 with
+    /// `known_acceleration` off).
+    pub fn response_delay(&self) -> f64 {
+        self.response.delay_s()
     }
 
     /// How far ahead the last law step aimed [s] (0: no compensation).
@@ -936,11 +955,21 @@ impl Station {
     pub fn handle_pose(&mut self, meas: PoseMeasurement, now: Duration) {
         self.stats.poses += 1;
         self.started_at.get_or_insert(now);
+        // What the vehicle was commanded to do at the capture: the setpoints that had reached it
+        // by then, one response delay late; only while it flies them.
+        let known = match self.latency.estimate() {
+            Some(up) if self.cfg.known_acceleration && self.vehicle_following(now) => self
+                .predictor
+                .applied_acc(meas.captured_at, up + self.response.delay_s()),
+            _ => None,
+        };
+        self.filter.set_known_acceleration(known);
         let (est, verdict) = self.filter.update_checked(&meas, now);
         self.est = est;
         if verdict == PoseVerdict::Accepted {
             self.last_pose_at = Some(now);
         }
+        self.measure_response(&meas, known.filter(|_| verdict == PoseVerdict::Accepted));
         if verdict == PoseVerdict::Gated && self.filter.in_gate_loss() && !self.in_pose_loss {
             self.warn(
                 now,
@@ -989,8 +1018,13 @@ impl Station {
             .next_setpoint
             .map_or(0.0, |t| t.saturating_sub(now).as_secs_f64());
         let cap = self.cfg.latency_compensation_max.as_secs_f64();
+        let response = if self.cfg.known_acceleration {
+            self.response.delay_s()
+        } else {
+            0.0
+        };
         let horizon = match self.latency.estimate() {
-            Some(up) if cap > 0.0 => (up + wait).min(cap),
+            Some(up) if cap > 0.0 => (up + wait + response).min(cap),
             _ => 0.0,
         };
         // Until the commands reach back over the look-ahead (a take-off), none.
@@ -1012,6 +1046,22 @@ impl Station {
         if self.next_setpoint.is_none() {
             self.next_setpoint = Some(now);
         }
+    }
+
+    /// One step of the response-delay measurement on the filter's acceleration beyond `known`, its
+    /// input for `meas` (`None`: not used, and the next step starts afresh).
+    fn measure_response(&mut self, meas: &PoseMeasurement, known: Option<Vector3<f64>>) {
+        let Some(known) = known else {
+            self.response_at = None;
+            return;
+        };
+        if let Some(prev) = self.response_at {
+            let dt = meas.captured_at.saturating_sub(prev).as_secs_f64();
+            let r = self.reference_at(meas.captured_at);
+            let jerk = Vector3::new(r.x[3], r.y[3], r.z[3]);
+            self.response.update(dt, self.est.acc - known, jerk);
+        }
+        self.response_at = Some(meas.captured_at);
     }
 
     /// Mission transitions that depend on time and state.
@@ -1351,6 +1401,7 @@ impl Station {
                 // Byte 1 is the sequence number (version 1) or the counter's low byte (version
                 // 2): what the vehicle's echo carries.
                 self.latency.on_setpoint_sent(buf[1], now);
+                self.predictor.mark_sent(now);
                 return Some(n);
             }
             self.stats.setpoints_withheld += 1;

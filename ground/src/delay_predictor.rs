@@ -111,7 +111,9 @@ impl DelayPredictor {
         }
         let t = at.as_secs_f64() - delay.max(0.0);
         let c = |i: usize| &self.sent[(self.sent_head + i) % SENT_RING];
-        let i = (0..self.sent_len).rev().find(|&i| c(i).at.as_secs_f64() <= t)?;
+        let i = (0..self.sent_len)
+            .rev()
+            .find(|&i| c(i).at.as_secs_f64() <= t)?;
         if i + 1 == self.sent_len {
             return Some(c(i).acc);
         }
@@ -248,7 +250,11 @@ mod tests {
                 p.mark_sent(now);
             }
         }
-        let z = |at_ms: u64, delay: f64| p.applied_acc(Duration::from_millis(at_ms), delay).unwrap().z;
+        let z = |at_ms: u64, delay: f64| {
+            p.applied_acc(Duration::from_millis(at_ms), delay)
+                .unwrap()
+                .z
+        };
         // Sent at 40 ms (−0.4) and 60 ms (−0.6), 15 ms on the way: at 60 ms, a quarter between.
         assert!((z(60, 0.015) + 0.45).abs() < 1e-12, "{}", z(60, 0.015));
         // After the newest arrival (100 ms + 15 ms): the newest, −1.0.

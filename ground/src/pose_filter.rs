@@ -42,9 +42,12 @@ pub struct PoseFilterParams {
     pub pos_noise_std_m: f64,
     /// Standard deviation of the ψ measurement noise \[rad\].
     pub psi_noise_std_rad: f64,
-    /// White-jerk power spectral density for x, y, z [m²/s⁵]: what the known acceleration input
-    /// ([`PoseFilter::set_known_acceleration`]) does not cover.
+    /// White-jerk power spectral density for x, y, z [m²/s⁵], on a step without a known
+    /// acceleration input: all of the motion.
     pub pos_jerk_psd: f64,
+    /// White-jerk power spectral density for x, y, z on a step with the known acceleration input
+    /// ([`PoseFilter::set_known_acceleration`]) [m²/s⁵]: only what the input does not know.
+    pub input_jerk_psd: f64,
     /// Lowest bandwidth of the x, y, z filter, (q/r)^(1/6) with q the jerk PSD and r the
     /// measurement variance \[rad/s\], 0..=100 (0: none): with a noisier mocap q is raised to
     /// r·this⁶, because the loop does not fly a slower filter (at 5 mm of noise, 4.0 rad/s lost
@@ -72,11 +75,12 @@ impl Default for PoseFilterParams {
         PoseFilterParams {
             pos_noise_std_m: 0.5e-3,
             psi_noise_std_rad: 2e-3,
-            // With the known input: θd at hover in `lab` 6.8 mrad RMS (10 m²/s⁵: 12.2), every MAE
-            // of the acceptance cases and the envelope better than 10's; 0.3 and below lose the
-            // envelope (docs/paper-to-code.md, "Desired-angle rates").
-            pos_jerk_psd: 1.0,
-            // `lab` (0.5 mm) is above it at 6.6 rad/s; 5 mm gets q = 1.17 m²/s⁵.
+            pos_jerk_psd: 10.0,
+            // θd at hover in `lab` 6.8 mrad RMS (10 m²/s⁵: 12.2), every MAE of the acceptance
+            // cases and the envelope better than 10's; 0.02 reaches 3 mrad but loses the envelope
+            // (docs/paper-to-code.md, "Desired-angle rates").
+            input_jerk_psd: 1.0,
+            // `lab` (0.5 mm) with the input is above it at 8.3 rad/s; 5 mm gets q = 1.17 m²/s⁵.
             min_bandwidth_rad_s: 6.0,
             psi_jerk_psd: 20.0,
             reset_after_s: 0.5,
@@ -392,11 +396,11 @@ impl PoseFilter {
                     return; // duplicate or out of order
                 }
                 let dt = (meas.captured_at - *t_last).as_secs_f64();
-                let q_pos = prm.pos_jerk_psd.max(r_pos * prm.min_bandwidth_rad_s.powi(6));
-                let j = match (self.acc_input, self.acc_last) {
-                    (Some(a), Some(b)) => (a - b) / dt,
-                    _ => Vector3::zeros(),
+                let (q, j) = match (self.acc_input, self.acc_last) {
+                    (Some(a), Some(b)) => (prm.input_jerk_psd, (a - b) / dt),
+                    _ => (prm.pos_jerk_psd, Vector3::zeros()),
                 };
+                let q_pos = q.max(r_pos * prm.min_bandwidth_rad_s.powi(6));
                 for (i, ax) in axes.iter_mut().enumerate() {
                     let (q, j) = if i == 3 {
                         (prm.psi_jerk_psd, 0.0)

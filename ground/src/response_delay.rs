@@ -98,7 +98,11 @@ mod tests {
             let t = k as f64 * dt;
             // The vehicle's acceleration is the command of `true_s` ago; the input assumes d.
             let residual = acc(t - true_s) - acc(t - r.delay_s());
-            r.update(dt, Vector3::new(residual, 0.0, 0.0), Vector3::new(jerk(t), 0.0, 0.0));
+            r.update(
+                dt,
+                Vector3::new(residual, 0.0, 0.0),
+                Vector3::new(jerk(t), 0.0, 0.0),
+            );
         }
         r.delay_s()
     }

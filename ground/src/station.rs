@@ -110,8 +110,9 @@ pub struct StationConfig {
     pub latency_compensation_max: Duration,
     /// Whether the pose filter takes the model acceleration of the setpoints the vehicle flies as
     /// its known input, with the vehicle's response delay measured on it and added to the
-    /// look-ahead (docs/latency.md, "The known input"). `false`: neither; the filter's jerk PSD
-    /// then covers all of the motion and its lag stands in for the response delay.
+    /// look-ahead (docs/latency.md, "The known input"); backstepping law only. `false`: neither;
+    /// the filter's `pos_jerk_psd` then covers all of the motion and its lag stands in for the
+    /// response delay.
     pub known_acceleration: bool,
     /// Longest wait for a vehicle to lift off after arming [s]: while it has not, the mission
     /// clock stands still (`takeoff_gate`); past this the mission aborts to land. 5 s: β1z makes
@@ -958,7 +959,7 @@ impl Station {
         // What the vehicle was commanded to do at the capture: the setpoints that had reached it
         // by then, one response delay late; only while it flies them.
         let known = match self.latency.estimate() {
-            Some(up) if self.cfg.known_acceleration && self.vehicle_following(now) => self
+            Some(up) if self.known_input() && self.vehicle_following(now) => self
                 .predictor
                 .applied_acc(meas.captured_at, up + self.response.delay_s()),
             _ => None,
@@ -1018,7 +1019,7 @@ impl Station {
             .next_setpoint
             .map_or(0.0, |t| t.saturating_sub(now).as_secs_f64());
         let cap = self.cfg.latency_compensation_max.as_secs_f64();
-        let response = if self.cfg.known_acceleration {
+        let response = if self.known_input() {
             self.response.delay_s()
         } else {
             0.0
@@ -1046,6 +1047,13 @@ impl Station {
         if self.next_setpoint.is_none() {
             self.next_setpoint = Some(now);
         }
+    }
+
+    /// Whether the pose filter gets the known acceleration input: configured, and the law is the
+    /// backstepping one, whose model the predictor's accelerations are (the PID baseline flies as
+    /// it was measured, docs/baseline.md).
+    fn known_input(&self) -> bool {
+        self.cfg.known_acceleration && self.law.kind() == ControllerKind::Backstepping
     }
 
     /// One step of the response-delay measurement on the filter's acceleration beyond `known`, its

@@ -9,9 +9,10 @@
 //!   A51·A52 stays 30 /s.
 //!
 //! - `cargo run --release -p sim-link --example law_study -- psd` ("Desired-angle rates", the θd
-//!   noise): the pose filter's jerk PSD (`PoseFilterParams::pos_jerk_psd`) from the default 10 down
-//!   to 0.3 m²/s⁵, with the ground's delay compensation on, over the acceptance cases (harsh seeds
-//!   1–20) and the lab envelope points, then the θd noise at hover in `lab` per PSD.
+//!   noise): the pose filter's jerk PSD without the known acceleration input at 10 m²/s⁵
+//!   (`pos_jerk_psd`, as before it), then with it (`input_jerk_psd`) from 10 down to 0.02, with the
+//!   ground's delay compensation on, over the acceptance cases (harsh seeds 1–20) and the lab
+//!   envelope points, then the θd noise at hover in `lab` per candidate.
 //!
 //! Each prints one markdown table: medians over the seeds; "x/N" counts crashes under the honest
 //! definition (docs/simulator.md, "Outcome metrics").
@@ -140,18 +141,18 @@ const PSD_CASES: &[Case] = &[
         seeds: 1..=1,
     },
     Case {
-        name: "paper-15 lab seed 1",
+        name: "paper-15 lab",
         scenario: "paper-15",
         profile: "lab",
         sets: &[],
-        seeds: 1..=1,
+        seeds: 1..=5,
     },
     Case {
-        name: "paper-18 lab seed 1",
+        name: "paper-18 lab",
         scenario: "paper-18",
         profile: "lab",
         sets: &[],
-        seeds: 1..=1,
+        seeds: 1..=5,
     },
     Case {
         name: "paper-15 harsh",
@@ -203,28 +204,30 @@ const PSD_CASES: &[Case] = &[
         seeds: 1..=5,
     },
     Case {
-        name: "lab, mass ×0.7",
+        name: "lab, mass ×0.6",
         scenario: "paper-15",
         profile: "lab",
-        sets: &["plant.mass_scale=0.7"],
+        sets: &["plant.mass_scale=0.6"],
         seeds: 1..=5,
     },
     Case {
-        name: "lab, mass ×1.3",
+        name: "lab, mass ×1.6",
         scenario: "paper-15",
         profile: "lab",
-        sets: &["plant.mass_scale=1.3"],
+        sets: &["plant.mass_scale=1.6"],
         seeds: 1..=5,
     },
 ];
 
-/// One way of flying: the ground's rate source, the air law's gains and the pose filter's jerk
-/// PSD [m²/s⁵] (`None`: the default).
+/// One way of flying: the ground's rate source, the air law's gains, the pose filter's jerk
+/// PSD [m²/s⁵] (`None`: the default) and whether it has the known acceleration input
+/// (`StationConfig::known_acceleration`).
 #[derive(Clone, Copy)]
 struct Variant {
     rates: DesiredRates,
     air: AirGains,
     jerk_psd: Option<f64>,
+    known_acceleration: bool,
 }
 
 fn rate_candidates() -> Vec<(String, Variant)> {
@@ -237,6 +240,7 @@ fn rate_candidates() -> Vec<(String, Variant)> {
                     rates,
                     air: AirGains::flight(),
                     jerk_psd: None,
+                    known_acceleration: true,
                 },
             )
         })
@@ -250,6 +254,7 @@ fn a51_candidates() -> Vec<(String, Variant)> {
             rates: DesiredRates::Model,
             air: AirGains::paper(),
             jerk_psd: None,
+            known_acceleration: true,
         },
     )];
     for a51 in [15.0, 8.0, 6.0, 4.0, 3.0, 2.0] {
@@ -265,26 +270,40 @@ fn a51_candidates() -> Vec<(String, Variant)> {
                 rates: DesiredRates::Model,
                 air,
                 jerk_psd: None,
+                known_acceleration: true,
             },
         ));
     }
     v
 }
 
+/// Before the known input (PSD 10 without it), then with it from PSD 10 down to 0.02.
 fn psd_candidates() -> Vec<(String, Variant)> {
-    [10.0, 3.0, 1.0, 0.3]
-        .into_iter()
-        .map(|q| {
-            (
-                format!("PSD {q}"),
-                Variant {
-                    rates: DesiredRates::Model,
-                    air: AirGains::flight(),
-                    jerk_psd: Some(q),
-                },
-            )
-        })
-        .collect()
+    [
+        (10.0, false),
+        (10.0, true),
+        (1.0, true),
+        (0.3, true),
+        (0.02, true),
+    ]
+    .into_iter()
+    .map(|(q, known_acceleration)| {
+        let input = if known_acceleration {
+            "input"
+        } else {
+            "no input"
+        };
+        (
+            format!("PSD {q}, {input}"),
+            Variant {
+                rates: DesiredRates::Model,
+                air: AirGains::flight(),
+                jerk_psd: Some(q),
+                known_acceleration,
+            },
+        )
+    })
+    .collect()
 }
 
 fn candidates() -> Vec<(&'static str, DesiredRates)> {
@@ -322,6 +341,11 @@ fn flight(
     };
     let filter = match v.jerk_psd {
         None => pose_filter_for(&cfg.profile),
+        // The PSD of the steps the filter flies: with the input, `input_jerk_psd`.
+        Some(q) if v.known_acceleration => PoseFilter::new(PoseFilterParams {
+            input_jerk_psd: q,
+            ..*pose_filter_for(&cfg.profile).params()
+        }),
         Some(q) => PoseFilter::new(PoseFilterParams {
             pos_jerk_psd: q,
             ..*pose_filter_for(&cfg.profile).params()
@@ -332,6 +356,7 @@ fn flight(
     let mut station = Station::new(
         StationConfig {
             link_baud: cfg.profile.link.baud,
+            known_acceleration: v.known_acceleration,
             ..StationConfig::default()
         },
         cfg.scenario.clone(),

@@ -96,8 +96,10 @@ fn ideal_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 0.098_09e-3,
-            ame_xi_m: 0.645_8e-3,
+            // 0.098 09 mm, AME 0.6458 mm before the known
+            // acceleration input (docs/latency.md).
+            mae_xi_m: 0.094_89e-3,
+            ame_xi_m: 0.618_6e-3,
             mae_psi_rad: 3.178_0e-3,
             pwm_pct: (49.02, 54.16),
         },
@@ -111,9 +113,9 @@ fn ideal_paper_18_and_beta_converges() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 1.375_7e-3,
-            ame_xi_m: 23.465e-3,
-            mae_psi_rad: 3.928_2e-3,
+            mae_xi_m: 1.367_5e-3,
+            ame_xi_m: 23.462e-3,
+            mae_psi_rad: 3.928_7e-3,
             pwm_pct: (41.45, 56.18),
         },
     );
@@ -128,10 +130,12 @@ fn lab_paper_15() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 2.907_9e-3,
-            ame_xi_m: 11.767e-3,
-            mae_psi_rad: 4.126_3e-3,
-            pwm_pct: (34.20, 67.40),
+            // 2.908 mm, AME 11.77 mm, MAE ψ 4.126 mrad, PWM 34.20–67.40 % before the known
+            // acceleration input (docs/latency.md).
+            mae_xi_m: 2.335_6e-3,
+            ame_xi_m: 11.452e-3,
+            mae_psi_rad: 4.152_0e-3,
+            pwm_pct: (40.64, 61.95),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -143,10 +147,12 @@ fn lab_paper_18() {
     assert_flight(
         &m,
         &Expected {
-            mae_xi_m: 3.633_9e-3,
-            ame_xi_m: 24.647e-3,
-            mae_psi_rad: 4.504_4e-3,
-            pwm_pct: (34.19, 61.49),
+            // 3.634 mm, AME 24.65 mm, MAE ψ 4.504 mrad, PWM 34.19–61.49 % before the known
+            // acceleration input (docs/latency.md).
+            mae_xi_m: 2.625_8e-3,
+            ame_xi_m: 23.250e-3,
+            mae_psi_rad: 4.639_9e-3,
+            pwm_pct: (37.01, 59.32),
         },
     );
 }
@@ -168,10 +174,12 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // 5.865 mm, AME 100.1 mm, MAE ψ 9.395 mrad, PWM min 20.60 % before the ground's τ̃ψ
             // bound and the vehicle's yaw trim in bursts (docs/simulator.md, "Loss bursts"):
             // MAE ψ −8 %, PWM min +1.3 pp, the rest within 1 %.
-            mae_xi_m: 5.864_0e-3,
-            ame_xi_m: 0.100_89,
-            mae_psi_rad: 8.642_9e-3,
-            pwm_pct: (21.93, 70.26),
+            // Then 5.864 mm, 100.9 mm, 8.643 mrad, 21.93–70.26 % before the known
+            // acceleration input (docs/latency.md).
+            mae_xi_m: 4.256_7e-3,
+            ame_xi_m: 0.051_897,
+            mae_psi_rad: 8.005_2e-3,
+            pwm_pct: (21.39, 66.72),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
@@ -182,10 +190,13 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // thrust-ratio estimator (+4.5 %, +3.1 %, +0.8 %, +1.1 pp; the ideal and lab pins stay
             // within 0.5 %). Then 5.040 mm, 29.63 mm, 9.315 mrad, 12.52 % before the τ̃ψ bound and
             // the yaw trim: MAE ψ −9 %, PWM min −3.7 pp (a return from a burst), the rest < 1 %.
-            mae_xi_m: 5.047_1e-3,
-            ame_xi_m: 0.029_80,
-            mae_psi_rad: 8.483_6e-3,
-            pwm_pct: (8.84, 66.77),
+            // Then 5.047 mm, 29.80 mm, 8.484 mrad, 8.84–66.77 % before the known
+            // acceleration input (docs/latency.md) (AME
+            // +21 %: one excursion after a burst; seeds 1–20 worst AME 233 → 214 mm).
+            mae_xi_m: 3.695_8e-3,
+            ame_xi_m: 0.036_018,
+            mae_psi_rad: 7.929_5e-3,
+            pwm_pct: (27.51, 67.13),
         },
     );
 }
@@ -237,8 +248,9 @@ fn assert_envelope_points(points: &[(&str, f64, f64)]) {
 #[test]
 fn envelope_points_held_by_the_bounded_rate_correction() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.7", 3.870_0e-3, 0.119_86),
-        ("link.latency_s=0.1", 8.348_8e-3, 0.035_78),
+        // 3.870 mm / 0.1199 m and 8.349 mm / 0.0358 m before the known input (docs/latency.md).
+        ("plant.mass_scale=0.7", 3.424_9e-3, 0.119_65),
+        ("link.latency_s=0.1", 5.461_5e-3, 0.025_00),
     ]);
 }
 
@@ -251,9 +263,11 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
 #[test]
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
-        ("plant.mass_scale=0.6", 4.923_9e-3, 0.184_83),
-        ("plant.mass_scale=1.3", 3.125_3e-3, 0.037_98),
-        ("plant.mass_scale=1.6", 3.092_6e-3, 0.040_38),
+        // Before the known input (docs/latency.md): 4.924 mm / 0.1848 m, 3.125 mm / 0.0380 m,
+        // 3.093 mm / 0.0404 m.
+        ("plant.mass_scale=0.6", 4.612_9e-3, 0.181_98),
+        ("plant.mass_scale=1.3", 2.571_0e-3, 0.039_08),
+        ("plant.mass_scale=1.6", 2.663_0e-3, 0.040_38),
     ]);
 }
 
@@ -263,8 +277,10 @@ fn envelope_mass_points_held_by_the_thrust_ratio() {
 #[test]
 fn envelope_motor_lag_points_held_by_the_compensation() {
     assert_envelope_points(&[
-        ("motor_lag_s=0.085", 5.139_3e-3, 0.015_33),
-        ("motor_lag_s=0.09", 5.457_3e-3, 0.017_13),
-        ("motor_lag_s=0.12", 7.438_9e-3, 0.034_35),
+        // Before the known input (docs/latency.md): 5.139 mm / 15.3 mm, 5.457 / 17.1, 7.439 /
+        // 34.4: past 80 ms it costs AME (and at 120 ms MAE), not yet understood.
+        ("motor_lag_s=0.085", 4.920_8e-3, 0.021_17),
+        ("motor_lag_s=0.09", 5.279_9e-3, 0.025_28),
+        ("motor_lag_s=0.12", 8.767_1e-3, 0.051_85),
     ]);
 }

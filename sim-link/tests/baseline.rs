@@ -99,9 +99,9 @@ fn headline_row_paper18_under_17_lab() {
         bs * 1e3,
         pid * 1e3
     );
-    // Measured: backstepping 3.572 mm (4.50 mm before the ground compensated the uplink
-    // delay, docs/latency.md), PID 0.905 mm.
-    assert!((3.47e-3..3.67e-3).contains(&bs), "backstepping {bs}");
+    // Measured: backstepping 2.661 mm (3.572 mm before the known acceleration input (docs/latency.md), 4.50 mm before the
+    // ground compensated the uplink delay), PID 0.905 mm.
+    assert!((2.61e-3..2.71e-3).contains(&bs), "backstepping {bs}");
     assert!((0.85e-3..0.95e-3).contains(&pid), "pid {pid}");
     assert!(
         bs > 0.5 * pid,

@@ -58,13 +58,16 @@ fn closed_loop_mahony_flies_the_paper_scenarios_with_half_the_error() {
         EstimatorConfig::default().kind,
         "Mahony is the default"
     );
-    // MAE ξ [mm], seed 1, lab with the realistic IMU: measured complementary 3.777 / 4.553,
-    // Mahony 2.163 / 2.694 (paper-15 / paper-18); 3.729 / 4.511 and 2.125 / 2.635 before the
+    // MAE ξ [mm], seed 1, lab with the realistic IMU: measured complementary 4.373 / 4.264,
+    // Mahony 2.658 / 2.884 (paper-15 / paper-18) since the ground's known acceleration input
+    // (docs/latency.md; worse but for complementary paper-18, with the input's PSD at 10 too:
+    // Mahony 2.546 / 2.926; not understood yet, docs/paper-to-code.md "Desired-angle rates");
+    // 3.777 / 4.553 and 2.163 / 2.694 before it; 3.729 / 4.511 and 2.125 / 2.635 before the
     // onboard thrust-ratio estimator (its fit reads the accelerometer's scale error as thrust:
     // 4.394 and 2.777 on paper-15 until it divided by the floor's gain, `LiftOff::floor_gain`);
     // 5.487 / 5.37 and 2.68 / 3.10 before the ground compensated the uplink delay
     // (docs/latency.md).
-    for (scenario, want_c, want_m) in [("paper-15", 3.777, 2.163), ("paper-18", 4.553, 2.694)] {
+    for (scenario, want_c, want_m) in [("paper-15", 4.373, 2.658), ("paper-18", 4.264, 2.884)] {
         let s = Scenario::load(scenario).expect("built-in scenario");
         let (mae_c, crash_c) = closed_loop(&s, lab_realistic(), comp, 1);
         let (mae_m, crash_m) = closed_loop(&s, lab_realistic(), mahony, 1);

@@ -96,9 +96,10 @@ fn a_1_s_outage_levels_descends_and_recovers_within_2_s() {
     assert_within("nominal again at", back, 31.0, 31.02);
     // Levelling with horizontal damping: the tilt stays within what `level_max_accel` = 2 m/s²
     // asks for, atan(2/9.81) = 0.2 rad (measured 0.183 rad; 0.126 rad when `stale_after_s` was
-    // 0.1 s: riding 0.1 s longer on the trajectory's tilt, the vehicle enters LevelDescend faster).
+    // 0.1 s: riding 0.1 s longer on the trajectory's tilt, the vehicle enters LevelDescend faster;
+    // 0.192 rad since the known acceleration input (docs/latency.md), which changed the state the outage starts from).
     let tilt = max_tilt(&r, level + 0.2, back);
-    assert!(tilt < 0.19, "tilt {tilt}");
+    assert!(tilt < 0.195, "tilt {tilt}");
     // Tracking again 2 s after the link returns (measured mean 65 mm, worst 91 mm over 33–35 s;
     // 74 / 103 mm with `stale_after_s` 0.1 s; 37 / 57 mm when the descent was 0.12 m/s and the
     // level stage did not tilt to damp).
@@ -117,9 +118,9 @@ fn a_3_s_outage_descends_and_recovers_within_6_s() {
     // 2.5 s at 0.2 m/s: 0.5 m less the ramp (measured 0.476 m, NED z up is negative).
     let climb = sample_at(&r, 33.0).pos[2] - sample_at(&r, 30.0).pos[2];
     assert_within("descent", climb, 0.45, 0.50);
-    // As in the 1 s outage (measured 0.183 rad).
+    // As in the 1 s outage (measured 0.192 rad; 0.183 before the known acceleration input (docs/latency.md)).
     let tilt = max_tilt(&r, level + 0.2, back);
-    assert!(tilt < 0.19, "tilt {tilt}");
+    assert!(tilt < 0.195, "tilt {tilt}");
     // Nothing on board knows position, but the damping on the accelerometer's velocity stops
     // the drift: measured 1.67 m from the (moving) reference at 33 s (4.4 m without damping).
     let off = err(sample_at(&r, 33.0));
@@ -144,7 +145,8 @@ fn an_8_s_outage_lands_and_disarms_on_the_floor() {
         .find(|&(t, a, _)| t > level && a == ArmState::Disarmed)
         .map(|(t, ..)| t)
         .expect("disarms");
-    assert_within("disarmed at", disarm, 14.45, 14.6);
+    // 14.405 s since the known acceleration input (docs/latency.md).
+    assert_within("disarmed at", disarm, 14.35, 14.45);
     // On the floor when the motors stop, not in mid-air.
     let z = sample_at(&r, disarm).pos[2];
     assert!(z > -0.01, "disarmed at height {} m", -z);
@@ -179,8 +181,9 @@ fn an_uplink_only_outage_is_a_link_loss_and_a_downlink_only_one_is_not() {
     assert_within(
         "downlink-only MAE xi",
         down.metrics.mae_xi_m,
-        0.0035,
-        0.0038,
+        // Measured 2.696 mm since the known acceleration input (docs/latency.md).
+        0.0026,
+        0.0028,
     );
     assert!(down.downlink.bytes_outage > 0 && down.metrics.link.bytes_outage == 0);
     assert!(up.metrics.link.bytes_outage > 0 && up.downlink.bytes_outage == 0);
@@ -212,8 +215,8 @@ fn an_imu_gap_shorter_than_the_timeout_is_flown_through() {
         ]
     );
     assert_eq!(r.mission.phase, MissionPhase::Done);
-    // Measured 3.63 mm (as without the gap: 3.63 mm).
-    assert_within("MAE xi", r.metrics.mae_xi_m, 0.0035, 0.0038);
+    // Measured 2.626 mm since the known acceleration input (docs/latency.md) (3.63 mm before, as without the gap).
+    assert_within("MAE xi", r.metrics.mae_xi_m, 0.0025, 0.0028);
 }
 
 fn imu_fault(scenario: &str, outage: Option<Window>, frozen: Option<Window>) -> FlightResult {
@@ -272,12 +275,14 @@ fn a_0_5_s_frozen_imu_is_detected_coasted_and_survived() {
     assert!(!r.metrics.crashed, "{:?}", r.metrics.crash);
     assert_eq!(r.mission.phase, MissionPhase::Done);
     // Against the same flight without the fault, over 30–32 s: measured worst tilt 0.360 rad
-    // (0.363 without), worst tracking error 23.9 mm (17.0 mm without).
+    // (0.363 without), worst tracking error 23.9 mm (17.0 mm without); since the known acceleration input (docs/latency.md):
+    // tilt 0.346 rad (0.352), worst 42.8 mm (9.6 mm without): the filter, given the acceleration
+    // the vehicle was commanded, is slower to see the one a wrong attitude makes.
     let base = fly("paper-18", FaultPlan::default());
     let (tilt, tilt0) = (max_tilt(&r, 30.0, 32.0), max_tilt(&base, 30.0, 32.0));
     let (worst, worst0) = (tracking(&r, 30.0, 32.0).1, tracking(&base, 30.0, 32.0).1);
     assert!(
-        tilt < 0.375 && worst < 0.027,
+        tilt < 0.36 && worst < 0.045,
         "tilt {tilt} ({tilt0}) worst {worst} ({worst0})"
     );
 }
@@ -490,7 +495,8 @@ fn a_3_s_outage_in_hover_never_cuts_in_mid_air() {
         .filter(|s| (10.0..13.5).contains(&s.t))
         .map(|s| -s.pos[2])
         .fold(f64::INFINITY, f64::min);
-    assert_within("lowest height", low, 0.04, 0.075);
+    // 32.9 mm since the known acceleration input (docs/latency.md).
+    assert_within("lowest height", low, 0.03, 0.075);
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
 }

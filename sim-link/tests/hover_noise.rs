@@ -1,4 +1,4 @@
-//! The θd noise at hover in `lab` (issue 8 item 4's target: ≤ 3 mrad RMS, not met;
+//! The θd noise at hover in `lab` (issue 8 item 4's target: ≤ 3 mrad RMS, not met: 6.86;
 //! docs/paper-to-code.md, "Desired-angle rates"). Pinned at today's figure so that a change to the
 //! pose filter, the outer law or the delay compensation that moves it, either way, is seen and the
 //! docs' figure re-measured with `cargo run --release -p sim-link --example law_study -- psd`.
@@ -24,7 +24,8 @@ fn hover_theta_d_rms(profile: &str) -> f64 {
 
 #[test]
 fn lab_hover_theta_d_noise_is_the_pose_filters_velocity_noise() {
-    // Measured 12.45 mrad (pos_jerk_psd 10, delay compensation on); 12.75 before it.
+    // Measured 6.86 mrad (input_jerk_psd 1 with the known acceleration input); 12.45 before it
+    // (pos_jerk_psd 10, no input), 12.75 before the delay compensation.
     let rms = hover_theta_d_rms("lab");
-    assert!((rms - 12.45e-3).abs() < 0.1e-3, "θd RMS {rms} rad");
+    assert!((rms - 6.86e-3).abs() < 0.1e-3, "θd RMS {rms} rad");
 }

@@ -129,13 +129,14 @@ fn at_4800_baud_the_vehicle_sees_its_setpoints_late_and_lands_instead_of_flying_
 fn on_links_within_their_line_rate_no_frame_is_ever_late_and_nothing_changes() {
     // A whole paper-18 flight, seed 1. Measured largest lateness: ideal 0 (no line rate, a fixed
     // latency), lab 9.9 ms (57 600 baud: a heartbeat waits behind a setpoint), lab at 9600 baud
-    // 16.9 ms, harsh (9600 baud, 10 % bursty loss) 43.2 ms (60.7 before the thrust-ratio
-    // estimator changed the flight's realisation): all below half the 0.3 s limit.
+    // 16.9 ms, harsh (9600 baud, 10 % bursty loss) 36.9 ms (43.2 before the known acceleration
+    // input, 60.7 before the thrust-ratio estimator, each changing the flight's realisation): all
+    // below half the 0.3 s limit.
     for (profile, sets, lo, hi) in [
         ("ideal", &[][..], 0.0, 1e-9),
         ("lab", &[][..], 0.009, 0.011),
         ("lab", &["link.baud=9600"][..], 0.016, 0.018),
-        ("harsh", &[][..], 0.041, 0.045),
+        ("harsh", &[][..], 0.035, 0.039),
     ] {
         let cfg = config(profile, "paper-18", sets, 1);
         let (r, node) = fly_with(&cfg, FailsafeConfig::default().setpoint_late_s);

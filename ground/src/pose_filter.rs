@@ -518,6 +518,46 @@ mod tests {
         assert!(rms_kf < 0.03, "Kalman {rms_kf} m/s");
     }
 
+    /// Velocity RMS error [m/s] on 0.5 sin(3t) at 100 Hz with 0.5 mm noise, t > 2 s, the jerk PSD
+    /// of the steps 1 m²/s⁵, with or without the true acceleration as the known input.
+    fn velocity_rms_with_input(known: bool) -> f64 {
+        let prm = PoseFilterParams {
+            pos_jerk_psd: 1.0,
+            input_jerk_psd: 1.0,
+            ..PoseFilterParams::default()
+        };
+        let mut f = PoseFilter::new(prm);
+        let mut rng = Lcg(11);
+        let (mut se, mut n) = (0.0, 0);
+        for k in 0..1000u64 {
+            let t = 0.01 * k as f64;
+            f.set_known_acceleration(known.then(|| Vector3::new(-4.5 * (3.0 * t).sin(), 0.0, 0.0)));
+            let meas = PoseMeasurement {
+                pos: Vector3::new(0.5 * (3.0 * t).sin() + 0.5e-3 * rng.gauss(), 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(10 * k),
+            };
+            let est = f.update(&meas, ms(10 * k));
+            if t > 2.0 {
+                se += (est.vel.x - 1.5 * (3.0 * t).cos()).powi(2);
+                n += 1;
+            }
+        }
+        (se / n as f64).sqrt()
+    }
+
+    #[test]
+    fn the_known_acceleration_removes_the_lag_of_a_slow_filter() {
+        let (with, without) = (
+            velocity_rms_with_input(true),
+            velocity_rms_with_input(false),
+        );
+        // Measured: 0.0087 m/s with the input (its noise), 0.0246 without (the lag of a
+        // 1 m²/s⁵ filter on 13.5 m/s³ of jerk).
+        assert!(with < 0.4 * without, "with {with} without {without}");
+        assert!(with < 0.0095, "with {with}");
+    }
+
     #[test]
     fn predicts_to_now_through_latency() {
         // Constant velocity 1 m/s in y, noise-free, 20 ms latency: the estimate is at the true

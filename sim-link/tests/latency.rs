@@ -184,3 +184,29 @@ fn with_the_compensation_off_lab_flies_as_before_it() {
     let up = station.uplink_delay().expect("measured");
     assert!((0.0077..0.0088).contains(&up), "{up}");
 }
+
+#[test]
+fn the_response_delay_is_measured_where_the_attitude_estimator_lags_and_nowhere_else() {
+    // paper-15 seed 1 (docs/latency.md, "The known input"): `lab` flies the complementary
+    // attitude estimator on its IMU, measured 7.2 ms; with the exact attitude (`imu=none`) and in
+    // `ideal` nothing lags: 0.
+    let delay = |cfg: &FlightConfig| {
+        let airframe = VehicleAirframe::new(&cfg.plant_vehicle());
+        let mut node = VehicleNode::new(&cfg.node_config());
+        let mut station = cfg.station();
+        let r = fly(cfg, &airframe, &mut node, &mut station);
+        assert!(!r.metrics.crashed);
+        station.response_delay()
+    };
+    let lab = delay(&lab_with("paper-15", &[], false));
+    assert!((lab - 7.2e-3).abs() < 0.3e-3, "lab {lab} s");
+    let exact = delay(&lab_with("paper-15", &["imu=none"], false));
+    assert!(exact < 0.5e-3, "imu=none {exact} s");
+    let ideal = FlightConfig::paper(
+        Scenario::load("paper-15").expect("built-in scenario"),
+        sim_link::profile::Profile::IDEAL,
+        1,
+        false,
+    );
+    assert_eq!(delay(&ideal), 0.0);
+}

@@ -42,8 +42,17 @@ pub struct PoseFilterParams {
     pub pos_noise_std_m: f64,
     /// Standard deviation of the ψ measurement noise \[rad\].
     pub psi_noise_std_rad: f64,
-    /// White-jerk power spectral density for x, y, z [m²/s⁵].
+    /// White-jerk power spectral density for x, y, z [m²/s⁵], on a step without a known
+    /// acceleration input: all of the motion.
     pub pos_jerk_psd: f64,
+    /// White-jerk power spectral density for x, y, z on a step with the known acceleration input
+    /// ([`PoseFilter::set_known_acceleration`]) [m²/s⁵]: only what the input does not know.
+    pub input_jerk_psd: f64,
+    /// Lowest bandwidth of the x, y, z filter, (q/r)^(1/6) with q the jerk PSD and r the
+    /// measurement variance \[rad/s\], 0..=100 (0: none): with a noisier mocap q is raised to
+    /// r·this⁶, because the loop does not fly a slower filter (at 5 mm of noise, 4.0 rad/s lost
+    /// half the MAE and 3.2 rad/s crashed 5/5; docs/paper-to-code.md, "Desired-angle rates").
+    pub min_bandwidth_rad_s: f64,
     /// White-jerk power spectral density for ψ [rad²/s⁵].
     pub psi_jerk_psd: f64,
     /// Restart after this long without a usable measurement \[s\].
@@ -67,6 +76,12 @@ impl Default for PoseFilterParams {
             pos_noise_std_m: 0.5e-3,
             psi_noise_std_rad: 2e-3,
             pos_jerk_psd: 10.0,
+            // θd at hover in `lab` 6.8 mrad RMS (10 m²/s⁵: 12.2), every MAE of the acceptance
+            // cases and the envelope better than 10's; 0.02 reaches 3 mrad but loses the envelope
+            // (docs/paper-to-code.md, "Desired-angle rates").
+            input_jerk_psd: 1.0,
+            // `lab` (0.5 mm) with the input is above it at 8.3 rad/s; 5 mm gets q = 1.17 m²/s⁵.
+            min_bandwidth_rad_s: 6.0,
             psi_jerk_psd: 20.0,
             reset_after_s: 0.5,
             // At 100 Hz a vehicle at 2 m/s moves 2 cm a frame; the prediction is good to millimetres.
@@ -169,9 +184,10 @@ impl Axis {
         }
     }
 
-    fn predict(&mut self, dt: f64, q: f64) {
+    /// One step of `dt` \[s\] with the known jerk `j` \[m/s³\] (constant over the step) as input.
+    fn predict(&mut self, dt: f64, q: f64, j: f64) {
         let f = transition(dt);
-        self.x = f * self.x;
+        self.x = f * self.x + Vector3::new(dt * dt * dt / 6.0, dt * dt / 2.0, dt) * j;
         self.p = f * self.p * f.transpose() + process_noise(q, dt);
     }
 
@@ -206,6 +222,9 @@ pub struct PoseFilter {
     same_run: u32,
     gate_run: u32,
     stats: PoseFilterStats,
+    /// The known acceleration [m/s²] at the next measurement's capture time, and at the last one's.
+    acc_input: Option<Vector3<f64>>,
+    acc_last: Option<Vector3<f64>>,
 }
 
 impl PoseFilter {
@@ -218,7 +237,19 @@ impl PoseFilter {
             same_run: 0,
             gate_run: 0,
             stats: PoseFilterStats::default(),
+            acc_input: None,
+            acc_last: None,
         }
+    }
+
+    /// The known acceleration of x, y, z [m/s²] at the capture time of the next measurement (what
+    /// the vehicle was commanded to do, e.g. the reference's acceleration while it follows it), or
+    /// `None` when nothing is known. The prediction to that measurement takes the change since the
+    /// previous measurement's as a constant jerk over the step, so the filter's acceleration state
+    /// carries only what the input does not know and its jerk PSD covers only that; a step with
+    /// either end unknown has no input.
+    pub fn set_known_acceleration(&mut self, acc: Option<Vector3<f64>>) {
+        self.acc_input = acc.filter(|a| a.iter().all(|v| v.is_finite()));
     }
 
     /// The tuning.
@@ -365,13 +396,18 @@ impl PoseFilter {
                     return; // duplicate or out of order
                 }
                 let dt = (meas.captured_at - *t_last).as_secs_f64();
+                let (q, j) = match (self.acc_input, self.acc_last) {
+                    (Some(a), Some(b)) => (prm.input_jerk_psd, (a - b) / dt),
+                    _ => (prm.pos_jerk_psd, Vector3::zeros()),
+                };
+                let q_pos = q.max(r_pos * prm.min_bandwidth_rad_s.powi(6));
                 for (i, ax) in axes.iter_mut().enumerate() {
-                    let q = if i == 3 {
-                        prm.psi_jerk_psd
+                    let (q, j) = if i == 3 {
+                        (prm.psi_jerk_psd, 0.0)
                     } else {
-                        prm.pos_jerk_psd
+                        (q_pos, j[i])
                     };
-                    ax.predict(dt, q);
+                    ax.predict(dt, q, j);
                 }
                 for (ax, m) in axes.iter_mut().zip(meas.pos.iter()) {
                     let y = m - ax.x[0];
@@ -382,6 +418,7 @@ impl PoseFilter {
                 *t_last = meas.captured_at;
             }
         }
+        self.acc_last = self.acc_input;
     }
 
     /// The estimate extrapolated from the last measurement to `now` (state unchanged).
@@ -479,6 +516,46 @@ mod tests {
         );
         assert!(rms_kf < 0.35 * rms_fd, "Kalman {rms_kf} vs FD {rms_fd}");
         assert!(rms_kf < 0.03, "Kalman {rms_kf} m/s");
+    }
+
+    /// Velocity RMS error [m/s] on 0.5 sin(3t) at 100 Hz with 0.5 mm noise, t > 2 s, the jerk PSD
+    /// of the steps 1 m²/s⁵, with or without the true acceleration as the known input.
+    fn velocity_rms_with_input(known: bool) -> f64 {
+        let prm = PoseFilterParams {
+            pos_jerk_psd: 1.0,
+            input_jerk_psd: 1.0,
+            ..PoseFilterParams::default()
+        };
+        let mut f = PoseFilter::new(prm);
+        let mut rng = Lcg(11);
+        let (mut se, mut n) = (0.0, 0);
+        for k in 0..1000u64 {
+            let t = 0.01 * k as f64;
+            f.set_known_acceleration(known.then(|| Vector3::new(-4.5 * (3.0 * t).sin(), 0.0, 0.0)));
+            let meas = PoseMeasurement {
+                pos: Vector3::new(0.5 * (3.0 * t).sin() + 0.5e-3 * rng.gauss(), 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(10 * k),
+            };
+            let est = f.update(&meas, ms(10 * k));
+            if t > 2.0 {
+                se += (est.vel.x - 1.5 * (3.0 * t).cos()).powi(2);
+                n += 1;
+            }
+        }
+        (se / n as f64).sqrt()
+    }
+
+    #[test]
+    fn the_known_acceleration_removes_the_lag_of_a_slow_filter() {
+        let (with, without) = (
+            velocity_rms_with_input(true),
+            velocity_rms_with_input(false),
+        );
+        // Measured: 0.0087 m/s with the input (its noise), 0.0246 without (the lag of a
+        // 1 m²/s⁵ filter on 13.5 m/s³ of jerk).
+        assert!(with < 0.4 * without, "with {with} without {without}");
+        assert!(with < 0.0095, "with {with}");
     }
 
     #[test]

@@ -175,11 +175,14 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // bound and the vehicle's yaw trim in bursts (docs/simulator.md, "Loss bursts"):
             // MAE ψ −8 %, PWM min +1.3 pp, the rest within 1 %.
             // Then 5.864 mm, 100.9 mm, 8.643 mrad, 21.93–70.26 % before the known
-            // acceleration input (docs/latency.md).
-            mae_xi_m: 4.256_7e-3,
-            ame_xi_m: 0.051_897,
-            mae_psi_rad: 8.005_2e-3,
-            pwm_pct: (21.39, 66.72),
+            // acceleration input (docs/latency.md), which alone gave 4.257 mm, 51.9 mm, 8.005 mrad,
+            // 21.39–66.72 %. With the plant's exact rotor lag at 1 kHz on top (alone < 0.6 % on
+            // every figure) this flight's one excursion after a burst lands differently: AME
+            // 51.9 → 94.0 mm, MAE +4 %; seeds 1–20 worst AME in docs/simulator.md.
+            mae_xi_m: 4.437_9e-3,
+            ame_xi_m: 0.093_970,
+            mae_psi_rad: 7.960_6e-3,
+            pwm_pct: (23.06, 69.09),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);

@@ -8,8 +8,9 @@
 //! controller, it clamps `dt` and checks every value is finite before anything reaches a motor;
 //! the failsafe (what to do when the link is stale) lives outside, in the supervisor.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
+use crate::estimator::EulerTrig;
 use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
 use crate::liftoff::LiftOff;
 use crate::linearization::Linearization;
@@ -64,9 +65,9 @@ pub struct AttitudeController {
     /// Feeds the backstepping law the lag-free state ([`crate::motor_lag`]).
     lag: MotorLagCompensator,
     liftoff: LiftOff,
-    /// The accelerometer sample and attitude [`AttitudeController::observe`] passed for the next
-    /// tick.
-    fresh_accel: Option<([f64; 3], [f64; 3])>,
+    /// The accelerometer sample [m/s²] and attitude (ψ \[rad\], the sines and cosines of φ, θ)
+    /// [`AttitudeController::observe`] passed for the next tick.
+    fresh_accel: Option<([f64; 3], f64, EulerTrig)>,
     /// Total thrust the last tick sent to the rotors \[N\] and whether it was limited; `None`
     /// before the first tick since arm.
     last_sent: Option<(f64, bool)>,
@@ -112,10 +113,26 @@ impl AttitudeController {
         learn: bool,
         dt: f64,
     ) {
+        let trig = EulerTrig::new(euler[0], euler[1]);
+        self.observe_with(accel, euler, &trig, armed, learn, dt);
+    }
+
+    /// [`Self::observe`] with the sines and cosines of `euler`'s φ, θ already taken (the node's
+    /// tick takes them once for all its stages); used only if of exactly those angles.
+    pub fn observe_with(
+        &mut self,
+        accel: Option<[f64; 3]>,
+        euler: [f64; 3],
+        trig: &EulerTrig,
+        armed: bool,
+        learn: bool,
+        dt: f64,
+    ) {
         if let Some(a) = accel {
             self.liftoff.update(euler, a, dt, armed);
         }
-        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler));
+        let trig = trig.reuse_for(euler[0], euler[1]);
+        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler[2], trig));
     }
 
     /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
@@ -130,13 +147,12 @@ impl AttitudeController {
 
     /// One step of the thrust-ratio estimator with this tick's sample and the last tick's thrust.
     fn update_ratio(&mut self, dt: f64) {
-        let (Some((accel, euler)), Some((sent_n, limited))) =
+        let (Some((accel, psi, trig)), Some((sent_n, limited))) =
             (self.fresh_accel.take(), self.last_sent)
         else {
             return;
         };
-        // Body (FRD) to world (NED), ZYX Euler angles.
-        let r = nalgebra::Rotation3::from_euler_angles(euler[0], euler[1], euler[2]);
+        let r = body_to_world(&trig, psi);
         // The accelerometer's gain as the floor measured it: the fit's slope is the plant's r
         // times that gain, which would otherwise become a thrust error of the same size.
         let f = r * Vector3::from(accel) / self.liftoff.floor_gain();
@@ -214,6 +230,19 @@ impl AttitudeController {
 
     /// One tick. `dt` \[s\] is clamped to [`MIN_DT_S`, `MAX_DT_S`] ([`NOMINAL_DT_S`] if not finite).
     pub fn tick(&mut self, sp: &HeldSetpoint, att: &AttitudeState, dt: f64) -> MotorOutput {
+        self.tick_with(sp, att, &EulerTrig::new(att.phi, att.theta), dt)
+    }
+
+    /// [`Self::tick`] with the sines and cosines of `att`'s φ, θ already taken (the node's tick
+    /// takes them once for all its stages); used only if of exactly those angles.
+    pub fn tick_with(
+        &mut self,
+        sp: &HeldSetpoint,
+        att: &AttitudeState,
+        trig: &EulerTrig,
+        dt: f64,
+    ) -> MotorOutput {
+        let trig = &trig.reuse_for(att.phi, att.theta);
         let dt = if dt.is_finite() {
             dt.clamp(MIN_DT_S, MAX_DT_S)
         } else {
@@ -245,9 +274,7 @@ impl AttitudeController {
                 }
             };
             let tau_tilde = Vector3::new(air.tau_phi_tilde, air.tau_theta_tilde, sp.tau_psi_tilde);
-            let (u, tau) = self
-                .lin
-                .simplified(sp.u_tilde, tau_tilde, att.theta, att.phi);
+            let (u, tau) = self.lin.simplified_with(sp.u_tilde, tau_tilde, trig);
             (air, u / r, tau)
         } else {
             (
@@ -301,6 +328,26 @@ impl AttitudeController {
     }
 }
 
+/// Body (FRD) to world (NED) of the ZYX Euler angles φ, θ (their sines and cosines in `trig`)
+/// and ψ \[rad\]: nalgebra's `Rotation3::from_euler_angles` written out with the same products
+/// in the same order, so bit for bit the same matrix without taking sin φ, cos φ, sin θ, cos θ
+/// again.
+fn body_to_world(trig: &EulerTrig, psi: f64) -> Rotation3<f64> {
+    let ((sr, cr), (sp, cp)) = trig.tilt_sin_cos();
+    let (sy, cy) = psi.sin_cos();
+    Rotation3::from_matrix_unchecked(Matrix3::new(
+        cy * cp,
+        cy * sp * sr - sy * cr,
+        cy * sp * cr + sy * sr,
+        sy * cp,
+        sy * sp * sr + cy * cr,
+        sy * sp * cr - cy * sr,
+        -sp,
+        cp * sr,
+        cp * cr,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -316,6 +363,22 @@ mod tests {
             u_tilde,
             tau_psi_tilde: 0.0,
             age: Duration::ZERO,
+        }
+    }
+
+    /// The thrust ratio's rotation from the tick's trigonometry is nalgebra's, bit for bit
+    /// (θ also beyond the Euler rates' clamp).
+    #[test]
+    fn body_to_world_is_nalgebras_euler_rotation_bit_for_bit() {
+        for phi in [0.0, 0.3, -1.2, 2.9] {
+            for theta in [0.0, -0.4, 1.3, 1.56, -2.0] {
+                for psi in [0.0, 0.7, -3.1] {
+                    let want = Rotation3::from_euler_angles(phi, theta, psi);
+                    let got = body_to_world(&EulerTrig::new(phi, theta), psi);
+                    let bits = |r: &Rotation3<f64>| r.matrix().map(f64::to_bits);
+                    assert_eq!(bits(&got), bits(&want), "φ {phi} θ {theta} ψ {psi}");
+                }
+            }
         }
     }
 

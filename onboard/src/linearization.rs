@@ -11,6 +11,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::estimator::EulerTrig;
 use crate::vehicle::VehicleParams;
 
 /// Smallest CθCφ used in (14) \[-\] (see module docs).
@@ -61,7 +62,14 @@ impl Linearization {
 
     /// Total thrust u \[N\] of (14) for ũ [m/s²] at pitch θ and roll φ \[rad\] (guarded, ≥ 0).
     pub fn thrust(&self, u_tilde: f64, theta: f64, phi: f64) -> f64 {
-        let cc = (theta.cos() * phi.cos()).max(MIN_COS_PRODUCT);
+        self.thrust_with(u_tilde, &EulerTrig::new(phi, theta))
+    }
+
+    /// [`Self::thrust`] from the sines and cosines of the attitude's φ, θ (θ not clamped: bit
+    /// for bit the same).
+    pub fn thrust_with(&self, u_tilde: f64, trig: &EulerTrig) -> f64 {
+        let ((_, cos_phi), (_, cos_theta)) = trig.tilt_sin_cos();
+        let cc = (cos_theta * cos_phi).max(MIN_COS_PRODUCT);
         (self.mass_kg * (self.gravity - u_tilde) / cc).max(0.0)
     }
 
@@ -79,6 +87,16 @@ impl Linearization {
         phi: f64,
     ) -> (f64, Vector3<f64>) {
         (self.thrust(u_tilde, theta, phi), self.torque(tau_tilde))
+    }
+
+    /// [`Self::simplified`] at the attitude whose φ, θ sines and cosines `trig` holds.
+    pub fn simplified_with(
+        &self,
+        u_tilde: f64,
+        tau_tilde: Vector3<f64>,
+        trig: &EulerTrig,
+    ) -> (f64, Vector3<f64>) {
+        (self.thrust_with(u_tilde, trig), self.torque(tau_tilde))
     }
 
     /// The full torque of (3): `τ = −JWη̇ × Wη̇ + JẆη̇ + JWτ̃` with η = [φ θ ψ], η̇ its rate,

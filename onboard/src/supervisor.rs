@@ -28,6 +28,7 @@ use core::time::Duration;
 
 use protocol::{ArmState, CommandKind, FailsafeState, RefusalReason};
 
+use crate::estimator::EulerTrig;
 use crate::failsafe_config::FailsafeConfig;
 use crate::preflight::PreflightRefusal;
 use crate::vertical_speed::VerticalSpeed;
@@ -70,6 +71,9 @@ pub struct SupervisorInputs {
     pub imu_age: Option<Duration>,
     /// φ, θ, ψ \[rad\].
     pub euler: [f64; 3],
+    /// The sines and cosines of `euler`'s φ, θ if the caller has taken them (the node's tick,
+    /// once for all its stages); used only if of exactly those angles, else taken here.
+    pub tilt_trig: Option<EulerTrig>,
     /// Body specific force [m/s²], FRD.
     pub accel: [f64; 3],
     /// ũ of the newest received setpoint [m/s²] (NED, positive down), if any.
@@ -373,10 +377,11 @@ impl Supervisor {
             _ => FailsafeState::LevelDescend,
         };
         let nominal_flight = self.arm == ArmState::Armed && self.stage == FailsafeState::Nominal;
-        self.vz
-            .update(inputs.euler, inputs.accel, dt, nominal_flight);
+        let [phi, theta, psi] = inputs.euler;
+        let trig = EulerTrig::known_or_new(inputs.tilt_trig, phi, theta);
+        self.vz.update_with(&trig, inputs.accel, dt, nominal_flight);
         self.vh
-            .update(inputs.euler, inputs.accel, dt, nominal_flight);
+            .update_with(&trig, psi, inputs.accel, dt, nominal_flight);
         if nominal_flight && let Some(u) = inputs.setpoint_u_tilde.filter(|u| u.is_finite()) {
             self.trim += (u - self.trim) * (dt / (TRIM_TAU_S + dt));
         }

@@ -23,7 +23,7 @@ use protocol::{
 
 use crate::backend::ImuSample;
 use crate::controller::AttitudeController;
-use crate::estimator::{Estimator, EstimatorConfig, EstimatorError};
+use crate::estimator::{Estimator, EstimatorConfig, EstimatorError, EulerTrig};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
@@ -469,7 +469,7 @@ impl VehicleNode {
     fn handle_command(&mut self, kind: CommandKind, now: Duration) {
         self.counters.commands += 1;
         let before = self.supervisor.arm_state();
-        let inputs = self.supervisor_inputs(now, &self.hold.at(now));
+        let inputs = self.supervisor_inputs(now, &self.hold.at(now), None);
         let unconfirmed = kind == CommandKind::Arm
             && before != ArmState::Armed
             && self.controller.kind() == common::controller_kind::ControllerKind::Pid
@@ -503,13 +503,20 @@ impl VehicleNode {
     }
 
     /// `held` is `self.hold.at(now)`, passed in because the tick needs it too.
-    fn supervisor_inputs(&self, now: Duration, held: &HeldSetpoint) -> SupervisorInputs {
+    /// `trig`: the sines and cosines of the estimate's φ, θ if the caller took them.
+    fn supervisor_inputs(
+        &self,
+        now: Duration,
+        held: &HeldSetpoint,
+        trig: Option<EulerTrig>,
+    ) -> SupervisorInputs {
         let imu = self.last_imu.unwrap_or_default();
         let att = self.attitude.unwrap_or_default();
         SupervisorInputs {
             link_age: self.monitor.age(now),
             imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
             euler: [att.phi, att.theta, att.psi],
+            tilt_trig: trig,
             accel: imu.accel,
             setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
             held_tilt: self
@@ -545,7 +552,11 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
-        let inputs = self.supervisor_inputs(now, &held_now);
+        // The estimate's sin, cos of φ and θ, taken once (or kept from the filter's own step) for
+        // the supervisor's velocity estimates, the thrust ratio and the linearization (14).
+        let att = self.attitude.unwrap_or_default();
+        let trig = EulerTrig::known_or_new(self.estimator.trig(), att.phi, att.theta);
+        let inputs = self.supervisor_inputs(now, &held_now, Some(trig));
         let before = self
             .last_out
             .map_or((ArmState::Disarmed, FailsafeState::Nominal), |o| {
@@ -624,11 +635,11 @@ impl VehicleNode {
         let euler = self.attitude.map_or([0.0; 3], |a| [a.phi, a.theta, a.psi]);
         let learn = matches!(out.control, Control::Follow);
         self.controller
-            .observe(accel, euler, held.is_some(), learn, dt);
+            .observe_with(accel, euler, &trig, held.is_some(), learn, dt);
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
                 self.controller.set_integrating(true);
-                let m = self.controller.tick(&held, &att, dt);
+                let m = self.controller.tick_with(&held, &att, &trig, dt);
                 if m.nonfinite {
                     self.counters.nonfinite_ticks += 1;
                 }

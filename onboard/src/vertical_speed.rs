@@ -16,6 +16,8 @@
 //!
 //! Sans-IO: `dt` is passed in, no allocation.
 
+use crate::estimator::EulerTrig;
+
 /// Standard gravity [m/s²].
 const G: f64 = 9.81;
 
@@ -47,12 +49,18 @@ impl VerticalSpeed {
     /// `accel` [m/s²] (FRD). `nominal` while the vehicle flies under ground control: learn
     /// the bias and leak the speed; otherwise integrate only.
     pub fn update(&mut self, euler: [f64; 3], accel: [f64; 3], dt: f64, nominal: bool) {
+        self.update_with(&EulerTrig::new(euler[0], euler[1]), accel, dt, nominal);
+    }
+
+    /// [`Self::update`] with the sines and cosines of the attitude's φ, θ already taken (the
+    /// node's tick takes them once for all its stages); ψ plays no part.
+    pub fn update_with(&mut self, trig: &EulerTrig, accel: [f64; 3], dt: f64, nominal: bool) {
         let dt = if dt.is_finite() {
             dt.clamp(0.0, 0.05)
         } else {
             0.0
         };
-        let a = vertical_accel(euler, accel);
+        let a = vertical_accel_with(trig, accel);
         if !a.is_finite() {
             return;
         }
@@ -91,8 +99,12 @@ impl VerticalSpeed {
 
 /// NED vertical acceleration [m/s²] from attitude and body specific force.
 pub fn vertical_accel(euler: [f64; 3], f: [f64; 3]) -> f64 {
-    let (sp, cp) = euler[0].sin_cos();
-    let (st, ct) = euler[1].sin_cos();
+    vertical_accel_with(&EulerTrig::new(euler[0], euler[1]), f)
+}
+
+/// [`vertical_accel`] from the sines and cosines of φ, θ (θ not clamped: bit for bit the same).
+pub fn vertical_accel_with(trig: &EulerTrig, f: [f64; 3]) -> f64 {
+    let ((sp, cp), (st, ct)) = trig.tilt_sin_cos();
     -st * f[0] + sp * ct * f[1] + cp * ct * f[2] + G
 }
 

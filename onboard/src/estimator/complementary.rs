@@ -67,6 +67,12 @@ impl ComplementaryFilter {
         self
     }
 
+    /// The sines and cosines of the last estimate's φ, θ (of the initial level attitude before
+    /// the first step).
+    pub fn trig(&self) -> EulerTrig {
+        self.trig
+    }
+
     /// Selects the in-flight crossover (`true`) or the ground one (`false`).
     pub fn set_flying(&mut self, flying: bool) {
         self.flying = flying;

@@ -179,6 +179,15 @@ impl Estimator {
         }
     }
 
+    /// The sines and cosines of the last estimate's φ, θ if the filter keeps them (the
+    /// complementary filter does, for its next step), so the node need not take them again.
+    pub fn trig(&self) -> Option<EulerTrig> {
+        match self {
+            Estimator::Complementary(f) => Some(f.trig()),
+            Estimator::Mahony(_) | Estimator::Ideal(_) => None,
+        }
+    }
+
     /// Consumes one sample taken at (or consumed at) `now`, returns the attitude at it.
     pub fn update(
         &mut self,
@@ -247,6 +256,30 @@ impl EulerTrig {
         }
     }
 
+    /// `known` if it was made of exactly these angles, else a new one: how a consumer takes the
+    /// tick's trigonometry handed down to it without trusting that it matches.
+    #[inline]
+    pub fn known_or_new(known: Option<Self>, phi: f64, theta: f64) -> Self {
+        match known {
+            Some(t) => t.reuse_for(phi, theta),
+            None => Self::new(phi, theta),
+        }
+    }
+
+    /// ((sin φ, cos φ), (sin θ, cos θ)) of θ itself, not clamped: the stored values inside
+    /// ±[`EULER_RATES_MAX_THETA`] (where the clamp changes nothing), else computed. What a
+    /// rotation by the estimate (R(φ, θ, ψ), the thrust axis) takes, bit for bit
+    /// `phi.sin_cos()` and `theta.sin_cos()`.
+    #[inline]
+    pub fn tilt_sin_cos(&self) -> ((f64, f64), (f64, f64)) {
+        let theta = if self.theta.abs() <= EULER_RATES_MAX_THETA {
+            (self.st, self.ct)
+        } else {
+            self.theta.sin_cos()
+        };
+        ((self.sp, self.cp), theta)
+    }
+
     /// The angles (φ, θ) \[rad\] these are of, θ as given (before the clamp).
     #[inline]
     pub fn angles(&self) -> (f64, f64) {
@@ -280,6 +313,32 @@ mod tests {
         let (st, ct) = theta.sin_cos();
         let [a, b, c] = eta_dot;
         [a - st * c, cp * b + ct * sp * c, -sp * b + ct * cp * c]
+    }
+
+    /// What the node's consumers take from the tick's trigonometry is exactly what they took
+    /// before: `sin_cos` of φ and of θ itself, also beyond the rates' clamp (1.56 rad, π/2, −2)
+    /// and for a non-finite θ; a `known` of other angles is not used.
+    #[test]
+    fn tilt_sin_cos_is_sin_cos_of_the_angles_bit_for_bit() {
+        let bits = |((a, b), (c, d)): ((f64, f64), (f64, f64))| [a, b, c, d].map(f64::to_bits);
+        let thetas = [
+            0.0,
+            -0.3,
+            1.55,
+            -1.55,
+            1.56,
+            core::f64::consts::FRAC_PI_2,
+            -2.0,
+        ];
+        for phi in [0.0_f64, 0.2, -1.1, 3.0] {
+            for theta in thetas.into_iter().chain([f64::NAN]) {
+                let want = bits((phi.sin_cos(), theta.sin_cos()));
+                assert_eq!(bits(EulerTrig::new(phi, theta).tilt_sin_cos()), want);
+                let other = Some(EulerTrig::new(phi + 0.1, 0.0));
+                let known = EulerTrig::known_or_new(other, phi, theta);
+                assert_eq!(bits(known.tilt_sin_cos()), want, "φ {phi} θ {theta}");
+            }
+        }
     }
 
     #[test]

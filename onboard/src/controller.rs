@@ -128,10 +128,10 @@ impl AttitudeController {
         learn: bool,
         dt: f64,
     ) {
-        if let Some(a) = accel {
-            self.liftoff.update(euler, a, dt, armed);
-        }
         let trig = trig.reuse_for(euler[0], euler[1]);
+        if let Some(a) = accel {
+            self.liftoff.update_with(&trig, a, dt, armed);
+        }
         self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler[2], trig));
     }
 

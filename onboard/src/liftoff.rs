@@ -25,7 +25,8 @@
 //!
 //! Sans-IO: `dt` is passed in, no allocation.
 
-use crate::vertical_speed::vertical_accel;
+use crate::estimator::EulerTrig;
+use crate::vertical_speed::vertical_accel_with;
 
 /// Upward speed estimate at which the vehicle counts as airborne [m/s], > 0.
 ///
@@ -83,7 +84,13 @@ impl LiftOff {
     /// `accel` [m/s²] (FRD). `armed`: the motors run (only an armed vehicle can lift off; a
     /// disarmed one only learns the floor's bias). Non-finite input is ignored.
     pub fn update(&mut self, euler: [f64; 3], accel: [f64; 3], dt: f64, armed: bool) {
-        let a = vertical_accel(euler, accel);
+        self.update_with(&EulerTrig::new(euler[0], euler[1]), accel, dt, armed);
+    }
+
+    /// [`Self::update`] with the sines and cosines of the attitude's φ, θ already taken (the
+    /// node's tick takes them once for all its stages); ψ plays no part.
+    pub fn update_with(&mut self, trig: &EulerTrig, accel: [f64; 3], dt: f64, armed: bool) {
+        let a = vertical_accel_with(trig, accel);
         if !a.is_finite() || !dt.is_finite() {
             return;
         }

@@ -10,7 +10,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::estimator::EulerTrig;
+use crate::estimator::{EulerTrig, HeadingTrig};
 use crate::law::{AirGains, AirLaw, AirOutput, AttitudeState};
 use crate::liftoff::LiftOff;
 use crate::linearization::Linearization;
@@ -65,9 +65,9 @@ pub struct AttitudeController {
     /// Feeds the backstepping law the lag-free state ([`crate::motor_lag`]).
     lag: MotorLagCompensator,
     liftoff: LiftOff,
-    /// The accelerometer sample [m/s²] and attitude (ψ \[rad\], the sines and cosines of φ, θ)
+    /// The accelerometer sample [m/s²] and attitude (the sines and cosines of φ, θ and ψ)
     /// [`AttitudeController::observe`] passed for the next tick.
-    fresh_accel: Option<([f64; 3], f64, EulerTrig)>,
+    fresh_accel: Option<([f64; 3], EulerTrig, HeadingTrig)>,
     /// Total thrust the last tick sent to the rotors \[N\] and whether it was limited; `None`
     /// before the first tick since arm.
     last_sent: Option<(f64, bool)>,
@@ -113,26 +113,28 @@ impl AttitudeController {
         learn: bool,
         dt: f64,
     ) {
-        let trig = EulerTrig::new(euler[0], euler[1]);
-        self.observe_with(accel, euler, &trig, armed, learn, dt);
+        let (trig, heading) = (
+            EulerTrig::new(euler[0], euler[1]),
+            HeadingTrig::new(euler[2]),
+        );
+        self.observe_with(accel, &trig, &heading, armed, learn, dt);
     }
 
-    /// [`Self::observe`] with the sines and cosines of `euler`'s φ, θ already taken (the node's
-    /// tick takes them once for all its stages); used only if of exactly those angles.
+    /// [`Self::observe`] at the attitude whose sines and cosines of φ, θ (`trig`) and ψ
+    /// (`heading`) are already taken (the node's tick takes them once for all its stages).
     pub fn observe_with(
         &mut self,
         accel: Option<[f64; 3]>,
-        euler: [f64; 3],
         trig: &EulerTrig,
+        heading: &HeadingTrig,
         armed: bool,
         learn: bool,
         dt: f64,
     ) {
-        let trig = trig.reuse_for(euler[0], euler[1]);
         if let Some(a) = accel {
-            self.liftoff.update_with(&trig, a, dt, armed);
+            self.liftoff.update_with(trig, a, dt, armed);
         }
-        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, euler[2], trig));
+        self.fresh_accel = accel.filter(|_| learn).map(|a| (a, *trig, *heading));
     }
 
     /// The thrust-ratio estimate r̂ [1] the thrust is divided by.
@@ -147,12 +149,12 @@ impl AttitudeController {
 
     /// One step of the thrust-ratio estimator with this tick's sample and the last tick's thrust.
     fn update_ratio(&mut self, dt: f64) {
-        let (Some((accel, psi, trig)), Some((sent_n, limited))) =
+        let (Some((accel, trig, heading)), Some((sent_n, limited))) =
             (self.fresh_accel.take(), self.last_sent)
         else {
             return;
         };
-        let r = body_to_world(&trig, psi);
+        let r = body_to_world(&trig, &heading);
         // The accelerometer's gain as the floor measured it: the fit's slope is the plant's r
         // times that gain, which would otherwise become a thrust error of the same size.
         let f = r * Vector3::from(accel) / self.liftoff.floor_gain();
@@ -328,13 +330,13 @@ impl AttitudeController {
     }
 }
 
-/// Body (FRD) to world (NED) of the ZYX Euler angles φ, θ (their sines and cosines in `trig`)
-/// and ψ \[rad\]: nalgebra's `Rotation3::from_euler_angles` written out with the same products
+/// Body (FRD) to world (NED) of the ZYX Euler angles φ, θ, ψ (their sines and cosines in `trig`
+/// and `heading`): nalgebra's `Rotation3::from_euler_angles` written out with the same products
 /// in the same order, so bit for bit the same matrix without taking sin φ, cos φ, sin θ, cos θ
 /// again.
-fn body_to_world(trig: &EulerTrig, psi: f64) -> Rotation3<f64> {
+fn body_to_world(trig: &EulerTrig, heading: &HeadingTrig) -> Rotation3<f64> {
     let ((sr, cr), (sp, cp)) = trig.tilt_sin_cos();
-    let (sy, cy) = psi.sin_cos();
+    let (sy, cy) = heading.sin_cos();
     Rotation3::from_matrix_unchecked(Matrix3::new(
         cy * cp,
         cy * sp * sr - sy * cr,
@@ -374,7 +376,7 @@ mod tests {
             for theta in [0.0, -0.4, 1.3, 1.56, -2.0] {
                 for psi in [0.0, 0.7, -3.1] {
                     let want = Rotation3::from_euler_angles(phi, theta, psi);
-                    let got = body_to_world(&EulerTrig::new(phi, theta), psi);
+                    let got = body_to_world(&EulerTrig::new(phi, theta), &HeadingTrig::new(psi));
                     let bits = |r: &Rotation3<f64>| r.matrix().map(f64::to_bits);
                     assert_eq!(bits(&got), bits(&want), "φ {phi} θ {theta} ψ {psi}");
                 }

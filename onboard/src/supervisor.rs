@@ -28,7 +28,7 @@ use core::time::Duration;
 
 use protocol::{ArmState, CommandKind, FailsafeState, RefusalReason};
 
-use crate::estimator::EulerTrig;
+use crate::estimator::{EulerTrig, HeadingTrig};
 use crate::failsafe_config::FailsafeConfig;
 use crate::preflight::PreflightRefusal;
 use crate::vertical_speed::VerticalSpeed;
@@ -74,6 +74,8 @@ pub struct SupervisorInputs {
     /// The sines and cosines of `euler`'s φ, θ if the caller has taken them (the node's tick,
     /// once for all its stages); used only if of exactly those angles, else taken here.
     pub tilt_trig: Option<EulerTrig>,
+    /// The same for `euler`'s ψ.
+    pub heading_trig: Option<HeadingTrig>,
     /// Body specific force [m/s²], FRD.
     pub accel: [f64; 3],
     /// ũ of the newest received setpoint [m/s²] (NED, positive down), if any.
@@ -380,8 +382,9 @@ impl Supervisor {
         let [phi, theta, psi] = inputs.euler;
         let trig = EulerTrig::known_or_new(inputs.tilt_trig, phi, theta);
         self.vz.update_with(&trig, inputs.accel, dt, nominal_flight);
+        let heading = HeadingTrig::known_or_new(inputs.heading_trig, psi);
         self.vh
-            .update_with(&trig, psi, inputs.accel, dt, nominal_flight);
+            .update_with(&trig, &heading, inputs.accel, dt, nominal_flight);
         if nominal_flight && let Some(u) = inputs.setpoint_u_tilde.filter(|u| u.is_finite()) {
             self.trim += (u - self.trim) * (dt / (TRIM_TAU_S + dt));
         }

@@ -23,7 +23,7 @@ use protocol::{
 
 use crate::backend::ImuSample;
 use crate::controller::AttitudeController;
-use crate::estimator::{Estimator, EstimatorConfig, EstimatorError, EulerTrig};
+use crate::estimator::{Estimator, EstimatorConfig, EstimatorError, EulerTrig, HeadingTrig};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
@@ -503,12 +503,12 @@ impl VehicleNode {
     }
 
     /// `held` is `self.hold.at(now)`, passed in because the tick needs it too.
-    /// `trig`: the sines and cosines of the estimate's φ, θ if the caller took them.
+    /// `trig`: the sines and cosines of the estimate's φ, θ and ψ if the caller took them.
     fn supervisor_inputs(
         &self,
         now: Duration,
         held: &HeldSetpoint,
-        trig: Option<EulerTrig>,
+        trig: Option<(EulerTrig, HeadingTrig)>,
     ) -> SupervisorInputs {
         let imu = self.last_imu.unwrap_or_default();
         let att = self.attitude.unwrap_or_default();
@@ -516,7 +516,8 @@ impl VehicleNode {
             link_age: self.monitor.age(now),
             imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
             euler: [att.phi, att.theta, att.psi],
-            tilt_trig: trig,
+            tilt_trig: trig.map(|t| t.0),
+            heading_trig: trig.map(|t| t.1),
             accel: imu.accel,
             setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
             held_tilt: self
@@ -552,11 +553,13 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
-        // The estimate's sin, cos of φ and θ, taken once (or kept from the filter's own step) for
-        // the supervisor's velocity estimates, the thrust ratio and the linearization (14).
+        // The estimate's sin, cos of φ and θ (kept from the filter's own step if it has them) and
+        // of ψ, taken once for the supervisor's velocity estimates, the lift-off detector, the
+        // thrust ratio and the linearization (14).
         let att = self.attitude.unwrap_or_default();
         let trig = EulerTrig::known_or_new(self.estimator.trig(), att.phi, att.theta);
-        let inputs = self.supervisor_inputs(now, &held_now, Some(trig));
+        let heading = HeadingTrig::new(att.psi);
+        let inputs = self.supervisor_inputs(now, &held_now, Some((trig, heading)));
         let before = self
             .last_out
             .map_or((ArmState::Disarmed, FailsafeState::Nominal), |o| {
@@ -632,10 +635,9 @@ impl VehicleNode {
         };
         // The thrust ratio's accelerometer input: fresh samples only (not a coast's synthetic one).
         let accel = estimated.then(|| self.last_imu.map(|s| s.accel)).flatten();
-        let euler = self.attitude.map_or([0.0; 3], |a| [a.phi, a.theta, a.psi]);
         let learn = matches!(out.control, Control::Follow);
         self.controller
-            .observe_with(accel, euler, &trig, held.is_some(), learn, dt);
+            .observe_with(accel, &trig, &heading, held.is_some(), learn, dt);
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
                 self.controller.set_integrating(true);

@@ -303,6 +303,46 @@ impl EulerTrig {
     }
 }
 
+/// sin, cos of a heading ψ \[rad\], kept with it: the node's tick takes them once for the two
+/// stages that rotate by the estimate's heading (the supervisor's horizontal velocity, the thrust
+/// ratio's body-to-world rotation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadingTrig {
+    psi: f64,
+    s: f64,
+    c: f64,
+}
+
+impl HeadingTrig {
+    /// sin, cos of `psi`.
+    #[inline]
+    pub fn new(psi: f64) -> Self {
+        let (s, c) = psi.sin_cos();
+        Self { psi, s, c }
+    }
+
+    /// `known` if it was made of exactly this heading (bit for bit), else a new one.
+    #[inline]
+    pub fn known_or_new(known: Option<Self>, psi: f64) -> Self {
+        match known {
+            Some(h) if h.psi.to_bits() == psi.to_bits() => h,
+            _ => Self::new(psi),
+        }
+    }
+
+    /// The heading ψ \[rad\] these are of.
+    #[inline]
+    pub fn psi(&self) -> f64 {
+        self.psi
+    }
+
+    /// (sin ψ, cos ψ), bit for bit `psi.sin_cos()`.
+    #[inline]
+    pub fn sin_cos(&self) -> (f64, f64) {
+        (self.s, self.c)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

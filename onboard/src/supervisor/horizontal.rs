@@ -9,7 +9,7 @@
 //! stays in the room) and the integral leaks; in failsafe both freeze and it integrates only.
 //! Sans-IO, `dt` passed in, no allocation.
 
-use crate::estimator::EulerTrig;
+use crate::estimator::{EulerTrig, HeadingTrig};
 
 /// Horizontal velocity estimate, NED x and y.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,19 +36,29 @@ impl HorizontalVelocity {
     /// Advances by `dt` \[s\] with attitude `euler` (φ, θ, ψ) \[rad\] and specific force `f`
     /// [m/s²] (FRD); `nominal`: learn the bias and leak.
     pub fn update(&mut self, euler: [f64; 3], f: [f64; 3], dt: f64, nominal: bool) {
-        let trig = EulerTrig::new(euler[0], euler[1]);
-        self.update_with(&trig, euler[2], f, dt, nominal);
+        let (trig, heading) = (
+            EulerTrig::new(euler[0], euler[1]),
+            HeadingTrig::new(euler[2]),
+        );
+        self.update_with(&trig, &heading, f, dt, nominal);
     }
 
-    /// [`Self::update`] with the sines and cosines of the attitude's φ, θ already taken (the
-    /// node's tick takes them once for all its stages) and the heading `psi` \[rad\].
-    pub fn update_with(&mut self, trig: &EulerTrig, psi: f64, f: [f64; 3], dt: f64, nominal: bool) {
+    /// [`Self::update`] with the sines and cosines of the attitude's φ, θ and ψ already taken
+    /// (the node's tick takes them once for all its stages).
+    pub fn update_with(
+        &mut self,
+        trig: &EulerTrig,
+        heading: &HeadingTrig,
+        f: [f64; 3],
+        dt: f64,
+        nominal: bool,
+    ) {
         let dt = if dt.is_finite() {
             dt.clamp(0.0, 0.05)
         } else {
             0.0
         };
-        let a = horizontal_accel_with(trig, psi, f);
+        let a = horizontal_accel_with(trig, heading, f);
         if !a.iter().all(|v| v.is_finite()) {
             return;
         }
@@ -79,14 +89,15 @@ impl HorizontalVelocity {
 
 /// NED horizontal acceleration [m/s²] from attitude (ZYX) and body specific force.
 pub fn horizontal_accel(euler: [f64; 3], f: [f64; 3]) -> [f64; 2] {
-    horizontal_accel_with(&EulerTrig::new(euler[0], euler[1]), euler[2], f)
+    let trig = EulerTrig::new(euler[0], euler[1]);
+    horizontal_accel_with(&trig, &HeadingTrig::new(euler[2]), f)
 }
 
 /// [`horizontal_accel`] from the sines and cosines of φ, θ (θ not clamped: bit for bit the
-/// same) and the heading `psi` \[rad\].
-pub fn horizontal_accel_with(trig: &EulerTrig, psi: f64, f: [f64; 3]) -> [f64; 2] {
+/// same) and of ψ.
+pub fn horizontal_accel_with(trig: &EulerTrig, heading: &HeadingTrig, f: [f64; 3]) -> [f64; 2] {
     let ((sp, cp), (st, ct)) = trig.tilt_sin_cos();
-    let (ss, cs) = psi.sin_cos();
+    let (ss, cs) = heading.sin_cos();
     [
         cs * ct * f[0] + (cs * st * sp - ss * cp) * f[1] + (cs * st * cp + ss * sp) * f[2],
         ss * ct * f[0] + (ss * st * sp + cs * cp) * f[1] + (ss * st * cp - cs * sp) * f[2],

@@ -84,6 +84,7 @@ impl Rig {
             imu_age: Some(Duration::ZERO),
             euler: [0.0; 3],
             tilt_trig: None,
+            heading_trig: None,
             accel: self.plant.accel_reading(),
             // The ground's hover ũ compensates δz (its β estimate).
             setpoint_u_tilde: Some(self.ground_u),

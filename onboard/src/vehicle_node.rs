@@ -23,7 +23,7 @@ use protocol::{
 
 use crate::backend::ImuSample;
 use crate::controller::AttitudeController;
-use crate::estimator::{Estimator, EstimatorConfig, EstimatorError};
+use crate::estimator::{Estimator, EstimatorConfig, EstimatorError, EulerTrig, HeadingTrig};
 use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
@@ -469,7 +469,7 @@ impl VehicleNode {
     fn handle_command(&mut self, kind: CommandKind, now: Duration) {
         self.counters.commands += 1;
         let before = self.supervisor.arm_state();
-        let inputs = self.supervisor_inputs(now, &self.hold.at(now));
+        let inputs = self.supervisor_inputs(now, &self.hold.at(now), None);
         let unconfirmed = kind == CommandKind::Arm
             && before != ArmState::Armed
             && self.controller.kind() == common::controller_kind::ControllerKind::Pid
@@ -503,13 +503,21 @@ impl VehicleNode {
     }
 
     /// `held` is `self.hold.at(now)`, passed in because the tick needs it too.
-    fn supervisor_inputs(&self, now: Duration, held: &HeldSetpoint) -> SupervisorInputs {
+    /// `trig`: the sines and cosines of the estimate's φ, θ and ψ if the caller took them.
+    fn supervisor_inputs(
+        &self,
+        now: Duration,
+        held: &HeldSetpoint,
+        trig: Option<(EulerTrig, HeadingTrig)>,
+    ) -> SupervisorInputs {
         let imu = self.last_imu.unwrap_or_default();
         let att = self.attitude.unwrap_or_default();
         SupervisorInputs {
             link_age: self.monitor.age(now),
             imu_age: self.last_imu.map(|s| now.saturating_sub(s.at)),
             euler: [att.phi, att.theta, att.psi],
+            tilt_trig: trig.map(|t| t.0),
+            heading_trig: trig.map(|t| t.1),
             accel: imu.accel,
             setpoint_u_tilde: self.hold.has_setpoint().then_some(held.u_tilde),
             held_tilt: self
@@ -545,7 +553,13 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
-        let inputs = self.supervisor_inputs(now, &held_now);
+        // The estimate's sin, cos of φ and θ (kept from the filter's own step if it has them) and
+        // of ψ, taken once for the supervisor's velocity estimates, the lift-off detector, the
+        // thrust ratio and the linearization (14).
+        let att = self.attitude.unwrap_or_default();
+        let trig = EulerTrig::known_or_new(self.estimator.trig(), att.phi, att.theta);
+        let heading = HeadingTrig::new(att.psi);
+        let inputs = self.supervisor_inputs(now, &held_now, Some((trig, heading)));
         let before = self
             .last_out
             .map_or((ArmState::Disarmed, FailsafeState::Nominal), |o| {
@@ -621,14 +635,13 @@ impl VehicleNode {
         };
         // The thrust ratio's accelerometer input: fresh samples only (not a coast's synthetic one).
         let accel = estimated.then(|| self.last_imu.map(|s| s.accel)).flatten();
-        let euler = self.attitude.map_or([0.0; 3], |a| [a.phi, a.theta, a.psi]);
         let learn = matches!(out.control, Control::Follow);
         self.controller
-            .observe(accel, euler, held.is_some(), learn, dt);
+            .observe_with(accel, &trig, &heading, held.is_some(), learn, dt);
         self.last = match (held, self.attitude) {
             (Some(held), Some(att)) => {
                 self.controller.set_integrating(true);
-                let m = self.controller.tick(&held, &att, dt);
+                let m = self.controller.tick_with(&held, &att, &trig, dt);
                 if m.nonfinite {
                     self.counters.nonfinite_ticks += 1;
                 }

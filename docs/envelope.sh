@@ -1,7 +1,7 @@
 #!/bin/sh
 # Reruns the lockstep sweeps behind docs/simulator.md: the named profiles over seeds 1-20 and the
 # envelope, one knob at a time from `lab` (paper-15, seeds 1-5), then prints every summary table.
-# Usage: docs/envelope.sh [OUT_DIR]   (default out/envelope; about 2 minutes on 2 free cores)
+# Usage: docs/envelope.sh [OUT_DIR]   (default out/envelope; about 25 s on 2 free cores)
 set -eu
 OUT=${1:-out/envelope}
 cargo build --release -q -p sim-link

@@ -303,6 +303,11 @@ impl SetpointHold {
         self.acc
     }
 
+    /// The last frame accepted and its arrival time (`None` before the first one).
+    pub fn last_frame(&self) -> Option<(SetpointValues, Duration)> {
+        self.last
+    }
+
     /// Whether any frame has been received since creation or [`Self::clear`].
     pub fn has_setpoint(&self) -> bool {
         self.last.is_some()

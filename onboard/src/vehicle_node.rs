@@ -210,6 +210,28 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
     }
 }
 
+/// Experiment only (feature `preview-study`, never in a daemon build): a source of the
+/// trajectory's future on board, consulted once per tick where the held setpoint is consumed.
+/// sim-link's `examples/preview_study.rs` implements it with an oracle of the scenario's reference
+/// to measure what an uploaded trajectory preview would buy during loss bursts (docs/simulator.md,
+/// "What an onboard trajectory preview would buy (experiment)").
+#[cfg(feature = "preview-study")]
+pub trait SetpointPreview: core::fmt::Debug + Send {
+    /// The setpoint to fly at `now` instead of `held` (the hold's output; `None`: fly `held`).
+    /// `last` is the hold's last frame and its arrival time, `psi` the estimate's yaw \[rad\].
+    fn adjust(
+        &mut self,
+        held: &HeldSetpoint,
+        last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
+        psi: f64,
+        now: Duration,
+    ) -> Option<HeldSetpoint>;
+}
+
+/// The shared handle a node holds on its [`SetpointPreview`] (shared so the node stays `Clone`).
+#[cfg(feature = "preview-study")]
+pub type PreviewHook = std::sync::Arc<std::sync::Mutex<dyn SetpointPreview>>;
+
 /// The vehicle pipeline.
 #[derive(Debug, Clone)]
 pub struct VehicleNode {
@@ -265,6 +287,9 @@ pub struct VehicleNode {
     /// A ground asked for the controller parameter since the last arm (the PID vehicle's arming
     /// condition, [`common::controller_kind::CONTROLLER_PARAM_ID`]).
     controller_asked: bool,
+    /// Experiment only: the trajectory-preview hook ([`SetpointPreview`]).
+    #[cfg(feature = "preview-study")]
+    preview: Option<PreviewHook>,
 }
 
 impl VehicleNode {
@@ -313,7 +338,16 @@ impl VehicleNode {
             last_out: None,
             counters: NodeCounters::default(),
             controller_asked: false,
+            #[cfg(feature = "preview-study")]
+            preview: None,
         }
+    }
+
+    /// Experiment only: flies `preview`'s setpoint where it gives one (see [`SetpointPreview`]).
+    #[cfg(feature = "preview-study")]
+    pub fn with_preview(mut self, preview: PreviewHook) -> Self {
+        self.preview = Some(preview);
+        self
     }
 
     /// The same node flying the PID cascade's attitude/rate loops (docs/baseline.md); it then arms
@@ -553,6 +587,19 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
+        #[cfg(feature = "preview-study")]
+        let held_now = match &self.preview {
+            Some(p) => {
+                let psi = self.attitude.map_or(0.0, |a| a.psi);
+                let last = self.hold.last_frame();
+                // A poisoned lock is a panicked experiment: fly the hold.
+                p.lock()
+                    .ok()
+                    .and_then(|mut p| p.adjust(&held_now, last, psi, now))
+                    .unwrap_or(held_now)
+            }
+            None => held_now,
+        };
         // The estimate's sin, cos of φ and θ (kept from the filter's own step if it has them) and
         // of ψ, taken once for the supervisor's velocity estimates, the lift-off detector, the
         // thrust ratio and the linearization (14).

@@ -61,6 +61,8 @@ struct Oracle {
     u_min: f64,
     u_max: f64,
     tilt_limit: f64,
+    /// Longest frame age the oracle flew \[s\] (reported per flight).
+    longest_s: f64,
 }
 
 /// θd, φd, θ̇d, φ̇d of the ground law's map for world acceleration `w` [m/s²] with rate `dw`
@@ -123,6 +125,7 @@ impl SetpointPreview for Oracle {
         if t_last < 0.0 {
             return None;
         }
+        self.longest_s = self.longest_s.max(held.age.as_secs_f64());
         let (w0, u0) = self.commanded(&sp, psi);
         let (att, u) = self.at(w0, u0, t_last, t, psi);
         let (ahead, _) = self.at(w0, u0, t_last, t + ACC_DIFF_S, psi);
@@ -184,6 +187,11 @@ const VARIANTS: &[Variant] = &[
         name: "oracle past 100 ms, Hold 1.0 s, LevelDescend 1.5 s",
         oracle_after_ms: Some(100),
         failsafe: Some((1.0, 1.5)),
+    },
+    Variant {
+        name: "oracle past 60 ms, Hold 2.0 s, LevelDescend 3.0 s",
+        oracle_after_ms: Some(60),
+        failsafe: Some((2.0, 3.0)),
     },
 ];
 
@@ -348,9 +356,10 @@ fn fly_clocked(
     vehicle.finish(profile.name, cfg.seed, 0.0, counts).0
 }
 
-fn flight(cfg: &FlightConfig, v: Variant) -> Metrics {
+/// The flight's metrics and, with the oracle, the longest gap it flew \[s\].
+fn flight(cfg: &FlightConfig, v: Variant) -> (Metrics, Option<f64>) {
     let Some(after_ms) = v.oracle_after_ms else {
-        return fly_paper(cfg).metrics;
+        return (fly_paper(cfg).metrics, None);
     };
     let mut nc = cfg.node_config();
     if let Some((stale, level)) = v.failsafe {
@@ -367,10 +376,14 @@ fn flight(cfg: &FlightConfig, v: Variant) -> Metrics {
         u_min: gains.u_tilde_min,
         u_max: gains.u_tilde_max,
         tilt_limit: gains.tilt_limit_rad,
+        longest_s: 0.0,
     };
-    let mut node = VehicleNode::new(&nc).with_preview(Arc::new(Mutex::new(oracle)));
+    let oracle = Arc::new(Mutex::new(oracle));
+    let mut node = VehicleNode::new(&nc).with_preview(oracle.clone());
     let mut station = cfg.station();
-    fly_clocked(cfg, &mut node, &mut station, &clock)
+    let m = fly_clocked(cfg, &mut node, &mut station, &clock);
+    let longest = oracle.lock().expect("oracle").longest_s;
+    (m, Some(longest))
 }
 
 /// The copied loop must fly what the library's does when nothing is hooked in.
@@ -410,11 +423,19 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    let per_flight = match std::env::args().nth(1).as_deref() {
+        None => false,
+        Some("--per-flight") => true,
+        Some(_) => {
+            eprintln!("usage: preview_study [--per-flight]");
+            std::process::exit(2);
+        }
+    };
     check_loop_copy();
     println!(
-        "| case | variant | crashed | MAE ξ median [mm] | AME ξ median / worst [mm] | rotor at 0 % [s] | Hold / LevelDescend [s] |"
+        "| case | variant | crashed | MAE ξ median [mm] | AME ξ median / worst [mm] | rotor at 0 % [s] | Hold / LevelDescend [s] | flights ≠ product |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     for case in CASES {
         let flights: Vec<FlightConfig> = case
             .scenarios
@@ -422,8 +443,16 @@ fn main() {
             .flat_map(|s| case.seeds.clone().map(move |seed| (*s, seed)))
             .map(|(s, seed)| config(s, case.profile, case.sets, seed))
             .collect();
+        let mut product: Option<Vec<Metrics>> = None;
         for v in VARIANTS {
-            let m: Vec<Metrics> = flights.par_iter().map(|cfg| flight(cfg, *v)).collect();
+            let (m, longest): (Vec<Metrics>, Vec<Option<f64>>) = flights
+                .par_iter()
+                .map(|cfg| {
+                    let (mut m, longest) = flight(cfg, *v);
+                    m.wall_s = 0.0;
+                    (m, longest)
+                })
+                .unzip();
             let crashed = m.iter().filter(|m| m.crashed).count();
             let mae = median(m.iter().map(|m| m.mae_xi_m * 1e3).collect());
             let ame: Vec<f64> = m.iter().map(|m| m.ame_xi_m * 1e3).collect();
@@ -431,8 +460,10 @@ fn main() {
             let sat: f64 = m.iter().map(|m| m.saturated_low_s).sum();
             let hold: f64 = m.iter().map(|m| m.failsafe_hold_s).sum();
             let level: f64 = m.iter().map(|m| m.failsafe_level_s).sum();
+            let base = product.get_or_insert_with(|| m.clone());
+            let differ = m.iter().zip(base.iter()).filter(|(a, b)| a != b).count();
             println!(
-                "| {} | {} | {}/{} | {:.2} | {:.0} / {:.0} | {:.3} | {:.2} / {:.2} |",
+                "| {} | {} | {}/{} | {:.2} | {:.0} / {:.0} | {:.3} | {:.2} / {:.2} | {} |",
                 case.name,
                 v.name,
                 crashed,
@@ -442,8 +473,29 @@ fn main() {
                 worst,
                 sat,
                 hold,
-                level
+                level,
+                differ
             );
+            if per_flight {
+                for (m, longest) in m.iter().zip(&longest) {
+                    let longest =
+                        longest.map_or(String::new(), |s| format!("longest gap {s:.2} s"));
+                    println!(
+                        "|  | {} seed {} | {} | {:.2} | {:.0} | {:.3} | {:.2} / {:.2} | {} {} |",
+                        m.scenario,
+                        m.seed,
+                        m.crashed,
+                        m.mae_xi_m * 1e3,
+                        m.ame_xi_m * 1e3,
+                        m.saturated_low_s,
+                        m.failsafe_hold_s,
+                        m.failsafe_level_s,
+                        m.crash
+                            .map_or(String::new(), |c| format!("{} at {:.2} s", c.reason, c.t)),
+                        longest,
+                    );
+                }
+            }
         }
     }
 }

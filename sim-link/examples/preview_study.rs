@@ -499,3 +499,66 @@ fn main() {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn oracle() -> Oracle {
+        let g = GroundGains::paper();
+        Oracle {
+            reference: Reference::paper15(),
+            clock: Arc::new(Mutex::new(None)),
+            after: Duration::from_millis(60),
+            gravity: g.gravity_mps2,
+            u_min: g.u_tilde_min,
+            u_max: g.u_tilde_max,
+            tilt_limit: g.tilt_limit_rad,
+            longest_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_frame_inverted_and_mapped_back_is_the_frame() {
+        let o = oracle();
+        let sp = SetpointValues {
+            theta_d: 0.21,
+            phi_d: -0.47,
+            u_tilde: -0.8,
+            ..Default::default()
+        };
+        for psi in [0.0, 0.4, -2.9] {
+            let (w, u) = o.commanded(&sp, psi);
+            // No time passed: the reference adds nothing.
+            let (att, u2) = o.at(w, u, 30.0, 30.0, psi);
+            assert!((att[0] - 0.21).abs() < 1e-12 && (att[1] + 0.47).abs() < 1e-12);
+            assert_eq!(u2, u);
+        }
+    }
+
+    #[test]
+    fn the_rates_are_the_derivative_of_the_angles() {
+        let o = oracle();
+        let sp = SetpointValues {
+            theta_d: 0.1,
+            phi_d: 0.3,
+            u_tilde: 0.2,
+            ..Default::default()
+        };
+        let (w, u) = o.commanded(&sp, 0.1);
+        let h = 1e-5;
+        for t in [31.0, 40.3, 55.7] {
+            let (att, _) = o.at(w, u, 30.0, t, 0.1);
+            let (up, _) = o.at(w, u, 30.0, t + h, 0.1);
+            let (down, _) = o.at(w, u, 30.0, t - h, 0.1);
+            for i in 0..2 {
+                let fd = (up[i] - down[i]) / (2.0 * h);
+                assert!(
+                    (att[2 + i] - fd).abs() < 1e-6,
+                    "t {t} axis {i}: {} vs {fd}",
+                    att[2 + i]
+                );
+            }
+        }
+    }
+}

@@ -477,8 +477,10 @@ mod tests {
         };
         assert!(!h.on_values(&bad, ms(10)));
         assert_eq!(h.at(ms(10)).attitude.theta_d, 0.1);
+        assert_eq!(h.last_frame(), Some((good, ms(0))));
         h.clear();
         assert!(!h.has_setpoint());
+        assert_eq!(h.last_frame(), None);
     }
 
     fn rates(theta_rate_d: f64, phi_rate_d: f64) -> SetpointValues {

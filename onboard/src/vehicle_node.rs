@@ -1089,6 +1089,78 @@ mod tests {
         (node, events)
     }
 
+    /// Experiment hook: flies what the preview returns, only when it returns something.
+    #[cfg(feature = "preview-study")]
+    #[test]
+    fn a_preview_is_flown_where_it_gives_a_setpoint_and_nowhere_else() {
+        use std::sync::{Arc, Mutex};
+        #[derive(Debug, Default)]
+        struct Tilt {
+            /// Arrival of the last frame, as the node handed it over.
+            last_arrival: Option<Duration>,
+        }
+        impl SetpointPreview for Tilt {
+            fn adjust(
+                &mut self,
+                held: &HeldSetpoint,
+                last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
+                _psi: f64,
+                _now: Duration,
+            ) -> Option<HeldSetpoint> {
+                self.last_arrival = last.map(|(_, at)| at);
+                (held.age > Duration::from_millis(60)).then(|| {
+                    let mut s = *held;
+                    s.attitude.theta_d = 0.2;
+                    s
+                })
+            }
+        }
+        // Frames until 980 ms, then none.
+        let uplink: Vec<(u64, Vec<u8>)> = delayed_uplink(1000, |_| 0.0);
+        let tilt = Arc::new(Mutex::new(Tilt::default()));
+        let mut plain = VehicleNode::new(&NodeConfig::paper());
+        let mut hooked = VehicleNode::new(&NodeConfig::paper()).with_preview(tilt.clone());
+        let arm = {
+            let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+            let m = Message::Command(Command {
+                kind: CommandKind::Arm,
+            });
+            let n = protocol::encode(&m, 0, &mut buf).expect("encodes");
+            buf[..n].to_vec()
+        };
+        let mut next = 0;
+        for k in 0..1100u64 {
+            let now = Duration::from_millis(k);
+            while next < uplink.len() && uplink[next].0 <= k {
+                plain.handle_bytes(&uplink[next].1, now);
+                hooked.handle_bytes(&uplink[next].1, now);
+                next += 1;
+            }
+            if k == 100 {
+                plain.handle_bytes(&arm, now);
+                hooked.handle_bytes(&arm, now);
+            }
+            let s = ImuSample {
+                at: now,
+                gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+                accel: [0.0, 0.0, -9.81],
+                exact_attitude: Some(AttitudeState::default()),
+            };
+            let (a, b) = (plain.tick(Some(&s), now), hooked.tick(Some(&s), now));
+            assert!(a.armed == (k >= 100) && b.armed == a.armed, "tick {k}");
+            // The last frame arrived at 980 ms: up to 60 ms after it both fly the hold.
+            if k <= 1040 {
+                assert_eq!(a, b, "tick {k}");
+            } else {
+                assert_ne!(a.duty, b.duty, "tick {k}");
+            }
+        }
+        assert_eq!(
+            tilt.lock().expect("preview").last_arrival,
+            Some(Duration::from_millis(980))
+        );
+    }
+
     /// A queue builds from 2 s at 0.7 s/s to 0.56 s and drains at 0.5 s/s: late on the heartbeat
     /// sent at 2.5 s (0.35 s late, arriving at 2.85 s), the link stages run as on a lost link from
     /// the last fresh setpoint, and on time again on the heartbeat sent at 4 s (the one at 3.5 s is

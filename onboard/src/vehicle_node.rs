@@ -210,6 +210,28 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
     }
 }
 
+/// Experiment only (feature `preview-study`, never in a daemon build): a source of the
+/// trajectory's future on board, consulted once per tick where the held setpoint is consumed.
+/// sim-link's `examples/preview_study.rs` implements it with an oracle of the scenario's reference
+/// to measure what an uploaded trajectory preview would buy during loss bursts (docs/simulator.md,
+/// "What an onboard trajectory preview would buy (experiment)").
+#[cfg(feature = "preview-study")]
+pub trait SetpointPreview: core::fmt::Debug + Send {
+    /// The setpoint to fly at `now` instead of `held` (the hold's output; `None`: fly `held`).
+    /// `last` is the hold's last frame and its arrival time, `psi` the estimate's yaw \[rad\].
+    fn adjust(
+        &mut self,
+        held: &HeldSetpoint,
+        last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
+        psi: f64,
+        now: Duration,
+    ) -> Option<HeldSetpoint>;
+}
+
+/// The shared handle a node holds on its [`SetpointPreview`] (shared so the node stays `Clone`).
+#[cfg(feature = "preview-study")]
+pub type PreviewHook = std::sync::Arc<std::sync::Mutex<dyn SetpointPreview>>;
+
 /// The vehicle pipeline.
 #[derive(Debug, Clone)]
 pub struct VehicleNode {
@@ -265,6 +287,9 @@ pub struct VehicleNode {
     /// A ground asked for the controller parameter since the last arm (the PID vehicle's arming
     /// condition, [`common::controller_kind::CONTROLLER_PARAM_ID`]).
     controller_asked: bool,
+    /// Experiment only: the trajectory-preview hook ([`SetpointPreview`]).
+    #[cfg(feature = "preview-study")]
+    preview: Option<PreviewHook>,
 }
 
 impl VehicleNode {
@@ -313,7 +338,16 @@ impl VehicleNode {
             last_out: None,
             counters: NodeCounters::default(),
             controller_asked: false,
+            #[cfg(feature = "preview-study")]
+            preview: None,
         }
+    }
+
+    /// Experiment only: flies `preview`'s setpoint where it gives one (see [`SetpointPreview`]).
+    #[cfg(feature = "preview-study")]
+    pub fn with_preview(mut self, preview: PreviewHook) -> Self {
+        self.preview = Some(preview);
+        self
     }
 
     /// The same node flying the PID cascade's attitude/rate loops (docs/baseline.md); it then arms
@@ -553,6 +587,19 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
+        #[cfg(feature = "preview-study")]
+        let held_now = match &self.preview {
+            Some(p) => {
+                let psi = self.attitude.map_or(0.0, |a| a.psi);
+                let last = self.hold.last_frame();
+                // A poisoned lock is a panicked experiment: fly the hold.
+                p.lock()
+                    .ok()
+                    .and_then(|mut p| p.adjust(&held_now, last, psi, now))
+                    .unwrap_or(held_now)
+            }
+            None => held_now,
+        };
         // The estimate's sin, cos of φ and θ (kept from the filter's own step if it has them) and
         // of ψ, taken once for the supervisor's velocity estimates, the lift-off detector, the
         // thrust ratio and the linearization (14).
@@ -1040,6 +1087,78 @@ mod tests {
             }
         }
         (node, events)
+    }
+
+    /// Experiment hook: flies what the preview returns, only when it returns something.
+    #[cfg(feature = "preview-study")]
+    #[test]
+    fn a_preview_is_flown_where_it_gives_a_setpoint_and_nowhere_else() {
+        use std::sync::{Arc, Mutex};
+        #[derive(Debug, Default)]
+        struct Tilt {
+            /// Arrival of the last frame, as the node handed it over.
+            last_arrival: Option<Duration>,
+        }
+        impl SetpointPreview for Tilt {
+            fn adjust(
+                &mut self,
+                held: &HeldSetpoint,
+                last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
+                _psi: f64,
+                _now: Duration,
+            ) -> Option<HeldSetpoint> {
+                self.last_arrival = last.map(|(_, at)| at);
+                (held.age > Duration::from_millis(60)).then(|| {
+                    let mut s = *held;
+                    s.attitude.theta_d = 0.2;
+                    s
+                })
+            }
+        }
+        // Frames until 980 ms, then none.
+        let uplink: Vec<(u64, Vec<u8>)> = delayed_uplink(1000, |_| 0.0);
+        let tilt = Arc::new(Mutex::new(Tilt::default()));
+        let mut plain = VehicleNode::new(&NodeConfig::paper());
+        let mut hooked = VehicleNode::new(&NodeConfig::paper()).with_preview(tilt.clone());
+        let arm = {
+            let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+            let m = Message::Command(Command {
+                kind: CommandKind::Arm,
+            });
+            let n = protocol::encode(&m, 0, &mut buf).expect("encodes");
+            buf[..n].to_vec()
+        };
+        let mut next = 0;
+        for k in 0..1100u64 {
+            let now = Duration::from_millis(k);
+            while next < uplink.len() && uplink[next].0 <= k {
+                plain.handle_bytes(&uplink[next].1, now);
+                hooked.handle_bytes(&uplink[next].1, now);
+                next += 1;
+            }
+            if k == 100 {
+                plain.handle_bytes(&arm, now);
+                hooked.handle_bytes(&arm, now);
+            }
+            let s = ImuSample {
+                at: now,
+                gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+                accel: [0.0, 0.0, -9.81],
+                exact_attitude: Some(AttitudeState::default()),
+            };
+            let (a, b) = (plain.tick(Some(&s), now), hooked.tick(Some(&s), now));
+            assert!(a.armed == (k >= 100) && b.armed == a.armed, "tick {k}");
+            // The last frame arrived at 980 ms: up to 60 ms after it both fly the hold.
+            if k <= 1040 {
+                assert_eq!(a, b, "tick {k}");
+            } else {
+                assert_ne!(a.duty, b.duty, "tick {k}");
+            }
+        }
+        assert_eq!(
+            tilt.lock().expect("preview").last_arrival,
+            Some(Duration::from_millis(980))
+        );
     }
 
     /// A queue builds from 2 s at 0.7 s/s to 0.56 s and drains at 0.5 s/s: late on the heartbeat

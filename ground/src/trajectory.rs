@@ -46,6 +46,17 @@ impl Reference {
         }
     }
 
+    /// The values `[x_d, y_d, z_d, ψ_d]` at `t` [s since mission start]: exactly the entries 0
+    /// of [`Self::sample`], without the derivatives ([`Signal::value`]).
+    pub fn values(&self, t: f64) -> [f64; 4] {
+        [
+            self.x.value(t),
+            self.y.value(t),
+            self.z.value(t),
+            self.psi.value(t),
+        ]
+    }
+
     /// Shared shape of (15) and (18): `x_d = -(1 + sin(kx t/π))/2 · Sf(t,20,88,.3,.3)`,
     /// `y_d = sin(ky t/π)/2 · Sf(t,21.25,87.5,.6,.6)`, `z_d = -Sf(t,5,95,.95,.95)/2`, `ψ_d = 0`.
     fn paper_shape(kx: f64, ky: f64) -> Self {

@@ -22,6 +22,9 @@ const BINOM: [[f64; 5]; 5] = [
     [1.0, 4.0, 6.0, 4.0, 1.0],
 ];
 
+/// The constant 1 with its (zero) derivatives: the empty product.
+const ONE: Deriv = [1.0, 0.0, 0.0, 0.0, 0.0];
+
 /// Derivatives of a product, `(f g)^(n) = Σ_k C(n,k) f^(k) g^(n-k)`.
 pub fn deriv_mul(f: &Deriv, g: &Deriv) -> Deriv {
     let mut out = [0.0; 5];
@@ -48,13 +51,28 @@ pub fn deriv_add(f: &Deriv, g: &Deriv) -> Deriv {
 /// `T'' = -2T(1-T²)`, `T''' = (1-T²)(6T²-2)`, `T'''' = (1-T²)(16T - 24T³)`;
 /// the chain rule multiplies the k-th derivative by `p^k`.
 pub fn tanh_deriv(t: f64, t0: f64, p: f64) -> Deriv {
-    let th = (p * (t - t0)).tanh();
+    let th = tanh_exact(p * (t - t0));
     let s = 1.0 - th * th;
     let d1 = s;
     let d2 = -2.0 * th * s;
     let d3 = s * (6.0 * th * th - 2.0);
     let d4 = s * (16.0 * th - 24.0 * th * th * th);
     [th, p * d1, p * p * d2, p.powi(3) * d3, p.powi(4) * d4]
+}
+
+/// Beyond this |x| libm's `tanh(x)` is exactly ±1 in f64 (1 − tanh x < 2·e⁻³⁹ ≈ 2.3e-17, under
+/// half an ulp of 1, from |x| ≈ 19.1 on): see [`tanh_exact`].
+pub const TANH_SATURATED: f64 = 19.5;
+
+/// `x.tanh()`, bit for bit, without the libm call where the result is exactly ±1
+/// (|x| ≥ [`TANH_SATURATED`]): the gates (16) of a 100 s mission sit there most of the time.
+#[inline]
+pub fn tanh_exact(x: f64) -> f64 {
+    if x.abs() >= TANH_SATURATED {
+        x.signum()
+    } else {
+        x.tanh()
+    }
 }
 
 /// A composable scalar signal of time `t` [s since mission start].
@@ -252,16 +270,54 @@ impl Signal {
                 .iter()
                 .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
             Signal::Product { factors } => {
-                factors.iter().fold([1.0, 0.0, 0.0, 0.0, 0.0], |acc, s| {
-                    deriv_mul(&acc, &s.eval(t))
-                })
+                let mut rest = factors.iter();
+                let Some(first) = rest.next() else {
+                    return ONE;
+                };
+                // The fold starts with `deriv_mul(&ONE, &f)`, whose entry n is
+                // `0 + f[n] + Σ 0·f[..]`: for finite f the zero terms add ±0 to a sum that
+                // started at +0, which changes nothing, so it is `0 + f[n]` exactly.
+                let f = first.eval(t);
+                let acc = if f.iter().all(|v| v.is_finite()) {
+                    f.map(|v| 0.0 + v)
+                } else {
+                    deriv_mul(&ONE, &f)
+                };
+                rest.fold(acc, |acc, s| deriv_mul(&acc, &s.eval(t)))
             }
         }
     }
 
-    /// Value only at time `t` \[s\].
+    /// Value only at time `t` \[s\]: exactly `self.eval(t)[0]`, bit for bit, without the
+    /// derivatives. Entry 0 of a sum, a product and the gate (16) depends on the entries 0 of
+    /// their parts alone, so this repeats those operations on them in the same order.
     pub fn value(&self, t: f64) -> f64 {
-        self.eval(t)[0]
+        match self {
+            Signal::Const { value } => *value,
+            Signal::Sin {
+                amp,
+                omega,
+                omega_per_pi,
+                phase,
+            } => {
+                let w = omega + omega_per_pi / core::f64::consts::PI;
+                amp * (w * t + phase).sin_cos().0
+            }
+            Signal::Gate { t1, t2, p1, p2 } => {
+                let on = tanh_exact(p1 * (t - t1)) + 1.0;
+                let off = -tanh_exact(p2 * (t - t2)) + 1.0;
+                (0.0 + on * off) * 0.25
+            }
+            Signal::Rise { t0, p } => (tanh_exact(p * (t - t0)) + 1.0) * 0.5,
+            Signal::Step { .. }
+            | Signal::Ramp { .. }
+            | Signal::Table { .. }
+            | Signal::Poly(_) => self.eval(t)[0],
+            Signal::Sum { terms } => terms.iter().fold(0.0, |acc, s| acc + s.value(t)),
+            Signal::Product { factors } => factors
+                .iter()
+                .fold(1.0, |acc, s| 0.0 + acc * s.value(t)),
+        }
     }
 
     /// True if the signal is C⁴ everywhere, as a reference must be (law (9) uses h⁽⁴⁾): every

@@ -100,8 +100,10 @@ pub struct PerturbationEval<'a> {
     channels: [Channel<'a>; 6],
     /// Distinct gates (t1, t2, p1, p2) of the closed-form channels.
     gates: Vec<[f64; 4]>,
-    /// Their values at the current `t`, reused every tick.
+    /// Their values at `gate_t`, reused every tick.
     gate_values: Vec<f64>,
+    /// The time [s] of the last [`Self::at`] (NaN before the first), for [`Self::gates_beta`].
+    gate_t: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -115,16 +117,31 @@ enum Channel<'a> {
         phase: f64,
         gate: usize,
     },
+    /// scale · gates[gate]: `Product[Const, Gate]`, e.g. the reference altitude of (15), (18).
+    ScaledGate { scale: f64, gate: usize },
     Tree(&'a Signal),
 }
 
-impl<'a> PerturbationEval<'a> {
-    /// Prepares `p` for [`Self::at`].
-    pub fn new(p: &'a Perturbation) -> Self {
-        let mut gates: Vec<[f64; 4]> = Vec::new();
-        let channels = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| match s {
+impl<'a> Channel<'a> {
+    /// The closed form of `s` if it has one, its gate added to `gates` unless already there.
+    fn prepare(s: &'a Signal, gates: &mut Vec<[f64; 4]>) -> Self {
+        let mut gate_index = |t1: f64, t2: f64, p1: f64, p2: f64| {
+            let key = [t1, t2, p1, p2];
+            let same = |g: &[f64; 4]| g.map(f64::to_bits) == key.map(f64::to_bits);
+            gates.iter().position(same).unwrap_or_else(|| {
+                gates.push(key);
+                gates.len() - 1
+            })
+        };
+        match s {
             Signal::Const { value } => Channel::Const(*value),
             Signal::Product { factors } => match factors.as_slice() {
+                [Signal::Const { value }, Signal::Gate { t1, t2, p1, p2 }] => {
+                    Channel::ScaledGate {
+                        scale: *value,
+                        gate: gate_index(*t1, *t2, *p1, *p2),
+                    }
+                }
                 [Signal::Sum { terms }, Signal::Gate { t1, t2, p1, p2 }] => {
                     match terms.as_slice() {
                         [
@@ -135,43 +152,26 @@ impl<'a> PerturbationEval<'a> {
                                 omega_per_pi,
                                 phase,
                             },
-                        ] => {
-                            let key = [*t1, *t2, *p1, *p2];
-                            let same = |g: &[f64; 4]| g.map(f64::to_bits) == key.map(f64::to_bits);
-                            let gate = gates.iter().position(same).unwrap_or_else(|| {
-                                gates.push(key);
-                                gates.len() - 1
-                            });
-                            Channel::GatedSine {
-                                offset: *value,
-                                amp: *amp,
-                                w: omega + omega_per_pi / std::f64::consts::PI,
-                                phase: *phase,
-                                gate,
-                            }
-                        }
+                        ] => Channel::GatedSine {
+                            offset: *value,
+                            amp: *amp,
+                            w: omega + omega_per_pi / std::f64::consts::PI,
+                            phase: *phase,
+                            gate: gate_index(*t1, *t2, *p1, *p2),
+                        },
                         _ => Channel::Tree(s),
                     }
                 }
                 _ => Channel::Tree(s),
             },
             _ => Channel::Tree(s),
-        });
-        let gate_values = vec![0.0; gates.len()];
-        Self {
-            channels,
-            gates,
-            gate_values,
         }
     }
 
-    /// The perturbation at `t` [s], model-(4) units.
-    pub fn at(&mut self, t: f64) -> Delta {
-        for (v, &[t1, t2, p1, p2]) in self.gate_values.iter_mut().zip(&self.gates) {
-            *v = gate(t, t1, t2, p1, p2);
-        }
-        let g = &self.gate_values;
-        let value = |c: &Channel| match *c {
+    /// [`signal_value`] at `t` [s], given the values `g` of the gates at `t`.
+    #[inline]
+    fn value(&self, t: f64, g: &[f64]) -> f64 {
+        match *self {
             Channel::Const(v) => v,
             Channel::GatedSine {
                 offset,
@@ -180,16 +180,105 @@ impl<'a> PerturbationEval<'a> {
                 phase,
                 gate,
             } => (offset + amp * (w * t + phase).sin()) * g[gate],
+            // The product folds from 1: (1 · scale) · gate = scale · gate.
+            Channel::ScaledGate { scale, gate } => scale * g[gate],
             Channel::Tree(s) => signal_value(s, t),
-        };
+        }
+    }
+
+    /// [`gate_of`] at `t` [s], given the values `g` of the gates at `t`: 1 for a constant, the
+    /// gate of a closed form (its product folds from 1 and the gate of its other factor is 1:
+    /// 1 · 1 · gate = gate).
+    #[inline]
+    fn gate(&self, t: f64, g: &[f64]) -> f64 {
+        match *self {
+            Channel::Const(_) => 1.0,
+            Channel::GatedSine { gate, .. } | Channel::ScaledGate { gate, .. } => g[gate],
+            Channel::Tree(s) => gate_of(s, t),
+        }
+    }
+}
+
+/// One signal prepared for its value at every tick: exactly [`signal_value`], in the closed
+/// forms of [`PerturbationEval`] where it has one.
+#[derive(Debug, Clone)]
+pub struct SignalEval<'a> {
+    channel: Channel<'a>,
+    gates: Vec<[f64; 4]>,
+}
+
+impl<'a> SignalEval<'a> {
+    /// Prepares `s` for [`Self::value`].
+    pub fn new(s: &'a Signal) -> Self {
+        let mut gates = Vec::new();
+        let channel = Channel::prepare(s, &mut gates);
+        Self { channel, gates }
+    }
+
+    /// `signal_value(s, t)`, bit for bit.
+    pub fn value(&self, t: f64) -> f64 {
+        let mut g = [0.0; 1];
+        match self.gates.as_slice() {
+            [] => self.channel.value(t, &[]),
+            [[t1, t2, p1, p2]] => {
+                g[0] = gate(t, *t1, *t2, *p1, *p2);
+                self.channel.value(t, &g)
+            }
+            _ => unreachable!("one channel has at most one gate"),
+        }
+    }
+}
+
+impl<'a> PerturbationEval<'a> {
+    /// Prepares `p` for [`Self::at`].
+    pub fn new(p: &'a Perturbation) -> Self {
+        let mut gates: Vec<[f64; 4]> = Vec::new();
+        let channels = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi]
+            .map(|s| Channel::prepare(s, &mut gates));
+        let gate_values = vec![0.0; gates.len()];
+        Self {
+            channels,
+            gates,
+            gate_values,
+            gate_t: f64::NAN,
+        }
+    }
+
+    /// The perturbation at `t` [s], model-(4) units.
+    pub fn at(&mut self, t: f64) -> Delta {
+        for (v, &[t1, t2, p1, p2]) in self.gate_values.iter_mut().zip(&self.gates) {
+            *v = gate(t, t1, t2, p1, p2);
+        }
+        self.gate_t = t;
+        let g = &self.gate_values;
         let [x, y, z, phi, theta, psi] = &self.channels;
         Delta {
-            x: value(x),
-            y: value(y),
-            z: value(z),
-            phi: value(phi),
-            theta: value(theta),
-            psi: value(psi),
+            x: x.value(t, g),
+            y: y.value(t, g),
+            z: z.value(t, g),
+            phi: phi.value(t, g),
+            theta: theta.value(t, g),
+            psi: psi.value(t, g),
+        }
+    }
+
+    /// [`gate_of`] of each channel at `t` [s], in β order (z, ψ, x, y, θ, φ, [`beta_order`]):
+    /// the gates of the last [`Self::at`] when it was at this `t` (the recorder's sample
+    /// follows the tick's perturbation), computed afresh otherwise.
+    pub fn gates_beta(&self, t: f64) -> [f64; 6] {
+        let [x, y, z, phi, theta, psi] = &self.channels;
+        let beta = [z, psi, x, y, theta, phi];
+        if t.to_bits() == self.gate_t.to_bits() {
+            beta.map(|c| c.gate(t, &self.gate_values))
+        } else {
+            beta.map(|c| match c {
+                Channel::Const(_) => 1.0,
+                Channel::Tree(s) => gate_of(s, t),
+                Channel::GatedSine { gate: i, .. } | Channel::ScaledGate { gate: i, .. } => {
+                    let [t1, t2, p1, p2] = self.gates[*i];
+                    gate(t, t1, t2, p1, p2)
+                }
+            })
         }
     }
 }

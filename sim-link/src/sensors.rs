@@ -81,13 +81,24 @@ impl Mocap {
     /// Captures if a capture is due at `now` (true state `state`), then returns the
     /// newest sample whose latency has elapsed, if any arrived since the last call.
     pub fn update(&mut self, now: Duration, state: &RigidState) -> Option<MocapSample> {
+        self.update_with_psi(now, state, || state.euler().psi)
+    }
+
+    /// [`Self::update`] with the true yaw given by `psi` [rad] (called at a capture only): the
+    /// vehicle's tick has the Euler attitude of `state` already.
+    pub fn update_with_psi(
+        &mut self,
+        now: Duration,
+        state: &RigidState,
+        psi: impl FnOnce() -> f64,
+    ) -> Option<MocapSample> {
         if now >= self.next_capture {
             let noise = Vector3::new(
                 gauss(&mut self.rng, self.profile.pos_noise_m),
                 gauss(&mut self.rng, self.profile.pos_noise_m),
                 gauss(&mut self.rng, self.profile.pos_noise_m),
             );
-            let psi = wrap_pi(state.euler().psi + gauss(&mut self.rng, self.profile.psi_noise_rad));
+            let psi = wrap_pi(psi() + gauss(&mut self.rng, self.profile.psi_noise_rad));
             let lost = self.profile.dropout_prob > 0.0
                 && self.dropout_rng.random::<f64>() < self.profile.dropout_prob;
             if !lost {

@@ -36,7 +36,7 @@ use nalgebra::Vector3;
 use protocol::{FailsafeState, Setpoint};
 
 use crate::disturbance::{
-    Delta, PerturbationEval, beta_order, gate_of, is_zero, signal_value, wrench_with,
+    Delta, PerturbationEval, SignalEval, beta_order, is_zero, signal_value, wrench_with,
 };
 use crate::faults::{FaultPlan, IMU_SPIKE_RAD_S};
 use crate::metrics::{
@@ -150,6 +150,8 @@ pub struct SimVehicle<'a> {
     imu: Imu,
     mocap: Mocap,
     perturbation: PerturbationEval<'a>,
+    /// The reference's z_d prepared for the airborne test of every tick.
+    ref_z: SignalEval<'a>,
     gravity: Vector3<f64>,
     prev_vel: Vector3<f64>,
     acc: MetricsAccumulator,
@@ -199,6 +201,7 @@ impl<'a> SimVehicle<'a> {
             imu: Imu::new(cfg.profile.imu, cfg.seed),
             mocap: Mocap::new(cfg.profile.mocap, cfg.seed),
             perturbation: PerturbationEval::new(&scenario.perturbation),
+            ref_z: SignalEval::new(&scenario.reference.z),
             gravity: Vector3::new(0.0, 0.0, cfg.body.gravity),
             prev_vel: start.vel,
             acc: MetricsAccumulator::new(perturbed),
@@ -269,7 +272,8 @@ impl<'a> SimVehicle<'a> {
             }
             r
         });
-        let mut pose = self.mocap.update(now, &state);
+        // The yaw of this state's Euler attitude, taken above (a capture needs it).
+        let mut pose = self.mocap.update_with_psi(now, &state, || euler.psi);
         if let Some(p) = &mut pose {
             match self.last_pose {
                 // The content of the last pose before the fault, the stamp of this one.
@@ -351,9 +355,9 @@ impl<'a> SimVehicle<'a> {
     ) {
         self.last_t_in_window = Some(t);
         let pwm_pct = duty.map(|d| 100.0 * d);
-        // Only the reference altitude is needed every tick; the full sample (four signals,
-        // derivatives 0..=4 each) only at the sample ticks. Same formulas, same value.
-        let ref_airborne = signal_value(&self.scenario.reference.z, t) <= -AIRBORNE_Z_M;
+        // Only the reference altitude is needed every tick, in closed form where it has one;
+        // the values of the four signals only at the sample ticks. Same formulas, same value.
+        let ref_airborne = self.ref_z.value(t) <= -AIRBORNE_Z_M;
         self.acc.observe_tick(&TickObservation {
             t,
             pwm_pct,
@@ -368,15 +372,15 @@ impl<'a> SimVehicle<'a> {
             return;
         }
         self.next_sample = (t / SAMPLE_PERIOD_S + 1e-6).floor() as u64 + 1;
-        let r = self.scenario.reference.sample(t);
+        // The entries 0 of `reference.sample(t)`, bit for bit, without the derivatives.
+        let [x_d, y_d, z_d, psi_d] = self.scenario.reference.values(t);
         let sp = obs.setpoint.unwrap_or_default();
         let b = obs.beta12.map(f64::from);
-        let channels = beta_order(&self.scenario.perturbation);
         let s = Sample {
             t,
-            pos_d: [r.x[0], r.y[0], r.z[0]],
+            pos_d: [x_d, y_d, z_d],
             pos: state.pos.into(),
-            psi_d: r.psi[0],
+            psi_d,
             psi: e.psi,
             theta_d: f64::from(sp.theta_d),
             phi_d: f64::from(sp.phi_d),
@@ -391,7 +395,8 @@ impl<'a> SimVehicle<'a> {
             tau_psi_tilde: f64::from(sp.tau_psi_tilde),
             pwm_pct,
             delta: *delta,
-            gate: channels.map(|c| gate_of(c, t)),
+            // This tick's perturbation was taken at `t`: its gates are reused.
+            gate: self.perturbation.gates_beta(t),
             beta: [
                 b[0],
                 b[1],

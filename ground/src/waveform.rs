@@ -652,6 +652,116 @@ mod tests {
         assert!(bad.is_err());
     }
 
+    /// The signals of the built-in scenarios and one of every other block, nested.
+    fn zoo() -> Vec<Signal> {
+        let r18 = crate::trajectory::Reference::paper18();
+        let r15 = crate::trajectory::Reference::paper15();
+        let p17 = crate::scenario::Perturbation::paper17();
+        let mut v = vec![
+            r18.x, r18.y, r18.z, r18.psi, r15.x, r15.y, r15.z, p17.x, p17.y, p17.z, p17.psi,
+        ];
+        v.push(Signal::product(vec![
+            Signal::Rise { t0: 3.0, p: 2.0 },
+            Signal::sum(vec![
+                Signal::Step {
+                    value: -0.5,
+                    t0: 2.0,
+                    rise_s: 1.5,
+                },
+                Signal::Ramp {
+                    slope: 0.5,
+                    t0: 1.0,
+                    t1: Some(3.0),
+                },
+                Signal::Table {
+                    points: vec![[0.0, 1.0], [2.0, 3.0], [4.0, -1.0]],
+                },
+                Signal::Sin {
+                    amp: 0.7,
+                    omega: 1.3,
+                    omega_per_pi: 5.0,
+                    phase: 0.4,
+                },
+            ]),
+            Signal::gate(5.0, 95.0, -0.95, 30.0),
+            Signal::product(vec![]),
+            Signal::constant(-0.0),
+        ]));
+        v.push(Signal::product(vec![Signal::constant(0.0), Signal::constant(-1.0)]));
+        v.push(Signal::product(vec![
+            Signal::constant(f64::MAX),
+            Signal::sin_per_pi(1e300, 5.0),
+        ]));
+        // A first factor that overflows: the product takes the plain multiply (0 · ∞ = NaN).
+        let inf = Signal::product(vec![Signal::constant(f64::MAX), Signal::constant(10.0)]);
+        v.push(Signal::product(vec![inf, Signal::constant(2.0)]));
+        v
+    }
+
+    /// The times of a 100 s flight at 1 kHz and some beyond.
+    fn times() -> impl Iterator<Item = f64> {
+        (-2000..=110_000).map(|i| f64::from(i) * 1e-3)
+    }
+
+    /// Product as it was before its first factor skipped the multiply by 1: the plain fold.
+    fn eval_plain(s: &Signal, t: f64) -> Deriv {
+        match s {
+            Signal::Sum { terms } => terms
+                .iter()
+                .fold([0.0; 5], |acc, s| deriv_add(&acc, &eval_plain(s, t))),
+            Signal::Product { factors } => factors
+                .iter()
+                .fold(ONE, |acc, s| deriv_mul(&acc, &eval_plain(s, t))),
+            Signal::Gate { t1, t2, p1, p2 } => {
+                // tanh_deriv with libm's tanh everywhere.
+                let tanh = |t0: f64, p: f64| {
+                    let th = (p * (t - t0)).tanh();
+                    let s = 1.0 - th * th;
+                    [
+                        th,
+                        p * s,
+                        p * p * (-2.0 * th * s),
+                        p.powi(3) * (s * (6.0 * th * th - 2.0)),
+                        p.powi(4) * (s * (16.0 * th - 24.0 * th * th * th)),
+                    ]
+                };
+                let mut on = tanh(*t1, *p1);
+                on[0] += 1.0;
+                let mut off = tanh(*t2, *p2).map(|v| -v);
+                off[0] += 1.0;
+                deriv_mul(&on, &off).map(|v| v * 0.25)
+            }
+            _ => s.eval(t),
+        }
+    }
+
+    #[test]
+    fn tanh_exact_is_libm_tanh_bit_for_bit() {
+        // Past ±19.5 libm's tanh is ±1 exactly; below, tanh_exact calls it.
+        for i in 0..2_000_000 {
+            let x = 19.0 + f64::from(i) * 1e-4;
+            for x in [x, -x] {
+                assert_eq!(tanh_exact(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+            }
+        }
+        for x in [19.5, f64::MAX, f64::INFINITY, 1e300, 0.0, -0.0, 3.0] {
+            assert_eq!(tanh_exact(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+            assert_eq!(tanh_exact(-x).to_bits(), (-x).tanh().to_bits(), "x = {x}");
+        }
+    }
+
+    #[test]
+    fn value_and_eval_fast_paths_are_bit_identical_to_the_plain_tree() {
+        for s in zoo() {
+            for t in times() {
+                let want = eval_plain(&s, t);
+                let got = s.eval(t);
+                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "{s:?} at {t}");
+                assert_eq!(s.value(t).to_bits(), want[0].to_bits(), "{s:?} at {t}");
+            }
+        }
+    }
+
     #[test]
     fn validate_rejects_non_finite() {
         let s = Signal::sum(vec![Signal::constant(1.0), Signal::constant(f64::NAN)]);

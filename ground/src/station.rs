@@ -31,7 +31,7 @@ use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdi
 use crate::response_delay::ResponseDelay;
 use crate::scenario::Scenario;
 use crate::takeoff_gate::TakeoffGate;
-use crate::trajectory::RefSample;
+use crate::trajectory::{RefSample, SampleMemo};
 use crate::uplink_latency::{DelayReport, UplinkLatency, UplinkLatencyStats};
 use crate::vehicle_link::{LinkState, VehicleLink};
 use crate::waveform::Deriv;
@@ -350,6 +350,8 @@ pub struct Station {
     est: PoseEstimate,
     output: GroundOutput,
     reference: RefSample,
+    /// The scenario reference's last samples ([`Station::reference_at`] asks for some twice).
+    reference_memo: SampleMemo,
     setpoint: Option<Setpoint>,
     next_setpoint: Option<Duration>,
     next_heartbeat: Duration,
@@ -438,6 +440,7 @@ impl Station {
             est: PoseEstimate::default(),
             output: GroundOutput::default(),
             reference: RefSample::default(),
+            reference_memo: SampleMemo::default(),
             setpoint: None,
             next_setpoint: None,
             next_heartbeat: Duration::ZERO,
@@ -906,7 +909,7 @@ impl Station {
         }
     }
 
-    fn reference_at(&self, now: Duration) -> RefSample {
+    fn reference_at(&mut self, now: Duration) -> RefSample {
         match self.phase {
             MissionPhase::Flying if self.hold.is_some() => match &self.hold {
                 Some(h) => self.hold_reference(h, now),
@@ -923,7 +926,7 @@ impl Station {
                 }
                 None => {
                     let t = self.mission_time(now).unwrap_or(0.0).min(self.duration());
-                    self.scenario.reference.sample(t)
+                    self.reference_memo.sample(&self.scenario.reference, t)
                 }
             },
             MissionPhase::Landing => match &self.landing {

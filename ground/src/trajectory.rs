@@ -115,10 +115,54 @@ impl Reference {
     }
 }
 
+/// The last two samples of a reference, by time: [`Reference::sample`] is a pure function of
+/// `t`, so a sample asked for again at the same `t` (bit for bit) is the one already computed.
+///
+/// The station samples at the pose's arrival, at the look-ahead, and at the capture of the
+/// next pose for its response delay; with a mocap latency of one pose period the capture is
+/// the previous arrival, whose sample this keeps.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SampleMemo {
+    /// (t as bits, its sample), the older of the two first.
+    entries: [Option<(u64, RefSample)>; 2],
+}
+
+impl SampleMemo {
+    /// `reference.sample(t)`, from the memo if `t` is one of the last two times.
+    pub fn sample(&mut self, reference: &Reference, t: f64) -> RefSample {
+        let key = t.to_bits();
+        if let Some((_, r)) = self.entries.iter().flatten().find(|(k, _)| *k == key) {
+            return *r;
+        }
+        let r = reference.sample(t);
+        self.entries = [self.entries[1], Some((key, r))];
+        r
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use core::f64::consts::PI;
+
+    #[test]
+    fn sample_memo_gives_the_sample_of_its_time() {
+        let r = Reference::paper18();
+        let mut memo = SampleMemo::default();
+        // Arrival, look-ahead, then the next capture at the previous arrival, and so on.
+        for k in 0..2_000u32 {
+            let now = f64::from(k) * 0.01;
+            for t in [now - 0.01, now, now + 0.013] {
+                assert_eq!(memo.sample(&r, t), r.sample(t), "t = {t}");
+            }
+        }
+        // Keyed by the bits: −0 and +0 are two times, each with its own sample.
+        for t in [0.0, -0.0, 0.0] {
+            let want = r.sample(t);
+            let got = memo.sample(&r, t);
+            assert_eq!(got.x.map(f64::to_bits), want.x.map(f64::to_bits), "t = {t}");
+        }
+    }
 
     #[test]
     fn paper15_matches_equation() {

@@ -309,14 +309,13 @@ impl Signal {
                 (0.0 + on * off) * 0.25
             }
             Signal::Rise { t0, p } => (tanh_exact(p * (t - t0)) + 1.0) * 0.5,
-            Signal::Step { .. }
-            | Signal::Ramp { .. }
-            | Signal::Table { .. }
-            | Signal::Poly(_) => self.eval(t)[0],
+            Signal::Step { .. } | Signal::Ramp { .. } | Signal::Table { .. } | Signal::Poly(_) => {
+                self.eval(t)[0]
+            }
             Signal::Sum { terms } => terms.iter().fold(0.0, |acc, s| acc + s.value(t)),
-            Signal::Product { factors } => factors
-                .iter()
-                .fold(1.0, |acc, s| 0.0 + acc * s.value(t)),
+            Signal::Product { factors } => {
+                factors.iter().fold(1.0, |acc, s| 0.0 + acc * s.value(t))
+            }
         }
     }
 
@@ -687,7 +686,10 @@ mod tests {
             Signal::product(vec![]),
             Signal::constant(-0.0),
         ]));
-        v.push(Signal::product(vec![Signal::constant(0.0), Signal::constant(-1.0)]));
+        v.push(Signal::product(vec![
+            Signal::constant(0.0),
+            Signal::constant(-1.0),
+        ]));
         v.push(Signal::product(vec![
             Signal::constant(f64::MAX),
             Signal::sin_per_pi(1e300, 5.0),
@@ -756,7 +758,11 @@ mod tests {
             for t in times() {
                 let want = eval_plain(&s, t);
                 let got = s.eval(t);
-                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "{s:?} at {t}");
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "{s:?} at {t}"
+                );
                 assert_eq!(s.value(t).to_bits(), want[0].to_bits(), "{s:?} at {t}");
             }
         }

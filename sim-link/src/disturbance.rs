@@ -118,7 +118,10 @@ enum Channel<'a> {
         gate: usize,
     },
     /// scale · gates[gate]: `Product[Const, Gate]`, e.g. the reference altitude of (15), (18).
-    ScaledGate { scale: f64, gate: usize },
+    ScaledGate {
+        scale: f64,
+        gate: usize,
+    },
     Tree(&'a Signal),
 }
 
@@ -136,12 +139,10 @@ impl<'a> Channel<'a> {
         match s {
             Signal::Const { value } => Channel::Const(*value),
             Signal::Product { factors } => match factors.as_slice() {
-                [Signal::Const { value }, Signal::Gate { t1, t2, p1, p2 }] => {
-                    Channel::ScaledGate {
-                        scale: *value,
-                        gate: gate_index(*t1, *t2, *p1, *p2),
-                    }
-                }
+                [Signal::Const { value }, Signal::Gate { t1, t2, p1, p2 }] => Channel::ScaledGate {
+                    scale: *value,
+                    gate: gate_index(*t1, *t2, *p1, *p2),
+                },
                 [Signal::Sum { terms }, Signal::Gate { t1, t2, p1, p2 }] => {
                     match terms.as_slice() {
                         [
@@ -233,8 +234,8 @@ impl<'a> PerturbationEval<'a> {
     /// Prepares `p` for [`Self::at`].
     pub fn new(p: &'a Perturbation) -> Self {
         let mut gates: Vec<[f64; 4]> = Vec::new();
-        let channels = [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi]
-            .map(|s| Channel::prepare(s, &mut gates));
+        let channels =
+            [&p.x, &p.y, &p.z, &p.phi, &p.theta, &p.psi].map(|s| Channel::prepare(s, &mut gates));
         let gate_values = vec![0.0; gates.len()];
         Self {
             channels,

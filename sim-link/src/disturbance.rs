@@ -408,6 +408,46 @@ mod tests {
     }
 
     #[test]
+    fn scaled_gate_and_reused_gates_are_bit_for_bit() {
+        // A `const · gate` channel (the closed form of the references' z_d) and a tree.
+        let mut p = Perturbation::paper17();
+        p.theta = Signal::product(vec![
+            Signal::constant(-0.5),
+            Signal::gate(5.0, 95.0, 0.95, 0.95),
+        ]);
+        p.phi = Signal::product(vec![
+            Signal::Rise { t0: 30.0, p: 2.0 },
+            Signal::sin_per_pi(0.1, 3.0),
+        ]);
+        let mut prepared = PerturbationEval::new(&p);
+        assert!(matches!(prepared.channels[4], Channel::ScaledGate { .. }));
+        assert_eq!(prepared.gates.len(), 2, "(17)'s gate and θ's");
+        let bits = |g: [f64; 6]| g.map(f64::to_bits);
+        for i in 0..=22_000 {
+            let t = i as f64 * 0.005 - 5.0;
+            let want = beta_order(&p).map(|c| gate_of(c, t));
+            // Before this tick's perturbation (computed afresh), then after it (reused).
+            assert_eq!(bits(prepared.gates_beta(t)), bits(want), "t={t}");
+            let d = prepared.at(t);
+            assert_eq!(d.theta.to_bits(), signal_value(&p.theta, t).to_bits(), "t={t}");
+            assert_eq!(bits(prepared.gates_beta(t)), bits(want), "t={t}");
+        }
+        // A single signal prepared on its own: the reference altitudes of (15), (18) and others.
+        let r = ground::trajectory::Reference::paper18();
+        for s in [&r.z, &r.x, &r.psi, &p.phi, &p.x] {
+            let one = SignalEval::new(s);
+            for i in 0..=22_000 {
+                let t = i as f64 * 0.005 - 5.0;
+                assert_eq!(one.value(t).to_bits(), signal_value(s, t).to_bits(), "t={t}");
+            }
+        }
+        assert!(matches!(
+            SignalEval::new(&r.z).channel,
+            Channel::ScaledGate { .. }
+        ));
+    }
+
+    #[test]
     fn tanh_shortcut_is_exact() {
         for x in [19.5f64, 20.0, 50.0, 1e6] {
             assert_eq!(x.tanh(), 1.0);

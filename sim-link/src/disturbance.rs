@@ -429,7 +429,11 @@ mod tests {
             // Before this tick's perturbation (computed afresh), then after it (reused).
             assert_eq!(bits(prepared.gates_beta(t)), bits(want), "t={t}");
             let d = prepared.at(t);
-            assert_eq!(d.theta.to_bits(), signal_value(&p.theta, t).to_bits(), "t={t}");
+            assert_eq!(
+                d.theta.to_bits(),
+                signal_value(&p.theta, t).to_bits(),
+                "t={t}"
+            );
             assert_eq!(bits(prepared.gates_beta(t)), bits(want), "t={t}");
         }
         // A single signal prepared on its own: the reference altitudes of (15), (18) and others.
@@ -438,7 +442,11 @@ mod tests {
             let one = SignalEval::new(s);
             for i in 0..=22_000 {
                 let t = i as f64 * 0.005 - 5.0;
-                assert_eq!(one.value(t).to_bits(), signal_value(s, t).to_bits(), "t={t}");
+                assert_eq!(
+                    one.value(t).to_bits(),
+                    signal_value(s, t).to_bits(),
+                    "t={t}"
+                );
             }
         }
         assert!(matches!(

@@ -211,8 +211,10 @@ impl Signal {
         Signal::Product { factors }
     }
 
-    /// Value and derivatives 0..=4 at time `t` \[s\].
-    pub fn eval(&self, t: f64) -> Deriv {
+    /// [`Self::eval`] of a block, inlined into the sum or product that holds it (no call per
+    /// leaf); a sum or product is a call of [`Self::eval`].
+    #[inline(always)]
+    fn eval_part(&self, t: f64) -> Deriv {
         match self {
             Signal::Const { value } => [*value, 0.0, 0.0, 0.0, 0.0],
             Signal::Sin {
@@ -266,9 +268,16 @@ impl Signal {
             }
             Signal::Table { points } => table_deriv(points, t),
             Signal::Poly(p) => p.eval(t),
+            Signal::Sum { .. } | Signal::Product { .. } => self.eval(t),
+        }
+    }
+
+    /// Value and derivatives 0..=4 at time `t` \[s\].
+    pub fn eval(&self, t: f64) -> Deriv {
+        match self {
             Signal::Sum { terms } => terms
                 .iter()
-                .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
+                .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval_part(t))),
             Signal::Product { factors } => {
                 let mut rest = factors.iter();
                 let Some(first) = rest.next() else {
@@ -277,14 +286,15 @@ impl Signal {
                 // The fold starts with `deriv_mul(&ONE, &f)`, whose entry n is
                 // `0 + f[n] + Σ 0·f[..]`: for finite f the zero terms add ±0 to a sum that
                 // started at +0, which changes nothing, so it is `0 + f[n]` exactly.
-                let f = first.eval(t);
+                let f = first.eval_part(t);
                 let acc = if f.iter().all(|v| v.is_finite()) {
                     f.map(|v| 0.0 + v)
                 } else {
                     deriv_mul(&ONE, &f)
                 };
-                rest.fold(acc, |acc, s| deriv_mul(&acc, &s.eval(t)))
+                rest.fold(acc, |acc, s| deriv_mul(&acc, &s.eval_part(t)))
             }
+            _ => self.eval_part(t),
         }
     }
 

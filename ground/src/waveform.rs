@@ -22,6 +22,9 @@ const BINOM: [[f64; 5]; 5] = [
     [1.0, 4.0, 6.0, 4.0, 1.0],
 ];
 
+/// The constant 1 with its (zero) derivatives: the empty product.
+const ONE: Deriv = [1.0, 0.0, 0.0, 0.0, 0.0];
+
 /// Derivatives of a product, `(f g)^(n) = Σ_k C(n,k) f^(k) g^(n-k)`.
 pub fn deriv_mul(f: &Deriv, g: &Deriv) -> Deriv {
     let mut out = [0.0; 5];
@@ -48,13 +51,28 @@ pub fn deriv_add(f: &Deriv, g: &Deriv) -> Deriv {
 /// `T'' = -2T(1-T²)`, `T''' = (1-T²)(6T²-2)`, `T'''' = (1-T²)(16T - 24T³)`;
 /// the chain rule multiplies the k-th derivative by `p^k`.
 pub fn tanh_deriv(t: f64, t0: f64, p: f64) -> Deriv {
-    let th = (p * (t - t0)).tanh();
+    let th = tanh_exact(p * (t - t0));
     let s = 1.0 - th * th;
     let d1 = s;
     let d2 = -2.0 * th * s;
     let d3 = s * (6.0 * th * th - 2.0);
     let d4 = s * (16.0 * th - 24.0 * th * th * th);
     [th, p * d1, p * p * d2, p.powi(3) * d3, p.powi(4) * d4]
+}
+
+/// Beyond this |x| libm's `tanh(x)` is exactly ±1 in f64 (1 − tanh x < 2·e⁻³⁹ ≈ 2.3e-17, under
+/// half an ulp of 1, from |x| ≈ 19.1 on): see [`tanh_exact`].
+pub const TANH_SATURATED: f64 = 19.5;
+
+/// `x.tanh()`, bit for bit, without the libm call where the result is exactly ±1
+/// (|x| ≥ [`TANH_SATURATED`]): the gates (16) of a 100 s mission sit there most of the time.
+#[inline]
+pub fn tanh_exact(x: f64) -> f64 {
+    if x.abs() >= TANH_SATURATED {
+        x.signum()
+    } else {
+        x.tanh()
+    }
 }
 
 /// A composable scalar signal of time `t` [s since mission start].
@@ -193,8 +211,10 @@ impl Signal {
         Signal::Product { factors }
     }
 
-    /// Value and derivatives 0..=4 at time `t` \[s\].
-    pub fn eval(&self, t: f64) -> Deriv {
+    /// [`Self::eval`] of a block, inlined into the sum or product that holds it (no call per
+    /// leaf); a sum or product is a call of [`Self::eval`].
+    #[inline(always)]
+    fn eval_part(&self, t: f64) -> Deriv {
         match self {
             Signal::Const { value } => [*value, 0.0, 0.0, 0.0, 0.0],
             Signal::Sin {
@@ -248,20 +268,65 @@ impl Signal {
             }
             Signal::Table { points } => table_deriv(points, t),
             Signal::Poly(p) => p.eval(t),
-            Signal::Sum { terms } => terms
-                .iter()
-                .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval(t))),
-            Signal::Product { factors } => {
-                factors.iter().fold([1.0, 0.0, 0.0, 0.0, 0.0], |acc, s| {
-                    deriv_mul(&acc, &s.eval(t))
-                })
-            }
+            Signal::Sum { .. } | Signal::Product { .. } => self.eval(t),
         }
     }
 
-    /// Value only at time `t` \[s\].
+    /// Value and derivatives 0..=4 at time `t` \[s\].
+    pub fn eval(&self, t: f64) -> Deriv {
+        match self {
+            Signal::Sum { terms } => terms
+                .iter()
+                .fold([0.0; 5], |acc, s| deriv_add(&acc, &s.eval_part(t))),
+            Signal::Product { factors } => {
+                let mut rest = factors.iter();
+                let Some(first) = rest.next() else {
+                    return ONE;
+                };
+                // The fold starts with `deriv_mul(&ONE, &f)`, whose entry n is
+                // `0 + f[n] + Σ 0·f[..]`: for finite f the zero terms add ±0 to a sum that
+                // started at +0, which changes nothing, so it is `0 + f[n]` exactly.
+                let f = first.eval_part(t);
+                let acc = if f.iter().all(|v| v.is_finite()) {
+                    f.map(|v| 0.0 + v)
+                } else {
+                    deriv_mul(&ONE, &f)
+                };
+                rest.fold(acc, |acc, s| deriv_mul(&acc, &s.eval_part(t)))
+            }
+            _ => self.eval_part(t),
+        }
+    }
+
+    /// Value only at time `t` \[s\]: exactly `self.eval(t)[0]`, bit for bit, without the
+    /// derivatives. Entry 0 of a sum, a product and the gate (16) depends on the entries 0 of
+    /// their parts alone, so this repeats those operations on them in the same order.
     pub fn value(&self, t: f64) -> f64 {
-        self.eval(t)[0]
+        match self {
+            Signal::Const { value } => *value,
+            Signal::Sin {
+                amp,
+                omega,
+                omega_per_pi,
+                phase,
+            } => {
+                let w = omega + omega_per_pi / core::f64::consts::PI;
+                amp * (w * t + phase).sin_cos().0
+            }
+            Signal::Gate { t1, t2, p1, p2 } => {
+                let on = tanh_exact(p1 * (t - t1)) + 1.0;
+                let off = -tanh_exact(p2 * (t - t2)) + 1.0;
+                (0.0 + on * off) * 0.25
+            }
+            Signal::Rise { t0, p } => (tanh_exact(p * (t - t0)) + 1.0) * 0.5,
+            Signal::Step { .. } | Signal::Ramp { .. } | Signal::Table { .. } | Signal::Poly(_) => {
+                self.eval(t)[0]
+            }
+            Signal::Sum { terms } => terms.iter().fold(0.0, |acc, s| acc + s.value(t)),
+            Signal::Product { factors } => {
+                factors.iter().fold(1.0, |acc, s| 0.0 + acc * s.value(t))
+            }
+        }
     }
 
     /// True if the signal is C⁴ everywhere, as a reference must be (law (9) uses h⁽⁴⁾): every
@@ -594,6 +659,123 @@ mod tests {
         assert_eq!(w.s, want);
         let bad: Result<W, _> = toml::from_str(r#"s = { type = "cosine", amp = 1.0 }"#);
         assert!(bad.is_err());
+    }
+
+    /// The signals of the built-in scenarios and one of every other block, nested.
+    fn zoo() -> Vec<Signal> {
+        let r18 = crate::trajectory::Reference::paper18();
+        let r15 = crate::trajectory::Reference::paper15();
+        let p17 = crate::scenario::Perturbation::paper17();
+        let mut v = vec![
+            r18.x, r18.y, r18.z, r18.psi, r15.x, r15.y, r15.z, p17.x, p17.y, p17.z, p17.psi,
+        ];
+        v.push(Signal::product(vec![
+            Signal::Rise { t0: 3.0, p: 2.0 },
+            Signal::sum(vec![
+                Signal::Step {
+                    value: -0.5,
+                    t0: 2.0,
+                    rise_s: 1.5,
+                },
+                Signal::Ramp {
+                    slope: 0.5,
+                    t0: 1.0,
+                    t1: Some(3.0),
+                },
+                Signal::Table {
+                    points: vec![[0.0, 1.0], [2.0, 3.0], [4.0, -1.0]],
+                },
+                Signal::Sin {
+                    amp: 0.7,
+                    omega: 1.3,
+                    omega_per_pi: 5.0,
+                    phase: 0.4,
+                },
+            ]),
+            Signal::gate(5.0, 95.0, -0.95, 30.0),
+            Signal::product(vec![]),
+            Signal::constant(-0.0),
+        ]));
+        v.push(Signal::product(vec![
+            Signal::constant(0.0),
+            Signal::constant(-1.0),
+        ]));
+        v.push(Signal::product(vec![
+            Signal::constant(f64::MAX),
+            Signal::sin_per_pi(1e300, 5.0),
+        ]));
+        // A first factor that overflows: the product takes the plain multiply (0 · ∞ = NaN).
+        let inf = Signal::product(vec![Signal::constant(f64::MAX), Signal::constant(10.0)]);
+        v.push(Signal::product(vec![inf, Signal::constant(2.0)]));
+        v
+    }
+
+    /// The times of a 100 s flight at 1 kHz and some beyond.
+    fn times() -> impl Iterator<Item = f64> {
+        (-2000..=110_000).map(|i| f64::from(i) * 1e-3)
+    }
+
+    /// Product as it was before its first factor skipped the multiply by 1: the plain fold.
+    fn eval_plain(s: &Signal, t: f64) -> Deriv {
+        match s {
+            Signal::Sum { terms } => terms
+                .iter()
+                .fold([0.0; 5], |acc, s| deriv_add(&acc, &eval_plain(s, t))),
+            Signal::Product { factors } => factors
+                .iter()
+                .fold(ONE, |acc, s| deriv_mul(&acc, &eval_plain(s, t))),
+            Signal::Gate { t1, t2, p1, p2 } => {
+                // tanh_deriv with libm's tanh everywhere.
+                let tanh = |t0: f64, p: f64| {
+                    let th = (p * (t - t0)).tanh();
+                    let s = 1.0 - th * th;
+                    [
+                        th,
+                        p * s,
+                        p * p * (-2.0 * th * s),
+                        p.powi(3) * (s * (6.0 * th * th - 2.0)),
+                        p.powi(4) * (s * (16.0 * th - 24.0 * th * th * th)),
+                    ]
+                };
+                let mut on = tanh(*t1, *p1);
+                on[0] += 1.0;
+                let mut off = tanh(*t2, *p2).map(|v| -v);
+                off[0] += 1.0;
+                deriv_mul(&on, &off).map(|v| v * 0.25)
+            }
+            _ => s.eval(t),
+        }
+    }
+
+    #[test]
+    fn tanh_exact_is_libm_tanh_bit_for_bit() {
+        // Past ±19.5 libm's tanh is ±1 exactly; below, tanh_exact calls it.
+        for i in 0..2_000_000 {
+            let x = 19.0 + f64::from(i) * 1e-4;
+            for x in [x, -x] {
+                assert_eq!(tanh_exact(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+            }
+        }
+        for x in [19.5, f64::MAX, f64::INFINITY, 1e300, 0.0, -0.0, 3.0] {
+            assert_eq!(tanh_exact(x).to_bits(), x.tanh().to_bits(), "x = {x}");
+            assert_eq!(tanh_exact(-x).to_bits(), (-x).tanh().to_bits(), "x = {x}");
+        }
+    }
+
+    #[test]
+    fn value_and_eval_fast_paths_are_bit_identical_to_the_plain_tree() {
+        for s in zoo() {
+            for t in times() {
+                let want = eval_plain(&s, t);
+                let got = s.eval(t);
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "{s:?} at {t}"
+                );
+                assert_eq!(s.value(t).to_bits(), want[0].to_bits(), "{s:?} at {t}");
+            }
+        }
     }
 
     #[test]

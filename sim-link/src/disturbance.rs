@@ -47,9 +47,11 @@ impl Delta {
 
 /// Value of a scenario signal at `t` [s] without its derivatives.
 ///
-/// `Signal::value` evaluates derivatives 0..=4 through the product rule and keeps only
-/// the first; the perturbation is needed 1000 times per simulated second and only as a
-/// value, so this walks the same tree and computes the value alone (same formulas).
+/// The perturbation is needed 1000 times per simulated second and only as a value, so this
+/// walks the tree and computes the value alone. It predates `Signal::value` (ground's
+/// value-only path, which takes `sin_cos().0` where this takes `sin()`); the two are kept
+/// apart because the flights' pinned figures were measured with this one, and merging them
+/// would first need a bit-for-bit comparison over the scenarios' perturbations.
 pub fn signal_value(signal: &Signal, t: f64) -> f64 {
     match signal {
         Signal::Const { value } => *value,

@@ -23,7 +23,13 @@ fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usiz
     protocol::encode(m, seq, out).expect("encodes")
 }
 
-#[test]
+fn main() {
+    counting_alloc::run(
+        "vehicle_pipeline_and_sim_backend_do_not_allocate",
+        vehicle_pipeline_and_sim_backend_do_not_allocate,
+    );
+}
+
 fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     // Everything the loop owns is built first.
     // The Mahony estimator (the default): the one with the most state and arithmetic per sample.

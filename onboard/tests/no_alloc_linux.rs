@@ -29,7 +29,13 @@ fn counted(what: &str, f: impl FnOnce()) {
     assert_eq!(counting_alloc::stop(), 0, "{what} allocated");
 }
 
-#[test]
+fn main() {
+    counting_alloc::run(
+        "linux_backends_watchdog_and_preflight_do_not_allocate_per_tick",
+        linux_backends_watchdog_and_preflight_do_not_allocate_per_tick,
+    );
+}
+
 fn linux_backends_watchdog_and_preflight_do_not_allocate_per_tick() {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

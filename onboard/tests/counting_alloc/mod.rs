@@ -1,6 +1,10 @@
 //! A counting global allocator for the no-allocation tests: it forwards every call to `System`
 //! and counts allocations between [`start`] and [`stop`]. Included by each such test binary
 //! (`mod counting_alloc;`), whose allocator it becomes.
+//!
+//! The count is process-wide, so it covers threads the code under test spawns (the motor
+//! watchdog). That is why these binaries run without libtest's harness (`harness = false` in
+//! onboard/Cargo.toml, [`run`] as `main`): the harness's own threads would be counted too.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -45,4 +49,22 @@ pub fn start() {
 pub fn stop() -> u64 {
     COUNTING.store(false, Ordering::SeqCst);
     ALLOCS.load(Ordering::SeqCst)
+}
+
+/// A harness-less test's `main`: runs `test` unless a name filter given on the command line
+/// (`cargo test -- FILTER`) excludes it, and answers `--list` as libtest does. A failing test
+/// panics, which exits non-zero, which `cargo test` reports as a failure.
+pub fn run(name: &str, test: fn()) {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|a| a == "--list") {
+        println!("{name}: test");
+        return;
+    }
+    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
+    if !filters.is_empty() && !filters.iter().any(|f| name.contains(f.as_str())) {
+        println!("test {name} ... filtered out");
+        return;
+    }
+    test();
+    println!("test {name} ... ok");
 }

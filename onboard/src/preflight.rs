@@ -4,8 +4,11 @@
 //! * **gyro calibrated**: the Linux IMU's start-up bias calibration (`linux.gyro_cal_s`) is done;
 //! * **gyro still**: every gyro sample of the last second below `gyro_still_rad_s` (a vehicle
 //!   carried or wobbling on the pad, or a gyro with a large offset, is not armed);
-//! * **loop healthy**: at most `max_missed_ticks` deadlines missed in the last second, and the
-//!   worst compute time in it below the period;
+//! * **loop healthy**: at most `max_missed_ticks` deadlines missed in the last second, and at
+//!   most as many ticks whose compute time exceeded the period. Counted, not "any": one tick
+//!   stretched by the scheduler on a shared machine is not a loop that cannot keep up (a single
+//!   1.36 ms tick once refused an Arm in CI), while a loop that regularly overruns is refused
+//!   within the second;
 //! * **PWM writes working**: no failed motor write in the last second;
 //! * **link present**: the serial port is open;
 //! * **battery above threshold** (with a `[battery]` source): a fresh pack voltage at or above
@@ -31,7 +34,8 @@ pub struct PreflightConfig {
     pub enabled: bool,
     /// Largest gyro rate on any axis in the last second to count as still \[rad/s\].
     pub gyro_still_rad_s: f64,
-    /// Most deadlines the loop may miss in the last second to arm [ticks], 0..=1000.
+    /// Most deadlines the loop may miss in the last second to arm [ticks], 0..=1000; also the
+    /// most ticks whose compute time may exceed the period in it.
     pub max_missed_ticks: u64,
     /// Most deadlines the loop may miss in any second in flight [ticks], 1..=1000: above it the
     /// vehicle lands ([`Preflight::loop_failing`]). 0 = never. Larger than `max_missed_ticks`:
@@ -86,8 +90,14 @@ pub enum PreflightRefusal {
     GyroNotStill { rate: f64, limit: f64 },
     /// Deadlines missed in the last second.
     LoopMissedTicks { missed: u64, limit: u64 },
-    /// The worst compute time of the last second exceeded the period.
-    LoopOverrun { compute: Duration, period: Duration },
+    /// More ticks of the last second than allowed took longer than the period; `compute` is
+    /// the worst of them.
+    LoopOverrun {
+        overruns: u64,
+        limit: u64,
+        compute: Duration,
+        period: Duration,
+    },
     /// Motor writes failed in the last second.
     PwmWritesFailing { failed: u64 },
     /// The serial port is not open.
@@ -131,11 +141,16 @@ impl core::fmt::Display for PreflightRefusal {
                 f,
                 "loop unhealthy: {missed} missed ticks in the last second > preflight.max_missed_ticks = {limit}"
             ),
-            Self::LoopOverrun { compute, period } => write!(
+            Self::LoopOverrun {
+                overruns,
+                limit,
+                compute,
+                period,
+            } => write!(
                 f,
-                "loop unhealthy: a tick took {:.0} µs, more than the {:.0} µs period",
+                "loop unhealthy: {overruns} ticks in the last second took longer than the {:.0} µs period (worst {:.0} µs) > preflight.max_missed_ticks = {limit}",
+                period.as_secs_f64() * 1e6,
                 compute.as_secs_f64() * 1e6,
-                period.as_secs_f64() * 1e6
             ),
             Self::PwmWritesFailing { failed } => {
                 write!(f, "PWM writes failing: {failed} in the last second")
@@ -167,6 +182,8 @@ struct Bucket {
     gyro_max: f64,
     missed: u64,
     compute_max: Duration,
+    /// Ticks whose compute time exceeded the period.
+    overruns: u64,
     motor_faults: u64,
 }
 
@@ -244,6 +261,7 @@ impl Preflight {
         }
         b.missed += h.missed;
         b.compute_max = b.compute_max.max(h.compute);
+        b.overruns += u64::from(h.compute > self.period);
         b.motor_faults += h.motor_faults;
         self.link_open = h.link_open;
         self.battery_v = h.battery_v;
@@ -275,13 +293,14 @@ impl Preflight {
             .buckets
             .iter()
             .filter(|b| b.used && b.slot + BUCKETS as u64 > slot && b.slot <= slot);
-        let (mut samples, mut gyro, mut missed, mut compute, mut faults) =
-            (0u64, 0.0f64, 0u64, Duration::ZERO, 0u64);
+        let (mut samples, mut gyro, mut missed, mut compute, mut overruns, mut faults) =
+            (0u64, 0.0f64, 0u64, Duration::ZERO, 0u64, 0u64);
         for b in recent {
             samples += b.imu_samples;
             gyro = gyro.max(b.gyro_max);
             missed += b.missed;
             compute = compute.max(b.compute_max);
+            overruns += b.overruns;
             faults += b.motor_faults;
         }
         if !self.link_open {
@@ -307,8 +326,10 @@ impl Preflight {
                 limit: self.cfg.max_missed_ticks,
             });
         }
-        if compute > self.period {
+        if overruns > self.cfg.max_missed_ticks {
             return Err(PreflightRefusal::LoopOverrun {
+                overruns,
+                limit: self.cfg.max_missed_ticks,
                 compute,
                 period: self.period,
             });
@@ -436,14 +457,27 @@ mod tests {
         run(&mut p, 2411, 3500, |_| healthy([0.0; 3]));
         assert_eq!(p.check(MS * 3499), Ok(()));
 
+        // Overruns: one stretched tick (a scheduling stall) does not refuse, 11 in a second do.
         run(&mut p, 3500, 3501, |_| TickHealth {
             compute: MS * 2,
             ..healthy([0.0; 3])
         });
-        assert!(matches!(
-            p.check(MS * 3500),
-            Err(PreflightRefusal::LoopOverrun { .. })
-        ));
+        assert_eq!(p.check(MS * 3500), Ok(()));
+        run(&mut p, 3501, 3511, |t| TickHealth {
+            compute: MS + Duration::from_micros(t - 3400),
+            ..healthy([0.0; 3])
+        });
+        let e = p.check(MS * 3510).expect_err("11 overruns");
+        assert_eq!(
+            e,
+            PreflightRefusal::LoopOverrun {
+                overruns: 11,
+                limit: 10,
+                compute: MS * 2,
+                period: MS,
+            }
+        );
+        assert!(e.to_string().contains("11 ticks"), "{e}");
         run(&mut p, 3501, 4600, |_| healthy([0.0; 3]));
         run(&mut p, 4600, 4601, |_| TickHealth {
             motor_faults: 4,

@@ -10,6 +10,8 @@
 //! | [`realtime`] | SCHED_FIFO, mlockall, CPU pinning, best effort with a logged fallback | no |
 //! | [`process`] | `vm_rss_kib(pid)`, `wait_timeout(child, limit)` | no |
 //! | [`fd`] | `set_cloexec(fd)`, `set_cloexec_raw(raw_fd)` | no |
+//! | [`waveform`] | the per-block arithmetic of the reference signals (const, sin, gate (16)) with derivatives 0..=4, shared by the ground's `Signal` and the vehicle's preview | yes |
+//! | [`preview_ref`] | the uploaded analytic reference: a bounded node array, its blob format and evaluator | yes |
 //! | [`link_auth`] | key files (keygen, permission check) and persisted link counters (`LinkAuth`) | no |
 
 pub mod angle;
@@ -17,6 +19,8 @@ pub mod backoff;
 pub mod controller_kind;
 pub mod fd;
 pub mod link_auth;
+pub mod preview_ref;
 pub mod process;
 pub mod realtime;
 pub mod signals;
+pub mod waveform;

@@ -12,6 +12,7 @@ pub mod pid;
 pub mod plan;
 pub mod pose;
 pub mod pose_filter;
+pub mod preview_ref;
 pub mod response_delay;
 pub mod scenario;
 pub mod serial_link;

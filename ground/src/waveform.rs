@@ -10,70 +10,10 @@
 
 use serde::Deserialize;
 
-/// Value and time derivatives 0..=4 of a signal at one instant: `[f, f', f'', f''', f'''']`.
-pub type Deriv = [f64; 5];
-
-/// Binomial coefficients C(n, k) for n ≤ 4, used by the Leibniz rule.
-const BINOM: [[f64; 5]; 5] = [
-    [1.0, 0.0, 0.0, 0.0, 0.0],
-    [1.0, 1.0, 0.0, 0.0, 0.0],
-    [1.0, 2.0, 1.0, 0.0, 0.0],
-    [1.0, 3.0, 3.0, 1.0, 0.0],
-    [1.0, 4.0, 6.0, 4.0, 1.0],
-];
-
-/// The constant 1 with its (zero) derivatives: the empty product.
-const ONE: Deriv = [1.0, 0.0, 0.0, 0.0, 0.0];
-
-/// Derivatives of a product, `(f g)^(n) = Σ_k C(n,k) f^(k) g^(n-k)`.
-pub fn deriv_mul(f: &Deriv, g: &Deriv) -> Deriv {
-    let mut out = [0.0; 5];
-    for (n, o) in out.iter_mut().enumerate() {
-        for k in 0..=n {
-            *o += BINOM[n][k] * f[k] * g[n - k];
-        }
-    }
-    out
-}
-
-/// Derivatives of a sum.
-pub fn deriv_add(f: &Deriv, g: &Deriv) -> Deriv {
-    let mut out = *f;
-    for (o, gi) in out.iter_mut().zip(g) {
-        *o += gi;
-    }
-    out
-}
-
-/// `tanh(p (t - t0))` and its first four time derivatives.
-///
-/// With `T = tanh(s)`, `dT/ds = 1 - T²`, and repeated differentiation gives
-/// `T'' = -2T(1-T²)`, `T''' = (1-T²)(6T²-2)`, `T'''' = (1-T²)(16T - 24T³)`;
-/// the chain rule multiplies the k-th derivative by `p^k`.
-pub fn tanh_deriv(t: f64, t0: f64, p: f64) -> Deriv {
-    let th = tanh_exact(p * (t - t0));
-    let s = 1.0 - th * th;
-    let d1 = s;
-    let d2 = -2.0 * th * s;
-    let d3 = s * (6.0 * th * th - 2.0);
-    let d4 = s * (16.0 * th - 24.0 * th * th * th);
-    [th, p * d1, p * p * d2, p.powi(3) * d3, p.powi(4) * d4]
-}
-
-/// Beyond this |x| libm's `tanh(x)` is exactly ±1 in f64 (1 − tanh x < 2·e⁻³⁹ ≈ 2.3e-17, under
-/// half an ulp of 1, from |x| ≈ 19.1 on): see [`tanh_exact`].
-pub const TANH_SATURATED: f64 = 19.5;
-
-/// `x.tanh()`, bit for bit, without the libm call where the result is exactly ±1
-/// (|x| ≥ [`TANH_SATURATED`]): the gates (16) of a 100 s mission sit there most of the time.
-#[inline]
-pub fn tanh_exact(x: f64) -> f64 {
-    if x.abs() >= TANH_SATURATED {
-        x.signum()
-    } else {
-        x.tanh()
-    }
-}
+/// The per-block arithmetic is shared with the vehicle's preview evaluator (`common::waveform`), so
+/// that both compute the same numbers for the same description.
+pub use common::waveform::{Deriv, TANH_SATURATED, deriv_add, deriv_mul, tanh_deriv, tanh_exact};
+use common::waveform::{ONE, gate_deriv, gate_value, product_start, sin_deriv, sin_value};
 
 /// A composable scalar signal of time `t` [s since mission start].
 ///
@@ -222,31 +162,8 @@ impl Signal {
                 omega,
                 omega_per_pi,
                 phase,
-            } => {
-                let w = omega + omega_per_pi / core::f64::consts::PI;
-                let (s, c) = (w * t + phase).sin_cos();
-                [
-                    amp * s,
-                    amp * w * c,
-                    -amp * w * w * s,
-                    -amp * w.powi(3) * c,
-                    amp * w.powi(4) * s,
-                ]
-            }
-            Signal::Gate { t1, t2, p1, p2 } => {
-                let mut on = tanh_deriv(t, *t1, *p1);
-                on[0] += 1.0;
-                let mut off = tanh_deriv(t, *t2, *p2);
-                for v in off.iter_mut() {
-                    *v = -*v;
-                }
-                off[0] += 1.0;
-                let mut g = deriv_mul(&on, &off);
-                for v in g.iter_mut() {
-                    *v *= 0.25;
-                }
-                g
-            }
+            } => sin_deriv(*amp, sin_omega(*omega, *omega_per_pi), *phase, t),
+            Signal::Gate { t1, t2, p1, p2 } => gate_deriv(t, *t1, *t2, *p1, *p2),
             Signal::Rise { t0, p } => {
                 let mut r = tanh_deriv(t, *t0, *p);
                 r[0] += 1.0;
@@ -283,15 +200,7 @@ impl Signal {
                 let Some(first) = rest.next() else {
                     return ONE;
                 };
-                // The fold starts with `deriv_mul(&ONE, &f)`, whose entry n is
-                // `0 + f[n] + Σ 0·f[..]`: for finite f the zero terms add ±0 to a sum that
-                // started at +0, which changes nothing, so it is `0 + f[n]` exactly.
-                let f = first.eval_part(t);
-                let acc = if f.iter().all(|v| v.is_finite()) {
-                    f.map(|v| 0.0 + v)
-                } else {
-                    deriv_mul(&ONE, &f)
-                };
+                let acc = product_start(first.eval_part(t));
                 rest.fold(acc, |acc, s| deriv_mul(&acc, &s.eval_part(t)))
             }
             _ => self.eval_part(t),
@@ -309,15 +218,8 @@ impl Signal {
                 omega,
                 omega_per_pi,
                 phase,
-            } => {
-                let w = omega + omega_per_pi / core::f64::consts::PI;
-                amp * (w * t + phase).sin_cos().0
-            }
-            Signal::Gate { t1, t2, p1, p2 } => {
-                let on = tanh_exact(p1 * (t - t1)) + 1.0;
-                let off = -tanh_exact(p2 * (t - t2)) + 1.0;
-                (0.0 + on * off) * 0.25
-            }
+            } => sin_value(*amp, sin_omega(*omega, *omega_per_pi), *phase, t),
+            Signal::Gate { t1, t2, p1, p2 } => gate_value(t, *t1, *t2, *p1, *p2),
             Signal::Rise { t0, p } => (tanh_exact(p * (t - t0)) + 1.0) * 0.5,
             Signal::Step { .. } | Signal::Ramp { .. } | Signal::Table { .. } | Signal::Poly(_) => {
                 self.eval(t)[0]
@@ -422,6 +324,12 @@ impl Signal {
             }
         }
     }
+}
+
+/// The angular frequency [rad/s] of a [`Signal::Sin`]: `omega + omega_per_pi / π`.
+#[inline]
+pub fn sin_omega(omega: f64, omega_per_pi: f64) -> f64 {
+    omega + omega_per_pi / core::f64::consts::PI
 }
 
 /// Coefficients of the 9th-degree smoothstep `Σ c_k x^k`, k = 5..=9 (derivatives 1..=4 zero at

@@ -383,23 +383,25 @@ impl Config {
         &self,
         authenticated: bool,
     ) -> Result<protocol::budget::Budget, String> {
-        use protocol::MessageType::{Heartbeat, Setpoint};
-        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes};
+        use protocol::MessageType::{Heartbeat, MissionClock, Setpoint};
+        use protocol::budget::{Budget, MAX_LINK_LOAD, frame_bytes, ground_uplink};
         let hb_hz = 1000.0 / self.link.heartbeat_ms.max(1) as f64;
         let b = Budget::of(
-            &[(Setpoint, self.link.setpoint_hz), (Heartbeat, hb_hz)],
+            &ground_uplink(self.link.setpoint_hz, hb_hz),
             authenticated,
             self.serial.baud,
         );
         if b.fits() {
             return Ok(b);
         }
-        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64;
+        let hb = hb_hz * frame_bytes(Heartbeat, authenticated) as f64
+            + frame_bytes(MissionClock, authenticated) as f64
+                * f64::from(protocol::wire::preview::MISSION_CLOCK_HZ);
         let max_hz = Budget::max_rate(Setpoint, authenticated, self.serial.baud, hb).floor();
         let need_baud = (b.bytes_per_s * 10.0 / MAX_LINK_LOAD).ceil();
         Err(format!(
-            "link budget: {} setpoint frames ({} B) at {} Hz + heartbeats ({} B) every {} ms need \
-             {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
+            "link budget: {} setpoint frames ({} B) at {} Hz + heartbeats ({} B) every {} ms + the \
+             1 Hz mission clock need {:.0} B/s, {:.0} % of {} baud ({:.0} B/s at 8N1); the limit is {:.0} %. Lower \
              link.setpoint_hz to {max_hz} or less, or raise serial.baud / --baud to at least {need_baud:.0} \
              (57600 is the next standard rate that fits: docs/protocol.md §8)",
             if authenticated {

@@ -120,15 +120,15 @@ fn an_authenticated_link_over_budget_is_refused_with_what_to_change() {
     let (code, text) = run(&["--serial", "/dev/null", "--baud", "9600", "--key", key]);
     assert_eq!(code, Some(2), "{text}");
     assert!(
-        text.contains("link budget") && text.contains("145 %"),
+        text.contains("link budget") && text.contains("147 %"),
         "{text}"
     );
     assert!(
-        text.contains("setpoint_hz to 30") && text.contains("57600"),
+        text.contains("setpoint_hz to 29") && text.contains("57600"),
         "{text}"
     );
     assert_no_key(&text, &hex);
-    // Unauthenticated at 9600 fits (85 %): the error is then about the device, not the budget.
+    // Unauthenticated at 9600 fits (86 %): the error is then about the device, not the budget.
     let (code, text) = run(&["--serial", "/dev/null", "--baud", "9600", "--insecure"]);
     assert!(!text.contains("link budget"), "{text}");
     assert_ne!(code, Some(0));

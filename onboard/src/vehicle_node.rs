@@ -473,7 +473,10 @@ impl VehicleNode {
             | Message::Telemetry(_)
             | Message::ParamValue(_)
             | Message::LinkStatus(_)
-            | Message::VehicleHealth(_) => self.counters.unexpected += 1,
+            | Message::VehicleHealth(_)
+            | Message::PreviewAck(_) => self.counters.unexpected += 1,
+            // The trajectory preview is not flown yet.
+            Message::PreviewChunk(_) | Message::MissionClock(_) => self.counters.unexpected += 1,
         }
     }
 

@@ -38,6 +38,20 @@ pub fn vehicle_downlink(telemetry_hz: f64, heartbeat_hz: f64) -> [(MessageType, 
     ]
 }
 
+/// The ground's periodic uplink streams: setpoints and heartbeats at the given rates \[Hz\], the
+/// MissionClock at its fixed 1 Hz (docs/protocol.md §4.11; the preview's upload is before arm and
+/// not periodic).
+pub fn ground_uplink(setpoint_hz: f64, heartbeat_hz: f64) -> [(MessageType, f64); 3] {
+    [
+        (MessageType::Setpoint, setpoint_hz),
+        (MessageType::Heartbeat, heartbeat_hz),
+        (
+            MessageType::MissionClock,
+            f64::from(crate::wire::preview::MISSION_CLOCK_HZ),
+        ),
+    ]
+}
+
 /// One direction's periodic streams: (type, rate \[Hz\]) pairs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Budget {
@@ -86,20 +100,21 @@ mod tests {
     /// The numbers of docs/protocol.md §8.
     #[test]
     fn the_spec_table() {
-        let up = [(Setpoint, 50.0), (Heartbeat, 2.0)];
+        let up = ground_uplink(50.0, 2.0);
         let down = vehicle_downlink(20.0, 2.0);
         let pct = |s: &[(MessageType, f64)], auth, baud| {
             (Budget::of(s, auth, baud).load() * 1000.0).round() / 10.0
         };
-        assert_eq!(Budget::of(&up, true, 9600).bytes_per_s, 1392.0);
-        assert_eq!(Budget::of(&up, false, 9600).bytes_per_s, 820.0);
+        // Setpoints 800 (1350 keyed) + heartbeats 20 (42) + MissionClock 9 (20) B/s.
+        assert_eq!(Budget::of(&up, true, 9600).bytes_per_s, 1412.0);
+        assert_eq!(Budget::of(&up, false, 9600).bytes_per_s, 829.0);
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&up, false, b)),
-            [85.4, 14.2, 7.1]
+            [86.4, 14.4, 7.2]
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&up, true, b)),
-            [145.0, 24.2, 12.1]
+            [147.1, 24.5, 12.3]
         );
         assert_eq!(
             [9600, 57_600, 115_200].map(|b| pct(&down, false, b)),
@@ -111,11 +126,14 @@ mod tests {
         );
         assert!(!Budget::of(&up, true, 9600).fits());
         assert!(Budget::of(&up, false, 9600).fits());
-        // At 9600 baud, authenticated setpoints fit up to 30 Hz next to 2 Hz heartbeats.
+        // At 9600 baud, authenticated setpoints fit up to 29 Hz next to 2 Hz heartbeats and the
+        // 1 Hz MissionClock (30 Hz before the MissionClock).
         let hb = 2.0 * frame_bytes(Heartbeat, true) as f64;
-        let max = Budget::max_rate(Setpoint, true, 9600, hb);
-        assert!((30.0..31.0).contains(&max), "{max}");
-        assert!(Budget::of(&[(Setpoint, 25.0), (Heartbeat, 2.0)], true, 9600).fits());
+        let clock = frame_bytes(MessageType::MissionClock, true) as f64;
+        let max = Budget::max_rate(Setpoint, true, 9600, hb + clock);
+        assert!((29.0..30.0).contains(&max), "{max}");
+        assert_eq!(pct(&ground_uplink(25.0, 2.0), true, 9600), 76.8);
+        assert!(Budget::of(&ground_uplink(25.0, 2.0), true, 9600).fits());
         // Next to the heartbeats, LinkStatus and VehicleHealth: at most 13 Hz of authenticated
         // telemetry at 9600 baud (10 Hz, a divisor of the 1 kHz loop, takes 68.0 %), 18 Hz
         // unauthenticated.

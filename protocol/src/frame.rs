@@ -1,7 +1,7 @@
 //! Whole frames: header, payload, CRC.
 //!
 //! ```text
-//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=9)
+//! byte 0      : MAGIC << 4 | type      (MAGIC = 0xA, type 0..=12)
 //! byte 1      : sequence number        (one wrapping counter per sender, all types)
 //! bytes 2..2+n: payload                (n fixed by the type)
 //! last 2 bytes: CRC-16/M17 of bytes 0..2+n, most significant byte first
@@ -19,6 +19,7 @@ use crate::wire::command::{Command, CommandAck};
 use crate::wire::heartbeat::Heartbeat;
 use crate::wire::link_status::LinkStatus;
 use crate::wire::param::{ParamGet, ParamSet, ParamValue};
+use crate::wire::preview::{MissionClock, PreviewAck, PreviewChunk};
 use crate::wire::setpoint::Setpoint;
 use crate::wire::telemetry::Telemetry;
 use crate::wire::vehicle_health::VehicleHealth;
@@ -67,11 +68,17 @@ pub enum MessageType {
     LinkStatus,
     /// 9: [`VehicleHealth`], 17 bytes (vehicle → ground, 1 Hz).
     VehicleHealth,
+    /// 10: [`PreviewChunk`], 19 bytes (ground → vehicle, before arm).
+    PreviewChunk,
+    /// 11: [`PreviewAck`], 8 bytes (vehicle → ground, one per chunk).
+    PreviewAck,
+    /// 12: [`MissionClock`], 5 bytes (ground → vehicle, 1 Hz).
+    MissionClock,
 }
 
 impl MessageType {
     /// Every type, in code order.
-    pub const ALL: [MessageType; 10] = [
+    pub const ALL: [MessageType; 13] = [
         MessageType::Setpoint,
         MessageType::Heartbeat,
         MessageType::Command,
@@ -82,9 +89,12 @@ impl MessageType {
         MessageType::ParamValue,
         MessageType::LinkStatus,
         MessageType::VehicleHealth,
+        MessageType::PreviewChunk,
+        MessageType::PreviewAck,
+        MessageType::MissionClock,
     ];
 
-    /// Type code (0..=9).
+    /// Type code (0..=12).
     pub fn code(self) -> u8 {
         self as u8
     }
@@ -112,6 +122,9 @@ impl MessageType {
             MessageType::ParamValue => ParamValue::WIRE_LEN,
             MessageType::LinkStatus => LinkStatus::WIRE_LEN,
             MessageType::VehicleHealth => VehicleHealth::WIRE_LEN,
+            MessageType::PreviewChunk => PreviewChunk::WIRE_LEN,
+            MessageType::PreviewAck => PreviewAck::WIRE_LEN,
+            MessageType::MissionClock => MissionClock::WIRE_LEN,
         }
     }
 
@@ -153,6 +166,9 @@ pub enum Message {
     ParamValue(ParamValue),
     LinkStatus(LinkStatus),
     VehicleHealth(VehicleHealth),
+    PreviewChunk(PreviewChunk),
+    PreviewAck(PreviewAck),
+    MissionClock(MissionClock),
 }
 
 impl Message {
@@ -169,6 +185,9 @@ impl Message {
             Message::ParamValue(_) => MessageType::ParamValue,
             Message::LinkStatus(_) => MessageType::LinkStatus,
             Message::VehicleHealth(_) => MessageType::VehicleHealth,
+            Message::PreviewChunk(_) => MessageType::PreviewChunk,
+            Message::PreviewAck(_) => MessageType::PreviewAck,
+            Message::MissionClock(_) => MessageType::MissionClock,
         }
     }
 }
@@ -216,6 +235,9 @@ pub fn encode(message: &Message, seq: u8, out: &mut [u8]) -> Result<usize, Encod
         Message::ParamValue(m) => m.emit(sub_mut(out, p))?,
         Message::LinkStatus(m) => m.emit(sub_mut(out, p)),
         Message::VehicleHealth(m) => m.emit(sub_mut(out, p)),
+        Message::PreviewChunk(m) => m.emit(sub_mut(out, p)),
+        Message::PreviewAck(m) => m.emit(sub_mut(out, p)),
+        Message::MissionClock(m) => m.emit(sub_mut(out, p)),
     }
     out[field::TYPE] = MAGIC << 4 | ty.code();
     out[field::SEQ] = seq;
@@ -246,6 +268,9 @@ fn parse_payload(ty: MessageType, payload: &[u8]) -> Result<Message, DecodeError
         MessageType::VehicleHealth => {
             Message::VehicleHealth(VehicleHealth::parse(sub(payload, 0))?)
         }
+        MessageType::PreviewChunk => Message::PreviewChunk(PreviewChunk::parse(sub(payload, 0))?),
+        MessageType::PreviewAck => Message::PreviewAck(PreviewAck::parse(sub(payload, 0))?),
+        MessageType::MissionClock => Message::MissionClock(MissionClock::parse(sub(payload, 0))),
     })
 }
 

@@ -64,6 +64,7 @@ pub use wire::command::{
 pub use wire::heartbeat::{Heartbeat, Role};
 pub use wire::link_status::LinkStatus;
 pub use wire::param::{ParamGet, ParamSet, ParamValue};
+pub use wire::preview::{MissionClock, PreviewAck, PreviewChunk, PreviewStatus};
 pub use wire::setpoint::{Setpoint, TILT_LIMIT_RAD};
 pub use wire::state::{ArmState, FailsafeState};
 pub use wire::telemetry::{LinkCounters, SetpointEcho, Telemetry};

@@ -38,9 +38,9 @@ fn auth_oracle_accepts_the_ground_to_vehicle_samples() {
         Some(protocol::samples::AUTH_COUNTER0 - 1),
     );
     let mut n = 0;
-    for i in [0, 2, 5, 6] {
+    for i in [0, 2, 5, 6, 10, 12] {
         key_decoder.feed(s[i], |_| n += 1);
     }
-    assert_eq!(n, 4);
+    assert_eq!(n, 6);
     protocol::fuzz_check::check_auth_decoder(&s.concat());
 }

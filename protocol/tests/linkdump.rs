@@ -43,7 +43,7 @@ fn decodes_a_raw_capture_file() {
     let (code, out, _) = linkdump(&["--quiet", path.to_str().expect("utf-8 path")]);
     std::fs::remove_file(&path).ok();
     assert_eq!(code, 0);
-    assert!(out.contains("frames 10, lost (sequence gaps) 0"), "{out}");
+    assert!(out.contains("frames 13, lost (sequence gaps) 0"), "{out}");
 }
 
 #[test]
@@ -104,7 +104,7 @@ fn authenticated_frames_show_counter_and_tag_and_verify_with_the_key() {
         "{out}"
     );
     assert!(
-        out.contains("authenticated frames 12: tags not verified"),
+        out.contains("authenticated frames 15: tags not verified"),
         "{out}"
     );
 
@@ -136,12 +136,27 @@ fn authenticated_frames_show_counter_and_tag_and_verify_with_the_key() {
         "{out}"
     );
     assert!(
-        lines[10].contains("replay ground->vehicle counter 4294967312"),
+        lines[10].contains("ok ground->vehicle counter 4294967322")
+            && lines[10].contains("PreviewChunk"),
         "{out}"
     );
-    assert!(lines[11].contains("BAD TAG"), "{out}");
     assert!(
-        out.contains("authenticated frames 12: tag verified 11, of them replays 1, bad tags 1"),
+        lines[11].contains("ok vehicle->ground counter 4294967323")
+            && lines[11].contains("PreviewAck"),
+        "{out}"
+    );
+    assert!(
+        lines[12].contains("ok ground->vehicle counter 4294967324")
+            && lines[12].contains("MissionClock"),
+        "{out}"
+    );
+    assert!(
+        lines[13].contains("replay ground->vehicle counter 4294967312"),
+        "{out}"
+    );
+    assert!(lines[14].contains("BAD TAG"), "{out}");
+    assert!(
+        out.contains("authenticated frames 15: tag verified 14, of them replays 1, bad tags 1"),
         "{out}"
     );
     assert!(!out.contains(&hex), "the key was printed");

@@ -91,7 +91,8 @@ fn direction_of(ty: MessageType) -> Direction {
         | MessageType::CommandAck
         | MessageType::ParamValue
         | MessageType::LinkStatus
-        | MessageType::VehicleHealth => Direction::VehicleToGround,
+        | MessageType::VehicleHealth
+        | MessageType::PreviewAck => Direction::VehicleToGround,
         MessageType::Heartbeat => Direction::VehicleToGround, // the sample heartbeat is the vehicle's
         _ => Direction::GroundToVehicle,
     }
@@ -103,7 +104,7 @@ fn frame_sizes() {
         .iter()
         .map(|t| t.auth_frame_len())
         .collect();
-    assert_eq!(sizes, [27, 21, 19, 17, 53, 17, 21, 22, 49, 32]);
+    assert_eq!(sizes, [27, 21, 19, 17, 53, 17, 21, 22, 49, 32, 36, 23, 20]);
     assert_eq!(MessageType::Setpoint.auth_fcs_len(), 2);
     assert_eq!(MessageType::Command.auth_fcs_len(), 4);
     assert_eq!(MessageType::Telemetry.auth_fcs_len(), 4);
@@ -275,7 +276,7 @@ fn every_unauthenticated_frame_is_a_downgrade_and_refused() {
     let frames: Vec<Vec<u8>> = SAMPLE_FRAMES.iter().map(|f| f.to_vec()).collect();
     assert_eq!(feed_all(&mut d, &frames), 0);
     let s = d.stats();
-    assert_eq!((s.downgrades, s.frames, s.crc_errors), (10, 0, 0));
+    assert_eq!((s.downgrades, s.frames, s.crc_errors), (13, 0, 0));
 }
 
 #[test]

@@ -19,7 +19,7 @@ fn frame_lengths() {
         );
         assert_eq!(MessageType::from_header(MAGIC << 4 | ty.code()), Some(ty));
     }
-    for code in 10..16 {
+    for code in 13..16 {
         assert_eq!(MessageType::from_header(MAGIC << 4 | code), None);
     }
 }
@@ -58,7 +58,7 @@ fn decode_errors() {
     assert_eq!(decode_frame(&[]), Err(DecodeError::Truncated));
     assert_eq!(decode_frame(&sp[..15]), Err(DecodeError::Truncated));
     assert_eq!(decode_frame(&[0x50, 0, 0]), Err(DecodeError::BadMagic));
-    assert_eq!(decode_frame(&[0xAA, 0, 0]), Err(DecodeError::UnknownType));
+    assert_eq!(decode_frame(&[0xAD, 0, 0]), Err(DecodeError::UnknownType));
     let mut bad = sp.to_vec();
     bad[15] ^= 0xFF;
     assert_eq!(decode_frame(&bad), Err(DecodeError::BadCrc));

@@ -14,6 +14,7 @@ pub(crate) mod fixed;
 pub mod heartbeat;
 pub mod link_status;
 pub mod param;
+pub mod preview;
 pub mod setpoint;
 pub mod state;
 pub mod telemetry;

@@ -138,6 +138,28 @@ pub struct FailsafeConfig {
     /// [rad/s]. Default 5 rad/s: at 1 kHz that is 5000 rad/s², some fifty times what the
     /// paper's airframe can do (A21). Range 0.5..=35.
     pub imu_gyro_jump: f64,
+    /// With a valid preview on board (an accepted upload and a fresh alignment,
+    /// docs/failsafe.md "Preview"), a frame older than this is replaced by the preview of the
+    /// uploaded reference \[s\]. Default 0.06 s (three missed 50 Hz frames): the experiment
+    /// found 60 or 100 ms within 10 mm of each other; below 0.06 s ordinary single losses stay
+    /// on the hold's extrapolation. Range 0.02..=0.5.
+    pub preview_after_s: f64,
+    /// With a valid preview on board: Nominal → Hold at this setpoint age \[s\] (in place of
+    /// `stale_after_s`). Default 2 s, measured (docs/simulator.md, "Trajectory preview"):
+    /// at 1 s bursts of 16 lost frames still reached Hold in every seed and one crashed; at
+    /// 2 s none did. The preview is feed-forward only, so its drift grows as ½·Δa·T²: this and
+    /// `preview_level_after_s` bound it. Range 0.02..=5, at least `stale_after_s`.
+    pub preview_stale_after_s: f64,
+    /// With a valid preview on board: Hold → LevelDescend at this setpoint age \[s\] (in place of
+    /// `level_after_s`); the hard limit of flying the preview. Default 3 s. Range 0.02..=5, at
+    /// least `preview_stale_after_s` and `level_after_s`.
+    pub preview_level_after_s: f64,
+    /// The preview counts as valid only while the mission-time alignment (the ground's 1 Hz
+    /// MissionClock) was learnt no longer than this before the last setpoint arrived \[s\].
+    /// Default 3 s: three clocks lost in a row still fly the preview; the ground's mission clock
+    /// stands still before lift-off, so an older offset may be wrong by that long.
+    /// Range 1..=60.
+    pub preview_align_max_age_s: f64,
 }
 
 impl Default for FailsafeConfig {
@@ -168,6 +190,10 @@ impl Default for FailsafeConfig {
             imu_lost_s: 0.6,
             imu_frozen_samples: 10,
             imu_gyro_jump: 5.0,
+            preview_after_s: 0.06,
+            preview_stale_after_s: 2.0,
+            preview_level_after_s: 3.0,
+            preview_align_max_age_s: 3.0,
         }
     }
 }
@@ -237,9 +263,11 @@ macro_rules! key {
 
 /// Every key of [`FailsafeConfig`], in field order, with the range the loader enforces (the
 /// field docs say why). Ranges that depend on another key (`level_after_s ≥ stale_after_s`,
+/// `preview_stale_after_s ≥ stale_after_s`, `preview_level_after_s ≥ preview_stale_after_s` and
+/// `≥ level_after_s`,
 /// `imu_lost_s ≥ imu_timeout_s`, `touchdown_thrust_drop ≤ descent_accel_limit`,
 /// `imu_frozen_samples ≠ 1`) are checked by `validate` on top of these.
-pub const FAILSAFE_KEYS: [FailsafeKey; 25] = [
+pub const FAILSAFE_KEYS: [FailsafeKey; 29] = [
     key!(stale_after_s, "s", 0.02, MAX_STALE_AFTER_S),
     key!(level_after_s, "s", 0.02, 10.0),
     key!(setpoint_late_s, "s", 0.05, 10.0),
@@ -265,6 +293,10 @@ pub const FAILSAFE_KEYS: [FailsafeKey; 25] = [
     key!(imu_lost_s, "s", 0.002, 2.0),
     key!(imu_frozen_samples, "samples", 0.0, 1000.0, count),
     key!(imu_gyro_jump, "rad/s", 0.5, 35.0),
+    key!(preview_after_s, "s", 0.02, 0.5),
+    key!(preview_stale_after_s, "s", 0.02, 5.0),
+    key!(preview_level_after_s, "s", 0.02, 5.0),
+    key!(preview_align_max_age_s, "s", 1.0, 60.0),
 ];
 
 /// The index of key `name` in [`FAILSAFE_KEYS`]; a name that is not there stops the build
@@ -331,6 +363,22 @@ impl FailsafeConfig {
             return Err(format!(
                 "failsafe.level_after_s ({}) must be >= stale_after_s ({})",
                 self.level_after_s, self.stale_after_s
+            ));
+        }
+        if self.preview_stale_after_s < self.stale_after_s {
+            return Err(format!(
+                "failsafe.preview_stale_after_s ({}) must be >= stale_after_s ({}): with a \
+                 preview the stages come later, never sooner",
+                self.preview_stale_after_s, self.stale_after_s
+            ));
+        }
+        if self.preview_level_after_s < self.preview_stale_after_s
+            || self.preview_level_after_s < self.level_after_s
+        {
+            return Err(format!(
+                "failsafe.preview_level_after_s ({}) must be >= preview_stale_after_s ({}) and \
+                 >= level_after_s ({})",
+                self.preview_level_after_s, self.preview_stale_after_s, self.level_after_s
             ));
         }
         if self.imu_lost_s < self.imu_timeout_s {

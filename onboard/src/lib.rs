@@ -26,6 +26,8 @@ pub mod motor_lag;
 pub mod params;
 pub mod pid;
 pub mod preflight;
+pub mod preview;
+pub mod preview_link;
 pub mod pwm;
 pub mod ring;
 pub mod rt;

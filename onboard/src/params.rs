@@ -116,6 +116,10 @@ pub const PARAMS: &[ParamDef] = &[
     failsafe!(0x0216, imu_frozen_samples),
     failsafe!(0x0217, imu_gyro_jump),
     failsafe!(0x0218, setpoint_late_s),
+    failsafe!(0x0219, preview_after_s),
+    failsafe!(0x021A, preview_stale_after_s),
+    failsafe!(0x021B, preview_level_after_s),
+    failsafe!(0x021C, preview_align_max_age_s),
 ];
 
 /// Looks up `id`.

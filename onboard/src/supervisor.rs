@@ -13,6 +13,8 @@
 //!    a < stale_after: Nominal ─▶ a ≥ stale_after: Hold (held setpoint, tilt decaying to level)
 //!    ─▶ a ≥ level_after: LevelDescend (damping tilt, onboard descent) ─▶ touchdown: Disarmed
 //!    fresh setpoints in Hold or LevelDescend: back to Nominal.
+//!    with a valid trajectory preview on board, preview_stale_after and preview_level_after
+//!    take the places of stale_after and level_after.
 //! ```
 //!
 //! The descent ([`descent`]) is a PI loop on the accelerometer's vertical speed around ũ_trim, a
@@ -85,6 +87,9 @@ pub struct SupervisorInputs {
     /// The daemon's pre-flight check over the last second, if it failed (`None`: passed, or
     /// no check runs, as in the lockstep): an Arm is then refused with it.
     pub preflight_failed: Option<PreflightRefusal>,
+    /// A valid trajectory preview is on board (an accepted upload and a fresh alignment, while
+    /// armed): the link stages use `preview_stale_after_s` and `preview_level_after_s`.
+    pub preview: bool,
 }
 
 /// What the control pipeline should do this tick.
@@ -208,6 +213,8 @@ pub struct Supervisor {
 struct Limits {
     stale_after: Duration,
     level_after: Duration,
+    preview_stale_after: Duration,
+    preview_level_after: Duration,
     imu_timeout: Duration,
     imu_lost: Duration,
 }
@@ -217,6 +224,8 @@ impl Limits {
         Self {
             stale_after: FailsafeConfig::dur(cfg.stale_after_s),
             level_after: FailsafeConfig::dur(cfg.level_after_s),
+            preview_stale_after: FailsafeConfig::dur(cfg.preview_stale_after_s),
+            preview_level_after: FailsafeConfig::dur(cfg.preview_level_after_s),
             imu_timeout: FailsafeConfig::dur(cfg.imu_timeout_s),
             imu_lost: FailsafeConfig::dur(cfg.imu_lost_s),
         }
@@ -372,10 +381,19 @@ impl Supervisor {
             .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
         self.last_update = Some(now);
         let flying = matches!(self.arm, ArmState::Armed | ArmState::Landing);
+        // With a valid preview on board the stages come later (docs/failsafe.md, "Preview").
+        let (stale_after, level_after) = if inputs.preview {
+            (
+                self.limits.preview_stale_after,
+                self.limits.preview_level_after,
+            )
+        } else {
+            (self.limits.stale_after, self.limits.level_after)
+        };
         self.stage = match inputs.link_age {
             _ if !flying => FailsafeState::Nominal,
-            Some(a) if a < self.limits.stale_after => FailsafeState::Nominal,
-            Some(a) if a < self.limits.level_after => FailsafeState::Hold,
+            Some(a) if a < stale_after => FailsafeState::Nominal,
+            Some(a) if a < level_after => FailsafeState::Hold,
             _ => FailsafeState::LevelDescend,
         };
         let nominal_flight = self.arm == ArmState::Armed && self.stage == FailsafeState::Nominal;
@@ -459,9 +477,9 @@ impl Supervisor {
                 }
             } else if self.stage == FailsafeState::Hold {
                 let [theta, phi] = inputs.held_tilt.unwrap_or_default();
-                let since = inputs.link_age.map_or(0.0, |a| {
-                    a.saturating_sub(self.limits.stale_after).as_secs_f64()
-                });
+                let since = inputs
+                    .link_age
+                    .map_or(0.0, |a| a.saturating_sub(stale_after).as_secs_f64());
                 let k = (-since / self.cfg.hold_decay_s).exp();
                 let lim = self.cfg.hold_max_tilt;
                 let bound = |v: f64| {

@@ -28,6 +28,8 @@ use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
 use crate::preflight::PreflightRefusal;
+use crate::preview::Gap;
+use crate::preview_link::{MissionAlignment, PreviewUpload};
 use crate::ring::Ring;
 use crate::setpoint_hold::{HeldSetpoint, SetpointHold};
 use crate::supervisor::imu_guard::{COAST_AFTER, Coast, ImuFault, ImuFaultCounts, ImuGuard};
@@ -186,6 +188,12 @@ pub struct NodeCounters {
     pub last_self_land: Option<SelfLandCause>,
     /// Loop deadlines missed since the daemon started (set by the daemon; 0 in the simulator).
     pub missed_deadlines: u64,
+    /// PreviewChunk frames received (docs/protocol.md §4.11).
+    pub preview_chunks: u64,
+    /// MissionClock frames that aligned the mission time.
+    pub mission_clocks: u64,
+    /// Ticks flown on the trajectory preview.
+    pub preview_ticks: u64,
 }
 
 /// Yaw-rate damping of the level failsafe [1/s]: τ̃ψ = −k·ψ̇. Without mocap the ground's yaw
@@ -209,28 +217,6 @@ pub fn level_setpoint(u_tilde: f64, psi_rate: f64, age: Duration) -> HeldSetpoin
         age,
     }
 }
-
-/// Experiment only (feature `preview-study`, never in a daemon build): a source of the
-/// trajectory's future on board, consulted once per tick where the held setpoint is consumed.
-/// sim-link's `examples/preview_study.rs` implements it with an oracle of the scenario's reference
-/// to measure what an uploaded trajectory preview would buy during loss bursts (docs/simulator.md,
-/// "What an onboard trajectory preview would buy (experiment)").
-#[cfg(feature = "preview-study")]
-pub trait SetpointPreview: core::fmt::Debug + Send {
-    /// The setpoint to fly at `now` instead of `held` (the hold's output; `None`: fly `held`).
-    /// `last` is the hold's last frame and its arrival time, `psi` the estimate's yaw \[rad\].
-    fn adjust(
-        &mut self,
-        held: &HeldSetpoint,
-        last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
-        psi: f64,
-        now: Duration,
-    ) -> Option<HeldSetpoint>;
-}
-
-/// The shared handle a node holds on its [`SetpointPreview`] (shared so the node stays `Clone`).
-#[cfg(feature = "preview-study")]
-pub type PreviewHook = std::sync::Arc<std::sync::Mutex<dyn SetpointPreview>>;
 
 /// The vehicle pipeline.
 #[derive(Debug, Clone)]
@@ -287,9 +273,12 @@ pub struct VehicleNode {
     /// A ground asked for the controller parameter since the last arm (the PID vehicle's arming
     /// condition, [`common::controller_kind::CONTROLLER_PARAM_ID`]).
     controller_asked: bool,
-    /// Experiment only: the trajectory-preview hook ([`SetpointPreview`]).
-    #[cfg(feature = "preview-study")]
-    preview: Option<PreviewHook>,
+    /// The trajectory preview's upload (docs/failsafe.md, "Preview").
+    preview_upload: PreviewUpload,
+    /// Mission time at the vehicle's clock, from the ground's MissionClock frames.
+    alignment: MissionAlignment,
+    /// g [m/s²] (the preview's map).
+    gravity: f64,
 }
 
 impl VehicleNode {
@@ -338,16 +327,10 @@ impl VehicleNode {
             last_out: None,
             counters: NodeCounters::default(),
             controller_asked: false,
-            #[cfg(feature = "preview-study")]
-            preview: None,
+            preview_upload: PreviewUpload::default(),
+            alignment: MissionAlignment::default(),
+            gravity: cfg.vehicle.gravity,
         }
-    }
-
-    /// Experiment only: flies `preview`'s setpoint where it gives one (see [`SetpointPreview`]).
-    #[cfg(feature = "preview-study")]
-    pub fn with_preview(mut self, preview: PreviewHook) -> Self {
-        self.preview = Some(preview);
-        self
     }
 
     /// The same node flying the PID cascade's attitude/rate loops (docs/baseline.md); it then arms
@@ -422,6 +405,7 @@ impl VehicleNode {
                     self.monitor.on_setpoint(now);
                     self.counters.setpoints += 1;
                     self.last_setpoint = Some((frame.seq, now));
+                    self.alignment.on_setpoint(frame.seq, now);
                 } else {
                     self.counters.setpoints_rejected += 1;
                 }
@@ -475,8 +459,17 @@ impl VehicleNode {
             | Message::LinkStatus(_)
             | Message::VehicleHealth(_)
             | Message::PreviewAck(_) => self.counters.unexpected += 1,
-            // The trajectory preview is not flown yet.
-            Message::PreviewChunk(_) | Message::MissionClock(_) => self.counters.unexpected += 1,
+            Message::PreviewChunk(c) => {
+                self.counters.preview_chunks += 1;
+                let flying = matches!(self.arm_state(), ArmState::Armed | ArmState::Landing);
+                let ack = self.preview_upload.on_chunk(&c, flying);
+                self.queue(Message::PreviewAck(ack));
+            }
+            Message::MissionClock(m) => {
+                if self.alignment.on_clock(&m, now) {
+                    self.counters.mission_clocks += 1;
+                }
+            }
         }
     }
 
@@ -562,7 +555,46 @@ impl VehicleNode {
                 .has_setpoint()
                 .then_some([held.attitude.theta_d, held.attitude.phi_d]),
             preflight_failed: self.preflight.err(),
+            preview: false,
         }
+    }
+
+    /// A valid preview is on board: armed (not landing: a Land ends it), an accepted upload,
+    /// and a mission-time alignment learnt within `preview_align_max_age_s` of the last frame.
+    fn preview_valid(&self) -> bool {
+        let Some((_, arrival)) = self.hold.last_frame() else {
+            return false;
+        };
+        let max_age = FailsafeConfig::dur(self.tunables.failsafe.preview_align_max_age_s);
+        self.supervisor.arm_state() == ArmState::Armed
+            && self.preview_upload.reference().is_some()
+            && self
+                .alignment
+                .mission_time(arrival, arrival, max_age)
+                .is_some()
+    }
+
+    /// The preview's setpoint at `now` in place of `held`, while the last frame is older than
+    /// `preview_after_s` and younger than `preview_level_after_s` (the preview's hard limit).
+    fn preview_at(&self, held: &HeldSetpoint, now: Duration) -> Option<HeldSetpoint> {
+        let f = &self.tunables.failsafe;
+        if held.age <= FailsafeConfig::dur(f.preview_after_s)
+            || held.age >= FailsafeConfig::dur(f.preview_level_after_s)
+        {
+            return None;
+        }
+        let (frame, arrival) = self.hold.last_frame()?;
+        let max_age = FailsafeConfig::dur(f.preview_align_max_age_s);
+        let t = self.alignment.mission_time(now, arrival, max_age)?;
+        let t_last = self.alignment.mission_time(arrival, arrival, max_age)?;
+        let gap = Gap {
+            reference: self.preview_upload.reference()?,
+            frame,
+            t_last,
+            gravity: self.gravity,
+        };
+        let psi = self.attitude.map_or(0.0, |a| a.psi);
+        Some(gap.setpoint(held, t, psi))
     }
 
     /// One control step at `now` with the IMU sample that arrived since the last tick (`None`
@@ -590,16 +622,11 @@ impl VehicleNode {
         // The hold does not change within a tick: extrapolate it once for the supervisor
         // and the controller.
         let held_now = self.hold.at(now);
-        #[cfg(feature = "preview-study")]
-        let held_now = match &self.preview {
+        let preview = self.preview_valid();
+        let held_now = match preview.then(|| self.preview_at(&held_now, now)).flatten() {
             Some(p) => {
-                let psi = self.attitude.map_or(0.0, |a| a.psi);
-                let last = self.hold.last_frame();
-                // A poisoned lock is a panicked experiment: fly the hold.
-                p.lock()
-                    .ok()
-                    .and_then(|mut p| p.adjust(&held_now, last, psi, now))
-                    .unwrap_or(held_now)
+                self.counters.preview_ticks += 1;
+                p
             }
             None => held_now,
         };
@@ -609,7 +636,8 @@ impl VehicleNode {
         let att = self.attitude.unwrap_or_default();
         let trig = EulerTrig::known_or_new(self.estimator.trig(), att.phi, att.theta);
         let heading = HeadingTrig::new(att.psi);
-        let inputs = self.supervisor_inputs(now, &held_now, Some((trig, heading)));
+        let mut inputs = self.supervisor_inputs(now, &held_now, Some((trig, heading)));
+        inputs.preview = preview;
         let before = self
             .last_out
             .map_or((ArmState::Disarmed, FailsafeState::Nominal), |o| {
@@ -870,6 +898,13 @@ impl VehicleNode {
         if from != to {
             self.events.push(NodeEvent::Arm { from, to });
         }
+        // Each flight flies the reference uploaded for it.
+        if matches!(from, ArmState::Armed | ArmState::Landing)
+            && matches!(to, ArmState::Disarmed | ArmState::Killed)
+        {
+            self.preview_upload.clear();
+            self.alignment.clear();
+        }
     }
 
     /// Telemetry as of the last tick; non-finite values are sent as 0 rather than not at all.
@@ -1092,76 +1127,152 @@ mod tests {
         (node, events)
     }
 
-    /// Experiment hook: flies what the preview returns, only when it returns something.
-    #[cfg(feature = "preview-study")]
+    /// The trajectory preview on a sans-IO node, virtual time: a reference uploaded before arm,
+    /// one MissionClock, setpoints until 980 ms and then none. With both, the preview flies
+    /// the gap past 60 ms (the hold before that, bit for bit) and the link stages come at 2 s /
+    /// 3 s; an upload while armed is refused and keeps the reference. With the upload but no
+    /// alignment, or no upload, the node flies exactly as without the feature (Hold at 0.2 s,
+    /// LevelDescend at 0.5 s).
     #[test]
-    fn a_preview_is_flown_where_it_gives_a_setpoint_and_nowhere_else() {
-        use std::sync::{Arc, Mutex};
-        #[derive(Debug, Default)]
-        struct Tilt {
-            /// Arrival of the last frame, as the node handed it over.
-            last_arrival: Option<Duration>,
-        }
-        impl SetpointPreview for Tilt {
-            fn adjust(
-                &mut self,
-                held: &HeldSetpoint,
-                last: Option<(crate::setpoint_hold::SetpointValues, Duration)>,
-                _psi: f64,
-                _now: Duration,
-            ) -> Option<HeldSetpoint> {
-                self.last_arrival = last.map(|(_, at)| at);
-                (held.age > Duration::from_millis(60)).then(|| {
-                    let mut s = *held;
-                    s.attitude.theta_d = 0.2;
-                    s
-                })
-            }
-        }
-        // Frames until 980 ms, then none.
-        let uplink: Vec<(u64, Vec<u8>)> = delayed_uplink(1000, |_| 0.0);
-        let tilt = Arc::new(Mutex::new(Tilt::default()));
-        let mut plain = VehicleNode::new(&NodeConfig::paper());
-        let mut hooked = VehicleNode::new(&NodeConfig::paper()).with_preview(tilt.clone());
-        let arm = {
+    fn a_valid_preview_flies_the_gap_and_moves_the_stages_later() {
+        use common::preview_ref::{AxisTree, MAX_BLOB_LEN, Node, PreviewReference};
+        use protocol::wire::preview::{CHUNK_DATA_LEN, MissionClock, PreviewChunk};
+        use protocol::{PreviewAck, PreviewStatus};
+        // y_d = 0.5 sin(10 t / π): accelerating sideways through the gap.
+        let y = AxisTree::new(&[Node::Sin {
+            amp: 0.5,
+            w: 10.0 / core::f64::consts::PI,
+            phase: 0.0,
+        }])
+        .expect("tree");
+        let reference = PreviewReference {
+            axes: [AxisTree::default(), y, AxisTree::default()],
+        };
+        let mut blob = [0u8; MAX_BLOB_LEN];
+        let len = reference.encode(CHUNK_DATA_LEN, &mut blob).expect("fits");
+        let count = (len / CHUNK_DATA_LEN) as u8;
+        let frame = |m: Message, seq: u8| {
             let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-            let m = Message::Command(Command {
-                kind: CommandKind::Arm,
-            });
-            let n = protocol::encode(&m, 0, &mut buf).expect("encodes");
+            let n = protocol::encode(&m, seq, &mut buf).expect("encodes");
             buf[..n].to_vec()
         };
-        let mut next = 0;
-        for k in 0..1100u64 {
-            let now = Duration::from_millis(k);
-            while next < uplink.len() && uplink[next].0 <= k {
-                plain.handle_bytes(&uplink[next].1, now);
-                hooked.handle_bytes(&uplink[next].1, now);
-                next += 1;
-            }
-            if k == 100 {
-                plain.handle_bytes(&arm, now);
-                hooked.handle_bytes(&arm, now);
-            }
-            let s = ImuSample {
-                at: now,
-                gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
-                accel: [0.0, 0.0, -9.81],
-                exact_attitude: Some(AttitudeState::default()),
-            };
-            let (a, b) = (plain.tick(Some(&s), now), hooked.tick(Some(&s), now));
-            assert!(a.armed == (k >= 100) && b.armed == a.armed, "tick {k}");
-            // The last frame arrived at 980 ms: up to 60 ms after it both fly the hold.
-            if k <= 1040 {
-                assert_eq!(a, b, "tick {k}");
-            } else {
-                assert_ne!(a.duty, b.duty, "tick {k}");
-            }
-        }
-        assert_eq!(
-            tilt.lock().expect("preview").last_arrival,
-            Some(Duration::from_millis(980))
+        let chunk = |upload: u8, i: u8| {
+            let mut data = [0u8; CHUNK_DATA_LEN];
+            let at = usize::from(i) * CHUNK_DATA_LEN;
+            data.copy_from_slice(&blob[at..at + CHUNK_DATA_LEN]);
+            frame(
+                Message::PreviewChunk(PreviewChunk {
+                    upload,
+                    index: i,
+                    count,
+                    data,
+                }),
+                200 + i,
+            )
+        };
+        let arm = frame(
+            Message::Command(Command {
+                kind: CommandKind::Arm,
+            }),
+            250,
         );
+        // Mission time runs 0.1 s behind the vehicle's clock.
+        let clock = frame(
+            Message::MissionClock(MissionClock {
+                seq: 25,
+                t_us: 400_000,
+            }),
+            251,
+        );
+        struct Flight {
+            actuation: Vec<Actuation>,
+            stages: Vec<FailsafeState>,
+            acks: Vec<PreviewAck>,
+            node: VehicleNode,
+        }
+        let fly = |upload: bool, align: bool| {
+            let mut node = VehicleNode::new(&NodeConfig::paper());
+            let mut f = Flight {
+                actuation: Vec::new(),
+                stages: Vec::new(),
+                acks: Vec::new(),
+                node: node.clone(),
+            };
+            let mut decoder = Decoder::new();
+            let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+            for k in 0..4100u64 {
+                let now = Duration::from_millis(k);
+                if k % 20 == 0 && k <= 980 {
+                    let sp = protocol::Setpoint::default();
+                    node.handle_bytes(&frame(Message::Setpoint(sp), (k / 20) as u8), now);
+                }
+                if upload && (10..10 + u64::from(count)).contains(&k) {
+                    node.handle_bytes(&chunk(1, (k - 10) as u8), now);
+                }
+                if upload && k == 200 {
+                    node.handle_bytes(&chunk(2, 0), now);
+                }
+                if align && k == 505 {
+                    node.handle_bytes(&clock, now);
+                }
+                if k == 100 {
+                    node.handle_bytes(&arm, now);
+                }
+                let s = ImuSample {
+                    at: now,
+                    gyro: [0.0, 0.0, 1e-6 * (k % 2) as f64],
+                    accel: [0.0, 0.0, -9.81],
+                    exact_attitude: Some(AttitudeState::default()),
+                };
+                f.actuation.push(node.tick(Some(&s), now));
+                f.stages.push(node.failsafe_state());
+                while let Some(n) = node.poll_transmit(now, &mut buf) {
+                    decoder.feed(&buf[..n], |fr| {
+                        if let Message::PreviewAck(a) = fr.message {
+                            f.acks.push(a);
+                        }
+                    });
+                }
+                while node.poll_event().is_some() {}
+            }
+            f.node = node;
+            f
+        };
+        let plain = fly(false, false);
+        let unaligned = fly(true, false);
+        let preview = fly(true, true);
+        // No preview (no upload, or no alignment): today's node, tick for tick.
+        assert_eq!(plain.actuation, unaligned.actuation);
+        assert_eq!(plain.stages, unaligned.stages);
+        let first = |f: &Flight, st: FailsafeState| f.stages.iter().position(|s| *s == st);
+        assert_eq!(first(&plain, FailsafeState::Hold), Some(1180));
+        assert_eq!(first(&plain, FailsafeState::LevelDescend), Some(1480));
+        // The preview: the hold's output up to 60 ms after the last frame, then its own.
+        assert_eq!(plain.actuation[..=1040], preview.actuation[..=1040]);
+        assert!((1041..1180).all(|k| plain.actuation[k] != preview.actuation[k]));
+        assert_eq!(first(&preview, FailsafeState::Hold), Some(2980));
+        assert_eq!(first(&preview, FailsafeState::LevelDescend), Some(3980));
+        assert_eq!(preview.node.counters().preview_ticks, 3979 - 1041 + 1);
+        assert_eq!(preview.node.counters().mission_clocks, 1);
+        assert_eq!(unaligned.node.counters().preview_ticks, 0);
+        // The acks: receiving, then accepted with the blob's CRC; the upload in flight refused.
+        let crc = protocol::checksum::crc32c(&blob[..len]);
+        let last = preview.acks[usize::from(count) - 1];
+        assert_eq!(
+            (last.upload, last.status, last.crc),
+            (1, PreviewStatus::Accepted, crc)
+        );
+        assert!(
+            preview.acks[..usize::from(count) - 1]
+                .iter()
+                .all(|a| a.status == PreviewStatus::Receiving)
+        );
+        let refused = preview.acks[usize::from(count)];
+        assert_eq!(
+            (refused.upload, refused.status),
+            (2, PreviewStatus::RefusedArmed)
+        );
+        assert_eq!(preview.acks.len(), usize::from(count) + 1);
     }
 
     /// A queue builds from 2 s at 0.7 s/s to 0.56 s and drains at 0.5 s/s: late on the heartbeat

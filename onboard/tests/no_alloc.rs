@@ -1,7 +1,8 @@
 //! The 1 kHz path allocates nothing: a counting global allocator watches VehicleNode ticks
 //! (setpoints decoded, arm/kill commands, parameter traffic, telemetry encoded, the whole
-//! failsafe sequence, the complementary estimator on every sample), the sim UDP backend and the
-//! loop statistics, after construction.
+//! failsafe sequence, the complementary estimator on every sample, a trajectory preview uploaded,
+//! aligned and flown through the gap), the sim UDP backend and the loop statistics, after
+//! construction.
 
 // The counting global allocator (counting_alloc/) implements the unsafe `GlobalAlloc` trait; it only
 // forwards to `System`. Nothing in this file is unsafe.
@@ -12,11 +13,13 @@ mod counting_alloc;
 use std::net::UdpSocket;
 use std::time::Duration;
 
+use common::preview_ref::{AxisTree, MAX_BLOB_LEN, Node, PreviewReference};
 use onboard::backend::sim_imu_wire::ImuPacket;
 use onboard::backend::{Imu, ImuSample, Motors, sim};
 use onboard::estimator::EstimatorConfig;
 use onboard::rt::periodic::LoopStats;
 use onboard::vehicle_node::{NodeConfig, NodeEvent, VehicleNode};
+use protocol::wire::preview::{CHUNK_DATA_LEN, MissionClock, PreviewChunk};
 use protocol::{Command, CommandKind, FailsafeState, Message, ParamGet, ParamSet, Setpoint};
 
 fn encode(m: &Message, seq: u8, out: &mut [u8; protocol::MAX_FRAME_LEN]) -> usize {
@@ -62,8 +65,46 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
         .encode()
     });
 
+    // A trajectory preview (y_d = 0.5 sin(10 t / π) · Sf(t, 1, 90, 0.6, 0.6)), its chunks built
+    // before the count starts.
+    let y = AxisTree::new(&[
+        Node::Product(2),
+        Node::Sin {
+            amp: 0.5,
+            w: 10.0 / core::f64::consts::PI,
+            phase: 0.0,
+        },
+        Node::Gate {
+            t1: 1.0,
+            t2: 90.0,
+            p1: 0.6,
+            p2: 0.6,
+        },
+    ])
+    .expect("tree");
+    let reference = PreviewReference {
+        axes: [AxisTree::default(), y, AxisTree::default()],
+    };
+    let mut blob = [0u8; MAX_BLOB_LEN];
+    let len = reference.encode(CHUNK_DATA_LEN, &mut blob).expect("fits");
+    let count = (len / CHUNK_DATA_LEN) as u8;
+    let chunks: Vec<Message> = (0..count)
+        .map(|i| {
+            let mut data = [0u8; CHUNK_DATA_LEN];
+            let at = usize::from(i) * CHUNK_DATA_LEN;
+            data.copy_from_slice(&blob[at..at + CHUNK_DATA_LEN]);
+            Message::PreviewChunk(PreviewChunk {
+                upload: 1,
+                index: i,
+                count,
+                data,
+            })
+        })
+        .collect();
+
     counting_alloc::start();
     let mut seq = 0u8;
+    let mut last_setpoint_seq = 0u8;
     let mut level_descends = 0;
     for tick in 0u64..6000 {
         now += Duration::from_millis(1);
@@ -72,9 +113,16 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
         if link_up && tick.is_multiple_of(20) {
             let n = encode(&Message::Setpoint(Setpoint::default()), seq, &mut frame);
             node.handle_bytes(&frame[..n], now);
+            last_setpoint_seq = seq;
             seq = seq.wrapping_add(1);
         }
         let command = match tick {
+            // The preview's upload before arm, its alignment after.
+            10..40 => chunks.get((tick - 10) as usize).copied(),
+            601 => Some(Message::MissionClock(MissionClock {
+                seq: last_setpoint_seq,
+                t_us: 500_000,
+            })),
             100 => Some(Message::Command(Command {
                 kind: CommandKind::Arm,
             })),
@@ -124,9 +172,16 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     assert!(node.attitude().is_some() && node.counters().estimator_refused == 0);
     // The run really went through the whole sequence.
     let c = node.counters();
-    // 3 s of link at 50 Hz, two commands, two parameter requests, one level-descend.
+    // 3 s of link at 50 Hz, two commands, two parameter requests, one level-descend (the
+    // preview's: Hold at 2 s, LevelDescend at 3 s into the gap), the preview flown from 60 ms
+    // into the gap until LevelDescend.
     assert!(
         c.setpoints == 150 && c.commands == 2 && c.param_requests == 2,
+        "{c:?}"
+    );
+    assert_eq!(
+        (c.preview_chunks, c.mission_clocks, c.preview_ticks),
+        (u64::from(count), 1, 2939),
         "{c:?}"
     );
     assert_eq!(level_descends, 1);

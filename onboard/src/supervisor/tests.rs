@@ -90,6 +90,7 @@ impl Rig {
             setpoint_u_tilde: Some(self.ground_u),
             held_tilt: Some(self.held_tilt),
             preflight_failed: None,
+            preview: false,
         }
     }
     fn command(&mut self, kind: CommandKind) -> Result<(), Refusal> {
@@ -546,4 +547,53 @@ fn a_tilt_beyond_cut_tilt_cuts_and_anything_less_keeps_flying() {
         (out.auto_disarm, out.control),
         (Some(AutoDisarm::Tumbled), Control::Off)
     );
+}
+
+/// With a valid preview on board the link stages come at `preview_stale_after_s` /
+/// `preview_level_after_s` (2 s / 3 s by default); without one exactly at `stale_after_s` /
+/// `level_after_s` (0.2 s / 0.5 s), and the Hold decay counts from the stage's own start.
+#[test]
+fn a_valid_preview_moves_the_link_stages_later_and_none_keeps_todays() {
+    let ms = Duration::from_millis;
+    for preview in [false, true] {
+        let mut sup = Supervisor::new(FailsafeConfig::default());
+        let at = |age: u64| SupervisorInputs {
+            link_age: Some(ms(age)),
+            imu_age: Some(ms(1)),
+            accel: [0.0, 0.0, -G],
+            held_tilt: Some([0.1, 0.0]),
+            preview,
+            ..Default::default()
+        };
+        let now = Duration::from_secs(1);
+        assert_eq!(sup.command(CommandKind::Arm, now, &at(10)), Ok(()));
+        let stages: Vec<FailsafeState> = [199, 200, 499, 500, 1999, 2000, 2999, 3000]
+            .iter()
+            .enumerate()
+            .map(|(i, &a)| sup.update(now + ms(i as u64), &at(a)).failsafe)
+            .collect();
+        use FailsafeState::{Hold, LevelDescend as Ld, Nominal};
+        let want = if preview {
+            [Nominal, Nominal, Nominal, Nominal, Nominal, Hold, Hold, Ld]
+        } else {
+            [Nominal, Hold, Hold, Ld, Ld, Ld, Ld, Ld]
+        };
+        assert_eq!(stages, want, "preview {preview}");
+    }
+    // The Hold's decay starts at the preview's stale time: at its start the tilt is undecayed.
+    let mut sup = Supervisor::new(FailsafeConfig::default());
+    let inputs = |age: u64| SupervisorInputs {
+        link_age: Some(ms(age)),
+        imu_age: Some(ms(1)),
+        accel: [0.0, 0.0, -G],
+        held_tilt: Some([0.1, 0.0]),
+        preview: true,
+        ..Default::default()
+    };
+    let now = Duration::from_secs(1);
+    assert_eq!(sup.command(CommandKind::Arm, now, &inputs(10)), Ok(()));
+    match sup.update(now, &inputs(2000)).control {
+        Control::Hold { theta_d, .. } => assert_eq!(theta_d, 0.1),
+        c => panic!("{c:?}"),
+    }
 }

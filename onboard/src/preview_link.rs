@@ -1,0 +1,261 @@
+//! The vehicle's side of the preview's link messages (docs/protocol.md §4.11): assembling an
+//! upload into a preallocated blob, and the mission-time alignment. Sans-IO, time passed in;
+//! nothing allocates.
+
+use core::time::Duration;
+
+use common::preview_ref::{MAX_BLOB_LEN, PreviewReference};
+use protocol::PreviewStatus;
+use protocol::checksum::crc32c;
+use protocol::wire::preview::{CHUNK_DATA_LEN, MAX_CHUNKS, MissionClock, PreviewAck, PreviewChunk};
+
+/// A MissionClock naming a setpoint that arrived longer ago than this is not used \[s\]: its
+/// sequence number (u8, shared by every frame the ground sends) may have wrapped since.
+const MAX_CLOCK_LAG: Duration = Duration::from_secs(1);
+
+/// The upload being assembled, or the one accepted.
+#[derive(Debug, Clone)]
+pub struct PreviewUpload {
+    upload: Option<(u8, u8)>,
+    blob: [u8; MAX_BLOB_LEN],
+    received: u16,
+    accepted: Option<(PreviewReference, u32)>,
+    invalid: bool,
+}
+
+impl Default for PreviewUpload {
+    fn default() -> Self {
+        PreviewUpload {
+            upload: None,
+            blob: [0; MAX_BLOB_LEN],
+            received: 0,
+            accepted: None,
+            invalid: false,
+        }
+    }
+}
+
+impl PreviewUpload {
+    /// Takes a chunk; `flying` (armed or landing) refuses it and keeps what is held. Returns the
+    /// ack to send.
+    pub fn on_chunk(&mut self, c: &PreviewChunk, flying: bool) -> PreviewAck {
+        let ack = |status, received, crc| PreviewAck {
+            upload: c.upload,
+            status,
+            received,
+            crc,
+        };
+        if flying {
+            return ack(PreviewStatus::RefusedArmed, 0, 0);
+        }
+        if self.upload != Some((c.upload, c.count)) {
+            *self = PreviewUpload {
+                upload: Some((c.upload, c.count)),
+                ..PreviewUpload::default()
+            };
+        }
+        let i = usize::from(c.index);
+        let at = i * CHUNK_DATA_LEN;
+        // index < count ≤ MAX_CHUNKS (checked by the parser): within the blob.
+        if let Some(dst) = self.blob.get_mut(at..at + CHUNK_DATA_LEN) {
+            dst.copy_from_slice(&c.data);
+            self.received |= 1 << i;
+        }
+        let all = if usize::from(c.count) >= MAX_CHUNKS {
+            u16::MAX
+        } else {
+            (1u16 << c.count) - 1
+        };
+        if self.received == all && self.accepted.is_none() && !self.invalid {
+            let blob = &self.blob[..usize::from(c.count) * CHUNK_DATA_LEN];
+            match PreviewReference::parse(blob) {
+                Ok(r) => self.accepted = Some((r, crc32c(blob))),
+                Err(_) => self.invalid = true,
+            }
+        }
+        match (self.accepted, self.invalid) {
+            (Some((_, crc)), _) => ack(PreviewStatus::Accepted, self.received, crc),
+            (None, true) => ack(PreviewStatus::Invalid, self.received, 0),
+            (None, false) => ack(PreviewStatus::Receiving, self.received, 0),
+        }
+    }
+
+    /// The accepted reference.
+    pub fn reference(&self) -> Option<&PreviewReference> {
+        self.accepted.as_ref().map(|(r, _)| r)
+    }
+
+    /// Forgets everything (after a flight: each flight uploads its own).
+    pub fn clear(&mut self) {
+        *self = PreviewUpload::default();
+    }
+}
+
+/// Mission time at the vehicle's clock, from the ground's MissionClock frames.
+#[derive(Debug, Clone)]
+pub struct MissionAlignment {
+    /// Arrival of each sequence number's latest setpoint.
+    arrivals: [Option<Duration>; 256],
+    /// `offset = arrival − t_mission` [µs, signed] and when it was learnt.
+    offset: Option<(i64, Duration)>,
+}
+
+impl Default for MissionAlignment {
+    fn default() -> Self {
+        MissionAlignment {
+            arrivals: [None; 256],
+            offset: None,
+        }
+    }
+}
+
+impl MissionAlignment {
+    /// A setpoint with sequence number `seq` arrived at `now`.
+    pub fn on_setpoint(&mut self, seq: u8, now: Duration) {
+        self.arrivals[usize::from(seq)] = Some(now);
+    }
+
+    /// A MissionClock arrived at `now`: learns the offset if its setpoint arrived recently.
+    /// Returns whether it did.
+    pub fn on_clock(&mut self, m: &MissionClock, now: Duration) -> bool {
+        let Some(arrival) = self.arrivals[usize::from(m.seq)] else {
+            return false;
+        };
+        if now.saturating_sub(arrival) > MAX_CLOCK_LAG || arrival > now {
+            return false;
+        }
+        let arrival_us = i64::try_from(arrival.as_micros()).unwrap_or(i64::MAX);
+        self.offset = Some((arrival_us - i64::from(m.t_us), now));
+        true
+    }
+
+    /// Mission time \[s\] at vehicle time `at`, if an offset was learnt no more than `max_age`
+    /// before `fresh_at` (the last setpoint's arrival: a gap does not age the alignment).
+    pub fn mission_time(&self, at: Duration, fresh_at: Duration, max_age: Duration) -> Option<f64> {
+        let (offset, learnt) = self.offset?;
+        if fresh_at.saturating_sub(learnt) > max_age {
+            return None;
+        }
+        let at_us = i64::try_from(at.as_micros()).unwrap_or(i64::MAX);
+        Some((at_us - offset) as f64 / 1e6)
+    }
+
+    /// Forgets the offset.
+    pub fn clear(&mut self) {
+        self.offset = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::preview_ref::{AxisTree, Node};
+
+    fn blob() -> ([u8; MAX_BLOB_LEN], usize) {
+        let z = AxisTree::new(&[
+            Node::Product(2),
+            Node::Const(-0.5),
+            Node::Gate {
+                t1: 5.0,
+                t2: 95.0,
+                p1: 0.95,
+                p2: 0.95,
+            },
+        ])
+        .expect("tree");
+        let r = PreviewReference {
+            axes: [AxisTree::default(), AxisTree::default(), z],
+        };
+        let mut b = [0u8; MAX_BLOB_LEN];
+        let n = r.encode(CHUNK_DATA_LEN, &mut b).expect("fits");
+        (b, n)
+    }
+
+    fn chunk(b: &[u8], upload: u8, index: u8, count: u8) -> PreviewChunk {
+        let mut data = [0u8; CHUNK_DATA_LEN];
+        let at = usize::from(index) * CHUNK_DATA_LEN;
+        data.copy_from_slice(&b[at..at + CHUNK_DATA_LEN]);
+        PreviewChunk {
+            upload,
+            index,
+            count,
+            data,
+        }
+    }
+
+    #[test]
+    fn chunks_in_any_order_assemble_and_the_ack_carries_the_blobs_crc() {
+        let (b, n) = blob();
+        let count = (n / CHUNK_DATA_LEN) as u8;
+        assert_eq!(count, 4);
+        let mut u = PreviewUpload::default();
+        for (k, i) in [2u8, 0, 2, 3].into_iter().enumerate() {
+            let a = u.on_chunk(&chunk(&b, 9, i, count), false);
+            assert_eq!(a.status, PreviewStatus::Receiving, "after {k}");
+        }
+        assert_eq!(u.on_chunk(&chunk(&b, 9, 3, count), false).received, 0b1101);
+        let a = u.on_chunk(&chunk(&b, 9, 1, count), false);
+        assert_eq!(
+            (a.status, a.received, a.crc),
+            (PreviewStatus::Accepted, 0b1111, crc32c(&b[..n]))
+        );
+        assert_eq!(u.reference().expect("accepted").sample(50.0)[2][0], -0.5);
+        // Armed: refused, the accepted reference is kept.
+        let a = u.on_chunk(&chunk(&b, 10, 0, count), true);
+        assert_eq!(a.status, PreviewStatus::RefusedArmed);
+        assert!(u.reference().is_some());
+        // A new upload id starts over.
+        let a = u.on_chunk(&chunk(&b, 10, 0, count), false);
+        assert_eq!((a.status, a.received), (PreviewStatus::Receiving, 1));
+        assert!(u.reference().is_none());
+    }
+
+    #[test]
+    fn a_damaged_description_is_invalid() {
+        let (mut b, n) = blob();
+        b[1] = 0x70;
+        let mut u = PreviewUpload::default();
+        let count = (n / CHUNK_DATA_LEN) as u8;
+        let mut last = None;
+        for i in 0..count {
+            last = Some(u.on_chunk(&chunk(&b, 1, i, count), false));
+        }
+        assert_eq!(last.map(|a| a.status), Some(PreviewStatus::Invalid));
+        assert!(u.reference().is_none());
+    }
+
+    #[test]
+    fn the_offset_is_the_arrival_of_the_named_setpoint_less_its_mission_time() {
+        let ms = Duration::from_millis;
+        let mut a = MissionAlignment::default();
+        a.on_setpoint(7, ms(10_000));
+        // The ground says setpoint 7 was for mission time 4.25 s.
+        assert!(a.on_clock(
+            &MissionClock {
+                seq: 7,
+                t_us: 4_250_000
+            },
+            ms(10_030)
+        ));
+        let t = a.mission_time(ms(10_500), ms(10_500), ms(3000));
+        assert_eq!(t, Some(4.75));
+        // A gap after the last setpoint does not age it; an old alignment at the last one does.
+        assert_eq!(a.mission_time(ms(12_000), ms(10_500), ms(3000)), Some(6.25));
+        assert_eq!(a.mission_time(ms(14_000), ms(13_500), ms(3000)), None);
+        // A clock naming a setpoint that arrived too long ago (the seq may have wrapped), or
+        // one never seen, teaches nothing.
+        assert!(!a.on_clock(&MissionClock { seq: 7, t_us: 0 }, ms(11_500)));
+        assert!(!a.on_clock(&MissionClock { seq: 8, t_us: 0 }, ms(10_040)));
+        assert_eq!(a.mission_time(ms(10_500), ms(10_500), ms(3000)), Some(4.75));
+        // The newest is kept: the ground's clock stood still for 0.2 s meanwhile.
+        a.on_setpoint(9, ms(10_600));
+        assert!(a.on_clock(
+            &MissionClock {
+                seq: 9,
+                t_us: 4_650_000
+            },
+            ms(10_610)
+        ));
+        assert_eq!(a.mission_time(ms(10_600), ms(10_600), ms(3000)), Some(4.65));
+    }
+}

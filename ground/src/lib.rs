@@ -13,6 +13,7 @@ pub mod plan;
 pub mod pose;
 pub mod pose_filter;
 pub mod preview_ref;
+pub mod preview_upload;
 pub mod response_delay;
 pub mod scenario;
 pub mod serial_link;

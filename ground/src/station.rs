@@ -28,6 +28,7 @@ use crate::pid::GroundController;
 use crate::pid::handshake::{CONTROLLER_PARAM_ID, ControllerHandshake, ControllerKind};
 use crate::pose::sim_pose_wire::StatusDatagram;
 use crate::pose_filter::{PoseFilter, PoseFilterStats, PoseMeasurement, PoseVerdict};
+use crate::preview_upload::{PreviewUploader, UploadState};
 use crate::response_delay::ResponseDelay;
 use crate::scenario::Scenario;
 use crate::takeoff_gate::TakeoffGate;
@@ -118,6 +119,11 @@ pub struct StationConfig {
     /// clock stands still (`takeoff_gate`); past this the mission aborts to land. 5 s: β1z makes
     /// up a thrust shortfall of a vehicle 1.6× heavier than the model in about 1 s.
     pub takeoff_timeout: Duration,
+    /// Whether a previewable reference is uploaded to the vehicle before arm (with the 1 Hz
+    /// MissionClock in flight) so that it flies the trajectory through a setpoint gap
+    /// (docs/failsafe.md, "Preview"). Default on; a reference outside the preview's class is
+    /// never uploaded (logged once).
+    pub preview: bool,
 }
 
 impl Default for StationConfig {
@@ -147,6 +153,7 @@ impl Default for StationConfig {
             latency_compensation_max: Duration::from_millis(250),
             known_acceleration: true,
             takeoff_timeout: Duration::from_secs(5),
+            preview: true,
         }
     }
 }
@@ -399,11 +406,24 @@ pub struct Station {
     /// Whether the filter is in a pose loss: a run of gate rejections or a frozen stream (for the
     /// warning on entry).
     in_pose_loss: bool,
+    /// The trajectory preview's upload (`None`: off, or the reference is not previewable).
+    preview: Option<PreviewUploader>,
+    /// Mission time [s] the current `setpoint` was computed for, while it follows the running
+    /// scenario reference (`None` otherwise: take-off wait, hold, landing).
+    setpoint_for: Option<f64>,
+    /// Sequence number and mission time [µs] of the newest setpoint sent with one.
+    sent_for: Option<(u8, u32)>,
+    next_mission_clock: Duration,
 }
 
 fn constant(v: f64) -> Deriv {
     [v, 0.0, 0.0, 0.0, 0.0]
 }
+
+/// Rounds of the preview's upload (each resends the chunks not yet held) before the station
+/// gives up and arms without it: a vehicle that does not know the messages holds the arm for
+/// 5 rounds (1.6 s with no baud limit, ≈ 10 s at 9600 baud), not the 30 command attempts' worth.
+const UPLOAD_ROUNDS: u32 = 5;
 
 impl Station {
     /// A station flying `scenario` with the given law (a `GroundLaw`, a `PidGroundLaw` or a
@@ -473,7 +493,57 @@ impl Station {
             arm_sent: false,
             airborne_since: None,
             in_pose_loss: false,
+            preview: None,
+            setpoint_for: None,
+            sent_for: None,
+            next_mission_clock: Duration::ZERO,
         }
+        .with_preview()
+    }
+
+    /// The preview's upload of the scenario's reference, if on and previewable (else logged once).
+    fn with_preview(mut self) -> Self {
+        if self.cfg.preview {
+            match PreviewUploader::new(&self.scenario.reference, 1) {
+                Ok(u) => self.preview = Some(u),
+                Err(e) => tracing::info!(
+                    "trajectory preview: not uploaded, the vehicle flies gaps on its hold: {e}"
+                ),
+            }
+        }
+        self
+    }
+
+    /// Whether the vehicle holds the preview.
+    pub fn preview_state(&self) -> Option<UploadState> {
+        self.preview.as_ref().map(PreviewUploader::state)
+    }
+
+    /// Time between two chunks of the upload: what the line carries beside the periodic
+    /// streams (at 100 %: the upload is short and before arm), at most one per setpoint period;
+    /// `None` if the line has no room for it (the upload is then not made).
+    fn chunk_pace(&self) -> Option<Duration> {
+        use protocol::budget::{Budget, frame_bytes, ground_uplink, line_bytes_per_s};
+        let period = self.cfg.setpoint_period;
+        let Some(baud) = self.cfg.link_baud else {
+            return Some(period);
+        };
+        let auth = self.decoder.is_authenticated();
+        let hz = |d: Duration| 1.0 / d.as_secs_f64().max(1e-3);
+        let periodic = Budget::of(
+            &ground_uplink(hz(self.cfg.setpoint_period), hz(self.cfg.heartbeat_period)),
+            auth,
+            baud,
+        )
+        .bytes_per_s;
+        let spare = line_bytes_per_s(baud) - periodic;
+        let chunk = frame_bytes(MessageType::PreviewChunk, auth) as f64;
+        // Less than a chunk's worth of room per second: 11 chunks would hold the arm for
+        // longer than the whole pre-arm wait is worth.
+        if spare <= chunk {
+            return None;
+        }
+        Some(period.max(Duration::from_secs_f64(chunk / spare)))
     }
 
     /// Mission length [s].
@@ -1039,6 +1109,12 @@ impl Station {
             )
         });
         self.horizon = if aimed.is_some() { horizon } else { 0.0 };
+        // What the setpoint is for, in mission time, while it follows the running reference.
+        let running = self.phase == MissionPhase::Flying
+            && self.hold.is_none()
+            && self.takeoff_hold_t.is_none();
+        let t_for = self.mission_time(now).map(|t| t + self.horizon);
+        self.setpoint_for = t_for.filter(|t| running && *t <= self.duration());
         let (est, reference) = aimed.unwrap_or((self.est, self.reference));
         self.output = self.law.update(&est, &reference, dt);
         self.predictor.record(now, &self.output, est.psi);
@@ -1122,10 +1198,17 @@ impl Station {
                     self.set_phase(MissionPhase::Aborted, now, reason);
                     return;
                 }
+                // The arm waits for the preview's upload to end (accepted or given up): an upload
+                // is refused once the vehicle is armed.
+                let uploading = self
+                    .preview
+                    .as_ref()
+                    .is_some_and(|u| u.state() == UploadState::Sending);
                 if let Some(at) = self.arm_at
                     && now >= at
                     && self.pending.is_none()
                     && self.handshake.confirmed()
+                    && !uploading
                 {
                     self.arm_at = None;
                     self.arm_sent = true;
@@ -1284,6 +1367,22 @@ impl Station {
                 self.vehicle_health = Some(h);
             }
             Message::ParamValue(v) => self.handshake.on_param_value(v.id, v.value, v.ok),
+            Message::PreviewAck(a) => {
+                if let Some(u) = self.preview.as_mut() {
+                    let before = u.state();
+                    u.on_ack(&a);
+                    match u.state() {
+                        s if s == before => {}
+                        UploadState::Accepted => {
+                            tracing::info!("trajectory preview: the vehicle holds the reference")
+                        }
+                        UploadState::Failed(why) => {
+                            tracing::warn!("trajectory preview: not uploaded ({why})")
+                        }
+                        UploadState::Sending => {}
+                    }
+                }
+            }
             _ => return,
         }
         if let Message::Telemetry(_) = f.message {
@@ -1384,6 +1483,34 @@ impl Station {
             });
             return self.sender.encode_next(&msg, buf).ok();
         }
+        if self.phase == MissionPhase::Arming
+            && matches!(
+                self.vehicle_arm_state(now),
+                Some(ArmState::Disarmed | ArmState::Killed)
+            )
+        {
+            let pace = self.chunk_pace();
+            let retry = self.cfg.command_retry;
+            let chunk = self.preview.as_mut().and_then(|u| {
+                let before = u.state();
+                let c = match pace {
+                    Some(pace) => u.poll(now, pace, retry, UPLOAD_ROUNDS),
+                    None => {
+                        u.give_up("the line has no room beside the setpoints");
+                        None
+                    }
+                };
+                if let UploadState::Failed(why) = u.state()
+                    && before == UploadState::Sending
+                {
+                    tracing::warn!("trajectory preview: not uploaded ({why})");
+                }
+                c
+            });
+            if let Some(c) = chunk {
+                return self.sender.encode_next(&Message::PreviewChunk(c), buf).ok();
+            }
+        }
         if let Some(due) = self.next_setpoint
             && now >= due
         {
@@ -1413,9 +1540,28 @@ impl Station {
                 // 2): what the vehicle's echo carries.
                 self.latency.on_setpoint_sent(buf[1], now);
                 self.predictor.mark_sent(now);
+                self.sent_for = self.setpoint_for.map(|t| {
+                    (
+                        buf[1],
+                        (t * 1e6).round().clamp(0.0, f64::from(u32::MAX)) as u32,
+                    )
+                });
                 return Some(n);
             }
             self.stats.setpoints_withheld += 1;
+        }
+        // The preview's alignment (docs/protocol.md §4.11): which mission time the newest
+        // setpoint was for, once a second, only to a vehicle that holds the reference.
+        if now >= self.next_mission_clock
+            && self
+                .preview
+                .as_ref()
+                .is_some_and(|u| u.state() == UploadState::Accepted)
+            && let Some((seq, t_us)) = self.sent_for.take()
+        {
+            self.next_mission_clock = now + Duration::from_secs(1);
+            let m = protocol::MissionClock { seq, t_us };
+            return self.sender.encode_next(&Message::MissionClock(m), buf).ok();
         }
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + self.cfg.heartbeat_period;

@@ -368,3 +368,107 @@ fn the_vehicles_fault_counters_arrive_in_vehicle_health_frames_and_changes_are_e
     }));
     assert_eq!(events(&mut rig), 1);
 }
+
+/// The trajectory preview (docs/protocol.md §4.11): paper-15's reference goes up in 11 chunks
+/// before the arm, the arm waits for the vehicle's accepted ack, and in flight a MissionClock
+/// once a second names the sequence number of the setpoint just sent and the mission time it was
+/// computed for.
+#[test]
+fn the_preview_is_uploaded_before_arm_and_the_mission_clock_follows_the_setpoints() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-15");
+    rig.run_until(ms(5000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    assert_eq!(
+        rig.st.preview_state(),
+        Some(ground::preview_upload::UploadState::Accepted)
+    );
+    let chunks: Vec<Duration> = rig
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::PreviewChunk(_)))
+        .map(|(t, _)| *t)
+        .collect();
+    let arm_at = rig
+        .sent
+        .iter()
+        .find(|(_, m)| matches!(m, Message::Command(c) if c.kind == CommandKind::Arm))
+        .map(|(t, _)| *t)
+        .expect("arm");
+    // Each chunk once, one per 20 ms (no baud rate: the setpoint period), all before the arm.
+    assert_eq!(chunks.len(), 11);
+    assert!(chunks.windows(2).all(|w| w[1] - w[0] == ms(20)));
+    assert!(*chunks.last().expect("chunks") < arm_at);
+    // The mission clocks: each names the setpoint sent just before it, 1 s apart.
+    let mut clocks = Vec::new();
+    for (i, (t, m)) in rig.sent.iter().enumerate() {
+        if let Message::MissionClock(c) = m {
+            clocks.push((*t, *c, i));
+        }
+    }
+    assert!((3..=5).contains(&clocks.len()), "{}", clocks.len());
+    assert!(clocks.windows(2).all(|w| w[1].0 - w[0].0 >= ms(1000)));
+    for (t, c, _) in &clocks {
+        // Poses and setpoints are exact here and no delay is measured: the setpoint is for the
+        // mission time at its computation (the latest pose, ≤ 10 ms before).
+        let mt = rig.st.mission_time(*t).expect("flying");
+        let got = f64::from(c.t_us) * 1e-6;
+        assert!(
+            got <= mt && mt - got < 0.011,
+            "clock {got} at mission time {mt}"
+        );
+    }
+    assert!(
+        clocks
+            .iter()
+            .all(|(_, _, i)| matches!(rig.sent[i - 1].1, Message::Setpoint(_)))
+    );
+}
+
+/// A vehicle that never answers the chunks (one that does not know them): the upload gives up
+/// after its 5 rounds and the arm goes without it; no MissionClock is sent.
+#[test]
+fn an_unanswered_upload_delays_the_arm_then_flies_without_preview() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-15");
+    rig.preview_acks_on = false;
+    rig.run_until(ms(3000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let chunks = rig
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::PreviewChunk(_)))
+        .count();
+    assert_eq!(chunks, 55, "5 rounds of 11");
+    assert!(
+        rig.sent
+            .iter()
+            .all(|(_, m)| !matches!(m, Message::MissionClock(_)))
+    );
+    assert!(matches!(
+        rig.st.preview_state(),
+        Some(ground::preview_upload::UploadState::Failed(_))
+    ));
+}
+
+/// A waypoint plan is not previewable, and `preview = false` turns the upload off: nothing is
+/// uploaded and no MissionClock sent.
+#[test]
+fn a_reference_outside_the_class_or_preview_off_uploads_nothing() {
+    let off = StationConfig {
+        preview: false,
+        ..StationConfig::default()
+    };
+    for (cfg, scenario) in [
+        (StationConfig::default(), "scenarios/waypoints-five.toml"),
+        (off, "paper-15"),
+    ] {
+        let mut rig = Rig::new(cfg, scenario);
+        rig.run_until(ms(3000));
+        assert_eq!(rig.st.phase(), MissionPhase::Flying, "{scenario}");
+        assert_eq!(rig.st.preview_state(), None, "{scenario}");
+        assert!(
+            rig.sent
+                .iter()
+                .all(|(_, m)| !matches!(m, Message::PreviewChunk(_) | Message::MissionClock(_)))
+        );
+    }
+}

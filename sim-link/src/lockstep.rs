@@ -454,11 +454,19 @@ impl FlightConfig {
     /// The ground station as the daemon builds it: default timing, the paper's gains, the
     /// pose filter tuned to the profile.
     pub fn station(&self) -> Station {
+        self.station_with(|_| {})
+    }
+
+    /// [`Self::station`] with its configuration changed by `change` first (e.g. the trajectory
+    /// preview off: `|c| c.preview = false`).
+    pub fn station_with(&self, change: impl FnOnce(&mut StationConfig)) -> Station {
+        let mut cfg = StationConfig {
+            link_baud: self.profile.link.baud,
+            ..StationConfig::default()
+        };
+        change(&mut cfg);
         Station::new(
-            StationConfig {
-                link_baud: self.profile.link.baud,
-                ..StationConfig::default()
-            },
+            cfg,
             self.scenario.clone(),
             GroundController::new(self.controller, GroundGains::paper(), self.pid.ground),
             pose_filter_for(&self.profile),

@@ -12,7 +12,8 @@ use ground::station::{Station, StationConfig};
 use nalgebra::Vector3;
 use protocol::{
     ArmState, AuthDecoder, AuthSender, CommandAck, CommandKind, Decoder, Direction, FailsafeState,
-    Key, LinkCounters, LinkDecoder, LinkSender, Message, RefusalReason, Sender, Telemetry,
+    Key, LinkCounters, LinkDecoder, LinkSender, Message, PreviewAck, PreviewChunk, PreviewStatus,
+    RefusalReason, Sender, Telemetry,
 };
 
 /// A vehicle that acks every command, reports its state in telemetry and sits exactly on the reference
@@ -42,6 +43,11 @@ pub struct Rig {
     poses_sent: u64,
     /// The reason its negative ack gives (default: none given, as an old vehicle).
     pub refuse_with: RefusalReason,
+    /// Whether the vehicle answers the trajectory preview's chunks (as the onboard node does:
+    /// refused while armed, accepted with the blob's CRC once all are held).
+    pub preview_acks_on: bool,
+    /// The chunks held: (upload id, mask, blob).
+    preview: (u8, u16, Vec<u8>),
 }
 
 impl Rig {
@@ -83,6 +89,8 @@ impl Rig {
             jitter_m: 0.0,
             poses_sent: 0,
             refuse_with: RefusalReason::Unspecified,
+            preview_acks_on: true,
+            preview: (0, 0, Vec::new()),
         }
     }
 
@@ -180,10 +188,50 @@ impl Rig {
                         CommandAck::refused(c.kind, self.refuse_with)
                     }));
                 }
+                if let Message::PreviewChunk(c) = f.message
+                    && self.preview_acks_on
+                {
+                    let ack = self.preview_chunk(&c);
+                    self.reply(Message::PreviewAck(ack));
+                }
             }
             if self.telemetry_on && self.now.as_millis() % 20 == 5 {
                 self.telemetry();
             }
+        }
+    }
+
+    fn preview_chunk(&mut self, c: &PreviewChunk) -> PreviewAck {
+        let n = usize::from(c.count) * 16;
+        if matches!(self.arm, ArmState::Armed | ArmState::Landing) {
+            return PreviewAck {
+                upload: c.upload,
+                status: PreviewStatus::RefusedArmed,
+                received: 0,
+                crc: 0,
+            };
+        }
+        if self.preview.0 != c.upload || self.preview.2.len() != n {
+            self.preview = (c.upload, 0, vec![0; n]);
+        }
+        let at = usize::from(c.index) * 16;
+        self.preview.2[at..at + 16].copy_from_slice(&c.data);
+        self.preview.1 |= 1 << c.index;
+        let all = (1u32 << c.count) - 1;
+        let done = u32::from(self.preview.1) == all;
+        PreviewAck {
+            upload: c.upload,
+            status: if done {
+                PreviewStatus::Accepted
+            } else {
+                PreviewStatus::Receiving
+            },
+            received: self.preview.1,
+            crc: if done {
+                protocol::checksum::crc32c(&self.preview.2)
+            } else {
+                0
+            },
         }
     }
 

@@ -139,7 +139,9 @@ impl PreviewUploader {
 mod tests {
     use super::*;
 
-    const MS: Duration = Duration::from_millis(1);
+    fn ms(k: u64) -> Duration {
+        Duration::from_millis(k)
+    }
 
     fn ack(u: &PreviewUploader, status: PreviewStatus, received: u16, crc: u32) -> PreviewAck {
         PreviewAck {
@@ -157,7 +159,7 @@ mod tests {
         assert_eq!(u.chunks(), 11);
         let mut sent = Vec::new();
         for k in 0..400u64 {
-            if let Some(c) = u.poll(k * MS, 20 * MS, 100 * MS, 30) {
+            if let Some(c) = u.poll(ms(k), ms(20), ms(100), 30) {
                 sent.push((k, c.index));
             }
         }
@@ -168,7 +170,7 @@ mod tests {
         // The vehicle holds all but 4 and 7: only those go in the next round.
         let mut u = PreviewUploader::new(&Reference::paper15(), 3).expect("previewable");
         for k in 0..=220u64 {
-            u.poll(k * MS, 20 * MS, 100 * MS, 30);
+            u.poll(ms(k), ms(20), ms(100), 30);
         }
         u.on_ack(&ack(
             &u,
@@ -177,7 +179,7 @@ mod tests {
             0,
         ));
         let again: Vec<u8> = (221..700u64)
-            .filter_map(|k| u.poll(k * MS, 20 * MS, 100 * MS, 30))
+            .filter_map(|k| u.poll(ms(k), ms(20), ms(100), 30))
             .map(|c| c.index)
             .take(2)
             .collect();
@@ -188,14 +190,14 @@ mod tests {
         let crc = u.crc;
         u.on_ack(&ack(&u, PreviewStatus::Accepted, 0x07FF, crc));
         assert_eq!(u.state(), UploadState::Accepted);
-        assert_eq!(u.poll(Duration::from_secs(9), MS, MS, 30), None);
+        assert_eq!(u.poll(Duration::from_secs(9), ms(1), ms(1), 30), None);
     }
 
     #[test]
     fn an_unanswered_upload_gives_up_after_its_rounds() {
         let mut u = PreviewUploader::new(&Reference::hover(0.5), 1).expect("previewable");
         let n = (0..10_000u64)
-            .filter(|k| u.poll(k * MS, MS, 10 * MS, 3).is_some())
+            .filter(|&k| u.poll(ms(k), ms(1), ms(10), 3).is_some())
             .count();
         assert_eq!(n, 3 * usize::from(u.chunks()));
         assert_eq!(u.state(), UploadState::Failed("not acknowledged"));

@@ -145,14 +145,16 @@ pub struct FailsafeConfig {
     /// on the hold's extrapolation. Range 0.02..=0.5.
     pub preview_after_s: f64,
     /// With a valid preview on board: Nominal → Hold at this setpoint age \[s\] (in place of
-    /// `stale_after_s`). Default 2 s, measured (docs/simulator.md, "Trajectory preview"):
-    /// at 1 s bursts of 16 lost frames still reached Hold in every seed and one crashed; at
-    /// 2 s none did. The preview is feed-forward only, so its drift grows as ½·Δa·T²: this and
-    /// `preview_level_after_s` bound it. Range 0.02..=5, at least `stale_after_s`.
+    /// `stale_after_s`). Default 1.5 s, measured (docs/simulator.md, "Trajectory preview";
+    /// `examples/preview_timing.rs`): bursts of 16 lost frames worst AME ξ 87 mm with 1.5 s
+    /// (as with 2 s), 215 mm with 1 s, 943 mm and a crash with 0.7 s. The preview is
+    /// feed-forward only, so its drift grows as ½·Δa·T²: this and `preview_level_after_s` bound
+    /// it. Range 0.02..=5, at least `stale_after_s`.
     pub preview_stale_after_s: f64,
     /// With a valid preview on board: Hold → LevelDescend at this setpoint age \[s\] (in place of
-    /// `level_after_s`); the hard limit of flying the preview. Default 3 s. Range 0.02..=5, at
-    /// least `preview_stale_after_s` and `level_after_s`.
+    /// `level_after_s`); the hard limit of flying the preview. Default 2 s (3 s flew the same
+    /// burst and `harsh` figures, and a longer open loop drifts further while the ground is
+    /// blind). Range 0.02..=5, at least `preview_stale_after_s` and `level_after_s`.
     pub preview_level_after_s: f64,
     /// The preview counts as valid only while the mission-time alignment (the ground's 1 Hz
     /// MissionClock) was learnt no longer than this before the last setpoint arrived \[s\].
@@ -160,6 +162,15 @@ pub struct FailsafeConfig {
     /// stands still before lift-off, so an older offset may be wrong by that long.
     /// Range 1..=60.
     pub preview_align_max_age_s: f64,
+    /// While the preview flies, the last frame's correction (what it commanded beyond the
+    /// reference's acceleration) decays with this time constant towards its steady part (a
+    /// 1 s low-pass over the frames: a disturbance, a thrust mismatch) \[s\]. A frame right
+    /// after a gap carries the ground's answer to that gap's error; held whole for a second it
+    /// threw the vehicle the other way (lab, bursts of 16, seed 1: 1.37 m, crashed). Default
+    /// 0.1 s, measured (docs/simulator.md, "Trajectory preview"; `examples/preview_timing.rs`):
+    /// bursts of 16 worst AME ξ 1222 mm (1/5 crashed) with 10 s, 467 with 1 s, 140 with 0.3 s,
+    /// 87 with 0.1 s; `harsh` unchanged within 5 mm. Range 0.05..=10.
+    pub preview_correction_decay_s: f64,
 }
 
 impl Default for FailsafeConfig {
@@ -191,9 +202,10 @@ impl Default for FailsafeConfig {
             imu_frozen_samples: 10,
             imu_gyro_jump: 5.0,
             preview_after_s: 0.06,
-            preview_stale_after_s: 2.0,
-            preview_level_after_s: 3.0,
+            preview_stale_after_s: 1.5,
+            preview_level_after_s: 2.0,
             preview_align_max_age_s: 3.0,
+            preview_correction_decay_s: 0.1,
         }
     }
 }
@@ -267,7 +279,7 @@ macro_rules! key {
 /// `≥ level_after_s`,
 /// `imu_lost_s ≥ imu_timeout_s`, `touchdown_thrust_drop ≤ descent_accel_limit`,
 /// `imu_frozen_samples ≠ 1`) are checked by `validate` on top of these.
-pub const FAILSAFE_KEYS: [FailsafeKey; 29] = [
+pub const FAILSAFE_KEYS: [FailsafeKey; 30] = [
     key!(stale_after_s, "s", 0.02, MAX_STALE_AFTER_S),
     key!(level_after_s, "s", 0.02, 10.0),
     key!(setpoint_late_s, "s", 0.05, 10.0),
@@ -297,6 +309,7 @@ pub const FAILSAFE_KEYS: [FailsafeKey; 29] = [
     key!(preview_stale_after_s, "s", 0.02, 5.0),
     key!(preview_level_after_s, "s", 0.02, 5.0),
     key!(preview_align_max_age_s, "s", 1.0, 60.0),
+    key!(preview_correction_decay_s, "s", 0.05, 10.0),
 ];
 
 /// The index of key `name` in [`FAILSAFE_KEYS`]; a name that is not there stops the build

@@ -120,6 +120,7 @@ pub const PARAMS: &[ParamDef] = &[
     failsafe!(0x021A, preview_stale_after_s),
     failsafe!(0x021B, preview_level_after_s),
     failsafe!(0x021C, preview_align_max_age_s),
+    failsafe!(0x021D, preview_correction_decay_s),
 ];
 
 /// Looks up `id`.

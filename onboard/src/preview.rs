@@ -5,10 +5,14 @@
 //! moved by the reference's change since, in acceleration. The frame's θd, φd, ũ are inverted
 //! through the ground law's map (ground/src/law.rs: v4 = R(ψ) w / (ũ − g), θd = atan v4x,
 //! φd = atan(v4y / √(1 + v4x²))) to the world acceleration it commanded, a_cmd;
-//! a(t) = a_cmd + a_ref(t) − a_ref(t_last) is mapped back to θd, φd, ũ; the rates come from the
-//! reference's jerk through the map's chain rule (ψ̇ taken as 0), θ̈d, φ̈d from differencing
-//! those rates over ±[`ACC_DIFF_S`]. The ground's correction and β are so held as the last frame
-//! had them; only the feed-forward moves. τ̃ψ stays the hold's (the yaw trim).
+//! a(t) = a_ref(t) + c(t) is mapped back to θd, φd, ũ; the rates come from the reference's jerk
+//! through the map's chain rule (ψ̇ taken as 0), θ̈d, φ̈d from differencing those rates over
+//! ±[`ACC_DIFF_S`]. The correction c = a_cmd − a_ref is the ground's correction and β in the
+//! frame: its steady part (a 1 s low-pass over the frames, [`Correction`]: a disturbance, a
+//! thrust mismatch) is held, the rest of the last frame's decays with
+//! `failsafe.preview_correction_decay_s` (a frame sent right after a gap carries the ground's
+//! answer to the error of that gap, which flown open loop for a second would throw the vehicle
+//! the other way). τ̃ψ stays the hold's (the yaw trim).
 
 use common::preview_ref::PreviewReference;
 
@@ -45,6 +49,64 @@ fn attitude_of(w: [f64; 2], dw: [f64; 2], u: f64, du: f64, psi: f64, g: f64) -> 
     [a.atan(), q.atan(), da / one_a2, dq / (1.0 + q * q)]
 }
 
+/// Time constant of the correction's low-pass over the frames \[s\] (as the supervisor's ũ trim).
+pub const CORRECTION_TAU_S: f64 = 1.0;
+
+/// The steady part of the ground's correction: a low-pass of c = a_cmd − a_ref(t_frame) over
+/// the frames, horizontal [m/s²] and vertical ũ [m/s²].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Correction {
+    /// Low-passed [cx, cy, cz]; `None` before the first frame.
+    lp: Option<[f64; 3]>,
+}
+
+impl Correction {
+    /// The correction of the frame `sp` computed for mission time `t` \[s\], at yaw `psi`,
+    /// `dt` \[s\] after the previous frame.
+    pub fn on_frame(
+        &mut self,
+        reference: &PreviewReference,
+        sp: &SetpointValues,
+        t: f64,
+        psi: f64,
+        gravity: f64,
+        dt: f64,
+    ) {
+        let c = correction_of(reference, sp, t, psi, gravity);
+        if c.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        let k = dt.max(0.0) / (CORRECTION_TAU_S + dt.max(0.0));
+        self.lp = Some(match self.lp {
+            None => c,
+            Some(lp) => [0, 1, 2].map(|i| lp[i] + (c[i] - lp[i]) * k),
+        });
+    }
+
+    /// The low-passed correction (`None` before the first frame).
+    pub fn steady(&self) -> Option<[f64; 3]> {
+        self.lp
+    }
+
+    /// Forgets it.
+    pub fn clear(&mut self) {
+        self.lp = None;
+    }
+}
+
+/// c = a_cmd − a_ref(t) of frame `sp` (horizontal world acceleration and ũ).
+fn correction_of(
+    reference: &PreviewReference,
+    sp: &SetpointValues,
+    t: f64,
+    psi: f64,
+    g: f64,
+) -> [f64; 3] {
+    let w = commanded(sp, psi, g);
+    let r = reference.sample(t);
+    [w[0] - r[0][2], w[1] - r[1][2], sp.u_tilde - r[2][2]]
+}
+
 /// The world acceleration [ẍ, ÿ] [m/s²] the frame `sp` commanded at yaw `psi`, gravity `g`.
 fn commanded(sp: &SetpointValues, psi: f64, g: f64) -> [f64; 2] {
     let v4x = sp.theta_d.tan();
@@ -67,17 +129,25 @@ pub struct Gap<'a> {
     pub t_last: f64,
     /// Gravity \[m/s²\].
     pub gravity: f64,
+    /// The steady correction ([`Correction::steady`]; `None`: the last frame's is held whole).
+    pub steady: Option<[f64; 3]>,
+    /// Time constant of the decay of the last frame's correction towards `steady` \[s\].
+    pub decay_s: f64,
 }
 
 impl Gap<'_> {
     /// θd, φd, θ̇d, φ̇d and ũ at mission time `t` \[s\], yaw `psi` \[rad\].
     fn at(&self, t: f64, psi: f64) -> ([f64; 4], f64) {
         let g = self.gravity;
-        let w0 = commanded(&self.frame, psi, g);
-        let r0 = self.reference.sample(self.t_last);
+        let last = correction_of(self.reference, &self.frame, self.t_last, psi, g);
+        let k = (-(t - self.t_last).max(0.0) / self.decay_s).exp();
+        let c = match self.steady {
+            Some(s) => [0, 1, 2].map(|i| s[i] + (last[i] - s[i]) * k),
+            None => last,
+        };
         let r = self.reference.sample(t);
-        let w = [w0[0] + r[0][2] - r0[0][2], w0[1] + r[1][2] - r0[1][2]];
-        let u_raw = self.frame.u_tilde + r[2][2] - r0[2][2];
+        let w = [r[0][2] + c[0], r[1][2] + c[1]];
+        let u_raw = r[2][2] + c[2];
         let u = u_raw.clamp(-U_MIN_TIMES_G * g, g - U_MAX_BELOW_G);
         let du = if u == u_raw { r[2][3] } else { 0.0 };
         (attitude_of(w, [r[0][3], r[1][3]], u, du, psi, g), u)
@@ -162,6 +232,8 @@ mod tests {
                 frame,
                 t_last: 3.0,
                 gravity: G,
+                steady: None,
+                decay_s: 0.3,
             };
             // At t_last the preview is the frame itself: the map's round trip.
             let s = gap.setpoint(&held(), 3.0, psi);
@@ -213,6 +285,8 @@ mod tests {
             frame,
             t_last: 0.0,
             gravity: G,
+            steady: None,
+            decay_s: 0.3,
         };
         // y accelerates the other way after a quarter period: φd grows past π/3 on one side.
         let worst = (0..200)
@@ -221,5 +295,47 @@ mod tests {
         let s = worst.expect("reaches the limit");
         assert_eq!(s.attitude.phi_d.abs(), TILT_LIMIT);
         assert_eq!((s.attitude.phi_rate_d, s.attitude.phi_acc_d), (0.0, 0.0));
+    }
+
+    /// The last frame's correction decays towards the steady one: at t_last it is the frame's,
+    /// after many time constants the steady one, and with no steady one it is held whole.
+    #[test]
+    fn the_correction_decays_to_its_steady_part() {
+        let r = sine_y();
+        let frame = SetpointValues {
+            theta_d: 0.2,
+            phi_d: 0.0,
+            theta_rate_d: 0.0,
+            phi_rate_d: 0.0,
+            u_tilde: 0.0,
+            tau_psi_tilde: 0.0,
+        };
+        let mut c = Correction::default();
+        // Hover frames at t = 0 (no correction: y's acceleration is 0 there).
+        let hover = SetpointValues {
+            theta_d: 0.0,
+            ..frame
+        };
+        for i in 0..250 {
+            c.on_frame(&r, &hover, 0.0, 0.0, G, 0.02 * f64::from(i.min(1)));
+        }
+        let steady = c.steady().expect("frames");
+        assert!(steady.iter().all(|v| v.abs() < 1e-9), "{steady:?}");
+        let gap = Gap {
+            reference: &r,
+            frame,
+            t_last: 0.0,
+            gravity: G,
+            steady: c.steady(),
+            decay_s: 0.3,
+        };
+        let at = |t: f64| gap.setpoint(&held(), t, 0.0).attitude.theta_d;
+        assert!((at(0.0) - 0.2).abs() < 1e-12);
+        assert!(at(3.0).abs() < 1e-4, "{}", at(3.0));
+        let held_whole = Gap {
+            steady: None,
+            ..gap
+        };
+        assert!((held_whole.setpoint(&held(), 3.0, 0.0).attitude.theta_d - 0.2).abs() < 1e-12);
     }
 }

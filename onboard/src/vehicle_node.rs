@@ -28,7 +28,7 @@ use crate::failsafe_config::FailsafeConfig;
 use crate::law::{AirGains, AttitudeSetpoint, AttitudeState};
 use crate::params::{self, Tunables};
 use crate::preflight::PreflightRefusal;
-use crate::preview::Gap;
+use crate::preview::{Correction, Gap};
 use crate::preview_link::{MissionAlignment, PreviewUpload};
 use crate::ring::Ring;
 use crate::setpoint_hold::{HeldSetpoint, SetpointHold};
@@ -279,6 +279,10 @@ pub struct VehicleNode {
     alignment: MissionAlignment,
     /// g [m/s²] (the preview's map).
     gravity: f64,
+    /// The steady part of the ground's correction in the frames (the preview holds it).
+    correction: Correction,
+    /// Arrival of the previous frame the correction took.
+    correction_at: Option<Duration>,
 }
 
 impl VehicleNode {
@@ -330,6 +334,8 @@ impl VehicleNode {
             preview_upload: PreviewUpload::default(),
             alignment: MissionAlignment::default(),
             gravity: cfg.vehicle.gravity,
+            correction: Correction::default(),
+            correction_at: None,
         }
     }
 
@@ -406,6 +412,7 @@ impl VehicleNode {
                     self.counters.setpoints += 1;
                     self.last_setpoint = Some((frame.seq, now));
                     self.alignment.on_setpoint(frame.seq, now);
+                    self.note_correction(&sp, now);
                 } else {
                     self.counters.setpoints_rejected += 1;
                 }
@@ -574,6 +581,26 @@ impl VehicleNode {
                 .is_some()
     }
 
+    /// The steady correction learns from a frame arriving at `now` (with an accepted upload and
+    /// an alignment only).
+    fn note_correction(&mut self, sp: &protocol::Setpoint, now: Duration) {
+        let max_age = FailsafeConfig::dur(self.tunables.failsafe.preview_align_max_age_s);
+        let (Some(reference), Some(t)) = (
+            self.preview_upload.reference(),
+            self.alignment.mission_time(now, now, max_age),
+        ) else {
+            return;
+        };
+        let dt = self
+            .correction_at
+            .map_or(0.0, |at| now.saturating_sub(at).as_secs_f64());
+        self.correction_at = Some(now);
+        let psi = self.attitude.map_or(0.0, |a| a.psi);
+        let frame = crate::setpoint_hold::SetpointValues::from(sp);
+        self.correction
+            .on_frame(reference, &frame, t, psi, self.gravity, dt);
+    }
+
     /// The preview's setpoint at `now` in place of `held`, while the last frame is older than
     /// `preview_after_s` and younger than `preview_level_after_s` (the preview's hard limit).
     fn preview_at(&self, held: &HeldSetpoint, now: Duration) -> Option<HeldSetpoint> {
@@ -592,6 +619,8 @@ impl VehicleNode {
             frame,
             t_last,
             gravity: self.gravity,
+            steady: self.correction.steady(),
+            decay_s: f.preview_correction_decay_s,
         };
         let psi = self.attitude.map_or(0.0, |a| a.psi);
         Some(gap.setpoint(held, t, psi))
@@ -904,6 +933,8 @@ impl VehicleNode {
         {
             self.preview_upload.clear();
             self.alignment.clear();
+            self.correction.clear();
+            self.correction_at = None;
         }
     }
 
@@ -1129,8 +1160,8 @@ mod tests {
 
     /// The trajectory preview on a sans-IO node, virtual time: a reference uploaded before arm,
     /// one MissionClock, setpoints until 980 ms and then none. With both, the preview flies
-    /// the gap past 60 ms (the hold before that, bit for bit) and the link stages come at 2 s /
-    /// 3 s; an upload while armed is refused and keeps the reference. With the upload but no
+    /// the gap past 60 ms (the hold before that, bit for bit) and the link stages come at 1.5 s /
+    /// 2 s; an upload while armed is refused and keeps the reference. With the upload but no
     /// alignment, or no upload, the node flies exactly as without the feature (Hold at 0.2 s,
     /// LevelDescend at 0.5 s).
     #[test]
@@ -1250,9 +1281,9 @@ mod tests {
         // The preview: the hold's output up to 60 ms after the last frame, then its own.
         assert_eq!(plain.actuation[..=1040], preview.actuation[..=1040]);
         assert!((1041..1180).all(|k| plain.actuation[k] != preview.actuation[k]));
-        assert_eq!(first(&preview, FailsafeState::Hold), Some(2980));
-        assert_eq!(first(&preview, FailsafeState::LevelDescend), Some(3980));
-        assert_eq!(preview.node.counters().preview_ticks, 3979 - 1041 + 1);
+        assert_eq!(first(&preview, FailsafeState::Hold), Some(2480));
+        assert_eq!(first(&preview, FailsafeState::LevelDescend), Some(2980));
+        assert_eq!(preview.node.counters().preview_ticks, 2979 - 1041 + 1);
         assert_eq!(preview.node.counters().mission_clocks, 1);
         assert_eq!(unaligned.node.counters().preview_ticks, 0);
         // The acks: receiving, then accepted with the blob's CRC; the upload in flight refused.

@@ -173,7 +173,7 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     // The run really went through the whole sequence.
     let c = node.counters();
     // 3 s of link at 50 Hz, two commands, two parameter requests, one level-descend (the
-    // preview's: Hold at 2 s, LevelDescend at 3 s into the gap), the preview flown from 60 ms
+    // preview's: Hold at 1.5 s, LevelDescend at 2 s into the gap), the preview flown from 60 ms
     // into the gap until LevelDescend.
     assert!(
         c.setpoints == 150 && c.commands == 2 && c.param_requests == 2,
@@ -181,7 +181,7 @@ fn vehicle_pipeline_and_sim_backend_do_not_allocate() {
     );
     assert_eq!(
         (c.preview_chunks, c.mission_clocks, c.preview_ticks),
-        (u64::from(count), 1, 2939),
+        (u64::from(count), 1, 1939),
         "{c:?}"
     );
     assert_eq!(level_descends, 1);

@@ -14,13 +14,41 @@ use sim_link::lockstep::{FlightConfig, fly};
 use sim_link::metrics::Metrics;
 use sim_link::plant::VehicleAirframe;
 
-/// One way of flying the gaps: `None` without preview, else (Hold, LevelDescend) [s].
-const VARIANTS: &[(&str, Option<(f64, f64)>)] = &[
+/// One way of flying the gaps: `None` without preview, else (Hold, LevelDescend, correction
+/// decay) [s].
+/// `failsafe.preview_stale_after_s`, `preview_level_after_s`, `preview_correction_decay_s` [s].
+type Timing = (f64, f64, f64);
+
+const VARIANTS: &[(&str, Option<Timing>)] = &[
     ("no preview (hold as before)", None),
-    ("preview, Hold 1.0 s, LevelDescend 1.5 s", Some((1.0, 1.5))),
-    ("preview, Hold 1.5 s, LevelDescend 2.5 s", Some((1.5, 2.5))),
-    ("preview, Hold 2.0 s, LevelDescend 3.0 s", Some((2.0, 3.0))),
-    ("preview, Hold 2.5 s, LevelDescend 4.0 s", Some((2.5, 4.0))),
+    (
+        "Hold 2.0 s, LD 3.0 s, correction decay 10 s",
+        Some((2.0, 3.0, 10.0)),
+    ),
+    (
+        "Hold 2.0 s, LD 3.0 s, correction decay 1.0 s",
+        Some((2.0, 3.0, 1.0)),
+    ),
+    (
+        "Hold 2.0 s, LD 3.0 s, correction decay 0.3 s",
+        Some((2.0, 3.0, 0.3)),
+    ),
+    (
+        "Hold 2.0 s, LD 3.0 s, correction decay 0.1 s",
+        Some((2.0, 3.0, 0.1)),
+    ),
+    (
+        "Hold 1.5 s, LD 2.0 s, correction decay 0.1 s",
+        Some((1.5, 2.0, 0.1)),
+    ),
+    (
+        "Hold 1.0 s, LD 1.5 s, correction decay 0.1 s",
+        Some((1.0, 1.5, 0.1)),
+    ),
+    (
+        "Hold 0.7 s, LD 1.2 s, correction decay 0.1 s",
+        Some((0.7, 1.2, 0.1)),
+    ),
 ];
 
 /// (name, scenario, profile, sets, seeds).
@@ -65,16 +93,17 @@ const CASES: &[Case] = &[
     ("harsh paper-18", "paper-18", "harsh", &[], 20),
 ];
 
-fn flight(case: &Case, seed: u64, variant: Option<(f64, f64)>) -> Metrics {
+fn flight(case: &Case, seed: u64, variant: Option<Timing>) -> Metrics {
     let (_, scenario, profile, sets, _) = case;
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let profile = sim_link::knobs::resolve(profile, &sets).expect("profile");
     let scenario = Scenario::builtin(scenario).expect("scenario");
     let cfg = FlightConfig::paper(scenario, profile, seed, false);
     let mut nc = cfg.node_config();
-    if let Some((hold, level)) = variant {
+    if let Some((hold, level, decay)) = variant {
         nc.failsafe.preview_stale_after_s = hold;
         nc.failsafe.preview_level_after_s = level;
+        nc.failsafe.preview_correction_decay_s = decay;
     }
     nc.failsafe.validate().expect("variant");
     let mut node = onboard::vehicle_node::VehicleNode::new(&nc);

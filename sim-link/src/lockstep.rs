@@ -87,6 +87,9 @@ pub struct FlightConfig {
     pub controller: ControllerKind,
     /// The PID cascade's gains (used when `controller` is `pid`).
     pub pid: PidGains,
+    /// Whether the station uploads the trajectory preview (docs/failsafe.md, "Preview"; default
+    /// on, as the daemon): `false` flies the vehicle's gaps on its hold, as before the preview.
+    pub preview: bool,
 }
 
 /// How far the ground's mission got.
@@ -376,7 +379,14 @@ impl FlightConfig {
             auth: None,
             controller: ControllerKind::Backstepping,
             pid: PidGains::tuned(),
+            preview: true,
         }
+    }
+
+    /// The same flight with the trajectory preview on or off ([`Self::preview`]).
+    pub fn with_preview(mut self, preview: bool) -> Self {
+        self.preview = preview;
+        self
     }
 
     /// The same flight with the `kind` controller (the PID one with `pid`'s gains).
@@ -462,6 +472,7 @@ impl FlightConfig {
     pub fn station_with(&self, change: impl FnOnce(&mut StationConfig)) -> Station {
         let mut cfg = StationConfig {
             link_baud: self.profile.link.baud,
+            preview: self.preview,
             ..StationConfig::default()
         };
         change(&mut cfg);

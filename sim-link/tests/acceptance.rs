@@ -131,11 +131,13 @@ fn lab_paper_15() {
         &m,
         &Expected {
             // 2.908 mm, AME 11.77 mm, MAE ψ 4.126 mrad, PWM 34.20–67.40 % before the known
-            // acceleration input (docs/latency.md).
-            mae_xi_m: 2.335_6e-3,
-            ame_xi_m: 11.452e-3,
-            mae_psi_rad: 4.152_0e-3,
-            pwm_pct: (40.64, 61.95),
+            // acceleration input (docs/latency.md). Then 2.336 mm, 11.45 mm, 4.152 mrad,
+            // 40.64–61.95 % before the trajectory preview's upload: its 11 chunks before the arm
+            // move which of the 1 % of frames the link loses (no gap reaches the preview here).
+            mae_xi_m: 2.326_1e-3,
+            ame_xi_m: 10.256e-3,
+            mae_psi_rad: 4.160_6e-3,
+            pwm_pct: (41.14, 62.00),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -179,10 +181,13 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // 21.39–66.72 %. With the plant's exact rotor lag at 1 kHz on top (alone < 0.6 % on
             // every figure) this flight's one excursion after a burst lands differently: AME
             // 51.9 → 94.0 mm, MAE +4 %; seeds 1–20 worst AME in docs/simulator.md.
-            mae_xi_m: 4.437_9e-3,
-            ame_xi_m: 0.093_970,
-            mae_psi_rad: 7.960_6e-3,
-            pwm_pct: (23.06, 69.09),
+            // Then 4.438 mm, 94.0 mm, 7.961 mrad, 23.06–69.09 % before the vehicle flew the
+            // uploaded trajectory preview through the bursts (docs/simulator.md, "Trajectory
+            // preview"): AME −78 %, MAE −23 %, PWM min +14 pp.
+            mae_xi_m: 3.419_9e-3,
+            ame_xi_m: 0.020_355,
+            mae_psi_rad: 7.671_4e-3,
+            pwm_pct: (37.22, 64.20),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
@@ -196,10 +201,12 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // Then 5.047 mm, 29.80 mm, 8.484 mrad, 8.84–66.77 % before the known
             // acceleration input (docs/latency.md) (AME
             // +21 %: one excursion after a burst; seeds 1–20 worst AME 233 → 214 mm).
-            mae_xi_m: 3.695_8e-3,
-            ame_xi_m: 0.036_018,
-            mae_psi_rad: 7.929_5e-3,
-            pwm_pct: (27.51, 67.13),
+            // Then 3.696 mm, 36.02 mm, 7.930 mrad, 27.51–67.13 % before the trajectory preview
+            // (AME −23 %, MAE −4 %, MAE ψ +2.3 %).
+            mae_xi_m: 3.538_4e-3,
+            ame_xi_m: 0.027_67,
+            mae_psi_rad: 8.109_8e-3,
+            pwm_pct: (27.17, 66.02),
         },
     );
 }
@@ -267,10 +274,11 @@ fn envelope_points_held_by_the_bounded_rate_correction() {
 fn envelope_mass_points_held_by_the_thrust_ratio() {
     assert_envelope_points(&[
         // Before the known input (docs/latency.md): 4.924 mm / 0.1848 m, 3.125 mm / 0.0380 m,
-        // 3.093 mm / 0.0404 m.
-        ("plant.mass_scale=0.6", 4.612_9e-3, 0.181_98),
-        ("plant.mass_scale=1.3", 2.571_0e-3, 0.039_08),
-        ("plant.mass_scale=1.6", 2.663_0e-3, 0.040_38),
+        // 3.093 mm / 0.0404 m. Then 4.613 / 0.1820, 2.571 / 0.0391, 2.663 / 0.0404 before the
+        // preview's upload moved the link's loss realisation (no gap reaches the preview).
+        ("plant.mass_scale=0.6", 4.646_3e-3, 0.178_96),
+        ("plant.mass_scale=1.3", 2.634_4e-3, 0.039_20),
+        ("plant.mass_scale=1.6", 2.588_8e-3, 0.040_38),
     ]);
 }
 
@@ -281,9 +289,11 @@ fn envelope_mass_points_held_by_the_thrust_ratio() {
 fn envelope_motor_lag_points_held_by_the_compensation() {
     assert_envelope_points(&[
         // Before the known input (docs/latency.md): 5.139 mm / 15.3 mm, 5.457 / 17.1, 7.439 /
-        // 34.4: past 80 ms it costs AME (and at 120 ms MAE), not yet understood.
-        ("motor_lag_s=0.085", 4.920_8e-3, 0.021_17),
-        ("motor_lag_s=0.09", 5.279_9e-3, 0.025_28),
-        ("motor_lag_s=0.12", 8.767_1e-3, 0.051_85),
+        // 34.4: past 80 ms it costs AME (and at 120 ms MAE), not yet understood. Then 4.921 /
+        // 21.17, 5.280 / 25.28, 8.767 / 51.85 before the preview's upload moved the link's loss
+        // realisation.
+        ("motor_lag_s=0.085", 4.945_8e-3, 0.020_75),
+        ("motor_lag_s=0.09", 5.304_7e-3, 0.024_60),
+        ("motor_lag_s=0.12", 8.748_2e-3, 0.048_66),
     ]);
 }

@@ -11,10 +11,13 @@ fn pair(
     scenario: &str,
     profile: Profile,
 ) -> (sim_link::metrics::Metrics, sim_link::metrics::Metrics) {
+    // Without the trajectory preview: its upload's chunks (23 B, 36 B keyed) before the arm move
+    // the two links' loss realisations apart, which is not what is compared here (with it the
+    // keyed flight measured +1.3 %).
     let s = Scenario::load(scenario).expect("built-in scenario");
-    let plain = fly_paper(&FlightConfig::paper(s.clone(), profile, 1, false)).metrics;
-    let keyed =
-        fly_paper(&FlightConfig::paper(s, profile, 1, false).with_auth(test_key(1))).metrics;
+    let cfg = |s: Scenario| FlightConfig::paper(s, profile, 1, false).with_preview(false);
+    let plain = fly_paper(&cfg(s.clone())).metrics;
+    let keyed = fly_paper(&cfg(s).with_auth(test_key(1))).metrics;
     (plain, keyed)
 }
 

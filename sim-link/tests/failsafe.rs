@@ -7,7 +7,9 @@
 //! back → Nominal. An IMU gap is coasted on the gyro model; no plausible IMU sample for
 //! `imu_lost_s` = 0.6 s → motors cut. Outages start at mission time 30 s on paper-18
 //! (moving, under the perturbation (17)) or 10 s on the hover scenario, `lab` profile, seed 1.
-//! Bounds sit close to the values measured when they were written (in the comments).
+//! Bounds sit close to the values measured when they were written (in the comments). These
+//! flights are without the trajectory preview (`with_preview(false)`: the stages as on a vehicle
+//! without one); the last tests fly it.
 
 use ground::scenario::Scenario;
 use ground::station::MissionPhase;
@@ -20,9 +22,15 @@ use sim_link::profile::Profile;
 mod flight_window;
 use flight_window::{err, max_tilt, tracking};
 
+/// Without the trajectory preview: the stages as they are without one (with a preview on board
+/// they come later: `a_valid_preview_*` below and docs/failsafe.md, "Preview").
 fn fly(scenario: &str, faults: FaultPlan) -> FlightResult {
     let s = Scenario::load(scenario).expect("built-in scenario");
-    fly_paper(&FlightConfig::paper(s, Profile::LAB, 1, true).with_faults(faults))
+    fly_paper(
+        &FlightConfig::paper(s, Profile::LAB, 1, true)
+            .with_faults(faults)
+            .with_preview(false),
+    )
 }
 
 fn link_outage(scenario: &str, outage: Outage) -> FlightResult {
@@ -388,8 +396,9 @@ fn campaign(faults: impl Fn(f64) -> FaultPlan) -> Vec<Row> {
     let mut out = Vec::new();
     for cut in [10.0, 30.0, 40.0] {
         for seed in 1..=10 {
-            let cfg =
-                FlightConfig::paper(s.clone(), Profile::LAB, seed, true).with_faults(faults(cut));
+            let cfg = FlightConfig::paper(s.clone(), Profile::LAB, seed, true)
+                .with_faults(faults(cut))
+                .with_preview(false);
             let r = fly_paper(&cfg);
             out.push((
                 cut,
@@ -499,4 +508,36 @@ fn a_3_s_outage_in_hover_never_cuts_in_mid_air() {
     assert_within("lowest height", low, 0.03, 0.075);
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(!r.metrics.crashed);
+}
+
+/// With the trajectory preview on board (the default): a 1 s outage on paper-18 is flown through
+/// on the preview, Nominal all along (without it: Hold at 0.2 s, LevelDescend at 0.5 s, above);
+/// a 3 s one reaches Hold at 1.5 s and LevelDescend at 2 s (`preview_stale_after_s`,
+/// `preview_level_after_s`) and recovers.
+#[test]
+fn a_valid_preview_flies_an_outage_and_moves_the_stages_later() {
+    let s = Scenario::load("paper-18").expect("built-in scenario");
+    let fly_preview = |outage: Outage| {
+        let faults = FaultPlan {
+            link_outages: vec![outage],
+            ..FaultPlan::default()
+        };
+        fly_paper(&FlightConfig::paper(s.clone(), Profile::LAB, 1, true).with_faults(faults))
+    };
+    let r = fly_preview(Outage::both(30.0, 1.0));
+    assert!(!r.metrics.crashed);
+    assert_eq!(first(&r, ArmState::Armed, FailsafeState::Hold, 0.0), None);
+    let (_, e) = tracking(&r, 30.0, 33.0);
+    // Measured: 63 mm worst over 30–33 s (the same outage without the preview levels and
+    // descends: a_1_s_outage_levels_descends_and_recovers_within_2_s).
+    assert!(e < 0.07, "worst tracking error {e} m");
+    let r = fly_preview(Outage::both(30.0, 3.0));
+    assert!(!r.metrics.crashed);
+    let hold = first(&r, ArmState::Armed, FailsafeState::Hold, 30.0).expect("Hold");
+    let level = first(&r, ArmState::Armed, FailsafeState::LevelDescend, 30.0).expect("Level");
+    // The last frame arrived just before 30 s: the stages 1.5 s and 2 s after it.
+    assert_within("Hold at", hold, 31.45, 31.5);
+    assert_within("LevelDescend at", level, 31.95, 32.0);
+    let back = first(&r, ArmState::Armed, FailsafeState::Nominal, 33.0).expect("recovered");
+    assert!(back < 33.1, "Nominal again at {back}");
 }

@@ -135,8 +135,11 @@ fn on_links_within_their_line_rate_no_frame_is_ever_late_and_nothing_changes() {
     for (profile, sets, lo, hi) in [
         ("ideal", &[][..], 0.0, 1e-9),
         ("lab", &[][..], 0.009, 0.011),
-        ("lab", &["link.baud=9600"][..], 0.016, 0.018),
-        ("harsh", &[][..], 0.035, 0.039),
+        // 16.9 ms before the trajectory preview: its upload's chunks before the arm, paced to
+        // the line's spare, still queue a heartbeat behind one at 9600 baud.
+        ("lab", &["link.baud=9600"][..], 0.026, 0.028),
+        // 36.9 ms before the trajectory preview (the upload, and the flight's realisation).
+        ("harsh", &[][..], 0.045, 0.049),
     ] {
         let cfg = config(profile, "paper-18", sets, 1);
         let (r, node) = fly_with(&cfg, FailsafeConfig::default().setpoint_late_s);

@@ -159,8 +159,9 @@ fn with_the_compensation_off_lab_flies_as_before_it() {
         StationConfig {
             link_baud: cfg.profile.link.baud,
             latency_compensation_max: Duration::ZERO,
-            // Nor the known input, which came after.
+            // Nor the known input, which came after, nor the trajectory preview.
             known_acceleration: false,
+            preview: false,
             ..StationConfig::default()
         },
         cfg.scenario.clone(),

@@ -25,13 +25,18 @@ use sim_link::metrics::Metrics;
 
 /// One paper-15 flight from `lab` with 10 % mean loss in bursts of `burst_len` frames.
 fn fly(burst_len: u32, seed: u64) -> Metrics {
+    fly_preview(burst_len, seed, true)
+}
+
+/// [`fly`] with the trajectory preview on or off (docs/failsafe.md, "Preview").
+fn fly_preview(burst_len: u32, seed: u64, preview: bool) -> Metrics {
     let sets = [
         "link.loss.mean=0.1".to_string(),
         format!("link.loss.burst_len={burst_len}"),
     ];
     let profile = knobs::resolve("lab", &sets).expect("valid knobs");
     let scenario = Scenario::load("paper-15").expect("built-in scenario");
-    fly_paper(&FlightConfig::paper(scenario, profile, seed, false)).metrics
+    fly_paper(&FlightConfig::paper(scenario, profile, seed, false).with_preview(preview)).metrics
 }
 
 /// The five flights of seeds 1–5.
@@ -62,10 +67,29 @@ fn bursts_of_2_frames_stay_within_5_cm() {
 #[test]
 fn bursts_of_4_frames_do_not_crash() {
     // Measured 0/5 crashed, worst AME ξ 667 mm (seed 1); with stale_after_s = 0.1 s seed 4
-    // crashed and seed 1 reached 1189 mm.
+    // crashed and seed 1 reached 1189 mm. With the trajectory preview: 32 mm (512 mm on the
+    // hold alone since the known acceleration input).
     let (worst, crashed) = seeds_1_to_5(4);
     assert_eq!(crashed, 0);
-    assert!(worst < 0.70, "worst AME ξ {worst} m");
+    assert!(worst < 0.035, "worst AME ξ {worst} m");
+}
+
+/// Bursts of 16 frames (0.32 s, gaps of up to 1.3 s): on the hold alone 3/5 seeds crashed (worst
+/// AME ξ 2389 mm, a rotor at 0 % for 0.292 s in all); with the uploaded trajectory preview none
+/// does. Measured: worst AME ξ 87 mm, no rotor at 0 %, no Hold or LevelDescend.
+#[test]
+fn bursts_of_16_frames_no_longer_crash_with_the_preview() {
+    let flights = flights_1_to_5(16);
+    let worst = flights.iter().map(|m| m.ame_xi_m).fold(0.0, f64::max);
+    assert_eq!(flights.iter().filter(|m| m.crashed).count(), 0);
+    assert!(worst < 0.095, "worst AME ξ {worst} m");
+    let at_zero: f64 = flights.iter().map(|m| m.saturated_low_s).sum();
+    assert_eq!(at_zero, 0.0);
+    // The same flights on the hold alone (the station uploads nothing).
+    let crashed = (1..=5)
+        .filter(|&seed| fly_preview(16, seed, false).crashed)
+        .count();
+    assert_eq!(crashed, 3);
 }
 
 #[test]

@@ -121,7 +121,11 @@ fn lockstep_failsafe_time_matches_the_mission_outcome() {
         link_outages: vec![sim_link::faults::Outage::both(8.0, 1.5)],
         ..FaultPlan::default()
     };
-    let r = fly_paper(&FlightConfig::paper(scenario, Profile::LAB, 1, false).with_faults(faults));
+    // Without the trajectory preview, which would fly most of the 1.5 s outage in Nominal.
+    let cfg = FlightConfig::paper(scenario, Profile::LAB, 1, false)
+        .with_faults(faults)
+        .with_preview(false);
+    let r = fly_paper(&cfg);
     let m = &r.metrics;
     assert!(m.failsafe_hold_s > 0.1, "{m:?}");
     assert_eq!(m.failsafe_hold_s, r.mission.hold_s);

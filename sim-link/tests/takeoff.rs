@@ -33,14 +33,15 @@ fn a_heavier_vehicle_lifts_off_before_the_mission_goes_on() {
     // lowered r until the vehicle lifted (3.11 s before that estimator, β1z alone learning the
     // 0.6 g shortfall); no floor contact under an airborne reference, no crash (0.521 s of contact
     // and a crash before the gate). MAE ξ 2.663 mm (3.093 before the known acceleration input (docs/latency.md), 55.4 mm
-    // before the estimator).
+    // before the estimator; 2.663 mm before the trajectory preview's upload moved the link's loss
+    // realisation, no gap reaching the preview).
     let w = r.mission.takeoff_wait_s;
     assert!((0.21..0.27).contains(&w), "waited {w} s: {ctx}");
     assert_eq!(r.metrics.floor_contact_s, 0.0, "{ctx}");
     assert!(!r.metrics.crashed, "{ctx}");
     assert_eq!(r.mission.phase, MissionPhase::Done);
     assert!(
-        (r.metrics.mae_xi_m / 2.663e-3 - 1.0).abs() < 0.02,
+        (r.metrics.mae_xi_m / 2.589e-3 - 1.0).abs() < 0.02,
         "MAE ξ {}: {ctx}",
         r.metrics.mae_xi_m
     );

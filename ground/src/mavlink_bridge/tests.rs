@@ -76,8 +76,14 @@ impl Rig {
         cfg.mavlink.arm = arm;
         cfg.mission.duration_s = Some(3.0);
         cfg.validate().expect("valid config");
+        // This scripted vehicle does not answer the trajectory preview's chunks: without the
+        // upload, the arm goes after the pre-arm wait as the stream counts below assume.
+        let station_cfg = crate::station::StationConfig {
+            preview: false,
+            ..cfg.station()
+        };
         let st = Station::new(
-            cfg.station(),
+            station_cfg,
             Scenario::from_toml_str(SCENARIO).expect("scenario"),
             GroundLaw::new(cfg.gains),
             PoseFilter::new(cfg.filter),

@@ -550,7 +550,7 @@ fn a_tilt_beyond_cut_tilt_cuts_and_anything_less_keeps_flying() {
 }
 
 /// With a valid preview on board the link stages come at `preview_stale_after_s` /
-/// `preview_level_after_s` (2 s / 3 s by default); without one exactly at `stale_after_s` /
+/// `preview_level_after_s` (1.5 s / 2 s by default); without one exactly at `stale_after_s` /
 /// `level_after_s` (0.2 s / 0.5 s), and the Hold decay counts from the stage's own start.
 #[test]
 fn a_valid_preview_moves_the_link_stages_later_and_none_keeps_todays() {
@@ -567,7 +567,7 @@ fn a_valid_preview_moves_the_link_stages_later_and_none_keeps_todays() {
         };
         let now = Duration::from_secs(1);
         assert_eq!(sup.command(CommandKind::Arm, now, &at(10)), Ok(()));
-        let stages: Vec<FailsafeState> = [199, 200, 499, 500, 1999, 2000, 2999, 3000]
+        let stages: Vec<FailsafeState> = [199, 200, 499, 500, 1499, 1500, 1999, 2000]
             .iter()
             .enumerate()
             .map(|(i, &a)| sup.update(now + ms(i as u64), &at(a)).failsafe)
@@ -592,7 +592,7 @@ fn a_valid_preview_moves_the_link_stages_later_and_none_keeps_todays() {
     };
     let now = Duration::from_secs(1);
     assert_eq!(sup.command(CommandKind::Arm, now, &inputs(10)), Ok(()));
-    match sup.update(now, &inputs(2000)).control {
+    match sup.update(now, &inputs(1500)).control {
         Control::Hold { theta_d, .. } => assert_eq!(theta_d, 0.1),
         c => panic!("{c:?}"),
     }

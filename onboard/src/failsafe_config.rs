@@ -146,15 +146,15 @@ pub struct FailsafeConfig {
     pub preview_after_s: f64,
     /// With a valid preview on board: Nominal → Hold at this setpoint age \[s\] (in place of
     /// `stale_after_s`). Default 1.5 s, measured (docs/simulator.md, "Trajectory preview";
-    /// `examples/preview_timing.rs`): bursts of 16 lost frames worst AME ξ 87 mm with 1.5 s
-    /// (as with 2 s), 215 mm with 1 s, 943 mm and a crash with 0.7 s. The preview is
+    /// `examples/preview_timing.rs`): bursts of 16 lost frames worst AME ξ 106 mm with 1.5 s
+    /// (as with 2 s), 219 mm with 1 s, 948 mm and a crash with 0.7 s. The preview is
     /// feed-forward only, so its drift grows as ½·Δa·T²: this and `preview_level_after_s` bound
     /// it. Range 0.02..=5, at least `stale_after_s`.
     pub preview_stale_after_s: f64,
     /// With a valid preview on board: Hold → LevelDescend at this setpoint age \[s\] (in place of
-    /// `level_after_s`); the hard limit of flying the preview. Default 2 s (3 s flew the same
-    /// burst and `harsh` figures, and a longer open loop drifts further while the ground is
-    /// blind). Range 0.02..=5, at least `preview_stale_after_s` and `level_after_s`.
+    /// `level_after_s`); the hard limit of flying the preview. Default 2 s (3 s: the same
+    /// figures but bursts of 32, where one seed of five crashed; a longer open loop drifts
+    /// further while the ground is blind). Range 0.02..=5, at least `preview_stale_after_s` and `level_after_s`.
     pub preview_level_after_s: f64,
     /// The preview counts as valid only while the mission-time alignment (the ground's 1 Hz
     /// MissionClock) was learnt no longer than this before the last setpoint arrived \[s\].
@@ -168,8 +168,9 @@ pub struct FailsafeConfig {
     /// after a gap carries the ground's answer to that gap's error; held whole for a second it
     /// threw the vehicle the other way (lab, bursts of 16, seed 1: 1.37 m, crashed). Default
     /// 0.1 s, measured (docs/simulator.md, "Trajectory preview"; `examples/preview_timing.rs`):
-    /// bursts of 16 worst AME ξ 1222 mm (1/5 crashed) with 10 s, 467 with 1 s, 140 with 0.3 s,
-    /// 87 with 0.1 s; `harsh` unchanged within 5 mm. Range 0.05..=10.
+    /// bursts of 16 worst AME ξ 1231 mm (1/5 crashed) with 10 s, 482 with 1 s, 130 with 0.3 s,
+    /// 106 with 0.1 s; `harsh` unchanged within 5 mm. Horizontal only: the vertical correction
+    /// is held whole (`onboard::preview`). Range 0.05..=10.
     pub preview_correction_decay_s: f64,
 }
 

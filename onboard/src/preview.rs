@@ -8,11 +8,12 @@
 //! a(t) = a_ref(t) + c(t) is mapped back to θd, φd, ũ; the rates come from the reference's jerk
 //! through the map's chain rule (ψ̇ taken as 0), θ̈d, φ̈d from differencing those rates over
 //! ±[`ACC_DIFF_S`]. The correction c = a_cmd − a_ref is the ground's correction and β in the
-//! frame: its steady part (a 1 s low-pass over the frames, [`Correction`]: a disturbance, a
-//! thrust mismatch) is held, the rest of the last frame's decays with
+//! frame. Horizontally its steady part (a 1 s low-pass over the frames, [`Correction`]: a
+//! disturbance, a thrust mismatch) is held and the rest of the last frame's decays with
 //! `failsafe.preview_correction_decay_s` (a frame sent right after a gap carries the ground's
 //! answer to the error of that gap, which flown open loop for a second would throw the vehicle
-//! the other way). τ̃ψ stays the hold's (the yaw trim).
+//! the other way); vertically the last frame's is held whole. τ̃ψ stays the hold's (the yaw
+//! trim).
 
 use common::preview_ref::PreviewReference;
 
@@ -141,8 +142,15 @@ impl Gap<'_> {
         let g = self.gravity;
         let last = correction_of(self.reference, &self.frame, self.t_last, psi, g);
         let k = (-(t - self.t_last).max(0.0) / self.decay_s).exp();
+        // Horizontal only: the vertical correction is the last frame's, held whole. Its low-pass
+        // still carries the take-off's thrust transient seconds later, and decayed onto it the
+        // vehicle climbed 1.5 m in a 3 s outage at 3 s (tests/scenarios/e2e-smoke.toml).
         let c = match self.steady {
-            Some(s) => [0, 1, 2].map(|i| s[i] + (last[i] - s[i]) * k),
+            Some(s) => [
+                s[0] + (last[0] - s[0]) * k,
+                s[1] + (last[1] - s[1]) * k,
+                last[2],
+            ],
             None => last,
         };
         let r = self.reference.sample(t);

@@ -652,7 +652,8 @@ impl VehicleNode {
         // and the controller.
         let held_now = self.hold.at(now);
         let preview = self.preview_valid();
-        let held_now = match preview.then(|| self.preview_at(&held_now, now)).flatten() {
+        let previewing = preview.then(|| self.preview_at(&held_now, now)).flatten();
+        let held_now = match previewing {
             Some(p) => {
                 self.counters.preview_ticks += 1;
                 p
@@ -742,7 +743,9 @@ impl VehicleNode {
         };
         // The thrust ratio's accelerometer input: fresh samples only (not a coast's synthetic one).
         let accel = estimated.then(|| self.last_imu.map(|s| s.accel)).flatten();
-        let learn = matches!(out.control, Control::Follow);
+        // Not while the preview flies: the thrust ratio learns what the ground's closed loop
+        // commands, and on the open loop it learnt the ground's β1z away (a climb).
+        let learn = matches!(out.control, Control::Follow) && previewing.is_none();
         self.controller
             .observe_with(accel, &trig, &heading, held.is_some(), learn, dt);
         self.last = match (held, self.attitude) {

@@ -183,11 +183,11 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // 51.9 → 94.0 mm, MAE +4 %; seeds 1–20 worst AME in docs/simulator.md.
             // Then 4.438 mm, 94.0 mm, 7.961 mrad, 23.06–69.09 % before the vehicle flew the
             // uploaded trajectory preview through the bursts (docs/simulator.md, "Trajectory
-            // preview"): AME −78 %, MAE −23 %, PWM min +14 pp.
-            mae_xi_m: 3.419_9e-3,
-            ame_xi_m: 0.020_355,
-            mae_psi_rad: 7.671_4e-3,
-            pwm_pct: (37.22, 64.20),
+            // preview"): AME −81 %, MAE −24 %, PWM min +14 pp.
+            mae_xi_m: 3.390_1e-3,
+            ame_xi_m: 0.017_44,
+            mae_psi_rad: 7.651_6e-3,
+            pwm_pct: (37.29, 64.20),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);
@@ -203,10 +203,10 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             // +21 %: one excursion after a burst; seeds 1–20 worst AME 233 → 214 mm).
             // Then 3.696 mm, 36.02 mm, 7.930 mrad, 27.51–67.13 % before the trajectory preview
             // (AME −23 %, MAE −4 %, MAE ψ +2.3 %).
-            mae_xi_m: 3.538_4e-3,
-            ame_xi_m: 0.027_67,
-            mae_psi_rad: 8.109_8e-3,
-            pwm_pct: (27.17, 66.02),
+            mae_xi_m: 3.591_8e-3,
+            ame_xi_m: 0.027_66,
+            mae_psi_rad: 8.125_1e-3,
+            pwm_pct: (27.19, 66.01),
         },
     );
 }

@@ -414,7 +414,16 @@ pub struct Station {
     /// Sequence number and mission time [µs] of the newest setpoint sent with one.
     sent_for: Option<(u8, u32)>,
     next_mission_clock: Duration,
+    /// When the next "withheld" mark may go out (at most [`WITHHELD_MARK_PERIOD`] apart).
+    next_withheld_mark: Duration,
+    /// The last setpoint slot withheld one because the pose was not fresh.
+    withholding: bool,
 }
+
+/// Period of the "withheld" marks (MissionClock with [`protocol::MissionClock::WITHHELD_US`])
+/// while the station withholds setpoints for a stale pose: 10 Hz, so a mark lost on the link is
+/// followed by another within 0.1 s, at 90 B/s in place of the 800 B/s of setpoints not sent.
+const WITHHELD_MARK_PERIOD: Duration = Duration::from_millis(100);
 
 fn constant(v: f64) -> Deriv {
     [v, 0.0, 0.0, 0.0, 0.0]
@@ -497,6 +506,8 @@ impl Station {
             setpoint_for: None,
             sent_for: None,
             next_mission_clock: Duration::ZERO,
+            next_withheld_mark: Duration::ZERO,
+            withholding: false,
         }
         .with_preview()
     }
@@ -1534,6 +1545,12 @@ impl Station {
                 _ => true,
             };
             if let Some(sp) = self.setpoint.filter(|_| pose_fresh && sending) {
+                if self.withholding {
+                    // Back from a stale pose: the vehicle forgot its alignment at the mark; name
+                    // this setpoint's mission time at once instead of up to a second later.
+                    self.withholding = false;
+                    self.next_mission_clock = now;
+                }
                 self.stats.setpoints_sent += 1;
                 let n = self.sender.encode_next(&Message::Setpoint(sp), buf).ok()?;
                 // Byte 1 is the sequence number (version 1) or the counter's low byte (version
@@ -1543,12 +1560,33 @@ impl Station {
                 self.sent_for = self.setpoint_for.map(|t| {
                     (
                         buf[1],
-                        (t * 1e6).round().clamp(0.0, f64::from(u32::MAX)) as u32,
+                        // Below the "withheld" mark's value, which is never a real time.
+                        (t * 1e6)
+                            .round()
+                            .clamp(0.0, f64::from(protocol::MissionClock::WITHHELD_US - 1))
+                            as u32,
                     )
                 });
                 return Some(n);
             }
             self.stats.setpoints_withheld += 1;
+            // Withheld because the ground cannot see (not because nothing is to be sent): say so,
+            // so that a vehicle holding the reference does not fly it open loop through the gap
+            // as through a lossy link's (docs/protocol.md §4.11).
+            if sending
+                && !pose_fresh
+                && self.setpoint.is_some()
+                && now >= self.next_withheld_mark
+                && self
+                    .preview
+                    .as_ref()
+                    .is_some_and(|u| u.state() == UploadState::Accepted)
+            {
+                self.withholding = true;
+                self.next_withheld_mark = now + WITHHELD_MARK_PERIOD;
+                let m = protocol::MissionClock::withheld();
+                return self.sender.encode_next(&Message::MissionClock(m), buf).ok();
+            }
         }
         // The preview's alignment (docs/protocol.md §4.11): which mission time the newest
         // setpoint was for, once a second, only to a vehicle that holds the reference.

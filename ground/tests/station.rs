@@ -424,6 +424,52 @@ fn the_preview_is_uploaded_before_arm_and_the_mission_clock_follows_the_setpoint
     );
 }
 
+/// A ground that cannot see the vehicle withholds its setpoints; it says so with the "withheld"
+/// mark at 10 Hz (docs/protocol.md §4.11), so the vehicle does not fly its preview open loop through
+/// that gap, and names the first setpoint after the pose returns in a MissionClock at once.
+#[test]
+fn a_stale_pose_withholds_setpoints_with_the_withheld_mark_and_the_clock_returns_with_them() {
+    let mut rig = Rig::new(StationConfig::default(), "paper-15");
+    rig.run_until(ms(5000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let before = rig.sent.len();
+    // The mocap stops for 1 s: setpoints stop once the pose is older than pose_timeout (0.2 s).
+    rig.poses_on = false;
+    rig.run_until(ms(6000));
+    rig.poses_on = true;
+    rig.next_pose = rig.now;
+    rig.run_until(ms(6500));
+    let window: Vec<&(Duration, Message)> = rig.sent[before..].iter().collect();
+    let marks: Vec<Duration> = window
+        .iter()
+        .filter(|(_, m)| matches!(m, Message::MissionClock(c) if c.is_withheld()))
+        .map(|(t, _)| *t)
+        .collect();
+    let setpoints = |from: Duration, to: Duration| {
+        window
+            .iter()
+            .filter(|(t, m)| matches!(m, Message::Setpoint(_)) && *t >= from && *t < to)
+            .count()
+    };
+    // Setpoints until the pose is 0.2 s old, none while blind, back with the pose.
+    assert!(setpoints(ms(5000), ms(5200)) >= 9);
+    assert_eq!(setpoints(ms(5220), ms(6000)), 0);
+    // Marks every 0.1 s from the first withheld slot (5.2 s) to the pose's return (6 s): 8.
+    assert_eq!(marks.len(), 8, "{marks:?}");
+    assert!(marks[0] >= ms(5200) && marks[0] <= ms(5220), "{marks:?}");
+    assert!(marks.windows(2).all(|w| w[1] - w[0] == ms(100)));
+    // The first setpoint after the return is followed by a MissionClock naming its time.
+    let back = window
+        .iter()
+        .position(|(t, m)| *t >= ms(6000) && matches!(m, Message::Setpoint(_)))
+        .expect("setpoints return");
+    assert!(
+        matches!(window[back + 1].1, Message::MissionClock(c) if !c.is_withheld()),
+        "{:?}",
+        window[back + 1]
+    );
+}
+
 /// A vehicle that never answers the chunks (one that does not know them): the upload gives up
 /// after its 5 rounds and the arm goes without it; no MissionClock is sent.
 #[test]

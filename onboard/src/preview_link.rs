@@ -116,8 +116,14 @@ impl MissionAlignment {
     }
 
     /// A MissionClock arrived at `now`: learns the offset if its setpoint arrived recently.
-    /// Returns whether it did.
+    /// Returns whether it did. The ground's "withheld" mark ([`MissionClock::is_withheld`]: it
+    /// cannot see the vehicle) forgets the offset, so the preview is not flown until the next
+    /// real MissionClock after the setpoints return.
     pub fn on_clock(&mut self, m: &MissionClock, now: Duration) -> bool {
+        if m.is_withheld() {
+            self.offset = None;
+            return false;
+        }
         let Some(arrival) = self.arrivals[usize::from(m.seq)] else {
             return false;
         };
@@ -257,5 +263,34 @@ mod tests {
             ms(10_610)
         ));
         assert_eq!(a.mission_time(ms(10_600), ms(10_600), ms(3000)), Some(4.65));
+    }
+
+    #[test]
+    fn the_ground_s_withheld_mark_forgets_the_alignment_until_the_next_clock() {
+        let ms = Duration::from_millis;
+        let mut a = MissionAlignment::default();
+        a.on_setpoint(7, ms(10_000));
+        assert!(a.on_clock(
+            &MissionClock {
+                seq: 7,
+                t_us: 1_000_000
+            },
+            ms(10_010)
+        ));
+        assert!(a.mission_time(ms(10_100), ms(10_000), ms(3000)).is_some());
+        // Even one naming a setpoint it has seen: the mark's time is never a real one.
+        a.on_setpoint(0, ms(10_020));
+        assert!(!a.on_clock(&MissionClock::withheld(), ms(10_200)));
+        assert_eq!(a.mission_time(ms(10_300), ms(10_020), ms(3000)), None);
+        // The setpoints return and the ground names one: aligned again.
+        a.on_setpoint(8, ms(11_000));
+        assert!(a.on_clock(
+            &MissionClock {
+                seq: 8,
+                t_us: 2_000_000
+            },
+            ms(11_005)
+        ));
+        assert_eq!(a.mission_time(ms(11_500), ms(11_000), ms(3000)), Some(2.5));
     }
 }

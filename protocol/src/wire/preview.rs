@@ -25,7 +25,7 @@
 //! | bytes | field | encoding |
 //! | --- | --- | --- |
 //! | 0 | seq | u8, the sequence number of a Setpoint frame already sent |
-//! | 1..5 | t | u32 LE \[µs\], the mission time that setpoint was computed for (wraps after 71.6 min) |
+//! | 1..5 | t | u32 LE \[µs\], the mission time that setpoint was computed for (wraps after 71.6 min); [`MissionClock::WITHHELD_US`]: the ground is withholding setpoints |
 
 use crate::DecodeError;
 
@@ -163,6 +163,24 @@ pub struct MissionClock {
 impl MissionClock {
     /// Payload length \[bytes\].
     pub const WIRE_LEN: usize = 5;
+
+    /// `t_us` of the "withheld" mark: the ground is withholding setpoints because it cannot see
+    /// the vehicle (pose stale or lost), so a gap is not a lossy link and the vehicle must not fly
+    /// its preview open loop through it. The ground never sends this time as a real one.
+    pub const WITHHELD_US: u32 = u32::MAX;
+
+    /// The "withheld" mark ([`Self::WITHHELD_US`]).
+    pub fn withheld() -> Self {
+        MissionClock {
+            seq: 0,
+            t_us: Self::WITHHELD_US,
+        }
+    }
+
+    /// Whether this is the "withheld" mark.
+    pub fn is_withheld(&self) -> bool {
+        self.t_us == Self::WITHHELD_US
+    }
 
     /// Writes the payload.
     pub fn emit(&self, out: &mut [u8; Self::WIRE_LEN]) {

@@ -1590,7 +1590,10 @@ impl Station {
         }
         // The preview's alignment (docs/protocol.md §4.11): which mission time the newest
         // setpoint was for, once a second, only to a vehicle that holds the reference.
+        // Not while withholding: a clock naming the last setpoint before the pose went stale would
+        // re-align the vehicle the mark told to stop (the first setpoint back is named at once).
         if now >= self.next_mission_clock
+            && !self.withholding
             && self
                 .preview
                 .as_ref()

@@ -458,6 +458,15 @@ fn a_stale_pose_withholds_setpoints_with_the_withheld_mark_and_the_clock_returns
     assert_eq!(marks.len(), 8, "{marks:?}");
     assert!(marks[0] >= ms(5200) && marks[0] <= ms(5220), "{marks:?}");
     assert!(marks.windows(2).all(|w| w[1] - w[0] == ms(100)));
+    // No real MissionClock while blind: it would name the last setpoint and re-align the vehicle.
+    assert!(
+        window.iter().all(
+            |(t, m)| !(matches!(m, Message::MissionClock(c) if !c.is_withheld())
+                && *t >= ms(5200)
+                && *t < ms(6000))
+        ),
+        "a clock while withholding"
+    );
     // The first setpoint after the return is followed by a MissionClock naming its time.
     let back = window
         .iter()

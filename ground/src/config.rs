@@ -241,6 +241,10 @@ pub struct MissionConfig {
     pub geofence_height_m: f64,
     /// After attaching to a vehicle found armed: `land` (default), `hold` or `resume`.
     pub on_attach: crate::station::AttachMode,
+    /// Upload the scenario's reference before arm so that the vehicle flies it through a gap in
+    /// the setpoints (the trajectory preview, docs/failsafe.md "Preview"); `false` flies the
+    /// hold and the short failsafe stages only, as a vehicle without the feature.
+    pub preview: bool,
 }
 
 impl Default for MissionConfig {
@@ -261,6 +265,7 @@ impl Default for MissionConfig {
             geofence_radius_m: 20.0,
             geofence_height_m: 5.0,
             on_attach: crate::station::AttachMode::Land,
+            preview: true,
         }
     }
 }
@@ -686,6 +691,7 @@ impl Config {
             geofence_height: self.mission.geofence_height_m,
             on_attach: self.mission.on_attach,
             link_baud: Some(self.serial.baud),
+            preview: self.mission.preview,
             ..StationConfig::default()
         }
     }
@@ -714,6 +720,15 @@ mod tests {
         assert_eq!(c, Config::default());
         c.validate().expect("valid");
         assert_eq!(c.station().setpoint_period, Duration::from_millis(20));
+    }
+
+    #[test]
+    fn the_preview_is_on_by_default_and_mission_preview_turns_it_off() {
+        assert!(Config::default().station().preview);
+        let c =
+            Config::from_toml("[mission]\npreview = false", Path::new("x.toml")).expect("parses");
+        c.validate().expect("valid");
+        assert!(!c.station().preview);
     }
 
     #[test]

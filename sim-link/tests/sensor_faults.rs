@@ -18,18 +18,14 @@ fn fly(scenario: &str, faults: FaultPlan) -> FlightResult {
     fly_with(scenario, Profile::LAB, faults)
 }
 
-/// Without the trajectory preview. With it, a mocap freeze is a known limit (docs/failsafe.md,
-/// "Preview"): the ground withholds its setpoints while blind, the vehicle flies the preview open
-/// loop on the last frames' correction, and when the ground sees again it is off by more than its
-/// gate: paper-18 `lab` seed 1, frozen 30–32 s, 0.49 m off at 32.1 s and a crash (sustained
-/// excursion) at 32.12 s.
+/// With the trajectory preview (the default): the ground, blind while the mocap is frozen,
+/// withholds its setpoints and says so with the "withheld" mark, so the vehicle holds and levels as
+/// without a preview (docs/failsafe.md, "Preview"). Without the mark, paper-18's freeze below was
+/// flown open loop on the preview, came back 0.49 m off at 32.1 s and crashed (sustained excursion)
+/// at 32.12 s; the figures pinned below are the ones measured before the preview existed.
 fn fly_with(scenario: &str, profile: Profile, faults: FaultPlan) -> FlightResult {
     let s = Scenario::load(scenario).expect("built-in scenario");
-    fly_paper(
-        &FlightConfig::paper(s, profile, 1, true)
-            .with_faults(faults)
-            .with_preview(false),
-    )
+    fly_paper(&FlightConfig::paper(s, profile, 1, true).with_faults(faults))
 }
 
 fn window(start_s: f64, duration_s: f64) -> Window {

@@ -401,6 +401,8 @@ pub struct Station {
     warned_unknown: bool,
     /// Whether an Arm command was ever sent (a vehicle found armed after that is ours, not an attach).
     arm_sent: bool,
+    /// Arms resent after a transient refusal ([`ARM_RETRIES`] at most).
+    arm_retries: u32,
     /// Since when the ground flies the vehicle (arm acknowledged or attached).
     airborne_since: Option<Duration>,
     /// Whether the filter is in a pose loss: a run of gate rejections or a frozen stream (for the
@@ -419,6 +421,11 @@ pub struct Station {
     /// The last setpoint slot withheld one because the pose was not fresh.
     withholding: bool,
 }
+
+/// How many times an Arm refused for a transient reason ([`RefusalReason::is_transient`]) is
+/// sent again, each after the pre-arm setpoints (`mission.pre_arm_ms`), before the refusal ends
+/// the mission: 3, about a second of retrying at the default 300 ms.
+pub const ARM_RETRIES: u32 = 3;
 
 /// Period of the "withheld" marks (MissionClock with [`protocol::MissionClock::WITHHELD_US`])
 /// while the station withholds setpoints for a stale pose: 10 Hz, so a mark lost on the link is
@@ -500,6 +507,7 @@ impl Station {
             attached: false,
             warned_unknown: false,
             arm_sent: false,
+            arm_retries: 0,
             airborne_since: None,
             in_pose_loss: false,
             preview: None,
@@ -1417,6 +1425,20 @@ impl Station {
             self.stats.commands_refused += 1;
             self.refusal = Some((kind, reason));
             match kind {
+                // A refusal that passes by itself (setpoints lost in a burst at the arm, a
+                // scheduling stall): the arm goes again after the pre-arm setpoints.
+                CommandKind::Arm
+                    if reason.is_transient()
+                        && self.arm_retries < ARM_RETRIES
+                        && self.phase == MissionPhase::Arming =>
+                {
+                    self.arm_retries += 1;
+                    self.arm_at = Some(now + self.cfg.pre_arm);
+                    self.warn(
+                        now,
+                        "arm refused for a reason that passes (stale setpoints, loop stall): arming again after the pre-arm setpoints",
+                    );
+                }
                 CommandKind::Arm => {
                     self.set_phase(MissionPhase::Aborted, now, "arm refused by the vehicle");
                 }

@@ -128,6 +128,45 @@ fn the_link_goes_degraded_then_lost_and_flying_blind_aborts_to_land() {
     assert_eq!(s.longest_blind_ms, 6935);
 }
 
+/// A refusal that passes by itself (here: setpoints not heard, as after a loss burst at the arm)
+/// is answered with the arm again after the pre-arm setpoints, three times, then ends the mission
+/// as any refusal; accepted on a retry, the mission flies.
+#[test]
+fn a_transient_arm_refusal_is_retried_three_times_after_the_pre_arm_setpoints() {
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.refuse = Some(CommandKind::Arm);
+    rig.refuse_with = RefusalReason::StaleSetpoints;
+    rig.run_until(ms(3000));
+    let arms = commands(&rig, CommandKind::Arm);
+    assert_eq!(
+        arms.len(),
+        1 + ground::station::ARM_RETRIES as usize,
+        "{arms:?}"
+    );
+    // Each retry one pre-arm (300 ms) after the refusal, which comes back at once here.
+    assert!(
+        arms.windows(2)
+            .all(|w| w[1] - w[0] >= ms(300) && w[1] - w[0] <= ms(320)),
+        "{arms:?}"
+    );
+    assert_eq!(rig.st.phase(), MissionPhase::Aborted);
+    assert_eq!(rig.st.stats().commands_refused, 4);
+    assert_eq!(rig.st.abort_reason(), Some("arm refused by the vehicle"));
+
+    // Refused once, accepted on the retry: flying.
+    let mut rig = Rig::new(StationConfig::default(), "hover");
+    rig.refuse = Some(CommandKind::Arm);
+    rig.refuse_with = RefusalReason::Preflight(PreflightCheck::LoopOverrun);
+    while commands(&rig, CommandKind::Arm).is_empty() {
+        let t = rig.now + ms(1);
+        rig.run_until(t);
+    }
+    rig.refuse = None;
+    rig.run_until(ms(3000));
+    assert_eq!(commands(&rig, CommandKind::Arm).len(), 2);
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+}
+
 #[test]
 fn an_arm_refusal_stops_the_resends_and_aborts_with_its_reason() {
     let mut rig = Rig::new(StationConfig::default(), "hover");

@@ -328,20 +328,23 @@ fn lab_flight_at_50_hz_without_decode_errors_and_sigint_disarms_everyone() {
 #[test]
 fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
     let _one_at_a_time = flight_lock();
-    // 3 s without the radio from mission time 3 s: 1.5 s on the trajectory preview (the station
-    // uploads paper-15's reference before arm; docs/failsafe.md, "Preview"), 0.5 s hold, then 1 s
-    // level-and-descend (a 1.5 s outage was 0.5 s hold and 1 s level here before the preview),
-    // then the setpoints return during the lateral part of the flight. Measured with the preview
-    // (one run): tilt while level 0.066 rad, height 0.772 -> 0.829 m (the preview and its hold
-    // climbed 0.27 m above the 0.5 m reference: the vertical correction held open loop 2 s after
-    // take-off; 0.17 m in the lockstep), back within 0.026 m 3-5 s after. The lockstep holds the tight numbers of
+    // Without the trajectory preview (the ground's `mission.preview = false`): this test is about the
+    // failsafe's stages in real time, as the lockstep's failsafe tests fly them. With the preview a
+    // radio outage is flown on it for 1.5 s, and its vertical correction, held open loop 2 s after
+    // take-off, has climbed 0.27 m in one run and sunk to 0.41 m in another (the level-descend
+    // then reached 0.287 m, CI 2026-12-24): not a bound a process test can hold (docs/simulator.md,
+    // "Trajectory preview"; the lockstep pins the preview's outages, sim-link/tests/failsafe.rs).
+    let config = out_dir("outage-config").join("ground.toml");
+    std::fs::write(&config, "[mission]\npreview = false\n").expect("writing the ground config");
+    // 1.5 s without the radio from mission time 3 s: 0.5 s hold, then 1 s level-and-descend, then the
+    // setpoints return during the lateral part of the flight. The lockstep holds the tight numbers of
     // every stage (sim-link); here the real daemons show they do it in real time. The level-and-descend
     // is shorter than the touchdown detector's 1 s arming delay plus 0.5 s of stillness, and the
     // descent is printed, not judged: 2 s after take-off the descent law's trim and accelerometer bias
     // have not settled, and a 2 s outage here has been seen to climb (0.515 -> 0.591 m), to hold
     // height, and once to declare touchdown at 0.6 m and stop the motors in the air (a failsafe
     // defect for the lockstep to pin down, not something for a process test to average away).
-    let (start_s, len_s) = (3.0, 3.0);
+    let (start_s, len_s) = (3.0, 1.5);
     let end = start_s + len_s;
     let mut r = start(
         "outage",
@@ -350,7 +353,7 @@ fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
             &format!("{start_s}:{len_s}"),
             "--exit-when-done",
         ],
-        &[],
+        &["--config", &config.display().to_string()],
         false,
     );
     r.finish_mission();
@@ -364,8 +367,7 @@ fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
     let m = read_json(&r.report("metrics.json"));
     let smp = Samples::load(&r.report("samples.csv"));
     let (phi, theta, z) = (smp.col("phi_rad"), smp.col("theta_rad"), smp.col("z_m"));
-    // 0.5 s into the level stage (which starts 2 s into the outage) to its end.
-    let level = smp.between(start_s + 2.5, end);
+    let level = smp.between(start_s + 1.0, end);
     assert!(!level.is_empty());
     let tilt = level
         .iter()
@@ -377,7 +379,7 @@ fn a_radio_outage_sends_the_vehicle_into_the_failsafe_and_it_comes_back() {
             .map(|r| r[z])
             .expect("a sample")
     };
-    let (h0, h1) = (h_at(start_s + 2.0), h_at(end - 0.05));
+    let (h0, h1) = (h_at(start_s + 0.5), h_at(end - 0.05));
     let mae_before = mae_xi_between(&smp, 0.0, start_s);
     let (mean_after, worst_after) = mean_and_worst(&errors_between(&smp, end + 3.0, end + 5.0));
     eprintln!(

@@ -146,6 +146,20 @@ impl PreflightCheck {
 const PREFLIGHT_CODE0: u8 = 0x10;
 
 impl RefusalReason {
+    /// Whether the refusal is for something that passes by itself within a second: setpoints not
+    /// (yet) heard (a loss burst at the arm, a slow start), or the loop missing deadlines or
+    /// overrunning (a scheduling stall). The ground resends such an Arm a few times; every other
+    /// reason needs a person (level the vehicle, calibrate, charge, clear the kill).
+    pub fn is_transient(self) -> bool {
+        matches!(
+            self,
+            RefusalReason::StaleSetpoints
+                | RefusalReason::Preflight(
+                    PreflightCheck::LoopMissedTicks | PreflightCheck::LoopOverrun
+                )
+        )
+    }
+
     /// Wire code (byte 1 of the ack): 0, 2..=8 or 0x10..=0x18.
     pub fn code(self) -> u8 {
         match self {

@@ -144,6 +144,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn tanh_shortcut_is_exact() {
+        for x in [19.5f64, 20.0, 50.0, 1e6] {
+            assert_eq!(x.tanh(), 1.0);
+            assert_eq!(tanh_exact(x), x.tanh());
+            assert_eq!(tanh_exact(-x), (-x).tanh());
+        }
+        assert_eq!(tanh_exact(0.3), 0.3f64.tanh());
+    }
+
+    #[test]
     fn values_are_entry_zero_of_the_derivatives_bit_for_bit() {
         for i in -2000..=110_000 {
             let t = f64::from(i) * 1e-3;

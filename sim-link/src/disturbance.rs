@@ -11,6 +11,7 @@
 //! time scale of seconds, and W changes little in 1 ms, so the hold costs nothing in
 //! accuracy and keeps sines and W out of the hot loop.
 
+use common::waveform::tanh_exact;
 use ground::scenario::Perturbation;
 use ground::waveform::Signal;
 use nalgebra::Vector3;
@@ -75,17 +76,6 @@ pub fn signal_value(signal: &Signal, t: f64) -> f64 {
 #[inline]
 fn gate(t: f64, t1: f64, t2: f64, p1: f64, p2: f64) -> f64 {
     0.25 * (tanh_exact((t - t1) * p1) + 1.0) * (1.0 - tanh_exact((t - t2) * p2))
-}
-
-/// tanh, skipping the libm call where the result is exactly ±1 in f64 (|x| ≥ 19.1):
-/// the gates (16) of a 100 s mission sit there most of the time.
-#[inline]
-fn tanh_exact(x: f64) -> f64 {
-    if x.abs() >= 19.5 {
-        x.signum()
-    } else {
-        x.tanh()
-    }
 }
 
 /// The perturbation of a scenario prepared once for evaluation at every 1 kHz tick.
@@ -455,16 +445,6 @@ mod tests {
             SignalEval::new(&r.z).channel,
             Channel::ScaledGate { .. }
         ));
-    }
-
-    #[test]
-    fn tanh_shortcut_is_exact() {
-        for x in [19.5f64, 20.0, 50.0, 1e6] {
-            assert_eq!(x.tanh(), 1.0);
-            assert_eq!(tanh_exact(x), x.tanh());
-            assert_eq!(tanh_exact(-x), (-x).tanh());
-        }
-        assert_eq!(tanh_exact(0.3), 0.3f64.tanh());
     }
 
     #[test]

@@ -5,6 +5,11 @@
 //! logs "vehicle refused Arm: pre-flight failed: gyro not still", ends `aborted` with exit 1 and
 //! the reason in its summary; nothing ever armed.
 //!
+//! The count of Arms sent is exact because nothing else can make a second one: the radio's random
+//! loss is off (`--no-random-faults`) and the ground resends an unanswered command only after 5 s
+//! (`link.command_retry_ms`), not the default 100 ms a loaded CI machine's round trip once
+//! exceeded (the resend went out before the refusal came back: 2 sent, 1 refused).
+//!
 //! Waits are on events (a line, an exit).
 
 use std::time::Duration;
@@ -18,12 +23,16 @@ use ground_rig::{Flight, exit_0};
 #[test]
 fn a_failed_preflight_check_is_a_refused_arm_and_the_ground_says_why() {
     let _one_at_a_time = flight_lock();
-    let mut f = Flight::start_with("ground-refused", false, |config| {
+    let mut f = Flight::start_serving("ground-refused", false, &["--no-random-faults"], |config| {
         assert!(config.contains("[preflight]\n"), "{config}");
         // 1e-6 rad/s: far below the lab gyro's noise, so the vehicle is never still.
         config.replacen("[preflight]\n", "[preflight]\ngyro_still_rad_s = 1e-6\n", 1)
     });
-    let mut ground = f.ground("ground", "summary.json");
+    let mut ground = f.ground_with_config(
+        "ground",
+        "summary.json",
+        "[link]\ncommand_retry_ms = 5000\n",
+    );
     ground.wait_line(
         "vehicle refused Arm: pre-flight failed: gyro not still",
         Duration::from_secs(30),

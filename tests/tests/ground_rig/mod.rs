@@ -55,6 +55,16 @@ impl Flight {
 
     /// As [`Self::start`], with the onboard config sim-link wrote passed through `edit` first.
     pub fn start_with(name: &str, exit_when_done: bool, edit: impl Fn(String) -> String) -> Self {
+        Self::start_serving(name, exit_when_done, &[], edit)
+    }
+
+    /// As [`Self::start_with`], with `serve_args` appended to sim-link's command line.
+    pub fn start_serving(
+        name: &str,
+        exit_when_done: bool,
+        serve_args: &[&str],
+        edit: impl Fn(String) -> String,
+    ) -> Self {
         let bins = binaries();
         let out = out_dir(name);
         let scenario = workspace_root()
@@ -80,6 +90,7 @@ impl Flight {
         if exit_when_done {
             args.push(s("--exit-when-done"));
         }
+        args.extend(serve_args.iter().map(|a| s(a)));
         let mut serve = Proc::spawn(&bins.join("sim-link"), &args, &out, "sim-link");
         let info = wait_json(&out.join("info.json"), &mut serve, Duration::from_secs(20));
         let field = |k: &str| info[k].as_str().expect("info.json field").to_owned();
@@ -119,26 +130,39 @@ impl Flight {
     pub fn ground_with_csv(&self, name: &str, summary: &str, csv: &std::path::Path) -> Proc {
         Proc::spawn(
             &binaries().join("ground"),
-            &[
-                s("--serial"),
-                self.ground_tty.clone(),
-                s("--baud"),
-                s("57600"),
-                s("--pose"),
-                s("sim"),
-                s("--pose-bind"),
-                self.pose.clone(),
-                s("--scenario"),
-                self.scenario.clone(),
-                s("--telemetry-csv"),
-                csv.display().to_string(),
-                s("--summary-json"),
-                self.out.join(summary).display().to_string(),
-                s("--insecure"),
-            ],
+            &self.ground_args(summary, csv),
             &self.out,
             name,
         )
+    }
+
+    /// As [`Self::ground`], with the ground's config file holding `config` (TOML).
+    pub fn ground_with_config(&self, name: &str, summary: &str, config: &str) -> Proc {
+        let path = self.out.join(format!("{name}.toml"));
+        std::fs::write(&path, config).expect("write the ground config");
+        let mut args = self.ground_args(summary, &self.csv);
+        args.extend([s("--config"), path.display().to_string()]);
+        Proc::spawn(&binaries().join("ground"), &args, &self.out, name)
+    }
+
+    fn ground_args(&self, summary: &str, csv: &std::path::Path) -> Vec<String> {
+        vec![
+            s("--serial"),
+            self.ground_tty.clone(),
+            s("--baud"),
+            s("57600"),
+            s("--pose"),
+            s("sim"),
+            s("--pose-bind"),
+            self.pose.clone(),
+            s("--scenario"),
+            self.scenario.clone(),
+            s("--telemetry-csv"),
+            csv.display().to_string(),
+            s("--summary-json"),
+            self.out.join(summary).display().to_string(),
+            s("--insecure"),
+        ]
     }
 
     /// Waits until the CSV shows the vehicle armed, nominal, at mission time ≥ `t` [s].

@@ -413,7 +413,8 @@ pub struct Station {
     /// Mission time [s] the current `setpoint` was computed for, while it follows the running
     /// scenario reference (`None` otherwise: take-off wait, hold, landing).
     setpoint_for: Option<f64>,
-    /// Sequence number and mission time [µs] of the newest setpoint sent with one.
+    /// Sequence number and mission time [µs, modulo 2³²: the wire's `t_us`] of the newest
+    /// setpoint sent with one.
     sent_for: Option<(u8, u32)>,
     next_mission_clock: Duration,
     /// When the next "withheld" mark may go out (at most [`WITHHELD_MARK_PERIOD`] apart).
@@ -1582,11 +1583,9 @@ impl Station {
                 self.sent_for = self.setpoint_for.map(|t| {
                     (
                         buf[1],
-                        // Below the "withheld" mark's value, which is never a real time.
-                        (t * 1e6)
-                            .round()
-                            .clamp(0.0, f64::from(protocol::MissionClock::WITHHELD_US - 1))
-                            as u32,
+                        // Modulo 2³² µs, never the "withheld" mark (docs/protocol.md §4.11);
+                        // the vehicle unwraps it. `as` saturates: a negative time is 0.
+                        protocol::MissionClock::wire_time((t * 1e6).round() as u64),
                     )
                 });
                 return Some(n);

@@ -527,3 +527,47 @@ fn a_reference_outside_the_class_or_preview_off_uploads_nothing() {
         );
     }
 }
+
+/// MissionClock's time is the mission time modulo 2³² µs (docs/protocol.md §4.11): a mission
+/// longer than 71.6 min keeps naming its setpoints' times, wrapped, never as the "withheld" mark.
+#[test]
+fn the_mission_clock_wraps_after_71_6_minutes_and_never_sends_the_mark_for_a_real_time() {
+    let cfg = StationConfig {
+        duration: Some(5000.0),
+        ..StationConfig::default()
+    };
+    let mut rig = Rig::new(cfg, "paper-15");
+    // Mission time 2³² µs = 4294.97 s comes a few seconds after the same vehicle time (the
+    // arm and take-off come first): 4310 s of vehicle time is past it.
+    rig.run_until(ms(4_310_000));
+    assert_eq!(rig.st.phase(), MissionPhase::Flying);
+    let clocks: Vec<(Duration, protocol::MissionClock)> = rig
+        .sent
+        .iter()
+        .filter_map(|(t, m)| match m {
+            Message::MissionClock(c) => Some((*t, *c)),
+            _ => None,
+        })
+        .collect();
+    let wrap_us = 1u64 << 32;
+    let mut after_wrap = 0;
+    for (t, c) in &clocks {
+        assert!(!c.is_withheld(), "a real time sent as the mark at {t:?}");
+        let mt_us = (rig.st.mission_time(*t).expect("flying") * 1e6).round() as u64;
+        // As in the test above: the setpoint is for the mission time at its computation, at
+        // most 10 ms (one pose period) before the clock; modulo 2³² µs.
+        let behind = (mt_us as u32).wrapping_sub(c.t_us);
+        assert!(
+            behind < 11_000,
+            "clock t_us {} at mission time {mt_us} µs",
+            c.t_us
+        );
+        if mt_us >= wrap_us + 11_000 {
+            after_wrap += 1;
+            assert!(u64::from(c.t_us) < mt_us - wrap_us + 1);
+        }
+    }
+    // A clock a second (measured: 4310), 15 of them past the wrap (measured).
+    assert!((4290..=4310).contains(&clocks.len()), "{}", clocks.len());
+    assert!((13..=15).contains(&after_wrap), "{after_wrap}");
+}

@@ -98,6 +98,10 @@ pub struct MissionAlignment {
     arrivals: [Option<Duration>; 256],
     /// `offset = arrival − t_mission` [µs, signed] and when it was learnt.
     offset: Option<(i64, Duration)>,
+    /// The last clock accepted: its mission time, unwrapped, and its setpoint's arrival [µs].
+    /// What the next clock's 32-bit time is unwrapped against; kept across a withheld mark and
+    /// an aged alignment (the ground's clock runs on through them), dropped by [`Self::clear`].
+    last: Option<(i64, i64)>,
 }
 
 impl Default for MissionAlignment {
@@ -105,6 +109,7 @@ impl Default for MissionAlignment {
         MissionAlignment {
             arrivals: [None; 256],
             offset: None,
+            last: None,
         }
     }
 }
@@ -119,6 +124,18 @@ impl MissionAlignment {
     /// Returns whether it did. The ground's "withheld" mark ([`MissionClock::is_withheld`]: it
     /// cannot see the vehicle) forgets the offset, so the preview is not flown until the next
     /// real MissionClock after the setpoints return.
+    ///
+    /// The clock's time is the mission time modulo 2³² µs (71.6 min, docs/protocol.md §4.11).
+    /// It is unwrapped to the value nearest ([`protocol::wrap::extend_nearest`]) to the middle
+    /// of what the last accepted clock allows: the ground's mission time never runs backwards
+    /// nor faster than this clock, so it now lies between the last clock's time (the ground's
+    /// clock stood still: the take-off waiting for lift-off) and that plus the time between
+    /// the two setpoints' arrivals (it ran: a gap, a withheld stretch). Centred there, a gap or
+    /// a stand-still of up to 71.6 min unwraps right; at 1 Hz the two bounds are 1 s apart.
+    /// With no clock accepted yet this flight (the history is dropped with the reference at the
+    /// disarm, [`Self::clear`]), the time is taken as below 71.6 min: the reference is uploaded
+    /// before the arm (refused while flying) and the ground names its setpoints from the mission
+    /// clock's start, so a flight's first clock comes seconds into the mission.
     pub fn on_clock(&mut self, m: &MissionClock, now: Duration) -> bool {
         if m.is_withheld() {
             self.offset = None;
@@ -131,7 +148,15 @@ impl MissionAlignment {
             return false;
         }
         let arrival_us = i64::try_from(arrival.as_micros()).unwrap_or(i64::MAX);
-        self.offset = Some((arrival_us - i64::from(m.t_us), now));
+        let t_us = match self.last {
+            Some((last_t, last_arrival)) => {
+                let elapsed = arrival_us.saturating_sub(last_arrival).max(0);
+                protocol::wrap::extend_nearest(last_t.saturating_add(elapsed / 2), m.t_us)
+            }
+            None => i64::from(m.t_us),
+        };
+        self.last = Some((t_us, arrival_us));
+        self.offset = Some((arrival_us.saturating_sub(t_us), now));
         true
     }
 
@@ -146,9 +171,11 @@ impl MissionAlignment {
         Some((at_us - offset) as f64 / 1e6)
     }
 
-    /// Forgets the offset.
+    /// Forgets the offset and the clocks' history (after a flight: the next one's mission clock
+    /// starts again).
     pub fn clear(&mut self) {
         self.offset = None;
+        self.last = None;
     }
 }
 
@@ -292,5 +319,115 @@ mod tests {
             ms(11_005)
         ));
         assert_eq!(a.mission_time(ms(11_500), ms(11_000), ms(3000)), Some(2.5));
+    }
+
+    /// A ground flying a long mission, as the vehicle sees it: setpoint `seq` for mission time
+    /// `t_us` arrives `DELAY_US` later on the vehicle's clock, and the MissionClock naming it
+    /// 10 ms after that carries `t_us` modulo 2³² (docs/protocol.md §4.11).
+    const DELAY_US: u64 = 5_000_037;
+    fn feed(a: &mut MissionAlignment, seq: u8, t_us: u64) -> bool {
+        let us = Duration::from_micros;
+        a.on_setpoint(seq, us(t_us + DELAY_US));
+        let wire = (t_us % (1 << 32)) as u32;
+        assert_ne!(
+            wire,
+            MissionClock::WITHHELD_US,
+            "the test's times avoid the mark"
+        );
+        a.on_clock(
+            &MissionClock { seq, t_us: wire },
+            us(t_us + DELAY_US + 10_000),
+        )
+    }
+
+    /// The preview's mission time at the true mission time `t_us` [µs] (its setpoints arriving).
+    fn error_us(a: &MissionAlignment, t_us: u64) -> f64 {
+        let at = Duration::from_micros(t_us + DELAY_US);
+        let t = a
+            .mission_time(at, at, Duration::from_secs(3))
+            .expect("aligned");
+        (t * 1e6 - t_us as f64).abs()
+    }
+
+    const MIN_US: u64 = 60_000_000;
+    /// Below any whole-µs error: what is left is the f64 seconds' rounding (≤ 10⁻⁶ µs measured).
+    const TOL_US: f64 = 0.01;
+
+    #[test]
+    fn the_mission_time_stays_continuous_across_two_wraps_of_the_32_bit_clock() {
+        let mut a = MissionAlignment::default();
+        // Aligned first at 71 min (the first clock: taken as below 71.6 min), then a clock a
+        // second, each 1 s + 3 µs on so that the times near each wrap vary, up to 150 min: the
+        // wire's time wraps at 71.58 min and 143.17 min.
+        let mut t_us = 71 * MIN_US;
+        let mut seq = 0u8;
+        let mut worst = 0.0f64;
+        while t_us < 150 * MIN_US {
+            assert!(feed(&mut a, seq, t_us), "clock at {t_us} µs refused");
+            for k in 0..4 {
+                // Between the clocks too, up to the next one.
+                worst = worst.max(error_us(&a, t_us + k * 250_000));
+            }
+            seq = seq.wrapping_add(1);
+            t_us += 1_000_003;
+        }
+        // Measured: 9.5·10⁻⁷ µs (the f64 seconds' rounding); a wrong unwrap is 71.6 min off.
+        assert!(worst < TOL_US, "worst {worst} µs");
+        // The next flight (cleared at the disarm) starts its mission clock at 0 again: with no
+        // history its first clock is taken as below 71.6 min, not unwrapped near 150 min.
+        a.clear();
+        assert!(feed(&mut a, seq, 2_000_000));
+        assert!(error_us(&a, 2_000_000) < TOL_US);
+    }
+
+    #[test]
+    fn a_gap_or_a_standing_ground_clock_of_up_to_71_6_minutes_unwraps_to_the_right_time() {
+        // The ground's mission time never runs backwards nor faster than the vehicle's clock,
+        // so after a gap it lies between the last clock's time (it stood still) and that plus
+        // the time elapsed (it ran): the unwrap is centred between the two.
+        let mut ran = MissionAlignment::default();
+        assert!(feed(&mut ran, 1, 60 * MIN_US));
+        // 40 min without clocks, the ground's clock running: 100 min, not 100 − 71.6.
+        assert!(feed(&mut ran, 2, 100 * MIN_US));
+        assert!(error_us(&ran, 100 * MIN_US) < TOL_US);
+        // The ground's clock stood still for 40 min (vehicle time ran on): 1.5 s, not 73.1 min.
+        let mut stood = MissionAlignment::default();
+        assert!(feed(&mut stood, 1, 1_000_000));
+        let us = Duration::from_micros;
+        let later = 40 * MIN_US;
+        stood.on_setpoint(2, us(1_500_000 + DELAY_US + later));
+        assert!(stood.on_clock(
+            &MissionClock {
+                seq: 2,
+                t_us: 1_500_000
+            },
+            us(1_500_000 + DELAY_US + later + 10_000)
+        ));
+        let at = us(1_600_000 + DELAY_US + later);
+        let t = stood.mission_time(at, at, Duration::from_secs(3));
+        assert_eq!(t, Some(1.6));
+    }
+
+    #[test]
+    fn the_withheld_mark_after_a_wrap_forgets_the_alignment_and_the_next_clock_unwraps_right() {
+        let mut a = MissionAlignment::default();
+        let mut seq = 0u8;
+        for s in 71 * 60..72 * 60 {
+            assert!(feed(&mut a, seq, s * 1_000_000));
+            seq = seq.wrapping_add(1);
+        }
+        // Past the wrap (72 min): the ground goes blind and sends the mark.
+        let us = Duration::from_micros;
+        let blind = 72 * MIN_US + DELAY_US;
+        assert!(!a.on_clock(&MissionClock::withheld(), us(blind)));
+        assert_eq!(
+            a.mission_time(us(blind), us(blind), Duration::from_secs(3)),
+            None
+        );
+        // The pose returns 30 s later: the first setpoint back is named, and the alignment is
+        // that of 72.5 min, not of 0.9 min.
+        assert!(feed(&mut a, seq, 72 * MIN_US + 30_000_000));
+        assert!(error_us(&a, 72 * MIN_US + 30_000_000) < TOL_US);
+        assert!(error_us(&a, 72 * MIN_US + 31_000_000) < TOL_US);
     }
 }

@@ -342,8 +342,7 @@ impl AuthReceiver {
 
     fn extend_signed(&self, low: u32) -> i64 {
         // highest < 2^48, so neither the conversion nor the sum can overflow an i64.
-        let h = self.highest.unwrap_or(0) as i64;
-        h + i64::from(low.wrapping_sub(h as u32) as i32)
+        crate::wrap::extend_nearest(self.highest.unwrap_or(0) as i64, low)
     }
 
     /// The full counter of a complete authenticated frame if its tag is valid for it (extended from

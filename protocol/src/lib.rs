@@ -11,6 +11,7 @@
 //! - [`LinkMonitor`]: setpoint freshness with time passed in.
 //! - [`Sender`]: owns the transmit sequence counter.
 //! - [`FrameView`]: a typed view over one frame's bytes (smoltcp's `Packet<T>`).
+//! - [`wrap`]: a value sent as its low 32 bits extended back to 64 (counters, mission time).
 //! - [`auth`]: authenticated frames (version 2): [`AuthSender`], [`AuthReceiver`], [`AuthDecoder`],
 //!   and [`LinkSender`] / [`LinkDecoder`] for a daemon that is keyed or explicitly insecure.
 //!
@@ -43,6 +44,7 @@ mod sender;
 mod stats;
 mod view;
 pub mod wire;
+pub mod wrap;
 
 pub use auth::{
     AuthDecoder, AuthError, AuthReceiver, AuthSender, Direction, Key, LinkDecoder, LinkSender,

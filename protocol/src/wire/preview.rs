@@ -25,7 +25,7 @@
 //! | bytes | field | encoding |
 //! | --- | --- | --- |
 //! | 0 | seq | u8, the sequence number of a Setpoint frame already sent |
-//! | 1..5 | t | u32 LE \[µs\], the mission time that setpoint was computed for (wraps after 71.6 min); [`MissionClock::WITHHELD_US`]: the ground is withholding setpoints |
+//! | 1..5 | t | u32 LE \[µs\], the mission time that setpoint was computed for modulo 2³² (wraps every 71.6 min, [`MissionClock::wire_time`]; the vehicle unwraps it against its last clock); [`MissionClock::WITHHELD_US`]: the ground is withholding setpoints |
 
 use crate::DecodeError;
 
@@ -156,7 +156,8 @@ impl PreviewAck {
 pub struct MissionClock {
     /// Sequence number of the Setpoint frame named.
     pub seq: u8,
-    /// Mission time it was computed for \[µs\], wrapping.
+    /// Mission time it was computed for \[µs\], modulo 2³² ([`Self::wire_time`]), or
+    /// [`Self::WITHHELD_US`].
     pub t_us: u32,
 }
 
@@ -168,6 +169,16 @@ impl MissionClock {
     /// the vehicle (pose stale or lost), so a gap is not a lossy link and the vehicle must not fly
     /// its preview open loop through it. The ground never sends this time as a real one.
     pub const WITHHELD_US: u32 = u32::MAX;
+
+    /// The `t_us` that carries mission time `mission_us` \[µs\]: its low 32 bits (the field
+    /// wraps every 2³² µs = 71.6 min), except that a time whose low bits are the mark's is sent
+    /// 1 µs early, as `WITHHELD_US − 1`: a real time is never the mark, and the early value stays
+    /// in the same wrap cycle (no carry into the next), so every time below 2³² − 1 µs is sent as
+    /// before the wrap was defined.
+    pub fn wire_time(mission_us: u64) -> u32 {
+        // Truncation intended: the low 32 bits.
+        (mission_us as u32).min(Self::WITHHELD_US - 1)
+    }
 
     /// The "withheld" mark ([`Self::WITHHELD_US`]).
     pub fn withheld() -> Self {
@@ -239,5 +250,26 @@ mod tests {
         m.emit(&mut b);
         assert_eq!(b, [0x42, 0x4E, 0x61, 0xBC, 0x00]);
         assert_eq!(MissionClock::parse(&b), m);
+    }
+
+    #[test]
+    fn the_wire_time_wraps_every_2_32_us_and_is_never_the_mark() {
+        let w = 1u64 << 32;
+        assert_eq!(MissionClock::wire_time(12_345_678), 12_345_678);
+        assert_eq!(MissionClock::wire_time(w - 2), u32::MAX - 1);
+        // The mark's bits: 1 µs early, in every cycle.
+        for cycle in 0..3 {
+            assert_eq!(MissionClock::wire_time(cycle * w + w - 1), u32::MAX - 1);
+        }
+        assert_eq!(MissionClock::wire_time(w), 0);
+        assert_eq!(MissionClock::wire_time(w + 12_345_678), 12_345_678);
+        assert_eq!(MissionClock::wire_time(2 * w + 5), 5);
+        assert!(
+            !MissionClock {
+                seq: 0,
+                t_us: MissionClock::wire_time(w - 1)
+            }
+            .is_withheld()
+        );
     }
 }

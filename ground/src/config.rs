@@ -572,6 +572,21 @@ impl Config {
                 1e6,
                 "m²/s⁵",
             ),
+            ("filter.adapt_tau_s", f.adapt_tau_s, 0.0, 10.0, "s"),
+            (
+                "filter.still_min_bandwidth_rad_s",
+                f.still_min_bandwidth_rad_s,
+                0.0,
+                100.0,
+                "rad/s",
+            ),
+            (
+                "filter.input_jerk_psd_max",
+                f.input_jerk_psd_max,
+                1e-6,
+                1e6,
+                "m²/s⁵",
+            ),
             (
                 "filter.min_bandwidth_rad_s",
                 f.min_bandwidth_rad_s,
@@ -888,6 +903,19 @@ mod tests {
         ("filter", "psi_noise_std_rad", "0.002", &["0.0", "nan"]),
         ("filter", "pos_jerk_psd", "10.0", &["0.0", "nan", "inf"]),
         ("filter", "input_jerk_psd", "1.0", &["0.0", "nan", "inf"]),
+        ("filter", "adapt_tau_s", "0.1", &["-1.0", "nan", "11.0"]),
+        (
+            "filter",
+            "still_min_bandwidth_rad_s",
+            "4.5",
+            &["-1.0", "nan", "101.0"],
+        ),
+        (
+            "filter",
+            "input_jerk_psd_max",
+            "10.0",
+            &["0.0", "nan", "inf"],
+        ),
         (
             "filter",
             "min_bandwidth_rad_s",

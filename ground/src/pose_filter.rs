@@ -48,6 +48,21 @@ pub struct PoseFilterParams {
     /// White-jerk power spectral density for x, y, z on a step with the known acceleration input
     /// ([`PoseFilter::set_known_acceleration`]) [m²/s⁵]: only what the input does not know.
     pub input_jerk_psd: f64,
+    /// Time constant of the input PSD's adaptation on x and y \[s\], 0..=10 (0: off, the PSD
+    /// stays `input_jerk_psd`). Per axis the normalised innovation squared ν²/S is averaged over
+    /// this time and the PSD multiplied by e^(ln(average)·Δt/τ) at each step: covariance
+    /// matching, a right PSD's innovations have ν²/S = 1 on average, a PSD too low for the motion
+    /// larger. It starts at `input_jerk_psd` and stays at or above it while the reference moves on
+    /// the axis; only while it stands still (no acceleration, no jerk) may it fall to
+    /// `still_min_bandwidth_rad_s`, which is where the hover's θd noise comes from. z is not
+    /// adapted: it costs paper-15's MAE (2.27 → 2.38 mm in `lab`) for 0.25 mrad of θd noise
+    /// (docs/paper-to-code.md, "The adapted PSD").
+    pub adapt_tau_s: f64,
+    /// Lowest bandwidth of the adapted x, y filter while the reference stands still, (q/r)^(1/6)
+    /// \[rad/s\], 0..=100: sets the PSD's floor there, r·this⁶ (`lab`'s 0.5 mm: 0.002 m²/s⁵).
+    pub still_min_bandwidth_rad_s: f64,
+    /// Highest adapted PSD [m²/s⁵], ≥ `input_jerk_psd`.
+    pub input_jerk_psd_max: f64,
     /// Lowest bandwidth of the x, y, z filter, (q/r)^(1/6) with q the jerk PSD and r the
     /// measurement variance \[rad/s\], 0..=100 (0: none): with a noisier mocap q is raised to
     /// r·this⁶, because the loop does not fly a slower filter (at 5 mm of noise, 4.0 rad/s lost
@@ -80,6 +95,11 @@ impl Default for PoseFilterParams {
             // cases and the envelope better than 10's; 0.02 reaches 3 mrad but loses the envelope
             // (docs/paper-to-code.md, "Desired-angle rates").
             input_jerk_psd: 1.0,
+            // θd at hover in `lab` 6.90 → 2.82 mrad, the paper cases and the envelope as with
+            // the PSD fixed (docs/paper-to-code.md, "The adapted PSD").
+            adapt_tau_s: 0.1,
+            still_min_bandwidth_rad_s: 4.5,
+            input_jerk_psd_max: 10.0,
             // `lab` (0.5 mm) with the input is above it at 8.3 rad/s; 5 mm gets q = 1.17 m²/s⁵.
             min_bandwidth_rad_s: 6.0,
             psi_jerk_psd: 20.0,
@@ -212,6 +232,18 @@ impl Axis {
     }
 }
 
+/// One step of the PSD's adaptation: `nis` this step's ν²/S, `k` = Δt/τ (≤ 1), the PSD kept
+/// within `floor..=max(floor, ceil)` [m²/s⁵].
+fn adapt_step((q, mean): &mut (f64, f64), nis: f64, k: f64, floor: f64, ceil: f64) {
+    if !nis.is_finite() {
+        return;
+    }
+    *mean += (nis - *mean) * k;
+    // `mean` > 0 once any innovation was non-zero; a run of exact zeros (a noise-free source)
+    // takes it to 0, ln → −∞, and the PSD to its floor, as it should.
+    *q = (*q * (mean.ln() * k).exp()).clamp(floor, ceil.max(floor));
+}
+
 /// Per-axis constant-acceleration Kalman filter with latency compensation (sans-IO).
 #[derive(Debug, Clone)]
 pub struct PoseFilter {
@@ -225,6 +257,10 @@ pub struct PoseFilter {
     /// The known acceleration [m/s²] at the next measurement's capture time, and at the last one's.
     acc_input: Option<Vector3<f64>>,
     acc_last: Option<Vector3<f64>>,
+    /// x and y: the adapted input PSD [m²/s⁵] and the averaged ν²/S.
+    adapt: [(f64, f64); 2],
+    /// x and y: whether the reference stands still at the next measurement's capture.
+    still: [bool; 2],
 }
 
 impl PoseFilter {
@@ -239,7 +275,20 @@ impl PoseFilter {
             stats: PoseFilterStats::default(),
             acc_input: None,
             acc_last: None,
+            adapt: [(params.input_jerk_psd, 1.0); 2],
+            still: [false; 2],
         }
+    }
+
+    /// Whether the reference stands still (no acceleration, no jerk) on x and y at the capture
+    /// time of the next measurement: only then may the adapted PSD fall below `input_jerk_psd`.
+    pub fn set_reference_still(&mut self, still: [bool; 2]) {
+        self.still = still;
+    }
+
+    /// The input steps' PSD of x and y now [m²/s⁵] (`input_jerk_psd` unless adapted).
+    pub fn input_psd(&self) -> [f64; 2] {
+        self.adapt.map(|(q, _)| q)
     }
 
     /// The known acceleration of x, y, z [m/s²] at the capture time of the next measurement (what
@@ -265,6 +314,7 @@ impl PoseFilter {
     /// Forgets everything.
     pub fn reset(&mut self) {
         self.axes = None;
+        self.adapt = [(self.params.input_jerk_psd, 1.0); 2];
     }
 
     /// Time of the last measurement used.
@@ -377,6 +427,7 @@ impl PoseFilter {
                 .is_some_and(|gap| gap.as_secs_f64() > prm.reset_after_s)
         {
             self.axes = None;
+            self.adapt = [(prm.input_jerk_psd, 1.0); 2];
             self.stats.resets += 1;
         }
         match &mut self.axes {
@@ -396,22 +447,41 @@ impl PoseFilter {
                     return; // duplicate or out of order
                 }
                 let dt = (meas.captured_at - *t_last).as_secs_f64();
-                let (q, j) = match (self.acc_input, self.acc_last) {
-                    (Some(a), Some(b)) => (prm.input_jerk_psd, (a - b) / dt),
-                    _ => (prm.pos_jerk_psd, Vector3::zeros()),
+                let input = match (self.acc_input, self.acc_last) {
+                    (Some(a), Some(b)) => Some((a - b) / dt),
+                    _ => None,
                 };
-                let q_pos = q.max(r_pos * prm.min_bandwidth_rad_s.powi(6));
+                let q_floor = r_pos * prm.min_bandwidth_rad_s.powi(6);
+                let adapting = prm.adapt_tau_s > 0.0 && input.is_some();
                 for (i, ax) in axes.iter_mut().enumerate() {
-                    let (q, j) = if i == 3 {
-                        (prm.psi_jerk_psd, 0.0)
-                    } else {
-                        (q_pos, j[i])
+                    let (q, j) = match (i, input) {
+                        (3, _) => (prm.psi_jerk_psd, 0.0),
+                        // The adapted PSD carries its own floor (`adapt_step`).
+                        (0 | 1, Some(j)) if adapting => (self.adapt[i].0, j[i]),
+                        (_, Some(j)) => (prm.input_jerk_psd.max(q_floor), j[i]),
+                        (_, None) => (prm.pos_jerk_psd.max(q_floor), 0.0),
                     };
                     ax.predict(dt, q, j);
                 }
-                for (ax, m) in axes.iter_mut().zip(meas.pos.iter()) {
+                for (i, (ax, m)) in axes.iter_mut().zip(meas.pos.iter()).enumerate() {
                     let y = m - ax.x[0];
+                    let s = ax.p[(0, 0)] + r_pos;
                     ax.update(y, r_pos);
+                    if adapting && i < 2 {
+                        let floor = if self.still[i] {
+                            r_pos * prm.still_min_bandwidth_rad_s.powi(6)
+                        } else {
+                            prm.input_jerk_psd.max(q_floor)
+                        };
+                        let k = (dt / prm.adapt_tau_s).min(1.0);
+                        adapt_step(
+                            &mut self.adapt[i],
+                            y * y / s,
+                            k,
+                            floor,
+                            prm.input_jerk_psd_max,
+                        );
+                    }
                 }
                 let y = wrap_pi(meas.psi - axes[3].x[0]);
                 axes[3].update(y, r_psi);
@@ -556,6 +626,94 @@ mod tests {
         // 1 m²/s⁵ filter on 13.5 m/s³ of jerk).
         assert!(with < 0.4 * without, "with {with} without {without}");
         assert!(with < 0.0095, "with {with}");
+    }
+
+    /// A hover on x at 100 Hz, 0.5 mm noise, the reference still and the known input 0, with the
+    /// body's own motion `body(t)` [m] (unknown to the input): the filter, the velocity RMS error
+    /// [m/s] and the geometric mean of the x PSD [m²/s⁵] for t > 5 s, and the first time [s] after
+    /// 5 s the adapted x PSD exceeds `input_jerk_psd`.
+    fn hover(
+        adapt_tau_s: f64,
+        body: impl Fn(f64) -> (f64, f64),
+    ) -> (PoseFilter, f64, f64, Option<f64>) {
+        let mut f = PoseFilter::new(PoseFilterParams {
+            adapt_tau_s,
+            ..PoseFilterParams::default()
+        });
+        let mut rng = Lcg(5);
+        let (mut se, mut n, mut raised, mut log_q) = (0.0, 0, None, 0.0);
+        for k in 0..2000u64 {
+            let t = 0.01 * k as f64;
+            f.set_known_acceleration(Some(Vector3::zeros()));
+            f.set_reference_still([true, true]);
+            let (p, v) = body(t);
+            let meas = PoseMeasurement {
+                pos: Vector3::new(p + 0.5e-3 * rng.gauss(), 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(10 * k),
+            };
+            let est = f.update(&meas, ms(10 * k));
+            if t > 5.0 {
+                se += (est.vel.x - v).powi(2);
+                log_q += f.input_psd()[0].ln();
+                n += 1;
+                if raised.is_none() && f.input_psd()[0] > f.params().input_jerk_psd {
+                    raised = Some(t - 5.0);
+                }
+            }
+        }
+        let n = f64::from(n);
+        (f, (se / n).sqrt(), (log_q / n).exp(), raised)
+    }
+
+    #[test]
+    fn at_a_still_reference_the_adapted_psd_falls_to_its_floor_and_the_velocity_noise_with_it() {
+        let still = |_| (0.0, 0.0);
+        let (_, rms, q, raised) = hover(0.1, still);
+        let (_, fixed_rms, fixed_q, _) = hover(0.0, still);
+        assert_eq!(fixed_q, 1.0);
+        // The floor: r·4.5⁶ = 0.5 mm² · 8304 = 0.0021 m²/s⁵. Measured: geometric mean 0.0052
+        // from 1 (covariance matching finds next to nothing the input misses, and wanders).
+        let floor = 0.5e-3f64.powi(2) * 4.5f64.powi(6);
+        assert!(q < 3.0 * floor, "x PSD {q} against the floor {floor}");
+        assert_eq!(raised, None);
+        // Measured: 2.8 mm/s RMS adapted, 8.3 fixed at 1 m²/s⁵.
+        assert!(rms < 0.4 * fixed_rms, "adapted {rms} fixed {fixed_rms}");
+    }
+
+    #[test]
+    fn a_motion_the_input_does_not_know_raises_the_adapted_psd_within_a_fraction_of_a_second() {
+        // From t = 5 s the body sways 1 cm at 10 rad/s (1 m/s², a gust the reference and the
+        // input know nothing of).
+        let sway = |t: f64| {
+            let s = (t - 5.0).max(0.0);
+            (
+                0.01 * (10.0 * s).sin(),
+                0.1 * (10.0 * s).cos() * f64::from(t > 5.0),
+            )
+        };
+        let (adapted, rms, q, raised) = hover(0.1, sway);
+        let (_, fixed_rms, _, _) = hover(0.0, sway);
+        let raised = raised.expect("the PSD rises");
+        // Measured: above 1 m²/s⁵ 0.26 s into the sway, geometric mean 4.1 over the 15 s; the
+        // velocity error 18.9 mm/s RMS, fixed at 1: 19.7.
+        assert!(raised < 0.3, "raised after {raised} s");
+        assert!(q > 2.0, "x PSD {q}");
+        assert!(rms < fixed_rms, "adapted {rms} fixed {fixed_rms}");
+        // While the reference moves the PSD never falls below `input_jerk_psd`.
+        let mut f = adapted;
+        f.set_reference_still([false, false]);
+        let mut rng = Lcg(9);
+        for k in 2000..2500u64 {
+            f.set_known_acceleration(Some(Vector3::zeros()));
+            let meas = PoseMeasurement {
+                pos: Vector3::new(0.5e-3 * rng.gauss(), 0.0, 0.0),
+                psi: 0.0,
+                captured_at: ms(10 * k),
+            };
+            f.update(&meas, ms(10 * k));
+            assert!(f.input_psd()[0] >= f.params().input_jerk_psd);
+        }
     }
 
     #[test]

@@ -1058,6 +1058,13 @@ impl Station {
             _ => None,
         };
         self.filter.set_known_acceleration(known);
+        if known.is_some() {
+            // The adapted PSD may go low only where the reference stands still (the hover's θd
+            // noise); `reference_at` keeps this sample for `measure_response` below.
+            let r = self.reference_at(meas.captured_at);
+            let still = |d: &[f64; 5]| d[2] == 0.0 && d[3] == 0.0;
+            self.filter.set_reference_still([still(&r.x), still(&r.y)]);
+        }
         let (est, verdict) = self.filter.update_checked(&meas, now);
         self.est = est;
         if verdict == PoseVerdict::Accepted {

@@ -14,6 +14,11 @@
 //!   ground's delay compensation on, over the acceptance cases (harsh seeds 1–20) and the lab
 //!   envelope points, then the θd noise at hover in `lab` per candidate.
 //!
+//! - `cargo run --release -p sim-link --example law_study -- adapt` ("The adapted PSD"): the input
+//!   PSD fixed at 1 against adapted to the innovations (`filter.adapt_tau_s`), over the hover
+//!   scenario under the profiles and envelope points that need a fast filter, then the `psd`
+//!   cases; first the θd noise at hover in `lab`.
+//!
 //! Each prints one markdown table: medians over the seeds; "x/N" counts crashes under the honest
 //! definition (docs/simulator.md, "Outcome metrics").
 
@@ -219,6 +224,60 @@ const PSD_CASES: &[Case] = &[
     },
 ];
 
+/// The `adapt` study's extra cases: the hover scenario, where the adapted PSD goes lowest, under
+/// the profile and envelope points that need the filter fast.
+const HOVER_CASES: &[Case] = &[
+    Case {
+        name: "hover lab",
+        scenario: "hover",
+        profile: "lab",
+        sets: &[],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "hover harsh",
+        scenario: "hover",
+        profile: "harsh",
+        sets: &[],
+        seeds: 1..=20,
+    },
+    Case {
+        name: "hover, uplink latency 150 ms",
+        scenario: "hover",
+        profile: "lab",
+        sets: &["link.latency_s=0.15"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "hover, mocap noise 5 mm",
+        scenario: "hover",
+        profile: "lab",
+        sets: &["mocap.pos_noise_m=0.005"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "hover, motor lag 80 ms",
+        scenario: "hover",
+        profile: "lab",
+        sets: &["motor_lag_s=0.08"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "hover, mass ×0.6",
+        scenario: "hover",
+        profile: "lab",
+        sets: &["plant.mass_scale=0.6"],
+        seeds: 1..=5,
+    },
+    Case {
+        name: "hover, bursts of 16 (10 %)",
+        scenario: "hover",
+        profile: "lab",
+        sets: &["link.loss.burst_len=16", "link.loss.mean=0.1"],
+        seeds: 1..=5,
+    },
+];
+
 /// One way of flying: the ground's rate source, the air law's gains, the pose filter's jerk
 /// PSD [m²/s⁵] (`None`: the default) and whether it has the known acceleration input
 /// (`StationConfig::known_acceleration`).
@@ -228,6 +287,9 @@ struct Variant {
     air: AirGains,
     jerk_psd: Option<f64>,
     known_acceleration: bool,
+    /// (`adapt_tau_s`, `still_min_bandwidth_rad_s`, `input_jerk_psd_max`) of the input PSD's
+    /// adaptation (`None`: the default).
+    adapt: Option<(f64, f64, f64)>,
 }
 
 fn rate_candidates() -> Vec<(String, Variant)> {
@@ -241,6 +303,7 @@ fn rate_candidates() -> Vec<(String, Variant)> {
                     air: AirGains::flight(),
                     jerk_psd: None,
                     known_acceleration: true,
+                    adapt: None,
                 },
             )
         })
@@ -255,6 +318,7 @@ fn a51_candidates() -> Vec<(String, Variant)> {
             air: AirGains::paper(),
             jerk_psd: None,
             known_acceleration: true,
+            adapt: None,
         },
     )];
     for a51 in [15.0, 8.0, 6.0, 4.0, 3.0, 2.0] {
@@ -271,6 +335,7 @@ fn a51_candidates() -> Vec<(String, Variant)> {
                 air,
                 jerk_psd: None,
                 known_acceleration: true,
+                adapt: None,
             },
         ));
     }
@@ -300,10 +365,31 @@ fn psd_candidates() -> Vec<(String, Variant)> {
                 air: AirGains::flight(),
                 jerk_psd: Some(q),
                 known_acceleration,
+                adapt: None,
             },
         )
     })
     .collect()
+}
+
+/// The input PSD fixed at 1 (as before the adaptation), then adapted to the innovations (the
+/// default).
+fn adapt_candidates() -> Vec<(String, Variant)> {
+    let adapted = Variant {
+        rates: DesiredRates::Model,
+        air: AirGains::flight(),
+        jerk_psd: None,
+        known_acceleration: true,
+        adapt: None,
+    };
+    let fixed = Variant {
+        adapt: Some((0.0, 4.5, 10.0)),
+        ..adapted
+    };
+    vec![
+        ("PSD 1, fixed".to_string(), fixed),
+        ("adapted (default)".to_string(), adapted),
+    ]
 }
 
 fn candidates() -> Vec<(&'static str, DesiredRates)> {
@@ -351,6 +437,15 @@ fn flight(
             ..*pose_filter_for(&cfg.profile).params()
         }),
     };
+    let filter = match v.adapt {
+        None => filter,
+        Some((tau, bw, hi)) => PoseFilter::new(PoseFilterParams {
+            adapt_tau_s: tau,
+            still_min_bandwidth_rad_s: bw,
+            input_jerk_psd_max: hi,
+            ..*filter.params()
+        }),
+    };
     // As `FlightConfig::station` builds it: the link's baud rate sets the air times the delay
     // measurement subtracts.
     let mut station = Station::new(
@@ -386,12 +481,13 @@ fn main() {
         "rates" => rate_candidates(),
         "a51" => a51_candidates(),
         "psd" => psd_candidates(),
+        "adapt" => adapt_candidates(),
         _ => {
-            eprintln!("usage: law_study rates|a51|psd");
+            eprintln!("usage: law_study rates|a51|psd|adapt");
             std::process::exit(2);
         }
     };
-    if study == "psd" {
+    if study == "psd" || study == "adapt" {
         // First: it takes seconds, the case table minutes.
         hover_noise(&cands);
         println!();
@@ -403,7 +499,11 @@ fn main() {
         rule += " --- |";
     }
     println!("{header}\n{rule}");
-    let cases = if study == "psd" { PSD_CASES } else { CASES };
+    let cases: Vec<&Case> = match study.as_str() {
+        "rates" | "a51" => CASES.iter().collect(),
+        "psd" => PSD_CASES.iter().collect(),
+        _ => HOVER_CASES.iter().chain(PSD_CASES).collect(),
+    };
     for case in cases {
         let mut row = format!("| {} | {} |", case.name, case.seeds.clone().count());
         for (_, variant) in &cands {
@@ -432,7 +532,7 @@ fn main() {
             let mae = median(outs.iter().map(|o| o.mae_mm).collect());
             let ame = median(outs.iter().map(|o| o.ame_mm).collect());
             let worst = outs.iter().map(|o| o.ame_mm).fold(0.0, f64::max);
-            if study == "psd" {
+            if study != "rates" && study != "a51" {
                 row += &format!(" {mae:.3} / {ame:.1} (worst {worst:.1}), {crashed}/{n} |");
             } else {
                 row += &format!(" {mae:.2} / {ame:.0}, {crashed}/{n} |");

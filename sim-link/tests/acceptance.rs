@@ -137,7 +137,9 @@ fn lab_paper_15() {
             mae_xi_m: 2.326_1e-3,
             ame_xi_m: 10.256e-3,
             mae_psi_rad: 4.160_6e-3,
-            pwm_pct: (41.14, 62.00),
+            // PWM max 62.00 % with the pose filter's input PSD fixed (before its adaptation,
+            // docs/paper-to-code.md "The adapted PSD"; MAE +0.07 %, the rest unchanged).
+            pwm_pct: (41.14, 62.74),
         },
     );
     assert!(m.link.frames_dropped > 0, "the lab link loses frames");
@@ -154,7 +156,8 @@ fn lab_paper_18() {
             mae_xi_m: 2.625_8e-3,
             ame_xi_m: 23.250e-3,
             mae_psi_rad: 4.639_9e-3,
-            pwm_pct: (37.01, 59.32),
+            // PWM min 37.01 % with the input PSD fixed (before its adaptation; MAE −0.1 %).
+            pwm_pct: (36.14, 59.32),
         },
     );
 }
@@ -187,7 +190,8 @@ fn harsh_paper_15_and_18_as_they_are_today() {
             mae_xi_m: 3.390_1e-3,
             ame_xi_m: 0.017_44,
             mae_psi_rad: 7.651_6e-3,
-            pwm_pct: (37.29, 64.20),
+            // PWM 37.29–64.20 % with the input PSD fixed (before its adaptation; MAE +0.8 %).
+            pwm_pct: (36.50, 65.53),
         },
     );
     let m = fly("paper-18", Profile::HARSH, 1);

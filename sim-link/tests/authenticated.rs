@@ -42,11 +42,12 @@ fn lab_flies_authenticated_2_percent_worse_for_the_longer_frames() {
     // they are applied (docs/latency.md): measured 3.710 against 3.634 mm (2.1 %), where it was 7 %
     // worse before the compensation (plain 4.45–4.52 mm, keyed 4.77–4.82 mm, seeds 1–6). Since
     // the known acceleration input (docs/latency.md) the difference is gone: 2.6269 against 2.6258 mm (+0.04 %; the response
-    // delay measured on the pose filter takes up the rest). On the unpaced ideal link (test above)
-    // the flights are identical.
+    // delay measured on the pose filter takes up the rest). Since the filter adapts its input
+    // PSD (docs/paper-to-code.md, "The adapted PSD"): 2.6219 against 2.6274 mm (−0.21 %). On the
+    // unpaced ideal link (test above) the flights are identical.
     let ratio = keyed.mae_xi_m / plain.mae_xi_m;
     assert!(
-        (0.999..1.003).contains(&ratio),
+        (0.996..1.0).contains(&ratio),
         "{} vs {}",
         keyed.mae_xi_m,
         plain.mae_xi_m

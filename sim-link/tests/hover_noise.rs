@@ -1,7 +1,8 @@
-//! The θd noise at hover in `lab` (issue 8 item 4's target: ≤ 3 mrad RMS, not met: 6.86;
-//! docs/paper-to-code.md, "Desired-angle rates"). Pinned at today's figure so that a change to the
-//! pose filter, the outer law or the delay compensation that moves it, either way, is seen and the
-//! docs' figure re-measured with `cargo run --release -p sim-link --example law_study -- psd`.
+//! The θd noise at hover in `lab` (issue 8 item 4's target: ≤ 3 mrad RMS, met since the pose
+//! filter adapts its input PSD: 2.84; docs/paper-to-code.md, "The adapted PSD"). Pinned at today's
+//! figure so that a change to the pose filter, the outer law or the delay compensation that moves
+//! it, either way, is seen and the docs' figure re-measured with
+//! `cargo run --release -p sim-link --example law_study -- adapt`.
 
 use ground::scenario::Scenario;
 use sim_link::lockstep::{FlightConfig, fly_paper};
@@ -24,8 +25,10 @@ fn hover_theta_d_rms(profile: &str) -> f64 {
 
 #[test]
 fn lab_hover_theta_d_noise_is_the_pose_filters_velocity_noise() {
-    // Measured 6.86 mrad (input_jerk_psd 1 with the known acceleration input); 12.45 before it
-    // (pos_jerk_psd 10, no input), 12.75 before the delay compensation.
+    // Measured 2.84 mrad (the input PSD adapted, `filter.adapt_tau_s` 0.1 s); 6.90 with it fixed
+    // at 1 (6.86 before the trajectory preview), 12.45 before the known acceleration input
+    // (pos_jerk_psd 10), 12.75 before the delay compensation. The target is 3.
     let rms = hover_theta_d_rms("lab");
-    assert!((rms - 6.86e-3).abs() < 0.1e-3, "θd RMS {rms} rad");
+    assert!((rms - 2.84e-3).abs() < 0.1e-3, "θd RMS {rms} rad");
+    assert!(rms <= 3e-3, "θd RMS {rms} rad: issue 8's target is 3 mrad");
 }

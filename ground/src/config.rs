@@ -576,7 +576,7 @@ impl Config {
             (
                 "filter.still_min_bandwidth_rad_s",
                 f.still_min_bandwidth_rad_s,
-                0.0,
+                0.1,
                 100.0,
                 "rad/s",
             ),
@@ -908,7 +908,7 @@ mod tests {
             "filter",
             "still_min_bandwidth_rad_s",
             "4.5",
-            &["-1.0", "nan", "101.0"],
+            &["0.0", "nan", "101.0"],
         ),
         (
             "filter",

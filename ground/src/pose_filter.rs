@@ -59,9 +59,10 @@ pub struct PoseFilterParams {
     /// (docs/paper-to-code.md, "The adapted PSD").
     pub adapt_tau_s: f64,
     /// Lowest bandwidth of the adapted x, y filter while the reference stands still, (q/r)^(1/6)
-    /// \[rad/s\], 0..=100: sets the PSD's floor there, r·this⁶ (`lab`'s 0.5 mm: 0.002 m²/s⁵).
+    /// \[rad/s\], 0.1..=100: sets the PSD's floor there, r·this⁶ (`lab`'s 0.5 mm: 0.002 m²/s⁵).
+    /// Not 0: the adaptation multiplies the PSD, and one at 0 would never rise again.
     pub still_min_bandwidth_rad_s: f64,
-    /// Highest adapted PSD [m²/s⁵], ≥ `input_jerk_psd`.
+    /// Highest adapted PSD [m²/s⁵], 1e-6..=1e6 (a floor above it wins).
     pub input_jerk_psd_max: f64,
     /// Lowest bandwidth of the x, y, z filter, (q/r)^(1/6) with q the jerk PSD and r the
     /// measurement variance \[rad/s\], 0..=100 (0: none): with a noisier mocap q is raised to
@@ -95,7 +96,7 @@ impl Default for PoseFilterParams {
             // cases and the envelope better than 10's; 0.02 reaches 3 mrad but loses the envelope
             // (docs/paper-to-code.md, "Desired-angle rates").
             input_jerk_psd: 1.0,
-            // θd at hover in `lab` 6.90 → 2.82 mrad, the paper cases and the envelope as with
+            // θd at hover in `lab` 6.90 → 2.84 mrad, the paper cases and the envelope as with
             // the PSD fixed (docs/paper-to-code.md, "The adapted PSD").
             adapt_tau_s: 0.1,
             still_min_bandwidth_rad_s: 4.5,

@@ -546,7 +546,7 @@ pub fn run(args: Args) -> Result<()> {
     let baud = daemon_baud(&link_profile(&cfg.profile, cfg.baud, cfg.no_random_faults));
     let profile_name = cfg.profile.name;
     let onboard_toml = onboard_sim_toml(&cfg.profile);
-    let ground_toml = ground_sim_toml(&cfg.profile);
+    let ground_toml = ground_sim_toml(&cfg.profile, baud, !args.insecure);
     let scenario_name = cfg.scenario.name.clone();
     let mission_s = args.duration.unwrap_or(cfg.scenario.duration_s);
     std::fs::create_dir_all(&args.out)

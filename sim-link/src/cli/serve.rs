@@ -232,8 +232,11 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::write(&onboard_cfg, onboard_sim_toml(&cfg.profile))
         .with_context(|| format!("writing {}", onboard_cfg.display()))?;
     let ground_cfg = args.out.join("ground-sim.toml");
-    std::fs::write(&ground_cfg, ground_sim_toml(&cfg.profile))
-        .with_context(|| format!("writing {}", ground_cfg.display()))?;
+    std::fs::write(
+        &ground_cfg,
+        ground_sim_toml(&cfg.profile, baud, args.key.is_some()),
+    )
+    .with_context(|| format!("writing {}", ground_cfg.display()))?;
     let signals = signals::counter()?;
     let session = Session::start(cfg)?;
     let pose_flag = match args.rt.pose {
